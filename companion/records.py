@@ -166,3 +166,32 @@ class FormationTargets:
     def target_of(self, uav_id: int) -> np.ndarray:
         """VFT of ``uav_id``; ``KeyError`` if it has none."""
         return self.targets_enu_m[self.uav_ids.index(uav_id)]
+
+
+@dataclass(frozen=True)
+class FusionDiagnostics:
+    """What the MUAV's fusion (eq. 40-47) did in one cycle (``companion.fusion.twls``).
+
+    ``method``: ``"twls-full"`` (textbook Ho & Xu), ``"twls-planar"`` (coplanar
+    sensors: in-plane stage 1, out-of-plane component from r_1), ``"ml"``
+    (Levenberg-Marquardt from the prior), ``"none"`` (unobservable).
+    ``fim_condition`` is the condition number of the unit-diagonal-scaled FIM;
+    ``flatness`` the smallest / largest singular value of the sensor offsets;
+    ``elevation_rad`` the obstacle's elevation over the best-fit sensor plane seen
+    from the MUAV. ``reason`` says why a fix is degenerate/unobservable.
+    """
+
+    method: str
+    n_sensors: int
+    status: str = "ok"
+    fim_condition: float = float("nan")
+    eps_p_m: float = float("nan")
+    eps_v_mps: float = float("nan")
+    planar: bool = False
+    flatness: float = float("nan")
+    mirror_ambiguous: bool = False
+    radicand_clamped: bool = False
+    elevation_rad: float = float("nan")
+    stage1_condition: float = float("nan")
+    iterations: int = 0
+    reason: str = ""
