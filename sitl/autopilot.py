@@ -1,0 +1,320 @@
+"""The SITL autopilot process: one per UAV (``skyweave sitl --instance I ...``).
+
+A thin shell: UDP sockets, a clock, a :class:`FlightModel` (JSBSim by default)
+and the pure :class:`sitl.mavlink_surface.AutopilotSurface`. Port scheme
+(README "SITL autopilot (MAVLink)")::
+
+    MAVLink UDP   127.0.0.1:  base_port + 10*I      (bind; answers every sender)
+    lockstep UDP  127.0.0.1:  base_port + 10*I + 1  (--clock lockstep only)
+    sysid         1 + I
+
+with ``base_port`` 5760. ``--out HOST:PORT`` also streams to a fixed address
+(e.g. ``--out 127.0.0.1:14550`` for a QGroundControl listening on its default).
+
+Loop per physics step (dt = 1/rate): ``state -> surface.tick (timeouts, streams)
+-> surface.nav_target -> flight.step``. MAVLink input is read between steps in
+realtime mode and between grants in lockstep mode (see ``sitl/clock.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import select
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Protocol
+
+os.environ.setdefault("MAVLINK20", "1")
+os.environ.setdefault("JSBSIM_DEBUG", "0")
+
+from sitl import clock as lsclock  # noqa: E402
+from sitl.mavlink_surface import (  # noqa: E402
+    MODE_BY_NAME, NavTarget, SurfaceConfig, AutopilotSurface, VehicleState,
+)
+
+#: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
+BASE_PORT: int = 5760
+PORTS_PER_INSTANCE: int = 10
+#: Most peers (ground stations, companions) that get the telemetry of one autopilot.
+MAX_PEERS: int = 8
+#: Largest UDP datagram read.
+MAX_DATAGRAM: int = 65535
+
+
+def instance_ports(instance: int, base_port: int = BASE_PORT) -> tuple[int, int]:
+    """(MAVLink port, lockstep port) of instance ``instance``."""
+    if instance < 0:
+        raise ValueError(f"instance must be >= 0, got {instance}")
+    p = base_port + PORTS_PER_INSTANCE * instance
+    return p, p + 1
+
+
+class FlightModel(Protocol):
+    """What the autopilot needs from a flight model (physics + inner loops)."""
+
+    dt_s: float
+
+    def step(self, target: NavTarget) -> None:
+        """Fly ``target`` for one physics step of ``dt_s``."""
+
+    def state(self) -> VehicleState:
+        """Current sensor view of the vehicle."""
+
+
+class AutopilotProcess:
+    """Runs a :class:`FlightModel` behind an :class:`AutopilotSurface` on UDP sockets."""
+
+    def __init__(self, flight: FlightModel, surface: AutopilotSurface, *, mav_port: int,
+                 lockstep_port: int | None = None, speed: float = 1.0, host: str = "127.0.0.1",
+                 outs: list[tuple[str, int]] | None = None, idle_timeout_s: float = 600.0,
+                 duration_s: float | None = None) -> None:
+        self.flight = flight
+        self.surface = surface
+        self.rate_hz = 1.0 / flight.dt_s
+        self.step_count = 0
+        self.mav_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.mav_sock.bind((host, mav_port))
+        self.mav_sock.setblocking(False)
+        self.ls_sock = None
+        self.tracker = lsclock.GrantTracker()
+        if lockstep_port is not None:
+            self.ls_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.ls_sock.bind((host, lockstep_port))
+            self.ls_sock.setblocking(False)
+            self.clock = None
+        else:
+            self.clock = lsclock.RealtimeClock(flight.dt_s, speed)
+        self.outs = list(outs or [])
+        self.peers: dict[tuple[str, int], float] = {}
+        self.idle_timeout_s = float(idle_timeout_s)
+        self.duration_s = duration_s
+        self.stop = False
+        self.send_errors = 0
+        self.sent = 0
+        self.wall_start = time.monotonic()
+        self.physics_wall_s = 0.0
+
+    @property
+    def now_us(self) -> int:
+        return self.step_count * 1_000_000 // int(round(self.rate_hz)) if float(self.rate_hz).is_integer() \
+            else int(self.step_count * 1e6 / self.rate_hz)
+
+    def close(self) -> None:
+        self.mav_sock.close()
+        if self.ls_sock is not None:
+            self.ls_sock.close()
+
+    # ------------------------------------------------------------------ io
+    def _send(self, msgs: list) -> None:
+        if not msgs:
+            return
+        targets = list(self.peers) + self.outs
+        mav = self.surface.mav
+        for m in msgs:
+            buf = m.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+            for addr in targets:
+                try:
+                    self.mav_sock.sendto(buf, addr)
+                    self.sent += 1
+                except OSError:
+                    self.send_errors += 1
+
+    def _drain_mavlink(self) -> None:
+        while True:
+            try:
+                data, addr = self.mav_sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
+                self.send_errors += 1
+                continue
+            before = self.surface.counters["rx_msgs"]
+            replies = self.surface.handle_datagram(data, self.now_us)
+            if self.surface.counters["rx_msgs"] > before:
+                self.peers[addr] = time.monotonic()
+                if len(self.peers) > MAX_PEERS:
+                    oldest = min(self.peers, key=self.peers.get)
+                    del self.peers[oldest]
+            self._send(replies)
+
+    def run_steps(self, n: int) -> None:
+        t0 = time.perf_counter()
+        surface, flight = self.surface, self.flight
+        for _ in range(n):
+            st = flight.state()
+            self._send(surface.tick(self.now_us, st))
+            flight.step(surface.nav_target(st))
+            self.step_count += 1
+        self.physics_wall_s += time.perf_counter() - t0
+
+    def _drain_lockstep(self) -> None:
+        while True:
+            try:
+                data, addr = self.ls_sock.recvfrom(2048)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue
+            msg = lsclock.decode(data)
+            if not isinstance(msg, lsclock.Grant):
+                self.surface.counters["ls_bad"] += 1
+                continue
+            n = self.tracker.accept(msg)
+            if n:
+                self._drain_mavlink()  # inputs sent before the grant apply to it
+                self.run_steps(n)
+            self.last_grant_wall = time.monotonic()
+            try:
+                self.ls_sock.sendto(lsclock.encode_done(msg.seq, self.step_count, self.now_us), addr)
+            except OSError:
+                pass
+
+    # ------------------------------------------------------------------ loops
+    def run(self) -> dict:
+        """Run until SIGTERM/SIGINT, ``duration_s`` of sim time, or the lockstep idle timeout."""
+        self.last_grant_wall = time.monotonic()
+        socks = [self.mav_sock] + ([self.ls_sock] if self.ls_sock is not None else [])
+        while not self.stop:
+            if self.duration_s is not None and self.now_us >= self.duration_s * 1e6:
+                break
+            if self.ls_sock is not None:
+                r, _, _ = select.select(socks, [], [], 0.5)
+                if self.mav_sock in r:
+                    self._drain_mavlink()
+                if self.ls_sock in r:
+                    self._drain_lockstep()
+                if time.monotonic() - self.last_grant_wall > self.idle_timeout_s:
+                    self.exit_reason = "lockstep idle timeout"
+                    break
+            else:
+                wait = min(0.5, self.clock.seconds_to_next_step())
+                r, _, _ = select.select(socks, [], [], wait)
+                if r:
+                    self._drain_mavlink()
+                n = self.clock.steps_due()
+                if n:
+                    self.run_steps(n)
+                    self.clock.advance(n)
+        return self.stats()
+
+    def stats(self) -> dict:
+        wall = time.monotonic() - self.wall_start
+        sim_s = self.now_us / 1e6
+        return {
+            "sysid": self.surface.sysid,
+            "steps": self.step_count,
+            "sim_time_s": sim_s,
+            "wall_s": wall,
+            "physics_wall_s": self.physics_wall_s,
+            "realtime_factor": sim_s / wall if wall > 0 else 0.0,
+            "sent": self.sent,
+            "send_errors": self.send_errors,
+            "lockstep_grants": self.tracker.grants,
+            "lockstep_duplicates": self.tracker.duplicates,
+            "mode": self.surface.mode,
+            "armed": self.surface.armed,
+            "counters": self.surface.stats(),
+        }
+
+
+# ---------------------------------------------------------------------- CLI
+def _hostport(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="skyweave sitl", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--instance", type=int, default=0, help="instance I: sysid 1+I, ports base+10*I (+1)")
+    ap.add_argument("--base-port", type=int, default=BASE_PORT, help="port of instance 0 (default %(default)s)")
+    ap.add_argument("--port", type=int, default=None, help="MAVLink UDP port (default base+10*I)")
+    ap.add_argument("--lockstep-port", type=int, default=None, help="lockstep UDP port (default MAVLink port+1)")
+    ap.add_argument("--host", default="127.0.0.1", help="address to bind (default %(default)s)")
+    ap.add_argument("--out", type=_hostport, action="append", default=[],
+                    help="also stream MAVLink to HOST:PORT (repeatable), e.g. 127.0.0.1:14550 for QGC")
+    ap.add_argument("--clock", choices=("lockstep", "realtime"), default="realtime")
+    ap.add_argument("--speed", type=float, default=1.0, help="realtime speed factor (default 1)")
+    ap.add_argument("--rate-hz", type=float, default=120.0, help="physics rate (default 120)")
+    ap.add_argument("--model", choices=("jsbsim", "kinematic"), default="jsbsim",
+                    help="flight model: JSBSim aircraft (default) or the kinematic test stand-in")
+    ap.add_argument("--position", type=float, nargs=3, default=(0.0, 0.0, 100.0), metavar=("E", "N", "U"),
+                    help="start position, ENU metres about the origin (default 0 0 100)")
+    ap.add_argument("--heading-deg", type=float, default=0.0, help="start heading, deg from north, clockwise")
+    ap.add_argument("--airspeed", type=float, default=None, help="start airspeed m/s (default AIRSPEED_CRUISE)")
+    ap.add_argument("--origin", type=float, nargs=3, default=(47.397742, 8.545594, 488.0),
+                    metavar=("LAT", "LON", "ALT"), help="geodetic origin of the local frame = home")
+    ap.add_argument("--mode", default="FBWA", choices=sorted(MODE_BY_NAME), help="initial mode (default FBWA)")
+    ap.add_argument("--armed", action="store_true", help="start armed (default: disarmed, throttle 0)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the flight model's randomness")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="set a parameter at start (repeatable)")
+    ap.add_argument("--duration", type=float, default=None, help="stop after this much simulated time, s")
+    ap.add_argument("--idle-timeout", type=float, default=600.0,
+                    help="lockstep: exit after this many wall seconds without a grant (default 600)")
+    ap.add_argument("--stats-file", type=Path, default=None, help="write the run's counters as JSON on exit")
+    ap.add_argument("--realtime-epoch", action="store_true",
+                    help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
+    return ap
+
+
+def make_flight(model: str, position, heading_rad: float, airspeed_mps: float, dt_s: float,
+                seed: int, params=None) -> FlightModel:
+    if model == "kinematic":
+        from sitl.fake_vehicle import KinematicFlight
+        return KinematicFlight(position, heading_rad, airspeed_mps, dt_s, seed)
+    from sitl.jsbsim_flight import JsbsimFlight  # physics-side adapter (imports JSBSim)
+    return JsbsimFlight(position, heading_rad, airspeed_mps, dt_s, seed, params=params)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import math
+
+    args = build_parser().parse_args(argv)
+    mav_port, ls_port = instance_ports(args.instance, args.base_port)
+    mav_port = args.port if args.port is not None else mav_port
+    ls_port = args.lockstep_port if args.lockstep_port is not None else mav_port + 1
+    if not (args.speed > 0 and args.rate_hz > 0):
+        raise ValueError(f"--speed ({args.speed}) and --rate-hz ({args.rate_hz}) must be > 0")
+    unix = (lambda now_us: int(time.time() * 1e6)) if args.realtime_epoch else None
+    cfg = SurfaceConfig(sysid=1 + args.instance, origin_lat_deg=args.origin[0], origin_lon_deg=args.origin[1],
+                        origin_alt_m=args.origin[2], armed=args.armed, initial_mode=MODE_BY_NAME[args.mode],
+                        unix_time_us=unix)
+    surface = AutopilotSurface(cfg)
+    surface.params.force("SIM_RATE_HZ", args.rate_hz)
+    for item in args.param:
+        name, _, value = item.partition("=")
+        surface.params.set(name.strip(), float(value))
+    airspeed = args.airspeed if args.airspeed is not None else surface.params.get("AIRSPEED_CRUISE")
+    flight = make_flight(args.model, args.position, math.radians(args.heading_deg), airspeed,
+                         1.0 / args.rate_hz, args.seed, params=surface.params)
+    proc = AutopilotProcess(flight, surface, mav_port=mav_port,
+                            lockstep_port=ls_port if args.clock == "lockstep" else None,
+                            speed=args.speed, host=args.host, outs=args.out,
+                            idle_timeout_s=args.idle_timeout, duration_s=args.duration)
+
+    def _stop(signum, frame):
+        proc.stop = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    try:
+        stats = proc.run()
+    finally:
+        proc.close()
+    stats["exit_reason"] = getattr(proc, "exit_reason", "stopped")
+    if args.stats_file is not None:
+        args.stats_file.write_text(json.dumps(stats, indent=1))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

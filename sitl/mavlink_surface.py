@@ -1,0 +1,860 @@
+"""The MAVLink surface of the SITL autopilot: decoding, mode machine, commands,
+parameters, guided setpoints and stream scheduling, without sockets or physics.
+
+:class:`AutopilotSurface` is a pure decision core: the process feeds it decoded
+messages (:meth:`AutopilotSurface.handle`) and the vehicle state every physics
+step (:meth:`AutopilotSurface.tick`), and sends the messages these return; it
+asks :meth:`AutopilotSurface.nav_target` what the inner loops should fly.
+Simulated time is an integer count of microseconds since boot (``now_us``), so
+lockstep runs are deterministic.
+
+It mimics ArduPlane where a ground station can tell (HEARTBEAT type/autopilot,
+custom modes, base_mode flags, COMMAND_ACK results, parameter protocol), see the
+README section "SITL autopilot (MAVLink)". Deviations: after the guided timeout
+the mode becomes LOITER (ArduPlane stays in GUIDED and loiters about the guided
+point) so that the fallback shows in the heartbeat.
+
+Malformed input never raises out of this module: :class:`FrameDecoder` splits a
+UDP datagram into frames and counts bad ones; handlers count and drop wrong
+target systems, NaN / out-of-range setpoints and unknown commands.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from companion import frames  # noqa: E402
+from sitl.params import STREAM_RATE_PARAMS, ParamRejected, ParamTable  # noqa: E402
+
+# --------------------------------------------------------------------------- modes
+#: ArduPlane custom_mode numbers (ArduPlane's Mode::Number).
+MODE_MANUAL: int = 0
+MODE_CIRCLE: int = 1
+MODE_STABILIZE: int = 2
+MODE_FBWA: int = 5
+MODE_AUTO: int = 10
+MODE_RTL: int = 11
+MODE_LOITER: int = 12
+MODE_GUIDED: int = 15
+
+#: Modes this autopilot flies: custom_mode -> name (the names MAVProxy uses).
+SUPPORTED_MODES: dict[int, str] = {
+    MODE_MANUAL: "MANUAL",
+    MODE_FBWA: "FBWA",
+    MODE_RTL: "RTL",
+    MODE_LOITER: "LOITER",
+    MODE_GUIDED: "GUIDED",
+}
+MODE_BY_NAME: dict[str, int] = {v: k for k, v in SUPPORTED_MODES.items()}
+
+#: Autopilot component id (MAV_COMP_ID_AUTOPILOT1).
+AUTOPILOT_COMPID: int = 1
+
+#: SET_ATTITUDE_TARGET type_mask bits (ignore flags).
+ATT_IGNORE_BODY_ROLL_RATE: int = 1
+ATT_IGNORE_BODY_PITCH_RATE: int = 2
+ATT_IGNORE_BODY_YAW_RATE: int = 4
+ATT_IGNORE_THRUST: int = 64
+ATT_IGNORE_ATTITUDE: int = 128
+
+#: Quaternion norms accepted (then normalised); others are refused as malformed.
+QUAT_NORM_TOLERANCE: float = 0.1
+
+#: Counters exposed by NAMED_VALUE_INT (names <= 10 chars) and stats().
+COUNTER_NAMES: tuple[str, ...] = (
+    "rx_msgs",      # valid MAVLink messages decoded
+    "bad_frames",   # CRC / length / flag errors, garbage bytes
+    "trunc",        # datagrams ending in a truncated frame
+    "bad_dgram",    # datagrams that held no valid frame
+    "wrong_tgt",    # messages addressed to another system/component
+    "bad_setpt",    # setpoints refused: NaN/inf, bad quaternion, thrust outside [0, 1]
+    "clamp_setp",   # setpoints accepted but clamped to the roll/pitch limits
+    "ign_mode",     # setpoints received outside GUIDED (ignored, like ArduPlane)
+    "setpoints",    # setpoints accepted
+    "unsup_cmd",    # commands answered MAV_RESULT_UNSUPPORTED
+    "bad_cmd",      # commands refused (DENIED/FAILED) for bad parameters
+    "param_rej",    # PARAM_SET refused
+    "unhandled",    # valid messages this autopilot does not act on
+    "handler_ex",   # exceptions caught in handlers (should stay 0)
+    "ls_bad",       # malformed lockstep datagrams
+    "guid_tmo",     # guided setpoint timeouts (fallbacks to LOITER)
+)
+
+# Sensor bits reported present/enabled/healthy in SYS_STATUS.
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+            | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | mavlink.MAV_SYS_STATUS_AHRS)
+
+#: REQUEST_DATA_STREAM groups (ArduPilot's SRn_* groups) -> messages.
+DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
+    mavlink.MAV_DATA_STREAM_RAW_SENSORS: ("GPS_RAW_INT",),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: ("SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE"),
+    mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
+    mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
+    mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
+    mavlink.MAV_DATA_STREAM_EXTRA3: ("SYSTEM_TIME",),
+}
+
+#: Firmware version reported in AUTOPILOT_VERSION: 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL.
+FLIGHT_SW_VERSION: int = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+#: Fixed epoch for SYSTEM_TIME in lockstep (2026-01-01T00:00:00Z), microseconds.
+DEFAULT_EPOCH_US: int = 1_767_225_600_000_000
+
+
+# --------------------------------------------------------------------------- records
+@dataclass(frozen=True)
+class VehicleState:
+    """What the autopilot's "sensors" report; all SI, ENU local frame about the origin.
+
+    ``yaw_rad`` is the NED heading (0 north, clockwise), ``roll_rad``/``pitch_rad``
+    the NED body Euler angles; ``*speed_rps`` body rates p, q, r in rad/s;
+    ``throttle`` in [0, 1].
+    """
+
+    position_enu_m: np.ndarray
+    velocity_enu_mps: np.ndarray
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    rollspeed_rps: float = 0.0
+    pitchspeed_rps: float = 0.0
+    yawspeed_rps: float = 0.0
+    airspeed_mps: float = 0.0
+    throttle: float = 0.0
+
+
+@dataclass(frozen=True)
+class NavTarget:
+    """What the inner loops should fly this step (output of the mode machine).
+
+    ``kind``:
+      * ``"manual"``   - surfaces neutral, throttle ``throttle`` (MANUAL; no RC in SITL)
+      * ``"attitude"`` - hold ``roll_rad``, ``pitch_rad``, ``throttle`` (GUIDED setpoint)
+      * ``"level"``    - wings level, hold ``alt_m`` and ``airspeed_mps`` (FBWA without sticks)
+      * ``"loiter"``   - circle ``center_enu_m`` (x, y), radius ``radius_m``, at ``alt_m``
+        (ENU z, m) and ``airspeed_mps`` (LOITER, RTL, GUIDED without setpoint)
+    ``armed`` False means throttle is forced to 0 (the inner loops still fly).
+    """
+
+    kind: str
+    armed: bool
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    throttle: float = 0.0
+    center_enu_m: tuple[float, float] = (0.0, 0.0)
+    radius_m: float = 0.0
+    alt_m: float = 0.0
+    airspeed_mps: float = 0.0
+
+
+@dataclass
+class GuidedSetpoint:
+    roll_rad: float
+    pitch_rad: float
+    throttle: float
+    time_us: int
+
+
+# --------------------------------------------------------------------------- helpers
+def quaternion_to_roll_pitch(q: tuple[float, float, float, float]) -> tuple[float, float]:
+    """Roll and pitch (rad) of a unit quaternion ``(w, x, y, z)`` (NED body, ZYX Euler)."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
+    return roll, math.asin(s)
+
+
+def roll_pitch_yaw_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> list[float]:
+    """``[w, x, y, z]`` of NED body ZYX Euler angles (for clients and tests)."""
+    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+
+
+def _text(value) -> str:
+    if isinstance(value, (bytes, bytearray)):
+        return value.split(b"\x00", 1)[0].decode("ascii", "replace")
+    return str(value).split("\x00", 1)[0]
+
+
+class FrameDecoder:
+    """Split one UDP datagram into MAVLink v1/v2 frames and decode them.
+
+    Each datagram is parsed on its own (a truncated frame never leaks into the
+    next datagram). Garbage, bad CRC, bad length and unknown incompat flags are
+    counted in ``counters`` and dropped; never raises.
+    """
+
+    def __init__(self, counters: dict[str, int]) -> None:
+        self.counters = counters
+        self._mav = mavlink.MAVLink(None)
+
+    def decode_datagram(self, data: bytes) -> list:
+        out = []
+        i, n = 0, len(data)
+        bad = False
+        while i < n:
+            magic = data[i]
+            if magic == mavlink.PROTOCOL_MARKER_V2:
+                if n - i < 3:
+                    self.counters["trunc"] += 1
+                    bad = True
+                    break
+                length = data[i + 1] + mavlink.HEADER_LEN_V2 + 2
+                if data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
+                    length += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+            elif magic == mavlink.PROTOCOL_MARKER_V1:
+                if n - i < 2:
+                    self.counters["trunc"] += 1
+                    bad = True
+                    break
+                length = data[i + 1] + mavlink.HEADER_LEN_V1 + 2
+            else:
+                # garbage: skip to the next possible start marker
+                j = i + 1
+                while j < n and data[j] not in (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2):
+                    j += 1
+                self.counters["bad_frames"] += 1
+                bad = True
+                i = j
+                continue
+            if i + length > n:
+                self.counters["trunc"] += 1
+                bad = True
+                break
+            frame = bytearray(data[i:i + length])
+            try:
+                if magic == mavlink.PROTOCOL_MARKER_V2 and (frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED):
+                    raise mavlink.MAVError("unknown incompat flags")
+                msg = self._mav.decode(frame)
+            except Exception:  # MAVError, struct errors, anything: count and resync
+                self.counters["bad_frames"] += 1
+                bad = True
+                i += 1
+                continue
+            i += length
+            if isinstance(msg, mavlink.MAVLink_unknown):
+                self.counters["unhandled"] += 1
+                continue
+            out.append(msg)
+        if not out and (bad or n == 0):
+            self.counters["bad_dgram"] += 1
+        self.counters["rx_msgs"] += len(out)
+        return out
+
+
+class StreamScheduler:
+    """Per-message intervals in simulated microseconds; which messages are due now."""
+
+    def __init__(self) -> None:
+        self.interval_us: dict[str, int] = {}
+        self.next_us: dict[str, int] = {}
+
+    def set_rate_hz(self, name: str, rate_hz: float, now_us: int = 0) -> None:
+        if rate_hz <= 0 or not math.isfinite(rate_hz):
+            self.interval_us.pop(name, None)
+            self.next_us.pop(name, None)
+            return
+        self.set_interval_us(name, int(round(1e6 / rate_hz)), now_us)
+
+    def set_interval_us(self, name: str, interval_us: int, now_us: int = 0) -> None:
+        if interval_us <= 0:
+            self.set_rate_hz(name, 0.0)
+            return
+        self.interval_us[name] = int(interval_us)
+        self.next_us[name] = int(now_us)
+
+    def due(self, now_us: int) -> list[str]:
+        out = []
+        for name, t in self.next_us.items():
+            if now_us >= t:
+                out.append(name)
+                nxt = t + self.interval_us[name]
+                self.next_us[name] = nxt if nxt > now_us else now_us + self.interval_us[name]
+        return out
+
+
+# --------------------------------------------------------------------------- core
+@dataclass
+class SurfaceConfig:
+    sysid: int = 1
+    origin_lat_deg: float = 47.397742
+    origin_lon_deg: float = 8.545594
+    origin_alt_m: float = 488.0
+    armed: bool = False
+    initial_mode: int = MODE_FBWA
+    #: manual / trim throttle used where a mode has no throttle of its own (MANUAL)
+    trim_throttle: float = 0.5
+    #: SYSTEM_TIME unix time source (microseconds); default fixed epoch + sim time
+    unix_time_us: Callable[[int], int] | None = None
+
+
+class AutopilotSurface:
+    """ArduPlane-like MAVLink behaviour of one simulated UAV (pure; see module doc)."""
+
+    def __init__(self, config: SurfaceConfig | None = None, params: ParamTable | None = None) -> None:
+        self.config = cfg = config or SurfaceConfig()
+        if cfg.initial_mode not in SUPPORTED_MODES:
+            raise ValueError(f"initial_mode {cfg.initial_mode} not one of {SUPPORTED_MODES}")
+        self.params = params or ParamTable()
+        self.params.force("SYSID_THISMAV", cfg.sysid)
+        self.params.force("HOME_LAT", cfg.origin_lat_deg)
+        self.params.force("HOME_LON", cfg.origin_lon_deg)
+        self.params.force("HOME_ALT", cfg.origin_alt_m)
+        self.sysid = int(cfg.sysid)
+        self.counters: dict[str, int] = {k: 0 for k in COUNTER_NAMES}
+        self.decoder = FrameDecoder(self.counters)
+        self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID)
+        self.armed = bool(cfg.armed)
+        self.mode = cfg.initial_mode
+        self.setpoint: GuidedSetpoint | None = None
+        self.loiter_center: tuple[float, float] | None = None
+        self.hold_alt_m: float | None = None
+        #: (x, y, z) ENU of home in the local frame (the origin unless DO_SET_HOME)
+        self.home_enu_m = (0.0, 0.0, 0.0)
+        self.home_geo = (cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m)
+        self.streams = StreamScheduler()
+        #: message name -> interval override from SET_MESSAGE_INTERVAL (-1 off); absent: param rate
+        self.interval_override_us: dict[str, int] = {}
+        self._outbox: list = []
+        self._last_state: VehicleState | None = None
+        self.now_us = 0
+        self._builders: dict[str, Callable[[VehicleState, int], object]] = {
+            "HEARTBEAT": self._heartbeat,
+            "SYS_STATUS": self._sys_status,
+            "ATTITUDE": self._attitude,
+            "ATTITUDE_QUATERNION": self._attitude_quaternion,
+            "LOCAL_POSITION_NED": self._local_position,
+            "GLOBAL_POSITION_INT": self._global_position,
+            "VFR_HUD": self._vfr_hud,
+            "SYSTEM_TIME": self._system_time,
+            "GPS_RAW_INT": self._gps_raw,
+            "EXTENDED_SYS_STATE": self._ext_state,
+            "HOME_POSITION": self._home_position,
+            "AUTOPILOT_VERSION": self._autopilot_version,
+            "NAMED_VALUE_INT": self._stats_messages,
+        }
+        for pname in STREAM_RATE_PARAMS:
+            self._apply_stream_param(pname)
+        self.params.on_change(self._on_param)
+        self.statustext(mavlink.MAV_SEVERITY_INFO, f"Skyweave SITL sysid {self.sysid} "
+                        f"{SUPPORTED_MODES[self.mode]}")
+
+    # ------------------------------------------------------------------ params
+    def _apply_stream_param(self, pname: str) -> None:
+        name = STREAM_RATE_PARAMS[pname]
+        if name in self.interval_override_us:
+            return
+        self.streams.set_rate_hz(name, self.params.get(pname), self.now_us)
+
+    def _on_param(self, name: str, value: float) -> None:
+        if name in STREAM_RATE_PARAMS:
+            self.interval_override_us.pop(STREAM_RATE_PARAMS[name], None)
+            self._apply_stream_param(name)
+
+    @property
+    def guided_timeout_us(self) -> int:
+        return int(round(self.params.get("GUID_TIMEOUT") * 1e6))
+
+    # ------------------------------------------------------------------ output
+    def statustext(self, severity: int, text: str) -> None:
+        self._outbox.append(self.mav.statustext_encode(severity, text[:50].encode("ascii", "replace")))
+
+    def _take_outbox(self) -> list:
+        out, self._outbox = self._outbox, []
+        return out
+
+    def stats(self) -> dict[str, int]:
+        return dict(self.counters)
+
+    # ------------------------------------------------------------------ mode machine
+    def set_mode(self, mode: int, state: VehicleState | None, reason: str = "") -> bool:
+        if mode not in SUPPORTED_MODES:
+            return False
+        st = state or self._last_state
+        self.mode = mode
+        if st is not None:
+            self.loiter_center = (float(st.position_enu_m[0]), float(st.position_enu_m[1]))
+            self.hold_alt_m = float(st.position_enu_m[2])
+        if mode == MODE_GUIDED:
+            self.setpoint = None
+        self.statustext(mavlink.MAV_SEVERITY_INFO, f"Mode {SUPPORTED_MODES[mode]}{reason}")
+        return True
+
+    def nav_target(self, state: VehicleState) -> NavTarget:
+        """What the inner loops fly now (call after :meth:`tick`)."""
+        p = self.params
+        cruise = p.get("AIRSPEED_CRUISE")
+        radius = p.get("WP_LOITER_RAD")
+        if self.loiter_center is None or self.hold_alt_m is None:
+            self.loiter_center = (float(state.position_enu_m[0]), float(state.position_enu_m[1]))
+            self.hold_alt_m = float(state.position_enu_m[2])
+        if self.mode == MODE_MANUAL:
+            return NavTarget("manual", self.armed, throttle=self.config.trim_throttle)
+        if self.mode == MODE_FBWA:
+            return NavTarget("level", self.armed, alt_m=self.hold_alt_m, airspeed_mps=cruise)
+        if self.mode == MODE_RTL:
+            return NavTarget("loiter", self.armed, center_enu_m=(self.home_enu_m[0], self.home_enu_m[1]),
+                             radius_m=radius, alt_m=self.home_enu_m[2] + p.get("RTL_ALTITUDE"),
+                             airspeed_mps=cruise)
+        if self.mode == MODE_GUIDED and self.setpoint is not None:
+            sp = self.setpoint
+            return NavTarget("attitude", self.armed, roll_rad=sp.roll_rad, pitch_rad=sp.pitch_rad,
+                             throttle=sp.throttle)
+        # LOITER, and GUIDED before its first setpoint (ArduPlane loiters there too)
+        return NavTarget("loiter", self.armed, center_enu_m=self.loiter_center, radius_m=radius,
+                         alt_m=self.hold_alt_m, airspeed_mps=cruise)
+
+    # ------------------------------------------------------------------ tick
+    def tick(self, now_us: int, state: VehicleState) -> list:
+        """Advance to ``now_us``: guided timeout, due streams, queued STATUSTEXT."""
+        self.now_us = int(now_us)
+        self._last_state = state
+        if (self.mode == MODE_GUIDED and self.setpoint is not None
+                and self.now_us - self.setpoint.time_us >= self.guided_timeout_us):
+            self.counters["guid_tmo"] += 1
+            self.set_mode(MODE_LOITER, state, reason=f" (GUIDED setpoint timeout "
+                          f"{self.params.get('GUID_TIMEOUT'):g}s t={self.now_us / 1e6:.3f})")
+        out = self._take_outbox()
+        for name in self.streams.due(self.now_us):
+            msg = self._builders[name](state, self.now_us)
+            if isinstance(msg, list):
+                out.extend(msg)
+            else:
+                out.append(msg)
+        return out
+
+    # ------------------------------------------------------------------ input
+    def handle_datagram(self, data: bytes, now_us: int) -> list:
+        """Decode one UDP datagram and handle every message in it (never raises)."""
+        out = []
+        for msg in self.decoder.decode_datagram(data):
+            out.extend(self.handle(msg, now_us))
+        return out
+
+    def handle(self, msg, now_us: int) -> list:
+        """Handle one decoded message; returns the replies (never raises)."""
+        self.now_us = max(self.now_us, int(now_us))
+        try:
+            handler = self._handlers.get(msg.get_type())
+            if handler is None:
+                self.counters["unhandled"] += 1
+            else:
+                handler(self, msg)
+        except Exception:  # a handler bug must not kill the process: count it
+            self.counters["handler_ex"] += 1
+        return self._take_outbox()
+
+    def _targets_me(self, msg, allow_broadcast: bool = True) -> bool:
+        ts = getattr(msg, "target_system", self.sysid)
+        tc = getattr(msg, "target_component", AUTOPILOT_COMPID)
+        ok_sys = ts == self.sysid or (allow_broadcast and ts == 0)
+        ok_comp = tc in (AUTOPILOT_COMPID, 0)
+        if not (ok_sys and ok_comp):
+            self.counters["wrong_tgt"] += 1
+            return False
+        return True
+
+    def _reply_target(self, msg) -> tuple[int, int]:
+        return msg.get_srcSystem(), msg.get_srcComponent()
+
+    # SET_ATTITUDE_TARGET ----------------------------------------------------
+    def _on_set_attitude_target(self, msg) -> None:
+        if not self._targets_me(msg, allow_broadcast=False):
+            return
+        mask = int(msg.type_mask)
+        prev = self.setpoint
+        st = self._last_state
+        roll = prev.roll_rad if prev else (st.roll_rad if st else 0.0)
+        pitch = prev.pitch_rad if prev else (st.pitch_rad if st else 0.0)
+        thr = prev.throttle if prev else (st.throttle if st else self.config.trim_throttle)
+        if not mask & ATT_IGNORE_ATTITUDE:
+            q = [float(v) for v in msg.q]
+            if len(q) != 4 or not all(math.isfinite(v) for v in q):
+                self.counters["bad_setpt"] += 1
+                return
+            norm = math.sqrt(sum(v * v for v in q))
+            if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
+                self.counters["bad_setpt"] += 1
+                return
+            roll, pitch = quaternion_to_roll_pitch(tuple(v / norm for v in q))
+        if not mask & ATT_IGNORE_THRUST:
+            t = float(msg.thrust)
+            if not (math.isfinite(t) and 0.0 <= t <= 1.0):
+                self.counters["bad_setpt"] += 1
+                return
+            thr = t
+        if self.mode != MODE_GUIDED:
+            self.counters["ign_mode"] += 1
+            return
+        p = self.params
+        lim_roll = math.radians(p.get("LIM_ROLL_CD") / 100.0)
+        pmax = math.radians(p.get("LIM_PITCH_MAX") / 100.0)
+        pmin = math.radians(p.get("LIM_PITCH_MIN") / 100.0)
+        r_c = min(max(roll, -lim_roll), lim_roll)
+        p_c = min(max(pitch, pmin), pmax)
+        if r_c != roll or p_c != pitch:
+            self.counters["clamp_setp"] += 1
+        self.counters["setpoints"] += 1
+        self.setpoint = GuidedSetpoint(r_c, p_c, thr, self.now_us)
+
+    # modes / commands --------------------------------------------------------
+    def _on_set_mode(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        ok = (msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self.set_mode(msg.custom_mode, None)
+        if not ok:
+            self.counters["bad_cmd"] += 1
+        ts, tc = self._reply_target(msg)
+        self._outbox.append(self.mav.command_ack_encode(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED, 0, 0, ts, tc))
+
+    def _on_command_long(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        self._command(msg, int(msg.command), params)
+
+    def _on_command_int(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z]
+        self._command(msg, int(msg.command), params)
+
+    def _ack(self, msg, command: int, result: int) -> None:
+        ts, tc = self._reply_target(msg)
+        self._outbox.append(self.mav.command_ack_encode(command, result, 0, 0, ts, tc))
+
+    def _command(self, msg, cmd: int, p: list[float]) -> None:
+        M = mavlink
+        result = M.MAV_RESULT_UNSUPPORTED
+        follow: list = []
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1.0:
+                if not self.armed:
+                    self.statustext(M.MAV_SEVERITY_INFO, "Throttle armed")
+                self.armed = True
+                result = M.MAV_RESULT_ACCEPTED
+            elif p[0] == 0.0:
+                if self.armed:
+                    self.statustext(M.MAV_SEVERITY_INFO, "Throttle disarmed")
+                self.armed = False
+                result = M.MAV_RESULT_ACCEPTED
+            else:
+                result = M.MAV_RESULT_DENIED
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            ok = (int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and math.isfinite(p[1]) \
+                and self.set_mode(int(p[1]), None)
+            result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
+        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self.set_mode(MODE_RTL, None)
+            result = M.MAV_RESULT_ACCEPTED
+        elif cmd == M.MAV_CMD_NAV_LOITER_UNLIM:
+            self.set_mode(MODE_LOITER, None)
+            result = M.MAV_RESULT_ACCEPTED
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_message_interval(p[0], p[1])
+        elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            name = self._msg_name(p[0])
+            if name is None:
+                result = M.MAV_RESULT_DENIED
+            else:
+                interval = self.streams.interval_us.get(name, 0)
+                follow.append(self.mav.message_interval_encode(int(p[0]), interval if interval else -1))
+                result = M.MAV_RESULT_ACCEPTED
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            name = self._msg_name(p[0])
+            if name is None or self._last_state is None and name != "AUTOPILOT_VERSION":
+                result = M.MAV_RESULT_DENIED
+            else:
+                built = self._builders[name](self._last_state, self.now_us)
+                follow.extend(built if isinstance(built, list) else [built])
+                result = M.MAV_RESULT_ACCEPTED
+        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            follow.append(self._autopilot_version(self._last_state, self.now_us))
+            result = M.MAV_RESULT_ACCEPTED
+        elif cmd == M.MAV_CMD_DO_SET_HOME:
+            result = self._set_home(p)
+        if result == M.MAV_RESULT_UNSUPPORTED:
+            self.counters["unsup_cmd"] += 1
+        elif result != M.MAV_RESULT_ACCEPTED:
+            self.counters["bad_cmd"] += 1
+        self._ack(msg, cmd, result)
+        self._outbox.extend(follow)
+
+    def _msg_name(self, msgid: float) -> str | None:
+        if not math.isfinite(msgid):
+            return None
+        cls = mavlink.mavlink_map.get(int(msgid))
+        if cls is None or cls.msgname not in self._builders:
+            return None
+        return cls.msgname
+
+    def _set_message_interval(self, msgid: float, interval_us: float) -> int:
+        name = self._msg_name(msgid)
+        if name is None or not math.isfinite(interval_us):
+            return mavlink.MAV_RESULT_DENIED
+        iv = int(interval_us)
+        if iv == 0:  # default rate
+            self.interval_override_us.pop(name, None)
+            pname = next((k for k, v in STREAM_RATE_PARAMS.items() if v == name), None)
+            self.streams.set_rate_hz(name, self.params.get(pname) if pname else 0.0, self.now_us)
+        elif iv < 0:
+            self.interval_override_us[name] = -1
+            self.streams.set_rate_hz(name, 0.0)
+        else:
+            iv = max(iv, 1000)  # at most 1 kHz
+            self.interval_override_us[name] = iv
+            self.streams.set_interval_us(name, iv, self.now_us)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _set_home(self, p: list[float]) -> int:
+        st = self._last_state
+        if p[0] == 1.0:
+            if st is None:
+                return mavlink.MAV_RESULT_FAILED
+            e, n, u = (float(v) for v in st.position_enu_m)
+        else:
+            lat, lon, alt = p[4], p[5], p[6]
+            if not all(math.isfinite(v) for v in (lat, lon, alt)) or abs(lat) > 90 or abs(lon) > 180:
+                return mavlink.MAV_RESULT_DENIED
+            e, n, u = (float(v) for v in frames.geodetic_to_enu(
+                lat, lon, alt, self.config.origin_lat_deg, self.config.origin_lon_deg, self.config.origin_alt_m))
+        self.home_enu_m = (e, n, u)
+        lat, lon, alt = self._geodetic(np.array([e, n, u]))
+        self.home_geo = (lat, lon, alt)
+        self.statustext(mavlink.MAV_SEVERITY_INFO, "Home set")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _on_request_data_stream(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        sid, rate, on = int(msg.req_stream_id), float(msg.req_message_rate), int(msg.start_stop)
+        names: tuple[str, ...] = ()
+        if sid == mavlink.MAV_DATA_STREAM_ALL:
+            names = tuple(n for g in DATA_STREAM_GROUPS.values() for n in g)
+        else:
+            names = DATA_STREAM_GROUPS.get(sid, ())
+        if not names:
+            self.counters["bad_cmd"] += 1
+            return
+        for name in names:
+            hz = rate if on else 0.0
+            if hz > 0:
+                self.interval_override_us[name] = int(1e6 / hz)
+                self.streams.set_rate_hz(name, hz, self.now_us)
+            else:
+                self.interval_override_us[name] = -1
+                self.streams.set_rate_hz(name, 0.0)
+
+    def _on_autopilot_version_request(self, msg) -> None:
+        if self._targets_me(msg):
+            self._outbox.append(self._autopilot_version(self._last_state, self.now_us))
+
+    def _on_timesync(self, msg) -> None:
+        if msg.tc1 == 0:  # a request: answer with our time (ns since boot)
+            self._outbox.append(self.mav.timesync_encode(self.now_us * 1000, msg.ts1))
+
+    # parameters ---------------------------------------------------------------
+    def _param_value(self, index: int):
+        name = self.params.name_at(index)
+        return self.mav.param_value_encode(name.encode("ascii"), self.params.get(name),
+                                           mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), index)
+
+    def _on_param_request_list(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        for i in range(len(self.params)):
+            self._outbox.append(self._param_value(i))
+
+    def _on_param_request_read(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        idx = int(msg.param_index)
+        if idx < 0:
+            name = _text(msg.param_id)
+            if name not in self.params:
+                self.counters["param_rej"] += 1
+                return
+            idx = self.params.index_of(name)
+        elif idx >= len(self.params):
+            self.counters["param_rej"] += 1
+            return
+        self._outbox.append(self._param_value(idx))
+
+    def _on_param_set(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        name = _text(msg.param_id)
+        if name not in self.params:
+            self.counters["param_rej"] += 1
+            return
+        try:
+            self.params.set(name, msg.param_value)
+        except ParamRejected as exc:
+            self.counters["param_rej"] += 1
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, str(exc)[:50])
+        self._outbox.append(self._param_value(self.params.index_of(name)))
+
+    # missions: none stored; answer the protocol so that GCSs finish their download
+    def _on_mission_request_list(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        ts, tc = self._reply_target(msg)
+        self._outbox.append(self.mav.mission_count_encode(ts, tc, 0, getattr(msg, "mission_type", 0)))
+
+    def _on_mission_clear_all(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        ts, tc = self._reply_target(msg)
+        self._outbox.append(self.mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_ACCEPTED,
+                                                        getattr(msg, "mission_type", 0)))
+
+    def _on_mission_count(self, msg) -> None:
+        if not self._targets_me(msg):
+            return
+        ts, tc = self._reply_target(msg)
+        self._outbox.append(self.mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_UNSUPPORTED,
+                                                        getattr(msg, "mission_type", 0)))
+
+    def _on_ignore(self, msg) -> None:
+        """Messages a GCS sends that need no answer (its own HEARTBEAT, SYSTEM_TIME, ...)."""
+
+    _handlers: dict[str, Callable] = {
+        "SET_ATTITUDE_TARGET": _on_set_attitude_target,
+        "SET_MODE": _on_set_mode,
+        "COMMAND_LONG": _on_command_long,
+        "COMMAND_INT": _on_command_int,
+        "REQUEST_DATA_STREAM": _on_request_data_stream,
+        "AUTOPILOT_VERSION_REQUEST": _on_autopilot_version_request,
+        "TIMESYNC": _on_timesync,
+        "PARAM_REQUEST_LIST": _on_param_request_list,
+        "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set,
+        "MISSION_REQUEST_LIST": _on_mission_request_list,
+        "MISSION_CLEAR_ALL": _on_mission_clear_all,
+        "MISSION_COUNT": _on_mission_count,
+        "HEARTBEAT": _on_ignore,
+        "SYSTEM_TIME": _on_ignore,
+    }
+
+    # ------------------------------------------------------------------ message builders
+    def _geodetic(self, p_enu: np.ndarray) -> tuple[float, float, float]:
+        c = self.config
+        lat, lon, alt = frames.enu_to_geodetic(np.asarray(p_enu, dtype=float), c.origin_lat_deg,
+                                               c.origin_lon_deg, c.origin_alt_m)
+        return float(lat), float(lon), float(alt)
+
+    def base_mode(self) -> int:
+        M = mavlink
+        bm = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.mode != MODE_MANUAL:
+            bm |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        else:
+            bm |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self.mode in (MODE_GUIDED, MODE_RTL, MODE_LOITER):
+            bm |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            bm |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        return bm
+
+    def _heartbeat(self, st, now_us):
+        status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        return self.mav.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                         self.base_mode(), self.mode, status, 3)
+
+    def _sys_status(self, st, now_us):
+        errors = min(65535, self.counters["bad_frames"] + self.counters["trunc"])
+        return self.mav.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 0, 12600, -1, -1, 0, errors, 0, 0, 0, 0)
+
+    def _attitude(self, st, now_us):
+        return self.mav.attitude_encode(now_us // 1000, st.roll_rad, st.pitch_rad,
+                                        _wrap_pi(st.yaw_rad), st.rollspeed_rps, st.pitchspeed_rps,
+                                        st.yawspeed_rps)
+
+    def _attitude_quaternion(self, st, now_us):
+        q = roll_pitch_yaw_to_quaternion(st.roll_rad, st.pitch_rad, st.yaw_rad)
+        return self.mav.attitude_quaternion_encode(now_us // 1000, q[0], q[1], q[2], q[3],
+                                                   st.rollspeed_rps, st.pitchspeed_rps, st.yawspeed_rps)
+
+    def _local_position(self, st, now_us):
+        p = frames.enu_to_ned(np.asarray(st.position_enu_m, dtype=float))
+        v = frames.enu_to_ned(np.asarray(st.velocity_enu_mps, dtype=float))
+        return self.mav.local_position_ned_encode(now_us // 1000, float(p[0]), float(p[1]), float(p[2]),
+                                                  float(v[0]), float(v[1]), float(v[2]))
+
+    def _global_position(self, st, now_us):
+        lat, lon, alt = self._geodetic(st.position_enu_m)
+        v = frames.enu_to_ned(np.asarray(st.velocity_enu_mps, dtype=float))
+        rel = alt - self.home_geo[2]
+        return self.mav.global_position_int_encode(
+            now_us // 1000, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+            int(round(rel * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
+            int(round(math.degrees(st.yaw_rad) * 100)) % 36000)
+
+    def _vfr_hud(self, st, now_us):
+        v = np.asarray(st.velocity_enu_mps, dtype=float)
+        gs = float(math.hypot(v[0], v[1]))
+        _, _, alt = self._geodetic(st.position_enu_m)
+        hdg = int(round(math.degrees(st.yaw_rad))) % 360
+        return self.mav.vfr_hud_encode(float(st.airspeed_mps), gs, hdg, int(round(100 * st.throttle)),
+                                       alt, float(v[2]))
+
+    def _system_time(self, st, now_us):
+        unix = self.config.unix_time_us(now_us) if self.config.unix_time_us else DEFAULT_EPOCH_US + now_us
+        return self.mav.system_time_encode(int(unix), (now_us // 1000) % 2**32)
+
+    def _gps_raw(self, st, now_us):
+        lat, lon, alt = self._geodetic(st.position_enu_m)
+        v = np.asarray(st.velocity_enu_mps, dtype=float)
+        gs = math.hypot(v[0], v[1])
+        cog = int(round(math.degrees(math.atan2(v[0], v[1])) * 100)) % 36000
+        return self.mav.gps_raw_int_encode(now_us, mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
+                                           int(round(lon * 1e7)), int(round(alt * 1000)), 100, 100,
+                                           int(round(gs * 100)), cog, 12)
+
+    def _ext_state(self, st, now_us):
+        return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR)
+
+    def _home_position(self, st, now_us):
+        lat, lon, alt = self.home_geo
+        e, n, u = self.home_enu_m
+        return self.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                                             n, e, -u, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, now_us)
+
+    def _autopilot_version(self, st, now_us):
+        M = mavlink
+        caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+        return self.mav.autopilot_version_encode(caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                 0, 0, self.sysid)
+
+    def _stats_messages(self, st, now_us):
+        return [self.mav.named_value_int_encode((now_us // 1000) % 2**32, k.encode("ascii"), min(v, 2**31 - 1))
+                for k, v in self.counters.items()]
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _i16(v: float) -> int:
+    return int(max(-32768, min(32767, round(float(v)))))
