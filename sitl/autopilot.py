@@ -220,6 +220,8 @@ class AutopilotProcess:
             "mode": self.surface.mode,
             "armed": self.surface.armed,
             "counters": self.surface.stats(),
+            "unhandled_types": dict(self.surface.unhandled_types),
+            "unsupported_commands": {str(k): v for k, v in self.surface.unsupported_commands.items()},
         }
 
 

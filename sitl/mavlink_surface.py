@@ -97,6 +97,8 @@ _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSO
             | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
             | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
             | mavlink.MAV_SYS_STATUS_AHRS)
+#: Health-only bits: no geofence, reported healthy (a GCS reads "not healthy" as a breach).
+_HEALTH_ONLY = mavlink.MAV_SYS_STATUS_GEOFENCE
 
 #: REQUEST_DATA_STREAM groups (ArduPilot's SRn_* groups) -> messages.
 DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
@@ -107,6 +109,13 @@ DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
     mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
     mavlink.MAV_DATA_STREAM_EXTRA3: ("SYSTEM_TIME",),
 }
+
+#: MAVLink FTP (not offered; requests are NAKed): header length and codes.
+FTP_HEADER_LEN: int = 12
+FTP_OP_NAK: int = 129
+FTP_OP_OPEN_FILE_RO: int = 4
+FTP_ERR_UNKNOWN_COMMAND: int = 7
+FTP_ERR_FILE_NOT_FOUND: int = 10
 
 #: Firmware version reported in AUTOPILOT_VERSION: 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL.
 FLIGHT_SW_VERSION: int = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
@@ -319,6 +328,9 @@ class AutopilotSurface:
         self.params.force("HOME_ALT", cfg.origin_alt_m)
         self.sysid = int(cfg.sysid)
         self.counters: dict[str, int] = {k: 0 for k in COUNTER_NAMES}
+        #: valid messages without a handler, by type; unsupported commands, by id (diagnostics)
+        self.unhandled_types: dict[str, int] = {}
+        self.unsupported_commands: dict[int, int] = {}
         self.decoder = FrameDecoder(self.counters)
         self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID)
         self.armed = bool(cfg.armed)
@@ -381,6 +393,7 @@ class AutopilotSurface:
         return out
 
     def stats(self) -> dict[str, int]:
+        """The input counters (see :data:`COUNTER_NAMES`)."""
         return dict(self.counters)
 
     # ------------------------------------------------------------------ mode machine
@@ -455,6 +468,8 @@ class AutopilotSurface:
             handler = self._handlers.get(msg.get_type())
             if handler is None:
                 self.counters["unhandled"] += 1
+                t = msg.get_type()
+                self.unhandled_types[t] = self.unhandled_types.get(t, 0) + 1
             else:
                 handler(self, msg)
         except Exception:  # a handler bug must not kill the process: count it
@@ -590,10 +605,14 @@ class AutopilotSurface:
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             follow.append(self._autopilot_version(self._last_state, self.now_us))
             result = M.MAV_RESULT_ACCEPTED
+        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+            follow.append(self._home_position(self._last_state, self.now_us))
+            result = M.MAV_RESULT_ACCEPTED
         elif cmd == M.MAV_CMD_DO_SET_HOME:
             result = self._set_home(p)
         if result == M.MAV_RESULT_UNSUPPORTED:
             self.counters["unsup_cmd"] += 1
+            self.unsupported_commands[cmd] = self.unsupported_commands.get(cmd, 0) + 1
         elif result != M.MAV_RESULT_ACCEPTED:
             self.counters["bad_cmd"] += 1
         self._ack(msg, cmd, result)
@@ -734,6 +753,25 @@ class AutopilotSurface:
         self._outbox.append(self.mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_UNSUPPORTED,
                                                         getattr(msg, "mission_type", 0)))
 
+    def _on_ftp(self, msg) -> None:
+        """MAVLink FTP is not offered: NAK every request so that GCSs fall back at once
+        (FileNotFound for OpenFileRO, which MAVProxy uses for the parameter file)."""
+        if not self._targets_me(msg):
+            return
+        payload = bytes(msg.payload)
+        if len(payload) < FTP_HEADER_LEN:
+            self.counters["bad_cmd"] += 1
+            return
+        seq, session, opcode = payload[0] | (payload[1] << 8), payload[2], payload[3]
+        err = FTP_ERR_FILE_NOT_FOUND if opcode == FTP_OP_OPEN_FILE_RO else FTP_ERR_UNKNOWN_COMMAND
+        reply = bytearray(251)
+        nseq = (seq + 1) % 65536
+        reply[0], reply[1], reply[2], reply[3] = nseq & 0xFF, nseq >> 8, session, FTP_OP_NAK
+        reply[4], reply[5] = 1, opcode
+        reply[FTP_HEADER_LEN] = err
+        ts, tc = self._reply_target(msg)
+        self._outbox.append(self.mav.file_transfer_protocol_encode(0, ts, tc, list(reply)))
+
     def _on_ignore(self, msg) -> None:
         """Messages a GCS sends that need no answer (its own HEARTBEAT, SYSTEM_TIME, ...)."""
 
@@ -751,6 +789,7 @@ class AutopilotSurface:
         "MISSION_REQUEST_LIST": _on_mission_request_list,
         "MISSION_CLEAR_ALL": _on_mission_clear_all,
         "MISSION_COUNT": _on_mission_count,
+        "FILE_TRANSFER_PROTOCOL": _on_ftp,
         "HEARTBEAT": _on_ignore,
         "SYSTEM_TIME": _on_ignore,
     }
@@ -782,7 +821,7 @@ class AutopilotSurface:
 
     def _sys_status(self, st, now_us):
         errors = min(65535, self.counters["bad_frames"] + self.counters["trunc"])
-        return self.mav.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 0, 12600, -1, -1, 0, errors, 0, 0, 0, 0)
+        return self.mav.sys_status_encode(_SENSORS, _SENSORS, _SENSORS | _HEALTH_ONLY, 0, 12600, -1, -1, 0, errors, 0, 0, 0, 0)
 
     def _attitude(self, st, now_us):
         return self.mav.attitude_encode(now_us // 1000, st.roll_rad, st.pitch_rad,

@@ -73,7 +73,7 @@ def default_specs() -> list[ParamSpec]:
         ParamSpec("LIM_ROLL_CD", 4500.0, 500.0, 8000.0, "cdeg", "bank limit; setpoints beyond it are clamped"),
         ParamSpec("LIM_PITCH_MAX", 2500.0, 0.0, 9000.0, "cdeg", "pitch-up limit; setpoints beyond it are clamped"),
         ParamSpec("LIM_PITCH_MIN", -2500.0, -9000.0, 0.0, "cdeg", "pitch-down limit; setpoints beyond it are clamped"),
-        ParamSpec("AIRSPEED_CRUISE", 20.0, 5.0, 60.0, "m/s", "airspeed the loiter/level modes hold"),
+        ParamSpec("AIRSPEED_CRUISE", 25.0, 5.0, 60.0, "m/s", "airspeed the loiter/level modes hold"),
         ParamSpec("RTL_ALTITUDE", 100.0, 10.0, 2000.0, "m", "RTL altitude above home"),
         ParamSpec("HOME_LAT", 47.397742, -90.0, 90.0, "deg", "home / local-frame origin latitude", read_only=True),
         ParamSpec("HOME_LON", 8.545594, -180.0, 180.0, "deg", "home / local-frame origin longitude", read_only=True),
