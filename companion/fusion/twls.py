@@ -1,0 +1,596 @@
+"""TWLS information-level fusion (eq. 40-47; Ho & Xu, IEEE TSP 52(9), 2004) and an ML fallback.
+
+The MUAV (reference sensor, index 0) fuses the formation's range/range-rate
+differences (eq. 40-41) into the obstacle state ``[s; s_dot]``.
+
+Everything is solved in a local frame: origin at the MUAV's position and
+velocity, axes ``R`` from the SVD of the sensor offsets (third axis = normal of
+the best-fit sensor plane). With ``p = R (s - u_1)``, ``q = R (s_dot - u_dot_1)``,
+``x_i = R (u_i - u_1)``, ``v_i = R (u_dot_i - u_dot_1)`` the pseudo-linear
+equations of eq. (42)-(43) are (rows ``i = 2..P``)
+
+    r_i1^2 - |x_i|^2             = -2 [x_i^T, r_i1, 0, 0] phi1 + eps_r
+    2 (r_i1 rdot_i1 - v_i^T x_i) = -2 [v_i^T, rdot_i1, x_i^T, r_i1] phi1 + eps_v
+
+with ``phi1 = [p; r_1; q; rdot_1]`` (8 unknowns, so ``P >= 5``).
+
+Modes
+-----
+``full`` (sensors not coplanar): textbook Ho & Xu. Stage 1 WLS with ``W1 = Q^-1``,
+re-weighted with ``W1 = (B1 Q B1^T)^-1``, ``B1 = [[B, 0], [B_dot, B]]``,
+``B = 2 diag(r_i)``, ``B_dot = 2 diag(rdot_i)``. Stage 2 (eq. 47) estimates
+``phi2 = [p (.) p; p (.) q]`` from ``phi1`` with weights from
+``B2 = [[2 Bt, 0], [Bt_dot, Bt]]``; eq. (44)-(46) take the square root with the
+sign of the stage-1 position. Deviation: stage 2 is solved in a frame rotated
+(a Householder reflection) so that the stage-1 ``p`` lies along ``(1,1,1)``:
+no component of ``p`` is then near zero, so ``B2`` stays invertible and the sign
+of eq. (46) is unambiguous. (Eq. 46 as printed takes the sign of
+``zeta_2(1:3) - u_1``, the squares; the sign must come from the stage-1
+position ``zeta_1(1:3) - u_1`` as in Ho & Xu.)
+
+``planar`` (sensors coplanar, e.g. the paper's nominal formation, constraint
+57b, flying a common velocity): the stage-1 columns of ``p_n`` and ``q_n`` (the
+out-of-plane components) vanish and the textbook ``G1`` is singular. Stage 1 is
+solved for the 6 in-plane unknowns ``[p_a, p_b, r_1, q_a, q_b, rdot_1]``; stage 2
+recovers ``p_n = +-sqrt(r_1^2 - p_a^2 - p_b^2)`` and
+``q_n = (r_1 rdot_1 - p_a q_a - p_b q_b) / p_n``; the mirror sign comes from the
+predicted obstacle state (flagged ``mirror_ambiguous`` when there is none). Small
+out-of-plane offsets/velocities are carried as known terms from the previous
+iterate (fixed point), so near-planar formations use this mode too.
+
+Covariance: the returned covariance is the CRLB (eq. 48-55) evaluated at the
+estimate, which is what Ho & Xu show the TWLS covariance equals at small
+noise; ``scripts/bench_fusion.py`` measures how close the actual error is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from companion.fusion import formation_crlb as fc
+from companion.fusion.obstacle import POS, VEL
+from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerReport
+
+#: Minimum sensors for TWLS stage 1 (8 unknowns from 2P-2 rows).
+MIN_SENSORS_TWLS = 5
+#: Minimum sensors for the ML fix (6 unknowns from 2P-2 rows).
+MIN_SENSORS_ML = 4
+#: Sensors closer than this (m) are duplicates.
+DUPLICATE_TOL_M = 1e-6
+#: Out-of-plane singular value / in-plane largest below which the planar mode is used.
+PLANAR_TOL = 2e-2
+#: Between PLANAR_TOL and this flatness both modes run and the lower ML cost wins.
+DUAL_TOL = 0.3
+#: Elevation of the obstacle over the sensor plane (rad) below which a planar fix is 'degenerate'.
+MIN_ELEVATION_RAD = np.deg2rad(2.0)
+#: Normalised FIM condition number above which a fix is 'degenerate'.
+MAX_FIM_CONDITION = 1e10
+
+
+# ----------------------------------------------------------------------------------------
+# validation
+# ----------------------------------------------------------------------------------------
+def validate_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
+                    min_sensors: int = 2):
+    """Check shapes/finiteness/duplicates; returns float64 arrays with a batch axis.
+
+    ``sensor_pos``/``sensor_vel`` ``[N, P, 3]`` or ``[P, 3]``; ``range_diff``/``rate_diff``
+    ``[N, P-1]`` or ``[P-1]``; variances ``[N, P]`` or ``[P]`` (> 0). Raises ValueError
+    naming the problem.
+    """
+    U = np.asarray(sensor_pos, dtype=np.float64)
+    single = U.ndim == 2
+    arrs = {"sensor_pos": U, "sensor_vel": np.asarray(sensor_vel, dtype=np.float64),
+            "range_diff": np.asarray(range_diff, dtype=np.float64),
+            "rate_diff": np.asarray(rate_diff, dtype=np.float64),
+            "range_var": np.asarray(range_var, dtype=np.float64),
+            "rate_var": np.asarray(rate_var, dtype=np.float64)}
+    if single:
+        arrs = {k: v[None] for k, v in arrs.items()}
+    U = arrs["sensor_pos"]
+    if U.ndim != 3 or U.shape[-1] != 3:
+        raise ValueError(f"sensor_pos must have shape (P, 3) or (N, P, 3), got {np.shape(sensor_pos)}")
+    n, p = U.shape[:2]
+    want = {"sensor_vel": (n, p, 3), "range_diff": (n, p - 1), "rate_diff": (n, p - 1),
+            "range_var": (n, p), "rate_var": (n, p)}
+    for k, shp in want.items():
+        if arrs[k].shape != shp:
+            got = arrs[k].shape[1:] if single else arrs[k].shape
+            exp = shp[1:] if single else shp
+            raise ValueError(f"{k} must have shape {exp}, got {got}")
+    for k, v in arrs.items():
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{k} contains NaN or inf")
+    for k in ("range_var", "rate_var"):
+        if np.any(arrs[k] <= 0.0):
+            raise ValueError(f"{k} must be > 0")
+    if p < min_sensors:
+        raise ValueError(f"need at least {min_sensors} UAVs for this method, got {p}")
+    diff = U[:, :, None, :] - U[:, None, :, :]
+    dist = np.sqrt(np.einsum("npqk,npqk->npq", diff, diff))
+    dist[:, np.arange(p), np.arange(p)] = np.inf
+    if np.any(dist < DUPLICATE_TOL_M):
+        raise ValueError("duplicate UAV positions: two sensors closer than "
+                         f"{DUPLICATE_TOL_M} m make the differences degenerate")
+    return arrs, single
+
+
+# ----------------------------------------------------------------------------------------
+# batched TWLS core
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TwlsBatch:
+    """Batched TWLS output; every array has leading dimension N."""
+
+    position: np.ndarray          #: [N, 3] m, ENU
+    velocity: np.ndarray          #: [N, 3] m/s, ENU
+    planar: np.ndarray            #: [N] bool, planar mode used (textbook stage 1 singular)
+    flatness: np.ndarray          #: [N] out-of-plane / largest singular value of the sensor offsets
+    mirror_ambiguous: np.ndarray  #: [N] bool, planar mode without a prior to pick the mirror sign
+    radicand_clamped: np.ndarray  #: [N] bool, r1^2 - p_a^2 - p_b^2 < 0 was clamped to 0
+    elevation_rad: np.ndarray     #: [N] obstacle elevation over the best-fit sensor plane (from MUAV)
+    stage1_condition: np.ndarray  #: [N] condition number of the scaled stage-1 normal matrix
+
+
+def _frames(X):
+    """Right singular vectors of the offsets ``X [N, P-1, 3]``: rows = axes (3rd = normal)."""
+    _, S, Vh = np.linalg.svd(X, full_matrices=True)
+    Vh[Vh[:, 2, 2] < 0, 2] *= -1.0          # normal points up (default mirror side: above)
+    Vh[np.linalg.det(Vh) < 0, 1] *= -1.0    # proper rotation
+    return Vh, S
+
+
+def _wls(G, W, h):
+    """Batched WLS ``(G^T W G)^-1 G^T W h``; returns solution, inverse normal matrix, condition."""
+    GtW = np.swapaxes(G, -1, -2) @ W
+    N = GtW @ G
+    # scale to unit diagonal for the solve and the condition figure
+    d = np.sqrt(np.clip(np.diagonal(N, axis1=-2, axis2=-1), 1e-300, None))
+    Ns = N / d[..., :, None] / d[..., None, :]
+    rhs = (GtW @ h[..., None])[..., 0] / d
+    try:
+        Nsi = np.linalg.inv(Ns)
+    except np.linalg.LinAlgError:
+        Nsi = np.linalg.pinv(Ns, hermitian=True)
+    x = (Nsi @ rhs[..., None])[..., 0] / d
+    cov = Nsi / d[..., :, None] / d[..., None, :]
+    return x, cov, Ns
+
+
+def _cond(Ns):
+    ev = np.linalg.eigvalsh(Ns)
+    lo = ev[..., 0]
+    return np.where(lo > 0, ev[..., -1] / np.where(lo > 0, lo, 1.0), np.inf)
+
+
+def _stage1_weight(r_i, rd_i, Qr, Qv):
+    """``W1 = (B1 Q B1^T)^-1``, ``B1 = [[B, 0], [B_dot, B]]`` with ``B = 2 diag(r_i)``."""
+    Bd = 2.0 * r_i
+    Bdd = 2.0 * rd_i
+    m = r_i.shape[-1]
+    C = np.empty(r_i.shape[:-1] + (2 * m, 2 * m))
+    BQrB = Bd[..., :, None] * Qr * Bd[..., None, :]
+    C[..., :m, :m] = BQrB
+    C[..., :m, m:] = Bd[..., :, None] * Qr * Bdd[..., None, :]
+    C[..., m:, :m] = np.swapaxes(C[..., :m, m:], -1, -2)
+    C[..., m:, m:] = Bdd[..., :, None] * Qr * Bdd[..., None, :] + Bd[..., :, None] * Qv * Bd[..., None, :]
+    return np.linalg.inv(C)
+
+
+def _twls_full(x, v, rd, rr, Qr, Qv, Qinv, n_reweight):
+    m = x.shape[-2]
+    n = x.shape[0]
+    G = np.zeros((n, 2 * m, 8))
+    G[:, :m, 0:3] = -2.0 * x
+    G[:, :m, 3] = -2.0 * rd
+    G[:, m:, 0:3] = -2.0 * v
+    G[:, m:, 3] = -2.0 * rr
+    G[:, m:, 4:7] = -2.0 * x
+    G[:, m:, 7] = -2.0 * rd
+    h = np.concatenate([rd**2 - np.einsum("nik,nik->ni", x, x),
+                        2.0 * (rd * rr - np.einsum("nik,nik->ni", v, x))], axis=-1)
+    W = Qinv
+    for it in range(n_reweight + 1):
+        phi, cov1, Ns = _wls(G, W, h)
+        if it < n_reweight:
+            W = _stage1_weight(rd + phi[:, 3:4], rr + phi[:, 7:8], Qr, Qv)
+    cond1 = _cond(Ns)
+    # rotate so that stage-1 p lies along (1,1,1): Householder reflection H
+    p1 = phi[:, 0:3]
+    a = p1 / np.linalg.norm(p1, axis=-1, keepdims=True)
+    bvec = np.full(3, 1.0 / np.sqrt(3.0))
+    wv = a - bvec
+    wn = np.einsum("nk,nk->n", wv, wv)
+    H = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    ok = wn > 1e-20
+    H[ok] -= 2.0 * wv[ok, :, None] * wv[ok, None, :] / wn[ok, None, None]
+    T = np.zeros((n, 8, 8))
+    T[:, 0:3, 0:3] = H
+    T[:, 3, 3] = 1.0
+    T[:, 4:7, 4:7] = H
+    T[:, 7, 7] = 1.0
+    ph = (T @ phi[..., None])[..., 0]
+    cv = T @ cov1 @ np.swapaxes(T, -1, -2)
+    pp, r1, qq, rd1 = ph[:, 0:3], ph[:, 3], ph[:, 4:7], ph[:, 7]
+    pr = np.concatenate([pp, r1[:, None]], axis=-1)     # [p; r1]
+    qr_ = np.concatenate([qq, rd1[:, None]], axis=-1)   # [q; rd1]
+    h2 = np.concatenate([pr**2, pr * qr_], axis=-1)
+    G2 = np.zeros((8, 6))
+    G2[0:3, 0:3] = np.eye(3)
+    G2[3, 0:3] = 1.0
+    G2[4:7, 3:6] = np.eye(3)
+    G2[7, 3:6] = 1.0
+    B2 = np.zeros((n, 8, 8))
+    idx = np.arange(4)
+    B2[:, idx, idx] = 2.0 * pr
+    B2[:, 4 + idx, idx] = qr_
+    B2[:, 4 + idx, 4 + idx] = pr
+    C2 = B2 @ cv @ np.swapaxes(B2, -1, -2)
+    try:
+        W2 = np.linalg.inv(C2)
+    except np.linalg.LinAlgError:
+        W2 = np.linalg.pinv(C2, hermitian=True)
+    phi2, _, _ = _wls(np.broadcast_to(G2, (n, 8, 6)), W2, h2)
+    sgn = np.where(pp >= 0.0, 1.0, -1.0)                 # eq. (46), sign of the stage-1 position
+    pf = sgn * np.sqrt(np.abs(phi2[:, 0:3]))             # eq. (44)
+    qf = phi2[:, 3:6] / np.where(np.abs(pf) > 0, pf, 1.0)  # eq. (45)
+    p_loc = np.einsum("nij,nj->ni", H, pf)                # H is its own inverse
+    q_loc = np.einsum("nij,nj->ni", H, qf)
+    return p_loc, q_loc, cond1
+
+
+def _twls_planar(x, v, rd, rr, Qr, Qv, Qinv, n_reweight, prior_n):
+    m = x.shape[-2]
+    n = x.shape[0]
+    G = np.zeros((n, 2 * m, 6))
+    G[:, :m, 0:2] = -2.0 * x[..., 0:2]
+    G[:, :m, 2] = -2.0 * rd
+    G[:, m:, 0:2] = -2.0 * v[..., 0:2]
+    G[:, m:, 2] = -2.0 * rr
+    G[:, m:, 3:5] = -2.0 * x[..., 0:2]
+    G[:, m:, 5] = -2.0 * rd
+    h0 = np.concatenate([rd**2 - np.einsum("nik,nik->ni", x, x),
+                         2.0 * (rd * rr - np.einsum("nik,nik->ni", v, x))], axis=-1)
+    xn, vn = x[..., 2], v[..., 2]
+    has_prior = np.isfinite(prior_n)
+    sgn = np.where(has_prior, np.where(prior_n >= 0.0, 1.0, -1.0), 1.0)
+    pn = np.zeros(n)
+    qn = np.zeros(n)
+    W = Qinv
+    for it in range(n_reweight + 1):
+        # known out-of-plane terms (zero for an exactly planar, common-velocity formation)
+        h = h0 + np.concatenate([2.0 * xn * pn[:, None],
+                                 2.0 * vn * pn[:, None] + 2.0 * xn * qn[:, None]], axis=-1)
+        phi, _, Ns = _wls(G, W, h)
+        pa, pb, r1, qa, qb, rd1 = (phi[:, k] for k in range(6))
+        rad = r1**2 - pa**2 - pb**2
+        clamped = rad < 0.0
+        pn = sgn * np.sqrt(np.clip(rad, 0.0, None))
+        safe = np.abs(pn) > 1e-9 * np.maximum(np.abs(r1), 1.0)
+        qn = np.where(safe, (r1 * rd1 - pa * qa - pb * qb) / np.where(safe, pn, 1.0), 0.0)
+        if it < n_reweight:
+            W = _stage1_weight(rd + r1[:, None], rr + rd1[:, None], Qr, Qv)
+    p_loc = np.stack([pa, pb, pn], axis=-1)
+    q_loc = np.stack([qa, qb, qn], axis=-1)
+    return p_loc, q_loc, _cond(Ns), clamped, ~has_prior
+
+
+def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
+                prior_position=None, *, n_reweight: int = 2, planar_tol: float = PLANAR_TOL,
+                dual_tol: float = DUAL_TOL, refine_steps: int = 0,
+                validate: bool = True) -> TwlsBatch:
+    """Batched TWLS (eq. 40-47). Reference sensor is index 0 (the MUAV).
+
+    Parameters: ``sensor_pos`` ``[N, P, 3]`` m ENU, ``sensor_vel`` ``[N, P, 3]`` m/s,
+    ``range_diff`` ``[N, P-1]`` = ``r_i - r_1`` (m), ``rate_diff`` ``[N, P-1]`` =
+    ``rdot_i - rdot_1`` (m/s), ``range_var``/``rate_var`` ``[N, P]`` per-UAV variances
+    (m^2, m^2/s^2; Q from eq. 54-55), ``prior_position`` ``[N, 3]`` (predicted
+    obstacle position, NaN rows = none) used only for the planar mirror sign.
+    Unbatched inputs (no N axis) are accepted. Needs ``P >= 5``.
+
+    Mode: ``planar`` when the sensor offsets' flatness (smallest/largest singular
+    value) is below ``planar_tol``, ``full`` above ``dual_tol``; in between (tilted,
+    nearly coplanar formations) both are computed and the one with the lower ML cost
+    (eq. 49) is kept. ``refine_steps > 0`` adds Gauss-Newton steps on eq. (49)
+    after TWLS (extension; 0 = plain Ho & Xu TWLS).
+    """
+    if validate:
+        arrs, _ = validate_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
+                                  min_sensors=MIN_SENSORS_TWLS)
+        U, Ud, rd, rr = arrs["sensor_pos"], arrs["sensor_vel"], arrs["range_diff"], arrs["rate_diff"]
+        rv, vv = arrs["range_var"], arrs["rate_var"]
+    else:
+        U, Ud, rd, rr, rv, vv = (np.asarray(a, dtype=np.float64) for a in
+                                 (sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var))
+        if U.ndim == 2:
+            U, Ud, rd, rr, rv, vv = (a[None] for a in (U, Ud, rd, rr, rv, vv))
+    n, p = U.shape[:2]
+    if prior_position is None:
+        prior = np.full((n, 3), np.nan)
+    else:
+        prior = np.asarray(prior_position, dtype=np.float64).reshape(n, 3)
+    X = U[:, 1:] - U[:, :1]
+    V = Ud[:, 1:] - Ud[:, :1]
+    R, S = _frames(X)
+    flat = S[:, 2] / S[:, 0]
+    x = np.einsum("nij,npj->npi", R, X)
+    v = np.einsum("nij,npj->npi", R, V)
+    Qr = fc.q_block(rv)
+    Qv = fc.q_block(vv)
+    Qinv = np.zeros((n, 2 * (p - 1), 2 * (p - 1)))
+    Qinv[:, :p - 1, :p - 1] = fc.q_block_inverse(rv)
+    Qinv[:, p - 1:, p - 1:] = fc.q_block_inverse(vv)
+    planar = flat < planar_tol
+    dual = (~planar) & (flat < dual_tol)
+    p_loc = np.empty((n, 3))
+    q_loc = np.empty((n, 3))
+    cond1 = np.empty(n)
+    clamped = np.zeros(n, dtype=bool)
+    ambiguous = np.zeros(n, dtype=bool)
+    if np.any(~planar):
+        k = ~planar
+        p_loc[k], q_loc[k], cond1[k] = _twls_full(x[k], v[k], rd[k], rr[k], Qr[k], Qv[k], Qinv[k], n_reweight)
+    if np.any(planar):
+        k = planar
+        prior_n = np.einsum("nj,nj->n", R[k, 2], prior[k] - U[k, 0])
+        p_loc[k], q_loc[k], cond1[k], clamped[k], ambiguous[k] = _twls_planar(
+            x[k], v[k], rd[k], rr[k], Qr[k], Qv[k], Qinv[k], n_reweight, prior_n)
+    pos = U[:, 0] + np.einsum("nji,nj->ni", R, p_loc)
+    vel = Ud[:, 0] + np.einsum("nji,nj->ni", R, q_loc)
+    if refine_steps > 0:
+        pos, vel = gauss_newton_polish(pos, vel, U, Ud, rd, rr, rv, vv, refine_steps)
+    if np.any(dual):
+        k = dual
+        prior_n = np.einsum("nj,nj->n", R[k, 2], prior[k] - U[k, 0])
+        pl, ql, c1, clp, amb = _twls_planar(x[k], v[k], rd[k], rr[k], Qr[k], Qv[k], Qinv[k], n_reweight,
+                                            prior_n)
+        pp = U[k, 0] + np.einsum("nji,nj->ni", R[k], pl)
+        vp = Ud[k, 0] + np.einsum("nji,nj->ni", R[k], ql)
+        if refine_steps > 0:
+            pp, vp = gauss_newton_polish(pp, vp, U[k], Ud[k], rd[k], rr[k], rv[k], vv[k], refine_steps)
+        c_full = whitened_cost(pos[k], vel[k], U[k], Ud[k], rd[k], rr[k], rv[k], vv[k])
+        c_pl = whitened_cost(pp, vp, U[k], Ud[k], rd[k], rr[k], rv[k], vv[k])
+        better = np.isfinite(c_pl) & ((c_pl < c_full) | ~np.isfinite(c_full))
+        idx = np.flatnonzero(k)[better]
+        pos[idx], vel[idx] = pp[better], vp[better]
+        p_loc[idx], q_loc[idx] = pl[better], ql[better]
+        cond1[idx], clamped[idx], ambiguous[idx] = c1[better], clp[better], amb[better]
+        planar = planar.copy()
+        planar[idx] = True
+    r1 = np.linalg.norm(p_loc, axis=-1)
+    elev = np.arcsin(np.clip(np.abs(p_loc[:, 2]) / np.where(r1 > 0, r1, 1.0), 0.0, 1.0))
+    return TwlsBatch(position=pos, velocity=vel, planar=planar, flatness=flat,
+                     mirror_ambiguous=ambiguous & planar, radicand_clamped=clamped,
+                     elevation_rad=elev, stage1_condition=cond1)
+
+
+def whitened_cost(position, velocity, sensor_pos, sensor_vel, range_diff, rate_diff, range_var,
+                  rate_var) -> np.ndarray:
+    """ML cost of eq. (49): ``(m - f(o))^T Q^-1 (m - f(o))``, batched ``[N]`` (dimensionless)."""
+    m = np.concatenate([range_diff, rate_diff], axis=-1)
+    e = m - fc.measurement_model(position, velocity, sensor_pos, sensor_vel)
+    pm1 = range_diff.shape[-1]
+    er, ev = e[..., :pm1], e[..., pm1:]
+    qri = fc.q_block_inverse(range_var)
+    qvi = fc.q_block_inverse(rate_var)
+    return (np.einsum("ni,nij,nj->n", er, qri, er) + np.einsum("ni,nij,nj->n", ev, qvi, ev))
+
+
+def gauss_newton_polish(position, velocity, sensor_pos, sensor_vel, range_diff, rate_diff, range_var,
+                        rate_var, steps: int = 2):
+    """Batched Gauss-Newton steps on eq. (49) from a TWLS fix (step halving if the cost rises).
+
+    ``[N, 3]`` position/velocity in, ``[N, 3]`` out; rows whose FIM is singular are left as they are.
+    """
+    pos = np.array(position, dtype=np.float64)
+    vel = np.array(velocity, dtype=np.float64)
+    pm1 = range_diff.shape[-1]
+    qri = fc.q_block_inverse(range_var)
+    qvi = fc.q_block_inverse(rate_var)
+    m = np.concatenate([range_diff, rate_diff], axis=-1)
+    cost = whitened_cost(pos, vel, sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var)
+    for _ in range(steps):
+        D = fc.jacobian(pos, vel, sensor_pos, sensor_vel)
+        e = m - fc.measurement_model(pos, vel, sensor_pos, sensor_vel)
+        we = np.concatenate([np.einsum("nij,nj->ni", qri, e[:, :pm1]),
+                             np.einsum("nij,nj->ni", qvi, e[:, pm1:])], axis=-1)
+        F = fc.fim(pos, vel, sensor_pos, sensor_vel, range_var, rate_var)
+        g = np.einsum("nij,ni->nj", D, we)
+        d = np.sqrt(np.clip(np.diagonal(F, axis1=-2, axis2=-1), 1e-300, None))
+        try:
+            step = np.linalg.solve(F / d[:, :, None] / d[:, None, :], (g / d)[..., None])[..., 0] / d
+        except np.linalg.LinAlgError:
+            break
+        ok = np.all(np.isfinite(step), axis=-1)
+        step[~ok] = 0.0
+        t = np.ones(len(pos))
+        todo = np.ones(len(pos), dtype=bool)
+        for _h in range(4):
+            pn = pos + t[:, None] * step[:, POS]
+            vn = vel + t[:, None] * step[:, VEL]
+            cn = whitened_cost(pn, vn, sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var)
+            acc = todo & np.isfinite(cn) & (cn <= cost)
+            pos[acc], vel[acc], cost[acc] = pn[acc], vn[acc], cn[acc]
+            todo &= ~acc
+            if not np.any(todo):
+                break
+            t[todo] *= 0.5
+    return pos, vel
+
+
+# ----------------------------------------------------------------------------------------
+# iterative ML fallback (Gauss-Newton / Levenberg-Marquardt)
+# ----------------------------------------------------------------------------------------
+def ml_fix(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, initial_state,
+           *, max_iter: int = 50, tol: float = 1e-10, validate: bool = True):
+    """ML estimate of ``[s; s_dot]`` by Levenberg-Marquardt on eq. (49), started at ``initial_state``.
+
+    Unbatched: ``sensor_pos`` ``[P, 3]``, ..., ``initial_state`` ``[6]`` (the predicted
+    obstacle state). Works down to ``P = 4`` (6 equations, 6 unknowns). Returns
+    ``(state [6], iterations, converged, final_cost)``; cost is the whitened squared residual.
+    """
+    if validate:
+        arrs, _ = validate_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
+                                  min_sensors=MIN_SENSORS_ML)
+        U, Ud = arrs["sensor_pos"][0], arrs["sensor_vel"][0]
+        meas = np.concatenate([arrs["range_diff"][0], arrs["rate_diff"][0]])
+        rv, vv = arrs["range_var"][0], arrs["rate_var"][0]
+    else:
+        U, Ud = np.asarray(sensor_pos, float), np.asarray(sensor_vel, float)
+        meas = np.concatenate([range_diff, rate_diff])
+        rv, vv = np.asarray(range_var, float), np.asarray(rate_var, float)
+    x = np.asarray(initial_state, dtype=np.float64)
+    if x.shape != (6,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"initial_state must be a finite (6,) obstacle state, got shape {x.shape}")
+    L = np.linalg.cholesky(fc.q_matrix(rv, vv))
+
+    def resid(z):
+        res = meas - fc.measurement_model(z[POS], z[VEL], U, Ud)
+        return np.linalg.solve(L, res)
+
+    e = resid(x)
+    cost = float(e @ e)
+    lam = 1e-3
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        J = np.linalg.solve(L, fc.jacobian(x[POS], x[VEL], U, Ud))
+        JtJ = J.T @ J
+        g = J.T @ e
+        improved = False
+        for _ in range(20):
+            A = JtJ + lam * np.diag(np.diag(JtJ) + 1e-12)
+            try:
+                step = np.linalg.solve(A, g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            xn = x + step
+            en = resid(xn)
+            cn = float(en @ en)
+            if np.isfinite(cn) and cn <= cost:
+                x, e, cost = xn, en, cn
+                lam = max(lam / 10.0, 1e-12)
+                improved = True
+                break
+            lam *= 10.0
+        if not improved or np.linalg.norm(step) <= tol * (1.0 + np.linalg.norm(x)):
+            converged = improved or cost < 1e-20
+            break
+    return x, it, converged, cost
+
+
+# ----------------------------------------------------------------------------------------
+# record-level API
+# ----------------------------------------------------------------------------------------
+def reports_to_arrays(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
+    """Reports -> ``(ids, U [P,3], Ud [P,3], range_diff [P-1], rate_diff [P-1], range_var [P],
+    rate_var [P])`` with the reference (MUAV) first (eq. 40-41)."""
+    reps = list(reports)
+    for r in reps:
+        if not isinstance(r, RangeDopplerReport):
+            raise ValueError(f"reports must be RangeDopplerReport records, got {type(r).__name__}")
+    if not reps:
+        raise ValueError("reports is empty")
+    ids = [r.uav_id for r in reps]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"duplicate uav_id in reports: {ids}")
+    ref = ids[0] if reference_id is None else int(reference_id)
+    if ref not in ids:
+        raise ValueError(f"reference_id {ref} not among the reports' uav_ids {ids}")
+    reps.sort(key=lambda r: (r.uav_id != ref))   # stable: reference first, others in given order
+    U = np.array([r.sensor_position_enu_m for r in reps])
+    Ud = np.array([r.sensor_velocity_enu_mps for r in reps])
+    rng_m = np.array([r.range_m for r in reps])
+    rate = np.array([r.range_rate_mps for r in reps])
+    rv = np.array([r.range_var_m2 for r in reps])
+    vv = np.array([r.range_rate_var_m2ps2 for r in reps])
+    return (tuple(r.uav_id for r in reps), U, Ud, rng_m[1:] - rng_m[0], rate[1:] - rate[0], rv, vv)
+
+
+def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate | None = None, *,
+                 reference_id: int | None = None, method: str = "auto",
+                 time_s: float | None = None) -> tuple[ObstacleEstimate, FusionDiagnostics]:
+    """Fuse one cycle of range/Doppler reports into an :class:`ObstacleEstimate` (eq. 40-47).
+
+    ``method``: ``"auto"`` (TWLS for ``P >= 5``; ML from ``prior`` for ``P = 4``;
+    ``"unobservable"`` below 4 or at ``P = 4`` without a prior), ``"twls"`` (needs
+    ``P >= 5``), ``"ml"`` (needs ``P >= 4`` and ``prior``). ``prior`` should already be
+    predicted to the reports' time (:func:`companion.fusion.obstacle.predict_estimate`);
+    it picks the planar mirror sign and starts the ML fix. Valid but poor geometry never
+    raises: it is reported through ``status="degenerate"`` and the diagnostics.
+    """
+    if method not in ("auto", "twls", "ml"):
+        raise ValueError(f"method must be auto/twls/ml, got {method!r}")
+    ids, U, Ud, rdf, rrf, rv, vv = reports_to_arrays(reports, reference_id)
+    p = len(ids)
+    t = float(np.median([r.time_s for r in reports])) if time_s is None else float(time_s)
+    need = {"twls": MIN_SENSORS_TWLS, "ml": MIN_SENSORS_ML}.get(method, 0)
+    if p < need:
+        raise ValueError(f"method {method!r} needs at least {need} UAVs, got {p}")
+    if method == "ml" and prior is None:
+        raise ValueError("method 'ml' needs a prior (predicted obstacle state) to start from")
+    validate_arrays(U, Ud, rdf, rrf, rv, vv, min_sensors=1)
+    use = method
+    if method == "auto":
+        if p >= MIN_SENSORS_TWLS:
+            use = "twls"
+        elif p >= MIN_SENSORS_ML and prior is not None:
+            use = "ml"
+        else:
+            use = "none"
+    if use == "none":
+        if prior is not None:
+            pos, vel, cov = prior.position_enu_m, prior.velocity_enu_mps, prior.covariance
+        else:
+            pos, vel, cov = np.zeros(3), np.zeros(3), np.where(np.eye(6, dtype=bool), np.inf, 0.0)
+        est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
+                               status="unobservable", method="none", n_sensors=p)
+        diag = FusionDiagnostics(method="none", n_sensors=p, status="unobservable",
+                                 reason=f"{p} UAVs (need {MIN_SENSORS_TWLS} for TWLS, "
+                                        f"{MIN_SENSORS_ML} with a prior for ML)")
+        return est, diag
+    flags = {}
+    if use == "twls":
+        prior_pos = None if prior is None else prior.position_enu_m[None]
+        out = twls_arrays(U, Ud, rdf, rrf, rv, vv, prior_pos, validate=False)
+        pos, vel = out.position[0], out.velocity[0]
+        flags = dict(planar=bool(out.planar[0]), flatness=float(out.flatness[0]),
+                     mirror_ambiguous=bool(out.mirror_ambiguous[0]),
+                     radicand_clamped=bool(out.radicand_clamped[0]),
+                     elevation_rad=float(out.elevation_rad[0]),
+                     stage1_condition=float(out.stage1_condition[0]))
+        mname = "twls-planar" if flags["planar"] else "twls-full"
+        iters = 0
+        converged = True
+    else:
+        state, iters, converged, _ = ml_fix(U, Ud, rdf, rrf, rv, vv, prior.state, validate=False)
+        pos, vel = state[POS], state[VEL]
+        mname = "ml"
+    F = fc.fim(pos, vel, U, Ud, rv, vv)
+    cond = float(fc.normalized_condition(F))
+    cov = fc.safe_inverse(F)
+    degenerate = (cond > MAX_FIM_CONDITION or not np.all(np.isfinite(cov)) or not converged
+                  or flags.get("radicand_clamped", False) or flags.get("mirror_ambiguous", False)
+                  or (flags.get("planar", False) and flags["elevation_rad"] < MIN_ELEVATION_RAD))
+    reasons = []
+    if cond > MAX_FIM_CONDITION:
+        reasons.append(f"FIM condition {cond:.3g} > {MAX_FIM_CONDITION:.0e}")
+    if flags.get("radicand_clamped"):
+        reasons.append("out-of-plane radicand < 0 (obstacle in the sensor plane)")
+    if flags.get("planar") and flags["elevation_rad"] < MIN_ELEVATION_RAD:
+        reasons.append("obstacle within %.1f deg of the sensor plane" % np.rad2deg(MIN_ELEVATION_RAD))
+    if not converged:
+        reasons.append("ML did not converge")
+    if flags.get("mirror_ambiguous"):
+        reasons.append("planar formation without a prior: mirror sign chosen arbitrarily")
+    status = "degenerate" if degenerate else "ok"
+    est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
+                           status=status, method=mname, n_sensors=p)
+    diag = FusionDiagnostics(method=mname, n_sensors=p, status=status, fim_condition=cond,
+                             eps_p_m=float(fc.eps_p(cov)), eps_v_mps=float(fc.eps_v(cov)),
+                             iterations=int(iters), reason="; ".join(reasons), **flags)
+    return est, diag

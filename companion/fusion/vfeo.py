@@ -1,0 +1,453 @@
+"""Variable-formation enhanced obstacle estimation (VFEO), eq. (58)-(59).
+
+At step k the MUAV predicts the obstacle to k+1 (eq. 17) and evaluates
+``eps_P(k+1)`` (eq. 56) for the planned (uniform) VFTs. If it exceeds
+``zeta`` (Table 1: 0.5 m) it re-places the UAVs to minimise ``eps_P(k+1)``
+subject to (57a)-(57e):
+
+* (57a) ``|p_l(k+1) - u_i(k+1)| = r_f`` (on the formation circle),
+* (57b) ``z_i(k+1) = z_l(k+1)`` (at the leader's altitude),
+* (57c) ``|u_i(k+1) - u_i(k)| <= v_max dT``. Deviation: the paper prints
+  ``v_max - |u_i(k+1) - u_i(k)| >= 0``, a speed minus a distance; the
+  dimensionally consistent form multiplies by the step ``dT`` (identical for the
+  paper's 1 s control cycle),
+* (57d) ``|u_i - u_j| >= r_min`` for all pairs,
+* (57e) ``|s(k+1) - u_i(k+1)| >= r_s``.
+
+Solvers
+-------
+``paper``: the exterior penalty function eq. (59) over all ``3P`` coordinates,
+minimised by steepest descent with an Armijo backtracking line search (the
+paper's Fig. 4 loop), started from the planned VFTs. ``mu`` is "a large
+number" (default 1e3); the constraints hold only to the penalty's accuracy.
+
+``fast``: uses the structure. (57a)-(57b) are met exactly by writing
+``u_i = p_l + r_f [cos th_i, sin th_i, 0]``: the unknowns are the ``P`` angles.
+With the UAVs kept in their current cyclic order on the circle (no crossing),
+(57d) becomes linear (consecutive angle gaps ``>= 2 asin(r_min / 2 r_f)``),
+(57c) becomes a box on each angle (law of cosines), and (57e) is a smooth
+inequality. SLSQP with the analytic gradient of ``log tr CRLB_P`` and of the
+constraints, from a few rotated uniform starts; the best feasible result wins.
+UAV velocities at k+1 are the leader's (the VFTs move with the leader);
+per-UAV variances are held at their current values.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from companion.fusion import formation_crlb as fc
+from companion.fusion import vft
+from companion.fusion.obstacle import POS, VEL, predict_state
+from companion.records import FormationTargets, ObstacleEstimate
+
+#: Table 1 defaults.
+ZETA_M = 0.5
+RADIUS_M = 20.0
+R_MIN_M = 5.0
+R_S_M = 5.0
+#: Section VI-A: control speed |u_dot| in [0, 78] m/s; control cycle 1 s.
+V_MAX_MPS = 78.0
+DT_S = 1.0
+#: Constraint tolerance the fast solver guarantees (m).
+CONSTRAINT_TOL_M = 1e-3
+
+
+@dataclass(frozen=True)
+class VfeoProblem:
+    """One VFEO instance (eq. 58). Arrays ENU, m and m/s.
+
+    ``obstacle_pos``/``obstacle_vel``: predicted obstacle at k+1 ``[3]``;
+    ``leader_pos``/``leader_vel``: virtual leader at k+1 ``[3]``;
+    ``current_pos``: ``u_i(k)`` ``[P, 3]``; ``range_var``/``rate_var``: ``[P]``.
+    """
+
+    obstacle_pos: np.ndarray
+    obstacle_vel: np.ndarray
+    leader_pos: np.ndarray
+    leader_vel: np.ndarray
+    current_pos: np.ndarray
+    range_var: np.ndarray
+    rate_var: np.ndarray
+    radius_m: float = RADIUS_M
+    r_min_m: float = R_MIN_M
+    r_s_m: float = R_S_M
+    v_max_mps: float = V_MAX_MPS
+    dt_s: float = DT_S
+
+    def __post_init__(self) -> None:
+        for nm in ("obstacle_pos", "obstacle_vel", "leader_pos", "leader_vel"):
+            a = np.asarray(getattr(self, nm), dtype=np.float64)
+            if a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"{nm} must be a finite (3,) vector, got shape {a.shape}")
+            object.__setattr__(self, nm, a)
+        u = np.asarray(self.current_pos, dtype=np.float64)
+        if u.ndim != 2 or u.shape[1] != 3 or not np.all(np.isfinite(u)):
+            raise ValueError(f"current_pos must be a finite (P, 3) array, got shape {u.shape}")
+        p = u.shape[0]
+        if p < 4:
+            raise ValueError(f"VFEO needs at least 4 UAVs (the CRLB needs 2P-2 >= 6), got {p}")
+        object.__setattr__(self, "current_pos", u)
+        for nm in ("range_var", "rate_var"):
+            a = np.broadcast_to(np.asarray(getattr(self, nm), dtype=np.float64), (p,)).copy()
+            if not np.all(np.isfinite(a)) or np.any(a <= 0):
+                raise ValueError(f"{nm} must be finite and > 0 with shape ({p},)")
+            object.__setattr__(self, nm, a)
+        for nm in ("radius_m", "v_max_mps", "dt_s"):
+            v = float(getattr(self, nm))
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"{nm} must be finite and > 0, got {v}")
+        for nm in ("r_min_m", "r_s_m"):
+            v = float(getattr(self, nm))
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{nm} must be finite and >= 0, got {v}")
+        if self.r_min_m >= 2.0 * self.radius_m:
+            raise ValueError(f"r_min_m {self.r_min_m} >= formation diameter {2 * self.radius_m}")
+        if p * self.min_gap_rad > 2.0 * np.pi + 1e-12:
+            raise ValueError(f"{p} UAVs cannot keep r_min={self.r_min_m} m on a circle of radius "
+                             f"{self.radius_m} m (57d infeasible)")
+
+    @property
+    def n_uavs(self) -> int:
+        return self.current_pos.shape[0]
+
+    @property
+    def min_gap_rad(self) -> float:
+        """Smallest angle between two UAVs on the circle that keeps (57d)."""
+        return 2.0 * float(np.arcsin(min(self.r_min_m / (2.0 * self.radius_m), 1.0)))
+
+    @property
+    def step_m(self) -> float:
+        """(57c) largest displacement in one step, ``v_max dT`` (m)."""
+        return self.v_max_mps * self.dt_s
+
+    def positions(self, angles_rad) -> np.ndarray:
+        """Points on the circle at the leader's altitude for absolute angles ``[P]``: ``[P, 3]``."""
+        return vft.vft_positions(self.leader_pos, self.radius_m, angles_rad)
+
+    def sensor_vel(self) -> np.ndarray:
+        return np.broadcast_to(self.leader_vel, (self.n_uavs, 3))
+
+
+@dataclass(frozen=True)
+class VfeoResult:
+    """Result of one VFEO solve."""
+
+    method: str
+    positions: np.ndarray        #: [P, 3] u_i(k+1), m ENU
+    angles_rad: np.ndarray       #: [P] absolute angle of u_i(k+1) about the leader (from east, CCW)
+    eps_p_m: float               #: eq. (56) at the result
+    eps_p_initial_m: float       #: eq. (56) at the planned (uniform) VFTs
+    max_violation_m: float       #: worst violation of (57a)-(57e), m (0 = all met)
+    iterations: int
+    solve_time_s: float
+    feasible: bool               #: (57c) could be met (a UAV too far from the new circle cannot)
+
+
+# ----------------------------------------------------------------------------------------
+# constraints (57a)-(57e)
+# ----------------------------------------------------------------------------------------
+def constraint_values(problem: VfeoProblem, positions) -> dict[str, np.ndarray]:
+    """Values of (57a)-(57e) at ``positions`` ``[P, 3]`` (m): equalities ``== 0``, inequalities ``>= 0``."""
+    u = np.asarray(positions, dtype=np.float64)
+    pr = problem
+    iu, ju = np.triu_indices(pr.n_uavs, 1)
+    return {
+        "57a": np.linalg.norm(pr.leader_pos - u, axis=1) - pr.radius_m,
+        "57b": pr.leader_pos[2] - u[:, 2],
+        "57c": pr.step_m - np.linalg.norm(u - pr.current_pos, axis=1),
+        "57d": np.linalg.norm(u[iu] - u[ju], axis=1) - pr.r_min_m,
+        "57e": np.linalg.norm(pr.obstacle_pos - u, axis=1) - pr.r_s_m,
+    }
+
+
+def max_violation(problem: VfeoProblem, positions) -> float:
+    """Worst violation of (57a)-(57e) in metres (0 when all hold)."""
+    c = constraint_values(problem, positions)
+    eq = max(np.abs(c["57a"]).max(), np.abs(c["57b"]).max())
+    ineq = max(np.clip(-c[k], 0, None).max() for k in ("57c", "57d", "57e"))
+    return float(max(eq, ineq))
+
+
+def eps_p_at(problem: VfeoProblem, positions) -> float:
+    """eq. (56) at k+1 for the UAVs at ``positions`` flying the leader's velocity (m)."""
+    c = fc.crlb(problem.obstacle_pos, problem.obstacle_vel, positions, problem.sensor_vel(),
+                problem.range_var, problem.rate_var)
+    return float(fc.eps_p(c))
+
+
+# ----------------------------------------------------------------------------------------
+# paper: exterior penalty (59) + steepest descent
+# ----------------------------------------------------------------------------------------
+def penalty_objective(problem: VfeoProblem, positions, mu: float):
+    """Eq. (59) ``Q(u) = eps_P + mu * sum(penalties)`` and its gradient ``[P, 3]``."""
+    pr = problem
+    u = np.asarray(positions, dtype=np.float64)
+    tr, g_tr = fc.trace_crlb_p_and_grad(pr.obstacle_pos, pr.obstacle_vel, u, pr.sensor_vel(),
+                                        pr.range_var, pr.rate_var)
+    if not np.isfinite(tr) or tr <= 0:
+        return np.inf, np.zeros_like(u)
+    eps = np.sqrt(tr)
+    val = eps
+    grad = g_tr / (2.0 * eps)
+    # (57a) equality
+    d = u - pr.leader_pos
+    n = np.linalg.norm(d, axis=1)
+    h = n - pr.radius_m
+    val += mu * np.sum(h**2)
+    grad += mu * 2.0 * h[:, None] * d / np.maximum(n, 1e-12)[:, None]
+    # (57b) equality
+    j = pr.leader_pos[2] - u[:, 2]
+    val += mu * np.sum(j**2)
+    grad[:, 2] += -mu * 2.0 * j
+    # (57c) inequality
+    d = u - pr.current_pos
+    n = np.linalg.norm(d, axis=1)
+    viol = np.clip(n - pr.step_m, 0, None)
+    val += mu * np.sum(viol**2)
+    grad += mu * 2.0 * viol[:, None] * d / np.maximum(n, 1e-12)[:, None]
+    # (57d) pairs
+    iu, ju = np.triu_indices(pr.n_uavs, 1)
+    d = u[iu] - u[ju]
+    n = np.linalg.norm(d, axis=1)
+    viol = np.clip(pr.r_min_m - n, 0, None)
+    val += mu * np.sum(viol**2)
+    gp = -mu * 2.0 * viol[:, None] * d / np.maximum(n, 1e-12)[:, None]
+    np.add.at(grad, iu, gp)
+    np.add.at(grad, ju, -gp)
+    # (57e)
+    d = u - pr.obstacle_pos
+    n = np.linalg.norm(d, axis=1)
+    viol = np.clip(pr.r_s_m - n, 0, None)
+    val += mu * np.sum(viol**2)
+    grad += -mu * 2.0 * viol[:, None] * d / np.maximum(n, 1e-12)[:, None]
+    return float(val), grad
+
+
+def solve_paper(problem: VfeoProblem, start_positions, *, mu: float = 1e3, tol: float = 1e-6,
+                max_iter: int = 3000) -> VfeoResult:
+    """Eq. (59) exterior penalty, minimised by steepest descent with Armijo backtracking.
+
+    ``start_positions`` ``[P, 3]``: the planned VFTs at k+1. Stops when the gradient norm
+    is below ``tol`` (the paper's termination error), the step no longer changes ``Q``,
+    or after ``max_iter`` iterations.
+    """
+    t0 = time.perf_counter()
+    u = np.array(start_positions, dtype=np.float64)
+    e0 = eps_p_at(problem, u)
+    q, g = penalty_objective(problem, u, mu)
+    step = 1.0
+    it = 0
+    for it in range(1, max_iter + 1):
+        gn2 = float(np.sum(g * g))
+        if np.sqrt(gn2) < tol:
+            break
+        step = min(step * 2.0, 1e3)
+        while True:
+            un = u - step * g
+            qn, gnew = penalty_objective(problem, un, mu)
+            if qn <= q - 1e-4 * step * gn2:
+                break
+            step *= 0.5
+            if step < 1e-14:
+                break
+        if step < 1e-14 or q - qn <= 1e-15 * max(1.0, abs(q)):
+            if qn < q:
+                u, q, g = un, qn, gnew
+            break
+        u, q, g = un, qn, gnew
+    ang = np.arctan2(u[:, 1] - problem.leader_pos[1], u[:, 0] - problem.leader_pos[0])
+    return VfeoResult(method="paper", positions=u, angles_rad=ang, eps_p_m=eps_p_at(problem, u),
+                      eps_p_initial_m=e0, max_violation_m=max_violation(problem, u), iterations=it,
+                      solve_time_s=time.perf_counter() - t0, feasible=True)
+
+
+# ----------------------------------------------------------------------------------------
+# fast: P angles, SLSQP with analytic gradients, a few starts
+# ----------------------------------------------------------------------------------------
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _step_boxes(problem: VfeoProblem):
+    """(57c) as an interval ``phi_i +- alpha_i`` per UAV (``alpha = pi``: unconstrained).
+
+    Returns ``(phi [P], alpha [P], feasible)``; an infeasible UAV gets ``alpha = 0``
+    (its closest point on the circle).
+    """
+    pr = problem
+    d = pr.current_pos[:, :2] - pr.leader_pos[:2]
+    rho = np.linalg.norm(d, axis=1)
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    dz = pr.current_pos[:, 2] - pr.leader_pos[2]
+    L = pr.step_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = (pr.radius_m**2 + rho**2 + dz**2 - L**2) / (2.0 * pr.radius_m * rho)
+    kappa = np.where(rho > 1e-9, kappa, np.where(pr.radius_m**2 + dz**2 <= L**2, -np.inf, np.inf))
+    feasible = bool(np.all(kappa <= 1.0))
+    alpha = np.where(kappa <= -1.0, np.pi, np.arccos(np.clip(kappa, -1.0, 1.0)))
+    # shave a hair off so that the box guarantees the constraint after round-off
+    alpha = np.where(alpha < np.pi, np.maximum(alpha - 1e-9, 0.0), np.pi)
+    return phi, alpha, feasible
+
+
+class _FastContext:
+    """Precomputed constants of one fast VFEO solve (objective and constraints in the angles)."""
+
+    def __init__(self, problem: VfeoProblem):
+        pr = problem
+        self.pr = pr
+        self.vel = np.ascontiguousarray(pr.sensor_vel())
+        self.weight = fc.q_inverse(pr.range_var, pr.rate_var)
+        self.centre = pr.leader_pos
+        self.rf = pr.radius_m
+        self.s = pr.obstacle_pos
+        self.sd = pr.obstacle_vel
+        self.rs2 = pr.r_s_m**2
+        self._u = np.empty((pr.n_uavs, 3))
+        self._u[:, 2] = pr.leader_pos[2]
+
+    def positions(self, theta):
+        u = self._u.copy()
+        u[:, 0] = self.centre[0] + self.rf * np.cos(theta)
+        u[:, 1] = self.centre[1] + self.rf * np.sin(theta)
+        return u
+
+    def objective(self, theta):
+        """``log tr CRLB_P(theta)`` and its gradient ``[P]``."""
+        u = self.positions(theta)
+        tr, g = fc.trace_crlb_p_and_grad(self.s, self.sd, u, self.vel, None, None, weight=self.weight)
+        if not (tr > 0) or not np.isfinite(tr):
+            return 1e6, np.zeros_like(theta)
+        gth = self.rf * (-np.sin(theta) * g[:, 0] + np.cos(theta) * g[:, 1])
+        return float(np.log(tr)), gth / tr
+
+    def obstacle(self, theta):
+        d = self.positions(theta) - self.s
+        return (d * d).sum(axis=1) - self.rs2 - 1e-9
+
+    def obstacle_jac(self, theta):
+        d = self.positions(theta) - self.s
+        return np.diag(2.0 * self.rf * (-np.sin(theta) * d[:, 0] + np.cos(theta) * d[:, 1]))
+
+
+def solve_fast(problem: VfeoProblem, start_angles=None, *, n_starts: int = 3,
+               max_iter: int = 100) -> VfeoResult:
+    """VFEO over the ``P`` angles (see module docstring). ``start_angles`` ``[P]``: absolute
+    angles of the planned VFTs (uniform when ``None``, oriented at the current positions)."""
+    t0 = time.perf_counter()
+    pr = problem
+    P = pr.n_uavs
+    phi, alpha, feasible = _step_boxes(pr)
+    if start_angles is None:
+        start_angles = phi[0] + 2.0 * np.pi * np.arange(P) / P
+    start_angles = np.asarray(start_angles, dtype=np.float64)
+    if start_angles.shape != (P,) or not np.all(np.isfinite(start_angles)):
+        raise ValueError(f"start_angles must be a finite ({P},) array")
+    e0 = eps_p_at(pr, pr.positions(start_angles))
+    # cyclic order of the UAVs on the circle: from the planned angles (the VFTs they fly to)
+    order = np.argsort(_wrap(start_angles - start_angles[0]) % (2.0 * np.pi), kind="stable")
+    gap = pr.min_gap_rad
+    # linear (57d): th[o[k+1]] - th[o[k]] >= gap, th[o[0]] + 2pi - th[o[-1]] >= gap
+    A = np.zeros((P, P))
+    b = np.full(P, -gap)
+    for k in range(P - 1):
+        A[k, order[k + 1]] = 1.0
+        A[k, order[k]] = -1.0
+    A[P - 1, order[0]] = 1.0
+    A[P - 1, order[-1]] = -1.0
+    b[P - 1] = 2.0 * np.pi - gap
+    # slack: a hair above the minimum chord so that round-off keeps (57d)
+    b_lin = b.copy()
+    b_lin[:P - 1] -= 1e-9
+    b_lin[P - 1] -= 1e-9
+    ctx = _FastContext(pr)
+    cons = [{"type": "ineq", "fun": lambda th: A @ th + b_lin, "jac": lambda th: A},
+            {"type": "ineq", "fun": ctx.obstacle, "jac": ctx.obstacle_jac}]
+    best = None
+    total_it = 0
+    # unwrap the planned angles along the cyclic order, then rotated uniform starts
+    th_s = np.empty(P)
+    th_s[order[0]] = start_angles[order[0]]
+    for k in range(1, P):
+        th_s[order[k]] = th_s[order[0]] + (_wrap(start_angles[order[k]] - start_angles[order[0]])
+                                           % (2.0 * np.pi))
+    uni = th_s[order[0]] + 2.0 * np.pi * np.arange(P) / P
+    starts = [th_s]
+    for j in range(1, n_starts):
+        st = np.empty(P)
+        st[order] = uni + (j / n_starts) * (2.0 * np.pi / P)
+        starts.append(st)
+    for st in starts:
+        centre = st + _wrap(phi - st)          # phi unwrapped next to this start
+        lo = np.where(alpha < np.pi, centre - alpha, -np.inf)
+        hi = np.where(alpha < np.pi, centre + alpha, np.inf)
+        x0 = np.clip(st, lo, hi)
+        bounds = [(None if not np.isfinite(l_) else l_, None if not np.isfinite(h_) else h_)
+                  for l_, h_ in zip(lo, hi)]
+        res = minimize(ctx.objective, x0, jac=True, method="SLSQP",
+                       bounds=bounds, constraints=cons, options={"maxiter": max_iter, "ftol": 1e-10})
+        total_it += int(res.nit)
+        th = np.clip(res.x, lo, hi)
+        u = ctx.positions(th)
+        viol = max_violation(pr, u)
+        val = float(np.sqrt(np.exp(ctx.objective(th)[0])))
+        key = (viol > CONSTRAINT_TOL_M, val)
+        if best is None or key < best[0]:
+            best = (key, th, u, viol, val)
+    _, th, u, viol, val = best
+    return VfeoResult(method="fast", positions=u, angles_rad=_wrap(th), eps_p_m=val,
+                      eps_p_initial_m=e0, max_violation_m=viol, iterations=total_it,
+                      solve_time_s=time.perf_counter() - t0, feasible=feasible)
+
+
+# ----------------------------------------------------------------------------------------
+# trigger and VFT output
+# ----------------------------------------------------------------------------------------
+def plan_formation(estimate: ObstacleEstimate, planned: FormationTargets, current_positions, *,
+                   range_var, rate_var, dt_s: float = DT_S, zeta_m: float = ZETA_M,
+                   method: str = "fast", orientation: str = "paper", r_min_m: float = R_MIN_M,
+                   r_s_m: float = R_S_M, v_max_mps: float = V_MAX_MPS,
+                   **solver_kw) -> tuple[FormationTargets, VfeoResult | None, float]:
+    """VFEO trigger (Section IV-B) and new VFTs.
+
+    ``estimate``: fused obstacle at k; ``planned``: the VFTs planned for k+1 (leader
+    state at k+1, uniform angles); ``current_positions`` ``[P, 3]``: ``u_i(k)`` in
+    ``planned.uav_ids`` order. Predicts the obstacle with eq. (17), evaluates
+    ``eps_P(k+1)`` at the planned VFTs and, if it exceeds ``zeta_m``, solves eq. (58)
+    with ``method`` (``"fast"`` or ``"paper"``). Returns ``(targets, result or None,
+    predicted eps_P at the planned VFTs)``; ``targets.reason`` is ``"uniform"`` or
+    ``"vfeo-<method>"`` and its ``angles_rad`` are beta_i relative to the orientation.
+    """
+    if method not in ("fast", "paper"):
+        raise ValueError(f"method must be 'fast' or 'paper', got {method!r}")
+    if not np.isfinite(zeta_m) or zeta_m <= 0:
+        raise ValueError(f"zeta_m must be finite and > 0, got {zeta_m}")
+    o_next = predict_state(estimate.state, dt_s)
+    prob = VfeoProblem(obstacle_pos=o_next[POS], obstacle_vel=o_next[VEL],
+                       leader_pos=planned.leader_position_enu_m,
+                       leader_vel=planned.leader_velocity_enu_mps, current_pos=current_positions,
+                       range_var=range_var, rate_var=rate_var, radius_m=planned.radius_m,
+                       r_min_m=r_min_m, r_s_m=r_s_m, v_max_mps=v_max_mps, dt_s=dt_s)
+    if prob.n_uavs != len(planned.uav_ids):
+        raise ValueError(f"current_positions has {prob.n_uavs} rows, planned has {len(planned.uav_ids)} UAVs")
+    e_plan = eps_p_at(prob, planned.targets_enu_m)
+    if not (e_plan > zeta_m):
+        return planned, None, e_plan
+    th0 = vft.orientation_angle(planned.leader_position_enu_m, planned.leader_velocity_enu_mps, orientation)
+    start = th0 + np.asarray(planned.angles_rad)
+    if method == "fast":
+        res = solve_fast(prob, start, **solver_kw)
+    else:
+        res = solve_paper(prob, planned.targets_enu_m, **solver_kw)
+    beta = _wrap(res.angles_rad - th0)
+    # paper's result is only approximately on the circle: report the projection's VFTs for 'fast'
+    targets = FormationTargets(time_s=planned.time_s, uav_ids=planned.uav_ids, targets_enu_m=res.positions,
+                               angles_rad=beta, leader_position_enu_m=planned.leader_position_enu_m,
+                               leader_velocity_enu_mps=planned.leader_velocity_enu_mps,
+                               radius_m=planned.radius_m, reason=f"vfeo-{method}")
+    return targets, res, e_plan
