@@ -66,6 +66,8 @@ PLANAR_TOL = 2e-2
 DUAL_TOL = 0.3
 #: Elevation of the obstacle over the sensor plane (rad) below which a planar fix is 'degenerate'.
 MIN_ELEVATION_RAD = np.deg2rad(2.0)
+#: A fix farther than this from the MUAV (m) is treated as a failed solve.
+MAX_RANGE_M = 1e6
 #: Normalised FIM condition number above which a fix is 'degenerate'.
 MAX_FIM_CONDITION = 1e10
 
@@ -556,7 +558,8 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
     flags = {}
     if use == "twls":
         prior_pos = None if prior is None else prior.position_enu_m[None]
-        out = twls_arrays(U, Ud, rdf, rrf, rv, vv, prior_pos, validate=False)
+        with np.errstate(all="ignore"):
+            out = twls_arrays(U, Ud, rdf, rrf, rv, vv, prior_pos, validate=False)
         pos, vel = out.position[0], out.velocity[0]
         flags = dict(planar=bool(out.planar[0]), flatness=float(out.flatness[0]),
                      mirror_ambiguous=bool(out.mirror_ambiguous[0]),
@@ -567,16 +570,25 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         iters = 0
         converged = True
     else:
-        state, iters, converged, _ = ml_fix(U, Ud, rdf, rrf, rv, vv, prior.state, validate=False)
+        with np.errstate(all="ignore"):
+            state, iters, converged, _ = ml_fix(U, Ud, rdf, rrf, rv, vv, prior.state, validate=False)
         pos, vel = state[POS], state[VEL]
         mname = "ml"
-    F = fc.fim(pos, vel, U, Ud, rv, vv)
-    cond = float(fc.normalized_condition(F))
-    cov = fc.safe_inverse(F)
-    degenerate = (cond > MAX_FIM_CONDITION or not np.all(np.isfinite(cov)) or not converged
+    finite = bool(np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+                  and np.linalg.norm(pos - U[0]) < MAX_RANGE_M)
+    if not finite:            # rank loss produced no usable fix: keep the prior (or the origin)
+        pos = prior.position_enu_m if prior is not None else U[0].copy()
+        vel = prior.velocity_enu_mps if prior is not None else Ud[0].copy()
+    with np.errstate(all="ignore"):
+        F = fc.fim(pos, vel, U, Ud, rv, vv)
+        cond = float(fc.normalized_condition(F)) if np.all(np.isfinite(F)) else float("inf")
+        cov = fc.safe_inverse(F) if np.all(np.isfinite(F)) else np.where(np.eye(6, dtype=bool), np.inf, 0.0)
+    degenerate = (not finite or cond > MAX_FIM_CONDITION or not np.all(np.isfinite(cov)) or not converged
                   or flags.get("radicand_clamped", False) or flags.get("mirror_ambiguous", False)
                   or (flags.get("planar", False) and flags["elevation_rad"] < MIN_ELEVATION_RAD))
     reasons = []
+    if not finite:
+        reasons.append("no finite fix (rank loss); position/velocity are the prior's")
     if cond > MAX_FIM_CONDITION:
         reasons.append(f"FIM condition {cond:.3g} > {MAX_FIM_CONDITION:.0e}")
     if flags.get("radicand_clamped"):
