@@ -75,6 +75,7 @@ class AutopilotProcess:
                  duration_s: float | None = None) -> None:
         self.flight = flight
         self.surface = surface
+        surface.observe(flight.state())
         self.rate_hz = 1.0 / flight.dt_s
         self.step_count = 0
         self.mav_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -252,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="start position, ENU metres about the origin (default 0 0 100)")
     ap.add_argument("--heading-deg", type=float, default=0.0, help="start heading, deg from north, clockwise")
     ap.add_argument("--airspeed", type=float, default=None, help="start airspeed m/s (default AIRSPEED_CRUISE)")
-    ap.add_argument("--origin", type=float, nargs=3, default=(47.397742, 8.545594, 488.0),
+    ap.add_argument("--origin", type=float, nargs=3, default=(47.397742, 8.545594, 0.0),
                     metavar=("LAT", "LON", "ALT"), help="geodetic origin of the local frame = home")
     ap.add_argument("--mode", default="FBWA", choices=sorted(MODE_BY_NAME), help="initial mode (default FBWA)")
     ap.add_argument("--armed", action="store_true", help="start armed (default: disarmed, throttle 0)")
@@ -269,12 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_flight(model: str, position, heading_rad: float, airspeed_mps: float, dt_s: float,
-                seed: int, params=None) -> FlightModel:
+                seed: int, params=None, origin: tuple[float, float, float] | None = None) -> FlightModel:
     if model == "kinematic":
         from sitl.fake_vehicle import KinematicFlight
         return KinematicFlight(position, heading_rad, airspeed_mps, dt_s, seed)
     from sitl.jsbsim_flight import JsbsimFlight  # physics-side adapter (imports JSBSim)
-    return JsbsimFlight(position, heading_rad, airspeed_mps, dt_s, seed, params=params)
+    return JsbsimFlight(position, heading_rad, airspeed_mps, dt_s, seed, params=params, origin=origin)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -297,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         surface.params.set(name.strip(), float(value))
     airspeed = args.airspeed if args.airspeed is not None else surface.params.get("AIRSPEED_CRUISE")
     flight = make_flight(args.model, args.position, math.radians(args.heading_deg), airspeed,
-                         1.0 / args.rate_hz, args.seed, params=surface.params)
+                         1.0 / args.rate_hz, args.seed, params=surface.params, origin=tuple(args.origin))
     proc = AutopilotProcess(flight, surface, mav_port=mav_port,
                             lockstep_port=ls_port if args.clock == "lockstep" else None,
                             speed=args.speed, host=args.host, outs=args.out,

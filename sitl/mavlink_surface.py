@@ -305,7 +305,7 @@ class SurfaceConfig:
     sysid: int = 1
     origin_lat_deg: float = 47.397742
     origin_lon_deg: float = 8.545594
-    origin_alt_m: float = 488.0
+    origin_alt_m: float = 0.0
     armed: bool = False
     initial_mode: int = MODE_FBWA
     #: manual / trim throttle used where a mode has no throttle of its own (MANUAL)
@@ -433,6 +433,10 @@ class AutopilotSurface:
         # LOITER, and GUIDED before its first setpoint (ArduPlane loiters there too)
         return NavTarget("loiter", self.armed, center_enu_m=self.loiter_center, radius_m=radius,
                          alt_m=self.hold_alt_m, airspeed_mps=cruise)
+
+    def observe(self, state: VehicleState) -> None:
+        """Record the vehicle state without advancing time (process start-up)."""
+        self._last_state = state
 
     # ------------------------------------------------------------------ tick
     def tick(self, now_us: int, state: VehicleState) -> list:

@@ -77,7 +77,7 @@ def default_specs() -> list[ParamSpec]:
         ParamSpec("RTL_ALTITUDE", 100.0, 10.0, 2000.0, "m", "RTL altitude above home"),
         ParamSpec("HOME_LAT", 47.397742, -90.0, 90.0, "deg", "home / local-frame origin latitude", read_only=True),
         ParamSpec("HOME_LON", 8.545594, -180.0, 180.0, "deg", "home / local-frame origin longitude", read_only=True),
-        ParamSpec("HOME_ALT", 488.0, -500.0, 9000.0, "m", "home / local-frame origin altitude AMSL", read_only=True),
+        ParamSpec("HOME_ALT", 0.0, -500.0, 9000.0, "m", "home / local-frame origin altitude AMSL", read_only=True),
         ParamSpec("SR_HEARTBEAT", 1.0, **rate),
         ParamSpec("SR_SYS_STATUS", 1.0, **rate),
         ParamSpec("SR_ATTITUDE", 25.0, **rate),
