@@ -230,6 +230,24 @@ class SitlClient:
         self.mav.set_attitude_target_send(int(self.sim_time_s * 1000) % 2**32, self.sysid, 1, type_mask,
                                           q, 0.0, 0.0, 0.0, float(thrust))
 
+    def send_setpoint(self, sp) -> None:
+        """Send a :class:`companion.setpoint.AttitudeSetpoint` (quaternion, thrust, type_mask)."""
+        self.mav.set_attitude_target_send(int(self.sim_time_s * 1000) % 2**32, self.sysid, 1, int(sp.type_mask),
+                                          [float(v) for v in sp.quaternion_wxyz], 0.0, 0.0, 0.0, float(sp.thrust))
+
+    def velocity_enu(self):
+        """Latest LOCAL_POSITION_NED velocity as ENU m/s (None before the first one)."""
+        m = self.last.get("LOCAL_POSITION_NED")
+        return None if m is None else (m.vy, m.vx, -m.vz)
+
+    def position_enu(self):
+        m = self.last.get("LOCAL_POSITION_NED")
+        return None if m is None else (m.y, m.x, -m.z)
+
+    def yaw(self) -> float:
+        m = self.last.get("ATTITUDE")
+        return 0.0 if m is None else m.yaw
+
     # ------------------------------------------------------------ lockstep
     def step(self, n: int = 1) -> list:
         """Grant ``n`` physics steps, wait for DONE, return the telemetry they produced."""
