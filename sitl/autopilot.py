@@ -42,6 +42,8 @@ BASE_PORT: int = 5760
 PORTS_PER_INSTANCE: int = 10
 #: Most peers (ground stations, companions) that get the telemetry of one autopilot.
 MAX_PEERS: int = 8
+#: Receive buffer asked for on the MAVLink socket.
+RCVBUF_BYTES: int = 1 << 20
 #: Largest UDP datagram read.
 MAX_DATAGRAM: int = 65535
 
@@ -79,6 +81,10 @@ class AutopilotProcess:
         self.rate_hz = 1.0 / flight.dt_s
         self.step_count = 0
         self.mav_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:  # room for bursts between lockstep grants (the kernel caps it at rmem_max)
+            self.mav_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        except OSError:
+            pass
         self.mav_sock.bind((host, mav_port))
         self.mav_sock.setblocking(False)
         self.ls_sock = None
