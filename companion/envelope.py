@@ -84,6 +84,7 @@ class AircraftEnvelope:
     trim_throttle: tuple[float, ...]
     trim_pitch_rad: tuple[float, ...]
     trim_alpha_rad: tuple[float, ...]
+    cl_alpha_per_rad: float = 5.61
     source: str = "analytic"
 
     def __post_init__(self) -> None:
@@ -101,7 +102,7 @@ class AircraftEnvelope:
         for nm in ("mass_kg", "wing_area_m2", "wing_span_m", "mean_chord_m", "air_density_kgpm3",
                    "cl_max", "cd0", "k_induced", "stall_speed_mps", "min_airspeed_mps",
                    "max_airspeed_mps", "cruise_airspeed_mps", "max_bank_rad", "max_load_factor",
-                   "max_thrust_n"):
+                   "max_thrust_n", "cl_alpha_per_rad"):
             if getattr(self, nm) <= 0.0:
                 raise ValueError(f"AircraftEnvelope.{nm} must be > 0, got {getattr(self, nm)}")
         if not (self.stall_speed_mps <= self.min_airspeed_mps < self.cruise_airspeed_mps
@@ -139,6 +140,14 @@ class AircraftEnvelope:
     def trim_throttle_at(self, airspeed_mps):
         """Level-flight trim throttle (0..1) at ``airspeed_mps``."""
         return np.interp(airspeed_mps, self.trim_airspeed_mps, self.trim_throttle)
+
+    def alpha_for_load_factor(self, airspeed_mps, load_factor):
+        """Angle of attack (rad) for load factor n at ``airspeed_mps``: the level trim
+        alpha plus (n - 1) C_L,1g / C_L,alpha (linear lift curve below the stall)."""
+        v = np.asarray(airspeed_mps, dtype=np.float64)
+        q = 0.5 * self.air_density_kgpm3 * v * v
+        cl_1g = self.mass_kg * GRAVITY_MPS2 / (q * self.wing_area_m2)
+        return self.trim_alpha_at(v) + (np.asarray(load_factor) - 1.0) * cl_1g / self.cl_alpha_per_rad
 
     def stall_load_factor_at(self, airspeed_mps):
         """Largest load factor the wing can produce at ``airspeed_mps`` (C_L = cl_max)."""

@@ -88,3 +88,37 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float, origin_lat_deg
     n = math.radians(lat_deg - origin_lat_deg) * r_n
     e = math.radians(lon_deg - origin_lon_deg) * r_e * math.cos(lat0)
     return np.array([e, n, alt_m - origin_alt_m])
+
+
+def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """Body FRD attitude w.r.t. NED as ZYX Euler angles -> unit quaternion ``(w, x, y, z)``.
+
+    The MAVLink convention (ATTITUDE_QUATERNION, SET_ATTITUDE_TARGET.q): roll
+    about body x (right wing down positive), pitch about y (nose up positive),
+    yaw about NED z (heading from north, clockwise).
+    """
+    cr, sr = math.cos(roll_rad / 2.0), math.sin(roll_rad / 2.0)
+    cp, sp = math.cos(pitch_rad / 2.0), math.sin(pitch_rad / 2.0)
+    cy, sy = math.cos(yaw_rad / 2.0), math.sin(yaw_rad / 2.0)
+    return (cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def quaternion_to_euler(q_wxyz) -> tuple[float, float, float]:
+    """Inverse of :func:`euler_to_quaternion`: ``(roll, pitch, yaw)`` rad (quaternion normalised first).
+
+    Raises ``ValueError`` for a non-finite or zero quaternion.
+    """
+    q = np.asarray(q_wxyz, dtype=np.float64).reshape(-1)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"quaternion must be 4 finite numbers, got {q_wxyz!r}")
+    nrm = float(np.linalg.norm(q))
+    if nrm < 1e-9:
+        raise ValueError("quaternion must be non-zero")
+    w, x, y, z = q / nrm
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw

@@ -126,7 +126,7 @@ def analytic_envelope(name: str = "skyweave_uav", p=PARAMS) -> tuple[AircraftEnv
         max_sustained_bank_rad=math.acos(1.0 / n_sus), max_sustained_load_factor=n_sus,
         thrust_table_airspeed_mps=vs_tab, max_thrust_table_n=t_tab, trim_airspeed_mps=trim_v,
         trim_throttle=trim_thr, trim_pitch_rad=trim_alpha, trim_alpha_rad=trim_alpha,
-        source="analytic")
+        cl_alpha_per_rad=p["cl_alpha_per_rad"], source="analytic")
     extra = {"comment": "analytic: closed form from the parameters in sitl/envelope_measure.py "
                         "(sea-level ISA, steady flight, trim pitch = alpha); replace by "
                         "scripts/aircraft_envelope.py measurements",
@@ -168,6 +168,133 @@ def format_table(env: AircraftEnvelope, extra: dict | None = None) -> str:
     return "\n".join(out)
 
 
-def measure_envelope(name: str = "skyweave_uav", progress: bool = False):
-    """Fly the JSBSim model and measure the envelope (implemented with the model)."""
-    raise NotImplementedError("JSBSim measurement not implemented yet; use --analytic")
+#: Altitude of the measurement flights (ENU z above the 0 m origin), m: low, so that the
+#: density is within 0.3 % of the sea-level value the envelope assumes.
+MEASURE_ALT_M = 30.0
+
+
+#: Time at full throttle before the thrust is read (constant-power motor: the propeller
+#: spin-up time constant is about 0.4 s), s.
+THRUST_SETTLE_S = 1.5
+
+
+def _bisect(ok, lo: float, hi: float, tol: float) -> float:
+    """Largest x in [lo, hi] with ok(x) (ok(lo) must hold and ok monotone)."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def measure_envelope(name: str = "skyweave_uav", progress: bool = False, p=PARAMS
+                     ) -> tuple[AircraftEnvelope, dict]:
+    """Fly the JSBSim model and measure the envelope (trim sweeps, full-throttle runs).
+
+    * stall speed: the lowest airspeed at which the model trims in level flight
+      (the elevator reaches its limit before C_L,max here, so this is the
+      minimum steady flight speed); ``cl_max`` is the C_L that speed implies.
+    * trim throttle / pitch / alpha at 1.3 V_s, the cruise speed and 30 m/s (plus
+      intermediate speeds up to the maximum, for interpolation).
+    * maximum level speed: highest airspeed with a level trim at throttle <= 1.
+    * climb rate: the steepest full-throttle trim (flight-path bisection) at
+      airspeeds between 1.3 V_s and the cruise speed; the best is reported.
+    * idle sink rate at cruise: the flight path at which the trim throttle is 0.
+    * maximum sustained bank / load factor: steepest coordinated level turn the
+      JSBSim turn trim finds at the cruise speed (throttle <= 1).
+    * full-throttle thrust vs airspeed: throttle 1 from a level trim, thrust read
+      after ``THRUST_SETTLE_S`` (the propeller has spun up; the airspeed of that instant
+      is used); the zero-airspeed value comes from the propeller tables at full power.
+    """
+    from tqdm import tqdm  # noqa: PLC0415
+
+    from sitl.jsbsim_sim import InitialCondition, JsbsimSim  # noqa: PLC0415
+
+    sim = JsbsimSim(name)
+    alt = MEASURE_ALT_M
+    steps = ["stall", "max speed", "trim", "climb", "sink", "turn", "thrust"]
+    bar = tqdm(total=len(steps), disable=not progress, desc="envelope")
+
+    def trims(v, gamma=0.0, bank=0.0):
+        return sim.try_trim(InitialCondition((0.0, 0.0, alt), 0.0, v, gamma), bank)
+
+    vs = _bisect(lambda v: trims(v) is None, 5.0, 25.0, 0.02)  # largest untrimmable
+    vs = vs + 0.02
+    if trims(vs) is None:
+        vs += 0.05
+    tr_s = trims(vs)
+    rho = float(sim.get_property("atmosphere/rho-slugs_ft3")) * 515.378818
+    bar.update()
+    vmax = _bisect(lambda v: trims(v) is not None, p["cruise_airspeed_mps"], 60.0, 0.02)
+    bar.update()
+    w = p["mass_kg"] * GRAVITY_MPS2
+    s = p["wing_area_m2"]
+    cl_max_eff = 2 * w / (rho * s * vs * vs)
+    vmin = p["min_airspeed_factor"] * vs
+    # the 3 reported speeds (1.3 V_s, cruise, 30 m/s) plus intermediate points so that the
+    # trim alpha used by companion.setpoint interpolates well up to the maximum speed
+    trim_v = sorted({round(v, 3) for v in (vmin, 0.5 * (vmin + p["cruise_airspeed_mps"]), p["cruise_airspeed_mps"],
+                                          27.5, 30.0, 32.5, vmax - 0.3)})
+    trim_thr, trim_pitch, trim_alpha = [], [], []
+    for v in trim_v:
+        tr = trims(v)
+        if tr is None:
+            raise RuntimeError(f"measure_envelope: no level trim at {v} m/s")
+        trim_thr.append(tr.throttle)
+        trim_pitch.append(tr.pitch_rad)
+        trim_alpha.append(tr.alpha_rad)
+    bar.update()
+    best = (0.0, 0.0)
+    for v in np.linspace(vmin, p["cruise_airspeed_mps"], 5):
+        g = _bisect(lambda gm: trims(v, gm) is not None, 0.0, math.radians(19.9), 1e-4)
+        roc = v * math.sin(g)
+        if roc > best[0]:
+            best = (roc, float(v))
+    bar.update()
+    vc = p["cruise_airspeed_mps"]
+    g_idle = _bisect(lambda gm: (trims(vc, -gm) or None) is not None, 0.0, math.radians(19.9), 1e-4)
+    sink = vc * math.sin(g_idle)
+    bar.update()
+    bank = _bisect(lambda b: trims(vc, 0.0, b) is not None, 0.0, math.radians(80.0), 1e-3)
+    trims(vc, 0.0, bank)
+    n_sus = float(sim.get_property("accelerations/Nz"))
+    bar.update()
+    pairs = []
+    for v_trim in sorted({round(min(max(v, vs + 0.5), vmax - 0.5), 2)
+                          for v in [vs + 0.5, 20.0, 25.0, 30.0, 35.0]}):
+        if trims(v_trim) is None:
+            continue
+        sim.set_controls(throttle=1.0)
+        st = sim.step(int(round(THRUST_SETTLE_S * sim.rate_hz)))
+        if not pairs or st.airspeed_mps > pairs[-1][0] + 0.1:
+            pairs.append((st.airspeed_mps, st.thrust_n))
+    sv = np.array([q[0] for q in pairs])
+    st_n = np.array([q[1] for q in pairs])
+    # zero-speed thrust from the propeller's own C_T(0) at the power-limited rpm (JSBSim tables)
+    t0 = prop_thrust_n(0.0, p["motor_power_w"], p, rho)
+    tab_v = np.concatenate([[0.0], sv])
+    tab_t = np.concatenate([[t0], st_n])
+    bar.update()
+    bar.close()
+    env = AircraftEnvelope(
+        name=name, mass_kg=p["mass_kg"], wing_area_m2=s, wing_span_m=p["wing_span_m"],
+        mean_chord_m=p["mean_chord_m"], air_density_kgpm3=rho, cl_max=cl_max_eff, cd0=p["cd0"],
+        k_induced=k_induced(p), stall_speed_mps=vs, min_airspeed_mps=vmin, max_airspeed_mps=vmax,
+        cruise_airspeed_mps=vc, max_bank_rad=p["max_bank_rad"], max_load_factor=p["max_load_factor"],
+        min_load_factor=p["min_load_factor"], max_thrust_n=float(t0), max_climb_rate_mps=best[0],
+        max_sink_rate_mps=sink, max_sustained_bank_rad=bank, max_sustained_load_factor=n_sus,
+        thrust_table_airspeed_mps=tab_v, max_thrust_table_n=tab_t, trim_airspeed_mps=trim_v,
+        trim_throttle=trim_thr, trim_pitch_rad=trim_pitch, trim_alpha_rad=trim_alpha,
+        cl_alpha_per_rad=p["cl_alpha_per_rad"], source="jsbsim")
+    extra = {"comment": f"measured from the JSBSim model aircraft/{name} by scripts/aircraft_envelope.py "
+                        f"at {alt:.0f} m (density {rho:.4f} kg/m^3); stall = minimum trimmable level "
+                        "speed (elevator-limited), cl_max the C_L it implies; static thrust from the "
+                        "propeller tables at the motor's power",
+             "measured": {"stall_trim_alpha_deg": math.degrees(tr_s.alpha_rad) if tr_s else float("nan"),
+                          "stall_trim_elevator_norm": tr_s.elevator_trim_norm if tr_s else float("nan"),
+                          "best_climb_airspeed_mps": best[1],
+                          "idle_glide_angle_deg": math.degrees(g_idle),
+                          "sustained_turn_airspeed_mps": vc}}
+    return env, extra

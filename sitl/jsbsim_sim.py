@@ -27,8 +27,10 @@ This module is a thin shell: no control law lives here (see :mod:`sitl.control`)
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -155,6 +157,32 @@ class SimState:
         return math.atan2(v[2], math.hypot(v[0], v[1]))
 
 
+@contextlib.contextmanager
+def _quiet_fds():
+    """Silence the C++ trimmer's direct writes to stdout/stderr (fd level) for the block.
+
+    JSBSim's trim prints diagnostics even with JSBSIM_DEBUG=0. This briefly points
+    fds 1 and 2 at /dev/null, so other threads' output during a trim is lost too.
+    """
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = [os.dup(1), os.dup(2)]
+    except (OSError, ValueError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
 def _ro(a) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     a.flags.writeable = False
@@ -229,7 +257,24 @@ class JsbsimSim:
         """
         if not isinstance(initial, InitialCondition):
             raise ValueError(f"reset: initial must be an InitialCondition, got {type(initial).__name__}")
+        trim = self.try_trim(initial)
+        if trim is None:
+            raise ValueError(f"JSBSim cannot trim {self.aircraft} at airspeed {initial.airspeed_mps} m/s, "
+                             f"flight path {math.degrees(initial.flight_path_rad):.1f} deg")
+        return self.state()
+
+    def try_trim(self, initial: InitialCondition, bank_rad: float = 0.0) -> TrimResult | None:
+        """Place the aircraft at ``initial`` and trim; ``None`` if JSBSim's trim fails.
+
+        ``bank_rad == 0``: full trim (straight flight at the flight-path angle).
+        Otherwise a steady coordinated level turn at that bank (JSBSim turn trim).
+        On success the simulation is reset to t = 0 at the trimmed state (as
+        :meth:`reset`); on failure the state is undefined until the next trim.
+        """
         f = self._fdm
+        bank = float(bank_rad)
+        if not math.isfinite(bank) or abs(bank) >= math.radians(85.0):
+            raise ValueError(f"try_trim: bank_rad must be finite and within +-85 deg, got {bank_rad!r}")
         lat, lon, alt = frames.enu_to_geodetic(np.asarray(initial.position_enu_m), self.origin.lat_deg,
                                                self.origin.lon_deg, self.origin.alt_m)
         f["ic/lat-geod-deg"] = lat
@@ -238,8 +283,11 @@ class JsbsimSim:
         f["ic/psi-true-deg"] = math.degrees(frames.track_to_heading_ned(initial.track_rad))
         f["ic/vt-fps"] = initial.airspeed_mps / FT_TO_M
         f["ic/gamma-deg"] = math.degrees(initial.flight_path_rad)
-        f["ic/phi-deg"] = 0.0
+        f["ic/phi-deg"] = math.degrees(bank)
         f["ic/beta-deg"] = 0.0
+        f["ic/p-rad_sec"] = 0.0
+        f["ic/q-rad_sec"] = 0.0
+        f["ic/r-rad_sec"] = 0.0
         for nm in ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
                    "fcs/pitch-trim-cmd-norm", "fcs/roll-trim-cmd-norm", "fcs/yaw-trim-cmd-norm"):
             f[nm] = 0.0
@@ -251,20 +299,24 @@ class JsbsimSim:
         # spin the propeller up before trimming (trim needs a running engine)
         for _ in range(3):
             f.run()
+        self.trim = None
         try:
-            f.do_trim(1)
-        except self._jsbsim.TrimFailureError as exc:
-            raise ValueError(f"JSBSim cannot trim {self.aircraft} at airspeed {initial.airspeed_mps} m/s, "
-                             f"flight path {math.degrees(initial.flight_path_rad):.1f} deg") from exc
+            with _quiet_fds():
+                f.do_trim(1 if bank == 0.0 else 5)
+        except self._jsbsim.TrimFailureError:
+            return None
+        thr = float(f["fcs/throttle-cmd-norm"])
+        if not 0.0 <= thr <= 1.0:
+            return None
         self.trim = TrimResult(
-            throttle=float(f["fcs/throttle-cmd-norm"]),
+            throttle=thr,
             elevator_trim_norm=float(f["fcs/pitch-trim-cmd-norm"]),
             aileron_trim_norm=float(f["fcs/roll-trim-cmd-norm"]),
             rudder_trim_norm=float(f["fcs/yaw-trim-cmd-norm"]),
             alpha_rad=float(f["aero/alpha-rad"]), pitch_rad=float(f["attitude/theta-rad"]))
         self.initial = initial
         self._steps = 0
-        return self.state()
+        return self.trim
 
     def set_controls(self, aileron: float | None = None, elevator: float | None = None,
                      rudder: float | None = None, throttle: float | None = None) -> None:

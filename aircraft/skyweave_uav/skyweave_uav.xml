@@ -138,6 +138,8 @@
   </flight_control>
 
   <aerodynamics>
+    <!-- angle-of-attack range the JSBSim trimmer may search (beyond C_L,max at 12.9 deg) -->
+    <alphalimits unit="DEG"> <min> -10.0 </min> <max> 16.0 </max> </alphalimits>
     <!-- Lift and drag in the wind axes (JSBSim LIFT/DRAG/SIDE), moments in body axes.
          Non-dimensional rates: p_hat = p b/(2V) (aero/bi2vel), q_hat = q c/(2V) (aero/ci2vel). -->
     <axis name="LIFT">

@@ -27,8 +27,12 @@ def test_zero_accel_level_flight_gives_wings_level_one_g_thrust_equals_drag():
     assert abs(float(u.bank_rad)) < 1e-12
     assert abs(float(u.load_factor) - 1.0) < 1e-12
     d = float(K.drag_n(25.0, 1.0, PAR))
-    # hand value: q = 0.5*1.225*625 = 382.8 Pa, C_L = 107.87/(382.8*0.55) = 0.5124
-    q = 0.5 * 1.225 * 625.0
+    # hand value at sea level: q = 0.5*1.225*625 = 382.8 Pa, C_L = 107.87/(382.8*0.55) = 0.5124,
+    # D = 382.8*0.55*(0.043 + 0.0232*0.2625) = 10.33 N
+    sea = K.PointMassParams(mass_kg=11.0, wing_area_m2=0.55, cd0=0.043, k_induced=0.0232,
+                            air_density_kgpm3=1.225)
+    assert abs(float(K.drag_n(25.0, 1.0, sea)) - 10.335) < 0.005
+    q = 0.5 * PAR.air_density_kgpm3 * 625.0
     cl = 11.0 * G / (q * 0.55)
     assert abs(d - q * 0.55 * (0.043 + PAR.k_induced * cl * cl)) < 1e-9
     assert abs(float(u.thrust_n) - d) < 1e-9

@@ -1,0 +1,150 @@
+"""Companion-side conversion: ENU acceleration command -> SET_ATTITUDE_TARGET fields.
+
+Pure function, no pymavlink import: the caller encodes the returned record.
+
+Chain (one call per control period, with the UAV's current velocity):
+
+1. eq. (7)-(9) (:func:`companion.kinetics.accel_to_controls`): acceleration ->
+   paper bank phi, load factor n, thrust T, at the current (V, gamma, chi) from
+   the ENU velocity (airspeed = ground speed, no wind, as in the paper).
+2. :func:`companion.kinetics.saturate_controls` to the aircraft envelope
+   (bank, load factor incl. stall, thrust 0..T_max(V)); the acceleration the
+   saturated controls achieve (:func:`companion.kinetics.controls_to_accel`) is
+   returned too, so callers see what is achievable.
+3. Attitude target as ArduPlane GUIDED / PX4 fixed-wing offboard interpret
+   SET_ATTITUDE_TARGET:
+
+   * roll = -phi (aircraft roll, right wing down positive; the paper's phi is
+     positive for a left turn, see :mod:`companion.kinetics`),
+   * pitch = gamma + gamma_dot * horizon_s + alpha(n, V) cos(roll): the current
+     flight-path angle, plus the commanded flight-path change over the attitude
+     loop's lag (``horizon_s``, default 0.15 s; gamma_dot from the corrected
+     eq. (5) with the saturated n, phi), plus the angle of attack that produces
+     the load factor n (level trim alpha from the envelope's trim table plus
+     (n - 1) C_L,1g / C_L,alpha), projected by the bank,
+   * thrust = T / T_max(V) in [0, 1] (normalised by the motor's full-throttle
+     thrust at the current airspeed; the autopilot uses it as throttle),
+   * yaw = the current heading (ignored by ArduPlane / PX4 fixed wing, but the
+     quaternion must contain one),
+   * quaternion (w, x, y, z): body FRD w.r.t. NED, from
+     :func:`companion.frames.euler_to_quaternion`,
+   * type_mask 7: ignore body roll/pitch/yaw rates, use attitude and thrust.
+
+Documented limits: |roll| <= envelope.max_bank_rad, n in [min_load_factor,
+min(max_load_factor, stall)], pitch clipped to +-``max_pitch_rad`` (default
+20 deg), thrust in [0, 1]; airspeed below 1 m/s raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion import frames
+from companion import kinetics as K
+from companion.envelope import AircraftEnvelope, load_envelope
+
+#: SET_ATTITUDE_TARGET type_mask: ignore body roll, pitch and yaw rates (1 | 2 | 4).
+TYPE_MASK_ATTITUDE_THRUST = 7
+
+#: Default lead time of the pitch target, s. Tuned on the Skyweave UAV with the
+#: sitl.control attitude loop (about 0.65 x the flight-path time constant
+#: 2 m / (rho V S C_L,alpha) = 0.23 s at 25 m/s): with it a constant vertical
+#: acceleration command is achieved within 10 % at 2 s from 22.5 to 30 m/s
+#: (scripts/bench_autopilot.py); 0.3 s overshoots by about 30 %.
+DEFAULT_HORIZON_S = 0.15
+
+#: Default pitch target limit, rad.
+DEFAULT_MAX_PITCH_RAD = math.radians(20.0)
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """SET_ATTITUDE_TARGET fields plus what the conversion did (SI, radians).
+
+    ``roll_rad``, ``pitch_rad``, ``yaw_rad``: MAVLink ZYX Euler angles (NED
+    body); ``quaternion_wxyz`` is the same attitude; ``thrust`` in [0, 1];
+    ``type_mask`` 7. Diagnostics: the paper controls before and after
+    saturation, the commanded and the achievable ENU acceleration, and whether
+    anything was saturated.
+    """
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    thrust: float
+    quaternion_wxyz: tuple[float, float, float, float]
+    type_mask: int
+    body_rates_rps: tuple[float, float, float]
+    bank_rad: float
+    load_factor: float
+    thrust_n: float
+    requested: K.Controls
+    commanded_accel_enu_mps2: np.ndarray
+    achieved_accel_enu_mps2: np.ndarray
+    saturated: bool
+
+
+_DEFAULT_ENV: list[AircraftEnvelope] = []
+
+
+def default_envelope() -> AircraftEnvelope:
+    """The committed Skyweave envelope (loaded once; :func:`reset_default_envelope` clears it)."""
+    if not _DEFAULT_ENV:
+        _DEFAULT_ENV.append(load_envelope())
+    return _DEFAULT_ENV[0]
+
+
+def reset_default_envelope() -> None:
+    """Forget the cached default envelope (e.g. after envelope.json was rewritten)."""
+    _DEFAULT_ENV.clear()
+
+
+def accel_to_attitude_setpoint(accel_enu_mps2, velocity_enu_mps, yaw_rad: float,
+                               envelope: AircraftEnvelope | None = None, *,
+                               horizon_s: float = DEFAULT_HORIZON_S,
+                               max_pitch_rad: float = DEFAULT_MAX_PITCH_RAD,
+                               paper: bool = False) -> AttitudeSetpoint:
+    """ENU acceleration command ``[3]`` m/s^2 + current ENU velocity ``[3]`` m/s -> setpoint.
+
+    ``yaw_rad``: current NED heading (goes into the quaternion only).
+    ``paper=True`` uses the paper's literal eq. (7) arctan (see kinetics).
+    Raises ``ValueError`` for non-finite input, wrong shapes, speed < 1 m/s
+    or a non-positive horizon.
+    """
+    env = envelope if envelope is not None else default_envelope()
+    a = np.asarray(accel_enu_mps2, dtype=np.float64)
+    v = np.asarray(velocity_enu_mps, dtype=np.float64)
+    if a.shape != (3,) or v.shape != (3,):
+        raise ValueError(f"accel_enu_mps2 and velocity_enu_mps must have shape (3,), got {a.shape}, {v.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(v))):
+        raise ValueError("accel_enu_mps2 and velocity_enu_mps must be finite")
+    yaw = float(yaw_rad)
+    if not math.isfinite(yaw):
+        raise ValueError(f"yaw_rad must be finite, got {yaw_rad!r}")
+    h = float(horizon_s)
+    if not math.isfinite(h) or h < 0.0:
+        raise ValueError(f"horizon_s must be finite and >= 0, got {horizon_s!r}")
+    par = K.PointMassParams.from_envelope(env)
+    x = K.state_from_velocity(np.zeros(3), v)
+    V, gam, chi = float(x[K.AIRSPEED_MPS]), float(x[K.GAMMA_RAD]), float(x[K.CHI_RAD])
+    req = K.accel_to_controls(a, V, gam, chi, par, paper=paper)
+    sat = K.saturate_controls(req, V, env)
+    achieved = K.controls_to_accel(sat, V, gam, chi, par)
+    phi, n, t_n = float(sat.bank_rad), float(sat.load_factor), float(sat.thrust_n)
+    saturated = bool(np.any(np.abs(sat.as_array() - req.as_array()) > 1e-9))
+    gamma_dot = float(K.flight_path_rate(x, sat, par))
+    roll = -phi
+    alpha = float(env.alpha_for_load_factor(V, n))
+    pitch = gam + gamma_dot * h + alpha * math.cos(roll)
+    pitch = max(-max_pitch_rad, min(max_pitch_rad, pitch))
+    t_max = float(env.max_thrust_at(V))
+    thrust = max(0.0, min(1.0, t_n / t_max)) if t_max > 0 else 0.0
+    q = frames.euler_to_quaternion(roll, pitch, yaw)
+    return AttitudeSetpoint(
+        roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw, thrust=thrust, quaternion_wxyz=q,
+        type_mask=TYPE_MASK_ATTITUDE_THRUST, body_rates_rps=(0.0, 0.0, 0.0), bank_rad=phi,
+        load_factor=n, thrust_n=t_n, requested=req, commanded_accel_enu_mps2=a.copy(),
+        achieved_accel_enu_mps2=np.asarray(achieved, dtype=np.float64), saturated=saturated)
