@@ -178,7 +178,8 @@ class FusionDiagnostics:
     ``fim_condition`` is the condition number of the unit-diagonal-scaled FIM;
     ``flatness`` the smallest / largest singular value of the sensor offsets;
     ``elevation_rad`` the obstacle's elevation over the best-fit sensor plane seen
-    from the MUAV. ``reason`` says why a fix is degenerate/unobservable.
+    from the MUAV. ``reason`` says why a fix is degenerate/unobservable. ``refined``:
+    Gauss-Newton steps on eq. (49) followed TWLS (nearly coplanar formations).
     """
 
     method: str
@@ -195,3 +196,4 @@ class FusionDiagnostics:
     stage1_condition: float = float("nan")
     iterations: int = 0
     reason: str = ""
+    refined: bool = False

@@ -62,6 +62,15 @@ MIN_SENSORS_ML = 4
 DUPLICATE_TOL_M = 1e-6
 #: Out-of-plane singular value / in-plane largest below which the planar mode is used.
 PLANAR_TOL = 2e-2
+#: Gauss-Newton steps (eq. 49) applied automatically after the planar mode when the sensors
+#: are only nearly coplanar (the out-of-plane known terms come from the prior; the
+#: fixed-point iteration on them alone is not stable for every geometry).
+NEAR_PLANAR_GN_STEPS = 2
+#: Out-of-plane offset / velocity below which a formation counts as exactly coplanar (round-off).
+COPLANAR_TOL_M = 1e-9
+COPLANAR_TOL_MPS = 1e-9
+#: Gauss-Newton trust region: largest position step as a fraction of the range to the MUAV.
+GN_MAX_STEP_FRACTION = 0.1
 #: Between PLANAR_TOL and this flatness both modes run and the lower ML cost wins.
 DUAL_TOL = 0.3
 #: Elevation of the obstacle over the sensor plane (rad) below which a planar fix is 'degenerate'.
@@ -135,6 +144,7 @@ class TwlsBatch:
     radicand_clamped: np.ndarray  #: [N] bool, r1^2 - p_a^2 - p_b^2 < 0 was clamped to 0
     elevation_rad: np.ndarray     #: [N] obstacle elevation over the best-fit sensor plane (from MUAV)
     stage1_condition: np.ndarray  #: [N] condition number of the scaled stage-1 normal matrix
+    refined: np.ndarray           #: [N] bool, Gauss-Newton steps on eq. (49) were applied
 
 
 def _frames(X):
@@ -259,10 +269,12 @@ def _twls_planar(x, v, rd, rr, Qr, Qv, Qinv, n_reweight, prior_n):
     xn, vn = x[..., 2], v[..., 2]
     has_prior = np.isfinite(prior_n)
     sgn = np.where(has_prior, np.where(prior_n >= 0.0, 1.0, -1.0), 1.0)
-    pn = np.zeros(n)
+    # known out-of-plane terms start from the prior's out-of-plane offset (0 without one)
+    pn = np.where(has_prior, prior_n, 0.0)
     qn = np.zeros(n)
     W = Qinv
-    for it in range(n_reweight + 1):
+    n_iter = n_reweight + 1
+    for it in range(n_iter):
         # known out-of-plane terms (zero for an exactly planar, common-velocity formation)
         h = h0 + np.concatenate([2.0 * xn * pn[:, None],
                                  2.0 * vn * pn[:, None] + 2.0 * xn * qn[:, None]], axis=-1)
@@ -273,7 +285,7 @@ def _twls_planar(x, v, rd, rr, Qr, Qv, Qinv, n_reweight, prior_n):
         pn = sgn * np.sqrt(np.clip(rad, 0.0, None))
         safe = np.abs(pn) > 1e-9 * np.maximum(np.abs(r1), 1.0)
         qn = np.where(safe, (r1 * rd1 - pa * qa - pb * qb) / np.where(safe, pn, 1.0), 0.0)
-        if it < n_reweight:
+        if it < n_iter - 1:
             W = _stage1_weight(rd + r1[:, None], rr + rd1[:, None], Qr, Qv)
     p_loc = np.stack([pa, pb, pn], axis=-1)
     q_loc = np.stack([qa, qb, qn], axis=-1)
@@ -282,7 +294,7 @@ def _twls_planar(x, v, rd, rr, Qr, Qv, Qinv, n_reweight, prior_n):
 
 def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
                 prior_position=None, *, n_reweight: int = 2, planar_tol: float = PLANAR_TOL,
-                dual_tol: float = DUAL_TOL, refine_steps: int = 0,
+                dual_tol: float = DUAL_TOL, refine_steps: int | None = None,
                 validate: bool = True) -> TwlsBatch:
     """Batched TWLS (eq. 40-47). Reference sensor is index 0 (the MUAV).
 
@@ -296,8 +308,10 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     Mode: ``planar`` when the sensor offsets' flatness (smallest/largest singular
     value) is below ``planar_tol``, ``full`` above ``dual_tol``; in between (tilted,
     nearly coplanar formations) both are computed and the one with the lower ML cost
-    (eq. 49) is kept. ``refine_steps > 0`` adds Gauss-Newton steps on eq. (49)
-    after TWLS (extension; 0 = plain Ho & Xu TWLS).
+    (eq. 49) is kept. ``refine_steps``: Gauss-Newton steps on eq. (49) after TWLS for
+    every row (extension); ``None`` (default) applies ``NEAR_PLANAR_GN_STEPS`` only to
+    rows solved in planar mode whose sensors are not exactly coplanar with a common
+    velocity (flag ``refined``); ``0`` is plain TWLS everywhere.
     """
     if validate:
         arrs, _ = validate_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
@@ -342,8 +356,18 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
             x[k], v[k], rd[k], rr[k], Qr[k], Qv[k], Qinv[k], n_reweight, prior_n)
     pos = U[:, 0] + np.einsum("nji,nj->ni", R, p_loc)
     vel = Ud[:, 0] + np.einsum("nji,nj->ni", R, q_loc)
-    if refine_steps > 0:
+    inexact = planar & ((np.abs(x[..., 2]).max(-1) > COPLANAR_TOL_M) | (np.abs(v[..., 2]).max(-1) > COPLANAR_TOL_MPS))
+    if refine_steps is None:
+        refined = inexact.copy()
+        if np.any(refined):
+            pos[refined], vel[refined] = gauss_newton_polish(
+                pos[refined], vel[refined], U[refined], Ud[refined], rd[refined], rr[refined], rv[refined],
+                vv[refined], NEAR_PLANAR_GN_STEPS)
+    elif refine_steps > 0:
+        refined = np.ones(n, dtype=bool)
         pos, vel = gauss_newton_polish(pos, vel, U, Ud, rd, rr, rv, vv, refine_steps)
+    else:
+        refined = np.zeros(n, dtype=bool)
     if np.any(dual):
         k = dual
         prior_n = np.einsum("nj,nj->n", R[k, 2], prior[k] - U[k, 0])
@@ -351,8 +375,9 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
                                             prior_n)
         pp = U[k, 0] + np.einsum("nji,nj->ni", R[k], pl)
         vp = Ud[k, 0] + np.einsum("nji,nj->ni", R[k], ql)
-        if refine_steps > 0:
-            pp, vp = gauss_newton_polish(pp, vp, U[k], Ud[k], rd[k], rr[k], rv[k], vv[k], refine_steps)
+        steps = NEAR_PLANAR_GN_STEPS if refine_steps is None else refine_steps
+        if steps > 0:
+            pp, vp = gauss_newton_polish(pp, vp, U[k], Ud[k], rd[k], rr[k], rv[k], vv[k], steps)
         c_full = whitened_cost(pos[k], vel[k], U[k], Ud[k], rd[k], rr[k], rv[k], vv[k])
         c_pl = whitened_cost(pp, vp, U[k], Ud[k], rd[k], rr[k], rv[k], vv[k])
         better = np.isfinite(c_pl) & ((c_pl < c_full) | ~np.isfinite(c_full))
@@ -362,11 +387,12 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
         cond1[idx], clamped[idx], ambiguous[idx] = c1[better], clp[better], amb[better]
         planar = planar.copy()
         planar[idx] = True
+        refined[idx] = steps > 0
     r1 = np.linalg.norm(p_loc, axis=-1)
     elev = np.arcsin(np.clip(np.abs(p_loc[:, 2]) / np.where(r1 > 0, r1, 1.0), 0.0, 1.0))
     return TwlsBatch(position=pos, velocity=vel, planar=planar, flatness=flat,
                      mirror_ambiguous=ambiguous & planar, radicand_clamped=clamped,
-                     elevation_rad=elev, stage1_condition=cond1)
+                     elevation_rad=elev, stage1_condition=cond1, refined=refined)
 
 
 def whitened_cost(position, velocity, sensor_pos, sensor_vel, range_diff, rate_diff, range_var,
@@ -408,6 +434,11 @@ def gauss_newton_polish(position, velocity, sensor_pos, sensor_vel, range_diff, 
             break
         ok = np.all(np.isfinite(step), axis=-1)
         step[~ok] = 0.0
+        # trust region: a position step of at most GN_MAX_STEP_FRACTION of the range to the MUAV
+        rng_m = np.linalg.norm(pos - sensor_pos[:, 0], axis=-1)
+        sn = np.linalg.norm(step[:, POS], axis=-1)
+        lim = GN_MAX_STEP_FRACTION * rng_m
+        step *= np.where(sn > lim, lim / np.where(sn > 0, sn, 1.0), 1.0)[:, None]
         t = np.ones(len(pos))
         todo = np.ones(len(pos), dtype=bool)
         for _h in range(4):
@@ -421,6 +452,185 @@ def gauss_newton_polish(position, velocity, sensor_pos, sensor_vel, range_diff, 
                 break
             t[todo] *= 0.5
     return pos, vel
+
+
+# ----------------------------------------------------------------------------------------
+# lean single-problem TWLS (same algorithm as twls_arrays, fewer numpy calls: per-cycle latency)
+# ----------------------------------------------------------------------------------------
+def _q_dense(var):
+    m = var.size - 1
+    q = np.full((m, m), var[0])
+    q.flat[::m + 1] += var[1:]
+    return q
+
+
+def _wls1(G, C, h):
+    """``(G^T C^-1 G)^-1 G^T C^-1 h`` for one problem via one solve with ``C``; returns phi, N."""
+    Z = np.linalg.solve(C, np.column_stack([G, h]))
+    Gt = G.T
+    N = Gt @ Z[:, :-1]
+    d = np.sqrt(np.abs(np.diag(N))) + 1e-300
+    Ns = N / np.outer(d, d)
+    phi = np.linalg.solve(Ns, (Gt @ Z[:, -1]) / d) / d
+    return phi, Ns
+
+
+def _c1(r_i, rd_i, Q):
+    m = r_i.size
+    B1 = np.zeros((2 * m, 2 * m))
+    idx = np.arange(m)
+    B1[idx, idx] = 2.0 * r_i
+    B1[m + idx, m + idx] = 2.0 * r_i
+    B1[m + idx, idx] = 2.0 * rd_i
+    return B1 @ Q @ B1.T
+
+
+def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, prior_position=None,
+                *, n_reweight: int = 2, planar_tol: float = PLANAR_TOL, dual_tol: float = DUAL_TOL) -> dict:
+    """One-problem TWLS (same algorithm and modes as :func:`twls_arrays`; no validation).
+
+    Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
+    ``velocity`` (``[3]``) and the :class:`TwlsBatch` flags as scalars. Falls back to
+    :func:`twls_arrays` for the in-between (dual) flatness band.
+    """
+    U, Ud = sensor_pos, sensor_vel
+    rd, rr = range_diff, rate_diff
+    X = U[1:] - U[0]
+    V = Ud[1:] - Ud[0]
+    _, S, R = np.linalg.svd(X)
+    flat = S[2] / S[0]
+    if planar_tol <= flat < dual_tol:
+        out = twls_arrays(U, Ud, rd, rr, range_var, rate_var,
+                          None if prior_position is None else prior_position[None], n_reweight=n_reweight,
+                          planar_tol=planar_tol, dual_tol=dual_tol, validate=False)
+        return dict(position=out.position[0], velocity=out.velocity[0], planar=bool(out.planar[0]),
+                    flatness=float(out.flatness[0]), mirror_ambiguous=bool(out.mirror_ambiguous[0]),
+                    radicand_clamped=bool(out.radicand_clamped[0]), elevation_rad=float(out.elevation_rad[0]),
+                    stage1_condition=float(out.stage1_condition[0]), refined=bool(out.refined[0]))
+    if R[2, 2] < 0:
+        R[2] = -R[2]
+    if np.linalg.det(R) < 0:
+        R[1] = -R[1]
+    x = X @ R.T
+    v = V @ R.T
+    m = rd.size
+    Q = np.zeros((2 * m, 2 * m))
+    Q[:m, :m] = _q_dense(range_var)
+    Q[m:, m:] = _q_dense(rate_var)
+    h0 = np.concatenate([rd * rd - (x * x).sum(1), 2.0 * (rd * rr - (v * x).sum(1))])
+    clamped = False
+    ambiguous = False
+    planar = flat < planar_tol
+    if planar:
+        G = np.zeros((2 * m, 6))
+        G[:m, 0:2] = x[:, :2]
+        G[:m, 2] = rd
+        G[m:, 0:2] = v[:, :2]
+        G[m:, 2] = rr
+        G[m:, 3:5] = x[:, :2]
+        G[m:, 5] = rd
+        G *= -2.0
+        xn, vn = x[:, 2], v[:, 2]
+        if prior_position is None or not np.all(np.isfinite(prior_position)):
+            sgn, ambiguous = 1.0, True
+        else:
+            sgn = 1.0 if float(R[2] @ (prior_position - U[0])) >= 0.0 else -1.0
+        pn = float(R[2] @ (prior_position - U[0])) if not ambiguous else 0.0
+        qn = 0.0
+        C = Q
+        exact = bool(np.abs(xn).max() <= COPLANAR_TOL_M and np.abs(vn).max() <= COPLANAR_TOL_MPS)
+        n_iter = n_reweight + 1
+        for it in range(n_iter):
+            h = h0 if exact else h0 + np.concatenate([2.0 * xn * pn, 2.0 * (vn * pn + xn * qn)])
+            phi, Ns = _wls1(G, C, h)
+            pa, pb, r1, qa, qb, rd1 = phi.tolist()
+            rad = r1 * r1 - pa * pa - pb * pb
+            clamped = rad < 0.0
+            pn = sgn * np.sqrt(max(rad, 0.0))
+            qn = (r1 * rd1 - pa * qa - pb * qb) / pn if abs(pn) > 1e-9 * max(abs(r1), 1.0) else 0.0
+            if it < n_iter - 1:
+                C = _c1(rd + r1, rr + rd1, Q)
+        p_loc = np.array([pa, pb, pn])
+        q_loc = np.array([qa, qb, qn])
+    else:
+        G = np.zeros((2 * m, 8))
+        G[:m, 0:3] = x
+        G[:m, 3] = rd
+        G[m:, 0:3] = v
+        G[m:, 3] = rr
+        G[m:, 4:7] = x
+        G[m:, 7] = rd
+        G *= -2.0
+        C = Q
+        for it in range(n_reweight + 1):
+            phi, Ns = _wls1(G, C, h0)
+            if it < n_reweight:
+                C = _c1(rd + phi[3], rr + phi[7], Q)
+        d = np.sqrt(np.abs(np.diag(Ns)))  # noqa: F841  (Ns is already scaled)
+        cov1 = np.linalg.inv(G.T @ np.linalg.solve(C, G))
+        p1 = phi[0:3]
+        a = p1 / np.linalg.norm(p1)
+        wv = a - 1.0 / np.sqrt(3.0)
+        wn = float(wv @ wv)
+        H = np.eye(3) - 2.0 * np.outer(wv, wv) / wn if wn > 1e-20 else np.eye(3)
+        T = np.zeros((8, 8))
+        T[0:3, 0:3] = H
+        T[4:7, 4:7] = H
+        T[3, 3] = T[7, 7] = 1.0
+        ph = T @ phi
+        cv = T @ cov1 @ T.T
+        pr_ = np.append(ph[0:3], ph[3])
+        qr_ = np.append(ph[4:7], ph[7])
+        h2 = np.concatenate([pr_ * pr_, pr_ * qr_])
+        B2 = np.zeros((8, 8))
+        i4 = np.arange(4)
+        B2[i4, i4] = 2.0 * pr_
+        B2[4 + i4, i4] = qr_
+        B2[4 + i4, 4 + i4] = pr_
+        G2 = np.zeros((8, 6))
+        G2[0:3, 0:3] = np.eye(3)
+        G2[3, 0:3] = 1.0
+        G2[4:7, 3:6] = np.eye(3)
+        G2[7, 3:6] = 1.0
+        phi2, _ = _wls1(G2, B2 @ cv @ B2.T, h2)
+        sg = np.where(ph[0:3] >= 0.0, 1.0, -1.0)
+        pf = sg * np.sqrt(np.abs(phi2[0:3]))
+        qf = phi2[3:6] / np.where(np.abs(pf) > 0, pf, 1.0)
+        p_loc = H @ pf
+        q_loc = H @ qf
+    ev = np.linalg.eigvalsh(Ns)
+    cond1 = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
+    r1n = float(np.linalg.norm(p_loc))
+    elev = float(np.arcsin(min(abs(p_loc[2]) / r1n, 1.0))) if r1n > 0 else 0.0
+    pos = U[0] + R.T @ p_loc
+    vel = Ud[0] + R.T @ q_loc
+    refined = bool(planar and not exact)
+    if refined:
+        pp, vp = gauss_newton_polish(pos[None], vel[None], U[None], Ud[None], rd[None], rr[None],
+                                     range_var[None], rate_var[None], NEAR_PLANAR_GN_STEPS)
+        pos, vel = pp[0], vp[0]
+    return dict(position=pos, velocity=vel, planar=bool(planar),
+                flatness=float(flat), mirror_ambiguous=bool(ambiguous and planar),
+                radicand_clamped=bool(clamped), elevation_rad=elev, stage1_condition=cond1, refined=refined)
+
+
+def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var):
+    """Unbatched FIM -> (CRLB [6, 6] or inf diagonal, normalised condition number); lean path."""
+    D = fc.jacobian(position, velocity, sensor_pos, sensor_vel)
+    m = D.shape[0] // 2
+    Q = np.zeros((2 * m, 2 * m))
+    Q[:m, :m] = _q_dense(range_var)
+    Q[m:, m:] = _q_dense(rate_var)
+    F = D.T @ np.linalg.solve(Q, D)
+    if not np.all(np.isfinite(F)):
+        return np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
+    d = np.sqrt(np.abs(np.diag(F))) + 1e-300
+    Fs = F / np.outer(d, d)
+    ev = np.linalg.eigvalsh(Fs)
+    cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
+    if not np.isfinite(cond) or cond > 1e15:
+        return np.where(np.eye(6, dtype=bool), np.inf, 0.0), cond
+    return np.linalg.inv(Fs) / np.outer(d, d), cond
 
 
 # ----------------------------------------------------------------------------------------
@@ -529,13 +739,19 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         raise ValueError(f"method must be auto/twls/ml, got {method!r}")
     ids, U, Ud, rdf, rrf, rv, vv = reports_to_arrays(reports, reference_id)
     p = len(ids)
-    t = float(np.median([r.time_s for r in reports])) if time_s is None else float(time_s)
+    t = float(reports[0].time_s if len(reports) == 1 else sorted(r.time_s for r in reports)[len(reports) // 2]) \
+        if time_s is None else float(time_s)
     need = {"twls": MIN_SENSORS_TWLS, "ml": MIN_SENSORS_ML}.get(method, 0)
     if p < need:
         raise ValueError(f"method {method!r} needs at least {need} UAVs, got {p}")
     if method == "ml" and prior is None:
         raise ValueError("method 'ml' needs a prior (predicted obstacle state) to start from")
-    validate_arrays(U, Ud, rdf, rrf, rv, vv, min_sensors=1)
+    if p >= 2:
+        diff = U[:, None, :] - U[None, :, :]
+        dist = np.sqrt((diff * diff).sum(-1)) + np.eye(p) * 1e300
+        if dist.min() < DUPLICATE_TOL_M:
+            raise ValueError("duplicate UAV positions: two sensors closer than "
+                             f"{DUPLICATE_TOL_M} m make the differences degenerate")
     use = method
     if method == "auto":
         if p >= MIN_SENSORS_TWLS:
@@ -557,15 +773,14 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         return est, diag
     flags = {}
     if use == "twls":
-        prior_pos = None if prior is None else prior.position_enu_m[None]
+        prior_pos = None if prior is None else prior.position_enu_m
         with np.errstate(all="ignore"):
-            out = twls_arrays(U, Ud, rdf, rrf, rv, vv, prior_pos, validate=False)
-        pos, vel = out.position[0], out.velocity[0]
-        flags = dict(planar=bool(out.planar[0]), flatness=float(out.flatness[0]),
-                     mirror_ambiguous=bool(out.mirror_ambiguous[0]),
-                     radicand_clamped=bool(out.radicand_clamped[0]),
-                     elevation_rad=float(out.elevation_rad[0]),
-                     stage1_condition=float(out.stage1_condition[0]))
+            try:
+                flags = twls_single(U, Ud, rdf, rrf, rv, vv, prior_pos)
+            except np.linalg.LinAlgError:
+                flags = dict(position=np.full(3, np.nan), velocity=np.full(3, np.nan), planar=False,
+                             stage1_condition=float("inf"))
+        pos, vel = flags.pop("position"), flags.pop("velocity")
         mname = "twls-planar" if flags["planar"] else "twls-full"
         iters = 0
         converged = True
@@ -580,9 +795,10 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         pos = prior.position_enu_m if prior is not None else U[0].copy()
         vel = prior.velocity_enu_mps if prior is not None else Ud[0].copy()
     with np.errstate(all="ignore"):
-        F = fc.fim(pos, vel, U, Ud, rv, vv)
-        cond = float(fc.normalized_condition(F)) if np.all(np.isfinite(F)) else float("inf")
-        cov = fc.safe_inverse(F) if np.all(np.isfinite(F)) else np.where(np.eye(6, dtype=bool), np.inf, 0.0)
+        try:
+            cov, cond = crlb_single(pos, vel, U, Ud, rv, vv)
+        except np.linalg.LinAlgError:
+            cov, cond = np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
     degenerate = (not finite or cond > MAX_FIM_CONDITION or not np.all(np.isfinite(cov)) or not converged
                   or flags.get("radicand_clamped", False) or flags.get("mirror_ambiguous", False)
                   or (flags.get("planar", False) and flags["elevation_rad"] < MIN_ELEVATION_RAD))
@@ -603,6 +819,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
     est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
                            status=status, method=mname, n_sensors=p)
     diag = FusionDiagnostics(method=mname, n_sensors=p, status=status, fim_condition=cond,
-                             eps_p_m=float(fc.eps_p(cov)), eps_v_mps=float(fc.eps_v(cov)),
+                             eps_p_m=float(np.sqrt(cov[0, 0] + cov[1, 1] + cov[2, 2])),
+                             eps_v_mps=float(np.sqrt(cov[3, 3] + cov[4, 4] + cov[5, 5])),
                              iterations=int(iters), reason="; ".join(reasons), **flags)
     return est, diag

@@ -308,6 +308,7 @@ class _FastContext:
         self.s = pr.obstacle_pos
         self.sd = pr.obstacle_vel
         self.rs2 = pr.r_s_m**2
+        self.w = np.ascontiguousarray(pr.obstacle_vel - self.vel)
         self._u = np.empty((pr.n_uavs, 3))
         self._u[:, 2] = pr.leader_pos[2]
 
@@ -318,12 +319,46 @@ class _FastContext:
         return u
 
     def objective(self, theta):
-        """``log tr CRLB_P(theta)`` and its gradient ``[P]``."""
-        u = self.positions(theta)
-        tr, g = fc.trace_crlb_p_and_grad(self.s, self.sd, u, self.vel, None, None, weight=self.weight)
+        """``log tr CRLB_P(theta)`` and its gradient ``[P]`` (lean unbatched form of
+        :func:`companion.fusion.formation_crlb.trace_crlb_p_and_grad`, same formulas)."""
+        c, sn = np.cos(theta), np.sin(theta)
+        d = np.empty((theta.size, 3))
+        d[:, 0] = self.s[0] - self.centre[0] - self.rf * c
+        d[:, 1] = self.s[1] - self.centre[1] - self.rf * sn
+        d[:, 2] = self.s[2] - self.centre[2]
+        w = self.w
+        r2 = (d * d).sum(1)
+        r = np.sqrt(r2)[:, None]
+        dw = (d * w).sum(1)[:, None]
+        a = d / r
+        b = w / r - dw * d / (r * r2[:, None])
+        m = theta.size - 1
+        D = np.zeros((2 * m, 6))
+        D[:m, :3] = a[1:] - a[0]
+        D[m:, :3] = b[1:] - b[0]
+        D[m:, 3:] = D[:m, :3]
+        WD = self.weight @ D
+        try:
+            C = np.linalg.inv(D.T @ WD)
+        except np.linalg.LinAlgError:
+            return 1e6, np.zeros_like(theta)
+        tr = C[0, 0] + C[1, 1] + C[2, 2]
         if not (tr > 0) or not np.isfinite(tr):
             return 1e6, np.zeros_like(theta)
-        gth = self.rf * (-np.sin(theta) * g[:, 0] + np.cos(theta) * g[:, 1])
+        CE = C[:, :3]
+        G = WD @ (CE @ CE.T)
+        ga = np.empty((theta.size, 3))
+        gb = np.empty((theta.size, 3))
+        ga[1:] = -2.0 * (G[:m, :3] + G[m:, 3:])
+        gb[1:] = -2.0 * G[m:, :3]
+        ga[0] = -ga[1:].sum(0)
+        gb[0] = -gb[1:].sum(0)
+        dag = (a * ga).sum(1)[:, None]
+        wgb = (w * gb).sum(1)[:, None]
+        dgb = (d * gb).sum(1)[:, None]
+        r3 = r * r2[:, None]
+        g = -((ga - a * dag) / r + (-d * wgb - w * dgb - dw * gb) / r3 + 3.0 * dw * d * dgb / (r3 * r2[:, None]))
+        gth = self.rf * (-sn * g[:, 0] + c * g[:, 1])
         return float(np.log(tr)), gth / tr
 
     def obstacle(self, theta):
@@ -335,7 +370,7 @@ class _FastContext:
         return np.diag(2.0 * self.rf * (-np.sin(theta) * d[:, 0] + np.cos(theta) * d[:, 1]))
 
 
-def solve_fast(problem: VfeoProblem, start_angles=None, *, n_starts: int = 3,
+def solve_fast(problem: VfeoProblem, start_angles=None, *, n_starts: int = 2,
                max_iter: int = 100) -> VfeoResult:
     """VFEO over the ``P`` angles (see module docstring). ``start_angles`` ``[P]``: absolute
     angles of the planned VFTs (uniform when ``None``, oriented at the current positions)."""
@@ -366,8 +401,12 @@ def solve_fast(problem: VfeoProblem, start_angles=None, *, n_starts: int = 3,
     b_lin[:P - 1] -= 1e-9
     b_lin[P - 1] -= 1e-9
     ctx = _FastContext(pr)
-    cons = [{"type": "ineq", "fun": lambda th: A @ th + b_lin, "jac": lambda th: A},
-            {"type": "ineq", "fun": ctx.obstacle, "jac": ctx.obstacle_jac}]
+    cons = [{"type": "ineq", "fun": lambda th: A @ th + b_lin, "jac": lambda th: A}]
+    # (57e) only when the obstacle can come within r_s of the circle (distance to the circle)
+    rel = pr.obstacle_pos - pr.leader_pos
+    d_circle = np.hypot(np.hypot(rel[0], rel[1]) - pr.radius_m, rel[2])
+    if d_circle < pr.r_s_m + 1e-6:
+        cons.append({"type": "ineq", "fun": ctx.obstacle, "jac": ctx.obstacle_jac})
     best = None
     total_it = 0
     # unwrap the planned angles along the cyclic order, then rotated uniform starts

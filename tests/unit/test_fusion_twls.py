@@ -202,3 +202,18 @@ def test_bad_input_raises_naming_the_problem(rng):
         twls.fuse_reports(dup, _prior(S, SD))
     with pytest.raises(ValueError, match="initial_state"):
         twls.ml_fix(u, ud, r[1:] - r[0], rd[1:] - rd[0], np.full(5, RV), np.full(5, VV), np.full(6, np.nan))
+
+
+@pytest.mark.parametrize("kind", ["planar", "non-planar", "near-planar"])
+def test_single_path_matches_batched(rng, kind):
+    u, ud = _formation(rng, 6, kind == "planar")
+    if kind == "near-planar":
+        u, ud = _formation(rng, 6, True)
+        u[:, 2] += rng.uniform(-1.0, 1.0, 6)
+    r, rd = _measure(rng, S, SD, u, ud, scale=3.0)
+    args = (u, ud, r[1:] - r[0], rd[1:] - rd[0], np.full(6, RV), np.full(6, VV))
+    one = twls.twls_single(*args, S)
+    many = twls.twls_arrays(*args, S[None])
+    np.testing.assert_allclose(one["position"], many.position[0], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(one["velocity"], many.velocity[0], rtol=1e-9, atol=1e-9)
+    assert one["planar"] == bool(many.planar[0])

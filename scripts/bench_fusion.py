@@ -1,0 +1,18 @@
+#!/usr/bin/env python3
+"""Fusion benchmark: TWLS vs the formation CRLB, VFEO paper vs fast, latency (issue 3).
+
+Thin shell around :func:`companion.fusion.bench.main`; same as ``skyweave bench-fusion``.
+Run ``.venv/bin/python scripts/bench_fusion.py --help``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from companion.fusion.bench import main  # noqa: E402
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
