@@ -14,6 +14,7 @@ import sys
 #: name -> ("module:function", one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "bench-sensing": ("companion.isac.bench:main", "Monte Carlo of the ISAC range/Doppler estimators vs the CRLB"),
+    "bench-fusion": ("companion.fusion.bench:main", "TWLS fusion vs the formation CRLB, VFEO paper vs fast, latency"),
     "sitl": ("sitl.autopilot:main", "one SITL UAV: JSBSim behind an ArduPlane-like MAVLink autopilot (UDP)"),
 }
 
