@@ -52,6 +52,9 @@ from companion.records import RangeDopplerReport, UavState
 
 METHODS: tuple[str, ...] = ("refined", "paper")
 
+#: Batch chunk processed at once (the coarse periodogram is [chunk, D, K] complex).
+_CHUNK: int = 8
+
 #: Extra range-rate grid points searched beyond each edge of the unambiguous region.
 _RATE_GRID_MARGIN: int = 2
 
@@ -168,7 +171,7 @@ class _Plan:
     range_step_m: float      # range grid step
     rates_mps: np.ndarray    # [D] range-rate grid
     rate_step_mps: float
-    rate_dft: np.ndarray     # [D, M_J] exp(+j b_c v_d)
+    rate_dft64: np.ndarray   # [D, M_J] exp(+j b_c v_d), complex64
     comb: bool               # subcarriers are a uniform comb of 2
 
 
@@ -193,11 +196,27 @@ def _plan(config: DmrsConfig, convention: str, range_oversample: int, rate_overs
     # region still has its peak inside the grid (no grating lobe lies that close)
     rates = -vmax + step * np.arange(-_RATE_GRID_MARGIN, n_rate + _RATE_GRID_MARGIN)
     # (left writeable: numpy's matmul skips BLAS for read-only operands, 100x slower)
-    dft = np.exp(1j * np.outer(rates, b_c))
+    dft = np.exp(1j * np.outer(rates, b_c)).astype(np.complex64)
     return _Plan(a_c, b_c, n_fft, range_step, rates, step, dft, comb)
 
 
 # --------------------------------------------------------------------------- helpers
+@lru_cache(maxsize=1)
+def _blas_controller():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+def _single_thread_blas():
+    """Context: BLAS limited to one thread (restored on exit).
+
+    The products here are small ([82, 40] x [40, 256]); multi-threaded OpenBLAS on
+    them is 10-100x slower than one thread when the cores are shared.
+    """
+    return _blas_controller().limit(limits=1, user_api="blas")
+
+
 def _matched(z: np.ndarray, plan: _Plan, r: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``[P]`` matched-filter sum ``s = sum_mn z exp(j(a_c r + b_c v))``."""
     u = np.exp(1j * r[:, None] * plan.a_c)                  # [P, N]
@@ -222,8 +241,9 @@ def _refined(z: np.ndarray, config: DmrsConfig, convention: str, range_oversampl
     p = z.shape[0]
     # coarse 2-D periodogram: FFT over the comb, DFT at the true symbol times
     if plan.comb:
-        y = np.fft.ifft(z, n=plan.n_fft, axis=-1)          # [P, M, K]
-        grid = plan.rate_dft @ y                            # [P, D, K]
+        # single precision is ample for locating the peak and halves the cost
+        y = np.fft.ifft(z, n=plan.n_fft, axis=-1).astype(np.complex64)   # [P, M, K]
+        grid = plan.rate_dft64 @ y                                        # [P, D, K]
         pw = grid.real**2 + grid.imag**2
         n_rate, n_range = pw.shape[1], pw.shape[2]
         flat = pw.reshape(p, -1).argmax(axis=1)
@@ -273,7 +293,8 @@ def _refined(z: np.ndarray, config: DmrsConfig, convention: str, range_oversampl
         step_v = np.where(concave, -(-h_rv * g_r + h_rr * g_v) / safe, 0.0)
         r = r + np.clip(step_r, -max_dr, max_dr)
         v = v + np.clip(step_v, -max_dv, max_dv)
-    s = _matched(z, plan, r, v)
+    # s of the last iterate (before its final, converged step) serves the SNR estimate
+    s = sm[:, 0, 0] if newton_iterations > 0 else _matched(z, plan, r, v)
     snr_db = _snr_db(z, s)
     var_r, var_v = range_rate_crlb(config, snr_db)
     r = np.mod(r, config.max_range_m)
@@ -336,11 +357,18 @@ def estimate_arrays(channels, config: DmrsConfig | None = None, method: str = "r
     rate_oversample = _check_int("rate_oversample", rate_oversample, 1, 64)
     newton_iterations = _check_int("newton_iterations", newton_iterations, 0, 50)
     z = _check_channels(channels, config, batched=True)
-    if method == "refined":
-        out = _refined(z, config, convention, range_oversample, rate_oversample, newton_iterations)
-    else:
-        out = _paper(z, config, convention)
-    return RangeDopplerBatch(*(np.asarray(x, dtype=np.float64) for x in out), method=method)
+    parts = []
+    with _single_thread_blas():
+        for i in range(0, z.shape[0], _CHUNK):      # bounded memory for large batches
+            zc = z[i:i + _CHUNK]
+            if method == "refined":
+                parts.append(_refined(zc, config, convention, range_oversample, rate_oversample,
+                                      newton_iterations))
+            else:
+                parts.append(_paper(zc, config, convention))
+    out = [np.concatenate([np.atleast_1d(np.asarray(p[j], dtype=np.float64)) for p in parts])
+           for j in range(5)]
+    return RangeDopplerBatch(*out, method=method)
 
 
 def estimate_batch(channels, config: DmrsConfig | None = None, method: str = "refined",
