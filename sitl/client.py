@@ -172,16 +172,29 @@ class SitlClient:
             self.tel.heartbeat.append((self.sim_time_s, m.custom_mode, m.base_mode))
 
     def drain(self) -> list:
-        """Read everything already received (no waiting)."""
+        """Read everything already received (no waiting).
+
+        Reads the UDP socket directly and parses each datagram (mavutil's
+        recv_match per message costs more than the autopilot's physics step).
+        """
         out = []
+        sock = self.conn.port
         while True:
-            m = self.conn.recv_match(blocking=False)
-            if m is None:
+            try:
+                data = sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
                 return out
-            if m.get_type() == "BAD_DATA":
+            except OSError:
                 continue
-            self._record(m)
-            out.append(m)
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except mavlink.MAVError:
+                continue
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    continue
+                self._record(m)
+                out.append(m)
 
     def wait(self, mtype: str | list[str], timeout_s: float | None = None, cond=None):
         """Wait (bounded) for a message of ``mtype`` satisfying ``cond``; None on timeout.

@@ -49,18 +49,6 @@ LOITER_DIRECTION: int = -1
 NAV_DECIMATION: int = 3
 
 
-class _LeanState:
-    """The per-step subset of :class:`SimState` the loops and the MAVLink surface need.
-
-    Read straight from JSBSim property nodes (the same properties
-    :meth:`JsbsimSim.state` reads; a unit test checks they agree): building the
-    full :class:`SimState` every step costs about 4x more than the physics step.
-    """
-
-    __slots__ = ("position_enu_m", "velocity_enu_mps", "roll_rad", "pitch_rad", "yaw_rad",
-                 "body_rates_rps", "airspeed_mps", "beta_rad", "throttle")
-
-
 _LEAN_PROPS = ("position/lat-geod-deg", "position/long-gc-deg", "position/h-sl-meters",
                "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
                "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
@@ -104,18 +92,18 @@ class JsbsimFlight:
         self._origin = (o.lat_deg, o.lon_deg, o.alt_m)
         self._lean = self._read()
 
-    def _read(self) -> _LeanState:
+    def _read(self) -> VehicleState:
+        """The per-step state straight from JSBSim property nodes.
+
+        The same properties :meth:`JsbsimSim.state` reads (a unit test checks they
+        agree); building the full :class:`SimState` every step would cost more than
+        the physics step itself. One record serves the loops and the MAVLink surface.
+        """
         (lat, lon, alt, vn, ve, vd, phi, theta, psi, p, q, r, vt, beta, thr) = \
             [n.get_double_value() for n in self._nodes]
-        s = _LeanState()
-        s.position_enu_m = frames.geodetic_to_enu(lat, lon, alt, *self._origin)
-        s.velocity_enu_mps = np.array([ve * FT_TO_M, vn * FT_TO_M, -vd * FT_TO_M])
-        s.roll_rad, s.pitch_rad, s.yaw_rad = phi, theta, psi
-        s.body_rates_rps = (p, q, r)
-        s.airspeed_mps = vt * FT_TO_M
-        s.beta_rad = beta
-        s.throttle = thr
-        return s
+        return VehicleState(frames.geodetic_to_enu(lat, lon, alt, *self._origin),
+                            np.array([ve * FT_TO_M, vn * FT_TO_M, -vd * FT_TO_M]),
+                            phi, theta, psi, p, q, r, vt * FT_TO_M, thr, beta)
 
     def _on_param(self, name: str, value: float) -> None:
         field = GAIN_PARAMS.get(name)
@@ -159,10 +147,7 @@ class JsbsimFlight:
         return self.sim.state()
 
     def state(self) -> VehicleState:
-        s = self._lean
-        p, q, r = s.body_rates_rps
-        return VehicleState(s.position_enu_m, s.velocity_enu_mps, s.roll_rad, s.pitch_rad, s.yaw_rad,
-                            p, q, r, s.airspeed_mps, s.throttle)
+        return self._lean
 
 
 def raw_step_rate(n_steps: int = 20000, rate_hz: float = 120.0) -> float:

@@ -131,7 +131,9 @@ class VehicleState:
 
     ``yaw_rad`` is the NED heading (0 north, clockwise), ``roll_rad``/``pitch_rad``
     the NED body Euler angles; ``*speed_rps`` body rates p, q, r in rad/s;
-    ``throttle`` in [0, 1].
+    ``throttle`` in [0, 1]; ``beta_rad`` sideslip. It also satisfies
+    :class:`sitl.control.AttitudeSource` (``body_rates_rps``), so that one record
+    per physics step serves the inner loops and the MAVLink surface.
     """
 
     position_enu_m: np.ndarray
@@ -144,6 +146,11 @@ class VehicleState:
     yawspeed_rps: float = 0.0
     airspeed_mps: float = 0.0
     throttle: float = 0.0
+    beta_rad: float = 0.0
+
+    @property
+    def body_rates_rps(self) -> tuple[float, float, float]:
+        return (self.rollspeed_rps, self.pitchspeed_rps, self.yawspeed_rps)
 
 
 @dataclass(frozen=True)
@@ -345,6 +352,9 @@ class AutopilotSurface:
         #: message name -> interval override from SET_MESSAGE_INTERVAL (-1 off); absent: param rate
         self.interval_override_us: dict[str, int] = {}
         self._outbox: list = []
+        self._param_version = 0
+        self._nav_key: tuple | None = None
+        self._nav_cached: NavTarget | None = None
         self._last_state: VehicleState | None = None
         self.now_us = 0
         self._builders: dict[str, Callable[[VehicleState, int], object]] = {
@@ -376,6 +386,7 @@ class AutopilotSurface:
         self.streams.set_rate_hz(name, self.params.get(pname), self.now_us)
 
     def _on_param(self, name: str, value: float) -> None:
+        self._param_version += 1
         if name in STREAM_RATE_PARAMS:
             self.interval_override_us.pop(STREAM_RATE_PARAMS[name], None)
             self._apply_stream_param(name)
@@ -411,7 +422,22 @@ class AutopilotSurface:
         return True
 
     def nav_target(self, state: VehicleState) -> NavTarget:
-        """What the inner loops fly now (call after :meth:`tick`)."""
+        """What the inner loops fly now (call after :meth:`tick`).
+
+        The record is cached and rebuilt only when an input changed (mode, arming,
+        setpoint, loiter point, a parameter): it is asked for every physics step.
+        """
+        key = (self.mode, self.armed, id(self.setpoint), self.loiter_center, self.hold_alt_m,
+               self.home_enu_m, self._param_version)
+        if key == self._nav_key and self.loiter_center is not None:
+            return self._nav_cached
+        t = self._nav_target(state)
+        self._nav_key = (self.mode, self.armed, id(self.setpoint), self.loiter_center, self.hold_alt_m,
+                         self.home_enu_m, self._param_version)
+        self._nav_cached = t
+        return t
+
+    def _nav_target(self, state: VehicleState) -> NavTarget:
         p = self.params
         cruise = p.get("AIRSPEED_CRUISE")
         radius = p.get("WP_LOITER_RAD")

@@ -1,0 +1,183 @@
+"""Benchmarks of the SITL autopilot through MAVLink (logic behind scripts/bench_lockstep.py
+and scripts/bench_autopilot_mavlink.py).
+
+Everything runs a real ``sitl.autopilot`` OS process (JSBSim, UDP on 127.0.0.1)
+in lockstep, driven by :class:`sitl.client.SitlClient`.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.client import SitlClient, SitlProcess, connect_lockstep
+from sitl.jsbsim_flight import raw_step_rate
+
+RATE_HZ = 120.0
+
+
+@dataclass(frozen=True)
+class SpeedRow:
+    config: str
+    sim_s: float
+    wall_s: float           # median over repeats
+    factor: float           # sim_s / wall_s
+    steps_per_s: float
+    frac_of_raw: float      # steps_per_s / raw JSBSim steps per s
+    repeats: int
+
+
+def _guided_process(extra: list[str] | None = None) -> tuple[SitlProcess, SitlClient]:
+    proc = SitlProcess(extra_args=["--armed"] + list(extra or [])).start()
+    try:
+        c = connect_lockstep(proc)
+        c.set_mode("GUIDED")
+        return proc, c
+    except Exception:
+        proc.stop()
+        raise
+
+
+def scripted_run(sim_s: float, chunk_steps: int, extra: list[str] | None = None) -> tuple[float, dict]:
+    """One process + scripted client: a setpoint per grant (a slow bank weave), telemetry drained.
+
+    Returns (wall seconds of the lockstep loop, the process's stats).
+    """
+    proc, c = _guided_process(extra)
+    try:
+        n = int(round(sim_s * RATE_HZ / chunk_steps))
+        period = max(1, int(round(8.0 * RATE_HZ / chunk_steps)))
+        t0 = time.perf_counter()
+        for k in range(n):
+            c.attitude_target(math.radians(20.0) * math.sin(2 * math.pi * k / period), math.radians(3.0), 0.5)
+            c.step(chunk_steps)
+        wall = time.perf_counter() - t0
+        c.close()
+    finally:
+        proc.stop()
+    stats = proc.stats()
+    proc.cleanup()
+    return wall, stats
+
+
+def lockstep_speed(sim_s: float = 60.0, chunks=(1, 6, 12, 60), repeats: int = 3, progress=None) -> tuple[float, list[SpeedRow], dict]:
+    """Realtime factor of one SITL process + scripted client per grant size; the raw JSBSim rate.
+
+    Returns (raw JSBSim steps/s measured in this run, rows, stats of the last run).
+    """
+    raw = statistics.median(raw_step_rate(20000, RATE_HZ) for _ in range(3))
+    rows = []
+    stats: dict = {}
+    for chunk in chunks:
+        walls = []
+        for _ in range(repeats):
+            w, stats = scripted_run(sim_s, chunk)
+            walls.append(w)
+            if progress is not None:
+                progress.update(1)
+        wall = statistics.median(walls)
+        sps = sim_s * RATE_HZ / wall
+        rows.append(SpeedRow(f"lockstep, {chunk} step(s)/grant ({1000 * chunk / RATE_HZ:.1f} ms), setpoint each grant",
+                             sim_s, wall, sim_s / wall, sps, sps / raw, repeats))
+    return raw, rows, stats
+
+
+# --------------------------------------------------------------------------- step responses
+def _accel_each(a_fn):
+    from companion.setpoint import accel_to_attitude_setpoint
+
+    def each(c: SitlClient):
+        v = np.array(c.velocity_enu())
+        c.send_setpoint(accel_to_attitude_setpoint(a_fn(c, v), v, c.yaw()))
+    return each
+
+
+def _left(v):
+    vh = np.array([v[0], v[1], 0.0])
+    vh /= np.linalg.norm(vh)
+    return np.cross([0.0, 0.0, 1.0], vh), vh
+
+
+FAST = ["--param", "SR_LOCAL_POS=50", "--param", "SR_ATTITUDE=50"]
+
+
+def bank_step(step_deg: float = 30.0) -> dict:
+    """30 deg bank step via SET_ATTITUDE_TARGET; returns t, roll (deg), settling time (5 % band)."""
+    proc, c = _guided_process(FAST)
+    try:
+        trim = c.last["ATTITUDE"].pitch
+        c.run_for(2.0, 6, each=lambda c: c.attitude_target(0.0, trim, 0.45))
+        t0 = c.sim_time_s
+        tgt = math.radians(step_deg)
+        c.run_for(6.0, 6, each=lambda c: c.attitude_target(tgt, trim + math.radians(2), 0.5))
+        c.close()
+    finally:
+        proc.stop()
+        proc.cleanup()
+    att = np.array(c.tel.attitude)
+    t, roll = att[:, 0] - t0, np.degrees(att[:, 1])
+    after = t >= 0
+    out = np.nonzero(after & (np.abs(roll - step_deg) > 0.05 * step_deg))[0]
+    settle = float(t[out[-1] + 1]) if len(out) else 0.0
+    rise = float(t[np.nonzero(after & (roll >= 0.9 * step_deg))[0][0]])
+    return {"t": t, "roll_deg": roll, "settle_s": settle, "rise_90_s": rise,
+            "overshoot_deg": float(np.max(roll[after]) - step_deg)}
+
+
+def altitude_hold(duration_s: float = 60.0) -> dict:
+    """Level flight for ``duration_s`` with the companion's PD altitude hold through setpoint.py."""
+    proc, c = _guided_process(FAST)
+    try:
+        h0 = c.position_enu()[2]
+        t0 = c.sim_time_s
+        c.run_for(duration_s, 6, each=_accel_each(
+            lambda c, v: np.array([0.0, 0.0, 0.09 * (h0 - c.position_enu()[2]) - 0.45 * v[2]])))
+        c.close()
+    finally:
+        proc.stop()
+        proc.cleanup()
+    p = np.array([r for r in c.tel.position if r[0] >= t0])
+    dev = -p[:, 3] - h0
+    return {"t": p[:, 0] - t0, "alt_dev_m": dev, "max_abs_dev_m": float(np.max(np.abs(dev)))}
+
+
+def accel_response(axis: str, magnitude: float, duration_s: float = 4.0) -> dict:
+    """Commanded ENU acceleration (``horizontal``: left of the velocity; ``vertical``: up)
+    through setpoint.py; achieved acceleration from LOCAL_POSITION_NED velocity differences."""
+    proc, c = _guided_process(FAST)
+
+    def a_fn(c, v):
+        return magnitude * _left(v)[0] if axis == "horizontal" else np.array([0.0, 0.0, magnitude])
+
+    try:
+        c.run_for(1.0, 6, each=_accel_each(lambda c, v: np.zeros(3)))
+        t0 = c.sim_time_s
+        c.run_for(duration_s, 6, each=_accel_each(a_fn))
+        c.close()
+    finally:
+        proc.stop()
+        proc.cleanup()
+    p = np.array(c.tel.position)
+    t = p[:, 0] - t0
+    v = np.c_[p[:, 5], p[:, 4], -p[:, 6]]
+    ts, comp, cross = [], [], []
+    for tm in np.arange(0.25, duration_s - 0.2, 0.1):
+        i1, i2 = np.searchsorted(t, tm - 0.2), np.searchsorted(t, tm + 0.2)
+        a = (v[i2] - v[i1]) / (t[i2] - t[i1])
+        left, along = _left(v[(i1 + i2) // 2])
+        ts.append(tm)
+        if axis == "horizontal":
+            comp.append(float(a @ left))
+            cross.append(float(a[2]))
+        else:
+            comp.append(float(a[2]))
+            cross.append(float(a @ left))
+    ts = np.array(ts)
+    at2 = float(np.interp(2.0, ts, comp))
+    return {"t": ts, "achieved": np.array(comp), "cross_axis": np.array(cross), "at_2s": at2,
+            "cross_at_2s": float(np.interp(2.0, ts, cross)), "commanded": magnitude,
+            "error_pct_at_2s": 100.0 * abs(at2 - magnitude) / magnitude}
