@@ -18,10 +18,12 @@ Chain (one call per control period, with the UAV's current velocity):
      positive for a left turn, see :mod:`companion.kinetics`),
    * pitch = gamma + gamma_dot * horizon_s + alpha(n, V) cos(roll): the current
      flight-path angle, plus the commanded flight-path change over the attitude
-     loop's lag (``horizon_s``, default 0.15 s; gamma_dot from the corrected
+     loop's lag (``horizon_s``, default 0.12 s; gamma_dot from the corrected
      eq. (5) with the saturated n, phi), plus the angle of attack that produces
      the load factor n (level trim alpha from the envelope's trim table plus
-     (n - 1) C_L,1g / C_L,alpha), projected by the bank,
+     (n - 1) C_L,1g / C_L,alpha) at the airspeed one horizon ahead
+     (V + V_dot horizon_s, V_dot from eq. (4): without it an along-track
+     acceleration makes the aircraft climb), projected by the bank,
    * thrust = T / T_max(V) in [0, 1] (normalised by the motor's full-throttle
      thrust at the current airspeed; the autopilot uses it as throttle),
    * yaw = the current heading (ignored by ArduPlane / PX4 fixed wing, but the
@@ -50,11 +52,12 @@ from companion.envelope import AircraftEnvelope, load_envelope
 TYPE_MASK_ATTITUDE_THRUST = 7
 
 #: Default lead time of the pitch target, s. Tuned on the Skyweave UAV with the
-#: sitl.control attitude loop (about 0.65 x the flight-path time constant
-#: 2 m / (rho V S C_L,alpha) = 0.23 s at 25 m/s): with it a constant vertical
-#: acceleration command is achieved within 10 % at 2 s from 22.5 to 30 m/s
-#: (scripts/bench_autopilot.py); 0.3 s overshoots by about 30 %.
-DEFAULT_HORIZON_S = 0.15
+#: sitl.control attitude loop (about half the flight-path time constant
+#: 2 m / (rho V S C_L,alpha) = 0.23 s at 25 m/s): with it constant vertical,
+#: lateral and along-track acceleration commands are achieved within about 17 %
+#: at 2 s from 22.5 to 30 m/s (scripts/bench_autopilot.py); 0.3 s overshoots a
+#: vertical command by about 30 %. A tighter attitude loop needs a shorter lead.
+DEFAULT_HORIZON_S = 0.12
 
 #: Default pitch target limit, rad.
 DEFAULT_MAX_PITCH_RAD = math.radians(20.0)
@@ -136,8 +139,11 @@ def accel_to_attitude_setpoint(accel_enu_mps2, velocity_enu_mps, yaw_rad: float,
     phi, n, t_n = float(sat.bank_rad), float(sat.load_factor), float(sat.thrust_n)
     saturated = bool(np.any(np.abs(sat.as_array() - req.as_array()) > 1e-9))
     gamma_dot = float(K.flight_path_rate(x, sat, par))
+    v_dot = float(K.airspeed_rate(x, sat, par))
     roll = -phi
-    alpha = float(env.alpha_for_load_factor(V, n))
+    # angle of attack for n at the airspeed the aircraft will have one horizon ahead
+    v_lead = max(V + v_dot * h, 1.0)
+    alpha = float(env.alpha_for_load_factor(v_lead, n))
     pitch = gam + gamma_dot * h + alpha * math.cos(roll)
     pitch = max(-max_pitch_rad, min(max_pitch_rad, pitch))
     t_max = float(env.max_thrust_at(V))

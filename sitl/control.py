@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Callable, Protocol
 
 from companion.constants import GRAVITY_MPS2
 
@@ -81,7 +81,7 @@ class AttitudeGains:
     """
 
     roll_kp: float = 1.6          # aileron per rad of roll error
-    roll_ki: float = 0.6          # aileron per rad s (error clipped, see AttitudeController)
+    roll_ki: float = 1.0          # aileron per rad s (error clipped, see AttitudeController)
     roll_kd: float = 0.2          # aileron per rad/s of roll rate (damping)
     roll_i_limit: float = 0.2     # |integrator output| limit, normalised
     roll_k_ff_r: float = 0.24     # aileron per rad/s of turn yaw rate (cancels C_l_r r overbanking)
@@ -91,6 +91,7 @@ class AttitudeGains:
     pitch_i_limit: float = 0.5
     pitch_k_ff_q: float = 1.0     # weight of the pitch-target rate in the pitch-rate reference
     pitch_ff_tau_s: float = 0.15  # low-pass time constant of that rate estimate, s
+    elevator_per_alpha: float = 5.29  # elevator trim change per rad of trim alpha: C_m_alpha / C_m_de / 30 deg
     yaw_k_beta: float = 1.5       # rudder per rad of sideslip
     yaw_k_r: float = 0.3          # rudder per rad/s of yaw-rate error from the coordinated rate
     yaw_ki_beta: float = 1.0      # rudder per rad s of integrated sideslip
@@ -119,6 +120,12 @@ class AttitudeController:
       (the body yaw rate of a level coordinated turn)
     * throttle passes through (clipped to [0, 1])
 
+    * optional elevator feed-forward ``-elevator_per_alpha (alpha_trim(V) - alpha_trim(V_0))``
+      when ``trim_alpha_fn`` (e.g. ``AircraftEnvelope.trim_alpha_at``) and the airspeed
+      ``trim_airspeed_mps`` the surfaces were trimmed at are given: the trim elevator
+      changes with airspeed faster than the pitch integrator follows during an
+      along-track acceleration.
+
     s = airspeed scaler (see :class:`AttitudeGains`). Integrators are clamped
     (anti-windup), integrate the error clipped to +-0.05 rad (so a large step
     does not wind them up) and freeze while the surface saturates in the same
@@ -126,8 +133,15 @@ class AttitudeController:
     """
 
     def __init__(self, gains: AttitudeGains = AttitudeGains(), dt_s: float = 1.0 / 120.0,
-                 max_roll_rad: float = math.radians(60.0), max_pitch_rad: float = math.radians(30.0)):
+                 max_roll_rad: float = math.radians(60.0), max_pitch_rad: float = math.radians(30.0),
+                 trim_alpha_fn: Callable[[float], float] | None = None,
+                 trim_airspeed_mps: float | None = None):
         self.gains = gains
+        if (trim_alpha_fn is None) != (trim_airspeed_mps is None):
+            raise ValueError("trim_alpha_fn and trim_airspeed_mps must be given together")
+        self.trim_alpha_fn = trim_alpha_fn
+        self.trim_airspeed_mps = None if trim_airspeed_mps is None else _finite("trim_airspeed_mps",
+                                                                               trim_airspeed_mps)
         self.dt_s = _finite("dt_s", dt_s)
         if self.dt_s <= 0.0:
             raise ValueError(f"dt_s must be > 0, got {dt_s}")
@@ -190,7 +204,11 @@ class AttitudeController:
         up = s * (g.pitch_kp * e_th - g.pitch_kd * (q - q_ref)) + self._i_pitch
         if not ((up >= 1.0 and e_th > 0) or (up <= -1.0 and e_th < 0)):
             self._i_pitch = _clip(self._i_pitch + s * g.pitch_ki * _clip(e_th, -0.05, 0.05) * dt, -g.pitch_i_limit, g.pitch_i_limit)
-        elevator = _clip(-(s * (g.pitch_kp * e_th - g.pitch_kd * (q - q_ref)) + self._i_pitch), -1.0, 1.0)
+        ff = 0.0
+        if self.trim_alpha_fn is not None:
+            # trim elevator follows the trim angle of attack as the airspeed changes
+            ff = -g.elevator_per_alpha * (float(self.trim_alpha_fn(v)) - float(self.trim_alpha_fn(self.trim_airspeed_mps)))
+        elevator = _clip(ff - (s * (g.pitch_kp * e_th - g.pitch_kd * (q - q_ref)) + self._i_pitch), -1.0, 1.0)
         # ---- yaw: coordination (rudder > 0 yaws nose left) ----
         beta = float(state.beta_rad)
         r_p = s * (-g.yaw_k_beta * beta + g.yaw_k_r * (r - r_turn) - g.yaw_k_ff_r * r_turn)

@@ -308,6 +308,13 @@ class JsbsimSim:
         thr = float(f["fcs/throttle-cmd-norm"])
         if not 0.0 <= thr <= 1.0:
             return None
+        # JSBSim's trimmer moves the aileron and rudder *commands* (and the pitch trim):
+        # fold every surface command into its trim input so that a zero command = trimmed
+        for cmd, trim in (("fcs/aileron-cmd-norm", "fcs/roll-trim-cmd-norm"),
+                          ("fcs/elevator-cmd-norm", "fcs/pitch-trim-cmd-norm"),
+                          ("fcs/rudder-cmd-norm", "fcs/yaw-trim-cmd-norm")):
+            f[trim] = float(f[trim]) + float(f[cmd])
+            f[cmd] = 0.0
         self.trim = TrimResult(
             throttle=thr,
             elevator_trim_norm=float(f["fcs/pitch-trim-cmd-norm"]),

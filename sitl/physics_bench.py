@@ -89,7 +89,7 @@ def fly_accel_command(accel_fn, duration_s: float, airspeed_mps: float = 25.0, r
     env = envelope if envelope is not None else load_envelope()
     sim, st = _new_sim(airspeed_mps, rate_hz, alt_m)
     st0 = st
-    ctl = AttitudeController(gains, sim.dt_s)
+    ctl = AttitudeController(gains, sim.dt_s, trim_alpha_fn=env.trim_alpha_at, trim_airspeed_mps=airspeed_mps)
     every = max(1, int(round(rate_hz / setpoint_hz)))
     rows = []
     sp = None

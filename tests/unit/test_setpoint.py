@@ -57,12 +57,12 @@ def test_quaternion_matches_euler_and_frames_roundtrip(rng):
 
 def test_climb_command_raises_pitch_by_lead_and_alpha():
     v = np.array([25.0, 0.0, 0.0])
-    sp0 = accel_to_attitude_setpoint(np.zeros(3), v, math.pi / 2, ENV, horizon_s=0.15)
-    sp1 = accel_to_attitude_setpoint(np.array([0.0, 0.0, 2.0]), v, math.pi / 2, ENV, horizon_s=0.15)
+    sp0 = accel_to_attitude_setpoint(np.zeros(3), v, math.pi / 2, ENV, horizon_s=0.12)
+    sp1 = accel_to_attitude_setpoint(np.array([0.0, 0.0, 2.0]), v, math.pi / 2, ENV, horizon_s=0.12)
     # gamma_dot = a_z / V at gamma = 0; n = 1 + a_z/g
     n = 1 + 2.0 / G
     assert abs(sp1.load_factor - n) < 1e-12
-    expected = 0.15 * 2.0 / 25.0 + float(ENV.alpha_for_load_factor(25.0, n))
+    expected = 0.12 * 2.0 / 25.0 + float(ENV.alpha_for_load_factor(25.0, n))
     assert abs(sp1.pitch_rad - expected) < 1e-12
     assert sp1.pitch_rad > sp0.pitch_rad
 
