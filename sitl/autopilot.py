@@ -120,7 +120,7 @@ class AutopilotProcess:
     def _send(self, msgs: list) -> None:
         if not msgs:
             return
-        targets = list(self.peers) + self.outs
+        targets = list(self.peers) + [a for a in self.outs if a not in self.peers]
         mav = self.surface.mav
         for m in msgs:
             buf = m.pack(mav)
