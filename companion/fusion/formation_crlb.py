@@ -262,3 +262,24 @@ def q_inverse(range_var_m2, rate_var_m2ps2) -> np.ndarray:
     out[..., :pm1, :pm1] = qri
     out[..., pm1:, pm1:] = qvi
     return out
+
+
+# ----------------------------------------------------------------------------------------
+# comparison only: the bound if the absolute ranges/range rates were fused
+# ----------------------------------------------------------------------------------------
+def crlb_absolute(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2, rate_var_m2ps2) -> np.ndarray:
+    """CRLB ``[..., 6, 6]`` when every UAV's *absolute* range and range rate are fused
+    (``2P`` measurements, independent, per-UAV variances) instead of the ``2P-2``
+    differences of eq. (40)-(41). A monostatic ISAC radar measures absolute ranges,
+    so this is the bound the paper's difference model gives away (README,
+    "Paper vs physics"). Not used by the fusion."""
+    _, _, _, _, a, b = _unit_terms(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel)
+    wr = 1.0 / np.asarray(range_var_m2, dtype=np.float64)[..., :, None]
+    wv = 1.0 / np.asarray(rate_var_m2ps2, dtype=np.float64)[..., :, None]
+    mT = lambda x: np.swapaxes(x, -1, -2)  # noqa: E731
+    F = np.empty(a.shape[:-2] + (6, 6))
+    F[..., POS, POS] = mT(a) @ (wr * a) + mT(b) @ (wv * b)
+    F[..., POS, VEL] = mT(b) @ (wv * a)
+    F[..., VEL, POS] = mT(F[..., POS, VEL])
+    F[..., VEL, VEL] = mT(a) @ (wv * a)
+    return safe_inverse(F)

@@ -155,6 +155,28 @@ def _frames(X):
     return Vh, S
 
 
+def _robust_inv(M):
+    """Batched inverse that never raises: singular rows -> pseudo-inverse, hopeless rows -> NaN."""
+    try:
+        return np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        pass
+    out = np.full_like(M, np.nan)
+    flat_in = M.reshape((-1,) + M.shape[-2:])
+    flat_out = out.reshape(flat_in.shape)
+    for i in range(flat_in.shape[0]):
+        if not np.all(np.isfinite(flat_in[i])):
+            continue
+        try:
+            flat_out[i] = np.linalg.inv(flat_in[i])
+        except np.linalg.LinAlgError:
+            try:
+                flat_out[i] = np.linalg.pinv(flat_in[i])
+            except np.linalg.LinAlgError:
+                pass
+    return out
+
+
 def _wls(G, W, h):
     """Batched WLS ``(G^T W G)^-1 G^T W h``; returns solution, inverse normal matrix, condition."""
     GtW = np.swapaxes(G, -1, -2) @ W
@@ -163,16 +185,17 @@ def _wls(G, W, h):
     d = np.sqrt(np.clip(np.diagonal(N, axis1=-2, axis2=-1), 1e-300, None))
     Ns = N / d[..., :, None] / d[..., None, :]
     rhs = (GtW @ h[..., None])[..., 0] / d
-    try:
-        Nsi = np.linalg.inv(Ns)
-    except np.linalg.LinAlgError:
-        Nsi = np.linalg.pinv(Ns, hermitian=True)
+    Nsi = _robust_inv(Ns)
     x = (Nsi @ rhs[..., None])[..., 0] / d
     cov = Nsi / d[..., :, None] / d[..., None, :]
     return x, cov, Ns
 
 
 def _cond(Ns):
+    bad = ~np.all(np.isfinite(Ns), axis=(-2, -1))
+    if np.any(bad):
+        Ns = Ns.copy()
+        Ns[bad] = np.eye(Ns.shape[-1]) * np.array([1.0] + [0.0] * (Ns.shape[-1] - 1))
     ev = np.linalg.eigvalsh(Ns)
     lo = ev[..., 0]
     return np.where(lo > 0, ev[..., -1] / np.where(lo > 0, lo, 1.0), np.inf)
@@ -189,7 +212,7 @@ def _stage1_weight(r_i, rd_i, Qr, Qv):
     C[..., :m, m:] = Bd[..., :, None] * Qr * Bdd[..., None, :]
     C[..., m:, :m] = np.swapaxes(C[..., :m, m:], -1, -2)
     C[..., m:, m:] = Bdd[..., :, None] * Qr * Bdd[..., None, :] + Bd[..., :, None] * Qv * Bd[..., None, :]
-    return np.linalg.inv(C)
+    return _robust_inv(C)
 
 
 def _twls_full(x, v, rd, rr, Qr, Qv, Qinv, n_reweight):
@@ -241,10 +264,7 @@ def _twls_full(x, v, rd, rr, Qr, Qv, Qinv, n_reweight):
     B2[:, 4 + idx, idx] = qr_
     B2[:, 4 + idx, 4 + idx] = pr
     C2 = B2 @ cv @ np.swapaxes(B2, -1, -2)
-    try:
-        W2 = np.linalg.inv(C2)
-    except np.linalg.LinAlgError:
-        W2 = np.linalg.pinv(C2, hermitian=True)
+    W2 = _robust_inv(C2)
     phi2, _, _ = _wls(np.broadcast_to(G2, (n, 8, 6)), W2, h2)
     sgn = np.where(pp >= 0.0, 1.0, -1.0)                 # eq. (46), sign of the stage-1 position
     pf = sgn * np.sqrt(np.abs(phi2[:, 0:3]))             # eq. (44)
@@ -428,10 +448,7 @@ def gauss_newton_polish(position, velocity, sensor_pos, sensor_vel, range_diff, 
         F = fc.fim(pos, vel, sensor_pos, sensor_vel, range_var, rate_var)
         g = np.einsum("nij,ni->nj", D, we)
         d = np.sqrt(np.clip(np.diagonal(F, axis1=-2, axis2=-1), 1e-300, None))
-        try:
-            step = np.linalg.solve(F / d[:, :, None] / d[:, None, :], (g / d)[..., None])[..., 0] / d
-        except np.linalg.LinAlgError:
-            break
+        step = (_robust_inv(F / d[:, :, None] / d[:, None, :]) @ (g / d)[..., None])[..., 0] / d
         ok = np.all(np.isfinite(step), axis=-1)
         step[~ok] = 0.0
         # trust region: a position step of at most GN_MAX_STEP_FRACTION of the range to the MUAV

@@ -101,3 +101,18 @@ def test_singular_geometry_gives_inf_not_raise():
     assert not np.isfinite(fc.eps_p(c))
     assert fc.normalized_condition(fc.fim(np.array([5.0, 50.0, 0.0]), np.zeros(3), u, ud,
                                           np.full(5, 1e-4), np.full(5, 1e-4))) > 1e10
+
+
+def test_absolute_measurement_bound_is_tighter(rng):
+    u, ud, s, sd, rv, vv = _scene(rng, p=5, planar=True)
+    x = np.concatenate([s, sd])
+
+    def absolute(z):
+        r, rd = fc.ranges_and_rates(z[:3], z[3:], u, ud)
+        return np.concatenate([r, rd])
+
+    J = _fd_jacobian(absolute, x, np.full(6, 1e-4))
+    want = np.linalg.inv(J.T @ np.diag(1.0 / np.concatenate([rv, vv])) @ J)
+    ca = fc.crlb_absolute(s, sd, u, ud, rv, vv)
+    np.testing.assert_allclose(ca, want, rtol=1e-5, atol=1e-14)
+    assert fc.eps_p(ca) < fc.eps_p(fc.crlb(s, sd, u, ud, rv, vv))

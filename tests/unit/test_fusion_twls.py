@@ -217,3 +217,15 @@ def test_single_path_matches_batched(rng, kind):
     np.testing.assert_allclose(one["position"], many.position[0], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(one["velocity"], many.velocity[0], rtol=1e-9, atol=1e-9)
     assert one["planar"] == bool(many.planar[0])
+
+
+def test_batch_with_a_singular_row_still_solves_the_others(rng):
+    u, ud = _formation(rng, 5, False)
+    uc = np.array([[0.0, 0, 100], [10, 0, 100], [20, 0, 100], [30, 0, 100], [40, 0, 100]])   # collinear
+    U = np.stack([u, uc, u])
+    Ud = np.stack([ud, ud, ud])
+    r, rd = _measure(rng, np.broadcast_to(S, (3, 3)), np.broadcast_to(SD, (3, 3)), U, Ud)
+    with np.errstate(all="ignore"):
+        out = twls.twls_arrays(U, Ud, r[:, 1:] - r[:, :1], rd[:, 1:] - rd[:, :1], np.full((3, 5), RV),
+                               np.full((3, 5), VV), np.broadcast_to(S, (3, 3)))
+    np.testing.assert_allclose(out.position[[0, 2]], np.stack([S, S]), atol=1e-6)

@@ -122,3 +122,14 @@ def test_vfeo_bad_input():
         vfeo.VfeoProblem(**{**kw, "current_pos": cur[:3], "range_var": RV, "rate_var": VV})
     with pytest.raises(ValueError, match="obstacle_pos"):
         vfeo.VfeoProblem(**{**kw, "obstacle_pos": np.array([np.nan, 0, 0])})
+
+
+def test_fast_objective_gradient_matches_finite_differences(rng):
+    pr, ang = _problem(rng, p=6)
+    ctx = vfeo._FastContext(pr)
+    th = ang + rng.normal(size=6) * 0.2
+    f, g = ctx.objective(th)
+    gn = np.array([(ctx.objective(th + e)[0] - ctx.objective(th - e)[0]) / 2e-6 for e in np.eye(6) * 1e-6])
+    np.testing.assert_allclose(g, gn, rtol=1e-6, atol=1e-7 * np.abs(g).max())
+    # and the objective is log tr CRLB_P of the points on the circle
+    assert np.exp(f) == pytest.approx(vfeo.eps_p_at(pr, pr.positions(th)) ** 2, rel=1e-10)
