@@ -1,0 +1,141 @@
+"""Per-UAV guidance of one cycle: online avoidance trigger (Section IV-E) and N-HSF (eq. 63).
+
+Pure functions, vectorised over UAVs (``[P, 3]`` ENU, m and m/s).
+
+Paper vs Skyweave (the defaults are Skyweave's; ``trigger="paper"``,
+``obstacle_feedforward=False``, ``projection="paper"`` give the literal setting)
+--------------------------------------------------------------------------
+* Trigger. The paper triggers avoidance when the sampled distance ``r_i < r_s``.
+  With a 1 s cycle and closing speeds up to ~100 m/s a UAV can cross the whole
+  5 m safety sphere between two samples, so Skyweave's ``trigger="predictive"``
+  also triggers when the closest approach of the relative motion during the
+  coming cycle (UAV on its candidate velocity, obstacle on its estimated
+  velocity) is below ``r_s``. The safety radius is inflated by
+  ``margin_sigma`` standard deviations of the estimated obstacle position.
+* Going around. Outside the safety sphere the null-space projection of a
+  relative velocity that points at the obstacle leaves almost nothing (the UAV
+  stalls behind the obstacle while its VFT runs away: measured in the paper
+  scenario, 83 m following error). With ``projection="toward"`` a UAV that is
+  outside the sphere but predicted to enter it has its relative velocity
+  turned, at constant relative speed, onto the nearest tangent of the sphere
+  (the edge of the collision cone); inside the sphere eq. (61) pushes it out and
+  the closing component is removed.
+* Moving obstacle. The paper's projector ``I - r_hat r_hat^T`` acts on the
+  absolute velocity, which keeps ``r_i`` constant only for a static obstacle.
+  ``obstacle_feedforward=True`` projects the velocity RELATIVE to the estimated
+  obstacle velocity (the feed-forward term of the time-varying task
+  ``sigma = |u - s(t)|``, ``sigma_dot = r_hat^T (u_dot - s_dot)``), so the
+  range cannot close whatever the obstacle does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.guidance.avoidance import avoidance_velocity, obstacle_direction
+
+
+@dataclass(frozen=True)
+class AvoidanceResult:
+    """N-HSF output for one obstacle: fused velocity ``[P, 3]``, trigger flags ``[P]``,
+    the avoidance term ``k1 v1`` ``[P, 3]`` and the predicted closest approach ``[P]`` (m)."""
+
+    velocity_enu_mps: np.ndarray
+    triggered: np.ndarray
+    v1_enu_mps: np.ndarray
+    predicted_min_distance_m: np.ndarray
+
+
+def closest_approach(rel_pos_m, rel_vel_mps, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closest approach of linear relative motion ``d(tau) = d0 + w tau``, ``tau in [0, horizon_s]``.
+
+    ``rel_pos_m`` ``d0`` and ``rel_vel_mps`` ``w`` are ``[..., 3]``. Returns ``(distance [...] m,
+    tau [...] s)``. Exact for straight-line motion of both bodies within the interval.
+    """
+    d0 = np.asarray(rel_pos_m, dtype=np.float64)
+    w = np.asarray(rel_vel_mps, dtype=np.float64)
+    ww = np.einsum("...i,...i->...", w, w)
+    tau = np.where(ww > 1e-12, -np.einsum("...i,...i->...", d0, w) / np.maximum(ww, 1e-12), 0.0)
+    tau = np.clip(tau, 0.0, horizon_s)
+    return np.linalg.norm(d0 + w * tau[..., None], axis=-1), tau
+
+
+def cone_edge(rel_pos_m, rel_vel_mps, radius_m: float) -> np.ndarray:
+    """Relative velocity turned onto the nearest tangent of the sphere of ``radius_m`` (``[P, 3]``).
+
+    ``rel_pos_m`` = UAV - obstacle (``|d| > radius_m``), ``rel_vel_mps`` the relative velocity ``w``.
+    The tangent lies in the plane of ``-d`` and ``w`` (for ``w`` exactly along ``-d``: the horizontal
+    left of it, or north if ``d`` is vertical); the speed ``|w|`` is kept. A ``w`` already outside
+    the cone (or opening the range) is returned unchanged.
+    """
+    d = np.asarray(rel_pos_m, dtype=np.float64)
+    w = np.asarray(rel_vel_mps, dtype=np.float64)
+    r = np.linalg.norm(d, axis=1)
+    dh = -d / r[:, None]                                   # toward the obstacle
+    wa = np.einsum("pi,pi->p", w, dh)
+    perp = w - wa[:, None] * dh
+    pn = np.linalg.norm(perp, axis=1)
+    alt = np.cross(np.array([0.0, 0.0, 1.0]), dh)
+    altn = np.linalg.norm(alt, axis=1)
+    alt = np.where(altn[:, None] > 1e-9, alt / np.maximum(altn, 1e-12)[:, None], np.array([0.0, 1.0, 0.0]))
+    nh = np.where(pn[:, None] > 1e-9 * np.maximum(np.linalg.norm(w, axis=1), 1e-12)[:, None],
+                  perp / np.maximum(pn, 1e-12)[:, None], alt)
+    sin_a = np.clip(radius_m / np.maximum(r, 1e-12), 0.0, 1.0)
+    cos_a = np.sqrt(1.0 - sin_a**2)
+    e = cos_a[:, None] * dh + sin_a[:, None] * nh
+    speed = np.linalg.norm(w, axis=1)
+    inside_cone = (wa > 0) & (wa / np.maximum(speed, 1e-12) > cos_a)
+    return np.where(inside_cone[:, None], speed[:, None] * e, w)
+
+
+def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m, obstacle_vel_enu_mps, *,
+              safety_radius_m: float, gain_per_s: float, dt_s: float, k1: float = 1.0, k2: float = 1.0,
+              projection: str = "toward", trigger: str = "predictive",
+              obstacle_feedforward: bool = True) -> AvoidanceResult:
+    """Eq. (61)-(63) for one obstacle with the options of the module docstring.
+
+    ``v_path_enu_mps`` is v3 (AWPF), ``v_sense_enu_mps`` v2 (VFEO, zero rows where inactive),
+    obstacle position/velocity the MUAV's (predicted) estimate, ``[3]``. For triggered UAVs::
+
+        s_dot_ff = s_dot if obstacle_feedforward else 0
+        w        = k2 v2 + v3 - s_dot_ff                      (relative candidate velocity)
+        w'       = w - r_hat (r_hat^T w)          projection="paper"  (eq. 63's I - J1^+ J1)
+                   w - r_hat min(r_hat^T w, 0)    projection="toward" (only a closing component)
+        v        = s_dot_ff + w' + k1 v1,  v1 = r_hat lambda_1 (r_s - r_i)^+      (eq. 61)
+
+    Untriggered UAVs get ``k2 v2 + v3``. Raises ``ValueError`` on bad shapes / options.
+    """
+    if projection not in ("paper", "toward"):
+        raise ValueError(f"projection must be 'paper' or 'toward', got {projection!r}")
+    if trigger not in ("paper", "predictive"):
+        raise ValueError(f"trigger must be 'paper' or 'predictive', got {trigger!r}")
+    v3 = np.asarray(v_path_enu_mps, dtype=np.float64).reshape(-1, 3)
+    v2 = np.asarray(v_sense_enu_mps, dtype=np.float64).reshape(-1, 3)
+    u = np.asarray(uav_pos_enu_m, dtype=np.float64).reshape(-1, 3)
+    s = np.asarray(obstacle_pos_enu_m, dtype=np.float64).reshape(3)
+    sd = np.asarray(obstacle_vel_enu_mps, dtype=np.float64).reshape(3)
+    if v3.shape != u.shape or v2.shape != u.shape:
+        raise ValueError(f"velocity shapes {v3.shape}, {v2.shape} must match positions {u.shape}")
+    if not (np.all(np.isfinite(v3)) and np.all(np.isfinite(v2)) and np.all(np.isfinite(sd))):
+        raise ValueError("velocities must be finite")
+    base = k2 * v2 + v3
+    r_hat, r = obstacle_direction(u, s[None, :])
+    ff = sd if obstacle_feedforward else np.zeros(3)
+    w = base - ff
+    dmin, _ = closest_approach(u - s, base - sd, dt_s)
+    inside = r < safety_radius_m
+    triggered = inside | (dmin < safety_radius_m) if trigger == "predictive" else inside
+    radial = np.einsum("pi,pi->p", r_hat, w)
+    remove = radial if projection == "paper" else np.minimum(radial, 0.0)
+    w_proj = w - r_hat * remove[:, None]
+    if projection == "toward":
+        outside = (~inside) & triggered
+        if np.any(outside):
+            w_proj = np.where(outside[:, None], cone_edge(u - s, w, safety_radius_m), w_proj)
+    v1, _ = avoidance_velocity(u, s[None, :], safety_radius_m, gain_per_s)
+    fused = ff + w_proj + k1 * v1
+    v = np.where(triggered[:, None], fused, base)
+    return AvoidanceResult(velocity_enu_mps=v, triggered=triggered, v1_enu_mps=k1 * v1 * triggered[:, None],
+                           predicted_min_distance_m=dmin)

@@ -1,0 +1,207 @@
+"""Referee and metrics of a flown mission (:class:`companion.mission.record.MissionRecord`).
+
+Collision: UAV ``i`` collides with obstacle ``o`` when their distance falls below
+``collision_distance = obstacle radius + UAV half span`` (paper scenario: 1.0 m +
+1.4478 m = 2.4478 m). Distances are checked BETWEEN control samples too: within
+each cycle both bodies move on straight lines (exact for the ``paper``
+kinematics, whose position update is ``u + v dt``; the obstacles are
+constant-velocity), and the closest approach of that relative motion is used.
+Inter-UAV distances (eq. 15, ``>= r_min``) are checked the same way, in the
+following phase (from the first sample at which every UAV's following error is
+below 3 m, Section VI-A).
+
+Following error: eq. (13) against the NOMINAL (uniform) VFTs, so VFEO and
+avoidance manoeuvres show as error, as in the paper's Fig. 15/17.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.mission.guidance import closest_approach
+
+FOLLOWING_THRESHOLD_M = 3.0
+#: Pre-avoidance level: max formation error over this many seconds before an avoidance episode.
+PRE_WINDOW_S = 10.0
+#: An error is "back to the pre-avoidance level" when <= pre level + this tolerance (m).
+RECOVERY_TOL_M = 0.1
+
+
+def following_error(rec) -> np.ndarray:
+    """Eq. (13) per UAV and sample, ``[T+1, P]`` m, against the nominal VFTs."""
+    return np.linalg.norm(rec["uav_pos_enu_m"] - rec["vft_nominal_enu_m"], axis=2)
+
+
+def following_phase_start(rec, threshold_m: float = FOLLOWING_THRESHOLD_M) -> int | None:
+    """First sample at which every UAV's following error is below ``threshold_m``."""
+    e = following_error(rec).max(axis=1)
+    hit = np.flatnonzero(e < threshold_m)
+    return int(hit[0]) if hit.size else None
+
+
+def obstacle_min_distances(rec) -> np.ndarray:
+    """Minimum distance of every UAV to every obstacle over the mission, ``[O, P]`` m (inf if never
+    present), including the closest approach between samples (module docstring)."""
+    t = rec["time_s"]
+    u = rec["uav_pos_enu_m"]
+    dt = float(t[1] - t[0])
+    obs = rec.meta["obstacles"]
+    out = np.full((len(obs), u.shape[1]), np.inf)
+    for o, ob in enumerate(obs):
+        vel = np.asarray(ob["velocity_enu_mps"], dtype=np.float64)
+        t0 = float(ob["appear_s"])
+        t1 = float("inf") if ob["disappear_s"] is None else float(ob["disappear_s"])
+        act = rec["obstacle_active"][:, o]
+        idx = np.flatnonzero(act)
+        if idx.size == 0:
+            continue
+        # straight-line obstacle through its recorded positions
+        s_ref = rec["obstacle_pos_enu_m"][idx[0], o] - vel * (t[idx[0]] - t0)
+        for k in range(len(t) - 1):
+            a, b = max(t[k], t0), min(t[k + 1], t1)
+            if b < a:
+                continue
+            w_u = (u[k + 1] - u[k]) / dt
+            ua = u[k] + w_u * (a - t[k])
+            sa = s_ref + vel * (a - t0)
+            d, _ = closest_approach(ua - sa, w_u - vel, b - a)
+            out[o] = np.minimum(out[o], d)
+    return out
+
+
+def collision_distances(rec) -> np.ndarray:
+    """``[O, P]`` collision distance = obstacle radius + UAV half span, m."""
+    r = np.array([o["radius_m"] for o in rec.meta["obstacles"]])
+    h = np.array(rec.meta["half_span_m"])
+    return r[:, None] + h[None, :]
+
+
+def inter_uav_min_distance(rec, start: int | None = None) -> tuple[float, tuple[int, int]]:
+    """Minimum pairwise UAV distance from sample ``start`` (default: following-phase start) with
+    the between-sample closest approach; returns ``(m, (i, j))`` (UAV indices)."""
+    start = following_phase_start(rec) if start is None else start
+    u = rec["uav_pos_enu_m"]
+    t = rec["time_s"]
+    dt = float(t[1] - t[0])
+    P = u.shape[1]
+    best, pair = np.inf, (-1, -1)
+    if start is None:
+        return best, pair
+    for i in range(P):
+        for j in range(i + 1, P):
+            d0 = u[start:-1, i] - u[start:-1, j]
+            w = (u[start + 1:, i] - u[start:-1, i] - u[start + 1:, j] + u[start:-1, j]) / dt
+            d, _ = closest_approach(d0, w, dt)
+            m = float(d.min()) if d.size else np.inf
+            if m < best:
+                best, pair = m, (i, j)
+    return best, pair
+
+
+@dataclass(frozen=True)
+class AvoidanceEpisode:
+    """One contiguous stretch of cycles with avoidance active for some UAV."""
+
+    start_s: float
+    end_s: float                  #: first sample after the last active cycle
+    max_error_m: float            #: max formation following error during [start, end]
+    pre_level_m: float            #: max formation error over PRE_WINDOW_S before start
+    recovered_s: float            #: seconds after end until error <= pre level + tol (nan: never)
+
+
+def avoidance_episodes(rec, merge_gap_s: float = 3.0) -> list[AvoidanceEpisode]:
+    """Avoidance episodes (active cycles merged across gaps <= ``merge_gap_s``) with their errors."""
+    t = rec["time_s"]
+    dt = float(t[1] - t[0])
+    act = rec["avoid_active"].any(axis=1)
+    e = following_error(rec).max(axis=1)
+    idx = np.flatnonzero(act)
+    if idx.size == 0:
+        return []
+    groups = [[idx[0], idx[0]]]
+    for k in idx[1:]:
+        if (k - groups[-1][1]) * dt <= merge_gap_s:
+            groups[-1][1] = k
+        else:
+            groups.append([k, k])
+    out = []
+    for a, b in groups:
+        end = b + 1
+        n_pre = int(round(PRE_WINDOW_S / dt))
+        pre = e[max(a - n_pre, 0):a]
+        pre_level = float(pre.max()) if pre.size else float(e[a])
+        after = np.flatnonzero(e[end:] <= pre_level + RECOVERY_TOL_M)
+        rec_s = float(after[0] * dt) if after.size else float("nan")
+        out.append(AvoidanceEpisode(float(t[a]), float(t[min(end, len(t) - 1)]), float(e[a:end + 1].max()),
+                                    pre_level, rec_s))
+    return out
+
+
+@dataclass(frozen=True)
+class VfeoEvent:
+    """A cycle with predicted eps_P(k+1) > zeta and what followed."""
+
+    time_s: float
+    obstacle: str
+    predicted_eps_p_m: float      #: at the nominal VFTs
+    triggered: bool               #: VFEO ran (False: gated out)
+    vfeo_eps_p_m: float           #: eps_P at VFEO's optimum
+    actual_error_next_m: float    #: |estimate - truth| at k+1 (fresh fix; nan if none)
+    below_zeta: bool
+
+
+def vfeo_events(rec) -> list[VfeoEvent]:
+    """Every cycle with predicted eps_P(k+1) > zeta (VFEO run or gated), with the actual error at k+1."""
+    z = rec.meta["zeta_m"]
+    names = [o["name"] for o in rec.meta["obstacles"]]
+    out = []
+    pe = rec["predicted_eps_p_m"]
+    for k in np.flatnonzero(np.nan_to_num(pe, nan=-1.0) > z):
+        if k + 1 >= len(pe):
+            continue
+        errs = np.linalg.norm(rec["est_pos_enu_m"][k + 1] - rec["obstacle_pos_enu_m"][k + 1], axis=1)
+        fresh = rec["est_fresh"][k + 1]
+        ok = np.flatnonzero(fresh & np.isfinite(errs))
+        o = int(ok[np.argmin(errs[ok])]) if ok.size else -1
+        err = float(errs[o]) if o >= 0 else float("nan")
+        out.append(VfeoEvent(float(rec["time_s"][k]), names[o] if o >= 0 else "?", float(pe[k]),
+                             bool(rec["vfeo_triggered"][k]), float(rec["vfeo_eps_p_m"][k]), err,
+                             bool(np.isfinite(err) and err < z)))
+    return out
+
+
+def obstacle_errors(rec) -> np.ndarray:
+    """``[T+1, O]`` |estimate - truth| of the position (m), NaN without a track."""
+    return np.linalg.norm(rec["est_pos_enu_m"] - rec["obstacle_pos_enu_m"], axis=2)
+
+
+@dataclass(frozen=True)
+class MissionSummary:
+    min_obstacle_distance_m: np.ndarray   #: [O, P]
+    collision_distance_m: np.ndarray      #: [O, P]
+    collision: bool
+    inter_uav_min_m: float
+    inter_uav_pair: tuple[int, int]
+    following_start_s: float
+    following_error_mean_m: float         #: mean over UAVs and the following phase, outside avoidance/VFEO
+    episodes: tuple[AvoidanceEpisode, ...]
+    vfeo: tuple[VfeoEvent, ...]
+
+
+def summarize(rec) -> MissionSummary:
+    dmin = obstacle_min_distances(rec)
+    cd = collision_distances(rec)
+    k0 = following_phase_start(rec)
+    iu, pair = inter_uav_min_distance(rec, k0)
+    e = following_error(rec)
+    mask = np.ones(len(e), dtype=bool)
+    if k0 is not None:
+        mask[:k0] = False
+    act = np.concatenate([rec["avoid_active"].any(axis=1), [False]]) | rec["vfeo_triggered"]
+    mask &= ~act
+    return MissionSummary(dmin, cd, bool(np.any(dmin <= cd)), iu, pair,
+                          float("nan") if k0 is None else float(rec["time_s"][k0]),
+                          float(e[mask].mean()) if mask.any() else float("nan"),
+                          tuple(avoidance_episodes(rec)), tuple(vfeo_events(rec)))

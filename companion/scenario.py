@@ -1,0 +1,491 @@
+"""Mission scenarios: frozen dataclasses and a strict TOML loader (``tomllib``).
+
+A scenario file describes one mission of the in-process runner
+(:mod:`companion.mission.runner`): the formation (UAV starts, MUAV, ``r_f``,
+``r_min``, ``r_s``, ``zeta``), the virtual leader's path, the obstacles, and the
+options of every pipeline stage (sensing, fusion, VFEO, avoidance, path
+following, dynamics). All vectors are ENU (m, m/s), times in s, angles in the
+file in degrees (``*_deg``) and in the dataclasses in radians (``*_rad``).
+
+Validation is strict: an unknown key, a missing required key, a wrong type, a
+non-finite number or an impossible value (negative radius, duplicate UAV ids,
+an obstacle appearing after the end of the mission, a MUAV that is not in the
+formation, ...) raises ``ValueError`` naming the field (``"obstacle[1].radius_m"``).
+
+Leader path
+-----------
+The leader flies a sequence of segments, each with constant speed, turn rate
+(positive = left, counter-clockwise seen from above) and climb rate, starting at
+``leader.start_enu_m`` with track ``leader.track_deg`` (from east, CCW). The path
+is integrated exactly (circular arcs) on a 0.1 s grid into a
+:class:`companion.awpf.paths.LeaderPath`; the last segment is extended to the
+end of the mission if the segments are shorter.
+
+Obstacles
+---------
+Constant-velocity points (eq. 17 without process noise): ``position_enu_m`` is
+the position at ``appear_s``; the obstacle exists for ``appear_s <= t <
+disappear_s`` (``disappear_s = inf`` allowed). ``radius_m`` is its physical
+radius (the paper's grey spheres are not sized; we state ours in the file).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Shipped scenarios (``companion/scenarios/<name>.toml``).
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+SNR_MODELS = ("fixed", "radar")
+ESTIMATORS = ("refined", "paper")
+CONVENTIONS = ("physical", "paper")
+ORIENTATIONS = ("paper", "heading")
+PROJECTIONS = ("paper", "toward")
+TRIGGERS = ("predictive", "paper")
+VFEO_METHODS = ("fast", "paper")
+VFEO_MODES = ("velocity", "vft")
+DYNAMICS = ("paper", "fixedwing")
+FOLLOWERS = ("policy", "deadbeat")
+
+
+# --------------------------------------------------------------------------- field checks
+def _num(where: str, v: Any, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+         allow_inf: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"{where} must be a number, got {v!r}")
+    x = float(v)
+    if math.isnan(x) or (math.isinf(x) and not allow_inf):
+        raise ValueError(f"{where} must be finite, got {v!r}")
+    if lo is not None and (x < lo or (lo_open and x <= lo)):
+        raise ValueError(f"{where} must be {'>' if lo_open else '>='} {lo}, got {x}")
+    if hi is not None and x > hi:
+        raise ValueError(f"{where} must be <= {hi}, got {x}")
+    return x
+
+
+def _int(where: str, v: Any, *, lo: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ValueError(f"{where} must be an integer, got {v!r}")
+    if lo is not None and v < lo:
+        raise ValueError(f"{where} must be >= {lo}, got {v}")
+    return int(v)
+
+
+def _vec3(where: str, v: Any) -> tuple[float, float, float]:
+    if not isinstance(v, (list, tuple)) or len(v) != 3:
+        raise ValueError(f"{where} must be a list of 3 numbers, got {v!r}")
+    return tuple(_num(f"{where}[{i}]", x) for i, x in enumerate(v))  # type: ignore[return-value]
+
+
+def _choice(where: str, v: Any, options: tuple[str, ...]) -> str:
+    if v not in options:
+        raise ValueError(f"{where} must be one of {options}, got {v!r}")
+    return str(v)
+
+
+def _bool(where: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ValueError(f"{where} must be true or false, got {v!r}")
+    return v
+
+
+def _table(where: str, d: Any, allowed: set[str], required: set[str] = frozenset()) -> dict:
+    if not isinstance(d, dict):
+        raise ValueError(f"{where} must be a table, got {type(d).__name__}")
+    unknown = set(d) - allowed
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+    missing = set(required) - set(d)
+    if missing:
+        raise ValueError(f"{where}: missing required key(s) {sorted(missing)}")
+    return d
+
+
+# --------------------------------------------------------------------------- records
+@dataclass(frozen=True)
+class UavSpec:
+    """One UAV: id, start position/velocity (ENU) and half wing span (collision size, m)."""
+
+    uav_id: int
+    start_enu_m: tuple[float, float, float]
+    start_vel_enu_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    half_span_m: float = 1.4478
+
+
+@dataclass(frozen=True)
+class LeaderSegment:
+    """Constant speed / turn rate / climb rate for ``duration_s`` (turn > 0: left, CCW)."""
+
+    duration_s: float
+    speed_mps: float
+    turn_rate_rad_s: float = 0.0
+    climb_rate_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """Virtual leader: start, initial track and the segment list (module docstring)."""
+
+    start_enu_m: tuple[float, float, float]
+    track_rad: float
+    segments: tuple[LeaderSegment, ...]
+    description: str = ""
+
+    def path(self, duration_s: float, dt_s: float = 0.1):
+        """Integrate the segments into a :class:`companion.awpf.paths.LeaderPath` of ``duration_s`` s."""
+        from companion.awpf.paths import LeaderPath
+
+        n = int(round(duration_s / dt_s)) + 1
+        t = np.arange(n) * dt_s
+        ends = np.cumsum([s.duration_s for s in self.segments])
+        seg = np.minimum(np.searchsorted(ends, t, side="right"), len(self.segments) - 1)
+        pos = np.zeros((n, 3))
+        vel = np.zeros((n, 3))
+        p = np.array(self.start_enu_m, dtype=np.float64)
+        chi = float(self.track_rad)
+        pos[0] = p
+        for k in range(n):
+            s = self.segments[seg[k]]
+            vel[k] = (s.speed_mps * math.cos(chi), s.speed_mps * math.sin(chi), s.climb_rate_mps)
+            if k == n - 1:
+                break
+            # exact arc over one grid step with the segment of the step's start
+            w = s.turn_rate_rad_s
+            if abs(w) < 1e-12:
+                dx, dy = s.speed_mps * dt_s * math.cos(chi), s.speed_mps * dt_s * math.sin(chi)
+            else:
+                dx = s.speed_mps / w * (math.sin(chi + w * dt_s) - math.sin(chi))
+                dy = -s.speed_mps / w * (math.cos(chi + w * dt_s) - math.cos(chi))
+            p = p + np.array([dx, dy, s.climb_rate_mps * dt_s])
+            chi += w * dt_s
+            pos[k + 1] = p
+        return LeaderPath(dt_s=dt_s, pos_enu_m=pos, vel_enu_mps=vel)
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """Constant-velocity obstacle present for ``appear_s <= t < disappear_s``."""
+
+    name: str
+    position_enu_m: tuple[float, float, float]
+    velocity_enu_mps: tuple[float, float, float]
+    appear_s: float
+    disappear_s: float
+    radius_m: float
+
+    def active(self, t_s: float) -> bool:
+        return self.appear_s <= t_s < self.disappear_s
+
+    def position_at(self, t_s) -> np.ndarray:
+        """True position at ``t_s`` (also outside the presence window: the straight line), ``[..., 3]`` m."""
+        t = np.asarray(t_s, dtype=np.float64)[..., None]
+        return np.asarray(self.position_enu_m) + np.asarray(self.velocity_enu_mps) * (t - self.appear_s)
+
+
+@dataclass(frozen=True)
+class SensingSpec:
+    """ISAC sensing options: SNR model (``fixed`` = Table 1's 20 dB, ``radar`` = radar equation of
+    :class:`companion.isac.snr.RadarEquationSnr` with ``rcs_m2``), estimator, Doppler convention,
+    the obstacle acceleration variance used by the eq. (17) prediction between reports, and the
+    detection threshold: a report whose estimated per-RE SNR is below ``min_snr_db`` is dropped
+    (no detection; -20 dB per RE is +17 dB after the 5120-RE coherent gain). A track without a
+    fix for ``track_timeout_s`` is dropped (the obstacle is lost)."""
+
+    snr_model: str = "fixed"
+    snr_db: float = 20.0
+    rcs_m2: float = 1.0
+    estimator: str = "refined"
+    convention: str = "physical"
+    period_s: float = 1.0
+    accel_var_m2ps4: float = 1.0
+    min_snr_db: float = -20.0
+    track_timeout_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class AvoidanceSpec:
+    """Online avoidance (eq. 61-62) and N-HSF (eq. 63) options (see :mod:`companion.mission.runner`)."""
+
+    gain_per_s: float = 1.0
+    k1: float = 1.0
+    k2: float = 1.0
+    projection: str = "toward"
+    trigger: str = "predictive"
+    obstacle_feedforward: bool = True
+    margin_sigma: float = 3.0
+    max_margin_m: float = 5.0
+
+
+@dataclass(frozen=True)
+class VfeoSpec:
+    """VFEO (eq. 58-59): on/off, solver, how it acts (``velocity``: v2 of eq. 63; ``vft``: VFTs only)
+    and when: ``gating="always"`` (the paper: whenever eps_P(k+1) > zeta) or ``"threat"`` (only while
+    the estimated obstacle closes on the leader and its predicted closest approach to the leader
+    is within ``r_f + r_s + threat_margin_m``: sensing accuracy is bought only when avoidance
+    may need it)."""
+
+    enabled: bool = True
+    method: str = "fast"
+    mode: str = "velocity"
+    gating: str = "threat"
+    threat_margin_m: float = 20.0
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    """Path following: ``policy`` (shipped AWPF actor ``policy_name`` or ``actor_file``) or
+    ``deadbeat`` (analytic ``(u_ie(k+1) - u)/dt``, the test stand-in) and the dynamics."""
+
+    kind: str = "policy"
+    policy_name: str = "paper"
+    actor_file: str = ""
+    dynamics: str = "paper"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole mission (module docstring)."""
+
+    name: str
+    duration_s: float
+    dt_s: float
+    seed: int
+    radius_m: float
+    r_min_m: float
+    r_s_m: float
+    zeta_m: float
+    max_speed_mps: float
+    muav_id: int
+    orientation: str
+    uavs: tuple[UavSpec, ...]
+    leader: LeaderSpec
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    sensing: SensingSpec = field(default_factory=SensingSpec)
+    avoidance: AvoidanceSpec = field(default_factory=AvoidanceSpec)
+    vfeo: VfeoSpec = field(default_factory=VfeoSpec)
+    follower: FollowerSpec = field(default_factory=FollowerSpec)
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @property
+    def uav_ids(self) -> tuple[int, ...]:
+        return tuple(u.uav_id for u in self.uavs)
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration_s / self.dt_s))
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with top-level fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+def validate(s: Scenario) -> None:
+    """Cross-field checks of a :class:`Scenario` (``ValueError`` naming the field)."""
+    _num("duration_s", s.duration_s, lo=0.0, lo_open=True)
+    _num("dt_s", s.dt_s, lo=0.0, lo_open=True)
+    if s.dt_s > s.duration_s:
+        raise ValueError(f"dt_s ({s.dt_s}) must not exceed duration_s ({s.duration_s})")
+    if abs(s.duration_s / s.dt_s - round(s.duration_s / s.dt_s)) > 1e-9:
+        raise ValueError(f"duration_s ({s.duration_s}) must be a whole number of dt_s ({s.dt_s})")
+    _int("seed", s.seed, lo=0)
+    _num("radius_m", s.radius_m, lo=0.0, lo_open=True)
+    _num("r_min_m", s.r_min_m, lo=0.0)
+    _num("r_s_m", s.r_s_m, lo=0.0, lo_open=True)
+    _num("zeta_m", s.zeta_m, lo=0.0, lo_open=True)
+    _num("max_speed_mps", s.max_speed_mps, lo=0.0, lo_open=True)
+    _choice("orientation", s.orientation, ORIENTATIONS)
+    if len(s.uavs) < 1:
+        raise ValueError("uav: at least one UAV is required")
+    ids = [u.uav_id for u in s.uavs]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"uav ids must be unique, got duplicate(s) in {ids}")
+    if s.muav_id not in ids:
+        raise ValueError(f"muav_id {s.muav_id} is not one of the UAV ids {ids}")
+    if s.r_min_m >= 2.0 * s.radius_m:
+        raise ValueError(f"r_min_m ({s.r_min_m}) must be below the formation diameter 2 radius_m")
+    if len(ids) > 1 and 2 * s.radius_m * math.sin(math.pi / len(ids)) < s.r_min_m:
+        raise ValueError(f"{len(ids)} UAVs on a circle of radius_m {s.radius_m} cannot keep r_min_m {s.r_min_m}")
+    for i, u in enumerate(s.uavs):
+        _int(f"uav[{i}].id", u.uav_id, lo=0)
+        _vec3(f"uav[{i}].start_enu_m", list(u.start_enu_m))
+        _vec3(f"uav[{i}].start_vel_enu_mps", list(u.start_vel_enu_mps))
+        _num(f"uav[{i}].half_span_m", u.half_span_m, lo=0.0, lo_open=True)
+        if np.linalg.norm(u.start_vel_enu_mps) > s.max_speed_mps + 1e-9:
+            raise ValueError(f"uav[{i}].start_vel_enu_mps exceeds max_speed_mps {s.max_speed_mps}")
+    starts = np.array([u.start_enu_m for u in s.uavs])
+    for i in range(len(ids)):
+        for j in range(i + 1, len(ids)):
+            if np.linalg.norm(starts[i] - starts[j]) < 1e-6:
+                raise ValueError(f"uav[{i}] and uav[{j}] start at the same position")
+    L = s.leader
+    _vec3("leader.start_enu_m", list(L.start_enu_m))
+    _num("leader.track_deg", L.track_rad)
+    if len(L.segments) < 1:
+        raise ValueError("leader.segment: at least one segment is required")
+    for i, g in enumerate(L.segments):
+        _num(f"leader.segment[{i}].duration_s", g.duration_s, lo=0.0, lo_open=True)
+        _num(f"leader.segment[{i}].speed_mps", g.speed_mps, lo=0.0, lo_open=True, hi=s.max_speed_mps)
+        _num(f"leader.segment[{i}].turn_rate_deg_s", g.turn_rate_rad_s)
+        _num(f"leader.segment[{i}].climb_rate_mps", g.climb_rate_mps)
+        if abs(g.climb_rate_mps) >= g.speed_mps:
+            raise ValueError(f"leader.segment[{i}].climb_rate_mps must be below speed_mps")
+    names = [o.name for o in s.obstacles]
+    if len(set(names)) != len(names):
+        raise ValueError(f"obstacle names must be unique, got {names}")
+    for i, o in enumerate(s.obstacles):
+        if not o.name:
+            raise ValueError(f"obstacle[{i}].name must be a non-empty string")
+        _vec3(f"obstacle[{i}].position_enu_m", list(o.position_enu_m))
+        _vec3(f"obstacle[{i}].velocity_enu_mps", list(o.velocity_enu_mps))
+        _num(f"obstacle[{i}].appear_s", o.appear_s, lo=0.0)
+        _num(f"obstacle[{i}].disappear_s", o.disappear_s, allow_inf=True)
+        _num(f"obstacle[{i}].radius_m", o.radius_m, lo=0.0, lo_open=True)
+        if o.appear_s >= s.duration_s:
+            raise ValueError(f"obstacle[{i}].appear_s ({o.appear_s}) is not before the end of the mission "
+                             f"({s.duration_s} s)")
+        if o.disappear_s <= o.appear_s:
+            raise ValueError(f"obstacle[{i}].disappear_s ({o.disappear_s}) must be after appear_s ({o.appear_s})")
+        if o.radius_m >= s.r_s_m:
+            raise ValueError(f"obstacle[{i}].radius_m ({o.radius_m}) must be below r_s_m ({s.r_s_m}): "
+                             "the safety sphere must contain the obstacle")
+    se = s.sensing
+    _choice("sensing.snr_model", se.snr_model, SNR_MODELS)
+    _num("sensing.snr_db", se.snr_db, lo=-60.0, hi=150.0)
+    _num("sensing.rcs_m2", se.rcs_m2, lo=0.0, lo_open=True)
+    _choice("sensing.estimator", se.estimator, ESTIMATORS)
+    _choice("sensing.convention", se.convention, CONVENTIONS)
+    _num("sensing.period_s", se.period_s, lo=0.0, lo_open=True)
+    _num("sensing.accel_var_m2ps4", se.accel_var_m2ps4, lo=0.0)
+    _num("sensing.min_snr_db", se.min_snr_db, lo=-60.0, hi=150.0)
+    _num("sensing.track_timeout_s", se.track_timeout_s, lo=0.0, lo_open=True)
+    _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
+    av = s.avoidance
+    _num("avoidance.gain_per_s", av.gain_per_s, lo=0.0)
+    _num("avoidance.k1", av.k1, lo=0.0)
+    _num("avoidance.k2", av.k2, lo=0.0)
+    _choice("avoidance.projection", av.projection, PROJECTIONS)
+    _choice("avoidance.trigger", av.trigger, TRIGGERS)
+    _bool("avoidance.obstacle_feedforward", av.obstacle_feedforward)
+    _num("avoidance.margin_sigma", av.margin_sigma, lo=0.0)
+    _bool("vfeo.enabled", s.vfeo.enabled)
+    _choice("vfeo.method", s.vfeo.method, VFEO_METHODS)
+    _choice("vfeo.mode", s.vfeo.mode, VFEO_MODES)
+    _choice("vfeo.gating", s.vfeo.gating, ("always", "threat"))
+    _num("vfeo.threat_margin_m", s.vfeo.threat_margin_m, lo=0.0)
+    fo = s.follower
+    _choice("follower.kind", fo.kind, FOLLOWERS)
+    _choice("follower.dynamics", fo.dynamics, DYNAMICS)
+    if not isinstance(fo.policy_name, str) or not isinstance(fo.actor_file, str):
+        raise ValueError("follower.policy_name and follower.actor_file must be strings")
+    if fo.dynamics == "fixedwing" and s.dt_s > se.period_s:
+        raise ValueError("follower.dynamics 'fixedwing': dt_s must not exceed sensing.period_s")
+    ratio = se.period_s / s.dt_s
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ValueError(f"sensing.period_s ({se.period_s}) must be a whole number of dt_s ({s.dt_s})")
+
+
+# --------------------------------------------------------------------------- loading
+_TOP = {"name", "description", "duration_s", "dt_s", "seed", "formation", "uav", "leader", "obstacle",
+        "sensing", "avoidance", "vfeo", "follower"}
+_FORMATION = {"radius_m", "r_min_m", "r_s_m", "zeta_m", "max_speed_mps", "muav_id", "orientation"}
+
+
+def scenario_from_dict(d: dict) -> Scenario:
+    """Build and validate a :class:`Scenario` from the parsed TOML tables (see the shipped files)."""
+    d = _table("scenario", d, _TOP, {"name", "duration_s", "dt_s", "formation", "uav", "leader"})
+    f = _table("formation", d["formation"], _FORMATION, {"radius_m", "r_min_m", "r_s_m", "zeta_m", "muav_id"})
+    uavs_raw = d["uav"]
+    if not isinstance(uavs_raw, list):
+        raise ValueError("uav must be an array of tables ([[uav]])")
+    uavs = []
+    for i, u in enumerate(uavs_raw):
+        u = _table(f"uav[{i}]", u, {"id", "start_enu_m", "start_vel_enu_mps", "half_span_m"}, {"id", "start_enu_m"})
+        uavs.append(UavSpec(uav_id=_int(f"uav[{i}].id", u["id"], lo=0),
+                            start_enu_m=_vec3(f"uav[{i}].start_enu_m", u["start_enu_m"]),
+                            start_vel_enu_mps=_vec3(f"uav[{i}].start_vel_enu_mps",
+                                                    u.get("start_vel_enu_mps", [0.0, 0.0, 0.0])),
+                            half_span_m=_num(f"uav[{i}].half_span_m", u.get("half_span_m", 1.4478))))
+    L = _table("leader", d["leader"], {"start_enu_m", "track_deg", "segment", "description"},
+               {"start_enu_m", "track_deg", "segment"})
+    if not isinstance(L["segment"], list):
+        raise ValueError("leader.segment must be an array of tables ([[leader.segment]])")
+    segs = []
+    for i, g in enumerate(L["segment"]):
+        g = _table(f"leader.segment[{i}]", g, {"duration_s", "speed_mps", "turn_rate_deg_s", "climb_rate_mps"},
+                   {"duration_s", "speed_mps"})
+        segs.append(LeaderSegment(duration_s=_num(f"leader.segment[{i}].duration_s", g["duration_s"]),
+                                  speed_mps=_num(f"leader.segment[{i}].speed_mps", g["speed_mps"]),
+                                  turn_rate_rad_s=math.radians(_num(f"leader.segment[{i}].turn_rate_deg_s",
+                                                                    g.get("turn_rate_deg_s", 0.0))),
+                                  climb_rate_mps=_num(f"leader.segment[{i}].climb_rate_mps",
+                                                      g.get("climb_rate_mps", 0.0))))
+    leader = LeaderSpec(start_enu_m=_vec3("leader.start_enu_m", L["start_enu_m"]),
+                        track_rad=math.radians(_num("leader.track_deg", L["track_deg"])),
+                        segments=tuple(segs), description=str(L.get("description", "")))
+    obstacles = []
+    obs_raw = d.get("obstacle", [])
+    if not isinstance(obs_raw, list):
+        raise ValueError("obstacle must be an array of tables ([[obstacle]])")
+    for i, o in enumerate(obs_raw):
+        o = _table(f"obstacle[{i}]", o, {"name", "position_enu_m", "velocity_enu_mps", "appear_s", "disappear_s",
+                                         "radius_m"}, {"name", "position_enu_m", "velocity_enu_mps", "appear_s",
+                                                       "radius_m"})
+        if not isinstance(o["name"], str):
+            raise ValueError(f"obstacle[{i}].name must be a string")
+        obstacles.append(ObstacleSpec(name=o["name"], position_enu_m=_vec3(f"obstacle[{i}].position_enu_m",
+                                                                           o["position_enu_m"]),
+                                      velocity_enu_mps=_vec3(f"obstacle[{i}].velocity_enu_mps", o["velocity_enu_mps"]),
+                                      appear_s=_num(f"obstacle[{i}].appear_s", o["appear_s"]),
+                                      disappear_s=_num(f"obstacle[{i}].disappear_s", o.get("disappear_s", math.inf),
+                                                       allow_inf=True),
+                                      radius_m=_num(f"obstacle[{i}].radius_m", o["radius_m"])))
+
+    def sub(name, cls, keys_map=None):
+        raw = d.get(name, {})
+        allowed = {fl for fl in cls.__dataclass_fields__}
+        raw = _table(name, raw, allowed)
+        return cls(**raw)
+
+    return Scenario(name=str(d["name"]), description=str(d.get("description", "")),
+                    duration_s=_num("duration_s", d["duration_s"]), dt_s=_num("dt_s", d["dt_s"]),
+                    seed=_int("seed", d.get("seed", 0), lo=0),
+                    radius_m=_num("formation.radius_m", f["radius_m"]), r_min_m=_num("formation.r_min_m", f["r_min_m"]),
+                    r_s_m=_num("formation.r_s_m", f["r_s_m"]), zeta_m=_num("formation.zeta_m", f["zeta_m"]),
+                    max_speed_mps=_num("formation.max_speed_mps", f.get("max_speed_mps", 78.0)),
+                    muav_id=_int("formation.muav_id", f["muav_id"]),
+                    orientation=f.get("orientation", "paper"), uavs=tuple(uavs), leader=leader,
+                    obstacles=tuple(obstacles), sensing=sub("sensing", SensingSpec),
+                    avoidance=sub("avoidance", AvoidanceSpec), vfeo=sub("vfeo", VfeoSpec),
+                    follower=sub("follower", FollowerSpec))
+
+
+def load_scenario(path_or_name: str | Path) -> Scenario:
+    """Load a scenario TOML file, or a shipped one by name (``"paper"`` -> ``companion/scenarios/paper.toml``)."""
+    p = Path(path_or_name)
+    if not p.suffix and not p.exists():
+        p = SCENARIO_DIR / f"{path_or_name}.toml"
+    if not p.is_file():
+        raise ValueError(f"scenario file {p} not found")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"scenario file {p} is not valid TOML: {exc}") from exc
+    return scenario_from_dict(data)
+
+
+def loads_scenario(text: str) -> Scenario:
+    """Parse a scenario from TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"scenario text is not valid TOML: {exc}") from exc
+    return scenario_from_dict(data)
