@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import scipy.fft
 
 from companion.constants import SPEED_OF_LIGHT_MPS
 from companion.isac.crlb import range_rate_crlb
@@ -173,6 +174,8 @@ class _Plan:
     rate_step_mps: float
     rate_dft64: np.ndarray   # [D, M_J] exp(+j b_c v_d), complex64
     comb: bool               # subcarriers are a uniform comb of 2
+    a_pow: np.ndarray        # [N_J, 3] a_c^0, a_c^1, a_c^2
+    b_pow: np.ndarray        # [M_J, 3] b_c^0, b_c^1, b_c^2
 
 
 @lru_cache(maxsize=32)
@@ -197,7 +200,9 @@ def _plan(config: DmrsConfig, convention: str, range_oversample: int, rate_overs
     rates = -vmax + step * np.arange(-_RATE_GRID_MARGIN, n_rate + _RATE_GRID_MARGIN)
     # (left writeable: numpy's matmul skips BLAS for read-only operands, 100x slower)
     dft = np.exp(1j * np.outer(rates, b_c)).astype(np.complex64)
-    return _Plan(a_c, b_c, n_fft, range_step, rates, step, dft, comb)
+    a_pow = np.stack([np.ones_like(a_c), a_c, a_c**2], axis=-1)
+    b_pow = np.stack([np.ones_like(b_c), b_c, b_c**2], axis=-1)
+    return _Plan(a_c, b_c, n_fft, range_step, rates, step, dft, comb, a_pow, b_pow)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -242,9 +247,9 @@ def _refined(z: np.ndarray, config: DmrsConfig, convention: str, range_oversampl
     # coarse 2-D periodogram: FFT over the comb, DFT at the true symbol times
     if plan.comb:
         # single precision is ample for locating the peak and halves the cost
-        y = np.fft.ifft(z, n=plan.n_fft, axis=-1).astype(np.complex64)   # [P, M, K]
+        y = scipy.fft.ifft(z.astype(np.complex64), n=plan.n_fft, axis=-1)  # [P, M, K]
         grid = plan.rate_dft64 @ y                                        # [P, D, K]
-        pw = grid.real**2 + grid.imag**2
+        pw = np.abs(grid)            # peak and parabolic fit on the magnitude
         n_rate, n_range = pw.shape[1], pw.shape[2]
         flat = pw.reshape(p, -1).argmax(axis=1)
         d, k = np.divmod(flat, n_range)
@@ -269,14 +274,13 @@ def _refined(z: np.ndarray, config: DmrsConfig, convention: str, range_oversampl
     else:  # pragma: no cover - DmrsConfig always builds a comb of 2
         raise ValueError("refined estimator needs a comb-of-2 subcarrier set")
     # Newton on the concentrated likelihood P(r, v) = |s(r, v)|^2
-    a_pow = np.stack([np.ones_like(plan.a_c), plan.a_c, plan.a_c**2], axis=-1)   # [N, 3]
-    b_pow = np.stack([np.ones_like(plan.b_c), plan.b_c, plan.b_c**2], axis=-1)   # [M, 3]
+    a_pow, b_pow = plan.a_pow, plan.b_pow                                       # [N, 3], [M, 3]
     max_dr, max_dv = plan.range_step_m, plan.rate_step_mps
     for _ in range(newton_iterations):
         u = np.exp(1j * r[:, None] * plan.a_c)[:, :, None] * a_pow          # [P, N, 3]
         e = np.exp(1j * v[:, None] * plan.b_c)[:, :, None] * b_pow          # [P, M, 3]
         zu = z @ u                                                          # [P, M, 3]
-        sm = np.einsum("pml,pmk->plk", e, zu)                              # [P, 3, 3]
+        sm = e.transpose(0, 2, 1) @ zu                                      # [P, 3, 3]
         s = sm[:, 0, 0]
         s_r, s_v = 1j * sm[:, 0, 1], 1j * sm[:, 1, 0]
         s_rr, s_vv, s_rv = -sm[:, 0, 2], -sm[:, 2, 0], -sm[:, 1, 1]
