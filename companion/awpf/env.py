@@ -1,0 +1,272 @@
+"""Gymnasium environments for AWPF training (paper Section IV-A, VI-A).
+
+``AwpfEnv``: one UAV follows one moving VFT. The VFT is the eq. (10)-(12) formation
+slot of a randomised smooth virtual-leader path (:mod:`companion.awpf.paths`) with
+``beta`` uniform in [0, 2 pi) and ``r_f = 20 m``, so that the one trained policy is the
+one every UAV of a 3-, 5- or 8-UAV formation flies (only the VFT allocation changes).
+
+* observation: the paper's 13-vector (:mod:`companion.awpf.observation`), float32, normalised;
+* action: the commanded velocity ``[vx, vy, vz]`` ENU m/s in ``[-V, V]^3`` (V = 78 m/s for
+  ``paper``; the envelope's max airspeed for ``fixedwing``); its norm is clipped to V;
+* reward: ``variant`` in :data:`companion.awpf.rewards.VARIANTS` (single-UAV ones);
+* episode: ``episode_s`` seconds, truncated (never terminated); truncated early if ``e_d``
+  exceeds ``DIVERGENCE_GUARD_M`` (300 m).
+
+Dynamics:
+
+* ``paper``: 1 s control cycle, the UAV flies the commanded velocity for one cycle
+  (speed clipped to [0, 78] m/s), starting at rest (Section VI-A).
+* ``fixedwing``: eq. (1)-(9) point mass with the aircraft envelope at 10 Hz (see
+  :class:`FixedWingDynamics`), starting airborne at cruise airspeed.
+
+``FormationEnv``: FWPF-d-F, all P UAVs in one environment (joint observation ``[13 P]``,
+joint action ``[3 P]``), reward :func:`companion.awpf.rewards.reward_fwpf_d_f`.
+
+VFT look-ahead: the VFT slot of the observation is the VFT ``lookahead_s`` ahead,
+``u_ie(t + L)`` (the MUAV knows the virtual leader's predetermined path and sends each
+UAV the target for the end of the current control cycle; ``L`` = 1 s for ``paper``,
+2 s for ``fixedwing``); ``e_d`` in the observation and in the reward is eq. (13) at the
+current time. Reason: the 13-vector carries only the norm ``e_v`` of the leader's
+velocity error, not its direction, so with the current VFT a memoryless policy cannot
+anticipate the VFT's motion: any ``v_cmd = v + k e`` law gives the undamped loop
+``lambda^2 - (2 - k) lambda + 1 = 0`` (|lambda| = 1), which oscillates (measured: 11 <-> 44 m
+with k = 1). With ``u_ie(t + L)`` the deadbeat command ``(u_ie(t + L) - u)/L`` exists
+(paper) and gives a damped loop with the fixed-wing velocity lag (zeta = sqrt(L/tau)/2).
+
+Reset options (evaluation): ``path`` (a LeaderPath), ``beta_rad``, ``start_enu_m``
+(``[3]``, or ``[P, 3]`` for the formation env), ``start_vel_enu_mps``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from companion.awpf import paths as P
+from companion.awpf import rewards as R
+from companion.awpf.observation import ED_SCALE_M, OBS_DIM, OBS_ED, observation
+
+#: Paper Section VI-A: speed limit, m/s, and control cycle, s.
+PAPER_MAX_SPEED_MPS: float = 78.0
+PAPER_DT_S: float = 1.0
+#: Guidance rate of the ``fixedwing`` dynamics (the companion's rate), s.
+FIXEDWING_DT_S: float = 0.1
+#: Observation bound (normalised units); observations are clipped to it.
+OBS_BOUND: float = 100.0
+#: Default training episode lengths, s.
+DEFAULT_EPISODE_S = {"paper": 100.0, "fixedwing": 60.0}
+
+DYNAMICS: tuple[str, ...] = ("paper", "fixedwing")
+#: Divergence guard: an episode is truncated (not terminated: the critic bootstraps, so there is
+#: no incentive to diverge) once e_d exceeds this, m. Keeps km-scale random-walk states of the
+#: warm-up out of the replay buffer, whose huge targets otherwise dominate the critic's loss.
+DIVERGENCE_GUARD_M: float = 300.0
+#: Look-ahead of the VFT in the observation (see module doc "VFT look-ahead"), s.
+DEFAULT_LOOKAHEAD_S = {"paper": PAPER_DT_S, "fixedwing": 2.0}
+
+
+def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:
+    """Scale rows of ``v [..., 3]`` down so that their norm is <= ``max_norm``."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, max_norm / np.maximum(n, 1e-12))
+
+
+class PaperDynamics:
+    """Section VI-A kinematics: ``u(k+1) = u(k) + v_cmd dt``, ``|v_cmd| <= 78 m/s``, dt = 1 s (vectorised over UAVs)."""
+
+    dt_s = PAPER_DT_S
+    max_speed_mps = PAPER_MAX_SPEED_MPS
+
+    def __init__(self) -> None:
+        self.saturations = 0
+        self.commands = 0
+
+    def reset(self, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray) -> None:
+        self.pos = np.array(pos_enu_m, dtype=np.float64).reshape(-1, 3)
+        self.vel = np.array(vel_enu_mps, dtype=np.float64).reshape(-1, 3)
+        self.saturations = 0
+        self.commands = 0
+
+    def step(self, v_cmd_enu_mps: np.ndarray) -> None:
+        v = np.asarray(v_cmd_enu_mps, dtype=np.float64).reshape(-1, 3)
+        self.commands += v.shape[0]
+        self.saturations += int(np.sum(np.linalg.norm(v, axis=-1) > self.max_speed_mps + 1e-9))
+        self.vel = clip_norm(v, self.max_speed_mps)
+        self.pos = self.pos + self.vel * self.dt_s
+
+
+def make_dynamics(name: str):
+    """Dynamics object for ``name`` in :data:`DYNAMICS`."""
+    if name == "paper":
+        return PaperDynamics()
+    if name == "fixedwing":
+        from companion.awpf.fixedwing import FixedWingDynamics  # needs companion.kinetics
+        return FixedWingDynamics()
+    raise ValueError(f"unknown dynamics {name!r}; expected one of {DYNAMICS}")
+
+
+class AwpfEnv(gym.Env):
+    """Single UAV following a moving VFT (see module doc)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, variant: str = "awpf", dynamics: str = "paper", episode_s: float | None = None,
+                 formation_radius_m: float = P.FORMATION_RADIUS_M, lookahead_s: float | None = None,
+                 max_error_m: float = DIVERGENCE_GUARD_M) -> None:
+        self.max_error_m = float(max_error_m)
+        if variant not in ("awpf", "fwpf-d", "fwpf-dv"):
+            raise ValueError(f"AwpfEnv: variant must be awpf, fwpf-d or fwpf-dv, got {variant!r} "
+                             "(fwpf-d-f uses FormationEnv)")
+        self.variant = variant
+        self.dynamics_name = dynamics
+        self.dyn = make_dynamics(dynamics)
+        self.dt_s = self.dyn.dt_s
+        self.episode_s = float(episode_s if episode_s is not None else DEFAULT_EPISODE_S[dynamics])
+        if self.episode_s < self.dt_s:
+            raise ValueError(f"episode_s must be >= one control cycle ({self.dt_s} s), got {episode_s}")
+        self.max_steps = int(round(self.episode_s / self.dt_s))
+        self.radius_m = float(formation_radius_m)
+        self.lookahead_s = float(lookahead_s if lookahead_s is not None else DEFAULT_LOOKAHEAD_S[dynamics])
+        if not np.isfinite(self.lookahead_s) or self.lookahead_s < 0:
+            raise ValueError(f"lookahead_s must be >= 0, got {lookahead_s}")
+        v = self.dyn.max_speed_mps
+        self.action_space = spaces.Box(-v, v, shape=(3,), dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_DIM,), dtype=np.float32)
+
+    # -- helpers --
+    def _vft(self, t_s: float) -> np.ndarray:
+        return P.vft_positions(self.path.position(t_s), self.beta, self.radius_m)[0]
+
+    def _obs(self) -> np.ndarray:
+        o = observation(self.dyn.pos[0], self.dyn.vel[0], self._vft(self.t_s + self.lookahead_s),
+                        self.path.velocity(self.t_s))
+        o[OBS_ED] = self.errors()[0] / ED_SCALE_M
+        return np.clip(o, -OBS_BOUND, OBS_BOUND)
+
+    def errors(self) -> tuple[float, float]:
+        """Current ``(e_d, e_v)`` (eq. 13, 14), m and m/s."""
+        e_d = float(R.distance_error(self._vft(self.t_s), self.dyn.pos[0]))
+        e_v = float(R.velocity_error(self.path.velocity(self.t_s), self.dyn.vel[0]))
+        return e_d, e_v
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        rng = self.np_random
+        dur = self.episode_s + self.lookahead_s + 5.0
+        if self.dynamics_name == "paper":
+            start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
+            path = options.get("path") or P.random_path(rng, dur, start_leader)
+            start = options.get("start_enu_m")
+            if start is None:
+                start = np.array([rng.uniform(0, 20), rng.uniform(0, 20), 0.0])
+            start_vel = options.get("start_vel_enu_mps", np.zeros(3))
+        else:
+            path, start, start_vel = self.dyn.training_start(rng, dur, options)
+        self.path = path
+        if self.path.duration_s < self.episode_s + self.lookahead_s:
+            raise ValueError(f"reset: path lasts {self.path.duration_s} s < episode {self.episode_s} s")
+        self.beta = float(options.get("beta_rad", rng.uniform(0, 2 * np.pi)))
+        self.t_s = 0.0
+        self.k = 0
+        self.dyn.reset(np.asarray(start, dtype=np.float64), np.asarray(start_vel, dtype=np.float64))
+        e_d, e_v = self.errors()
+        return self._obs(), {"e_d_m": e_d, "e_v_mps": e_v}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"AwpfEnv.step: action must be finite, got {a}")
+        self.dyn.step(a)
+        self.k += 1
+        self.t_s = self.k * self.dt_s
+        e_d, e_v = self.errors()
+        r = float(R.reward(self.variant, e_d, e_v))
+        truncated = self.k >= self.max_steps or e_d > self.max_error_m
+        info = {"e_d_m": e_d, "e_v_mps": e_v, "speed_mps": float(np.linalg.norm(self.dyn.vel[0])),
+                "saturations": self.dyn.saturations, "commands": self.dyn.commands}
+        return self._obs(), r, False, truncated, info
+
+
+class FormationEnv(gym.Env):
+    """FWPF-d-F: the whole formation of ``n_uav`` in one environment (``paper`` dynamics)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, n_uav: int = 5, episode_s: float = DEFAULT_EPISODE_S["paper"],
+                 formation_radius_m: float = P.FORMATION_RADIUS_M) -> None:
+        if n_uav < 2:
+            raise ValueError(f"FormationEnv needs n_uav >= 2, got {n_uav}")
+        self.n = int(n_uav)
+        self.dyn = PaperDynamics()
+        self.dt_s = self.dyn.dt_s
+        self.episode_s = float(episode_s)
+        self.max_steps = int(round(self.episode_s / self.dt_s))
+        self.radius_m = float(formation_radius_m)
+        self.betas = P.uniform_betas(self.n)
+        self.lookahead_s = DEFAULT_LOOKAHEAD_S["paper"]
+        v = self.dyn.max_speed_mps
+        self.action_space = spaces.Box(-v, v, shape=(3 * self.n,), dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_DIM * self.n,), dtype=np.float32)
+
+    def _vfts(self, t_s: float) -> np.ndarray:
+        return P.vft_positions(self.path.position(t_s), self.betas, self.radius_m)
+
+    def _obs(self) -> np.ndarray:
+        q = self._vfts(self.t_s + self.lookahead_s)
+        lv = self.path.velocity(self.t_s)
+        e = self.errors()
+        o = np.concatenate([observation(self.dyn.pos[i], self.dyn.vel[i], q[i], lv) for i in range(self.n)])
+        o[OBS_ED::OBS_DIM] = e / ED_SCALE_M
+        return np.clip(o, -OBS_BOUND, OBS_BOUND)
+
+    def errors(self) -> np.ndarray:
+        """Per-UAV following errors ``[P]`` (eq. 13), m."""
+        return R.distance_error(self._vfts(self.t_s), self.dyn.pos)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        rng = self.np_random
+        start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
+        self.path = options.get("path") or P.random_path(rng, self.episode_s + self.lookahead_s + 5.0, start_leader)
+        start = options.get("start_enu_m")
+        if start is None:
+            base = np.array(formation_starts(self.n))
+            start = base + np.concatenate([rng.uniform(-3, 3, (self.n, 2)), np.zeros((self.n, 1))], axis=1)
+        self.t_s = 0.0
+        self.k = 0
+        self.dyn.reset(np.asarray(start), np.zeros((self.n, 3)))
+        return self._obs(), {"e_d_m": self.errors()}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(self.n, 3)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("FormationEnv.step: action must be finite")
+        self.dyn.step(a)
+        self.k += 1
+        self.t_s = self.k * self.dt_s
+        e = self.errors()
+        r = R.reward_fwpf_d_f(e, self.dyn.pos, self._vfts(self.t_s))
+        info = {"e_d_m": e, "speed_mps": np.linalg.norm(self.dyn.vel, axis=-1)}
+        return self._obs(), float(r), False, bool(self.k >= self.max_steps or np.max(e) > DIVERGENCE_GUARD_M), info
+
+
+def formation_starts(n_uav: int) -> list[tuple[float, float, float]]:
+    """Start positions (ENU m) of ``n_uav`` UAVs: Section VI-A's five, then more on the same 5 m grid."""
+    extra = [(0.0, 0.0, 0.0), (20.0, 20.0, 0.0), (0.0, 10.0, 0.0), (10.0, 0.0, 0.0), (20.0, 10.0, 0.0),
+             (10.0, 20.0, 0.0)]
+    allp = list(P.PAPER_UAV_STARTS_ENU_M) + extra
+    if n_uav > len(allp):
+        raise ValueError(f"formation_starts: at most {len(allp)} UAVs, got {n_uav}")
+    return allp[:n_uav]
+
+
+def make_env(variant: str, dynamics: str = "paper", episode_s: float | None = None) -> gym.Env:
+    """The training environment of ``variant`` (``fwpf-d-f`` -> FormationEnv of 5 UAVs, paper dynamics)."""
+    if variant == "fwpf-d-f":
+        if dynamics != "paper":
+            raise ValueError("fwpf-d-f is only defined for the paper dynamics")
+        return FormationEnv(5, episode_s if episode_s is not None else DEFAULT_EPISODE_S["paper"])
+    return AwpfEnv(variant, dynamics, episode_s)

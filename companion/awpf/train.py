@@ -1,0 +1,221 @@
+"""DDPG trainer for AWPF and its reference algorithms (paper Algorithm 1), one file, top to bottom.
+
+Usage (``scripts/train_awpf.py`` is a thin wrapper)::
+
+    from companion.awpf.train import DdpgConfig, train
+    result = train(DdpgConfig(variant="awpf", dynamics="paper", seed=0, episodes=200, out_dir="out/awpf/x"))
+
+Writes into ``out_dir``: ``log.csv`` (one row per episode), ``eval.csv`` (greedy evaluation
+every ``eval_every`` episodes), ``ckpt_XXXX.pt`` (actor + critic) every ``checkpoint_every``
+episodes and ``actor.pt`` (the final actor, the format :mod:`companion.awpf.policy` loads).
+
+Determinism: one seed (``cfg.seed``) drives torch's initialisation, the numpy generator
+of exploration noise and replay sampling, and the environment's first reset; torch runs
+with ``use_deterministic_algorithms(True)`` and one thread, so the same seed gives the same
+run on the same CPU/library build.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from companion.awpf.env import make_env
+from companion.awpf.evaluate import following_phase_error
+from companion.awpf.networks import Actor, Critic
+
+
+@dataclass
+class DdpgConfig:
+    """DDPG hyperparameters. Table 1 gives the first six; the rest are Skyweave's documented choices."""
+
+    # --- what to train ---
+    variant: str = "awpf"            #: awpf | fwpf-d | fwpf-dv | fwpf-d-f
+    dynamics: str = "paper"          #: paper | fixedwing
+    seed: int = 0
+    episodes: int = 200
+    episode_s: float | None = None   #: None -> env default (paper 100 s, fixedwing 60 s)
+    # --- Table 1 ---
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    gamma: float = 0.99
+    batch_size: int = 128
+    tau: float = 0.01                #: soft replacement
+    buffer_size: int = 50_000        #: memory capacity
+    # --- not in the paper ---
+    hidden: tuple[int, ...] = (128, 128)   #: ReLU hidden layers of actor and critic (see README: CPU budget)
+    noise_std: float = 0.1           #: Gaussian exploration noise (first episode), fraction of the action half-range
+    noise_halflife_steps: float = 2000.0  #: noise_std halves every this many environment steps ...
+    noise_min: float = 0.005         #: ... down to this floor (0.39 m/s for paper): see README "AWPF" on why
+    warmup_steps: int = 256          #: transitions stored before the first update
+    warmup_random: bool = False      #: True: uniform-random actions during the warm-up (else mu(s) + noise)
+    update_every: int = 1            #: environment steps per gradient update
+    reward_scale: float = 0.01       #: rewards are multiplied by this inside the critic (keeps Q ~ O(1))
+    eval_every: int = 10             #: greedy evaluation episode every N episodes (0: never)
+    eval_seed: int = 12345           #: seed of the evaluation episode
+    checkpoint_every: int = 50
+    out_dir: str = "out/awpf/run"
+    progress: bool = True
+
+
+@dataclass
+class TrainResult:
+    actor: Actor
+    log: list[dict] = field(default_factory=list)
+    evals: list[dict] = field(default_factory=list)
+    wall_s: float = 0.0
+    out_dir: Path | None = None
+
+
+def _soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
+    tp = list(target.parameters())
+    sp = list(source.parameters())
+    with torch.no_grad():
+        torch._foreach_mul_(tp, 1.0 - tau)
+        torch._foreach_add_(tp, sp, alpha=tau)
+
+
+def greedy_episode(actor: Actor, env, seed: int) -> dict:
+    """Run one noise-free episode; return its return, error series and speed series."""
+    obs, info = env.reset(seed=seed)
+    e_d, speed, ret = [], [], 0.0
+    done = False
+    while not done:
+        with torch.no_grad():
+            a = actor(torch.as_tensor(obs).unsqueeze(0)).squeeze(0).numpy()
+        obs, r, term, trunc, info = env.step(a)
+        ret += r
+        e_d.append(np.mean(info["e_d_m"]))
+        speed.append(np.mean(info["speed_mps"]))
+        done = term or trunc
+    return {"return": ret, "e_d_m": np.array(e_d), "speed_mps": np.array(speed)}
+
+
+def save_actor(actor: Actor, path: Path, meta: dict) -> None:
+    """Save the actor in the shipped format: ``{"format", "state_dict", "meta"}`` (loadable with weights_only)."""
+    torch.save({"format": "skyweave-awpf-actor-v1", "state_dict": actor.state_dict(),
+                "meta": dict(meta, obs_dim=actor.obs_dim, act_dim=actor.act_dim, hidden=list(actor.hidden))},
+               path)
+
+
+def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
+    """Train DDPG per ``cfg`` (``env``/``eval_env`` override the variant's environments, e.g. in tests)."""
+    # ---- 1. seeding and determinism ----
+    torch.manual_seed(cfg.seed)
+    torch.use_deterministic_algorithms(True)
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(cfg.seed)
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    # ---- 2. environment, networks, targets, optimisers ----
+    env = env if env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s)
+    eval_env = eval_env if eval_env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s)
+    obs_dim = env.observation_space.shape[0]
+    act_dim = env.action_space.shape[0]
+    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+    half = (high - low) / 2
+    actor = Actor(obs_dim, act_dim, low, high, cfg.hidden)
+    critic = Critic(obs_dim, act_dim, low, high, cfg.hidden)
+    actor_t = Actor(obs_dim, act_dim, low, high, cfg.hidden)
+    critic_t = Critic(obs_dim, act_dim, low, high, cfg.hidden)
+    actor_t.load_state_dict(actor.state_dict())
+    critic_t.load_state_dict(critic.state_dict())
+    opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
+    opt_c = torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr)
+
+    # ---- 3. replay buffer (preallocated ring) ----
+    buf_o = np.zeros((cfg.buffer_size, obs_dim), np.float32)
+    buf_a = np.zeros((cfg.buffer_size, act_dim), np.float32)
+    buf_r = np.zeros((cfg.buffer_size, 1), np.float32)
+    buf_o2 = np.zeros((cfg.buffer_size, obs_dim), np.float32)
+    buf_d = np.zeros((cfg.buffer_size, 1), np.float32)   # 1 = terminal (never bootstrapped); truncation bootstraps
+    n_stored, ptr = 0, 0
+
+    log_f = open(out / "log.csv", "w", newline="")
+    log_w = csv.DictWriter(log_f, ["episode", "return", "mean_e_d_m", "following_error_m", "steps",
+                                   "total_steps", "critic_loss", "actor_loss", "wall_s"])
+    log_w.writeheader()
+    eval_f = open(out / "eval.csv", "w", newline="")
+    eval_w = csv.DictWriter(eval_f, ["episode", "return", "following_error_m", "final_e_d_m", "wall_s"])
+    eval_w.writeheader()
+    result = TrainResult(actor=actor, out_dir=out)
+    meta = {k: v for k, v in asdict(cfg).items() if k in ("variant", "dynamics", "seed", "episodes", "episode_s")}
+
+    # ---- 4. the loop of Algorithm 1 ----
+    t0 = time.perf_counter()
+    total_steps = 0
+    bar = tqdm(range(1, cfg.episodes + 1), desc=f"{cfg.variant}/{cfg.dynamics}/s{cfg.seed}",
+               disable=not cfg.progress, mininterval=2.0)
+    for ep in bar:
+        obs, info = env.reset(seed=cfg.seed if ep == 1 else None)
+        noise = max(cfg.noise_min, cfg.noise_std * 0.5 ** (total_steps / cfg.noise_halflife_steps))
+        ep_ret, e_ds, c_losses, a_losses = 0.0, [], [], []
+        done = False
+        while not done:
+            # 4a. action = mu(s) + N (optionally uniform random during the warm-up), clipped to the bounds
+            if cfg.warmup_random and total_steps < cfg.warmup_steps:
+                act = rng.uniform(low, high)
+            else:
+                with torch.no_grad():
+                    act = actor(torch.as_tensor(obs).unsqueeze(0)).squeeze(0).numpy().astype(np.float64)
+                act = np.clip(act + rng.normal(0.0, noise, act_dim) * half, low, high)
+            obs2, r, term, trunc, info = env.step(act)
+            done = term or trunc
+            # 4b. store the transition
+            buf_o[ptr], buf_a[ptr], buf_r[ptr, 0], buf_o2[ptr], buf_d[ptr, 0] = obs, act, r * cfg.reward_scale, obs2, float(term)
+            ptr = (ptr + 1) % cfg.buffer_size
+            n_stored = min(n_stored + 1, cfg.buffer_size)
+            obs = obs2
+            ep_ret += r
+            e_ds.append(float(np.mean(info["e_d_m"])))
+            total_steps += 1
+            # 4c. one DDPG update from a random minibatch (eq. 20-22)
+            if total_steps >= cfg.warmup_steps and total_steps % cfg.update_every == 0 and n_stored >= cfg.batch_size:
+                idx = rng.integers(0, n_stored, cfg.batch_size)
+                o, a, rr, o2, d = (torch.as_tensor(x[idx]) for x in (buf_o, buf_a, buf_r, buf_o2, buf_d))
+                with torch.no_grad():
+                    y = rr + cfg.gamma * (1.0 - d) * critic_t(o2, actor_t(o2))          # eq. (22)
+                c_loss = torch.mean((y - critic(o, a)) ** 2)                              # eq. (21)
+                opt_c.zero_grad()
+                c_loss.backward()
+                opt_c.step()
+                a_loss = -critic(o, actor(o)).mean()                                      # eq. (20)
+                opt_a.zero_grad()
+                a_loss.backward()
+                opt_a.step()
+                _soft_update(critic_t, critic, cfg.tau)                                   # soft replacement
+                _soft_update(actor_t, actor, cfg.tau)
+                c_losses.append(c_loss.item())
+                a_losses.append(a_loss.item())
+        # ---- 5. per-episode log, greedy evaluation, checkpoints ----
+        row = {"episode": ep, "return": ep_ret, "mean_e_d_m": float(np.mean(e_ds)),
+               "following_error_m": following_phase_error(np.array(e_ds)), "steps": len(e_ds),
+               "total_steps": total_steps, "critic_loss": float(np.mean(c_losses)) if c_losses else float("nan"),
+               "actor_loss": float(np.mean(a_losses)) if a_losses else float("nan"),
+               "wall_s": time.perf_counter() - t0}
+        log_w.writerow(row)
+        log_f.flush()
+        result.log.append(row)
+        if cfg.eval_every and (ep % cfg.eval_every == 0 or ep == cfg.episodes):
+            g = greedy_episode(actor, eval_env, cfg.eval_seed)
+            erow = {"episode": ep, "return": g["return"], "following_error_m": following_phase_error(g["e_d_m"]),
+                    "final_e_d_m": float(g["e_d_m"][-1]), "wall_s": time.perf_counter() - t0}
+            eval_w.writerow(erow)
+            eval_f.flush()
+            result.evals.append(erow)
+            bar.set_postfix(ret=f"{ep_ret:.0f}", eval_err=f"{erow['following_error_m']:.2f}")
+        if cfg.checkpoint_every and ep % cfg.checkpoint_every == 0:
+            torch.save({"actor": actor.state_dict(), "critic": critic.state_dict(), "episode": ep},
+                       out / f"ckpt_{ep:04d}.pt")
+    log_f.close()
+    eval_f.close()
+    result.wall_s = time.perf_counter() - t0
+    save_actor(actor, out / "actor.pt", dict(meta, wall_s=result.wall_s, total_steps=total_steps))
+    return result
