@@ -122,3 +122,15 @@ def quaternion_to_euler(q_wxyz) -> tuple[float, float, float]:
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def geodetic_scale_m_per_deg(origin_lat_deg: float) -> tuple[float, float]:
+    """(metres per degree of latitude, metres per degree of longitude) at the origin.
+
+    The linear factors of :func:`geodetic_to_enu` / :func:`enu_to_geodetic`
+    (``n = dlat * s_lat``, ``e = dlon * s_lon``), for hot loops that convert
+    every step.
+    """
+    lat0 = math.radians(origin_lat_deg)
+    r_n, r_e = _radii(lat0)
+    return math.radians(1.0) * r_n, math.radians(1.0) * r_e * math.cos(lat0)

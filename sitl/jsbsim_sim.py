@@ -216,7 +216,18 @@ class JsbsimSim:
                                                str(root / "systems")):
             raise ValueError(f"JSBSim could not load aircraft {aircraft!r} from {root}")
         self._fdm.set_dt(self.dt_s)
-        self._t0 = 0.0
+        self._m_per_deg_lat, self._m_per_deg_lon = frames.geodetic_scale_m_per_deg(origin.lat_deg)
+        # JSBSim looks a property path up by a linear search of each level's children
+        # (up to ~12 us per read); cache the nodes once
+        pm = self._fdm.get_property_manager()
+        nodes = {}
+        for name in (*_STATE_PROPERTIES, *_CONTROL_PROPERTIES):
+            node = pm.get_node(name)
+            if node is None:
+                raise ValueError(f"JSBSim property {name!r} missing in aircraft {aircraft!r}")
+            nodes[name] = node
+        self._state_getters = tuple(nodes[n].get_double_value for n in _STATE_PROPERTIES)
+        self._control_setters = tuple(nodes[n].set_double_value for n in _CONTROL_PROPERTIES)
         self._steps = 0
         self.trim: TrimResult | None = None
         self.initial: InitialCondition | None = None
@@ -333,14 +344,14 @@ class JsbsimSim:
         in the model: +aileron rolls right, +elevator pitches nose down, +rudder
         yaws nose left); throttle in [0, 1]. ``ValueError`` for NaN/inf.
         """
-        for nm, v, lo, hi in (("aileron", aileron, -1.0, 1.0), ("elevator", elevator, -1.0, 1.0),
-                              ("rudder", rudder, -1.0, 1.0), ("throttle", throttle, 0.0, 1.0)):
+        for setter, prop, v, lo in zip(self._control_setters, _CONTROL_PROPERTIES,
+                                       (aileron, elevator, rudder, throttle), (-1.0, -1.0, -1.0, 0.0)):
             if v is None:
                 continue
             fv = float(v)
             if not math.isfinite(fv):
-                raise ValueError(f"set_controls: {nm} must be finite, got {v!r}")
-            self._fdm[f"fcs/{nm}-cmd-norm"] = min(max(fv, lo), hi)
+                raise ValueError(f"set_controls: {prop} must be finite, got {v!r}")
+            setter(lo if fv < lo else 1.0 if fv > 1.0 else fv)
 
     def step(self, n: int = 1) -> SimState:
         """Advance ``n`` fixed steps of ``dt_s``; returns the state after the last one."""
@@ -362,30 +373,37 @@ class JsbsimSim:
         self._steps += int(n)
 
     def state(self) -> SimState:
-        """Current state as a :class:`SimState`."""
-        f = self._fdm
-        lat = float(f["position/lat-geod-deg"])
-        lon = float(f["position/long-gc-deg"])
-        alt = float(f["position/h-sl-meters"])
-        p_enu = frames.geodetic_to_enu(lat, lon, alt, self.origin.lat_deg, self.origin.lon_deg,
-                                       self.origin.alt_m)
-        v_ned = np.array([f["velocities/v-north-fps"], f["velocities/v-east-fps"],
-                          f["velocities/v-down-fps"]]) * FT_TO_M
-        acc = np.array([f["accelerations/a-pilot-x-ft_sec2"], f["accelerations/a-pilot-y-ft_sec2"],
-                        f["accelerations/a-pilot-z-ft_sec2"]]) * FT_TO_M
-        return SimState(
-            time_s=self.time_s, position_enu_m=_ro(p_enu), lat_deg=lat, lon_deg=lon, alt_m=alt,
-            velocity_enu_mps=_ro(frames.ned_to_enu(v_ned)), velocity_ned_mps=_ro(v_ned),
-            roll_rad=float(f["attitude/phi-rad"]), pitch_rad=float(f["attitude/theta-rad"]),
-            yaw_rad=float(f["attitude/psi-rad"]),
-            body_rates_rps=_ro([f["velocities/p-rad_sec"], f["velocities/q-rad_sec"],
-                                f["velocities/r-rad_sec"]]),
-            airspeed_mps=float(f["velocities/vt-fps"]) * FT_TO_M, alpha_rad=float(f["aero/alpha-rad"]),
-            beta_rad=float(f["aero/beta-rad"]), accel_body_mps2=_ro(acc),
-            load_factor=float(f["accelerations/Nz"]),
-            throttle=float(f["fcs/throttle-cmd-norm"]),
-            thrust_n=float(f["propulsion/engine/thrust-lbs"]) * _LBF_TO_N,
-            propeller_rpm=float(f["propulsion/engine/propeller-rpm"]))
+        """Current state as a :class:`SimState` (reads cached property nodes: ~15 us)."""
+        (lat, lon, alt, vn, ve, vd, ax, ay, az, p, q, r, phi, theta, psi, vt, alpha, beta, nz, thr, thrust,
+         rpm) = [get() for get in self._state_getters]
+        o = self.origin
+        p_enu = np.array([(lon - o.lon_deg) * self._m_per_deg_lon, (lat - o.lat_deg) * self._m_per_deg_lat,
+                          alt - o.alt_m])
+        vn, ve, vd = vn * FT_TO_M, ve * FT_TO_M, vd * FT_TO_M
+        v_ned = np.array([vn, ve, vd])
+        v_enu = np.array([ve, vn, -vd])
+        acc = np.array([ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M])
+        rates = np.array([p, q, r])
+        for arr in (p_enu, v_ned, v_enu, acc, rates):
+            arr.flags.writeable = False
+        return SimState(self._steps * self.dt_s, p_enu, lat, lon, alt, v_enu, v_ned, phi, theta, psi, rates,
+                        vt * FT_TO_M, alpha, beta, acc, nz, thr, thrust * _LBF_TO_N, rpm)
+
+
+#: JSBSim properties read by :meth:`JsbsimSim.state`, in its unpacking order.
+_STATE_PROPERTIES = (
+    "position/lat-geod-deg", "position/long-gc-deg", "position/h-sl-meters",
+    "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+    "accelerations/a-pilot-x-ft_sec2", "accelerations/a-pilot-y-ft_sec2", "accelerations/a-pilot-z-ft_sec2",
+    "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec",
+    "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+    "velocities/vt-fps", "aero/alpha-rad", "aero/beta-rad", "accelerations/Nz",
+    "fcs/throttle-cmd-norm", "propulsion/engine/thrust-lbs", "propulsion/engine/propeller-rpm",
+)
+
+#: Normalised command properties written by :meth:`JsbsimSim.set_controls`.
+_CONTROL_PROPERTIES = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
+                       "fcs/throttle-cmd-norm")
 
 
 __all__ = ["DEFAULT_ORIGIN", "DEFAULT_RATE_HZ", "GRAVITY_MPS2", "GeodeticOrigin", "InitialCondition",
