@@ -212,6 +212,7 @@ class SensingSpec:
 class AvoidanceSpec:
     """Online avoidance (eq. 61-62) and N-HSF (eq. 63) options (see :mod:`companion.mission.runner`)."""
 
+    enabled: bool = True
     gain_per_s: float = 1.0
     k1: float = 1.0
     k2: float = 1.0
@@ -369,6 +370,7 @@ def validate(s: Scenario) -> None:
     _num("sensing.track_timeout_s", se.track_timeout_s, lo=0.0, lo_open=True)
     _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
     av = s.avoidance
+    _bool("avoidance.enabled", av.enabled)
     _num("avoidance.gain_per_s", av.gain_per_s, lo=0.0)
     _num("avoidance.k1", av.k1, lo=0.0)
     _num("avoidance.k2", av.k2, lo=0.0)

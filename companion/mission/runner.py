@@ -328,7 +328,7 @@ def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult, tracks: tuple[Track
     av = scn.avoidance
     # nearest obstacle last, so that its projection is the one the command ends with
     order = sorted(tracks, key=lambda t: -float(np.min(np.linalg.norm(pos - t.estimate.position_enu_m, axis=1))))
-    for tr in order:
+    for tr in (order if av.enabled else ()):
         est = tr.estimate
         sig = float(np.sqrt(max(np.max(np.linalg.eigvalsh(est.covariance[POS, POS])), 0.0)))
         rs = scn.r_s_m + min(av.margin_sigma * (sig if np.isfinite(sig) else np.inf), av.max_margin_m)

@@ -1,0 +1,124 @@
+"""In-process mission runner on short scenarios (deadbeat follower, no torch): no collision with an
+obstacle placed on a UAV's path, determinism, record round trip, envelope saturation (fixedwing)."""
+
+import numpy as np
+import pytest
+
+from companion.envelope import load_envelope
+from companion.mission import metrics as M
+from companion.mission.record import load_record
+from companion.mission.runner import FixedWingKinematics, run_mission
+from companion.scenario import loads_scenario
+
+SHORT = """
+name = "short"
+duration_s = 30.0
+dt_s = 1.0
+seed = 7
+[formation]
+radius_m = 20.0
+r_min_m = 5.0
+r_s_m = 5.0
+zeta_m = 0.5
+muav_id = 1
+orientation = "heading"
+[[uav]]
+id = 1
+start_enu_m = [100.0, 20.0, 50.0]
+start_vel_enu_mps = [16.0, 0.0, 0.0]
+[[uav]]
+id = 2
+start_enu_m = [100.0, 0.0, 50.0]
+start_vel_enu_mps = [16.0, 0.0, 0.0]
+[[uav]]
+id = 3
+start_enu_m = [80.0, -20.0, 50.0]
+start_vel_enu_mps = [16.0, 0.0, 0.0]
+[[uav]]
+id = 4
+start_enu_m = [80.0, 20.0, 50.0]
+start_vel_enu_mps = [16.0, 0.0, 0.0]
+[[uav]]
+id = 5
+start_enu_m = [90.0, -10.0, 50.0]
+start_vel_enu_mps = [16.0, 0.0, 0.0]
+[leader]
+start_enu_m = [100.0, 0.0, 50.0]
+track_deg = 0.0
+[[leader.segment]]
+duration_s = 100.0
+speed_mps = 16.0
+climb_rate_mps = 0.0
+[[obstacle]]
+name = "head-on"
+# on the VFT track of u_1 (beta = 0: 20 m ahead of the leader), closing head-on at 8 m/s
+position_enu_m = [360.0, 0.3, 50.4]
+velocity_enu_mps = [-8.0, 0.0, 0.0]
+appear_s = 2.0
+radius_m = 1.0
+[follower]
+kind = "deadbeat"
+dynamics = "paper"
+"""
+
+
+def _short(**changes):
+    s = loads_scenario(SHORT)
+    return s.replace(**changes) if changes else s
+
+
+def test_obstacle_on_the_path_no_collision():
+    s = _short()
+    rec = run_mission(s)
+    summ = M.summarize(rec)
+    # without avoidance the VFT of u_1 passes 0.5 m from the obstacle centre: avoidance must act
+    assert rec["avoid_active"].any()
+    cd = summ.collision_distance_m
+    assert cd[0, 0] == pytest.approx(1.0 + 1.4478)
+    assert not summ.collision, summ.min_obstacle_distance_m
+    # and the UAVs keep the safety radius (minus the 1 s-cycle overshoot margin)
+    assert summ.min_obstacle_distance_m.min() > cd.max()
+    # avoidance does not break the formation spacing
+    assert summ.inter_uav_min_m >= s.r_min_m - 1e-6
+
+
+def test_without_avoidance_it_would_collide():
+    from dataclasses import replace as dreplace
+
+    s = _short()
+    s = s.replace(avoidance=dreplace(s.avoidance, enabled=False), vfeo=dreplace(s.vfeo, enabled=False))
+    rec = run_mission(s)
+    assert M.summarize(rec).collision   # the referee sees the crossing
+
+
+def test_same_seed_same_mission_and_record_roundtrip(tmp_path):
+    a = run_mission(_short())
+    b = run_mission(_short())
+    for k in a.arrays:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    c = run_mission(_short(seed=8))
+    assert not np.array_equal(a["est_pos_enu_m"], c["est_pos_enu_m"], equal_nan=True)
+    a.save(tmp_path / "rec")
+    r = load_record(tmp_path / "rec")
+    for k in a.arrays:
+        np.testing.assert_array_equal(a[k], r[k], err_msg=k)
+    assert r.meta["scenario"] == "short" and list(r.events) == list(a.events)
+
+
+def test_fixedwing_saturation_never_leaves_the_envelope(rng):
+    env = load_envelope()
+    dyn = FixedWingKinematics()
+    P = 16
+    pos = np.zeros((P, 3))
+    vel = np.tile([25.0, 0.0, 0.0], (P, 1))
+    x = dyn.initial(pos, vel)
+    for _ in range(300):
+        v_cmd = rng.normal(size=(P, 3)) * 60.0                       # wild commands, far outside the envelope
+        out = dyn.step(pos, vel, x, v_cmd, 0.1)
+        V = np.linalg.norm(vel, axis=1)
+        assert np.all(np.abs(out.bank_rad) <= env.max_bank_rad + 1e-12)
+        assert np.all(out.load_factor <= np.minimum(env.max_load_factor, env.stall_load_factor_at(V)) + 1e-9)
+        assert np.all(out.load_factor >= env.min_load_factor - 1e-12)
+        assert np.all(out.thrust_n >= 0.0) and np.all(out.thrust_n <= env.max_thrust_at(V) + 1e-9)
+        pos, vel, x = out.position_enu_m, out.velocity_enu_mps, out.dyn_state
+    assert np.all(np.isfinite(pos))
