@@ -101,6 +101,8 @@ class AutopilotProcess:
         self.idle_timeout_s = float(idle_timeout_s)
         self.duration_s = duration_s
         self.stop = False
+        #: exit when the process that started us is gone (no orphans); set by --parent-pid
+        self.parent_pid: int | None = None
         self.send_errors = 0
         self.sent = 0
         self.wall_start = time.monotonic()
@@ -187,9 +189,15 @@ class AutopilotProcess:
         """Run until SIGTERM/SIGINT, ``duration_s`` of sim time, or the lockstep idle timeout."""
         self.last_grant_wall = time.monotonic()
         socks = [self.mav_sock] + ([self.ls_sock] if self.ls_sock is not None else [])
+        last_parent_check = time.monotonic()
         while not self.stop:
             if self.duration_s is not None and self.now_us >= self.duration_s * 1e6:
                 break
+            if self.parent_pid is not None and time.monotonic() - last_parent_check > 0.5:
+                last_parent_check = time.monotonic()
+                if os.getppid() != self.parent_pid:
+                    self.exit_reason = "parent exited"
+                    break
             if self.ls_sock is not None:
                 r, _, _ = select.select(socks, [], [], 0.5)
                 if self.mav_sock in r:
@@ -269,6 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=None, help="stop after this much simulated time, s")
     ap.add_argument("--idle-timeout", type=float, default=600.0,
                     help="lockstep: exit after this many wall seconds without a grant (default 600)")
+    ap.add_argument("--parent-pid", type=int, default=None,
+                    help="exit when our parent is no longer this pid (harnesses pass their pid: no orphans)")
     ap.add_argument("--stats-file", type=Path, default=None, help="write the run's counters as JSON on exit")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
@@ -309,6 +319,9 @@ def main(argv: list[str] | None = None) -> int:
                             lockstep_port=ls_port if args.clock == "lockstep" else None,
                             speed=args.speed, host=args.host, outs=args.out,
                             idle_timeout_s=args.idle_timeout, duration_s=args.duration)
+
+    if args.parent_pid is not None:
+        proc.parent_pid = args.parent_pid
 
     def _stop(signum, frame):
         proc.stop = True

@@ -73,7 +73,7 @@ class SitlProcess:
         self.cmd = [sys.executable, "-m", "sitl.autopilot", "--instance", str(instance), "--port", str(self.port),
                     "--lockstep-port", str(self.lockstep_port), "--clock", clock, "--model", model,
                     "--speed", str(speed), "--idle-timeout", str(idle_timeout_s),
-                    "--stats-file", str(self.stats_path)] + list(extra_args or [])
+                    "--stats-file", str(self.stats_path), "--parent-pid", str(os.getpid())] + list(extra_args or [])
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> "SitlProcess":

@@ -111,3 +111,34 @@ def test_ten_thousand_malformed_frames_are_counted_and_harmless(rng):
         proc.stop()
         proc.cleanup()
     assert proc.proc.returncode == 0
+
+
+def test_lockstep_resend_is_idempotent_and_lost_done_recovers():
+    """A repeated GRANT (the coordinator's resend after a lost DONE) never steps twice."""
+    from sitl import clock
+
+    proc = SitlProcess(model="jsbsim").start()
+    try:
+        c = connect_lockstep(proc)  # has granted 1 step
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(5.0)
+        try:
+            addr = ("127.0.0.1", proc.lockstep_port)
+            grant = clock.encode_grant(1000, 12)
+            dones = []
+            for _ in range(3):  # the same seq three times
+                sock.sendto(grant, addr)
+                dones.append(clock.decode(sock.recv(100)))
+            assert all(isinstance(d, clock.Done) and d.seq == 1000 for d in dones)
+            assert dones[0].step_count == dones[1].step_count == dones[2].step_count == 1 + 12
+            sock.sendto(clock.encode_grant(1001, 5), addr)
+            assert clock.decode(sock.recv(100)).step_count == 1 + 12 + 5
+        finally:
+            sock.close()
+        c.close()
+    finally:
+        proc.stop()
+    st = proc.stats()
+    proc.cleanup()
+    assert st["steps"] == 18 and st["lockstep_duplicates"] == 2
