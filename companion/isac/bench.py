@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -70,6 +71,9 @@ class BenchResult:
     batch5_median_ms: float
     single_median_ms: float
     config: DmrsConfig = field(default_factory=DmrsConfig.paper_table1)
+    batch5_min_ms: float = float("nan")
+    single_min_ms: float = float("nan")
+    load_average: tuple[float, float, float] = (float("nan"),) * 3
 
     def method_rows(self, method: str) -> list[BenchRow]:
         return sorted((r for r in self.rows if r.method == method), key=lambda r: r.snr_db)
@@ -145,8 +149,13 @@ def run_benchmark(trials: int = 500, snrs_db=DEFAULT_SNRS_DB, seed: int = DEFAUL
         t0 = time.perf_counter()
         estimate(z5[0], config)
         t1.append(time.perf_counter() - t0)
+    try:
+        load = tuple(float(x) for x in os.getloadavg())
+    except OSError:  # pragma: no cover - not on every platform
+        load = (float("nan"),) * 3
     return BenchResult(tuple(rows), int(seed), int(trials), float(1e3 * np.median(t5)),
-                       float(1e3 * np.median(t1)), config)
+                       float(1e3 * np.median(t1)), config, float(1e3 * np.min(t5)),
+                       float(1e3 * np.min(t1)), load)
 
 
 def format_table(result: BenchResult) -> str:
@@ -168,7 +177,9 @@ def format_table(result: BenchResult) -> str:
                  f"paper bins {cfg.range_bin_m:.3f} m, {cfg.range_rate_bin_mps:.3f} m/s")
     lines.append(f"speed (refined, {cfg.n_dmrs_symbols}x{cfg.n_dmrs_subcarriers} channel): one estimate "
                  f"{result.single_median_ms:.3f} ms median (target <= 3 ms), 5 UAVs batched "
-                 f"{result.batch5_median_ms:.3f} ms median (target <= 10 ms)")
+                 f"{result.batch5_median_ms:.3f} ms median (target <= 10 ms); minima "
+                 f"{result.single_min_ms:.3f} / {result.batch5_min_ms:.3f} ms; load average "
+                 f"{result.load_average[0]:.2f} on {os.cpu_count()} cores")
     refined = result.method_rows("refined")
     if refined:
         lo, worst = threshold_snr_db(refined)
@@ -251,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     data = {
         "seed": result.seed, "trials": result.trials,
         "single_median_ms": result.single_median_ms, "batch5_median_ms": result.batch5_median_ms,
+        "single_min_ms": result.single_min_ms, "batch5_min_ms": result.batch5_min_ms,
+        "load_average": list(result.load_average),
         "rows": [asdict(r) | {"range_ratio": r.range_ratio, "range_rate_ratio": r.range_rate_ratio}
                  for r in result.rows],
     }
