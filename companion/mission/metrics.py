@@ -130,7 +130,11 @@ def avoidance_episodes(rec, merge_gap_s: float = 3.0) -> list[AvoidanceEpisode]:
     for a, b in groups:
         end = b + 1
         n_pre = int(round(PRE_WINDOW_S / dt))
-        pre = e[max(a - n_pre, 0):a]
+        # pre-avoidance level: outside VFEO reshaping cycles (and the cycle after each)
+        vf = rec["vfeo_triggered"].copy()
+        vf[1:] |= vf[:-1].copy()
+        lo = max(a - n_pre, 0)
+        pre = e[lo:a][~vf[lo:a]]
         pre_level = float(pre.max()) if pre.size else float(e[a])
         after = np.flatnonzero(e[end:] <= pre_level + RECOVERY_TOL_M)
         rec_s = float(after[0] * dt) if after.size else float("nan")

@@ -1,0 +1,273 @@
+"""Reproduce the paper's Section VI in one command (``skyweave reproduce`` / ``scripts/reproduce_paper.py``).
+
+Runs the paper scenario (``companion/scenarios/paper.toml``) with the shipped AWPF
+``paper`` policy (or ``--actor FILE``; ``--retrain`` trains one first with
+``companion.awpf.train``), variable formation (VF) and fixed formation (FF), with
+and without avoidance, at the paper's fixed 20 dB SNR and with the radar-equation
+SNR; writes the figures matching Fig. 6, 7, v, 10, 11, 13, 14, 15, 16, 17 (Fig. 8
+and 9 from the AWPF helper's training logs when ``--awpf-dir`` holds them) and
+``table.md``: paper value, ours, difference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from companion.mission import metrics as M
+from companion.mission.runner import DeadbeatFollower, make_follower, run_mission
+from companion.scenario import FollowerSpec, load_scenario
+
+DEFAULT_OUT = Path("out") / "reproduce"
+
+
+def _runs(scn, follower):
+    """name -> record for the variants the figures and the table need."""
+    v = {}
+    v["VF"] = run_mission(scn, follower=follower)
+    v["FF"] = run_mission(scn.replace(vfeo=replace(scn.vfeo, enabled=False)), follower=follower)
+    v["no-avoid"] = run_mission(scn.replace(avoidance=replace(scn.avoidance, enabled=False),
+                                            vfeo=replace(scn.vfeo, enabled=False)), follower=follower)
+    radar = replace(scn.sensing, snr_model="radar")
+    v["VF-radar"] = run_mission(scn.replace(sensing=radar), follower=follower)
+    v["FF-radar"] = run_mission(scn.replace(sensing=radar, vfeo=replace(scn.vfeo, enabled=False)), follower=follower)
+    return v
+
+
+def _err_at(rec, t_s: float, obstacle: int = 1) -> float:
+    k = int(round(t_s / rec.meta["dt_s"]))
+    return float(M.obstacle_errors(rec)[k, obstacle])
+
+
+def table(runs, follower_name: str, awpf_rows=()) -> str:
+    vf, ff = runs["VF"], runs["FF"]
+    S = M.summarize(vf)
+    e = M.following_error(vf)
+    rows = [("Quantity", "Paper", "Ours", "Difference / note")]
+    rows += list(awpf_rows)
+    k0 = M.following_phase_start(vf)
+    t_follow = float(vf["time_s"][k0]) if k0 is not None else float("nan")
+    rows.append(("chasing -> following (all e_d < 3 m)", "10 s", f"{t_follow:.0f} s", f"{t_follow - 10:+.0f} s"))
+    rows.append(("mission following error (mean, following phase, no avoid/VFEO)", "< 1.7 m",
+                 f"{S.following_error_mean_m:.3f} m", f"{S.following_error_mean_m - 1.7:+.3f} m ({follower_name})"))
+    for t in (276.0, 278.0):
+        pf = {276.0: 2.05, 278.0: 0.78}[t]
+        pv = {276.0: 0.02, 278.0: 0.03}[t]
+        rows.append((f"FF obstacle error at {t:.0f} s (20 dB)", f"{pf} m", f"{_err_at(ff, t):.3f} m",
+                     f"{_err_at(ff, t) - pf:+.3f} m"))
+        rows.append((f"VF obstacle error at {t:.0f} s (20 dB)", f"{pv} m", f"{_err_at(vf, t):.3f} m",
+                     f"{_err_at(vf, t) - pv:+.3f} m"))
+        rows.append((f"FF / VF obstacle error at {t:.0f} s (radar SNR)", "-",
+                     f"{_err_at(runs['FF-radar'], t):.3f} / {_err_at(runs['VF-radar'], t):.3f} m", "radar-equation SNR"))
+    ep = list(S.episodes)
+    chase = [x for x in ep if x.start_s < 50]
+    foll = [x for x in ep if x.start_s >= 250]
+    if chase:
+        c = chase[0]
+        rows.append(("avoidance trigger (chasing, s2)", "2 s", f"{c.start_s:.0f} s", f"{c.start_s - 2:+.0f} s"))
+        rows.append(("return to path following (chasing)", "16 s", f"{c.end_s:.0f} s", f"{c.end_s - 16:+.0f} s"))
+    else:
+        rows.append(("avoidance trigger (chasing, s2)", "2 s", "not triggered",
+                     f"s2 never within the (predictive) r_s: min distance {S.min_obstacle_distance_m[0].min():.1f} m"))
+    if foll:
+        f0, f1 = foll[0], foll[-1]
+        mx = max(x.max_error_m for x in foll)
+        rows.append(("avoidance during (following, s1)", "281-330 s", f"{f0.start_s:.0f}-{f1.end_s:.0f} s", ""))
+        rows.append(("max following error during avoidance", "2.92 m", f"{mx:.2f} m", f"{mx - 2.92:+.2f} m"))
+        rec_s = f1.recovered_s
+        rows.append(("back to pre-avoidance error after avoidance", "<= 15 s (331-350 s)",
+                     "never" if not np.isfinite(rec_s) else f"{rec_s:.0f} s", f"pre level {f1.pre_level_m:.2f} m"))
+    else:
+        rows.append(("avoidance during (following, s1)", "281-330 s", "not triggered", ""))
+    dmin = S.min_obstacle_distance_m
+    cd = S.collision_distance_m
+    rows.append(("collision", "none", "none" if not S.collision else "COLLISION",
+                 f"min distance s2 {dmin[0].min():.2f} m, s1 {dmin[1].min():.2f} m (collision distance "
+                 f"{cd.max():.4f} m, checked between samples)"))
+    rows.append(("min inter-UAV distance, following phase", ">= 5 m", f"{S.inter_uav_min_m:.2f} m", ""))
+    ev = [x for x in S.vfeo if x.triggered]
+    ok = sum(x.below_zeta for x in ev)
+    rows.append(("VFEO events (eps_P(k+1) > zeta, run) -> actual error < zeta at k+1", "276, 278 s",
+                 f"{len(ev)} events, {ok} below zeta", ", ".join(f"{x.time_s:.0f}s:{x.actual_error_next_m:.2f}m"
+                                                                 for x in ev[:8])))
+    rows.append(("mission wall time (one process)", "-", f"{vf.wall_s:.1f} s", "<= 30 s required"))
+    w = [max(len(str(r[i])) for r in rows) for i in range(4)]
+    out = ["| " + " | ".join(str(r[i]).ljust(w[i]) for i in range(4)) + " |" for r in rows]
+    out.insert(1, "|" + "|".join("-" * (w[i] + 2) for i in range(4)) + "|")
+    return "\n".join(out)
+
+
+def figures(runs, out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    vf, ff, na = runs["VF"], runs["FF"], runs["no-avoid"]
+    t = vf["time_s"]
+
+    def save(fig, name):
+        p = out / name
+        fig.savefig(p, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        paths.append(p)
+
+    # Fig. 6: trajectories
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    u = vf["uav_pos_enu_m"]
+    for i in range(u.shape[1]):
+        ax.plot(u[:, i, 0], u[:, i, 1], u[:, i, 2], lw=1, label=f"u{vf.meta['uav_ids'][i]}")
+    lp = vf["leader_pos_enu_m"]
+    ax.plot(lp[:, 0], lp[:, 1], lp[:, 2], "k--", lw=1, label="virtual leader")
+    ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)"); ax.set_zlabel("z (m)"); ax.legend(fontsize=7)
+    ax.set_title("Fig. 6: path following (AWPF + N-HSF)")
+    save(fig, "fig06_trajectories.png")
+    # Fig. 7 and v
+    e = M.following_error(vf)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, e, lw=0.8); ax.set_yscale("log"); ax.set_xlabel("t (s)"); ax.set_ylabel("e_d (m)")
+    ax.set_title("Fig. 7: following error (eq. 13, nominal VFTs)")
+    save(fig, "fig07_following_error.png")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, np.linalg.norm(vf["uav_vel_enu_mps"], axis=2).mean(axis=1), label="formation mean speed")
+    ax.plot(t, np.linalg.norm(vf["leader_vel_enu_mps"], axis=1), "k--", label="leader")
+    ax.set_xlim(0, 60); ax.set_xlabel("t (s)"); ax.set_ylabel("speed (m/s)"); ax.legend()
+    ax.set_title("Fig. v: formation velocity")
+    save(fig, "fig_v_velocity.png")
+    # Fig. 10 / 11: VF vs FF obstacle estimation
+    sl = slice(270, 291)
+    fig, ax = plt.subplots(figsize=(6, 5))
+    s = vf["obstacle_pos_enu_m"][sl, 1]
+    ax.plot(s[:, 0], s[:, 1], "k^-", label="s1 truth")
+    for rec, mk, nm in ((ff, "s--", "FF estimate"), (vf, "D-", "VF estimate")):
+        est = rec["est_pos_enu_m"][sl, 1]
+        ax.plot(est[:, 0], est[:, 1], mk, ms=4, label=nm)
+        uu = rec["uav_pos_enu_m"][sl]
+        for i in range(uu.shape[1]):
+            ax.plot(uu[:, i, 0], uu[:, i, 1], ":" if rec is ff else "-", lw=0.7, color="gray")
+    ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)"); ax.legend(); ax.set_title("Fig. 10: x-y view, 270-290 s")
+    save(fig, "fig10_vfeo_xy.png")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for rec, nm in ((ff, "FF 20 dB"), (vf, "VF 20 dB"), (runs["FF-radar"], "FF radar SNR"), (runs["VF-radar"], "VF radar SNR")):
+        ax.plot(t[sl], M.obstacle_errors(rec)[sl, 1], "o-", ms=3, label=nm)
+    ax.axhline(vf.meta["zeta_m"], color="k", ls=":", label="zeta")
+    ax.set_yscale("log"); ax.set_xlabel("t (s)"); ax.set_ylabel("|s_hat - s| (m)"); ax.legend(fontsize=7)
+    ax.set_title("Fig. 11: obstacle positioning error")
+    save(fig, "fig11_obstacle_error.png")
+    # Fig. 13: formation at 276 / 278 s
+    fig, axs = plt.subplots(1, 2, figsize=(9, 4))
+    for ax, tt in zip(axs, (276, 278)):
+        k = tt
+        lpk = vf["leader_pos_enu_m"][k]
+        th = np.linspace(0, 2 * np.pi, 100)
+        ax.plot(lpk[0] + 20 * np.cos(th), lpk[1] + 20 * np.sin(th), "k--", lw=0.7)
+        ax.plot(ff["uav_pos_enu_m"][k, :, 0], ff["uav_pos_enu_m"][k, :, 1], "o", mfc="none", label="FF")
+        ax.plot(vf["uav_pos_enu_m"][k, :, 0], vf["uav_pos_enu_m"][k, :, 1], "s", label="VF")
+        ax.plot(*vf["obstacle_pos_enu_m"][k, 1, :2], "k^", label="s1")
+        ax.set_aspect("equal"); ax.set_title(f"Fig. 13: {tt} s"); ax.legend(fontsize=7)
+    save(fig, "fig13_formation_276_278.png")
+    # Fig. 14-17: avoidance
+    for name, o, win, ttl in (("fig14_avoid_chasing.png", 0, slice(0, 21), "Fig. 14: avoidance, chasing (s2)"),
+                              ("fig16_avoid_following.png", 1, slice(270, 300), "Fig. 16: avoidance, following (s1)")):
+        fig, ax = plt.subplots(figsize=(6, 5))
+        for rec, ls in ((na, "--"), (vf, "-")):
+            uu = rec["uav_pos_enu_m"][win]
+            for i in range(uu.shape[1]):
+                ax.plot(uu[:, i, 0], uu[:, i, 1], ls, lw=0.9)
+        s = vf["obstacle_pos_enu_m"][win, o]
+        ax.plot(s[:, 0], s[:, 1], "k-.", lw=1.5, label=f"{vf.meta['obstacles'][o]['name']}")
+        ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)"); ax.set_title(ttl + " (dashed: no avoidance)"); ax.legend()
+        save(fig, name)
+    for name, win, ttl in (("fig15_error_chasing.png", slice(0, 21), "Fig. 15: following error, chasing"),
+                           ("fig17_error_following.png", slice(250, 351), "Fig. 17: following error, following")):
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot(t[win], e[win], lw=0.9)
+        act = vf["avoid_active"].any(axis=1)
+        tw = t[:-1][win.start:win.stop][act[win.start:win.stop]] if win.stop <= len(act) else []
+        for x in tw:
+            ax.axvspan(x, x + 1, color="orange", alpha=0.2, lw=0)
+        ax.set_xlabel("t (s)"); ax.set_ylabel("e_d (m)"); ax.set_title(ttl + " (shaded: avoidance active)")
+        save(fig, name)
+    return paths
+
+
+def awpf_figures(awpf_dir: Path, out: Path) -> tuple[list[Path], list[tuple]]:
+    """Fig. 8 (reward per episode) from the AWPF trainer's ``log.csv`` files under ``awpf_dir``."""
+    import csv
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from companion.awpf.evaluate import episodes_to_convergence
+
+    logs = sorted(Path(awpf_dir).glob("*/log.csv"))
+    if not logs:
+        return [], [("AWPF training curves (Fig. 8/9)", "-", "not available", f"no */log.csv under {awpf_dir}")]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    rows = []
+    for lg in logs:
+        with open(lg) as f:
+            ret = np.array([float(r["return"]) for r in csv.DictReader(f)])
+        ax.plot(np.arange(1, ret.size + 1), ret, lw=0.8, label=lg.parent.name)
+        if ret.size >= 10:
+            rows.append((f"episodes to convergence ({lg.parent.name})", "AWPF 160, FWPF-d-S 85, FWPF-dv-S 265",
+                         f"{episodes_to_convergence(ret)}", "10-episode moving average within 5 %"))
+    ax.set_xlabel("episode"); ax.set_ylabel("return"); ax.legend(fontsize=7); ax.set_title("Fig. 8: reward")
+    p = out / "fig08_reward.png"
+    fig.savefig(p, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return [p], rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="skyweave reproduce", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="paper", help="scenario name or TOML file (default: paper)")
+    ap.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/reproduce)")
+    ap.add_argument("--actor", default="", help="fly this actor file instead of the shipped policy")
+    ap.add_argument("--deadbeat", action="store_true", help="fly the analytic deadbeat follower (no policy)")
+    ap.add_argument("--retrain", action="store_true", help="train the AWPF paper policy first (companion.awpf.train)")
+    ap.add_argument("--awpf-dir", default="out/awpf", help="AWPF training runs (for Fig. 8/9)")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scn = load_scenario(a.scenario)
+    if a.retrain:
+        from companion.awpf.train import DdpgConfig, train
+
+        run_dir = out / "awpf_retrain"
+        train(DdpgConfig(variant="awpf", dynamics="paper", seed=0, episodes=200, out_dir=str(run_dir)))
+        a.actor = str(run_dir / "actor.pt")
+    if a.deadbeat:
+        scn = scn.replace(follower=replace(scn.follower, kind="deadbeat"))
+    elif a.actor:
+        scn = scn.replace(follower=replace(scn.follower, actor_file=a.actor))
+    try:
+        follower = make_follower(scn)
+        name = getattr(follower, "name", "policy")
+    except ValueError as exc:
+        print(f"WARNING: no usable AWPF policy ({exc}); flying the analytic deadbeat follower instead")
+        follower = DeadbeatFollower(1.0)
+        name = "deadbeat (no shipped policy)"
+    t0 = time.perf_counter()
+    runs = _runs(scn, follower)
+    for k, r in runs.items():
+        r.save(out / f"mission_{k}")
+    figs = figures(runs, out)
+    f89, awpf_rows = awpf_figures(Path(a.awpf_dir), out)
+    md = table(runs, name, awpf_rows)
+    (out / "table.md").write_text(md + "\n")
+    print(md)
+    print(f"\nfollower: {name}; 5 missions in {time.perf_counter() - t0:.1f} s; figures: "
+          f"{', '.join(p.name for p in figs + f89)} -> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
