@@ -281,11 +281,13 @@ class StreamScheduler:
     def __init__(self) -> None:
         self.interval_us: dict[str, int] = {}
         self.next_us: dict[str, int] = {}
+        self._earliest_us = 0  # no stream is due before this (skips the loop on most steps)
 
     def set_rate_hz(self, name: str, rate_hz: float, now_us: int = 0) -> None:
         if rate_hz <= 0 or not math.isfinite(rate_hz):
             self.interval_us.pop(name, None)
             self.next_us.pop(name, None)
+            self._earliest_us = min(self.next_us.values(), default=0)
             return
         self.set_interval_us(name, int(round(1e6 / rate_hz)), now_us)
 
@@ -295,14 +297,18 @@ class StreamScheduler:
             return
         self.interval_us[name] = int(interval_us)
         self.next_us[name] = int(now_us)
+        self._earliest_us = min(self.next_us.values())
 
     def due(self, now_us: int) -> list[str]:
+        if now_us < self._earliest_us:
+            return []
         out = []
         for name, t in self.next_us.items():
             if now_us >= t:
                 out.append(name)
                 nxt = t + self.interval_us[name]
                 self.next_us[name] = nxt if nxt > now_us else now_us + self.interval_us[name]
+        self._earliest_us = min(self.next_us.values(), default=0)
         return out
 
 
@@ -474,7 +480,7 @@ class AutopilotSurface:
             self.counters["guid_tmo"] += 1
             self.set_mode(MODE_LOITER, state, reason=f" (GUIDED setpoint timeout "
                           f"{self.params.get('GUID_TIMEOUT'):g}s t={self.now_us / 1e6:.3f})")
-        out = self._take_outbox()
+        out = self._take_outbox() if self._outbox else []
         for name in self.streams.due(self.now_us):
             msg = self._builders[name](state, self.now_us)
             if isinstance(msg, list):
