@@ -16,6 +16,7 @@ matters (climb rate is positive up).
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
@@ -36,6 +37,21 @@ def aircraft_dir() -> Path:
     if env:
         return Path(env)
     return Path(__file__).resolve().parent.parent / "aircraft"
+
+
+def _interp(x, xs: tuple[float, ...], ys: tuple[float, ...]):
+    """np.interp semantics; pure Python for a float/int ``x`` (NaN propagates)."""
+    if isinstance(x, (float, int)) and not isinstance(x, bool):
+        if x != x:
+            return float("nan")
+        if x <= xs[0]:
+            return ys[0]
+        if x >= xs[-1]:
+            return ys[-1]
+        i = bisect.bisect_right(xs, x)
+        x0, x1 = xs[i - 1], xs[i]
+        return ys[i - 1] + (ys[i] - ys[i - 1]) * (x - x0) / (x1 - x0)
+    return np.interp(x, xs, ys)
 
 
 def _tuple_of_floats(name: str, value) -> tuple[float, ...]:
@@ -124,22 +140,23 @@ class AircraftEnvelope:
             if np.any(np.diff(getattr(self, a)) <= 0.0):
                 raise ValueError(f"AircraftEnvelope.{a} must be strictly increasing")
 
-    # ---- interpolated figures (vectorised, clamp at the table ends) ----
+    # ---- interpolated figures (vectorised, clamp at the table ends; a Python float
+    # takes a pure-Python path, about 10x faster than np.interp, for per-step loops) ----
     def max_thrust_at(self, airspeed_mps):
         """Full-throttle thrust (N) at ``airspeed_mps`` (scalar or ``[P]``), linear interpolation."""
-        return np.interp(airspeed_mps, self.thrust_table_airspeed_mps, self.max_thrust_table_n)
+        return _interp(airspeed_mps, self.thrust_table_airspeed_mps, self.max_thrust_table_n)
 
     def trim_alpha_at(self, airspeed_mps):
         """Level-flight trim angle of attack (rad) at ``airspeed_mps``."""
-        return np.interp(airspeed_mps, self.trim_airspeed_mps, self.trim_alpha_rad)
+        return _interp(airspeed_mps, self.trim_airspeed_mps, self.trim_alpha_rad)
 
     def trim_pitch_at(self, airspeed_mps):
         """Level-flight trim pitch angle (rad) at ``airspeed_mps``."""
-        return np.interp(airspeed_mps, self.trim_airspeed_mps, self.trim_pitch_rad)
+        return _interp(airspeed_mps, self.trim_airspeed_mps, self.trim_pitch_rad)
 
     def trim_throttle_at(self, airspeed_mps):
         """Level-flight trim throttle (0..1) at ``airspeed_mps``."""
-        return np.interp(airspeed_mps, self.trim_airspeed_mps, self.trim_throttle)
+        return _interp(airspeed_mps, self.trim_airspeed_mps, self.trim_throttle)
 
     def alpha_for_load_factor(self, airspeed_mps, load_factor):
         """Angle of attack (rad) for load factor n at ``airspeed_mps``: the level trim

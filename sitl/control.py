@@ -142,6 +142,7 @@ class AttitudeController:
         self.trim_alpha_fn = trim_alpha_fn
         self.trim_airspeed_mps = None if trim_airspeed_mps is None else _finite("trim_airspeed_mps",
                                                                                trim_airspeed_mps)
+        self._alpha_ref = None if trim_alpha_fn is None else float(trim_alpha_fn(self.trim_airspeed_mps))
         self.dt_s = _finite("dt_s", dt_s)
         if self.dt_s <= 0.0:
             raise ValueError(f"dt_s must be > 0, got {dt_s}")
@@ -207,7 +208,7 @@ class AttitudeController:
         ff = 0.0
         if self.trim_alpha_fn is not None:
             # trim elevator follows the trim angle of attack as the airspeed changes
-            ff = -g.elevator_per_alpha * (float(self.trim_alpha_fn(v)) - float(self.trim_alpha_fn(self.trim_airspeed_mps)))
+            ff = -g.elevator_per_alpha * (float(self.trim_alpha_fn(v)) - self._alpha_ref)
         elevator = _clip(ff - (s * (g.pitch_kp * e_th - g.pitch_kd * (q - q_ref)) + self._i_pitch), -1.0, 1.0)
         # ---- yaw: coordination (rudder > 0 yaws nose left) ----
         beta = float(state.beta_rad)
