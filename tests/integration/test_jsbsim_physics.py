@@ -105,3 +105,30 @@ def test_same_inputs_same_trajectory():
     c = B.bank_step(30.0, 25.0, duration_s=3.0)
     d = B.bank_step(30.0, 25.0, duration_s=3.0)
     assert np.array_equal(c.data, d.data)
+
+
+def test_loiter_guidance_and_speed_height_hold_circle_the_point():
+    from sitl import control as C
+
+    env = load_envelope()
+    sim = JsbsimSim()
+    st = sim.reset(InitialCondition((0.0, 0.0, 150.0), 0.0, 25.0))
+    att = C.AttitudeController(dt_s=sim.dt_s, trim_alpha_fn=env.trim_alpha_at, trim_airspeed_mps=25.0)
+    sh = C.SpeedHeightController(sim.trim.throttle, sim.trim.pitch_rad, dt_s=sim.dt_s)
+    center, radius = (300.0, -100.0, 150.0), 120.0
+    rad, alt, spd = [], [], []
+    for _ in range(int(90 * sim.rate_hz)):
+        roll = C.loiter_guidance(st.position_enu_m, st.velocity_enu_mps, center, radius, -1)
+        pitch, thr = sh.update(160.0, 25.0, st.position_enu_m[2], st.velocity_enu_mps[2], st.airspeed_mps)
+        cmd = att.update(roll, pitch, thr, st)
+        sim.set_controls(cmd.aileron, cmd.elevator, cmd.rudder, cmd.throttle)
+        st = sim.step()
+        rad.append(math.hypot(st.position_enu_m[0] - center[0], st.position_enu_m[1] - center[1]))
+        alt.append(st.position_enu_m[2])
+        spd.append(st.airspeed_mps)
+    last = slice(-int(45 * sim.rate_hz), None)  # after 45 s: on the circle, at the new altitude
+    assert np.max(np.abs(np.array(rad[last]) - radius)) < 2.0
+    assert np.max(np.abs(np.array(alt[last]) - 160.0)) < 1.0
+    assert np.max(np.abs(np.array(spd[last]) - 25.0)) < 0.5
+    # clockwise seen from above: the NED heading increases (track decreases)
+    assert st.body_rates_rps[2] > 0.0
