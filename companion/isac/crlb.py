@@ -16,7 +16,7 @@ product set. The closed form, for any (non-uniform) index sets::
     var(nu)  >= 1 / (8 pi^2 SNR Ts^2 N_J sum_m (w_m - w_bar)^2)
     var(r) = (c/2)^2 var(tau),  var(r_dot) = (c / (2 fc))^2 var(nu)
 
-Table 1 at 20 dB: sqrt = 2.66 mm and 2.70 mm/s. The sign ``s`` does not matter.
+Table 1 at 20 dB: sqrt = 2.66 mm and 2.73 mm/s. The sign ``s`` does not matter.
 
 Difference from the paper: eq. (38)-(39) as printed do not follow from eq.
 (34)-(37). They use raw (uncentred) index sums, which is the FIM for a *known*

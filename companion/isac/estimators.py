@@ -24,8 +24,10 @@ estimator returns the physical range rate ``d(range)/dt`` (positive receding).
     (``rate_oversample`` x the resolution ``1 / (span Ts)``); parabolic
     interpolation of the peak; then ``newton_iterations`` Newton steps on the
     concentrated likelihood (centred indices, exact gradient and Hessian). All
-    vectorised over the batch. Variances: the CRLB (:mod:`companion.isac.crlb`) at
-    the estimated SNR.
+    vectorised over the batch (processed in chunks of 8). The coarse search runs in
+    single precision (it only has to find the peak; Newton runs in double), with
+    BLAS pinned to one thread for the call. Variances: the CRLB
+    (:mod:`companion.isac.crlb`) at the estimated SNR.
 
 SNR estimate (both methods): matched-filter gain ``|b|^2 = |s|^2 / (M_J N_J)^2``
 at the estimate, noise from the residual ``(sum |z|^2 - |s|^2 / (M_J N_J)) /
