@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from sitl.mavlink_bench import RATE_HZ, lockstep_speed
 
-    with tqdm(total=len(args.chunks) * args.repeats, desc="lockstep runs") as bar:
+    with tqdm(total=(len(args.chunks) + 1) * args.repeats, desc="lockstep runs") as bar:
         raw, rows, stats = lockstep_speed(args.sim_s, tuple(args.chunks), args.repeats, progress=bar)
     load = os.getloadavg()
     print(f"\nraw JSBSim step rate (same run, median of 3 x 20000 steps): {raw:,.0f} steps/s "
@@ -44,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|")
     print(f"| raw JSBSim FGFDMExec.run(), no autopilot, no MAVLink | - | - | {raw / RATE_HZ:,.0f}x | {raw:,.0f} | 1.00 |")
     for r in rows:
-        print(f"| {r.config} | {r.sim_s:.0f} | {r.wall_s:.2f} | {r.factor:.1f}x | {r.steps_per_s:,.0f} | {r.frac_of_raw:.2f} |")
+        sim = f"{r.sim_s:.0f}" if r.sim_s else "-"
+        wall = f"{r.wall_s:.2f}" if r.wall_s else "-"
+        print(f"| {r.config} | {sim} | {wall} | {r.factor:.1f}x | {r.steps_per_s:,.0f} | {r.frac_of_raw:.2f} |")
     c = stats.get("counters", {})
     print(f"\nlast run: {stats.get('steps')} steps, {stats.get('sent')} MAVLink datagrams sent, "
           f"{c.get('setpoints')} setpoints taken, lockstep duplicates {stats.get('lockstep_duplicates')}, "
@@ -52,9 +54,10 @@ def main(argv: list[str] | None = None) -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    labels = ["raw JSBSim"] + [f"{ch} step/grant" for ch in args.chunks]
+    labels = (["raw JSBSim", "loop in-process"] + [f"{ch} step/grant" for ch in args.chunks]
+              + [f"{args.chunks[-1]}/grant, decode all"])
     vals = [raw / RATE_HZ] + [r.factor for r in rows]
-    ax.bar(labels, vals, color=["grey"] + ["tab:blue"] * len(rows))
+    ax.bar(labels, vals, color=["grey", "tab:orange"] + ["tab:blue"] * (len(rows) - 1))
     ax.axhline(50, color="tab:red", ls="--", label="50x target")
     ax.set_yscale("log")
     ax.set_ylabel("realtime factor")

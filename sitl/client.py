@@ -134,8 +134,11 @@ class SitlClient:
     """pymavlink GCS for one autopilot, plus the lockstep coordinator when given a lockstep port."""
 
     def __init__(self, port: int, lockstep_port: int | None = None, *, sysid: int = 1,
-                 host: str = "127.0.0.1", timeout_s: float = 10.0) -> None:
+                 host: str = "127.0.0.1", timeout_s: float = 10.0, wanted: set[str] | None = None) -> None:
         self.sysid = sysid
+        #: message names :meth:`drain` decodes (None: all); others are skipped undecoded
+        self.wanted_ids = None if wanted is None else {getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in wanted}
+        self.skipped = 0
         self.timeout_s = timeout_s
         self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=GCS_SYSID,
                                                source_component=GCS_COMPID, dialect="ardupilotmega")
@@ -186,6 +189,10 @@ class SitlClient:
                 return out
             except OSError:
                 continue
+            if self.wanted_ids is not None and len(data) >= 10 and data[0] == mavlink.PROTOCOL_MARKER_V2:
+                if (data[7] | (data[8] << 8) | (data[9] << 16)) not in self.wanted_ids:
+                    self.skipped += 1
+                    continue
             try:
                 msgs = self.mav.parse_buffer(data) or []
             except mavlink.MAVError:
@@ -286,9 +293,9 @@ class SitlClient:
         return SUPPORTED_MODES.get(hb.custom_mode) if hb is not None else None
 
 
-def connect_lockstep(proc: SitlProcess, timeout_s: float = 30.0) -> SitlClient:
+def connect_lockstep(proc: SitlProcess, timeout_s: float = 30.0, wanted: set[str] | None = None) -> SitlClient:
     """Client for a lockstep process: waits (bounded) until it answers, grants one step."""
-    c = SitlClient(proc.port, proc.lockstep_port, sysid=proc.sysid, timeout_s=timeout_s)
+    c = SitlClient(proc.port, proc.lockstep_port, sysid=proc.sysid, timeout_s=timeout_s, wanted=wanted)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if not proc.alive():

@@ -31,10 +31,14 @@ class SpeedRow:
     repeats: int
 
 
-def _guided_process(extra: list[str] | None = None) -> tuple[SitlProcess, SitlClient]:
+#: What the scripted companion of the speed benchmark decodes (the rest streams but is skipped).
+COMPANION_WANTED = {"ATTITUDE", "LOCAL_POSITION_NED", "HEARTBEAT", "STATUSTEXT", "COMMAND_ACK"}
+
+
+def _guided_process(extra: list[str] | None = None, wanted: set[str] | None = None) -> tuple[SitlProcess, SitlClient]:
     proc = SitlProcess(extra_args=["--armed"] + list(extra or [])).start()
     try:
-        c = connect_lockstep(proc)
+        c = connect_lockstep(proc, wanted=wanted)
         c.set_mode("GUIDED")
         return proc, c
     except Exception:
@@ -42,12 +46,14 @@ def _guided_process(extra: list[str] | None = None) -> tuple[SitlProcess, SitlCl
         raise
 
 
-def scripted_run(sim_s: float, chunk_steps: int, extra: list[str] | None = None) -> tuple[float, dict]:
-    """One process + scripted client: a setpoint per grant (a slow bank weave), telemetry drained.
+def scripted_run(sim_s: float, chunk_steps: int, extra: list[str] | None = None,
+                 wanted: set[str] | None = COMPANION_WANTED) -> tuple[float, dict]:
+    """One process + scripted client: a setpoint per grant (a slow bank weave), telemetry drained
+    (all default streams are sent; the client decodes ``wanted``, None = everything).
 
     Returns (wall seconds of the lockstep loop, the process's stats).
     """
-    proc, c = _guided_process(extra)
+    proc, c = _guided_process(extra, wanted)
     try:
         n = int(round(sim_s * RATE_HZ / chunk_steps))
         period = max(1, int(round(8.0 * RATE_HZ / chunk_steps)))
@@ -64,25 +70,56 @@ def scripted_run(sim_s: float, chunk_steps: int, extra: list[str] | None = None)
     return wall, stats
 
 
+def in_process_loop_rate(n_steps: int = 6000) -> float:
+    """Steps/s of the autopilot loop (JSBSim + inner loops + MAVLink surface, telemetry encoded
+    and sent to one UDP peer) in this process, without lockstep or a client: the autopilot's own cost."""
+    import socket
+
+    from sitl.autopilot import AutopilotProcess
+    from sitl.client import free_port_pair
+    from sitl.jsbsim_flight import JsbsimFlight
+    from sitl.mavlink_surface import MODE_GUIDED, AutopilotSurface, SurfaceConfig
+
+    s = AutopilotSurface(SurfaceConfig(armed=True, initial_mode=MODE_GUIDED))
+    f = JsbsimFlight((0.0, 0.0, 100.0), 0.0, 25.0, 1.0 / RATE_HZ, params=s.params)
+    port = free_port_pair()
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    p = AutopilotProcess(f, s, mav_port=port, lockstep_port=port + 1)
+    p.peers[sink.getsockname()] = 0.0
+    try:
+        t0 = time.perf_counter()
+        p.run_steps(n_steps)
+        return n_steps / (time.perf_counter() - t0)
+    finally:
+        p.close()
+        sink.close()
+
+
 def lockstep_speed(sim_s: float = 60.0, chunks=(1, 6, 12, 60), repeats: int = 3, progress=None) -> tuple[float, list[SpeedRow], dict]:
     """Realtime factor of one SITL process + scripted client per grant size; the raw JSBSim rate.
 
     Returns (raw JSBSim steps/s measured in this run, rows, stats of the last run).
     """
     raw = statistics.median(raw_step_rate(20000, RATE_HZ) for _ in range(3))
-    rows = []
+    loop = statistics.median(in_process_loop_rate() for _ in range(3))
+    rows = [SpeedRow("autopilot loop in-process (JSBSim + loops + MAVLink encode/send), no lockstep",
+                     0.0, 0.0, loop / RATE_HZ, loop, loop / raw, 3)]
     stats: dict = {}
-    for chunk in chunks:
+    configs = [(chunk, COMPANION_WANTED) for chunk in chunks] + [(chunks[-1], None)]
+    for chunk, wanted in configs:
         walls = []
         for _ in range(repeats):
-            w, stats = scripted_run(sim_s, chunk)
+            w, stats = scripted_run(sim_s, chunk, wanted=wanted)
             walls.append(w)
             if progress is not None:
                 progress.update(1)
         wall = statistics.median(walls)
         sps = sim_s * RATE_HZ / wall
-        rows.append(SpeedRow(f"lockstep, {chunk} step(s)/grant ({1000 * chunk / RATE_HZ:.1f} ms), setpoint each grant",
-                             sim_s, wall, sim_s / wall, sps, sps / raw, repeats))
+        what = "decodes ATTITUDE+LOCAL_POSITION_NED" if wanted else "decodes every message"
+        rows.append(SpeedRow(f"lockstep, {chunk} step(s)/grant ({1000 * chunk / RATE_HZ:.1f} ms), "
+                             f"setpoint each grant, client {what}", sim_s, wall, sim_s / wall, sps, sps / raw,
+                             repeats))
     return raw, rows, stats
 
 
