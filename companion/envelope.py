@@ -41,6 +41,8 @@ def aircraft_dir() -> Path:
 
 def _interp(x, xs: tuple[float, ...], ys: tuple[float, ...]):
     """np.interp semantics; pure Python for a float/int ``x`` (NaN propagates)."""
+    if isinstance(x, np.ndarray) and x.ndim == 0:
+        x = float(x)
     if isinstance(x, (float, int)) and not isinstance(x, bool):
         if x != x:
             return float("nan")
@@ -161,6 +163,10 @@ class AircraftEnvelope:
     def alpha_for_load_factor(self, airspeed_mps, load_factor):
         """Angle of attack (rad) for load factor n at ``airspeed_mps``: the level trim
         alpha plus (n - 1) C_L,1g / C_L,alpha (linear lift curve below the stall)."""
+        if isinstance(airspeed_mps, float) and isinstance(load_factor, float):
+            q = 0.5 * self.air_density_kgpm3 * airspeed_mps * airspeed_mps
+            cl_1g = self.mass_kg * GRAVITY_MPS2 / (q * self.wing_area_m2)
+            return self.trim_alpha_at(airspeed_mps) + (load_factor - 1.0) * cl_1g / self.cl_alpha_per_rad
         v = np.asarray(airspeed_mps, dtype=np.float64)
         q = 0.5 * self.air_density_kgpm3 * v * v
         cl_1g = self.mass_kg * GRAVITY_MPS2 / (q * self.wing_area_m2)
@@ -168,7 +174,7 @@ class AircraftEnvelope:
 
     def stall_load_factor_at(self, airspeed_mps):
         """Largest load factor the wing can produce at ``airspeed_mps`` (C_L = cl_max)."""
-        v = np.asarray(airspeed_mps, dtype=np.float64)
+        v = airspeed_mps if isinstance(airspeed_mps, float) else np.asarray(airspeed_mps, dtype=np.float64)
         q = 0.5 * self.air_density_kgpm3 * v * v
         return self.cl_max * q * self.wing_area_m2 / (self.mass_kg * GRAVITY_MPS2)
 

@@ -111,16 +111,18 @@ class Controls:
     thrust_n: np.ndarray
 
     def __post_init__(self) -> None:
-        arrs = [np.asarray(getattr(self, nm), dtype=np.float64)
-                for nm in ("bank_rad", "load_factor", "thrust_n")]
-        try:
-            arrs = np.broadcast_arrays(*arrs)
-        except ValueError as exc:
-            raise ValueError(f"Controls: fields do not broadcast: {[a.shape for a in arrs]}") from exc
-        for nm, a in zip(("bank_rad", "load_factor", "thrust_n"), arrs):
-            if not np.all(np.isfinite(a)):
+        names = ("bank_rad", "load_factor", "thrust_n")
+        arrs = [np.array(getattr(self, nm), dtype=np.float64) for nm in names]  # copies
+        shapes = {a.shape for a in arrs}
+        if len(shapes) > 1:
+            try:
+                shape = np.broadcast_shapes(*shapes)
+            except ValueError as exc:
+                raise ValueError(f"Controls: fields do not broadcast: {[a.shape for a in arrs]}") from exc
+            arrs = [np.array(np.broadcast_to(a, shape)) for a in arrs]
+        for nm, a in zip(names, arrs):
+            if not np.isfinite(a).all():
                 raise ValueError(f"Controls.{nm} must be finite, got {a}")
-            a = np.array(a, dtype=np.float64)
             a.flags.writeable = False
             object.__setattr__(self, nm, a)
 
@@ -145,26 +147,26 @@ def _state(x) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     if x.shape[-1:] != (STATE_DIM,) or x.ndim > 2:
         raise ValueError(f"state must have shape [{STATE_DIM}] or [P, {STATE_DIM}], got {x.shape}")
-    if not np.all(np.isfinite(x)):
+    if not np.isfinite(x).all():
         raise ValueError("state must be finite")
-    if np.any(x[..., AIRSPEED_MPS] < MIN_MODEL_AIRSPEED_MPS):
+    if (x[..., AIRSPEED_MPS] < MIN_MODEL_AIRSPEED_MPS).any():
         raise ValueError(f"state airspeed must be >= {MIN_MODEL_AIRSPEED_MPS} m/s, "
                          f"got {x[..., AIRSPEED_MPS]}")
-    if np.any(np.abs(x[..., GAMMA_RAD]) >= np.pi / 2):
+    if (np.abs(x[..., GAMMA_RAD]) >= np.pi / 2).any():
         raise ValueError(f"state flight-path angle must be in (-pi/2, pi/2), got {x[..., GAMMA_RAD]}")
     return x
 
 
 def _finite(name: str, a) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} must be finite, got {a}")
     return a
 
 
 def _airspeed(v) -> np.ndarray:
     v = _finite("airspeed_mps", v)
-    if np.any(v < MIN_MODEL_AIRSPEED_MPS):
+    if (v < MIN_MODEL_AIRSPEED_MPS).any():
         raise ValueError(f"airspeed_mps must be >= {MIN_MODEL_AIRSPEED_MPS} m/s, got {v}")
     return v
 
@@ -192,9 +194,27 @@ def drag_n(airspeed_mps, load_factor, params: PointMassParams) -> np.ndarray:
     callers keep n inside the envelope with :func:`saturate_controls`.
     """
     v = _airspeed(airspeed_mps)
-    q = 0.5 * params.air_density_kgpm3 * v * v
-    cl = lift_n(load_factor, params) / (q * params.wing_area_m2)
-    return q * params.wing_area_m2 * (params.cd0 + params.k_induced * cl * cl)
+    return _drag_core(v, _finite("load_factor", load_factor), params)
+
+
+def _drag_core(v, n, params: PointMassParams):
+    """Drag polar without validation (floats or arrays): see :func:`drag_n`."""
+    q_s = 0.5 * params.air_density_kgpm3 * v * v * params.wing_area_m2
+    cl = n * params.mass_kg * params.gravity_mps2 / q_s
+    return q_s * (params.cd0 + params.k_induced * cl * cl)
+
+
+def path_rates_core(bank_rad, load_factor, thrust_n, airspeed_mps, gamma_rad, params: PointMassParams):
+    """eq. (4), corrected eq. (5) and eq. (6) without validation: ``(V_dot, gamma_dot, chi_dot)``.
+
+    V_dot = (T - D)/m - g sin(gamma); gamma_dot = g/V (n cos(phi) - cos(gamma));
+    chi_dot = g n sin(phi) / (V cos(gamma)). Floats or arrays.
+    """
+    g = params.gravity_mps2
+    v_dot = (thrust_n - _drag_core(airspeed_mps, load_factor, params)) / params.mass_kg - g * np.sin(gamma_rad)
+    gamma_dot = g / airspeed_mps * (load_factor * np.cos(bank_rad) - np.cos(gamma_rad))
+    chi_dot = g * load_factor * np.sin(bank_rad) / (airspeed_mps * np.cos(gamma_rad))
+    return v_dot, gamma_dot, chi_dot
 
 
 # --------------------------------------------------------------------------
@@ -214,8 +234,8 @@ velocity_enu = position_rate
 def airspeed_rate(x, u: Controls, params: PointMassParams) -> np.ndarray:
     """eq. (4): V_dot = (T - D)/m - g sin(gamma), m/s^2; D from the polar at n."""
     x = _state(x)
-    d = drag_n(x[..., AIRSPEED_MPS], u.load_factor, params)
-    return (u.thrust_n - d) / params.mass_kg - params.gravity_mps2 * np.sin(x[..., GAMMA_RAD])
+    return path_rates_core(u.bank_rad, u.load_factor, u.thrust_n, x[..., AIRSPEED_MPS], x[..., GAMMA_RAD],
+                           params)[0]
 
 
 def flight_path_rate(x, u: Controls, params: PointMassParams, *, paper: bool = False) -> np.ndarray:
@@ -226,18 +246,18 @@ def flight_path_rate(x, u: Controls, params: PointMassParams, *, paper: bool = F
     """
     x = _state(x)
     v, gam = x[..., AIRSPEED_MPS], x[..., GAMMA_RAD]
-    g = params.gravity_mps2
     if paper:
+        g = params.gravity_mps2
         lift = lift_n(u.load_factor, params)
         return g / v * ((lift - np.cos(u.bank_rad)) / (g * params.mass_kg) - np.cos(gam))
-    return g / v * (u.load_factor * np.cos(u.bank_rad) - np.cos(gam))
+    return path_rates_core(u.bank_rad, u.load_factor, u.thrust_n, v, gam, params)[1]
 
 
 def track_rate(x, u: Controls, params: PointMassParams) -> np.ndarray:
     """eq. (6): chi_dot = L sin(phi) / (m V cos(gamma)) = g n sin(phi) / (V cos(gamma)), rad/s."""
     x = _state(x)
-    v, gam = x[..., AIRSPEED_MPS], x[..., GAMMA_RAD]
-    return lift_n(u.load_factor, params) * np.sin(u.bank_rad) / (params.mass_kg * v * np.cos(gam))
+    return path_rates_core(u.bank_rad, u.load_factor, u.thrust_n, x[..., AIRSPEED_MPS], x[..., GAMMA_RAD],
+                           params)[2]
 
 
 def state_derivative(t: float, x, u: Controls, params: PointMassParams, *,
@@ -306,18 +326,61 @@ def state_from_velocity(position_enu_m, velocity_enu_mps, *, paper: bool = False
 # eq. (7)-(9) and their inverse
 # --------------------------------------------------------------------------
 
-def _frame_terms(accel_enu, gamma_rad, chi_rad, g):
-    a = _finite("accel_enu_mps2", accel_enu)
-    if a.shape[-1:] != (3,):
-        raise ValueError(f"accel_enu_mps2 must have last axis 3, got {a.shape}")
-    gam = _finite("gamma_rad", gamma_rad)
-    chi = _finite("chi_rad", chi_rad)
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    horiz = ax * np.cos(chi) + ay * np.sin(chi)          # along-track horizontal
-    lateral = ay * np.cos(chi) - ax * np.sin(chi)        # numerator of eq. (7)
-    vertical = np.cos(gam) * (az + g) - np.sin(gam) * horiz  # denominator of eq. (7)
-    tangential = np.sin(gam) * (az + g) + np.cos(gam) * horiz  # bracket of eq. (9)
+def _frame_terms_core(ax, ay, az, gam, chi, g):
+    """(lateral, vertical, tangential) terms of eq. (7)-(9), no validation (floats or arrays)."""
+    cc, sc, cg, sg = np.cos(chi), np.sin(chi), np.cos(gam), np.sin(gam)
+    horiz = ax * cc + ay * sc                   # along-track horizontal
+    lateral = ay * cc - ax * sc                 # numerator of eq. (7)
+    vertical = cg * (az + g) - sg * horiz       # denominator of eq. (7)
+    tangential = sg * (az + g) + cg * horiz     # bracket of eq. (9)
     return lateral, vertical, tangential
+
+
+def accel_to_controls_core(ax, ay, az, airspeed_mps, gamma_rad, chi_rad, params: PointMassParams, *,
+                           paper: bool = False):
+    """eq. (7)-(9) without input validation: returns ``(phi, n, T)`` (floats or arrays).
+
+    The computation of :func:`accel_to_controls`, for callers that validated
+    their inputs already (per-step loops); same formulas, same results.
+    """
+    g = params.gravity_mps2
+    lat, vert, tang = _frame_terms_core(ax, ay, az, gamma_rad, chi_rad, g)
+    if paper:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            phi = np.arctan(np.divide(lat, vert))
+        phi = np.where(vert == 0.0, np.sign(lat) * np.pi / 2, phi)
+        cphi = np.cos(phi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            n = np.where(cphi > 1e-12, vert / (g * cphi), np.abs(lat) / g)
+    else:
+        phi = np.arctan2(lat, vert)
+        n = np.hypot(lat, vert) / g
+    thrust = params.mass_kg * tang + _drag_core(airspeed_mps, n, params)
+    return phi, n, thrust
+
+
+def controls_to_accel_core(bank_rad, load_factor, thrust_n, airspeed_mps, gamma_rad, chi_rad,
+                           params: PointMassParams):
+    """Inverse of eq. (7)-(9) without validation: returns ``(a_x, a_y, a_z)`` (floats or arrays)."""
+    v_dot, gamma_dot, chi_dot = path_rates_core(bank_rad, load_factor, thrust_n, airspeed_mps, gamma_rad, params)
+    tangential = v_dot
+    normal = airspeed_mps * gamma_dot                      # = g (n cos(phi) - cos(gamma))
+    lateral = airspeed_mps * np.cos(gamma_rad) * chi_dot   # = g n sin(phi)
+    cg, sg, cc, sc = np.cos(gamma_rad), np.sin(gamma_rad), np.cos(chi_rad), np.sin(chi_rad)
+    ax = tangential * cg * cc - normal * sg * cc - lateral * sc
+    ay = tangential * cg * sc - normal * sg * sc + lateral * cc
+    az = tangential * sg + normal * cg
+    return ax, ay, az
+
+
+def saturate_controls_core(bank_rad, load_factor, thrust_n, airspeed_mps, envelope):
+    """:func:`saturate_controls` without validation: returns ``(phi, n, T)`` (floats or arrays)."""
+    bank = np.minimum(np.maximum(bank_rad, -envelope.max_bank_rad), envelope.max_bank_rad)
+    n_hi = np.maximum(np.minimum(envelope.max_load_factor, envelope.stall_load_factor_at(airspeed_mps)),
+                      envelope.min_load_factor)
+    n = np.minimum(np.maximum(load_factor, envelope.min_load_factor), n_hi)
+    t = np.minimum(np.maximum(thrust_n, 0.0), envelope.max_thrust_at(airspeed_mps))
+    return bank, n, t
 
 
 def accel_to_controls(accel_enu_mps2, airspeed_mps, gamma_rad, chi_rad, params: PointMassParams, *,
@@ -335,17 +398,14 @@ def accel_to_controls(accel_enu_mps2, airspeed_mps, gamma_rad, chi_rad, params: 
 
     No limits are applied: feed the result to :func:`saturate_controls`.
     """
-    g = params.gravity_mps2
-    lat, vert, tang = _frame_terms(accel_enu_mps2, gamma_rad, chi_rad, g)
-    if paper:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            phi = np.arctan(lat / vert)
-        phi = np.where(vert == 0.0, np.sign(lat) * np.pi / 2, phi)
-        n = np.where(np.cos(phi) > 1e-12, vert / (g * np.cos(phi)), np.abs(lat) / g)
-    else:
-        phi = np.arctan2(lat, vert)
-        n = np.hypot(lat, vert) / g
-    thrust = params.mass_kg * tang + drag_n(airspeed_mps, n, params)
+    a = _finite("accel_enu_mps2", accel_enu_mps2)
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"accel_enu_mps2 must have last axis 3, got {a.shape}")
+    v = _airspeed(airspeed_mps)
+    gam = _finite("gamma_rad", gamma_rad)
+    chi = _finite("chi_rad", chi_rad)
+    phi, n, thrust = accel_to_controls_core(a[..., 0], a[..., 1], a[..., 2], v, gam, chi, params,
+                                            paper=paper)
     return Controls(phi, n, thrust)
 
 
@@ -360,15 +420,7 @@ def controls_to_accel(u: Controls, airspeed_mps, gamma_rad, chi_rad,
     v = _airspeed(airspeed_mps)
     gam = _finite("gamma_rad", gamma_rad)
     chi = _finite("chi_rad", chi_rad)
-    g = params.gravity_mps2
-    d = drag_n(v, u.load_factor, params)
-    tangential = (u.thrust_n - d) / params.mass_kg - g * np.sin(gam)
-    normal = g * (u.load_factor * np.cos(u.bank_rad) - np.cos(gam))
-    lateral = g * u.load_factor * np.sin(u.bank_rad)
-    cg, sg, cc, sc = np.cos(gam), np.sin(gam), np.cos(chi), np.sin(chi)
-    ax = tangential * cg * cc - normal * sg * cc - lateral * sc
-    ay = tangential * cg * sc - normal * sg * sc + lateral * cc
-    az = tangential * sg + normal * cg + 0.0 * lateral
+    ax, ay, az = controls_to_accel_core(u.bank_rad, u.load_factor, u.thrust_n, v, gam, chi, params)
     return np.stack(np.broadcast_arrays(ax, ay, az), axis=-1)
 
 
@@ -385,9 +437,4 @@ def saturate_controls(u: Controls, airspeed_mps, envelope) -> Controls:
     :func:`controls_to_accel` to see which part of a command is achievable.
     """
     v = _airspeed(airspeed_mps)
-    bank = np.clip(u.bank_rad, -envelope.max_bank_rad, envelope.max_bank_rad)
-    n_hi = np.maximum(np.minimum(envelope.max_load_factor, envelope.stall_load_factor_at(v)),
-                      envelope.min_load_factor)
-    n = np.clip(u.load_factor, envelope.min_load_factor, n_hi)
-    t = np.clip(u.thrust_n, 0.0, envelope.max_thrust_at(v))
-    return Controls(bank, n, t)
+    return Controls(*saturate_controls_core(u.bank_rad, u.load_factor, u.thrust_n, v, envelope))

@@ -101,8 +101,9 @@ def default_envelope() -> AircraftEnvelope:
 
 
 def reset_default_envelope() -> None:
-    """Forget the cached default envelope (e.g. after envelope.json was rewritten)."""
+    """Forget the cached default envelope and parameters (e.g. after envelope.json was rewritten)."""
     _DEFAULT_ENV.clear()
+    _PARAMS_CACHE.clear()
 
 
 def accel_to_attitude_setpoint(accel_enu_mps2, velocity_enu_mps, yaw_rad: float,
@@ -122,24 +123,30 @@ def accel_to_attitude_setpoint(accel_enu_mps2, velocity_enu_mps, yaw_rad: float,
     v = np.asarray(velocity_enu_mps, dtype=np.float64)
     if a.shape != (3,) or v.shape != (3,):
         raise ValueError(f"accel_enu_mps2 and velocity_enu_mps must have shape (3,), got {a.shape}, {v.shape}")
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(v))):
-        raise ValueError("accel_enu_mps2 and velocity_enu_mps must be finite")
+    ax, ay, az = (float(c) for c in a)
+    ve, vn, vu = (float(c) for c in v)
     yaw = float(yaw_rad)
-    if not math.isfinite(yaw):
-        raise ValueError(f"yaw_rad must be finite, got {yaw_rad!r}")
     h = float(horizon_s)
+    if not all(math.isfinite(c) for c in (ax, ay, az, ve, vn, vu, yaw)):
+        raise ValueError(f"accel_enu_mps2, velocity_enu_mps and yaw_rad must be finite, got {a}, {v}, {yaw_rad!r}")
     if not math.isfinite(h) or h < 0.0:
         raise ValueError(f"horizon_s must be finite and >= 0, got {horizon_s!r}")
-    par = K.PointMassParams.from_envelope(env)
-    x = K.state_from_velocity(np.zeros(3), v)
-    V, gam, chi = float(x[K.AIRSPEED_MPS]), float(x[K.GAMMA_RAD]), float(x[K.CHI_RAD])
-    req = K.accel_to_controls(a, V, gam, chi, par, paper=paper)
-    sat = K.saturate_controls(req, V, env)
-    achieved = K.controls_to_accel(sat, V, gam, chi, par)
-    phi, n, t_n = float(sat.bank_rad), float(sat.load_factor), float(sat.thrust_n)
-    saturated = bool(np.any(np.abs(sat.as_array() - req.as_array()) > 1e-9))
-    gamma_dot = float(K.flight_path_rate(x, sat, par))
-    v_dot = float(K.airspeed_rate(x, sat, par))
+    # current (V, gamma, chi) as companion.kinetics.state_from_velocity (scalar path)
+    vh = math.hypot(ve, vn)
+    V = math.hypot(vh, vu)
+    if V < K.MIN_MODEL_AIRSPEED_MPS:
+        raise ValueError(f"speed must be >= {K.MIN_MODEL_AIRSPEED_MPS} m/s, got {V}")
+    gam = math.atan(vu / V) if paper else math.atan2(vu, vh)
+    chi = math.atan2(vn, ve)
+    par = _params_of(env)
+    # eq. (7)-(9), envelope saturation, achieved acceleration: the companion.kinetics cores
+    # (inputs validated above), on floats
+    req = K.accel_to_controls_core(ax, ay, az, V, gam, chi, par, paper=paper)
+    sat = K.saturate_controls_core(*req, V, env)
+    phi, n, t_n = (float(c) for c in sat)
+    achieved = np.array([float(c) for c in K.controls_to_accel_core(phi, n, t_n, V, gam, chi, par)])
+    saturated = any(abs(float(x) - float(y)) > 1e-9 for x, y in zip(sat, req))
+    v_dot, gamma_dot, _ = (float(c) for c in K.path_rates_core(phi, n, t_n, V, gam, par))
     roll = -phi
     # angle of attack for n at the airspeed the aircraft will have one horizon ahead
     v_lead = max(V + v_dot * h, 1.0)
@@ -149,8 +156,26 @@ def accel_to_attitude_setpoint(accel_enu_mps2, velocity_enu_mps, yaw_rad: float,
     t_max = float(env.max_thrust_at(V))
     thrust = max(0.0, min(1.0, t_n / t_max)) if t_max > 0 else 0.0
     q = frames.euler_to_quaternion(roll, pitch, yaw)
+    a_ro = a.copy()
+    a_ro.flags.writeable = False
+    achieved.flags.writeable = False
     return AttitudeSetpoint(
         roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw, thrust=thrust, quaternion_wxyz=q,
         type_mask=TYPE_MASK_ATTITUDE_THRUST, body_rates_rps=(0.0, 0.0, 0.0), bank_rad=phi,
-        load_factor=n, thrust_n=t_n, requested=req, commanded_accel_enu_mps2=a.copy(),
-        achieved_accel_enu_mps2=np.asarray(achieved, dtype=np.float64), saturated=saturated)
+        load_factor=n, thrust_n=t_n, requested=K.Controls(*req), commanded_accel_enu_mps2=a_ro,
+        achieved_accel_enu_mps2=achieved, saturated=saturated)
+
+
+_PARAMS_CACHE: dict[int, tuple[AircraftEnvelope, K.PointMassParams]] = {}
+
+
+def _params_of(env: AircraftEnvelope) -> K.PointMassParams:
+    """PointMassParams of ``env``, cached by identity (envelopes are frozen)."""
+    hit = _PARAMS_CACHE.get(id(env))
+    if hit is not None and hit[0] is env:
+        return hit[1]
+    par = K.PointMassParams.from_envelope(env)
+    if len(_PARAMS_CACHE) > 16:
+        _PARAMS_CACHE.clear()
+    _PARAMS_CACHE[id(env)] = (env, par)
+    return par

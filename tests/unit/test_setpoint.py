@@ -89,3 +89,22 @@ def test_out_of_envelope_command_is_saturated_and_reported():
 def test_bad_input_raises(a, v, yaw):
     with pytest.raises(ValueError):
         accel_to_attitude_setpoint(np.array(a, dtype=float), np.array(v, dtype=float), yaw, ENV)
+
+
+def test_scalar_path_equals_vectorised_kinetics(rng):
+    par = K.PointMassParams.from_envelope(ENV)
+    for _ in range(50):
+        a = rng.normal(0, 4.0, 3)
+        v = rng.normal(0, 1, 3) * np.array([1, 1, 0.1])
+        v = rng.uniform(20, 34) * v / np.linalg.norm(v)
+        sp = accel_to_attitude_setpoint(a, v, 0.0, ENV)
+        x = K.state_from_velocity(np.zeros(3), v)
+        V, gam, chi = x[K.AIRSPEED_MPS], x[K.GAMMA_RAD], x[K.CHI_RAD]
+        req = K.accel_to_controls(a, V, gam, chi, par)
+        sat = K.saturate_controls(req, V, ENV)
+        np.testing.assert_allclose(sp.requested.as_array(), req.as_array(), rtol=1e-12, atol=1e-12)
+        assert abs(sp.bank_rad - float(sat.bank_rad)) < 1e-12
+        assert abs(sp.load_factor - float(sat.load_factor)) < 1e-12
+        assert abs(sp.thrust_n - float(sat.thrust_n)) < 1e-9
+        np.testing.assert_allclose(sp.achieved_accel_enu_mps2, K.controls_to_accel(sat, V, gam, chi, par),
+                                   atol=1e-9)
