@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import math
-
 import numpy as np
 
 from companion import frames

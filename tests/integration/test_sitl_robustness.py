@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import socket
 
-import numpy as np
 import pytest
 
 from sitl.client import SitlProcess, connect_lockstep
