@@ -21,6 +21,14 @@ is integrated exactly (circular arcs) on a 0.1 s grid into a
 :class:`companion.awpf.paths.LeaderPath`; the last segment is extended to the
 end of the mission if the segments are shorter.
 
+Formation altitude offsets
+--------------------------
+``formation.altitude_offsets_m`` (one per UAV, default all 0 = eq. 12, every VFT at
+the leader's altitude) shifts each UAV's VFT vertically. A coplanar formation
+cannot tell an obstacle above its plane from its mirror image below (range and
+range rate are the same for both, at every instant and for any constant-velocity
+motion): small offsets make the formation 3-D and the fix unambiguous.
+
 Obstacles
 ---------
 Constant-velocity points (eq. 17 without process noise): ``position_enu_m`` is
@@ -221,6 +229,7 @@ class AvoidanceSpec:
     obstacle_feedforward: bool = True
     margin_sigma: float = 3.0
     max_margin_m: float = 5.0
+    horizon_s: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -272,6 +281,7 @@ class Scenario:
     vfeo: VfeoSpec = field(default_factory=VfeoSpec)
     follower: FollowerSpec = field(default_factory=FollowerSpec)
     description: str = ""
+    altitude_offsets_m: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         validate(self)
@@ -304,6 +314,11 @@ def validate(s: Scenario) -> None:
     _num("zeta_m", s.zeta_m, lo=0.0, lo_open=True)
     _num("max_speed_mps", s.max_speed_mps, lo=0.0, lo_open=True)
     _choice("orientation", s.orientation, ORIENTATIONS)
+    if s.altitude_offsets_m and len(s.altitude_offsets_m) != len(s.uavs):
+        raise ValueError(f"formation.altitude_offsets_m must have one value per UAV ({len(s.uavs)}), "
+                         f"got {len(s.altitude_offsets_m)}")
+    for i, z in enumerate(s.altitude_offsets_m):
+        _num(f"formation.altitude_offsets_m[{i}]", z, lo=-s.radius_m, hi=s.radius_m)
     if len(s.uavs) < 1:
         raise ValueError("uav: at least one UAV is required")
     ids = [u.uav_id for u in s.uavs]
@@ -369,6 +384,7 @@ def validate(s: Scenario) -> None:
     _num("sensing.min_snr_db", se.min_snr_db, lo=-60.0, hi=150.0)
     _num("sensing.track_timeout_s", se.track_timeout_s, lo=0.0, lo_open=True)
     _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
+    _num("avoidance.horizon_s", s.avoidance.horizon_s, lo=0.0, lo_open=True)
     av = s.avoidance
     _bool("avoidance.enabled", av.enabled)
     _num("avoidance.gain_per_s", av.gain_per_s, lo=0.0)
@@ -398,7 +414,8 @@ def validate(s: Scenario) -> None:
 # --------------------------------------------------------------------------- loading
 _TOP = {"name", "description", "duration_s", "dt_s", "seed", "formation", "uav", "leader", "obstacle",
         "sensing", "avoidance", "vfeo", "follower"}
-_FORMATION = {"radius_m", "r_min_m", "r_s_m", "zeta_m", "max_speed_mps", "muav_id", "orientation"}
+_FORMATION = {"radius_m", "r_min_m", "r_s_m", "zeta_m", "max_speed_mps", "muav_id", "orientation",
+              "altitude_offsets_m"}
 
 
 def scenario_from_dict(d: dict) -> Scenario:
@@ -465,9 +482,16 @@ def scenario_from_dict(d: dict) -> Scenario:
                     max_speed_mps=_num("formation.max_speed_mps", f.get("max_speed_mps", 78.0)),
                     muav_id=_int("formation.muav_id", f["muav_id"]),
                     orientation=f.get("orientation", "paper"), uavs=tuple(uavs), leader=leader,
+                    altitude_offsets_m=_offsets(f.get("altitude_offsets_m", [])),
                     obstacles=tuple(obstacles), sensing=sub("sensing", SensingSpec),
                     avoidance=sub("avoidance", AvoidanceSpec), vfeo=sub("vfeo", VfeoSpec),
                     follower=sub("follower", FollowerSpec))
+
+
+def _offsets(v) -> tuple[float, ...]:
+    if not isinstance(v, list):
+        raise ValueError(f"formation.altitude_offsets_m must be a list of numbers, got {v!r}")
+    return tuple(_num(f"formation.altitude_offsets_m[{i}]", x) for i, x in enumerate(v))
 
 
 def load_scenario(path_or_name: str | Path) -> Scenario:

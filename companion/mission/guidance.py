@@ -17,8 +17,10 @@ Paper vs Skyweave (the defaults are Skyweave's; ``trigger="paper"``,
   stalls behind the obstacle while its VFT runs away: measured in the paper
   scenario, 83 m following error). With ``projection="toward"`` a UAV that is
   outside the sphere but predicted to enter it has its relative velocity
-  turned, at constant relative speed, onto the nearest tangent of the sphere
-  (the edge of the collision cone); inside the sphere eq. (61) pushes it out and
+  projected onto the nearest tangent of the sphere (the edge of the collision
+  cone): the smallest change of the relative velocity that keeps the straight
+  relative path outside the sphere (a pure projection, like the NSB one, onto
+  the cone instead of the plane); inside the sphere eq. (61) pushes it out and
   the closing component is removed.
 * Moving obstacle. The paper's projector ``I - r_hat r_hat^T`` acts on the
   absolute velocity, which keeps ``r_i`` constant only for a static obstacle.
@@ -63,12 +65,12 @@ def closest_approach(rel_pos_m, rel_vel_mps, horizon_s: float) -> tuple[np.ndarr
 
 
 def cone_edge(rel_pos_m, rel_vel_mps, radius_m: float) -> np.ndarray:
-    """Relative velocity turned onto the nearest tangent of the sphere of ``radius_m`` (``[P, 3]``).
+    """Relative velocity projected onto the nearest tangent of the sphere of ``radius_m`` (``[P, 3]``).
 
     ``rel_pos_m`` = UAV - obstacle (``|d| > radius_m``), ``rel_vel_mps`` the relative velocity ``w``.
-    The tangent lies in the plane of ``-d`` and ``w`` (for ``w`` exactly along ``-d``: the horizontal
-    left of it, or north if ``d`` is vertical); the speed ``|w|`` is kept. A ``w`` already outside
-    the cone (or opening the range) is returned unchanged.
+    The tangent ``e`` lies in the plane of ``-d`` and ``w`` (for ``w`` exactly along ``-d``: the
+    horizontal left of it, or north if ``d`` is vertical); the result is ``(w . e) e``, the closest
+    point of the cone's surface to ``w``. A ``w`` already outside the cone is returned unchanged.
     """
     d = np.asarray(rel_pos_m, dtype=np.float64)
     w = np.asarray(rel_vel_mps, dtype=np.float64)
@@ -87,13 +89,14 @@ def cone_edge(rel_pos_m, rel_vel_mps, radius_m: float) -> np.ndarray:
     e = cos_a[:, None] * dh + sin_a[:, None] * nh
     speed = np.linalg.norm(w, axis=1)
     inside_cone = (wa > 0) & (wa / np.maximum(speed, 1e-12) > cos_a)
-    return np.where(inside_cone[:, None], speed[:, None] * e, w)
+    along = np.maximum(np.einsum("pi,pi->p", w, e), 0.0)
+    return np.where(inside_cone[:, None], along[:, None] * e, w)
 
 
 def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m, obstacle_vel_enu_mps, *,
               safety_radius_m: float, gain_per_s: float, dt_s: float, k1: float = 1.0, k2: float = 1.0,
               projection: str = "toward", trigger: str = "predictive",
-              obstacle_feedforward: bool = True) -> AvoidanceResult:
+              obstacle_feedforward: bool = True, horizon_s: float | None = None) -> AvoidanceResult:
     """Eq. (61)-(63) for one obstacle with the options of the module docstring.
 
     ``v_path_enu_mps`` is v3 (AWPF), ``v_sense_enu_mps`` v2 (VFEO, zero rows where inactive),
@@ -105,7 +108,8 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
                    w - r_hat min(r_hat^T w, 0)    projection="toward" (only a closing component)
         v        = s_dot_ff + w' + k1 v1,  v1 = r_hat lambda_1 (r_s - r_i)^+      (eq. 61)
 
-    Untriggered UAVs get ``k2 v2 + v3``. Raises ``ValueError`` on bad shapes / options.
+    ``horizon_s`` (default ``dt_s``) is the look-ahead of the predictive trigger: a longer one
+    starts the deflection earlier and smaller. Untriggered UAVs get ``k2 v2 + v3``. Raises ``ValueError`` on bad shapes / options.
     """
     if projection not in ("paper", "toward"):
         raise ValueError(f"projection must be 'paper' or 'toward', got {projection!r}")
@@ -124,7 +128,7 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
     r_hat, r = obstacle_direction(u, s[None, :])
     ff = sd if obstacle_feedforward else np.zeros(3)
     w = base - ff
-    dmin, _ = closest_approach(u - s, base - sd, dt_s)
+    dmin, _ = closest_approach(u - s, base - sd, dt_s if horizon_s is None else max(horizon_s, dt_s))
     inside = r < safety_radius_m
     triggered = inside | (dmin < safety_radius_m) if trigger == "predictive" else inside
     radial = np.einsum("pi,pi->p", r_hat, w)

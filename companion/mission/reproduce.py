@@ -25,17 +25,53 @@ from companion.scenario import FollowerSpec, load_scenario
 DEFAULT_OUT = Path("out") / "reproduce"
 
 
-def _runs(scn, follower):
-    """name -> record for the variants the figures and the table need."""
-    v = {}
-    v["VF"] = run_mission(scn, follower=follower)
-    v["FF"] = run_mission(scn.replace(vfeo=replace(scn.vfeo, enabled=False)), follower=follower)
-    v["no-avoid"] = run_mission(scn.replace(avoidance=replace(scn.avoidance, enabled=False),
-                                            vfeo=replace(scn.vfeo, enabled=False)), follower=follower)
+def variants(scn) -> dict:
+    """name -> scenario of every variant the figures and the table need."""
+    ff = replace(scn.vfeo, enabled=False)
     radar = replace(scn.sensing, snr_model="radar")
-    v["VF-radar"] = run_mission(scn.replace(sensing=radar), follower=follower)
-    v["FF-radar"] = run_mission(scn.replace(sensing=radar, vfeo=replace(scn.vfeo, enabled=False)), follower=follower)
-    return v
+    planar = tuple(0.0 for _ in scn.uavs)
+    return {"VF": scn, "FF": scn.replace(vfeo=ff),
+            "no-avoid": scn.replace(avoidance=replace(scn.avoidance, enabled=False), vfeo=ff),
+            "VF-radar": scn.replace(sensing=radar), "FF-radar": scn.replace(sensing=radar, vfeo=ff),
+            "VF-planar": scn.replace(altitude_offsets_m=planar),
+            "FF-planar": scn.replace(altitude_offsets_m=planar, vfeo=ff)}
+
+
+def _runs(scn, follower, progress: bool = True):
+    """name -> record for :func:`variants`."""
+    items = list(variants(scn).items())
+    if progress:
+        from tqdm import tqdm
+        items = tqdm(items, desc="missions", unit="mission")
+    return {k: run_mission(v, follower=follower) for k, v in items}
+
+
+def monte_carlo(scn, follower, seeds, window=(270, 286), obstacle: int = 1, progress: bool = True) -> dict:
+    """FF vs VF obstacle-error statistics over ``seeds`` (20 dB and radar SNR): for each variant, the
+    per-seed errors ``[S, W]`` on the samples of ``window`` and, at the samples right after a VFEO
+    event of the VF run, the paired FF / VF errors."""
+    ff = replace(scn.vfeo, enabled=False)
+    radar = replace(scn.sensing, snr_model="radar")
+    out = {}
+    jobs = [(snr, seed) for snr in ("20 dB", "radar") for seed in seeds]
+    if progress:
+        from tqdm import tqdm
+        jobs = tqdm(jobs, desc="monte carlo", unit="pair")
+    for snr, seed in jobs:
+        base = scn.replace(seed=int(seed), sensing=radar if snr == "radar" else scn.sensing)
+        vf = run_mission(base, follower=follower)
+        fx = run_mission(base.replace(vfeo=ff), follower=follower)
+        ev = np.flatnonzero(vf["vfeo_triggered"][:-1] & (vf["time_s"][:-1] >= window[0] - 1))
+        d = out.setdefault(snr, {"vf_event": [], "ff_event": [], "vf_win": [], "ff_win": [], "events": 0})
+        ev_err_vf = M.obstacle_errors(vf)[ev + 1, obstacle]
+        ev_err_ff = M.obstacle_errors(fx)[ev + 1, obstacle]
+        d["vf_event"] += list(ev_err_vf)
+        d["ff_event"] += list(ev_err_ff)
+        d["events"] += int(ev.size)
+        sl = slice(*window)
+        d["vf_win"].append(M.obstacle_errors(vf)[sl, obstacle])
+        d["ff_win"].append(M.obstacle_errors(fx)[sl, obstacle])
+    return out
 
 
 def _err_at(rec, t_s: float, obstacle: int = 1) -> float:
@@ -43,7 +79,7 @@ def _err_at(rec, t_s: float, obstacle: int = 1) -> float:
     return float(M.obstacle_errors(rec)[k, obstacle])
 
 
-def table(runs, follower_name: str, awpf_rows=()) -> str:
+def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0) -> str:
     vf, ff = runs["VF"], runs["FF"]
     S = M.summarize(vf)
     e = M.following_error(vf)
@@ -63,6 +99,19 @@ def table(runs, follower_name: str, awpf_rows=()) -> str:
                      f"{_err_at(vf, t) - pv:+.3f} m"))
         rows.append((f"FF / VF obstacle error at {t:.0f} s (radar SNR)", "-",
                      f"{_err_at(runs['FF-radar'], t):.3f} / {_err_at(runs['VF-radar'], t):.3f} m", "radar-equation SNR"))
+        rows.append((f"FF / VF obstacle error at {t:.0f} s (planar formation, eq. 12)", f"{pf} / {pv} m",
+                     f"{_err_at(runs['FF-planar'], t):.3f} / {_err_at(runs['VF-planar'], t):.3f} m",
+                     "mirror image of s1 in the formation plane"))
+    for snr, d in (mc or {}).items():
+        if d["events"]:
+            vfe, ffe = np.array(d["vf_event"]), np.array(d["ff_event"])
+            rows.append((f"obstacle error after VFEO events, {n_seeds} seeds, {snr}: FF / VF median", "FF 2.05/0.78 -> VF 0.02/0.03 m",
+                         f"{np.nanmedian(ffe):.3f} / {np.nanmedian(vfe):.3f} m",
+                         f"{d['events']} events; VF < zeta in {np.mean(vfe < 0.5) * 100:.0f} %, FF < zeta in "
+                         f"{np.mean(ffe < 0.5) * 100:.0f} %"))
+        fw, vw = np.array(d["ff_win"]), np.array(d["vf_win"])
+        rows.append((f"obstacle error 270-285 s, {n_seeds} seeds, {snr}: FF / VF RMS", "-",
+                     f"{np.sqrt(np.nanmean(fw**2)):.3f} / {np.sqrt(np.nanmean(vw**2)):.3f} m", ""))
     ep = list(S.episodes)
     chase = [x for x in ep if x.start_s < 50]
     foll = [x for x in ep if x.start_s >= 250]
@@ -234,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--deadbeat", action="store_true", help="fly the analytic deadbeat follower (no policy)")
     ap.add_argument("--retrain", action="store_true", help="train the AWPF paper policy first (companion.awpf.train)")
     ap.add_argument("--awpf-dir", default="out/awpf", help="AWPF training runs (for Fig. 8/9)")
+    ap.add_argument("--seeds", type=int, default=5, help="Monte Carlo seeds for the FF vs VF statistics (0: skip)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -259,12 +309,13 @@ def main(argv: list[str] | None = None) -> int:
     runs = _runs(scn, follower)
     for k, r in runs.items():
         r.save(out / f"mission_{k}")
+    mc = monte_carlo(scn, follower, range(a.seeds)) if a.seeds > 0 else None
     figs = figures(runs, out)
     f89, awpf_rows = awpf_figures(Path(a.awpf_dir), out)
-    md = table(runs, name, awpf_rows)
+    md = table(runs, name, awpf_rows, mc, a.seeds)
     (out / "table.md").write_text(md + "\n")
     print(md)
-    print(f"\nfollower: {name}; 5 missions in {time.perf_counter() - t0:.1f} s; figures: "
+    print(f"\nfollower: {name}; {len(runs) + 4 * a.seeds} missions in {time.perf_counter() - t0:.1f} s; figures: "
           f"{', '.join(p.name for p in figs + f89)} -> {out}")
     return 0
 

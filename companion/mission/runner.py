@@ -255,9 +255,19 @@ def update_tracks(scn: Scenario, tracks: tuple[Track, ...], time_s: float, truth
 
 # =========================================================================== 3. VFTs + VFEO
 def nominal_targets(scn: Scenario, leader_path, time_s: float) -> FormationTargets:
-    """Uniform VFTs (eq. 10-12) of the leader at ``time_s``."""
-    return vft.formation_targets(time_s, scn.uav_ids, leader_path.position(time_s), leader_path.velocity(time_s),
-                                 scn.radius_m, orientation=scn.orientation)
+    """Uniform VFTs (eq. 10-12) of the leader at ``time_s`` (plus the scenario's altitude offsets)."""
+    ft = vft.formation_targets(time_s, scn.uav_ids, leader_path.position(time_s), leader_path.velocity(time_s),
+                               scn.radius_m, orientation=scn.orientation)
+    return with_altitude_offsets(scn, ft)
+
+
+def with_altitude_offsets(scn: Scenario, ft: FormationTargets) -> FormationTargets:
+    """``ft`` with ``scn.altitude_offsets_m`` added to the VFT altitudes (unchanged when there are none)."""
+    if not scn.altitude_offsets_m or not any(scn.altitude_offsets_m):
+        return ft
+    t = np.array(ft.targets_enu_m)
+    t[:, 2] += np.asarray(scn.altitude_offsets_m)
+    return replace(ft, targets_enu_m=t)
 
 
 def plan_targets(scn: Scenario, leader_path, state: MissionState, next_time_s: float, v_max_mps: float) -> PlanResult:
@@ -289,6 +299,8 @@ def plan_targets(scn: Scenario, leader_path, state: MissionState, next_time_s: f
                                                   r_s_m=scn.r_s_m, v_max_mps=v_max_mps)
     except (AttributeError, ValueError, np.linalg.LinAlgError) as exc:   # solver failure: keep the nominal VFTs
         return PlanResult(nominal, nominal, float("nan"), False, float("nan"), tr.index, error=str(exc))
+    if res is not None:
+        targets = with_altitude_offsets(scn, targets)
     return PlanResult(nominal, targets, float(e_plan), res is not None,
                       float("nan") if res is None else float(res.eps_p_m), tr.index)
 
@@ -334,7 +346,7 @@ def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult, tracks: tuple[Track
         rs = scn.r_s_m + min(av.margin_sigma * (sig if np.isfinite(sig) else np.inf), av.max_margin_m)
         res = nhsf_step(v, np.zeros((P, 3)), pos, est.position_enu_m, est.velocity_enu_mps, safety_radius_m=rs,
                         gain_per_s=av.gain_per_s, dt_s=dt_s, k1=av.k1, k2=1.0, projection=av.projection,
-                        trigger=av.trigger, obstacle_feedforward=av.obstacle_feedforward)
+                        trigger=av.trigger, obstacle_feedforward=av.obstacle_feedforward, horizon_s=av.horizon_s)
         v = res.velocity_enu_mps
         active |= res.triggered
         dmin = np.minimum(dmin, res.predicted_min_distance_m)

@@ -15,16 +15,18 @@ def test_closest_approach_hand_computed():
     assert d[0] == pytest.approx(np.hypot(5.0, 3.0)) and tau[0] == pytest.approx(1.0)
 
 
-def test_cone_edge_grazes_the_sphere_and_keeps_speed(rng):
+def test_cone_edge_grazes_the_sphere_with_the_smallest_change(rng):
     for _ in range(200):
         r = rng.uniform(6.0, 50.0)
         d = rng.normal(size=3)
         d *= r / np.linalg.norm(d)
         w = -d / r * rng.uniform(1.0, 30.0) + rng.normal(scale=0.5, size=3)   # roughly at the obstacle
         w2 = cone_edge(d[None], w[None], 5.0)[0]
-        assert np.linalg.norm(w2) == pytest.approx(np.linalg.norm(w), rel=1e-9)
         miss, _ = closest_approach(d[None], w2[None], 1e6)
         assert miss[0] >= 5.0 - 1e-6
+        # projection: the change is orthogonal to the result and no longer than the original
+        assert abs(np.dot(w - w2, w2)) <= 1e-9 * max(np.dot(w, w), 1.0)
+        assert np.linalg.norm(w2) <= np.linalg.norm(w) + 1e-12
 
 
 def test_nhsf_step_never_closes_and_pushes_out(rng):
