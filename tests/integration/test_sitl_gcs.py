@@ -114,9 +114,17 @@ def test_mavproxy_connects_reports_mode_switches_to_guided_and_arms(sitl_realtim
 
 
 def test_mavsdk_connects_and_reads_position_and_attitude(sitl_realtime):
-    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk import ComponentType, Configuration, LogLevel, Mavsdk, log_subscribe, log_unsubscribe
     from mavsdk.plugins.telemetry import Telemetry
 
+    problems: list[str] = []
+
+    def on_log(level, message, file, line):  # MAVSDK's own warnings/errors about what it received
+        if level >= LogLevel.WARN:
+            problems.append(f"{level.name}: {message} ({file}:{line})")
+        return True
+
+    log_subscribe(on_log)
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         assert int(sdk.add_any_connection(f"udpout://127.0.0.1:{sitl_realtime.port}")) == 0
@@ -139,8 +147,23 @@ def test_mavsdk_connects_and_reads_position_and_attitude(sitl_realtime):
         lats = [p.latitude_deg for p in got["pos"]]
         assert max(lats) - min(lats) > 0.0
         assert math.isfinite(att.yaw_deg)
+        # the parameter protocol and arming through MAVSDK's own plugins
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.param import Param
+
+        param = Param(system)
+        assert param.get_param_float("GUID_TIMEOUT") == pytest.approx(3.0)
+        param.set_param_float("GUID_TIMEOUT", 2.5)
+        assert param.get_param_float("GUID_TIMEOUT") == pytest.approx(2.5)
+        Action(system).arm()
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not tel.armed():
+            time.sleep(0.1)
+        assert tel.armed()
+        assert problems == [], problems
     finally:
         sdk.destroy()
+        log_unsubscribe()
     sitl_realtime.stop()
     st = sitl_realtime.stats()
     assert st["counters"]["handler_ex"] == 0 and st["counters"]["bad_frames"] == 0
