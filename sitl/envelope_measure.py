@@ -298,3 +298,31 @@ def measure_envelope(name: str = "skyweave_uav", progress: bool = False, p=PARAM
                           "idle_glide_angle_deg": math.degrees(g_idle),
                           "sustained_turn_airspeed_mps": vc}}
     return env, extra
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``scripts/aircraft_envelope.py`` / ``skyweave envelope``: measure, print, write envelope.json."""
+    import argparse  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    from companion.envelope import envelope_path, save_envelope  # noqa: PLC0415
+
+    ap = argparse.ArgumentParser(prog="aircraft_envelope",
+                                 description="Measure the flight envelope of the Skyweave JSBSim UAV "
+                                             "and write aircraft/<name>/envelope.json")
+    ap.add_argument("--aircraft", default="skyweave_uav", help="aircraft folder name under aircraft/")
+    ap.add_argument("--analytic", action="store_true",
+                    help="compute from the published parameters instead of flying the JSBSim model")
+    ap.add_argument("--no-write", action="store_true", help="print the table only")
+    ap.add_argument("--out", default=None, help="output JSON path (default aircraft/<name>/envelope.json)")
+    args = ap.parse_args(argv)
+    if args.analytic:
+        env, extra = analytic_envelope(args.aircraft)
+    else:
+        env, extra = measure_envelope(args.aircraft, progress=True)
+    print(format_table(env, extra))
+    if not args.no_write:
+        out = Path(args.out) if args.out else envelope_path(args.aircraft)
+        save_envelope(env, out, extra)
+        print(f"wrote {out}")
+    return 0
