@@ -69,6 +69,8 @@ NEAR_PLANAR_GN_STEPS = 2
 #: Out-of-plane offset / velocity below which a formation counts as exactly coplanar (round-off).
 COPLANAR_TOL_M = 1e-9
 COPLANAR_TOL_MPS = 1e-9
+#: Stage-1 (scaled) condition number above which Gauss-Newton steps follow TWLS automatically.
+REFINE_CONDITION = 1e8
 #: Gauss-Newton trust region: largest position step as a fraction of the range to the MUAV.
 GN_MAX_STEP_FRACTION = 0.1
 #: Between PLANAR_TOL and this flatness both modes run and the lower ML cost wins.
@@ -331,7 +333,8 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     (eq. 49) is kept. ``refine_steps``: Gauss-Newton steps on eq. (49) after TWLS for
     every row (extension); ``None`` (default) applies ``NEAR_PLANAR_GN_STEPS`` only to
     rows solved in planar mode whose sensors are not exactly coplanar with a common
-    velocity (flag ``refined``); ``0`` is plain TWLS everywhere.
+    velocity, and to rows whose stage-1 condition number exceeds ``REFINE_CONDITION``
+    (flag ``refined``); ``0`` is plain TWLS everywhere.
     """
     if validate:
         arrs, _ = validate_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
@@ -378,7 +381,7 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     vel = Ud[:, 0] + np.einsum("nji,nj->ni", R, q_loc)
     inexact = planar & ((np.abs(x[..., 2]).max(-1) > COPLANAR_TOL_M) | (np.abs(v[..., 2]).max(-1) > COPLANAR_TOL_MPS))
     if refine_steps is None:
-        refined = inexact.copy()
+        refined = inexact | (cond1 > REFINE_CONDITION)
         if np.any(refined):
             pos[refined], vel[refined] = gauss_newton_polish(
                 pos[refined], vel[refined], U[refined], Ud[refined], rd[refined], rr[refined], rv[refined],
@@ -493,13 +496,17 @@ def _wls1(G, C, h):
 
 
 def _c1(r_i, rd_i, Q):
+    """``B1 Q B1^T`` with ``B1 = [[B, 0], [B_dot, B]]`` (diagonal blocks, elementwise)."""
     m = r_i.size
-    B1 = np.zeros((2 * m, 2 * m))
-    idx = np.arange(m)
-    B1[idx, idx] = 2.0 * r_i
-    B1[m + idx, m + idx] = 2.0 * r_i
-    B1[m + idx, idx] = 2.0 * rd_i
-    return B1 @ Q @ B1.T
+    b = 2.0 * r_i
+    bd = 2.0 * rd_i
+    Qr, Qv = Q[:m, :m], Q[m:, m:]
+    C = np.empty((2 * m, 2 * m))
+    C[:m, :m] = np.outer(b, b) * Qr
+    C[:m, m:] = np.outer(b, bd) * Qr
+    C[m:, :m] = C[:m, m:].T
+    C[m:, m:] = np.outer(bd, bd) * Qr + np.outer(b, b) * Qv
+    return C
 
 
 def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, prior_position=None,
@@ -621,7 +628,7 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     elev = float(np.arcsin(min(abs(p_loc[2]) / r1n, 1.0))) if r1n > 0 else 0.0
     pos = U[0] + R.T @ p_loc
     vel = Ud[0] + R.T @ q_loc
-    refined = bool(planar and not exact)
+    refined = bool((planar and not exact) or cond1 > REFINE_CONDITION)
     if refined:
         pp, vp = gauss_newton_polish(pos[None], vel[None], U[None], Ud[None], rd[None], rr[None],
                                      range_var[None], rate_var[None], NEAR_PLANAR_GN_STEPS)
