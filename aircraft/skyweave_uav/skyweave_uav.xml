@@ -15,7 +15,8 @@
   fcs/pitch|roll|yaw-trim-cmd-norm set by the JSBSim trimmer) map linearly to
   the surface ranges: elevator +-30 deg, aileron and rudder +-20 deg, through
   a first-order actuator (30 1/s) with a 5 rad/s rate limit.
-  CG = aerodynamic reference point = thrust line: moments are about the CG.
+  CG = aerodynamic reference point = thrust line = eyepoint: moments are about
+  the CG and accelerations/a-pilot-* is the specific force at the CG.
 -->
 <fdm_config name="skyweave_uav" version="2.0" release="BETA">
   <fileheader>
@@ -31,7 +32,7 @@
     <wingspan unit="M"> 2.8956 </wingspan>
     <chord unit="M"> 0.18994 </chord>
     <location name="AERORP" unit="M"> <x> 0.0 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
-    <location name="EYEPOINT" unit="M"> <x> -0.3 </x> <y> 0.0 </y> <z> 0.05 </z> </location>
+    <location name="EYEPOINT" unit="M"> <x> 0.0 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
     <location name="VRP" unit="M"> <x> 0.0 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
   </metrics>
 

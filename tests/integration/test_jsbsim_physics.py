@@ -35,6 +35,10 @@ def test_trimmed_start_at_position_and_track_holds_altitude(sim):
                                            DEFAULT_ORIGIN.alt_m)
     assert abs(st.lat_deg - lat) < 1e-9 and abs(st.lon_deg - lon) < 1e-9 and abs(st.alt_m - alt) < 1e-6
     assert abs(st.load_factor - 1.0) < 0.01
+    # steady flight: the IMU specific force is -gravity in body axes, g [sin(theta), 0, -cos(theta)]
+    g = 9.80665
+    np.testing.assert_allclose(st.accel_body_mps2, [g * math.sin(st.pitch_rad), 0.0, -g * math.cos(st.pitch_rad)],
+                               atol=0.03)
     # no control loop at all: the trimmed aircraft flies straight and level for 20 s
     sim.set_controls(0.0, 0.0, 0.0, sim.trim.throttle)
     st = sim.step(int(20 * sim.rate_hz))
