@@ -268,12 +268,25 @@ def state_derivative(t: float, x, u: Controls, params: PointMassParams, *,
     signatures. ``u`` broadcasts against the UAV axis of ``x``.
     """
     del t
-    x = _state(x)
+    return _derivative_core(_state(x), u, params, paper)
+
+
+def _derivative_core(x: np.ndarray, u: Controls, params: PointMassParams, paper: bool) -> np.ndarray:
+    """eq. (1)-(6) on a validated state array (no checks; used inside :func:`rk4_step`)."""
+    v, gam, chi = x[..., AIRSPEED_MPS], x[..., GAMMA_RAD], x[..., CHI_RAD]
     out = np.empty(np.broadcast_shapes(x.shape, np.shape(u.bank_rad) + (STATE_DIM,)))
-    out[..., POSITION] = position_rate(x)
-    out[..., AIRSPEED_MPS] = airspeed_rate(x, u, params)
-    out[..., GAMMA_RAD] = flight_path_rate(x, u, params, paper=paper)
-    out[..., CHI_RAD] = track_rate(x, u, params)
+    cg = np.cos(gam)
+    out[..., X_M] = v * cg * np.cos(chi)
+    out[..., Y_M] = v * cg * np.sin(chi)
+    out[..., Z_M] = v * np.sin(gam)
+    v_dot, gamma_dot, chi_dot = path_rates_core(u.bank_rad, u.load_factor, u.thrust_n, v, gam, params)
+    if paper:
+        g = params.gravity_mps2
+        gamma_dot = g / v * ((lift_n(u.load_factor, params) - np.cos(u.bank_rad)) / (g * params.mass_kg)
+                             - np.cos(gam))
+    out[..., AIRSPEED_MPS] = v_dot
+    out[..., GAMMA_RAD] = gamma_dot
+    out[..., CHI_RAD] = chi_dot
     return out
 
 
@@ -282,19 +295,21 @@ def rk4_step(x, u: Controls, dt_s: float, params: PointMassParams, *, t: float =
     """One classical Runge-Kutta 4 step of eq. (1)-(6) with controls held over ``dt_s``.
 
     The track angle is wrapped to (-pi, pi] after the step. Raises ``ValueError``
-    if ``dt_s`` is not finite and > 0 or the state leaves the model's domain.
+    if ``dt_s`` is not finite and > 0 or the state (before or after the step)
+    leaves the model's domain (airspeed >= 1 m/s, |gamma| < pi/2, finite).
     """
+    del t
     dt = float(dt_s)
     if not np.isfinite(dt) or dt <= 0.0:
         raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
     x = _state(x)
-    k1 = state_derivative(t, x, u, params, paper=paper)
-    k2 = state_derivative(t + dt / 2, x + dt / 2 * k1, u, params, paper=paper)
-    k3 = state_derivative(t + dt / 2, x + dt / 2 * k2, u, params, paper=paper)
-    k4 = state_derivative(t + dt, x + dt * k3, u, params, paper=paper)
+    k1 = _derivative_core(x, u, params, paper)
+    k2 = _derivative_core(x + dt / 2 * k1, u, params, paper)
+    k3 = _derivative_core(x + dt / 2 * k2, u, params, paper)
+    k4 = _derivative_core(x + dt * k3, u, params, paper)
     xn = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     xn[..., CHI_RAD] = np.angle(np.exp(1j * xn[..., CHI_RAD]))
-    return xn
+    return _state(xn)
 
 
 def state_from_velocity(position_enu_m, velocity_enu_mps, *, paper: bool = False) -> np.ndarray:

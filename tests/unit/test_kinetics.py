@@ -85,6 +85,8 @@ def test_paper_eq5_literal_differs_from_corrected():
     literal = float(K.flight_path_rate(x, u, PAR, paper=True))
     assert abs(corrected - G / 25.0 * (1.2 * math.cos(0.3) - 1.0)) < 1e-12
     assert abs(literal - corrected) > 1e-3
+    assert abs(float(K.state_derivative(0.0, x, u, PAR, paper=True)[K.GAMMA_RAD]) - literal) < 1e-12
+    assert abs(float(K.state_derivative(0.0, x, u, PAR)[K.GAMMA_RAD]) - corrected) < 1e-12
 
 
 def test_finite_difference_positions_match_eq_1_to_3_and_accel(rng):
