@@ -74,7 +74,7 @@ class AttitudeGains:
     """Gains of :class:`AttitudeController` (normalised surface per rad or rad/s).
 
     Defaults were tuned on the Skyweave JSBSim UAV at 25 m/s (a 30 deg bank step
-    settles in about 1 s, see scripts/bench_autopilot.py); all surface gains
+    settles to 2 % in about 1.4 s, 0.3 deg overshoot, see scripts/bench_autopilot.py); all surface gains
     are scaled by ``ref_airspeed_mps / V`` with V clamped to
     ``[min_scaling_airspeed_mps, 2 ref]`` (the steady roll rate per aileron
     grows linearly with airspeed), as ArduPlane scales its loops with airspeed.
@@ -84,7 +84,8 @@ class AttitudeGains:
     roll_ki: float = 1.0          # aileron per rad s (error clipped, see AttitudeController)
     roll_kd: float = 0.2          # aileron per rad/s of roll rate (damping)
     roll_i_limit: float = 0.2     # |integrator output| limit, normalised
-    roll_k_ff_r: float = 0.24     # aileron per rad/s of turn yaw rate (cancels C_l_r r overbanking)
+    roll_k_ff_r: float = 0.5      # aileron per rad/s of turn yaw rate (C_l_r r overbanking: 0.24 from the
+                                  # derivatives; 0.5 tuned in JSBSim, also covers the roll-yaw coupling)
     pitch_kp: float = 5.0          # elevator per rad of pitch error (sign handled inside)
     pitch_ki: float = 4.0
     pitch_kd: float = 0.5          # per rad/s of (q - q_turn)

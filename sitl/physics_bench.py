@@ -206,8 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         ts = settling_time(tr, math.radians(30.0), 1.0, math.radians(1.5))
         ts2 = settling_time(tr, math.radians(30.0), 1.0, math.radians(0.6))
         ov = math.degrees(np.max(tr.data[:, ROLL_RAD])) - 30.0
-        lines.append(f"| 30 deg bank step: settle to +-5 % (+-2 %), overshoot | {v:.1f} | <= 3 s | "
-                     f"{ts:.2f} s ({ts2:.2f} s), {ov:.2f} deg | {'yes' if ts <= 3.0 else 'NO'} |")
+        lines.append(f"| 30 deg bank step: settle to +-2 % (+-5 %), overshoot | {v:.1f} | <= 3 s | "
+                     f"{ts2:.2f} s ({ts:.2f} s), {ov:.2f} deg | {'yes' if ts2 <= 3.0 else 'NO'} |")
         bar.update()
         for c in ACCEL_CASES:
             tr = fly_accel_command(accel_command(*c), 2.5, airspeed_mps=v)

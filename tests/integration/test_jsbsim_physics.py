@@ -77,10 +77,10 @@ def test_model_matches_published_parameters_and_envelope(sim):
 
 def test_bank_step_30_deg_settles_within_3_s():
     tr = B.bank_step(30.0, 25.0, t_step_s=1.0, duration_s=8.0)
-    t_settle = B.settling_time(tr, math.radians(30.0), 1.0, math.radians(1.5))  # within 5 %
+    t_settle = B.settling_time(tr, math.radians(30.0), 1.0, math.radians(0.6))  # within 2 %
     assert t_settle <= 3.0, f"settling time {t_settle:.2f} s"
     overshoot = np.max(tr.data[:, B.ROLL_RAD]) - math.radians(30.0)
-    assert overshoot < math.radians(3.0)
+    assert overshoot < math.radians(1.5)
 
 
 def test_level_flight_holds_altitude_within_5_m_for_60_s():
