@@ -24,6 +24,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chunks", type=int, nargs="+", default=[1, 6, 12, 60],
                     help="physics steps per lockstep grant to compare (default 1 6 12 60)")
     ap.add_argument("--repeats", type=int, default=3, help="runs per configuration; the median is shown")
+    ap.add_argument("--realtime-speeds", type=float, nargs="*", default=[1.0, 10.0],
+                    help="also run --clock realtime at these speed factors (default 1 10; none to skip)")
     ap.add_argument("--out", type=Path, default=Path("out/bench_lockstep"), help="output folder for the plot")
     args = ap.parse_args(argv)
 
@@ -32,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
     from tqdm import tqdm
 
-    from sitl.mavlink_bench import RATE_HZ, lockstep_speed
+    from sitl.mavlink_bench import RATE_HZ, lockstep_speed, realtime_speed
 
     with tqdm(total=(len(args.chunks) + 1) * args.repeats, desc="lockstep runs") as bar:
         raw, rows, stats = lockstep_speed(args.sim_s, tuple(args.chunks), args.repeats, progress=bar)
@@ -47,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
         sim = f"{r.sim_s:.0f}" if r.sim_s else "-"
         wall = f"{r.wall_s:.2f}" if r.wall_s else "-"
         print(f"| {r.config} | {sim} | {wall} | {r.factor:.1f}x | {r.steps_per_s:,.0f} | {r.frac_of_raw:.2f} |")
+    for sp in args.realtime_speeds:
+        got = realtime_speed(sp)
+        print(f"| realtime clock, --speed {sp:g} (4 s of wall time) | - | - | {got:.2f}x | "
+              f"{got * RATE_HZ:,.0f} | {got * RATE_HZ / raw:.3f} |")
     c = stats.get("counters", {})
     print(f"\nlast run: {stats.get('steps')} steps, {stats.get('sent')} MAVLink datagrams sent, "
           f"{c.get('setpoints')} setpoints taken, lockstep duplicates {stats.get('lockstep_duplicates')}, "

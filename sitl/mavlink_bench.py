@@ -123,6 +123,31 @@ def lockstep_speed(sim_s: float = 60.0, chunks=(1, 6, 12, 60), repeats: int = 3,
     return raw, rows, stats
 
 
+def realtime_speed(speed: float, wall_s: float = 4.0) -> float:
+    """Achieved sim/wall ratio of a ``--clock realtime --speed speed`` process over ``wall_s``
+    (a client heartbeat makes it stream; sim time from its SYSTEM_TIME.time_boot_ms)."""
+    proc = SitlProcess(clock="realtime", speed=speed).start()
+    try:
+        c = SitlClient(proc.port, sysid=proc.sysid)
+        deadline = time.monotonic() + 30.0
+        while c.wait("SYSTEM_TIME", timeout_s=0.5) is None:
+            c.hello()
+            if time.monotonic() > deadline:
+                raise TimeoutError("no SYSTEM_TIME from the realtime process")
+        m0 = c.wait("ATTITUDE", timeout_s=5.0)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < wall_s:
+            c.drain()
+            time.sleep(0.01)
+        m1 = c.wait("ATTITUDE", timeout_s=5.0)
+        t1 = time.monotonic()
+        c.close()
+        return (m1.time_boot_ms - m0.time_boot_ms) / 1000.0 / (t1 - t0)
+    finally:
+        proc.stop()
+        proc.cleanup()
+
+
 # --------------------------------------------------------------------------- step responses
 def _accel_each(a_fn):
     from companion.setpoint import accel_to_attitude_setpoint
