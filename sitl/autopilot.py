@@ -79,6 +79,8 @@ class AutopilotProcess:
         self.surface = surface
         surface.observe(flight.state())
         self.rate_hz = 1.0 / flight.dt_s
+        r = round(self.rate_hz)
+        self._int_rate = int(r) if abs(self.rate_hz - r) < 1e-9 else 0
         self.step_count = 0
         self.mav_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:  # room for bursts between lockstep grants (the kernel caps it at rmem_max)
@@ -110,8 +112,10 @@ class AutopilotProcess:
 
     @property
     def now_us(self) -> int:
-        return self.step_count * 1_000_000 // int(round(self.rate_hz)) if float(self.rate_hz).is_integer() \
-            else int(self.step_count * 1e6 / self.rate_hz)
+        """Simulated microseconds since boot (exact integer for integer rates)."""
+        if self._int_rate:
+            return self.step_count * 1_000_000 // self._int_rate
+        return int(self.step_count * 1e6 / self.rate_hz)
 
     def close(self) -> None:
         self.mav_sock.close()
