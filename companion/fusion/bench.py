@@ -124,11 +124,14 @@ def part_a(rng, n_geom: int, n_draws: int, p: int, rv: float, vv: float, progres
     for lvl in progress(LEVELS, desc="(a) TWLS vs CRLB"):
         s2 = lvl * lvl
         sub = np.random.default_rng(rng.integers(2**63))
-        ra, rva, eps = twls_ratio(sub, geo, n_draws, rv * s2, vv * s2)
-        rg, _, _ = twls_ratio(np.random.default_rng(sub.integers(2**63)), geo, n_draws, rv * s2, vv * s2,
-                              refine_steps=2)
-        rn, _, _ = twls_ratio(np.random.default_rng(sub.integers(2**63)), near, n_draws, rv * s2, vv * s2)
-        rows[lvl] = dict(ratio=ra, ratio_v=rva, ratio_gn=rg, eps=eps, ratio_near=rn)
+        seeds = sub.integers(2**63, size=2)
+        # same noise for both variants: pure Ho & Xu TWLS, and the default (auto Gauss-Newton)
+        ra, rva, eps = twls_ratio(np.random.default_rng(seeds[0]), geo, n_draws, rv * s2, vv * s2, refine_steps=0)
+        rg, _, _ = twls_ratio(np.random.default_rng(seeds[0]), geo, n_draws, rv * s2, vv * s2, refine_steps=None)
+        rn, _, _ = twls_ratio(np.random.default_rng(seeds[1]), near, n_draws, rv * s2, vv * s2, refine_steps=0)
+        rnd, _, _ = twls_ratio(np.random.default_rng(seeds[1]), near, n_draws, rv * s2, vv * s2,
+                               refine_steps=None)
+        rows[lvl] = dict(ratio=ra, ratio_v=rva, ratio_gn=rg, eps=eps, ratio_near=rn, ratio_near_def=rnd)
     return geo, near, rows
 
 
@@ -236,7 +239,8 @@ def _fmt_table(header, rows):
 
 def report_a(geo, near, rows, rv, vv):
     out = []
-    hdr = ["sigma", "geometries", "median", "p90", "max", "median +2GN", "p90 +2GN", "median vel", "p90 vel"]
+    hdr = ["sigma", "geometries", "median", "p90", "max", "median default", "p90 default", "median vel",
+           "p90 vel"]
     tab = []
     for lvl, d in rows.items():
         for kind in ("planar", "non-planar", "all"):
@@ -245,11 +249,15 @@ def report_a(geo, near, rows, rv, vv):
             tab.append([f"{lvl:g}x", f"{kind} ({m.sum()})", f"{np.median(r):.3f}", f"{np.percentile(r, 90):.3f}",
                         f"{r.max():.3g}", f"{np.median(rg):.3f}", f"{np.percentile(rg, 90):.3f}",
                         f"{np.median(rv_):.3f}", f"{np.percentile(rv_, 90):.3f}"])
-        rn = d["ratio_near"]
+        rn, rnd = d["ratio_near"], d["ratio_near_def"]
         tab.append([f"{lvl:g}x", f"near-planar +-1 m ({rn.size})", f"{np.median(rn):.3f}",
-                    f"{np.percentile(rn, 90):.3f}", f"{rn.max():.3g}", "", "", "", ""])
+                    f"{np.percentile(rn, 90):.3f}", f"{rn.max():.3g}", f"{np.median(rnd):.3f}",
+                    f"{np.percentile(rnd, 90):.3f}", "", ""])
     out.append("(a) TWLS position RMSE / sqrt(tr CRLB_P) per geometry (velocity: RMSE / eps_V); "
-               f"sigma_r = {np.sqrt(rv) * 1e3:.2f} mm, sigma_v = {np.sqrt(vv) * 1e3:.2f} mm/s at 1x")
+               f"sigma_r = {np.sqrt(rv) * 1e3:.2f} mm, sigma_v = {np.sqrt(vv) * 1e3:.2f} mm/s at 1x.\n"
+               "median/p90/max/vel: plain Ho & Xu TWLS (planar mode where coplanar, no Gauss-Newton); "
+               "'default' = twls_arrays/fuse_reports default (Gauss-Newton after near-planar or "
+               f"ill-conditioned stage 1). Prior = truth + N(0, {PRIOR_SIGMA_M:g} m) per axis.")
     out.append(_fmt_table(hdr, tab))
     # where it departs: distance band x elevation at each level
     bands = [(20, 80), (80, 140), (140, 200)]
@@ -359,7 +367,7 @@ def main(argv=None) -> int:
     ap.add_argument("--uavs", type=int, default=5, help="(a)/(b) formation size P (paper: 5)")
     ap.add_argument("--vfeo-cases", type=int, default=40, help="(b) triggered cases")
     ap.add_argument("--vfeo-draws", type=int, default=200, help="(b) noise draws per formation")
-    ap.add_argument("--paper-iter", type=int, default=2000, help="(b) steepest-descent iteration cap of 'paper'")
+    ap.add_argument("--paper-iter", type=int, default=1000, help="(b) steepest-descent iteration cap of 'paper'")
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 7, 10, 20, 50], help="(c) formation sizes")
     ap.add_argument("--quick", action="store_true", help="small run (smoke test)")
     ap.add_argument("--no-progress", action="store_true")
