@@ -230,6 +230,7 @@ class AvoidanceSpec:
     margin_sigma: float = 3.0
     max_margin_m: float = 5.0
     horizon_s: float = 2.0
+    deconflict: bool = True
 
 
 @dataclass(frozen=True)
@@ -385,6 +386,7 @@ def validate(s: Scenario) -> None:
     _num("sensing.track_timeout_s", se.track_timeout_s, lo=0.0, lo_open=True)
     _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
     _num("avoidance.horizon_s", s.avoidance.horizon_s, lo=0.0, lo_open=True)
+    _bool("avoidance.deconflict", s.avoidance.deconflict)
     av = s.avoidance
     _bool("avoidance.enabled", av.enabled)
     _num("avoidance.gain_per_s", av.gain_per_s, lo=0.0)

@@ -143,3 +143,45 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
     v = np.where(triggered[:, None], fused, base)
     return AvoidanceResult(velocity_enu_mps=v, triggered=triggered, v1_enu_mps=k1 * v1 * triggered[:, None],
                            predicted_min_distance_m=dmin)
+
+
+def deconflict(v_cmd_enu_mps, uav_pos_enu_m, *, r_min_m: float, horizon_s: float,
+               passes: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Keep eq. (15) ``|u_i - u_j| >= r_min`` over the coming ``horizon_s`` (Skyweave addition).
+
+    The paper enforces (15) only on the VFTs (VFEO constraint 57d), not while UAVs avoid an
+    obstacle or jump to VFEO positions. For each pair whose straight-line relative motion comes
+    closer than ``r_min_m`` within the horizon, the relative velocity is projected onto the edge of
+    the collision cone (:func:`cone_edge`) and the change is shared equally by the two UAVs
+    (inside ``r_min`` the closing component is removed instead). ``passes`` sweeps over all pairs.
+    Returns ``(v [P, 3], involved [P] bool)``.
+    """
+    v = np.array(v_cmd_enu_mps, dtype=np.float64).reshape(-1, 3)
+    u = np.asarray(uav_pos_enu_m, dtype=np.float64).reshape(-1, 3)
+    P = u.shape[0]
+    involved = np.zeros(P, dtype=bool)
+    for _ in range(passes):
+        changed = False
+        for i in range(P):
+            for j in range(i + 1, P):
+                d = u[i] - u[j]
+                w = v[i] - v[j]
+                r = float(np.linalg.norm(d))
+                if r < 1e-9:
+                    continue
+                dmin, _ = closest_approach(d[None], w[None], horizon_s)
+                if dmin[0] >= r_min_m:
+                    continue
+                if r > r_min_m:
+                    w2 = cone_edge(d[None], w[None], r_min_m)[0]
+                else:
+                    rh = d / r
+                    w2 = w - rh * min(float(rh @ w), 0.0)
+                dw = w2 - w
+                v[i] += 0.5 * dw
+                v[j] -= 0.5 * dw
+                involved[i] = involved[j] = True
+                changed = True
+        if not changed:
+            break
+    return v, involved

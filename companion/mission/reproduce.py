@@ -221,16 +221,25 @@ def figures(runs, out: Path) -> list[Path]:
         ax.set_aspect("equal"); ax.set_title(f"Fig. 13: {tt} s"); ax.legend(fontsize=7)
     save(fig, "fig13_formation_276_278.png")
     # Fig. 14-17: avoidance
-    for name, o, win, ttl in (("fig14_avoid_chasing.png", 0, slice(0, 21), "Fig. 14: avoidance, chasing (s2)"),
-                              ("fig16_avoid_following.png", 1, slice(270, 300), "Fig. 16: avoidance, following (s1)")):
+    for name, o, win, ttl in (("fig14_avoid_chasing.png", 0, slice(0, 8), "Fig. 14: avoidance, chasing (s2)"),
+                              ("fig16_avoid_following.png", 1, slice(276, 286), "Fig. 16: avoidance, following (s1)")):
         fig, ax = plt.subplots(figsize=(6, 5))
+        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
         for rec, ls in ((na, "--"), (vf, "-")):
             uu = rec["uav_pos_enu_m"][win]
             for i in range(uu.shape[1]):
-                ax.plot(uu[:, i, 0], uu[:, i, 1], ls, lw=0.9)
+                ax.plot(uu[:, i, 0], uu[:, i, 1], ls, marker="." if ls == "-" else None, lw=0.9,
+                        color=colors[i % len(colors)], label=f"u{vf.meta['uav_ids'][i]}" if ls == "-" else None)
         s = vf["obstacle_pos_enu_m"][win, o]
-        ax.plot(s[:, 0], s[:, 1], "k-.", lw=1.5, label=f"{vf.meta['obstacles'][o]['name']}")
-        ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)"); ax.set_title(ttl + " (dashed: no avoidance)"); ax.legend()
+        ax.plot(s[:, 0], s[:, 1], "k-.", marker="^", lw=1.5, label=f"{vf.meta['obstacles'][o]['name']} (truth)")
+        d = np.linalg.norm(vf["uav_pos_enu_m"][win] - vf["obstacle_pos_enu_m"][win, o][:, None, :], axis=2)
+        if np.isfinite(d).any():
+            kk = int(np.nanargmin(np.nanmin(d, axis=1)))
+            th = np.linspace(0, 2 * np.pi, 60)
+            ax.plot(s[kk, 0] + vf.meta["r_s_m"] * np.cos(th), s[kk, 1] + vf.meta["r_s_m"] * np.sin(th), "k:", lw=0.8,
+                    label="r_s at closest sample")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)"); ax.set_title(ttl + "\n(dashed: avoidance off)"); ax.legend(fontsize=7)
         save(fig, name)
     for name, win, ttl in (("fig15_error_chasing.png", slice(0, 21), "Fig. 15: following error, chasing"),
                            ("fig17_error_following.png", slice(250, 351), "Fig. 17: following error, following")):
@@ -245,33 +254,47 @@ def figures(runs, out: Path) -> list[Path]:
     return paths
 
 
-def awpf_figures(awpf_dir: Path, out: Path) -> tuple[list[Path], list[tuple]]:
-    """Fig. 8 (reward per episode) from the AWPF trainer's ``log.csv`` files under ``awpf_dir``."""
-    import csv
+def awpf_evaluation(awpf_dir: Path, out: Path, seeds=(0, 1, 2)) -> tuple[list[Path], list[tuple]]:
+    """Fig. 8, 9 and v of the AWPF helper: runs its ``scripts/eval_awpf.py`` on the training runs in
+    ``awpf_dir`` (``<variant>_paper_s<seed>/``) into ``out/awpf_eval`` and turns its
+    ``results.json`` into table rows (AWPF 1.7 m, FWPF 2 / 2.8 m, 21-124 %, convergence episodes)."""
+    import json
+    import subprocess
+    import sys
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from companion.awpf.evaluate import episodes_to_convergence
-
-    logs = sorted(Path(awpf_dir).glob("*/log.csv"))
-    if not logs:
-        return [], [("AWPF training curves (Fig. 8/9)", "-", "not available", f"no */log.csv under {awpf_dir}")]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    script = Path(__file__).resolve().parents[2] / "scripts" / "eval_awpf.py"
+    dest = out / "awpf_eval"
+    na = [("AWPF / FWPF evaluation (Fig. 8, 9)", "-", "not available", "")]
+    if not script.is_file() or not any(Path(awpf_dir).glob("*_paper_s*/actor.pt")):
+        na[0] = (na[0][0], "-", "not available", f"no trained runs <variant>_paper_s<seed>/actor.pt under {awpf_dir}")
+        return [], na
+    cmd = [sys.executable, str(script), "--runs", str(awpf_dir), "--out", str(dest), "--seeds", *map(str, seeds)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    res_path = dest / "results.json"
+    if proc.returncode != 0 or not res_path.is_file():
+        na[0] = (na[0][0], "-", "failed", (proc.stderr or proc.stdout).strip().splitlines()[-1:] or "")
+        return [], na
+    res = json.loads(res_path.read_text())["variants"]
+    paper_err = {"awpf": 1.7, "fwpf-d": 2.0, "fwpf-dv": 2.8, "fwpf-d-f": float("nan")}
+    paper_conv = {"awpf": 160, "fwpf-d": 85, "fwpf-dv": 265, "fwpf-d-f": float("nan")}
     rows = []
-    for lg in logs:
-        with open(lg) as f:
-            ret = np.array([float(r["return"]) for r in csv.DictReader(f)])
-        ax.plot(np.arange(1, ret.size + 1), ret, lw=0.8, label=lg.parent.name)
-        if ret.size >= 10:
-            rows.append((f"episodes to convergence ({lg.parent.name})", "AWPF 160, FWPF-d-S 85, FWPF-dv-S 265",
-                         f"{episodes_to_convergence(ret)}", "10-episode moving average within 5 %"))
-    ax.set_xlabel("episode"); ax.set_ylabel("return"); ax.legend(fontsize=7); ax.set_title("Fig. 8: reward")
-    p = out / "fig08_reward.png"
-    fig.savefig(p, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return [p], rows
+    for v, d in res.items():
+        sm = d["summary"]
+        pe, pc = paper_err.get(v, float("nan")), paper_conv.get(v, float("nan"))
+        rows.append((f"{sm['variant']} following error (mission, {sm['seeds']} seeds)",
+                     "worst" if v == "fwpf-d-f" else f"{pe} m", f"{sm['err_mean']:.3f} +- {sm['err_sd']:.3f} m",
+                     "" if not np.isfinite(pe) else f"{sm['err_mean'] - pe:+.3f} m"))
+        rows.append((f"{sm['variant']} episodes to convergence", "slowest" if v == "fwpf-d-f" else f"{pc}",
+                     f"{sm['conv_mean']:.0f} (max {sm['conv_max']:.0f})",
+                     "" if not np.isfinite(pc) else f"{sm['conv_mean'] - pc:+.0f}"))
+    if "awpf" in res:
+        ea = res["awpf"]["summary"]["err_mean"]
+        imp = [(res[v]["summary"]["err_mean"] / ea - 1.0) * 100.0 for v in res if v != "awpf"]
+        if imp:
+            rows.append(("AWPF accuracy improvement over the references", "21 % to 124 %",
+                         f"{min(imp):.0f} % to {max(imp):.0f} %", "(e_ref / e_AWPF - 1)"))
+    figs = [p for p in (dest / "fig8_reward.png", dest / "fig9_error.png", dest / "figv_velocity.png") if p.is_file()]
+    return figs, rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -311,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         r.save(out / f"mission_{k}")
     mc = monte_carlo(scn, follower, range(a.seeds)) if a.seeds > 0 else None
     figs = figures(runs, out)
-    f89, awpf_rows = awpf_figures(Path(a.awpf_dir), out)
+    f89, awpf_rows = awpf_evaluation(Path(a.awpf_dir), out)
     md = table(runs, name, awpf_rows, mc, a.seeds)
     (out / "table.md").write_text(md + "\n")
     print(md)

@@ -51,7 +51,7 @@ from companion.isac.crlb import range_rate_crlb
 from companion.isac.dmrs import DmrsConfig
 from companion.isac.estimators import estimate_arrays, to_report
 from companion.isac.snr import SNR_DB_LIMITS, FixedSnr, RadarEquationSnr
-from companion.mission.guidance import nhsf_step
+from companion.mission.guidance import deconflict, nhsf_step
 from companion.records import FormationTargets, ObstacleEstimate, RangeDopplerReport, UavState
 from companion.scenario import Scenario
 from sitl.echo import synthesize_channel
@@ -340,16 +340,27 @@ def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult, tracks: tuple[Track
     av = scn.avoidance
     # nearest obstacle last, so that its projection is the one the command ends with
     order = sorted(tracks, key=lambda t: -float(np.min(np.linalg.norm(pos - t.estimate.position_enu_m, axis=1))))
-    for tr in (order if av.enabled else ()):
-        est = tr.estimate
-        sig = float(np.sqrt(max(np.max(np.linalg.eigvalsh(est.covariance[POS, POS])), 0.0)))
-        rs = scn.r_s_m + min(av.margin_sigma * (sig if np.isfinite(sig) else np.inf), av.max_margin_m)
-        res = nhsf_step(v, np.zeros((P, 3)), pos, est.position_enu_m, est.velocity_enu_mps, safety_radius_m=rs,
-                        gain_per_s=av.gain_per_s, dt_s=dt_s, k1=av.k1, k2=1.0, projection=av.projection,
-                        trigger=av.trigger, obstacle_feedforward=av.obstacle_feedforward, horizon_s=av.horizon_s)
-        v = res.velocity_enu_mps
-        active |= res.triggered
-        dmin = np.minimum(dmin, res.predicted_min_distance_m)
+
+    def obstacle_pass(v):
+        nonlocal active, dmin
+        for tr in (order if av.enabled else ()):
+            est = tr.estimate
+            sig = float(np.sqrt(max(np.max(np.linalg.eigvalsh(est.covariance[POS, POS])), 0.0)))
+            rs = scn.r_s_m + min(av.margin_sigma * (sig if np.isfinite(sig) else np.inf), av.max_margin_m)
+            res = nhsf_step(v, np.zeros((P, 3)), pos, est.position_enu_m, est.velocity_enu_mps, safety_radius_m=rs,
+                            gain_per_s=av.gain_per_s, dt_s=dt_s, k1=av.k1, k2=1.0, projection=av.projection,
+                            trigger=av.trigger, obstacle_feedforward=av.obstacle_feedforward,
+                            horizon_s=av.horizon_s)
+            v = res.velocity_enu_mps
+            active |= res.triggered
+            dmin = np.minimum(dmin, res.predicted_min_distance_m)
+        return v
+
+    v = obstacle_pass(v)
+    if av.enabled and av.deconflict and P > 1:
+        # eq. (15) between UAVs, then the obstacle task again (it has the last word)
+        v, _ = deconflict(v, pos, r_min_m=scn.r_min_m, horizon_s=max(av.horizon_s, dt_s))
+        v = obstacle_pass(v)
     return GuidanceResult(v_path_enu_mps=np.asarray(v_path, dtype=np.float64), v_sense_enu_mps=v2,
                           v_cmd_enu_mps=v, avoid_active=active, predicted_min_distance_m=dmin)
 

@@ -70,3 +70,20 @@ def test_bad_options_raise():
     with pytest.raises(ValueError, match="projection"):
         nhsf_step(np.zeros((1, 3)), np.zeros((1, 3)), np.ones((1, 3)), np.zeros(3), np.zeros(3),
                   safety_radius_m=5.0, gain_per_s=1.0, dt_s=1.0, projection="sideways")
+
+
+def test_deconflict_keeps_r_min_between_uavs(rng):
+    from companion.mission.guidance import deconflict
+
+    for _ in range(50):
+        u = np.array([[0.0, 0.0, 0.0], [30.0, rng.uniform(-2, 2), rng.uniform(-1, 1)]])
+        v = np.array([[15.0, 0.0, 0.0], [-15.0, 0.0, 0.0]])       # head-on, closing at 30 m/s
+        v2, inv = deconflict(v, u, r_min_m=5.0, horizon_s=2.0)
+        d, _ = closest_approach((u[0] - u[1])[None], (v2[0] - v2[1])[None], 2.0)
+        assert inv.all() and d[0] >= 5.0 - 1e-6
+        # the change is shared: the mean velocity is unchanged
+        np.testing.assert_allclose(v2.mean(axis=0), v.mean(axis=0), atol=1e-12)
+    # far apart: untouched
+    v3, inv = deconflict(v, np.array([[0.0, 0.0, 0.0], [0.0, 100.0, 0.0]]), r_min_m=5.0, horizon_s=2.0)
+    np.testing.assert_array_equal(v3, v)
+    assert not inv.any()

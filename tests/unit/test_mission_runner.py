@@ -122,3 +122,24 @@ def test_fixedwing_saturation_never_leaves_the_envelope(rng):
         assert np.all(out.thrust_n >= 0.0) and np.all(out.thrust_n <= env.max_thrust_at(V) + 1e-9)
         pos, vel, x = out.position_enu_m, out.velocity_enu_mps, out.dyn_state
     assert np.all(np.isfinite(pos))
+
+
+def test_planar_formation_sees_the_mirror_and_altitude_offsets_resolve_it():
+    """A coplanar formation cannot tell the obstacle from its mirror image in the formation plane;
+    +-1.5 m VFT altitude offsets make the fix unambiguous (errors in m, 20 dB, fixed seed)."""
+    from dataclasses import replace as dreplace
+
+    base = _short()
+    worst_planar, worst_offset = 0.0, 0.0
+    for z in (62.0, 38.0):   # 12 m above and 12 m below the formation plane, crossing well clear
+        ob = dreplace(base.obstacles[0], position_enu_m=(300.0, 60.0, z), velocity_enu_mps=(-5.0, 0.0, 0.0))
+        common = dict(obstacles=(ob,), avoidance=dreplace(base.avoidance, enabled=False),
+                      vfeo=dreplace(base.vfeo, enabled=False), duration_s=20.0)
+        planar = run_mission(base.replace(**common))
+        offset = run_mission(base.replace(altitude_offsets_m=(0.0, 1.5, -1.5, 1.5, -1.5), **common))
+        sl = slice(5, 20)   # formation settled (deadbeat) and obstacle tracked
+        worst_planar = max(worst_planar, float(np.nanmedian(M.obstacle_errors(planar)[sl, 0])))
+        worst_offset = max(worst_offset, float(np.nanmedian(M.obstacle_errors(offset)[sl, 0])))
+    # planar: for one of the two sides the fix is the mirror, about 2 x 12 m off
+    assert worst_planar > 15.0
+    assert worst_offset < 1.0
