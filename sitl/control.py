@@ -28,6 +28,10 @@ from typing import Callable, Protocol
 from companion.constants import GRAVITY_MPS2
 
 _TWO_PI = 2.0 * math.pi
+#: Roll angle beyond which the turn feed-forwards stop growing, rad.
+_MAX_TURN_ROLL_RAD = math.radians(80.0)
+#: Integrators integrate the attitude error clipped to this, rad (no wind-up on large steps).
+_I_ERR_CLIP_RAD = 0.05
 
 
 def wrap_pi(a: float) -> float:
@@ -93,6 +97,8 @@ class AttitudeGains:
     pitch_k_ff_q: float = 1.0     # weight of the pitch-target rate in the pitch-rate reference
     pitch_ff_tau_s: float = 0.15  # low-pass time constant of that rate estimate, s
     elevator_per_alpha: float = 5.29  # elevator trim change per rad of trim alpha: C_m_alpha / C_m_de / 30 deg
+    aileron_per_throttle: float = 0.044  # aileron against the propeller torque per unit throttle change at
+                                         # ref airspeed (JSBSim trim: +0.0176 aileron at 0.40 throttle)
     yaw_k_beta: float = 1.5       # rudder per rad of sideslip
     yaw_k_r: float = 0.3          # rudder per rad/s of yaw-rate error from the coordinated rate
     yaw_ki_beta: float = 1.0      # rudder per rad s of integrated sideslip
@@ -126,6 +132,9 @@ class AttitudeController:
       ``trim_airspeed_mps`` the surfaces were trimmed at are given: the trim elevator
       changes with airspeed faster than the pitch integrator follows during an
       along-track acceleration.
+    * optional aileron feed-forward ``aileron_per_throttle s^2 (throttle - trim_throttle)``
+      against the propeller torque when ``trim_throttle`` (the throttle the surfaces
+      were trimmed at) is given.
 
     s = airspeed scaler (see :class:`AttitudeGains`). Integrators are clamped
     (anti-windup), integrate the error clipped to +-0.05 rad (so a large step
@@ -136,7 +145,7 @@ class AttitudeController:
     def __init__(self, gains: AttitudeGains = AttitudeGains(), dt_s: float = 1.0 / 120.0,
                  max_roll_rad: float = math.radians(60.0), max_pitch_rad: float = math.radians(30.0),
                  trim_alpha_fn: Callable[[float], float] | None = None,
-                 trim_airspeed_mps: float | None = None):
+                 trim_airspeed_mps: float | None = None, trim_throttle: float | None = None):
         self.gains = gains
         if (trim_alpha_fn is None) != (trim_airspeed_mps is None):
             raise ValueError("trim_alpha_fn and trim_airspeed_mps must be given together")
@@ -144,6 +153,7 @@ class AttitudeController:
         self.trim_airspeed_mps = None if trim_airspeed_mps is None else _finite("trim_airspeed_mps",
                                                                                trim_airspeed_mps)
         self._alpha_ref = None if trim_alpha_fn is None else float(trim_alpha_fn(self.trim_airspeed_mps))
+        self.trim_throttle = None if trim_throttle is None else _finite("trim_throttle", trim_throttle)
         self.dt_s = _finite("dt_s", dt_s)
         if self.dt_s <= 0.0:
             raise ValueError(f"dt_s must be > 0, got {dt_s}")
@@ -174,49 +184,81 @@ class AttitudeController:
         """One loop step (dt_s): targets + current state -> normalised surfaces.
 
         ``ValueError`` for non-finite targets or throttle. Targets are clipped to
-        +-max_roll_rad / +-max_pitch_rad.
+        +-max_roll_rad / +-max_pitch_rad. (Written for speed: it runs every physics step.)
         """
         g = self.gains
-        phi_t = _clip(_finite("roll_target_rad", roll_target_rad), -self.max_roll_rad, self.max_roll_rad)
-        th_t = _clip(_finite("pitch_target_rad", pitch_target_rad), -self.max_pitch_rad, self.max_pitch_rad)
-        thr = _clip(_finite("throttle", throttle), 0.0, 1.0)
+        phi_t, th_t, thr = float(roll_target_rad), float(pitch_target_rad), float(throttle)
+        if not math.isfinite(phi_t + th_t + thr):
+            raise ValueError(f"roll/pitch targets and throttle must be finite, got "
+                             f"{roll_target_rad!r}, {pitch_target_rad!r}, {throttle!r}")
+        mr, mp = self.max_roll_rad, self.max_pitch_rad
+        phi_t = -mr if phi_t < -mr else mr if phi_t > mr else phi_t
+        th_t = -mp if th_t < -mp else mp if th_t > mp else th_t
+        thr = 0.0 if thr < 0.0 else 1.0 if thr > 1.0 else thr
         phi, theta = float(state.roll_rad), float(state.pitch_rad)
-        p, q, r = (float(x) for x in state.body_rates_rps)
-        v = max(float(state.airspeed_mps), 1.0)
-        s = self.scaler(v)
+        p, q, r = state.body_rates_rps
+        p, q, r = float(p), float(q), float(r)
+        v = float(state.airspeed_mps)
+        v = v if v > 1.0 else 1.0
+        vs = v if v > g.min_scaling_airspeed_mps else g.min_scaling_airspeed_mps
+        vs = vs if vs < 2.0 * g.ref_airspeed_mps else 2.0 * g.ref_airspeed_mps
+        s = g.ref_airspeed_mps / vs
         dt = self.dt_s
         gv = GRAVITY_MPS2 / v
-        phi_c = _clip(phi, -math.radians(80.0), math.radians(80.0))
-        r_turn = gv * math.sin(phi_c) * math.cos(theta)
+        phi_c = -_MAX_TURN_ROLL_RAD if phi < -_MAX_TURN_ROLL_RAD else _MAX_TURN_ROLL_RAD \
+            if phi > _MAX_TURN_ROLL_RAD else phi
+        sin_phi, cos_theta = math.sin(phi_c), math.cos(theta)
+        r_turn = gv * sin_phi * cos_theta
         # ---- roll ----
         e_phi = wrap_pi(phi_t - phi)
         a_p = s * (g.roll_kp * e_phi - g.roll_kd * p - g.roll_k_ff_r * r_turn)
-        if not ((a_p + self._i_roll >= 1.0 and e_phi > 0) or (a_p + self._i_roll <= -1.0 and e_phi < 0)):
-            self._i_roll = _clip(self._i_roll + s * g.roll_ki * _clip(e_phi, -0.05, 0.05) * dt, -g.roll_i_limit, g.roll_i_limit)
-        aileron = _clip(a_p + self._i_roll, -1.0, 1.0)
+        if self.trim_throttle is not None:
+            # propeller torque changes with throttle; the trim aileron covers trim_throttle
+            a_p += g.aileron_per_throttle * s * s * (thr - self.trim_throttle)
+        i_r = self._i_roll
+        if not ((a_p + i_r >= 1.0 and e_phi > 0) or (a_p + i_r <= -1.0 and e_phi < 0)):
+            e_i = -_I_ERR_CLIP_RAD if e_phi < -_I_ERR_CLIP_RAD else _I_ERR_CLIP_RAD \
+                if e_phi > _I_ERR_CLIP_RAD else e_phi
+            i_r += s * g.roll_ki * e_i * dt
+            i_r = -g.roll_i_limit if i_r < -g.roll_i_limit else g.roll_i_limit if i_r > g.roll_i_limit else i_r
+            self._i_roll = i_r
+        aileron = a_p + i_r
+        aileron = -1.0 if aileron < -1.0 else 1.0 if aileron > 1.0 else aileron
         # ---- pitch (elevator > 0 is nose down) ----
         e_th = th_t - theta
-        q_turn = gv * math.sin(phi_c) * math.tan(phi_c) * math.cos(theta)
+        q_turn = gv * sin_phi * math.tan(phi_c) * cos_theta
         # pitch-target rate feed-forward (targets may arrive as steps at the setpoint rate:
         # differentiate and low-pass with g.pitch_ff_tau_s)
         raw = 0.0 if self._prev_pitch_target is None else (th_t - self._prev_pitch_target) / dt
         self._prev_pitch_target = th_t
-        self._q_ff += (raw - self._q_ff) * min(1.0, dt / g.pitch_ff_tau_s)
+        k_f = dt / g.pitch_ff_tau_s
+        self._q_ff += (raw - self._q_ff) * (k_f if k_f < 1.0 else 1.0)
         q_ref = q_turn + g.pitch_k_ff_q * self._q_ff
-        up = s * (g.pitch_kp * e_th - g.pitch_kd * (q - q_ref)) + self._i_pitch
+        pd = s * (g.pitch_kp * e_th - g.pitch_kd * (q - q_ref))
+        i_p = self._i_pitch
+        up = pd + i_p
         if not ((up >= 1.0 and e_th > 0) or (up <= -1.0 and e_th < 0)):
-            self._i_pitch = _clip(self._i_pitch + s * g.pitch_ki * _clip(e_th, -0.05, 0.05) * dt, -g.pitch_i_limit, g.pitch_i_limit)
+            e_i = -_I_ERR_CLIP_RAD if e_th < -_I_ERR_CLIP_RAD else _I_ERR_CLIP_RAD \
+                if e_th > _I_ERR_CLIP_RAD else e_th
+            i_p += s * g.pitch_ki * e_i * dt
+            i_p = -g.pitch_i_limit if i_p < -g.pitch_i_limit else g.pitch_i_limit if i_p > g.pitch_i_limit else i_p
+            self._i_pitch = i_p
         ff = 0.0
         if self.trim_alpha_fn is not None:
             # trim elevator follows the trim angle of attack as the airspeed changes
             ff = -g.elevator_per_alpha * (float(self.trim_alpha_fn(v)) - self._alpha_ref)
-        elevator = _clip(ff - (s * (g.pitch_kp * e_th - g.pitch_kd * (q - q_ref)) + self._i_pitch), -1.0, 1.0)
+        elevator = ff - (pd + i_p)
+        elevator = -1.0 if elevator < -1.0 else 1.0 if elevator > 1.0 else elevator
         # ---- yaw: coordination (rudder > 0 yaws nose left) ----
         beta = float(state.beta_rad)
         r_p = s * (-g.yaw_k_beta * beta + g.yaw_k_r * (r - r_turn) - g.yaw_k_ff_r * r_turn)
-        if not ((r_p + self._i_yaw >= 1.0 and beta < 0) or (r_p + self._i_yaw <= -1.0 and beta > 0)):
-            self._i_yaw = _clip(self._i_yaw - s * g.yaw_ki_beta * beta * dt, -g.yaw_i_limit, g.yaw_i_limit)
-        rudder = _clip(r_p + self._i_yaw, -1.0, 1.0)
+        i_y = self._i_yaw
+        if not ((r_p + i_y >= 1.0 and beta < 0) or (r_p + i_y <= -1.0 and beta > 0)):
+            i_y -= s * g.yaw_ki_beta * beta * dt
+            i_y = -g.yaw_i_limit if i_y < -g.yaw_i_limit else g.yaw_i_limit if i_y > g.yaw_i_limit else i_y
+            self._i_yaw = i_y
+        rudder = r_p + i_y
+        rudder = -1.0 if rudder < -1.0 else 1.0 if rudder > 1.0 else rudder
         return SurfaceCommand(aileron, elevator, rudder, thr)
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.envelope import AircraftEnvelope, load_envelope
-from companion.setpoint import accel_to_attitude_setpoint
+from companion.setpoint import AccelSetpointTracker, accel_to_attitude_setpoint
 from sitl.control import AttitudeController, AttitudeGains
 from sitl.jsbsim_sim import InitialCondition, JsbsimSim
 
@@ -82,24 +82,33 @@ def settling_time(trace: Trace, target: float, t_step_s: float, tol: float, col:
 def fly_accel_command(accel_fn, duration_s: float, airspeed_mps: float = 25.0, rate_hz: float = 120.0,
                       setpoint_hz: float = 20.0, envelope: AircraftEnvelope | None = None,
                       gains: AttitudeGains = AttitudeGains(), label: str = "accel",
-                      alt_m: float = 150.0) -> Trace:
+                      alt_m: float = 150.0, use_tracker: bool = True,
+                      tracker_horizon_s: float | None = None) -> Trace:
     """Fly ``accel_fn(state, t0_state) -> a_enu [3]`` through companion.setpoint + the attitude loop.
 
     The setpoint is recomputed at ``setpoint_hz`` (as the companion would send
-    SET_ATTITUDE_TARGET) from the current velocity and heading; the attitude
-    loop runs at the simulation rate.
+    SET_ATTITUDE_TARGET) from the current velocity and heading, by
+    :class:`companion.setpoint.AccelSetpointTracker` (``use_tracker``, default)
+    or the memoryless :func:`companion.setpoint.accel_to_attitude_setpoint`;
+    the attitude loop runs at the simulation rate.
     """
     env = envelope if envelope is not None else load_envelope()
     sim, st = _new_sim(airspeed_mps, rate_hz, alt_m)
     st0 = st
-    ctl = AttitudeController(gains, sim.dt_s, trim_alpha_fn=env.trim_alpha_at, trim_airspeed_mps=airspeed_mps)
+    ctl = AttitudeController(gains, sim.dt_s, trim_alpha_fn=env.trim_alpha_at, trim_airspeed_mps=airspeed_mps,
+                             trim_throttle=sim.trim.throttle)
     every = max(1, int(round(rate_hz / setpoint_hz)))
+    tracker = AccelSetpointTracker(env) if tracker_horizon_s is None else \
+        AccelSetpointTracker(env, horizon_s=tracker_horizon_s)
     rows = []
     sp = None
     for k in range(int(round(duration_s * rate_hz))):
         if k % every == 0:
             a = np.asarray(accel_fn(st, st0), dtype=np.float64)
-            sp = accel_to_attitude_setpoint(a, st.velocity_enu_mps, st.yaw_rad, env)
+            if use_tracker:
+                sp = tracker.update(st.time_s, a, st.velocity_enu_mps, st.yaw_rad)
+            else:
+                sp = accel_to_attitude_setpoint(a, st.velocity_enu_mps, st.yaw_rad, env)
         cmd = ctl.update(sp.roll_rad, sp.pitch_rad, sp.thrust, st)
         sim.set_controls(cmd.aileron, cmd.elevator, cmd.rudder, cmd.throttle)
         st = sim.step()

@@ -108,3 +108,45 @@ def test_scalar_path_equals_vectorised_kinetics(rng):
         assert abs(sp.thrust_n - float(sat.thrust_n)) < 1e-9
         np.testing.assert_allclose(sp.achieved_accel_enu_mps2, K.controls_to_accel(sat, V, gam, chi, par),
                                    atol=1e-9)
+
+
+def test_tracker_integrates_commanded_flight_path_and_resets():
+    from companion.setpoint import AccelSetpointTracker
+
+    tr = AccelSetpointTracker(ENV, horizon_s=0.05, max_gamma_error_rad=math.radians(5.0))
+    v = np.array([25.0, 0.0, 0.0])
+    a = np.array([0.0, 0.0, 1.0])
+    sp0 = tr.update(10.0, a, v, math.pi / 2)
+    direct = accel_to_attitude_setpoint(a, v, math.pi / 2, ENV, horizon_s=0.05)
+    assert sp0.gamma_ref_rad == sp0.gamma_rad == 0.0
+    assert abs(sp0.pitch_rad - direct.pitch_rad) < 1e-12
+    # 0.1 s later, same (level) velocity: the reference advanced by gamma_dot * dt
+    sp1 = tr.update(10.1, a, v, math.pi / 2)
+    assert abs(sp1.gamma_ref_rad - sp0.gamma_dot_rps * 0.1) < 1e-12
+    assert sp1.pitch_rad > sp0.pitch_rad
+    # the reference never leaves the measured gamma by more than the limit
+    for k in range(2, 200):
+        sp = tr.update(10.0 + 0.1 * k, a, v, math.pi / 2)
+    assert abs(sp.gamma_ref_rad - sp.gamma_rad) <= math.radians(5.0) + 1e-12
+    # a time gap (or reset) restarts from the measured flight path
+    assert tr.update(100.0, a, v, math.pi / 2).gamma_ref_rad == 0.0
+    tr.reset()
+    assert tr.update(100.05, a, v, math.pi / 2).gamma_ref_rad == 0.0
+    with pytest.raises(ValueError):
+        tr.update(float("nan"), a, v, 0.0)
+    with pytest.raises(ValueError):
+        AccelSetpointTracker(ENV, horizon_s=-1.0)
+
+
+def test_thrust_lead_raises_thrust_while_pulling_up():
+    v = np.array([25.0, 0.0, 0.0])
+    a = np.array([0.0, 0.0, 1.5])
+    lead = accel_to_attitude_setpoint(a, v, 0.0, ENV, thrust_lead_s=0.4)
+    none = accel_to_attitude_setpoint(a, v, 0.0, ENV, thrust_lead_s=0.0)
+    assert lead.thrust_n == none.thrust_n                     # the record keeps eq. (9) itself
+    # eq. (9) at gamma_lead = gamma_dot * 0.4 (level now, no horizontal command):
+    # m sin(gamma_lead) (a_z + g) more thrust, less a slightly smaller induced drag (5 % band)
+    g_lead = lead.gamma_dot_rps * 0.4
+    extra = 11.0 * math.sin(g_lead) * (1.5 + G)
+    t_max = float(ENV.max_thrust_at(25.0))
+    assert abs((lead.thrust - none.thrust) * t_max - extra) < 0.05 * extra
