@@ -229,6 +229,17 @@ def main(argv: list[str] | None = None) -> int:
                          f"({got[0]:.2f}, {got[1]:.2f}, {got[2]:.2f}) m/s^2, {100 * err:.1f} % | "
                          f"{'yes' if err < 0.2 else 'NO'} |")
             bar.update()
+    for c in ((0.0, 1.0, 0.0), (2.0, 0.0, 0.0)):
+        # baseline: the memoryless conversion (pitch built on the measured flight path)
+        trb = fly_accel_command(accel_command(*c), 3.0, use_tracker=False)
+        trt = fly_accel_command(accel_command(*c), 3.0)
+        want = np.array(c)
+        eb = [float(np.linalg.norm(np.array(achieved_components(trb, t - 0.25, t + 0.25)) - want)) / np.linalg.norm(want)
+              for t in (2.0, 2.75)]
+        et = [float(np.linalg.norm(np.array(achieved_components(trt, t - 0.25, t + 0.25)) - want)) / np.linalg.norm(want)
+              for t in (2.0, 2.75)]
+        lines.append(f"| baseline memoryless setpoint vs tracker, accel {c}: error at 2 s / 2.75 s | 25.0 | "
+                     f"(comparison) | {100 * eb[0]:.1f} / {100 * eb[1]:.1f} % vs {100 * et[0]:.1f} / {100 * et[1]:.1f} % | - |")
     lvl = fly_accel_command(altitude_hold_command(), 60.0, label="level")
     dev = float(np.max(np.abs(lvl.data[:, ALT_M] - lvl.data[0, ALT_M])))
     vdev = float(np.max(np.abs(lvl.data[:, AIRSPEED_MPS] - 25.0)))
