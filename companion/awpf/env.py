@@ -15,7 +15,9 @@ one every UAV of a 3-, 5- or 8-UAV formation flies (only the VFT allocation chan
 Dynamics:
 
 * ``paper``: 1 s control cycle, the UAV flies the commanded velocity for one cycle
-  (speed clipped to [0, 78] m/s), starting at rest (Section VI-A).
+  (speed clipped to [0, 78] m/s), starting at rest near the origin (Section VI-A) in half of
+  the training episodes and near its VFT with the leader's velocity in the other half (so
+  the following phase is trained from the first episodes); evaluation uses the paper's starts.
 * ``fixedwing``: eq. (1)-(9) point mass with the aircraft envelope at 10 Hz (see
   :class:`FixedWingDynamics`), starting airborne at cruise airspeed.
 
@@ -62,6 +64,10 @@ DYNAMICS: tuple[str, ...] = ("paper", "fixedwing")
 #: no incentive to diverge) once e_d exceeds this, m. Keeps km-scale random-walk states of the
 #: warm-up out of the replay buffer, whose huge targets otherwise dominate the critic's loss.
 DIVERGENCE_GUARD_M: float = 300.0
+#: Training starts (``paper``): with this probability the UAV starts within +-NEAR_START_M of its VFT
+#: with the leader's velocity (+2 m/s noise), otherwise at rest near the origin as in Section VI-A.
+NEAR_START_PROB: float = 0.5
+NEAR_START_M: float = 15.0
 #: Look-ahead of the VFT in the observation (see module doc "VFT look-ahead"), s.
 DEFAULT_LOOKAHEAD_S = {"paper": PAPER_DT_S, "fixedwing": 2.0}
 
@@ -159,9 +165,18 @@ class AwpfEnv(gym.Env):
             start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
             path = options.get("path") or P.random_path(rng, dur, start_leader)
             start = options.get("start_enu_m")
-            if start is None:
-                start = np.array([rng.uniform(0, 20), rng.uniform(0, 20), 0.0])
             start_vel = options.get("start_vel_enu_mps", np.zeros(3))
+            if start is None:
+                if rng.uniform() < NEAR_START_PROB:
+                    # following-phase start: near the VFT, flying roughly with the leader
+                    beta = float(options.get("beta_rad", rng.uniform(0, 2 * np.pi)))
+                    options["beta_rad"] = beta
+                    q0 = P.vft_positions(path.position(0.0), beta, self.radius_m)[0]
+                    start = q0 + rng.uniform(-NEAR_START_M, NEAR_START_M, 3)
+                    start_vel = path.velocity(0.0) + rng.normal(0.0, 2.0, 3)
+                else:
+                    # Section VI-A start: at rest near the origin
+                    start = np.array([rng.uniform(0, 20), rng.uniform(0, 20), 0.0])
         else:
             path, start, start_vel = self.dyn.training_start(rng, dur, options)
         self.path = path
@@ -232,12 +247,17 @@ class FormationEnv(gym.Env):
         start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
         self.path = options.get("path") or P.random_path(rng, self.episode_s + self.lookahead_s + 5.0, start_leader)
         start = options.get("start_enu_m")
+        start_vel = np.zeros((self.n, 3))
         if start is None:
-            base = np.array(formation_starts(self.n))
-            start = base + np.concatenate([rng.uniform(-3, 3, (self.n, 2)), np.zeros((self.n, 1))], axis=1)
+            if rng.uniform() < NEAR_START_PROB:   # same start distribution as AwpfEnv
+                start = self._vfts(0.0) + rng.uniform(-NEAR_START_M, NEAR_START_M, (self.n, 3))
+                start_vel = self.path.velocity(0.0) + rng.normal(0.0, 2.0, (self.n, 3))
+            else:
+                base = np.array(formation_starts(self.n))
+                start = base + np.concatenate([rng.uniform(-3, 3, (self.n, 2)), np.zeros((self.n, 1))], axis=1)
         self.t_s = 0.0
         self.k = 0
-        self.dyn.reset(np.asarray(start), np.zeros((self.n, 3)))
+        self.dyn.reset(np.asarray(start), start_vel)
         return self._obs(), {"e_d_m": self.errors()}
 
     def step(self, action):

@@ -2,13 +2,14 @@
 
 Architecture (the paper gives none; Skyweave's documented choice):
 
-* input features: the normalised 13-vector(s) of :mod:`companion.awpf.observation`, plus,
-  per UAV block, the relative VFT offset ``(u_ie - u_i) / REL_SCALE_M`` computed from the
-  same 13 numbers by a fixed (not trained) linear map. The observation stays the paper's
-  13-vector; the extra 3 features only re-express two of its parts so that a 1 m error is
-  not a 0.001 change in a 1000 m-scaled input (with absolute positions alone the network
-  must learn a large-weight difference of two inputs, which did not reach metre accuracy
-  within the paper's 200-episode budget);
+* input features: a fixed (not trained) map of each UAV's normalised 13-vector
+  (:mod:`companion.awpf.observation`) to 10 translation-invariant numbers: chi, gamma, the
+  velocity (3), e_d, e_v and the VFT offset ``(u_ie - u_i) / REL_SCALE_M`` (3). The observation
+  stays the paper's 13-vector; the map only re-expresses its position parts as their
+  difference and drops the absolute position, on which a path-following law must not depend.
+  Measured reason: with the raw 13 inputs (absolute positions scaled by 1000 m) DDPG did not
+  reach metre accuracy in the 200-episode budget - a 1 m error is a 0.001 change of an input,
+  and the absolute positions drift over an episode as nuisance inputs;
 * two hidden layers of 256 ReLU units (``hidden=(256, 256)``);
 * actor: ``tanh`` output scaled to the action bounds ``[act_low, act_high]`` (stored as
   buffers so a saved state dict is self-contained); critic: ``Q(s, a)`` with the action
@@ -20,23 +21,28 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from companion.awpf.observation import OBS_DIM, OBS_POS, OBS_VFT, POS_SCALE_M
+from companion.awpf.observation import OBS_CHI, OBS_DIM, OBS_ED, OBS_EV, OBS_POS, OBS_VEL, OBS_VFT, POS_SCALE_M
 
 #: Scale of the relative VFT offset feature, m.
 REL_SCALE_M: float = 20.0
 
 
 def features(obs: torch.Tensor) -> torch.Tensor:
-    """``[B, 13 P]`` observations -> ``[B, 16 P]`` features (the 13-vector blocks and their VFT offsets)."""
+    """``[B, 13 P]`` observations -> ``[B, 10 P]`` translation-invariant features (see module doc)."""
     if obs.shape[-1] % OBS_DIM:
         raise ValueError(f"features: last axis {obs.shape[-1]} is not a multiple of {OBS_DIM}")
     blocks = obs.reshape(*obs.shape[:-1], -1, OBS_DIM)
     rel = (blocks[..., OBS_VFT] - blocks[..., OBS_POS]) * (POS_SCALE_M / REL_SCALE_M)
-    return torch.cat([blocks, rel], dim=-1).reshape(*obs.shape[:-1], -1)
+    return torch.cat([blocks[..., OBS_CHI:OBS_VEL.stop], blocks[..., OBS_ED:OBS_EV + 1], rel],
+                     dim=-1).reshape(*obs.shape[:-1], -1)
+
+
+#: Features per UAV block.
+FEATURES_PER_UAV: int = 10
 
 
 def feature_dim(obs_dim: int) -> int:
-    return obs_dim // OBS_DIM * (OBS_DIM + 3)
+    return obs_dim // OBS_DIM * FEATURES_PER_UAV
 
 
 def mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:
