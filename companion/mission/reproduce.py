@@ -37,6 +37,23 @@ def variants(scn) -> dict:
             "FF-planar": scn.replace(altitude_offsets_m=planar, vfeo=ff)}
 
 
+#: Graze variant: the leader ends its climb this much lower, so s1 passes ~3 m (not 0.3 m) from a VFT.
+GRAZE_DROP_M = 3.0
+
+
+def graze_variant(scn, drop_m: float = GRAZE_DROP_M):
+    """The scenario with the leader's climbing segments scaled so that it is ``drop_m`` lower when it
+    levels off: s1 then passes about ``drop_m`` below the formation plane instead of through a VFT."""
+    segs = list(scn.leader.segments)
+    climb_t = sum(g.duration_s for g in segs if g.climb_rate_mps != 0.0)
+    rise = sum(g.duration_s * g.climb_rate_mps for g in segs)
+    if climb_t <= 0 or rise <= drop_m:
+        return scn
+    k = (rise - drop_m) / rise
+    segs = tuple(replace(g, climb_rate_mps=g.climb_rate_mps * k) for g in segs)
+    return scn.replace(name=scn.name + "-graze", leader=replace(scn.leader, segments=segs))
+
+
 def _runs(scn, follower, progress: bool = True):
     """name -> record for :func:`variants`."""
     items = list(variants(scn).items())
@@ -79,7 +96,24 @@ def _err_at(rec, t_s: float, obstacle: int = 1) -> float:
     return float(M.obstacle_errors(rec)[k, obstacle])
 
 
-def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0) -> str:
+def miss_sweep(scn, follower, drops=(3.0, 4.0, 5.0)) -> list[tuple]:
+    """Max following error during the s1 avoidance against the miss distance: the leader levels off
+    ``drop`` m lower (:func:`graze_variant`). Rows ``(drop, miss without avoidance, max error,
+    recovery s, min distance with avoidance)``."""
+    out = []
+    for drop in drops:
+        g = graze_variant(scn, drop)
+        off = g.replace(avoidance=replace(g.avoidance, enabled=False), vfeo=replace(g.vfeo, enabled=False))
+        Son = M.summarize(run_mission(g, follower=follower))
+        Soff = M.summarize(run_mission(off, follower=follower))
+        ep = [x for x in Son.episodes if x.start_s >= 250]
+        mx = max((x.max_error_m for x in ep), default=float("nan"))
+        out.append((drop, float(Soff.min_obstacle_distance_m[1].min()), mx,
+                    ep[-1].recovered_s if ep else float("nan"), float(Son.min_obstacle_distance_m[1].min())))
+    return out
+
+
+def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0, sweep=None) -> str:
     vf, ff = runs["VF"], runs["FF"]
     S = M.summarize(vf)
     e = M.following_error(vf)
@@ -132,6 +166,10 @@ def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0) -> 
                      "never" if not np.isfinite(rec_s) else f"{rec_s:.0f} s", f"pre level {f1.pre_level_m:.2f} m"))
     else:
         rows.append(("avoidance during (following, s1)", "281-330 s", "not triggered", ""))
+    for drop, miss, mx, rec_s, dmin_av in (sweep or ()):
+        rows.append((f"max following error during avoidance, leader {drop:.0f} m lower (s1 passes {miss:.2f} m "
+                     "from the nearest UAV without avoidance)", "2.92 m", f"{mx:.2f} m",
+                     f"{mx - 2.92:+.2f} m; min distance with avoidance {dmin_av:.2f} m; back {rec_s:.0f} s after"))
     dmin = S.min_obstacle_distance_m
     cd = S.collision_distance_m
     rows.append(("collision", "none", "none" if not S.collision else "COLLISION",
@@ -335,10 +373,11 @@ def main(argv: list[str] | None = None) -> int:
     mc = monte_carlo(scn, follower, range(a.seeds)) if a.seeds > 0 else None
     figs = figures(runs, out)
     f89, awpf_rows = awpf_evaluation(Path(a.awpf_dir), out)
-    md = table(runs, name, awpf_rows, mc, a.seeds)
+    sweep = miss_sweep(scn, follower)
+    md = table(runs, name, awpf_rows, mc, a.seeds, sweep)
     (out / "table.md").write_text(md + "\n")
     print(md)
-    print(f"\nfollower: {name}; {len(runs) + 4 * a.seeds} missions in {time.perf_counter() - t0:.1f} s; figures: "
+    print(f"\nfollower: {name}; {len(runs) + 4 * a.seeds + 6} missions in {time.perf_counter() - t0:.1f} s; figures: "
           f"{', '.join(p.name for p in figs + f89)} -> {out}")
     return 0
 
