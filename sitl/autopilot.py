@@ -42,6 +42,8 @@ BASE_PORT: int = 5760
 PORTS_PER_INSTANCE: int = 10
 #: Most peers (ground stations, companions) that get the telemetry of one autopilot.
 MAX_PEERS: int = 8
+#: Largest UDP payload when frames are batched (below a 1500-byte MTU).
+MAX_BATCH_BYTES: int = 1400
 #: Receive buffer asked for on the MAVLink socket.
 RCVBUF_BYTES: int = 1 << 20
 #: Largest UDP datagram read.
@@ -74,7 +76,8 @@ class AutopilotProcess:
     def __init__(self, flight: FlightModel, surface: AutopilotSurface, *, mav_port: int,
                  lockstep_port: int | None = None, speed: float = 1.0, host: str = "127.0.0.1",
                  outs: list[tuple[str, int]] | None = None, idle_timeout_s: float = 600.0,
-                 duration_s: float | None = None) -> None:
+                 duration_s: float | None = None, batch: bool = True) -> None:
+        self.batch = bool(batch)
         self.flight = flight
         self.surface = surface
         surface.observe(flight.state())
@@ -124,13 +127,32 @@ class AutopilotProcess:
 
     # ------------------------------------------------------------------ io
     def _send(self, msgs: list) -> None:
+        """Pack ``msgs`` and send them to every peer and --out address.
+
+        Frames produced together (one tick's streams, a parameter list) share UDP
+        datagrams of at most :data:`MAX_BATCH_BYTES` when ``batch`` is on, as
+        ArduPilot's UDP links do; every MAVLink parser reads several frames per datagram.
+        """
         if not msgs:
             return
         targets = list(self.peers) + [a for a in self.outs if a not in self.peers]
+        if not targets:
+            return
         mav = self.surface.mav
+        bufs = []
         for m in msgs:
-            buf = m.pack(mav)
+            bufs.append(m.pack(mav))
             mav.seq = (mav.seq + 1) % 256
+        if self.batch and len(bufs) > 1:
+            grouped, cur = [], b""
+            for b in bufs:
+                if cur and len(cur) + len(b) > MAX_BATCH_BYTES:
+                    grouped.append(cur)
+                    cur = b""
+                cur += b
+            grouped.append(cur)
+            bufs = grouped
+        for buf in bufs:
             for addr in targets:
                 try:
                     self.mav_sock.sendto(buf, addr)
@@ -283,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="lockstep: exit after this many wall seconds without a grant (default 600)")
     ap.add_argument("--parent-pid", type=int, default=None,
                     help="exit when our parent is no longer this pid (harnesses pass their pid: no orphans)")
+    ap.add_argument("--no-batch", action="store_true",
+                    help="one MAVLink frame per UDP datagram (default: frames of one tick share datagrams)")
     ap.add_argument("--stats-file", type=Path, default=None, help="write the run's counters as JSON on exit")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
@@ -322,7 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     proc = AutopilotProcess(flight, surface, mav_port=mav_port,
                             lockstep_port=ls_port if args.clock == "lockstep" else None,
                             speed=args.speed, host=args.host, outs=args.out,
-                            idle_timeout_s=args.idle_timeout, duration_s=args.duration)
+                            idle_timeout_s=args.idle_timeout, duration_s=args.duration,
+                            batch=not args.no_batch)
 
     if args.parent_pid is not None:
         proc.parent_pid = args.parent_pid

@@ -189,9 +189,9 @@ class SitlClient:
                 return out
             except OSError:
                 continue
-            if self.wanted_ids is not None and len(data) >= 10 and data[0] == mavlink.PROTOCOL_MARKER_V2:
-                if (data[7] | (data[8] << 8) | (data[9] << 16)) not in self.wanted_ids:
-                    self.skipped += 1
+            if self.wanted_ids is not None:
+                data = self._keep_wanted(data)
+                if not data:
                     continue
             try:
                 msgs = self.mav.parse_buffer(data) or []
@@ -202,6 +202,22 @@ class SitlClient:
                     continue
                 self._record(m)
                 out.append(m)
+
+    def _keep_wanted(self, data: bytes) -> bytes:
+        """The MAVLink 2 frames of a datagram whose id is wanted (header peek, no decode)."""
+        out, i, n = [], 0, len(data)
+        while i + 10 <= n and data[i] == mavlink.PROTOCOL_MARKER_V2:
+            length = data[i + 1] + mavlink.HEADER_LEN_V2 + 2
+            if data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
+                length += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+            if (data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)) in self.wanted_ids:
+                out.append(data[i:i + length])
+            else:
+                self.skipped += 1
+            i += length
+        if i < n:  # not MAVLink 2 framing: leave it to the parser
+            out.append(data[i:])
+        return b"".join(out)
 
     def wait(self, mtype: str | list[str], timeout_s: float | None = None, cond=None):
         """Wait (bounded) for a message of ``mtype`` satisfying ``cond``; None on timeout.

@@ -359,6 +359,7 @@ class AutopilotSurface:
         self.interval_override_us: dict[str, int] = {}
         self._outbox: list = []
         self._param_version = 0
+        self._geo_memo: tuple | None = None
         self._nav_key: tuple | None = None
         self._nav_cached: NavTarget | None = None
         self._last_state: VehicleState | None = None
@@ -832,10 +833,15 @@ class AutopilotSurface:
 
     # ------------------------------------------------------------------ message builders
     def _geodetic(self, p_enu: np.ndarray) -> tuple[float, float, float]:
+        """Geodetic position of an ENU point (memoised for the last point: one tick's builders share it)."""
+        if self._geo_memo is not None and self._geo_memo[0] is p_enu:
+            return self._geo_memo[1]
         c = self.config
         lat, lon, alt = frames.enu_to_geodetic(np.asarray(p_enu, dtype=float), c.origin_lat_deg,
                                                c.origin_lon_deg, c.origin_alt_m)
-        return float(lat), float(lon), float(alt)
+        out = (float(lat), float(lon), float(alt))
+        self._geo_memo = (p_enu, out)
+        return out
 
     def base_mode(self) -> int:
         M = mavlink
