@@ -1,6 +1,7 @@
 """Companion-side conversion: ENU acceleration command -> SET_ATTITUDE_TARGET fields.
 
-Pure function, no pymavlink import: the caller encodes the returned record.
+A pure function plus a small stateful wrapper with explicit ``reset()``; no
+pymavlink import: the caller encodes the returned frozen record.
 
 Chain (one call per control period, with the UAV's current velocity):
 
@@ -16,8 +17,9 @@ Chain (one call per control period, with the UAV's current velocity):
 
    * roll = -phi (aircraft roll, right wing down positive; the paper's phi is
      positive for a left turn, see :mod:`companion.kinetics`),
-   * pitch = gamma + gamma_dot * horizon_s + alpha(n, V) cos(roll): the current
-     flight-path angle, plus the commanded flight-path change over the attitude
+   * pitch = gamma_ref + gamma_dot * horizon_s + alpha(n, V) cos(roll): the
+     reference flight-path angle (the measured one, or the tracker's integrated
+     reference, see below), plus the commanded flight-path change over the attitude
      loop's lag (``horizon_s``, default 0.12 s; gamma_dot from the corrected
      eq. (5) with the saturated n, phi), plus the angle of attack that produces
      the load factor n (level trim alpha from the envelope's trim table plus
@@ -25,7 +27,8 @@ Chain (one call per control period, with the UAV's current velocity):
      (V + V_dot horizon_s, V_dot from eq. (4): without it an along-track
      acceleration makes the aircraft climb), projected by the bank,
    * thrust = T / T_max(V) in [0, 1] (normalised by the motor's full-throttle
-     thrust at the current airspeed; the autopilot uses it as throttle),
+     thrust at the current airspeed; the autopilot uses it as throttle), T from
+     eq. (9) at gamma + gamma_dot * thrust_lead_s (propeller spin-up lag),
    * yaw = the current heading (ignored by ArduPlane / PX4 fixed wing, but the
      quaternion must contain one),
    * quaternion (w, x, y, z): body FRD w.r.t. NED, from
