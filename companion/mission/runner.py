@@ -472,6 +472,7 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
         from tqdm import tqdm
         steps = tqdm(steps, desc=f"mission {scn.name}", unit="cycle")
     plan = None
+    prev_active = np.zeros(len(scn.uavs), dtype=bool)
     for k in steps:
         t = k * scn.dt_s
         truths = obstacle_truth(scn, t)
@@ -489,6 +490,7 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
                 if sr.estimate is not None:
                     fixes[tru.index] = sr.estimate
                     rv, vv = _per_uav_variances(scn, sr.reports, rv, vv)
+        old_tracks = state.tracks
         tracks = update_tracks(scn, state.tracks, t, truths, fixes)
         state = replace(state, tracks=tracks, range_var_m2=rv, rate_var_m2ps2=vv)
         if k % sense_every == 0:
@@ -507,6 +509,8 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
         g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, gplan, tracks, scn.dt_s)
         dyn = dynamics.step(state.position_enu_m, state.velocity_enu_mps, state.dyn_state, g.v_cmd_enu_mps, scn.dt_s)
         builder.cycle(k, t, state, truths, sensing, tracks, plan if k % sense_every == 0 else None, g, dyn)
+        _log_transitions(builder, scn, t, prev_active, g.avoid_active, old_tracks, tracks)
+        prev_active = g.avoid_active
         t_next = (k + 1) * scn.dt_s
         if (k + 1) % sense_every == 0 and plan is not None:
             next_targets = plan.targets if plan.vfeo_triggered else nominal_targets(scn, leader_path, t_next)
@@ -520,6 +524,20 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
     tracks = update_tracks(scn, state.tracks, t_end, truths, {})
     builder.final(scn.n_steps, t_end, replace(state, tracks=tracks), truths, tracks)
     return builder.build(wall_s=time.perf_counter() - t0)
+
+
+def _log_transitions(builder, scn: Scenario, t: float, prev_active, active, old_tracks, new_tracks) -> None:
+    """Events: avoidance start / end per UAV, obstacle track acquired / lost."""
+    for i in np.flatnonzero(active & ~prev_active):
+        builder.event("avoid-start", t, uav_id=int(scn.uav_ids[i]))
+    for i in np.flatnonzero(prev_active & ~active):
+        builder.event("avoid-end", t, uav_id=int(scn.uav_ids[i]))
+    old = {tr.index for tr in old_tracks}
+    new = {tr.index for tr in new_tracks}
+    for i in sorted(new - old):
+        builder.event("track-new", t, obstacle=scn.obstacles[i].name)
+    for i in sorted(old - new):
+        builder.event("track-lost", t, obstacle=scn.obstacles[i].name)
 
 
 def _per_uav_variances(scn: Scenario, reports, rv, vv):

@@ -143,3 +143,21 @@ def test_planar_formation_sees_the_mirror_and_altitude_offsets_resolve_it():
     # planar: for one of the two sides the fix is the mirror, about 2 x 12 m off
     assert worst_planar > 15.0
     assert worst_offset < 1.0
+
+
+def test_track_is_predicted_between_reports_with_growing_covariance():
+    """Sensing every 2 s, control every 1 s: odd cycles carry the eq. (17) prediction, whose
+    position uncertainty is larger than the fix it came from; events log track and avoidance."""
+    from dataclasses import replace as dreplace
+
+    s = _short()
+    s = s.replace(sensing=dreplace(s.sensing, period_s=2.0))
+    rec = run_mission(s)
+    fresh = rec["est_fresh"][:, 0]
+    have = np.isfinite(rec["est_sigma_p_m"][:, 0])
+    ks = [k for k in range(3, 30) if have[k] and have[k - 1] and fresh[k - 1] and not fresh[k]]
+    assert len(ks) >= 4
+    for k in ks:
+        assert rec["est_sigma_p_m"][k, 0] > rec["est_sigma_p_m"][k - 1, 0]
+    kinds = {e["kind"] for e in rec.events}
+    assert {"track-new", "avoid-start", "avoid-end"} <= kinds
