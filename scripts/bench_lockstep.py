@@ -59,13 +59,16 @@ def main(argv: list[str] | None = None) -> int:
           f"autopilot physics-loop share of its wall time {stats.get('physics_wall_s', 0) / max(stats.get('wall_s', 1), 1e-9):.2f}")
 
     args.out.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
     labels = (["raw JSBSim", "loop in-process"] + [f"{ch} step/grant" for ch in args.chunks]
               + [f"{args.chunks[-1]}/grant, decode all"])
     vals = [raw / RATE_HZ] + [r.factor for r in rows]
     ax.bar(labels, vals, color=["grey", "tab:orange"] + ["tab:blue"] * (len(rows) - 1))
     ax.axhline(50, color="tab:red", ls="--", label="50x target")
     ax.set_yscale("log")
+    ax.tick_params(axis="x", labelrotation=30)
+    for lbl in ax.get_xticklabels():
+        lbl.set_horizontalalignment("right")
     ax.set_ylabel("realtime factor")
     ax.set_title("SITL lockstep speed (one process + scripted MAVLink client)")
     ax.legend()

@@ -78,10 +78,12 @@ def in_process_loop_rate(n_steps: int = 6000) -> float:
     from sitl.autopilot import AutopilotProcess
     from sitl.client import free_port_pair
     from sitl.jsbsim_flight import JsbsimFlight
-    from sitl.mavlink_surface import MODE_GUIDED, AutopilotSurface, SurfaceConfig
+    from sitl.mavlink_surface import MODE_GUIDED, AutopilotSurface, GuidedSetpoint, SurfaceConfig
 
     s = AutopilotSurface(SurfaceConfig(armed=True, initial_mode=MODE_GUIDED))
     f = JsbsimFlight((0.0, 0.0, 100.0), 0.0, 25.0, 1.0 / RATE_HZ, params=s.params)
+    s.params.set("GUID_TIMEOUT", 60.0)  # fly one attitude setpoint, as the lockstep rows do
+    s.setpoint = GuidedSetpoint(math.radians(20.0), math.radians(3.0), 0.5, 0)
     port = free_port_pair()
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
