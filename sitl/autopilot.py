@@ -256,6 +256,7 @@ class AutopilotProcess:
             "realtime_factor": sim_s / wall if wall > 0 else 0.0,
             "sent": self.sent,
             "send_errors": self.send_errors,
+            "realtime_lagged_steps": self.clock.lagged_steps if self.clock is not None else 0,
             "lockstep_grants": self.tracker.grants,
             "lockstep_duplicates": self.tracker.duplicates,
             "mode": self.surface.mode,
