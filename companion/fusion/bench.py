@@ -256,8 +256,9 @@ def report_a(geo, near, rows, rv, vv):
     out.append("(a) TWLS position RMSE / sqrt(tr CRLB_P) per geometry (velocity: RMSE / eps_V); "
                f"sigma_r = {np.sqrt(rv) * 1e3:.2f} mm, sigma_v = {np.sqrt(vv) * 1e3:.2f} mm/s at 1x.\n"
                "median/p90/max/vel: plain Ho & Xu TWLS (planar mode where coplanar, no Gauss-Newton); "
-               "'default' = twls_arrays/fuse_reports default (Gauss-Newton after near-planar or "
-               f"ill-conditioned stage 1). Prior = truth + N(0, {PRIOR_SIGMA_M:g} m) per axis.")
+               "'default' = twls_arrays/fuse_reports default (Gauss-Newton after a near-planar or "
+               "ill-conditioned stage 1, Gauss-Newton from the prior after an inconsistent fix). "
+               f"Prior = truth + N(0, {PRIOR_SIGMA_M:g} m) per axis.")
     out.append(_fmt_table(hdr, tab))
     # where it departs: distance band x elevation at each level
     bands = [(20, 80), (80, 140), (140, 200)]
@@ -351,6 +352,10 @@ def plot(path: Path, geo, rows, cb, lat):
     ax[2].set_ylabel("median latency (ms)")
     ax[2].legend(fontsize=8)
     ax[2].set_title("(c) latency per cycle")
+    from matplotlib.ticker import NullFormatter
+    for a_ in ax:
+        a_.xaxis.set_minor_formatter(NullFormatter())
+    ax[1].yaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -71,6 +71,10 @@ COPLANAR_TOL_M = 1e-9
 COPLANAR_TOL_MPS = 1e-9
 #: Stage-1 (scaled) condition number above which Gauss-Newton steps follow TWLS automatically.
 REFINE_CONDITION = 1e8
+#: Gauss-Newton steps after an ill-conditioned stage 1 (and from the prior after an inconsistent fix).
+ILL_CONDITIONED_GN_STEPS = 6
+#: ML cost (eq. 49, chi-square with 2P-8 dof for TWLS) above which a fix counts as inconsistent.
+INCONSISTENT_COST = 1e3
 #: Gauss-Newton trust region: largest position step as a fraction of the range to the MUAV.
 GN_MAX_STEP_FRACTION = 0.1
 #: Between PLANAR_TOL and this flatness both modes run and the lower ML cost wins.
@@ -333,8 +337,10 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     (eq. 49) is kept. ``refine_steps``: Gauss-Newton steps on eq. (49) after TWLS for
     every row (extension); ``None`` (default) applies ``NEAR_PLANAR_GN_STEPS`` only to
     rows solved in planar mode whose sensors are not exactly coplanar with a common
-    velocity, and to rows whose stage-1 condition number exceeds ``REFINE_CONDITION``
-    (flag ``refined``); ``0`` is plain TWLS everywhere.
+    velocity, ``ILL_CONDITIONED_GN_STEPS`` to rows whose stage-1 condition number exceeds
+    ``REFINE_CONDITION``, and replaces a fix whose ML cost exceeds ``INCONSISTENT_COST``
+    by Gauss-Newton from the prior when that fits better (flag ``refined``); ``0`` is
+    plain TWLS everywhere.
     """
     if validate:
         arrs, _ = validate_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
@@ -381,11 +387,12 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     vel = Ud[:, 0] + np.einsum("nji,nj->ni", R, q_loc)
     inexact = planar & ((np.abs(x[..., 2]).max(-1) > COPLANAR_TOL_M) | (np.abs(v[..., 2]).max(-1) > COPLANAR_TOL_MPS))
     if refine_steps is None:
-        refined = inexact | (cond1 > REFINE_CONDITION)
-        if np.any(refined):
-            pos[refined], vel[refined] = gauss_newton_polish(
-                pos[refined], vel[refined], U[refined], Ud[refined], rd[refined], rr[refined], rv[refined],
-                vv[refined], NEAR_PLANAR_GN_STEPS)
+        ill = cond1 > REFINE_CONDITION
+        refined = inexact | ill
+        for rows, steps in ((inexact & ~ill, NEAR_PLANAR_GN_STEPS), (ill, ILL_CONDITIONED_GN_STEPS)):
+            if np.any(rows):
+                pos[rows], vel[rows] = gauss_newton_polish(
+                    pos[rows], vel[rows], U[rows], Ud[rows], rd[rows], rr[rows], rv[rows], vv[rows], steps)
     elif refine_steps > 0:
         refined = np.ones(n, dtype=bool)
         pos, vel = gauss_newton_polish(pos, vel, U, Ud, rd, rr, rv, vv, refine_steps)
@@ -411,6 +418,22 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
         planar = planar.copy()
         planar[idx] = True
         refined[idx] = steps > 0
+    if refine_steps is None:
+        # consistency check: a fix whose ML cost (eq. 49) is far above its chi-square level is
+        # replaced by Gauss-Newton from the prior when that fits the measurements better
+        cost = whitened_cost(pos, vel, U, Ud, rd, rr, rv, vv)
+        has_prior = np.all(np.isfinite(prior), axis=-1)
+        bad = has_prior & ~(cost <= INCONSISTENT_COST)
+        if np.any(bad):
+            v0 = np.where(np.all(np.isfinite(vel[bad]), axis=-1, keepdims=True), vel[bad], Ud[bad, 0])
+            pp, vp = gauss_newton_polish(prior[bad], v0, U[bad], Ud[bad], rd[bad], rr[bad], rv[bad], vv[bad],
+                                         ILL_CONDITIONED_GN_STEPS)
+            cp = whitened_cost(pp, vp, U[bad], Ud[bad], rd[bad], rr[bad], rv[bad], vv[bad])
+            better = np.isfinite(cp) & ~(cp >= cost[bad])
+            idx = np.flatnonzero(bad)[better]
+            pos[idx], vel[idx] = pp[better], vp[better]
+            refined[idx] = True
+            p_loc[idx] = np.einsum("nij,nj->ni", R[idx], pos[idx] - U[idx, 0])
     r1 = np.linalg.norm(p_loc, axis=-1)
     elev = np.arcsin(np.clip(np.abs(p_loc[:, 2]) / np.where(r1 > 0, r1, 1.0), 0.0, 1.0))
     return TwlsBatch(position=pos, velocity=vel, planar=planar, flatness=flat,
@@ -631,8 +654,21 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     refined = bool((planar and not exact) or cond1 > REFINE_CONDITION)
     if refined:
         pp, vp = gauss_newton_polish(pos[None], vel[None], U[None], Ud[None], rd[None], rr[None],
-                                     range_var[None], rate_var[None], NEAR_PLANAR_GN_STEPS)
+                                     range_var[None], rate_var[None],
+                                     ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS)
         pos, vel = pp[0], vp[0]
+    if prior_position is not None and np.all(np.isfinite(prior_position)):
+        cost = float(whitened_cost(pos[None], vel[None], U[None], Ud[None], rd[None], rr[None], range_var[None],
+                                   rate_var[None])[0])
+        if not cost <= INCONSISTENT_COST:
+            v0 = vel if np.all(np.isfinite(vel)) else Ud[0]
+            pp, vp = gauss_newton_polish(prior_position[None], v0[None], U[None], Ud[None], rd[None], rr[None],
+                                         range_var[None], rate_var[None], ILL_CONDITIONED_GN_STEPS)
+            cp = float(whitened_cost(pp, vp, U[None], Ud[None], rd[None], rr[None], range_var[None],
+                                     rate_var[None])[0])
+            if np.isfinite(cp) and not cp >= cost:
+                pos, vel, refined = pp[0], vp[0], True
+                p_loc = R @ (pos - U[0])
     return dict(position=pos, velocity=vel, planar=bool(planar),
                 flatness=float(flat), mirror_ambiguous=bool(ambiguous and planar),
                 radicand_clamped=bool(clamped), elevation_rad=elev, stage1_condition=cond1, refined=refined)
