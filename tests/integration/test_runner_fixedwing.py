@@ -1,0 +1,31 @@
+"""Mission runner with the eq. (1)-(9) fixed-wing point mass (slow): 10 Hz guidance, 1 s sensing,
+an obstacle head-on on u_1's path, controls inside the envelope, no collision."""
+
+import numpy as np
+import pytest
+
+from companion.envelope import load_envelope
+from companion.mission import metrics as M
+from companion.mission.runner import run_mission
+from companion.scenario import loads_scenario
+from tests.unit.test_mission_runner import SHORT
+
+
+@pytest.mark.slow
+def test_fixedwing_mission_avoids_inside_the_envelope():
+    txt = (SHORT.replace("dt_s = 1.0", "dt_s = 0.1").replace('dynamics = "paper"', 'dynamics = "fixedwing"')
+           .replace("speed_mps = 16.0", "speed_mps = 25.0").replace("[16.0, 0.0, 0.0]", "[25.0, 0.0, 0.0]")
+           .replace("duration_s = 30.0", "duration_s = 40.0")
+           .replace("position_enu_m = [360.0, 0.3, 50.4]", "position_enu_m = [560.0, 0.3, 50.4]"))
+    s = loads_scenario(txt)
+    rec = run_mission(s)
+    summ = M.summarize(rec)
+    assert rec["avoid_active"].any()
+    assert not summ.collision, summ.min_obstacle_distance_m
+    env = load_envelope()
+    V = np.linalg.norm(rec["uav_vel_enu_mps"][:-1], axis=2)
+    assert np.all(np.abs(rec["bank_rad"]) <= env.max_bank_rad + 1e-12)
+    assert np.all(rec["load_factor"] <= np.minimum(env.max_load_factor, env.stall_load_factor_at(V)) + 1e-9)
+    assert np.all(rec["thrust_n"] >= 0.0) and np.all(rec["thrust_n"] <= env.max_thrust_at(V) + 1e-9)
+    # the formation is re-established after the encounter (last 10 s)
+    assert M.following_error(rec)[-100:].max() < 3.0
