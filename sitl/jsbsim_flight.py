@@ -22,6 +22,7 @@ import numpy as np
 
 from companion import frames
 from companion.constants import FT_TO_M
+from companion.envelope import load_envelope
 from sitl import control
 from sitl.jsbsim_sim import GeodeticOrigin, InitialCondition, JsbsimSim, SimState
 from sitl.mavlink_surface import NavTarget, VehicleState
@@ -77,7 +78,10 @@ class JsbsimFlight:
                                          f"attitude loop gain {field} (sitl.control.AttitudeGains)"))
                 gains = dataclasses.replace(gains, **{field: params.get(pname)})
             params.on_change(self._on_param)
-        self.att = control.AttitudeController(gains, self.dt_s)
+        # airspeed-scheduled elevator and propeller-torque feed-forwards about the reset trim
+        env = load_envelope()
+        self.att = control.AttitudeController(gains, self.dt_s, trim_alpha_fn=env.trim_alpha_at,
+                                              trim_airspeed_mps=float(airspeed_mps), trim_throttle=trim.throttle)
         self.speed_height = control.SpeedHeightController(trim.throttle, trim.pitch_rad,
                                                           dt_s=self.dt_s * NAV_DECIMATION)
         self._kind: str | None = None

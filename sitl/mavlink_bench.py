@@ -151,12 +151,17 @@ def realtime_speed(speed: float, wall_s: float = 4.0) -> float:
 
 
 # --------------------------------------------------------------------------- step responses
-def _accel_each(a_fn):
-    from companion.setpoint import accel_to_attitude_setpoint
+def _accel_each(a_fn, tracker=None):
+    """Companion step per grant: ENU acceleration -> AccelSetpointTracker (one per UAV, timed by
+    the telemetry) -> SET_ATTITUDE_TARGET."""
+    from companion.setpoint import AccelSetpointTracker
+
+    tracker = tracker if tracker is not None else AccelSetpointTracker()
 
     def each(c: SitlClient):
         v = np.array(c.velocity_enu())
-        c.send_setpoint(accel_to_attitude_setpoint(a_fn(c, v), v, c.yaw()))
+        t_s = c.last["LOCAL_POSITION_NED"].time_boot_ms / 1000.0
+        c.send_setpoint(tracker.update(t_s, a_fn(c, v), v, c.yaw()))
     return each
 
 
@@ -217,10 +222,13 @@ def accel_response(axis: str, magnitude: float, duration_s: float = 4.0) -> dict
     def a_fn(c, v):
         return magnitude * _left(v)[0] if axis == "horizontal" else np.array([0.0, 0.0, magnitude])
 
+    from companion.setpoint import AccelSetpointTracker
+
+    tracker = AccelSetpointTracker()
     try:
-        c.run_for(1.0, 6, each=_accel_each(lambda c, v: np.zeros(3)))
+        c.run_for(1.0, 6, each=_accel_each(lambda c, v: np.zeros(3), tracker))
         t0 = c.sim_time_s
-        c.run_for(duration_s, 6, each=_accel_each(a_fn))
+        c.run_for(duration_s, 6, each=_accel_each(a_fn, tracker))
         c.close()
     finally:
         proc.stop()

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.setpoint import accel_to_attitude_setpoint
+from companion.setpoint import AccelSetpointTracker
 from sitl.client import SitlClient, SitlProcess, connect_lockstep
 
 pytestmark = pytest.mark.sitl
@@ -40,11 +40,15 @@ def guided():
         proc.cleanup()
 
 
-def _accel_ctl(a_fn):
-    """Per-period companion step: ENU acceleration a_fn(client) -> setpoint.py -> SET_ATTITUDE_TARGET."""
+def _accel_ctl(a_fn, tracker: AccelSetpointTracker | None = None):
+    """Per-period companion step: ENU acceleration a_fn(client, v) -> companion/setpoint.py
+    (AccelSetpointTracker, one per UAV, timed by the telemetry) -> SET_ATTITUDE_TARGET."""
+    tracker = tracker if tracker is not None else AccelSetpointTracker()
+
     def each(c: SitlClient):
         v = np.array(c.velocity_enu())
-        c.send_setpoint(accel_to_attitude_setpoint(a_fn(c, v), v, c.yaw()))
+        t_s = c.last["LOCAL_POSITION_NED"].time_boot_ms / 1000.0
+        c.send_setpoint(tracker.update(t_s, a_fn(c, v), v, c.yaw()))
     return each
 
 
@@ -104,9 +108,10 @@ def test_commanded_acceleration_achieved_within_20pct_after_2s(guided, axis, mag
         left, _ = _left_unit(v)
         return magnitude * left if axis == "horizontal" else np.array([0.0, 0.0, magnitude])
 
-    c.run_for(1.0, CHUNK, each=_accel_ctl(lambda c, v: np.zeros(3)))
+    tracker = AccelSetpointTracker()
+    c.run_for(1.0, CHUNK, each=_accel_ctl(lambda c, v: np.zeros(3), tracker))
     t0 = c.sim_time_s
-    c.run_for(2.5, CHUNK, each=_accel_ctl(a_fn))
+    c.run_for(2.5, CHUNK, each=_accel_ctl(a_fn, tracker))
     a, v = _measured_accel(c.tel.position, t0 + 2.0)
     left, _ = _left_unit(v)
     achieved = float(a @ left) if axis == "horizontal" else float(a[2])
