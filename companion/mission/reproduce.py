@@ -32,7 +32,7 @@ def variants(scn) -> dict:
     planar = tuple(0.0 for _ in scn.uavs)
     return {"VF": scn, "FF": scn.replace(vfeo=ff),
             "no-avoid": scn.replace(avoidance=replace(scn.avoidance, enabled=False), vfeo=ff),
-            "VF-radar": scn.replace(sensing=radar), "FF-radar": scn.replace(sensing=radar, vfeo=ff),
+            "VF-radar": scn.replace(sensing=radar), "VF-always": scn.replace(vfeo=replace(scn.vfeo, gating="always")), "FF-radar": scn.replace(sensing=radar, vfeo=ff),
             "VF-planar": scn.replace(altitude_offsets_m=planar),
             "FF-planar": scn.replace(altitude_offsets_m=planar, vfeo=ff)}
 
@@ -181,6 +181,13 @@ def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0, swe
     rows.append(("VFEO events (eps_P(k+1) > zeta, run) -> actual error < zeta at k+1", "276, 278 s",
                  f"{len(ev)} events, {ok} below zeta", ", ".join(f"{x.time_s:.0f}s:{x.actual_error_next_m:.2f}m"
                                                                  for x in ev[:8])))
+    for nm, lab in (("VF-radar", "radar SNR"), ("VF-always", "20 dB, gating 'always' (the paper's rule)")):
+        if nm in runs:
+            evs = [x for x in M.vfeo_events(runs[nm]) if x.triggered]
+            okn = sum(x.below_zeta for x in evs)
+            opt = sum(np.isfinite(x.vfeo_eps_p_m) and x.vfeo_eps_p_m <= runs[nm].meta["zeta_m"] for x in evs)
+            rows.append((f"VFEO events, {lab} -> actual error < zeta at k+1", "every event",
+                         f"{len(evs)} events, {okn} below zeta", f"VFEO's own optimum <= zeta in {opt} of them"))
     rows.append(("mission wall time (one process)", "-", f"{vf.wall_s:.1f} s", "<= 30 s required"))
     w = [max(len(str(r[i])) for r in rows) for i in range(4)]
     out = ["| " + " | ".join(str(r[i]).ljust(w[i]) for i in range(4)) + " |" for r in rows]
@@ -335,6 +342,19 @@ def awpf_evaluation(awpf_dir: Path, out: Path, seeds=(0, 1, 2)) -> tuple[list[Pa
     return figs, rows
 
 
+def vfeo_event_table(runs, names=("VF", "VF-radar", "VF-always")) -> str:
+    """Every cycle with predicted eps_P(k+1) > zeta in the given runs (markdown)."""
+    lines = ["| run | t (s) | obstacle | predicted eps_P(k+1) m | VFEO run | VFEO optimum eps_P m | actual error at k+1 m | < zeta |",
+             "|---|---|---|---|---|---|---|---|"]
+    for nm in names:
+        if nm not in runs:
+            continue
+        for e in M.vfeo_events(runs[nm]):
+            lines.append(f"| {nm} | {e.time_s:.0f} | {e.obstacle} | {e.predicted_eps_p_m:.3f} | {'yes' if e.triggered else 'gated'} | "
+                         f"{e.vfeo_eps_p_m:.3f} | {e.actual_error_next_m:.3f} | {'yes' if e.below_zeta else 'no'} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="skyweave reproduce", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -376,6 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     sweep = miss_sweep(scn, follower)
     md = table(runs, name, awpf_rows, mc, a.seeds, sweep)
     (out / "table.md").write_text(md + "\n")
+    (out / "vfeo_events.md").write_text(vfeo_event_table(runs) + "\n")
     print(md)
     print(f"\nfollower: {name}; {len(runs) + 4 * a.seeds + 6} missions in {time.perf_counter() - t0:.1f} s; figures: "
           f"{', '.join(p.name for p in figs + f89)} -> {out}")
