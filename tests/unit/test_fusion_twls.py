@@ -69,7 +69,6 @@ def test_planar_mirror_sign_follows_prior(rng):
     assert bool(none.mirror_ambiguous[0])
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("planar", [True, False])
 def test_statistics_unbiased_and_near_crlb(rng, planar):
     """4000 noise draws at the 20 dB sigma: bias < 4 standard errors per component and the
