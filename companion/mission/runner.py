@@ -326,13 +326,18 @@ def follow(follower: Follower, pos, vel, targets_now: FormationTargets, leader_p
     return follower(pos, vel, targets_now.targets_enu_m, vfts_ahead, leader_path.velocity(time_s))
 
 
-def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult, tracks: tuple[Track, ...], dt_s: float) -> GuidanceResult:
-    """VFEO velocity v2, avoidance v1 and N-HSF (eq. 61-63) for one cycle."""
+def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult | None, tracks: tuple[Track, ...], dt_s: float,
+          time_s: float | None = None) -> GuidanceResult:
+    """VFEO velocity v2, avoidance v1 and N-HSF (eq. 61-63) for one cycle.
+
+    v2 = (u*_i - u_i) / time-to-go, the time-to-go being ``plan.targets.time_s - time_s`` (>= ``dt_s``;
+    one cycle for the paper's 1 s control = 1 s sensing)."""
     P = pos.shape[0]
     v2 = np.zeros((P, 3))
     v3 = np.asarray(v_path, dtype=np.float64).copy()
-    if plan.vfeo_triggered and scn.vfeo.mode == "velocity":
-        v2 = (plan.targets.targets_enu_m - pos) / dt_s
+    if plan is not None and plan.vfeo_triggered and scn.vfeo.mode == "velocity":
+        togo = dt_s if time_s is None else max(plan.targets.time_s - time_s, dt_s)
+        v2 = (plan.targets.targets_enu_m - pos) / togo
         v3 = np.zeros((P, 3))           # full-rank position task: empty null space
     v = v3 + scn.avoidance.k2 * v2
     active = np.zeros(P, dtype=bool)
@@ -504,9 +509,7 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
             plan.targets.targets_enu_m
         v3 = follow(follower, state.position_enu_m, state.velocity_enu_mps, state.targets, leader_path, t, look, scn,
                     vft_ahead)
-        gplan = plan if (plan is not None and k % sense_every == 0) else \
-            PlanResult(plan.nominal, plan.nominal, float("nan"), False, float("nan"), -1) if plan else None
-        g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, gplan, tracks, scn.dt_s)
+        g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, plan, tracks, scn.dt_s, t)
         dyn = dynamics.step(state.position_enu_m, state.velocity_enu_mps, state.dyn_state, g.v_cmd_enu_mps, scn.dt_s)
         builder.cycle(k, t, state, truths, sensing, tracks, plan if k % sense_every == 0 else None, g, dyn)
         _log_transitions(builder, scn, t, prev_active, g.avoid_active, old_tracks, tracks)
