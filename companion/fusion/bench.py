@@ -21,6 +21,7 @@ import numpy as np
 
 from companion.fusion import formation_crlb as fc
 from companion.fusion import twls, vfeo, vft
+from companion.fusion._blas import single_thread_blas
 from companion.fusion.sensing import per_uav_variances, variance_source
 from companion.records import ObstacleEstimate, RangeDopplerReport
 
@@ -398,6 +399,11 @@ def main(argv=None) -> int:
         progress = _NoBar
     else:
         from tqdm import tqdm as progress
+    with single_thread_blas():     # small matrices throughout: BLAS threads only add contention
+        return _run(a, progress)
+
+
+def _run(a, progress) -> int:
     rng = np.random.default_rng(a.seed)
     rv, vv = per_uav_variances(20.0)
     t0 = time.perf_counter()

@@ -42,6 +42,7 @@ from scipy.optimize import minimize
 
 from companion.fusion import formation_crlb as fc
 from companion.fusion import vft
+from companion.fusion._blas import single_thread_blas
 from companion.fusion.obstacle import POS, VEL, predict_state
 from companion.records import FormationTargets, ObstacleEstimate
 
@@ -237,6 +238,13 @@ def solve_paper(problem: VfeoProblem, start_positions, *, mu: float = 1e3, tol: 
     or after ``max_iter`` iterations.
     """
     t0 = time.perf_counter()
+    with single_thread_blas():
+        res = _solve_paper(problem, start_positions, mu, tol, max_iter)
+    return VfeoResult(**{**res.__dict__, "solve_time_s": time.perf_counter() - t0})
+
+
+def _solve_paper(problem: VfeoProblem, start_positions, mu: float, tol: float, max_iter: int) -> VfeoResult:
+    t0 = time.perf_counter()
     u = np.array(start_positions, dtype=np.float64)
     e0 = eps_p_at(problem, u)
     q, g = penalty_objective(problem, u, mu)
@@ -373,7 +381,15 @@ class _FastContext:
 def solve_fast(problem: VfeoProblem, start_angles=None, *, n_starts: int = 2,
                max_iter: int = 100) -> VfeoResult:
     """VFEO over the ``P`` angles (see module docstring). ``start_angles`` ``[P]``: absolute
-    angles of the planned VFTs (uniform when ``None``, oriented at the current positions)."""
+    angles of the planned VFTs (uniform when ``None``, oriented at the current positions).
+    Runs with one BLAS thread (small matrices; see ``companion.fusion._blas``)."""
+    t0 = time.perf_counter()
+    with single_thread_blas():
+        res = _solve_fast(problem, start_angles, n_starts, max_iter)
+    return VfeoResult(**{**res.__dict__, "solve_time_s": time.perf_counter() - t0})
+
+
+def _solve_fast(problem: VfeoProblem, start_angles, n_starts: int, max_iter: int) -> VfeoResult:
     t0 = time.perf_counter()
     pr = problem
     P = pr.n_uavs
