@@ -36,6 +36,10 @@ def main(argv: list[str] | None = None) -> int:
 
     from sitl.mavlink_bench import RATE_HZ, lockstep_speed, realtime_speed
 
+    import gc
+
+    gc.freeze()  # the scripted client, like the autopilot process, collects rarely
+    gc.set_threshold(100_000, 50, 50)
     with tqdm(total=(len(args.chunks) + 1) * args.repeats, desc="lockstep runs") as bar:
         raw, rows, stats = lockstep_speed(args.sim_s, tuple(args.chunks), args.repeats, progress=bar)
     load = os.getloadavg()
