@@ -230,3 +230,54 @@ def test_stream_scheduler_rates():
         for name in s.due(k * 1_000_000 // 120):
             counts[name] += 1
     assert abs(counts["A"] - 250) <= 1 and abs(counts["B"] - 10) <= 1
+
+
+def test_command_int_set_home_and_home_position(ap):
+    g = _gcs()
+    lat, lon = 47.398742, 8.546594  # about 111 m north, 75 m east of the origin
+    out = _feed(ap, g.command_int_encode(3, 1, 0, mavlink.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 0, 0,
+                                         int(lat * 1e7), int(lon * 1e7), 20.0))
+    assert out[-1].get_type() == "COMMAND_ACK" and out[-1].result == mavlink.MAV_RESULT_ACCEPTED
+    e, n, u = ap.home_enu_m
+    assert n == pytest.approx(111.2, abs=0.5) and e == pytest.approx(75.5, abs=0.5) and u == pytest.approx(20.0)
+    # RTL now loiters about the new home
+    _feed(ap, g.command_long_encode(3, 1, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0))
+    t = ap.nav_target(_state())
+    assert t.kind == "loiter" and t.center_enu_m == pytest.approx((e, n))
+    assert t.alt_m == pytest.approx(20.0 + ap.params.get("RTL_ALTITUDE"))
+    out = _feed(ap, g.command_long_encode(3, 1, mavlink.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0))
+    hp = [m for m in out if m.get_type() == "HOME_POSITION"][0]
+    assert hp.latitude == int(round(lat * 1e7)) or abs(hp.latitude - lat * 1e7) <= 1
+    # NaN home refused
+    out = _feed(ap, g.command_long_encode(3, 1, mavlink.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 0,
+                                          float("nan"), 0, 0))
+    assert out[-1].result == mavlink.MAV_RESULT_DENIED and ap.counters["bad_cmd"] == 1
+
+
+def test_request_data_stream_and_default_interval(ap):
+    g = _gcs()
+    _feed(ap, g.request_data_stream_encode(3, 1, mavlink.MAV_DATA_STREAM_EXTRA1, 4, 1))
+    assert ap.streams.interval_us["ATTITUDE"] == 250_000
+    _feed(ap, g.request_data_stream_encode(3, 1, mavlink.MAV_DATA_STREAM_POSITION, 0, 0))
+    assert "GLOBAL_POSITION_INT" not in ap.streams.interval_us
+    # interval 0 = back to the parameter's default rate
+    _feed(ap, g.command_long_encode(3, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0, 0, 0, 0, 0, 0))
+    assert ap.streams.interval_us["GLOBAL_POSITION_INT"] == 40_000  # SR_GLOBAL_POS 25 Hz
+    out = _feed(ap, g.command_long_encode(3, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0,
+                                          mavlink.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0))
+    mi = [m for m in out if m.get_type() == "MESSAGE_INTERVAL"][0]
+    assert mi.interval_us == 250_000
+    # a message we cannot stream
+    out = _feed(ap, g.command_long_encode(3, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                          mavlink.MAVLINK_MSG_ID_RAW_IMU, 1000, 0, 0, 0, 0, 0))
+    assert out[-1].result == mavlink.MAV_RESULT_DENIED
+
+
+def test_ftp_is_nacked(ap):
+    payload = [0] * 251
+    payload[0], payload[2], payload[3] = 7, 5, 4  # seq 7, session 5, OpenFileRO
+    out = _feed(ap, _gcs().file_transfer_protocol_encode(0, 3, 1, payload))
+    assert _types(out) == ["FILE_TRANSFER_PROTOCOL"]
+    p = out[0].payload
+    assert p[0] == 8 and p[3] == 129 and p[5] == 4 and p[12] == 10  # seq+1, NAK, req opcode, FileNotFound
