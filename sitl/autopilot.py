@@ -49,6 +49,8 @@ MAX_BATCH_BYTES: int = 1400
 GC_THRESHOLD_GEN0: int = 100_000
 #: Receive buffer asked for on the MAVLink socket.
 RCVBUF_BYTES: int = 1 << 20
+#: Most datagrams handled per socket drain.
+MAX_DRAIN: int = 5000
 #: Largest UDP datagram read.
 MAX_DATAGRAM: int = 65535
 
@@ -164,7 +166,9 @@ class AutopilotProcess:
                     self.send_errors += 1
 
     def _drain_mavlink(self) -> None:
-        while True:
+        """Handle the datagrams waiting on the MAVLink socket (at most MAX_DRAIN per call, so a
+        flood cannot starve the physics loop; the rest waits for the next call)."""
+        for _ in range(MAX_DRAIN):
             try:
                 data, addr = self.mav_sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
