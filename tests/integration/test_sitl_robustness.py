@@ -141,3 +141,41 @@ def test_lockstep_resend_is_idempotent_and_lost_done_recovers():
     st = proc.stats()
     proc.cleanup()
     assert st["steps"] == 18 and st["lockstep_duplicates"] == 2
+
+
+def test_realtime_process_survives_a_burst_of_garbage(rng):
+    """Realtime clock: 10 000 datagrams as fast as we can send them (the kernel may drop some)."""
+    proc = SitlProcess(clock="realtime").start()
+    try:
+        from sitl.client import SitlClient
+
+        c = SitlClient(proc.port, sysid=proc.sysid, timeout_s=20.0)
+        c.hello()
+        assert c.wait("HEARTBEAT", timeout_s=30.0) is not None
+        good_sp, wrong, nan_sp, range_sp = _frames(proc.sysid)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for i in range(10_000):
+                if i % 3 == 0:
+                    data = rng.bytes(int(rng.integers(1, 281)))
+                elif i % 3 == 1:
+                    b = bytearray(nan_sp[i % len(nan_sp)])
+                    b[int(rng.integers(1, len(b)))] ^= 0x5A
+                    data = bytes(b)
+                else:
+                    data = wrong[i % len(wrong)]
+                sock.sendto(data, ("127.0.0.1", proc.port))
+        finally:
+            sock.close()
+        assert proc.alive()
+        pv = c.set_param("WP_LOITER_RAD", 90.0, timeout_s=10.0)
+        assert pv is not None and pv.param_value == pytest.approx(90.0)
+        assert c.wait("HEARTBEAT", timeout_s=5.0) is not None
+        c.close()
+    finally:
+        proc.stop()
+    st = proc.stats()
+    proc.cleanup()
+    assert proc.proc.returncode == 0
+    c_ = st["counters"]
+    assert c_["handler_ex"] == 0 and c_["wrong_tgt"] > 0 and c_["bad_frames"] + c_["trunc"] > 0
