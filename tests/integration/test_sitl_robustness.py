@@ -150,8 +150,13 @@ def test_realtime_process_survives_a_burst_of_garbage(rng):
         from sitl.client import SitlClient
 
         c = SitlClient(proc.port, sysid=proc.sysid, timeout_s=20.0)
-        c.hello()
-        assert c.wait("HEARTBEAT", timeout_s=30.0) is not None
+        hb = None
+        for _ in range(60):  # the process needs a moment to bind: say hello until it answers
+            c.hello()
+            hb = c.wait("HEARTBEAT", timeout_s=0.5)
+            if hb is not None:
+                break
+        assert hb is not None
         good_sp, wrong, nan_sp, range_sp = _frames(proc.sysid)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
