@@ -190,13 +190,14 @@ def part_b(rng, n_cases: int, p: int, rv: float, vv: float, n_draws: int, paper_
 # (c) latency
 # ----------------------------------------------------------------------------------------
 def _median_time(fn, reps):
+    """``(median, minimum)`` wall time of ``fn()`` over ``reps`` calls (after one warm-up)."""
     fn()
     ts = []
     for _ in range(reps):
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+    return float(np.median(ts)), float(np.min(ts))
 
 
 def part_c(rng, sizes, rv, vv, reps_fuse: int, reps_vfeo: int, progress):
@@ -309,10 +310,13 @@ def report_b(cases, tries, rv, vv):
 
 
 def report_c(rows):
-    hdr = ["P", "radius (m)", "fuse_reports TWLS+CRLB (ms)", "arrays TWLS+CRLB (ms)", "VFEO fast (ms)"]
-    tab = [[r["p"], f"{r['radius']:.1f}", f"{r['t_fuse'] * 1e3:.3f}", f"{r['t_arr'] * 1e3:.3f}",
-            f"{r['t_fast'] * 1e3:.2f}"] for r in rows]
-    return "(c) latency per cycle, median (single thread, this machine)\n" + _fmt_table(hdr, tab)
+    hdr = ["P", "radius (m)", "fuse_reports TWLS+CRLB (ms)", "min", "arrays TWLS+CRLB (ms)", "min",
+           "VFEO fast (ms)", "min"]
+    tab = [[r["p"], f"{r['radius']:.1f}", f"{r['t_fuse'][0] * 1e3:.3f}", f"{r['t_fuse'][1] * 1e3:.3f}",
+            f"{r['t_arr'][0] * 1e3:.3f}", f"{r['t_arr'][1] * 1e3:.3f}", f"{r['t_fast'][0] * 1e3:.2f}",
+            f"{r['t_fast'][1] * 1e3:.2f}"] for r in rows]
+    return ("(c) latency per cycle, median and minimum wall time (single process, this machine; "
+            "the minimum is the figure least inflated by other jobs)\n" + _fmt_table(hdr, tab))
 
 
 def plot(path: Path, geo, rows, cb, lat):
@@ -344,9 +348,9 @@ def plot(path: Path, geo, rows, cb, lat):
         ax[1].legend(fontsize=8)
         ax[1].set_title("(b) VFEO on triggered cases")
     ps = [r["p"] for r in lat]
-    ax[2].loglog(ps, [r["t_fuse"] * 1e3 for r in lat], "o-", label="fuse_reports (TWLS + CRLB)")
-    ax[2].loglog(ps, [r["t_arr"] * 1e3 for r in lat], "s-", label="arrays (TWLS + CRLB)")
-    ax[2].loglog(ps, [r["t_fast"] * 1e3 for r in lat], "^-", label="VFEO fast")
+    ax[2].loglog(ps, [r["t_fuse"][0] * 1e3 for r in lat], "o-", label="fuse_reports (TWLS + CRLB)")
+    ax[2].loglog(ps, [r["t_arr"][0] * 1e3 for r in lat], "s-", label="arrays (TWLS + CRLB)")
+    ax[2].loglog(ps, [r["t_fast"][0] * 1e3 for r in lat], "^-", label="VFEO fast")
     ax[2].axhline(1.0, color="C0", ls=":", lw=0.8)
     ax[2].axhline(20.0, color="C2", ls=":", lw=0.8)
     ax[2].set_xlabel("P (UAVs)")

@@ -17,7 +17,7 @@ with ``phi1 = [p; r_1; q; rdot_1]`` (8 unknowns, so ``P >= 5``).
 Modes
 -----
 ``full`` (sensors not coplanar): textbook Ho & Xu. Stage 1 WLS with ``W1 = Q^-1``,
-re-weighted with ``W1 = (B1 Q B1^T)^-1``, ``B1 = [[B, 0], [B_dot, B]]``,
+re-weighted (once by default) with ``W1 = (B1 Q B1^T)^-1``, ``B1 = [[B, 0], [B_dot, B]]``,
 ``B = 2 diag(r_i)``, ``B_dot = 2 diag(rdot_i)``. Stage 2 (eq. 47) estimates
 ``phi2 = [p (.) p; p (.) q]`` from ``phi1`` with weights from
 ``B2 = [[2 Bt, 0], [Bt_dot, Bt]]``; eq. (44)-(46) take the square root with the
@@ -319,7 +319,7 @@ def _twls_planar(x, v, rd, rr, Qr, Qv, Qinv, n_reweight, prior_n):
 
 
 def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var,
-                prior_position=None, *, n_reweight: int = 2, planar_tol: float = PLANAR_TOL,
+                prior_position=None, *, n_reweight: int = 1, planar_tol: float = PLANAR_TOL,
                 dual_tol: float = DUAL_TOL, refine_steps: int | None = None,
                 validate: bool = True) -> TwlsBatch:
     """Batched TWLS (eq. 40-47). Reference sensor is index 0 (the MUAV).
@@ -533,7 +533,7 @@ def _c1(r_i, rd_i, Q):
 
 
 def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, prior_position=None,
-                *, n_reweight: int = 2, planar_tol: float = PLANAR_TOL, dual_tol: float = DUAL_TOL) -> dict:
+                *, n_reweight: int = 1, planar_tol: float = PLANAR_TOL, dual_tol: float = DUAL_TOL) -> dict:
     """One-problem TWLS (same algorithm and modes as :func:`twls_arrays`; no validation).
 
     Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
@@ -658,8 +658,8 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
                                      ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS)
         pos, vel = pp[0], vp[0]
     if prior_position is not None and np.all(np.isfinite(prior_position)):
-        cost = float(whitened_cost(pos[None], vel[None], U[None], Ud[None], rd[None], rr[None], range_var[None],
-                                   rate_var[None])[0])
+        e = np.concatenate([rd, rr]) - fc.measurement_model(pos, vel, U, Ud)
+        cost = float(e @ np.linalg.solve(Q, e))
         if not cost <= INCONSISTENT_COST:
             v0 = vel if np.all(np.isfinite(vel)) else Ud[0]
             pp, vp = gauss_newton_polish(prior_position[None], v0[None], U[None], Ud[None], rd[None], rr[None],
