@@ -243,10 +243,25 @@ class SitlClient:
         """A GCS heartbeat: the autopilot streams to senders it has heard from."""
         self.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
-    def command(self, cmd: int, *params: float, timeout_s: float | None = None):
+    def _retry(self, send, mtype: str, cond, timeout_s: float | None, retry_s: float):
+        """Send, wait up to ``retry_s`` for the answer, re-send (UDP may drop); bounded by ``timeout_s``."""
+        deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
+        attempt = 0
+        while True:
+            send(attempt)
+            attempt += 1
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            m = self.wait(mtype, min(retry_s, left), cond=cond)
+            if m is not None or time.monotonic() >= deadline:
+                return m
+
+    def command(self, cmd: int, *params: float, timeout_s: float | None = None, retry_s: float = 1.0):
+        """COMMAND_LONG, re-sent (``confirmation`` counting up) until its COMMAND_ACK; None on timeout."""
         p = (list(params) + [0.0] * 7)[:7]
-        self.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
-        return self.wait("COMMAND_ACK", timeout_s, cond=lambda m: m.command == cmd)
+        return self._retry(lambda k: self.mav.command_long_send(self.sysid, 1, cmd, min(k, 255), *p),
+                           "COMMAND_ACK", lambda m: m.command == cmd, timeout_s, retry_s)
 
     def arm(self, on: bool = True):
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if on else 0.0)
@@ -255,9 +270,11 @@ class SitlClient:
         return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                             MODE_BY_NAME[name])
 
-    def set_param(self, name: str, value: float, timeout_s: float | None = None):
-        self.mav.param_set_send(self.sysid, 1, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32)
-        return self.wait("PARAM_VALUE", timeout_s, cond=lambda m: m.param_id == name)
+    def set_param(self, name: str, value: float, timeout_s: float | None = None, retry_s: float = 1.0):
+        """PARAM_SET, re-sent until the PARAM_VALUE of ``name`` comes back; None on timeout."""
+        return self._retry(lambda k: self.mav.param_set_send(self.sysid, 1, name.encode(), float(value),
+                                                             mavlink.MAV_PARAM_TYPE_REAL32),
+                           "PARAM_VALUE", lambda m: m.param_id == name, timeout_s, retry_s)
 
     def attitude_target(self, roll_rad: float, pitch_rad: float, thrust: float, yaw_rad: float = 0.0,
                         type_mask: int = 0b0000_0111) -> None:
