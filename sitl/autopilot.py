@@ -116,6 +116,8 @@ class AutopilotProcess:
         self.send_errors = 0
         self.sent = 0
         self.wall_start = time.monotonic()
+        self.last_grant_wall = self.wall_start
+        self.exit_reason = "stopped"
         self.physics_wall_s = 0.0
 
     @property
@@ -268,6 +270,7 @@ class AutopilotProcess:
             "lockstep_duplicates": self.tracker.duplicates,
             "mode": self.surface.mode,
             "armed": self.surface.armed,
+            "exit_reason": self.exit_reason,
             "counters": self.surface.stats(),
             "unhandled_types": dict(self.surface.unhandled_types),
             "unsupported_commands": {str(k): v for k, v in self.surface.unsupported_commands.items()},
@@ -373,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
         stats = proc.run()
     finally:
         proc.close()
-    stats["exit_reason"] = getattr(proc, "exit_reason", "stopped")
+    stats["exit_reason"] = proc.exit_reason
     if args.stats_file is not None:
         args.stats_file.write_text(json.dumps(stats, indent=1))
     return 0
