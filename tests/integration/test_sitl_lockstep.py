@@ -47,3 +47,15 @@ def test_two_instances_advance_together_under_one_coordinator():
         for p in procs:
             p.stop()
             p.cleanup()
+
+
+def test_lockstep_process_without_coordinator_exits_after_idle_timeout():
+    """No orphan: a lockstep process nobody grants steps to exits by itself (bounded wait)."""
+    proc = SitlProcess(idle_timeout_s=1.0).start()
+    try:
+        proc.proc.wait(timeout=30.0)
+    finally:
+        proc.stop()
+    st = proc.stats()
+    proc.cleanup()
+    assert proc.proc.returncode == 0 and st["exit_reason"] == "lockstep idle timeout" and st["steps"] == 0
