@@ -228,3 +228,28 @@ def test_batch_with_a_singular_row_still_solves_the_others(rng):
         out = twls.twls_arrays(U, Ud, r[:, 1:] - r[:, :1], rd[:, 1:] - rd[:, :1], np.full((3, 5), RV),
                                np.full((3, 5), VV), np.broadcast_to(S, (3, 3)))
     np.testing.assert_allclose(out.position[[0, 2]], np.stack([S, S]), atol=1e-6)
+
+
+def test_valid_but_poor_input_never_raises(rng):
+    """Random poor geometries (far, in-plane, nearly collinear, large noise): a record, never an exception."""
+    for k in range(40):
+        p = int(rng.integers(4, 9))
+        u = rng.normal(size=(p, 3)) * rng.choice([0.5, 20.0, 200.0])
+        if k % 4 == 0:
+            u[:, 2] = 0.0                                  # coplanar
+        if k % 4 == 1:
+            u[:, 1:] *= 1e-3                               # nearly collinear
+        ud = rng.normal(size=(p, 3)) * rng.choice([0.0, 1.0, 20.0])
+        s = rng.normal(size=3) * rng.choice([10.0, 1e3, 1e5])
+        if k % 4 == 2:
+            s[2] = u[:, 2].mean()                          # obstacle in the plane
+        sd = rng.normal(size=3) * 10.0
+        r, rd = fc.ranges_and_rates(s, sd, u, ud)
+        r = np.abs(r + rng.normal(size=p) * rng.choice([1e-3, 1.0, 100.0]))
+        rd = rd + rng.normal(size=p) * rng.choice([1e-3, 1.0, 100.0])
+        prior = None if k % 3 == 0 else ObstacleEstimate(time_s=3.0, position_enu_m=s + rng.normal(size=3) * 5,
+                                                       velocity_enu_mps=sd, covariance=np.eye(6))
+        est, diag = twls.fuse_reports(_reports(u, ud, r, rd), prior)
+        assert est.status in ("ok", "degenerate", "unobservable")
+        assert np.all(np.isfinite(est.position_enu_m)) and est.covariance.shape == (6, 6)
+        assert diag.n_sensors == p
