@@ -1,0 +1,121 @@
+"""Key expressions of the Skyweave mesh (pure; see :mod:`companion.mesh` for the scheme)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+ROOT: str = "skyweave"
+ROLES: tuple[str, ...] = ("companion", "muav", "world", "launcher")
+_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+MAX_UAV_ID: int = 65535
+
+
+def check_mission(mission: str) -> str:
+    if not isinstance(mission, str) or not _NAME.match(mission):
+        raise ValueError(f"mission name must match [A-Za-z0-9_-]{{1,64}}, got {mission!r}")
+    return mission
+
+
+def check_uav_id(uav_id: int) -> int:
+    if isinstance(uav_id, bool) or int(uav_id) != uav_id or not 1 <= int(uav_id) <= MAX_UAV_ID:
+        raise ValueError(f"uav id must be an integer in [1, {MAX_UAV_ID}], got {uav_id!r}")
+    return int(uav_id)
+
+
+def check_role(role: str) -> str:
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    return role
+
+
+@dataclass(frozen=True)
+class Keys:
+    """All key expressions of one mission."""
+
+    mission: str
+
+    def __post_init__(self) -> None:
+        check_mission(self.mission)
+
+    @property
+    def base(self) -> str:
+        return f"{ROOT}/{self.mission}"
+
+    def state(self, uav_id: int | str) -> str:
+        return f"{self.base}/uav/{_id_or_star(uav_id)}/state"
+
+    def report(self, uav_id: int | str) -> str:
+        return f"{self.base}/uav/{_id_or_star(uav_id)}/report"
+
+    def uav_done(self, uav_id: int | str) -> str:
+        return f"{self.base}/uav/{_id_or_star(uav_id)}/done"
+
+    def echo(self, uav_id: int | str) -> str:
+        return f"{self.base}/world/echo/{_id_or_star(uav_id)}"
+
+    @property
+    def world_done(self) -> str:
+        return f"{self.base}/world/done"
+
+    @property
+    def vfts(self) -> str:
+        return f"{self.base}/muav/vfts"
+
+    @property
+    def obstacle(self) -> str:
+        return f"{self.base}/muav/obstacle"
+
+    @property
+    def muav_done(self) -> str:
+        return f"{self.base}/muav/done"
+
+    @property
+    def tick(self) -> str:
+        return f"{self.base}/clock/tick"
+
+    def alive(self, role: str = "*", ident: int | str = "*") -> str:
+        r = role if role == "*" else check_role(role)
+        return f"{self.base}/alive/{r}/{_id_or_star(ident)}"
+
+    @property
+    def all_done(self) -> str:
+        """Wildcard for every DONE key (uav/<id>/done, world/done, muav/done)."""
+        return f"{self.base}/**/done"
+
+    def parse(self, key: str) -> tuple[str, int]:
+        """``(kind, sender_id)`` of a concrete key (sender 0 for world / MUAV / clock keys);
+        ValueError if the key is not one of this mission's."""
+        parts = str(key).split("/")
+        b = self.base.split("/")
+        if parts[:2] != b:
+            raise ValueError(f"key {key!r} is not under {self.base!r}")
+        rest = parts[2:]
+        if len(rest) == 3 and rest[0] == "uav" and rest[2] in ("state", "report", "done"):
+            return rest[2], _parse_id(rest[1], key)
+        if len(rest) == 3 and rest[:2] == ["world", "echo"]:
+            return "echo", _parse_id(rest[2], key)
+        if rest in (["world", "done"], ["muav", "done"]):
+            return "done", 0
+        if rest == ["muav", "vfts"]:
+            return "vfts", 0
+        if rest == ["muav", "obstacle"]:
+            return "obstacle", 0
+        if rest == ["clock", "tick"]:
+            return "tick", 0
+        if len(rest) == 3 and rest[0] == "alive":
+            check_role(rest[1])
+            return "alive:" + rest[1], _parse_id(rest[2], key)
+        raise ValueError(f"unknown key {key!r}")
+
+
+def _id_or_star(v) -> str:
+    if v == "*":
+        return "*"
+    return str(check_uav_id(v))
+
+
+def _parse_id(text: str, key: str) -> int:
+    if not text.isdigit():
+        raise ValueError(f"key {key!r}: id {text!r} is not a decimal integer")
+    return check_uav_id(int(text))

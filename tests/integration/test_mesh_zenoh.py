@@ -1,0 +1,129 @@
+"""Real zenoh sessions on loopback: embedded router, clients, every payload over the wire,
+garbage dropped and counted (never raised), liveliness loss of a killed process."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from companion.mesh import codec
+from companion.mesh.keys import Keys
+from companion.mesh.session import MeshNode, PresenceTracker, free_tcp_port, open_session, router_endpoint
+from tests.unit.test_mesh_codec import _equal, messages
+
+K = Keys("t1")
+
+
+def _keys_for(m):
+    if isinstance(m, codec.StateMsg):
+        return K.state(m.uav_id)
+    if isinstance(m, codec.ReportsMsg):
+        return K.report(m.uav_id)
+    if isinstance(m, codec.EchoMsg):
+        return K.echo(m.uav_id)
+    if isinstance(m, codec.VftsMsg):
+        return K.vfts
+    if isinstance(m, codec.ObstaclesMsg):
+        return K.obstacle
+    if isinstance(m, codec.TickMsg):
+        return K.tick
+    return K.world_done
+
+
+@pytest.fixture()
+def mesh():
+    ep = router_endpoint(free_tcp_port())
+    router = open_session("router", listen=[ep])
+    a = MeshNode(K, open_session("client", connect=[ep]))
+    b = MeshNode(K, open_session("client", connect=[ep]))
+    yield ep, a, b
+    a.close()
+    b.close()
+    router.close()
+
+
+def _wait(cond, timeout_s=5.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_every_payload_round_trips_over_zenoh_and_garbage_is_counted(mesh, rng):
+    _, a, b = mesh
+    got = []
+    lock = threading.Lock()
+
+    def cb(msg, key):
+        with lock:
+            got.append((key, msg))
+
+    b.subscribe(f"{K.base}/**", cb)
+    time.sleep(0.3)
+    msgs = messages(rng)
+    for m in msgs:
+        a.publish(_keys_for(m), m)
+    garbage = [b"", b"junk", codec.encode(msgs[0])[:-3], b"SWMZ\x01\x01" + bytes(30)]
+    for g in garbage:
+        a.put_raw(K.state(3), g)
+    a.put_raw(K.state(4), codec.encode(msgs[0]))        # UAV 3's state on UAV 4's key
+    a.put_raw(K.report(3), codec.encode(msgs[0]))       # a state on a report key
+    assert _wait(lambda: len(got) >= len(msgs) and b.counter.dropped >= len(garbage) + 2)
+    time.sleep(0.2)
+    assert b.counter.received == len(msgs)
+    assert b.counter.dropped == len(garbage) + 2
+    assert b.callback_errors == 0
+    for m, (key, r) in zip(msgs, got):
+        assert key == _keys_for(m)
+        _equal(m, r)
+
+
+def test_callback_exception_is_counted_not_raised(mesh, rng):
+    _, a, b = mesh
+
+    def boom(msg, key):
+        raise RuntimeError("boom")
+
+    b.subscribe(K.tick, boom)
+    time.sleep(0.3)
+    a.publish(K.tick, codec.TickMsg(1, 0.1, 12))
+    assert _wait(lambda: b.callback_errors == 1)
+
+
+_CHILD = """
+import sys, time
+from companion.mesh.keys import Keys
+from companion.mesh.session import MeshNode, open_session
+n = MeshNode(Keys("t1"), open_session("client", connect=[sys.argv[1]]))
+n.declare_alive("companion", 7)
+print("ready", flush=True)
+time.sleep(60)
+"""
+
+
+@pytest.mark.sitl
+def test_killed_process_liveliness_lost_within_one_second(mesh):
+    ep, a, _ = mesh
+    pres = PresenceTracker(K, a.session)
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, ep], stdout=subprocess.PIPE, text=True,
+                             cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        assert pres.wait_for("companion", [7], timeout_s=5.0)
+        t_kill = time.monotonic()
+        child.send_signal(signal.SIGKILL)
+        assert pres.wait_gone("companion", 7, timeout_s=1.0), "liveliness loss not seen within 1 s"
+        leave = [e for e in pres.events if e[1] == "leave" and e[3] == 7]
+        assert leave and leave[0][0] - t_kill < 1.0
+    finally:
+        child.kill()
+        child.wait()
+        pres.close()
+    assert pres.present("companion") == []
