@@ -26,6 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="runs per configuration; the median is shown")
     ap.add_argument("--realtime-speeds", type=float, nargs="*", default=[1.0, 10.0],
                     help="also run --clock realtime at these speed factors (default 1 10; none to skip)")
+    ap.add_argument("--instances", type=int, nargs="*", default=[2, 4],
+                    help="also run N SITL processes under one coordinator, 12 steps/grant (default 2 4)")
     ap.add_argument("--out", type=Path, default=Path("out/bench_lockstep"), help="output folder for the plot")
     args = ap.parse_args(argv)
 
@@ -53,6 +55,13 @@ def main(argv: list[str] | None = None) -> int:
         sim = f"{r.sim_s:.0f}" if r.sim_s else "-"
         wall = f"{r.wall_s:.2f}" if r.wall_s else "-"
         print(f"| {r.config} | {sim} | {wall} | {r.factor:.1f}x | {r.steps_per_s:,.0f} | {r.frac_of_raw:.2f} |")
+    from sitl.mavlink_bench import multi_instance_run
+
+    for n in args.instances:
+        w = multi_instance_run(n, args.sim_s, 12)
+        print(f"| lockstep, {n} SITL processes, one coordinator, 12 steps/grant, a setpoint to each per grant "
+              f"| {args.sim_s:.0f} | {w:.2f} | {args.sim_s / w:.1f}x | {n * args.sim_s * RATE_HZ / w:,.0f} (all) | "
+              f"{n * args.sim_s * RATE_HZ / w / raw:.2f} |")
     for sp in args.realtime_speeds:
         got = realtime_speed(sp)
         print(f"| realtime clock, --speed {sp:g} (4 s of wall time) | - | - | {got:.2f}x | "

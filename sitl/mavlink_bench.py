@@ -98,6 +98,42 @@ def in_process_loop_rate(n_steps: int = 6000) -> float:
         sink.close()
 
 
+def multi_instance_run(n_instances: int, sim_s: float, chunk_steps: int) -> float:
+    """N SITL processes under one coordinator, a setpoint to each per grant; returns wall seconds."""
+    from sitl.clock import LockstepCoordinator
+    from sitl.mavlink_surface import mavlink
+
+    procs = [SitlProcess(instance=i, extra_args=["--armed"]).start() for i in range(n_instances)]
+    clients: list[SitlClient] = []
+    try:
+        for p in procs:
+            c = SitlClient(p.port, sysid=p.sysid, timeout_s=30.0, wanted=COMPANION_WANTED)
+            clients.append(c)
+            deadline = time.monotonic() + 60.0
+            while c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                            timeout_s=0.5) is None:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"SITL instance {p.sysid - 1} did not answer")
+                c.hello()
+            c.set_mode("GUIDED")
+        with LockstepCoordinator([("127.0.0.1", p.lockstep_port) for p in procs], timeout_s=30.0) as coord:
+            n = int(round(sim_s * RATE_HZ / chunk_steps))
+            t0 = time.perf_counter()
+            for k in range(n):
+                for i, c in enumerate(clients):
+                    c.attitude_target(math.radians(20.0) * math.sin(2 * math.pi * k / 80 + i), math.radians(3.0), 0.5)
+                coord.step(chunk_steps)
+                for c in clients:
+                    c.drain()
+            return time.perf_counter() - t0
+    finally:
+        for c in clients:
+            c.close()
+        for p in procs:
+            p.stop()
+            p.cleanup()
+
+
 def lockstep_speed(sim_s: float = 60.0, chunks=(1, 6, 12, 60), repeats: int = 3, progress=None) -> tuple[float, list[SpeedRow], dict]:
     """Realtime factor of one SITL process + scripted client per grant size; the raw JSBSim rate.
 
