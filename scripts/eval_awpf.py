@@ -51,13 +51,19 @@ def read_log(run: Path) -> dict:
             "wall_s": float(rows[-1]["wall_s"]) if rows else float("nan")}
 
 
+def actor_meta(path: Path) -> dict:
+    import torch
+    return torch.load(path, map_location="cpu", weights_only=True)["meta"]
+
+
 def eval_run(run: Path, variant: str, duration_s: float) -> dict:
     actor = load_actor_file(run / "actor.pt")
+    look = actor_meta(run / "actor.pt").get("lookahead_s")
     f = E.actor_fn(actor)
     if variant == "fwpf-d-f":
-        res = E.rollout_formation_joint(f, 5, duration_s)
+        res = E.rollout_formation_joint(f, 5, duration_s, lookahead_s=look)
     else:
-        res = E.rollout_formation(f, "paper", 5, duration_s)
+        res = E.rollout_formation(f, "paper", 5, duration_s, lookahead_s=look)
     return res
 
 
@@ -166,7 +172,8 @@ def main(argv=None) -> int:
         print("| UAVs | following error m | max in phase m | chase s | saturated commands | max bank deg (limit) | n range (limits) | max thrust N (limit) | airspeed m/s (band) |")
         print("|---|---|---|---|---|---|---|---|---|")
         for n in (3, 5, 8):
-            res = E.rollout_formation(f, "fixedwing", n, a.duration)
+            res = E.rollout_formation(f, "fixedwing", n, a.duration,
+                                      lookahead_s=actor_meta(Path(a.fixedwing_run) / "actor.pt").get("lookahead_s"))
             s = E.formation_summary(res)
             fw[n] = s
             ax.plot(res["t_s"], res["e_d_m"].mean(axis=1), label=f"{n} UAVs")

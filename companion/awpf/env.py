@@ -52,6 +52,8 @@ from companion.awpf.observation import ED_SCALE_M, OBS_DIM, OBS_ED, observation
 #: Paper Section VI-A: speed limit, m/s, and control cycle, s.
 PAPER_MAX_SPEED_MPS: float = 78.0
 PAPER_DT_S: float = 1.0
+#: First-order velocity lag of the ``paper`` dynamics, s (0: the commanded velocity is reached at once).
+PAPER_VELOCITY_LAG_S: float = 0.0
 #: Guidance rate of the ``fixedwing`` dynamics (the companion's rate), s.
 FIXEDWING_DT_S: float = 0.1
 #: Observation bound (normalised units); observations are clipped to it.
@@ -64,12 +66,28 @@ DYNAMICS: tuple[str, ...] = ("paper", "fixedwing")
 #: no incentive to diverge) once e_d exceeds this, m. Keeps km-scale random-walk states of the
 #: warm-up out of the replay buffer, whose huge targets otherwise dominate the critic's loss.
 DIVERGENCE_GUARD_M: float = 300.0
-#: Training starts (``paper``): with this probability the UAV starts within +-NEAR_START_M of its VFT
-#: with the leader's velocity (+2 m/s noise), otherwise at rest near the origin as in Section VI-A.
-NEAR_START_PROB: float = 0.5
+#: Training starts (``paper``): every other episode (odd resets since the last seeded reset) the UAV
+#: starts within +-NEAR_START_M of its VFT with the leader's velocity (+2 m/s noise), otherwise at rest
+#: near the origin as in Section VI-A. Alternating (not random) keeps the 10-episode moving average of
+#: the return, on which convergence is judged, from jumping with the mix of starts.
 NEAR_START_M: float = 15.0
+
+
+class _AlternatingStarts:
+    """Mixin: ``_near_start_next()`` alternates far/near starts; a seeded reset restarts the pattern."""
+
+    _resets_since_seed = 0
+
+    def _count_reset(self, seed) -> None:
+        if seed is not None:
+            self._resets_since_seed = 0
+        else:
+            self._resets_since_seed += 1
+
+    def _near_start_next(self) -> bool:
+        return self._resets_since_seed % 2 == 1
 #: Look-ahead of the VFT in the observation (see module doc "VFT look-ahead"), s.
-DEFAULT_LOOKAHEAD_S = {"paper": PAPER_DT_S, "fixedwing": 2.0}
+DEFAULT_LOOKAHEAD_S = {"paper": 0.0, "fixedwing": 2.0}
 
 
 def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:
@@ -79,12 +97,21 @@ def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:
 
 
 class PaperDynamics:
-    """Section VI-A kinematics: ``u(k+1) = u(k) + v_cmd dt``, ``|v_cmd| <= 78 m/s``, dt = 1 s (vectorised over UAVs)."""
+    """Section VI-A kinematics, dt = 1 s, ``|v_cmd| <= 78 m/s`` (vectorised over UAVs).
+
+    ``tau_s = 0`` (literal): ``v(k+1) = v_cmd``, ``u(k+1) = u(k) + v_cmd dt``.
+    ``tau_s > 0``: the velocity follows the command with a first-order lag inside the cycle,
+    solved exactly: ``v(t) = v_c + (v_0 - v_c) exp(-t/tau)``,
+    ``u(k+1) = u(k) + v_c dt + (v_0 - v_c) tau (1 - exp(-dt/tau))``.
+    """
 
     dt_s = PAPER_DT_S
     max_speed_mps = PAPER_MAX_SPEED_MPS
 
-    def __init__(self) -> None:
+    def __init__(self, tau_s: float = 0.0) -> None:
+        if not np.isfinite(tau_s) or tau_s < 0:
+            raise ValueError(f"PaperDynamics: tau_s must be >= 0, got {tau_s}")
+        self.tau_s = float(tau_s)
         self.saturations = 0
         self.commands = 0
 
@@ -98,35 +125,41 @@ class PaperDynamics:
         v = np.asarray(v_cmd_enu_mps, dtype=np.float64).reshape(-1, 3)
         self.commands += v.shape[0]
         self.saturations += int(np.sum(np.linalg.norm(v, axis=-1) > self.max_speed_mps + 1e-9))
-        self.vel = clip_norm(v, self.max_speed_mps)
-        self.pos = self.pos + self.vel * self.dt_s
+        vc = clip_norm(v, self.max_speed_mps)
+        if self.tau_s == 0.0:
+            self.vel = vc
+            self.pos = self.pos + vc * self.dt_s
+        else:
+            decay = np.exp(-self.dt_s / self.tau_s)
+            self.pos = self.pos + vc * self.dt_s + (self.vel - vc) * self.tau_s * (1.0 - decay)
+            self.vel = vc + (self.vel - vc) * decay
 
 
-def make_dynamics(name: str):
-    """Dynamics object for ``name`` in :data:`DYNAMICS`."""
+def make_dynamics(name: str, velocity_lag_s: float | None = None):
+    """Dynamics object for ``name`` in :data:`DYNAMICS` (``velocity_lag_s``: ``paper`` only, None -> default)."""
     if name == "paper":
-        return PaperDynamics()
+        return PaperDynamics(PAPER_VELOCITY_LAG_S if velocity_lag_s is None else velocity_lag_s)
     if name == "fixedwing":
         from companion.awpf.fixedwing import FixedWingDynamics  # needs companion.kinetics
         return FixedWingDynamics()
     raise ValueError(f"unknown dynamics {name!r}; expected one of {DYNAMICS}")
 
 
-class AwpfEnv(gym.Env):
+class AwpfEnv(_AlternatingStarts, gym.Env):
     """Single UAV following a moving VFT (see module doc)."""
 
     metadata = {"render_modes": []}
 
     def __init__(self, variant: str = "awpf", dynamics: str = "paper", episode_s: float | None = None,
                  formation_radius_m: float = P.FORMATION_RADIUS_M, lookahead_s: float | None = None,
-                 max_error_m: float = DIVERGENCE_GUARD_M) -> None:
+                 max_error_m: float = DIVERGENCE_GUARD_M, velocity_lag_s: float | None = None) -> None:
         self.max_error_m = float(max_error_m)
         if variant not in ("awpf", "fwpf-d", "fwpf-dv"):
             raise ValueError(f"AwpfEnv: variant must be awpf, fwpf-d or fwpf-dv, got {variant!r} "
                              "(fwpf-d-f uses FormationEnv)")
         self.variant = variant
         self.dynamics_name = dynamics
-        self.dyn = make_dynamics(dynamics)
+        self.dyn = make_dynamics(dynamics, velocity_lag_s)
         self.dt_s = self.dyn.dt_s
         self.episode_s = float(episode_s if episode_s is not None else DEFAULT_EPISODE_S[dynamics])
         if self.episode_s < self.dt_s:
@@ -158,6 +191,7 @@ class AwpfEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        self._count_reset(seed)
         options = dict(options or {})
         rng = self.np_random
         dur = self.episode_s + self.lookahead_s + 5.0
@@ -167,7 +201,7 @@ class AwpfEnv(gym.Env):
             start = options.get("start_enu_m")
             start_vel = options.get("start_vel_enu_mps", np.zeros(3))
             if start is None:
-                if rng.uniform() < NEAR_START_PROB:
+                if self._near_start_next():
                     # following-phase start: near the VFT, flying roughly with the leader
                     beta = float(options.get("beta_rad", rng.uniform(0, 2 * np.pi)))
                     options["beta_rad"] = beta
@@ -178,6 +212,9 @@ class AwpfEnv(gym.Env):
                     # Section VI-A start: at rest near the origin
                     start = np.array([rng.uniform(0, 20), rng.uniform(0, 20), 0.0])
         else:
+            if "start_enu_m" not in options and self._near_start_next():
+                options["near_start"] = True
+                options["beta_rad"] = float(options.get("beta_rad", rng.uniform(0, 2 * np.pi)))
             path, start, start_vel = self.dyn.training_start(rng, dur, options)
         self.path = path
         if self.path.duration_s < self.episode_s + self.lookahead_s:
@@ -204,17 +241,17 @@ class AwpfEnv(gym.Env):
         return self._obs(), r, False, truncated, info
 
 
-class FormationEnv(gym.Env):
+class FormationEnv(_AlternatingStarts, gym.Env):
     """FWPF-d-F: the whole formation of ``n_uav`` in one environment (``paper`` dynamics)."""
 
     metadata = {"render_modes": []}
 
     def __init__(self, n_uav: int = 5, episode_s: float = DEFAULT_EPISODE_S["paper"],
-                 formation_radius_m: float = P.FORMATION_RADIUS_M) -> None:
+                 formation_radius_m: float = P.FORMATION_RADIUS_M, velocity_lag_s: float | None = None) -> None:
         if n_uav < 2:
             raise ValueError(f"FormationEnv needs n_uav >= 2, got {n_uav}")
         self.n = int(n_uav)
-        self.dyn = PaperDynamics()
+        self.dyn = make_dynamics("paper", velocity_lag_s)
         self.dt_s = self.dyn.dt_s
         self.episode_s = float(episode_s)
         self.max_steps = int(round(self.episode_s / self.dt_s))
@@ -242,6 +279,7 @@ class FormationEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        self._count_reset(seed)
         options = dict(options or {})
         rng = self.np_random
         start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
@@ -249,7 +287,7 @@ class FormationEnv(gym.Env):
         start = options.get("start_enu_m")
         start_vel = np.zeros((self.n, 3))
         if start is None:
-            if rng.uniform() < NEAR_START_PROB:   # same start distribution as AwpfEnv
+            if self._near_start_next():   # same start distribution as AwpfEnv
                 start = self._vfts(0.0) + rng.uniform(-NEAR_START_M, NEAR_START_M, (self.n, 3))
                 start_vel = self.path.velocity(0.0) + rng.normal(0.0, 2.0, (self.n, 3))
             else:
@@ -283,10 +321,15 @@ def formation_starts(n_uav: int) -> list[tuple[float, float, float]]:
     return allp[:n_uav]
 
 
-def make_env(variant: str, dynamics: str = "paper", episode_s: float | None = None) -> gym.Env:
+def make_env(variant: str, dynamics: str = "paper", episode_s: float | None = None,
+             lookahead_s: float | None = None, velocity_lag_s: float | None = None) -> gym.Env:
     """The training environment of ``variant`` (``fwpf-d-f`` -> FormationEnv of 5 UAVs, paper dynamics)."""
     if variant == "fwpf-d-f":
         if dynamics != "paper":
             raise ValueError("fwpf-d-f is only defined for the paper dynamics")
-        return FormationEnv(5, episode_s if episode_s is not None else DEFAULT_EPISODE_S["paper"])
-    return AwpfEnv(variant, dynamics, episode_s)
+        env = FormationEnv(5, episode_s if episode_s is not None else DEFAULT_EPISODE_S["paper"],
+                           velocity_lag_s=velocity_lag_s)
+        if lookahead_s is not None:
+            env.lookahead_s = float(lookahead_s)
+        return env
+    return AwpfEnv(variant, dynamics, episode_s, lookahead_s=lookahead_s, velocity_lag_s=velocity_lag_s)

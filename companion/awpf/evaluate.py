@@ -60,11 +60,11 @@ def episodes_to_convergence(returns: np.ndarray, window: int = 10, tol: float = 
 # ---------------------------------------------------------------------------
 
 def rollout_single(policy_fn, dynamics: str, seed: int, episode_s: float | None = None,
-                   variant: str = "awpf") -> dict:
+                   variant: str = "awpf", lookahead_s: float | None = None) -> dict:
     """One episode of :class:`AwpfEnv` on the seeded random path: ``e_d_m [T]``, ``speed_mps [T]``, return."""
     from companion.awpf.env import AwpfEnv
 
-    env = AwpfEnv(variant, dynamics, episode_s)
+    env = AwpfEnv(variant, dynamics, episode_s, lookahead_s=lookahead_s)
     obs, _ = env.reset(seed=seed)
     e_d, speed, ret, done = [], [], 0.0, False
     while not done:
@@ -77,7 +77,7 @@ def rollout_single(policy_fn, dynamics: str, seed: int, episode_s: float | None 
 
 
 def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 400.0, path=None,
-                      radius_m: float | None = None) -> dict:
+                      radius_m: float | None = None, lookahead_s: float | None = None) -> dict:
     """The mission scenario (Section VI-A): ``n_uav`` UAVs fly the SAME policy, each following its
     eq. (10)-(12) VFT (uniform ``beta_i``, ``r_f = 20 m``) of the virtual leader on ``path``
     (default :func:`companion.awpf.paths.mission_path`).
@@ -98,7 +98,7 @@ def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 
     betas = P.uniform_betas(n_uav)
     envs, obs = [], []
     for i in range(n_uav):
-        env = AwpfEnv("awpf", dynamics, duration_s, radius_m)
+        env = AwpfEnv("awpf", dynamics, duration_s, radius_m, lookahead_s=lookahead_s)
         opts = {"path": path, "beta_rad": float(betas[i])}
         if dynamics == "paper":
             opts["start_enu_m"] = np.array(formation_starts(n_uav)[i])
@@ -143,13 +143,16 @@ def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 
     return out
 
 
-def rollout_formation_joint(policy_fn, n_uav: int = 5, duration_s: float = 400.0, path=None) -> dict:
+def rollout_formation_joint(policy_fn, n_uav: int = 5, duration_s: float = 400.0, path=None,
+                            lookahead_s: float | None = None) -> dict:
     """FWPF-d-F on the mission scenario: the joint policy ``[1, 13 P] -> [1, 3 P]`` flies all UAVs."""
     from companion.awpf import paths as P
     from companion.awpf.env import FormationEnv, formation_starts
 
     path = path if path is not None else P.mission_path(duration_s + 2.0)
     env = FormationEnv(n_uav, duration_s)
+    if lookahead_s is not None:
+        env.lookahead_s = float(lookahead_s)
     obs, _ = env.reset(seed=0, options={"path": path, "start_enu_m": np.array(formation_starts(n_uav))})
     t, e_d, speed, lead, done = [], [], [], [], False
     while not done:
@@ -222,16 +225,18 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
     meta = torch.load(dst, map_location="cpu", weights_only=True)["meta"]
     f = actor_fn(actor)
     dyn = meta["dynamics"]
+    look = meta.get("lookahead_s")
     evals = {}
     for n in formation_sizes:
-        evals[f"{n}_uav"] = formation_summary(rollout_formation(f, dyn, n, duration_s))
-    short = formation_summary(rollout_formation(f, dyn, SHORT_EVAL["n_uav"], SHORT_EVAL["duration_s"]))
+        evals[f"{n}_uav"] = formation_summary(rollout_formation(f, dyn, n, duration_s, lookahead_s=look))
+    short = formation_summary(rollout_formation(f, dyn, SHORT_EVAL["n_uav"], SHORT_EVAL["duration_s"],
+                                                lookahead_s=look))
     from companion.awpf.env import DEFAULT_LOOKAHEAD_S, AwpfEnv
     entry = {"file": dst.name, "sha256": pol.sha256_file(dst), "variant": meta["variant"], "dynamics": dyn,
              "seed": meta["seed"], "episodes": meta["episodes"], "commit": commit,
              "train_wall_s": meta.get("wall_s"), "obs_dim": actor.obs_dim, "act_dim": actor.act_dim,
              "hidden": list(actor.hidden), "control_period_s": AwpfEnv("awpf", dyn, 10.0).dt_s,
-             "vft_lookahead_s": DEFAULT_LOOKAHEAD_S[dyn],
+             "vft_lookahead_s": float(look if look is not None else DEFAULT_LOOKAHEAD_S[dyn]),
              "evaluation": {"scenario": f"mission_path, {duration_s:.0f} s, uniform beta, r_f 20 m",
                             "formations": evals,
                             "short": dict(SHORT_EVAL, following_error_m=short["following_error_m"])}}

@@ -174,11 +174,17 @@ class FixedWingDynamics:
         p0 = path.position(0.0)
         v0 = path.velocity(0.0)
         start = options.get("start_enu_m")
+        start_vel = options.get("start_vel_enu_mps")
+        if start is None and options.get("near_start"):
+            # following-phase start: within +-15 m of the VFT, flying with the leader
+            beta = float(options["beta_rad"])
+            start = P.vft_positions(p0, beta, P.FORMATION_RADIUS_M)[0] + rng.uniform(-15, 15, 3)
+            if start_vel is None:
+                start_vel = v0 + rng.normal(0.0, 1.0, 3)
         if start is None:
             d = rng.uniform(30, 120)
             az = rng.uniform(-np.pi, np.pi)
             start = p0 + np.array([d * np.cos(az), d * np.sin(az), -rng.uniform(0, 10)])
-        start_vel = options.get("start_vel_enu_mps")
         if start_vel is None:
             chi = np.arctan2(v0[1], v0[0]) + rng.uniform(-np.pi / 3, np.pi / 3)
             c = self.env.cruise_airspeed_mps

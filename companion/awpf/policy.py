@@ -72,6 +72,16 @@ class Policy:
     def dynamics(self) -> str:
         return self.entry["dynamics"]
 
+    @property
+    def lookahead_s(self) -> float:
+        """How far ahead (s) the VFT passed to :meth:`command` must be: ``u_ie(t + lookahead_s)``."""
+        return float(self.entry.get("vft_lookahead_s", 0.0))
+
+    @property
+    def control_period_s(self) -> float:
+        """The control cycle the policy was trained at, s."""
+        return float(self.entry.get("control_period_s", 1.0))
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Normalised 13-vector(s) ``[13]`` or ``[B, 13]`` -> commanded velocity ``[3]`` / ``[B, 3]`` ENU m/s."""
         o = np.asarray(obs, dtype=np.float32)
@@ -82,7 +92,10 @@ class Policy:
         return a.reshape(o.shape[:-1] + (self.actor.act_dim,))
 
     def command(self, pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps) -> np.ndarray:
-        """Commanded velocity ``[3]`` ENU m/s for one UAV from its state, its VFT and the leader's velocity."""
+        """Commanded velocity ``[3]`` ENU m/s for one UAV from its state, its VFT (at ``t + lookahead_s``)
+        and the leader's velocity (all ENU). Note: the observation's e_d slot is computed from the VFT
+        given here; the training env puts eq. (13) at the current time there (identical when
+        ``lookahead_s`` is 0)."""
         return self.act(observation(pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps))
 
 

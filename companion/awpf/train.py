@@ -41,6 +41,8 @@ class DdpgConfig:
     seed: int = 0
     episodes: int = 200
     episode_s: float | None = None   #: None -> env default (paper 100 s, fixedwing 60 s)
+    lookahead_s: float | None = None #: VFT look-ahead of the observation; None -> env default
+    velocity_lag_s: float | None = None  #: ``paper`` dynamics velocity lag; None -> env default
     # --- Table 1 ---
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
@@ -115,8 +117,10 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     out.mkdir(parents=True, exist_ok=True)
 
     # ---- 2. environment, networks, targets, optimisers ----
-    env = env if env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s)
-    eval_env = eval_env if eval_env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s)
+    env = env if env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s, cfg.lookahead_s,
+                                                    cfg.velocity_lag_s)
+    eval_env = eval_env if eval_env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s,
+                                                              cfg.lookahead_s, cfg.velocity_lag_s)
     obs_dim = env.observation_space.shape[0]
     act_dim = env.action_space.shape[0]
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
@@ -147,6 +151,8 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     eval_w.writeheader()
     result = TrainResult(actor=actor, out_dir=out)
     meta = {k: v for k, v in asdict(cfg).items() if k in ("variant", "dynamics", "seed", "episodes", "episode_s")}
+    meta["lookahead_s"] = float(getattr(env, "lookahead_s", 0.0))
+    meta["velocity_lag_s"] = float(getattr(env.dyn, "tau_s", 0.0))
 
     # ---- 4. the loop of Algorithm 1 ----
     t0 = time.perf_counter()

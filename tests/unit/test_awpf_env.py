@@ -60,8 +60,8 @@ def test_paper_env_starts_at_rest_and_clips_speed():
 
 
 def test_paper_deadbeat_command_follows_exactly():
-    # with the 1 s look-ahead VFT the command (u_ie(k+1) - u(k)) / dt is exact (known optimum)
-    env = AwpfEnv("awpf", "paper", episode_s=30.0)
+    # with the 1 s look-ahead VFT option the command (u_ie(k+1) - u(k)) / dt is exact (known optimum)
+    env = AwpfEnv("awpf", "paper", episode_s=30.0, lookahead_s=1.0)
     obs, _ = env.reset(seed=5)
     errs = []
     for _ in range(30):
@@ -69,6 +69,16 @@ def test_paper_deadbeat_command_follows_exactly():
         obs, _, _, _, info = env.step(cmd)
         errs.append(info["e_d_m"])
     assert max(errs[5:]) < 1e-3
+
+
+def test_paper_velocity_lag_closed_form():
+    from companion.awpf.env import PaperDynamics
+    d = PaperDynamics(tau_s=1.0)
+    d.reset(np.zeros(3), np.zeros(3))
+    d.step(np.array([10.0, 0.0, 0.0]))
+    # v(1) = 10 (1 - e^-1), x(1) = 10 (1 - (1 - e^-1)) = 10 e^-1
+    assert d.vel[0, 0] == pytest.approx(10 * (1 - np.exp(-1)))
+    assert d.pos[0, 0] == pytest.approx(10 * np.exp(-1))
 
 
 def test_fixedwing_never_outside_envelope_under_random_commands(rng):

@@ -87,6 +87,6 @@ def test_shipped_policy_reproduces_manifest(name):
     assert name in man["policies"], f"shipped policy {name!r} missing from the manifest"
     p = pol.load_policy(name)
     short = p.entry["evaluation"]["short"]
-    res = E.rollout_formation(p.act, p.dynamics, short["n_uav"], short["duration_s"])
+    res = E.rollout_formation(p.act, p.dynamics, short["n_uav"], short["duration_s"], lookahead_s=p.lookahead_s)
     err = E.following_phase_error(res["e_d_m"])
     assert err == pytest.approx(short["following_error_m"], rel=0.10)
