@@ -446,7 +446,11 @@ def _solve_fast(problem: VfeoProblem, start_angles, n_starts: int, max_iter: int
                   for l_, h_ in zip(lo, hi)]
         res = minimize(ctx.objective, x0, jac=True, method="SLSQP",
                        bounds=bounds, constraints=cons, options={"maxiter": max_iter, "ftol": 1e-10})
-        total_it += int(res.nit)
+        # SLSQP's result has no ``nit`` when it stops early (e.g. an inconsistent
+        # linearisation); count what it reports and skip a non-finite end point.
+        total_it += int(getattr(res, "nit", 0) or 0)
+        if not np.all(np.isfinite(res.x)):
+            continue
         th = np.clip(res.x, lo, hi)
         u = ctx.positions(th)
         viol = max_violation(pr, u)
@@ -454,6 +458,12 @@ def _solve_fast(problem: VfeoProblem, start_angles, n_starts: int, max_iter: int
         key = (viol > CONSTRAINT_TOL_M, val)
         if best is None or key < best[0]:
             best = (key, th, u, viol, val)
+    if best is None:  # every start failed: keep the planned angles
+        th = th_s
+        u = ctx.positions(th)
+        viol = max_violation(pr, u)
+        val = float(np.sqrt(np.exp(ctx.objective(th)[0])))
+        best = ((viol > CONSTRAINT_TOL_M, val), th, u, viol, val)
     _, th, u, viol, val = best
     return VfeoResult(method="fast", positions=u, angles_rad=_wrap(th), eps_p_m=val,
                       eps_p_initial_m=e0, max_violation_m=viol, iterations=total_it,
