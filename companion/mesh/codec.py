@@ -50,7 +50,7 @@ MAX_ABS_VALUE: float = 1e7
 _STATE = struct.Struct("<10d")                    # pos3 vel3 roll pitch yaw airspeed
 _REPORT = struct.Struct("<H6d6d16s")              # obstacle index, r, rdot, var r, var rdot, snr, t, pos3 vel3, estimator
 _ECHO_HEAD = struct.Struct("<HHH")                # K, M, N
-_VFTS_HEAD = struct.Struct("<HBd3d3dddd16s")      # P, vfeo, radius, leader pos3, leader vel3, pred eps, vfeo eps, t, reason
+_VFTS_HEAD = struct.Struct("<HBBd3d3dddd16s")     # P, slot, vfeo, radius, leader pos3, leader vel3, pred eps, vfeo eps, t, reason
 _VFT_ROW = struct.Struct("<H4d")                  # uav id, target xyz, angle
 _TRACK = struct.Struct("<Hd6d36dBH16sd")          # index, t, state6, cov36, status, n_sensors, method, last fix
 _TICK = struct.Struct("<I")                       # n physics steps of this cycle
@@ -113,6 +113,10 @@ class VftsMsg:
     vfeo_triggered: bool = False
     predicted_eps_p_m: float = float("nan")
     vfeo_eps_p_m: float = float("nan")
+    slot: int = 0       #: SLOT_NOW (VFTs at the cycle time), SLOT_AHEAD (follower target), SLOT_PLAN (VFEO, k+1)
+
+
+SLOT_NOW, SLOT_AHEAD, SLOT_PLAN = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -227,7 +231,7 @@ def encode(msg: Message) -> bytes:
         ft = msg.targets
         p = len(ft.uav_ids)
         out = [_head(KIND_VFTS, msg.sender_id, msg.cycle, ft.time_s),
-               _VFTS_HEAD.pack(p, int(bool(msg.vfeo_triggered)), ft.radius_m, *_vec(ft.leader_position_enu_m),
+               _VFTS_HEAD.pack(p, int(msg.slot), int(bool(msg.vfeo_triggered)), ft.radius_m, *_vec(ft.leader_position_enu_m),
                                *_vec(ft.leader_velocity_enu_mps), float(msg.predicted_eps_p_m),
                                float(msg.vfeo_eps_p_m), ft.time_s, _text(ft.reason))]
         for i in range(p):
@@ -326,6 +330,10 @@ def decode(payload: bytes) -> Message:
             if not 1 <= p <= MAX_VFTS:
                 raise CodecError(f"vfts: {p} targets outside [1, {MAX_VFTS}]")
             _size(payload, o + _VFTS_HEAD.size + p * _VFT_ROW.size, "vfts")
+            if h[1] > SLOT_PLAN:
+                raise CodecError(f"vfts: slot {h[1]}")
+            slot = h[1]
+            h = h[:1] + h[2:]
             _finite("vfts", (h[2],) + h[3:9] + (h[11],))
             rows = [_VFT_ROW.unpack_from(payload, o + _VFTS_HEAD.size + i * _VFT_ROW.size) for i in range(p)]
             _finite("vft rows", [r[1:] for r in rows])
@@ -333,7 +341,7 @@ def decode(payload: bytes) -> Message:
             ft = FormationTargets(time_s=h[11], uav_ids=ids, targets_enu_m=np.array([r[1:4] for r in rows]),
                                   angles_rad=np.array([r[4] for r in rows]), leader_position_enu_m=np.array(h[3:6]),
                                   leader_velocity_enu_mps=np.array(h[6:9]), radius_m=h[2], reason=_untext(h[12]))
-            return VftsMsg(sender, cycle, ft, bool(h[1]), h[9], h[10])
+            return VftsMsg(sender, cycle, ft, bool(h[1]), h[9], h[10], slot)
         if kind == KIND_OBSTACLES:
             if len(payload) < o + 1:
                 raise CodecError("obstacles: missing count")

@@ -30,7 +30,7 @@ def messages(rng):
         codec.ReportsMsg(2, 10, 1.0, (0, 1), (_report(rng, 2), _report(rng, 2))),
         codec.ReportsMsg(2, 10, 1.0),
         codec.EchoMsg(4, 10, 1.0, (0, 3), ch),
-        codec.VftsMsg(1, 10, ft, True, 0.8, 0.3),
+        codec.VftsMsg(1, 10, ft, True, 0.8, 0.3, codec.SLOT_PLAN),
         codec.ObstaclesMsg(1, 10, 2.0, (codec.TrackMsg(1, est, 1.0),)),
         codec.TickMsg(11, 1.1, 12),
         codec.DoneMsg("world", 1, 11, 1.1),

@@ -1,0 +1,148 @@
+"""MAVLink link of a companion computer to its autopilot (pymavlink; no zenoh, no math).
+
+``AutopilotLink(connection)`` takes a pymavlink connection string, as on hardware:
+``udpout:127.0.0.1:5760`` (SITL), ``udpin:0.0.0.0:14550``, ``/dev/ttyAMA0,921600``
+(serial: a flight controller's TELEM port). For the Skyweave SITL in lockstep,
+``lockstep=("127.0.0.1", port)`` makes the companion the owner of its autopilot's time
+(``sitl.clock`` GRANT/DONE): :meth:`grant` runs ``n`` physics steps, and the telemetry
+they produced is read right after.
+
+Every received message and every sent setpoint goes to the optional telemetry log
+(``.tlog``: 8-byte big-endian microsecond timestamp + raw MAVLink frame, what
+``mavlogdump.py`` and MAVExplorer read). Timestamps are ``TLOG_EPOCH_US`` + the
+autopilot's ``time_boot_ms`` (deterministic in lockstep), or the wall clock when
+``wall_clock_log`` is set.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+#: tlog timestamps = this epoch + simulated time (2026-01-01T00:00:00Z).
+TLOG_EPOCH_US: int = 1_767_225_600_000_000
+COMPANION_SYSID: int = 255
+COMPANION_COMPID: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+#: ArduPlane custom mode numbers used here.
+MODE_GUIDED: int = 15
+WANTED = ("LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "HEARTBEAT", "COMMAND_ACK", "STATUSTEXT")
+
+
+class AutopilotLink:
+    def __init__(self, connection: str, *, target_system: int = 1, lockstep: tuple[str, int] | None = None,
+                 tlog: Path | None = None, wall_clock_log: bool = False, timeout_s: float = 20.0) -> None:
+        self.conn = mavutil.mavlink_connection(connection, source_system=COMPANION_SYSID,
+                                               source_component=COMPANION_COMPID, dialect="ardupilotmega",
+                                               autoreconnect=True)
+        self.mav = self.conn.mav
+        self.target_system = int(target_system)
+        self.timeout_s = timeout_s
+        self.last: dict[str, object] = {}
+        self.received = 0
+        self._tlog = open(tlog, "wb") if tlog is not None else None
+        self._wall = wall_clock_log
+        self.coord = None
+        if lockstep is not None:
+            from sitl.clock import LockstepCoordinator      # SITL only
+
+            self.coord = LockstepCoordinator([lockstep], timeout_s=timeout_s)
+        self.sim_time_s = 0.0
+
+    # ------------------------------------------------------------ log
+    def _stamp_us(self) -> int:
+        if self._wall:
+            return int(time.time() * 1e6)
+        m = self.last.get("ATTITUDE") or self.last.get("LOCAL_POSITION_NED")
+        return TLOG_EPOCH_US + (int(m.time_boot_ms) * 1000 if m is not None else 0)
+
+    def _log(self, buf: bytes) -> None:
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", self._stamp_us()) + bytes(buf))
+
+    # ------------------------------------------------------------ receive
+    def drain(self) -> int:
+        """Read every message already received (no waiting); returns how many."""
+        n = 0
+        while True:
+            m = self.conn.recv_msg()
+            if m is None:
+                return n
+            if m.get_type() == "BAD_DATA":
+                continue
+            n += 1
+            self.received += 1
+            self.last[m.get_type()] = m
+            self._log(m.get_msgbuf())
+
+    def wait(self, mtype: str, timeout_s: float, cond=None):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = self.conn.recv_match(blocking=True, timeout=0.1)
+            if m is None or m.get_type() == "BAD_DATA":
+                continue
+            self.last[m.get_type()] = m
+            self._log(m.get_msgbuf())
+            if m.get_type() == mtype and (cond is None or cond(m)):
+                return m
+        return None
+
+    # ------------------------------------------------------------ send
+    def _send(self, msg) -> None:
+        buf = msg.pack(self.mav)
+        self.conn.write(buf)
+        self._log(buf)
+
+    def heartbeat(self) -> None:
+        self._send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                                             0, 0, 0))
+
+    def command(self, cmd: int, *params: float, timeout_s: float = 1.0, retries: int = 10):
+        p = (list(params) + [0.0] * 7)[:7]
+        for k in range(retries):
+            self._send(self.mav.command_long_encode(self.target_system, 1, cmd, min(k, 255), *p))
+            ack = self.wait("COMMAND_ACK", timeout_s, cond=lambda m: m.command == cmd)
+            if ack is not None:
+                return ack
+        return None
+
+    def handshake(self) -> None:
+        """Heartbeat until the autopilot answers (it streams to the peers it has heard from),
+        then GUIDED (the mode that takes SET_ATTITUDE_TARGET)."""
+        end = time.monotonic() + self.timeout_s
+        while time.monotonic() < end:
+            self.heartbeat()
+            ack = self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                               timeout_s=0.5, retries=1)
+            if ack is not None:
+                break
+        else:
+            raise TimeoutError(f"autopilot {self.target_system} did not answer within {self.timeout_s} s")
+        ack = self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_GUIDED)
+        if ack is None or ack.result != 0:
+            raise RuntimeError(f"autopilot {self.target_system} refused GUIDED: {ack}")
+
+    def send_setpoint(self, sp, time_s: float) -> None:
+        """SET_ATTITUDE_TARGET from a :class:`companion.setpoint.AttitudeSetpoint` (ArduPlane GUIDED)."""
+        self._send(self.mav.set_attitude_target_encode(int(time_s * 1000) % 2**32, self.target_system, 1,
+                                                       int(sp.type_mask), [float(v) for v in sp.quaternion_wxyz],
+                                                       0.0, 0.0, 0.0, float(sp.thrust)))
+
+    # ------------------------------------------------------------ lockstep
+    def grant(self, n_steps: int) -> None:
+        if self.coord is None:
+            raise ValueError("grant() needs a lockstep endpoint")
+        done = self.coord.step(n_steps)
+        self.sim_time_s = next(iter(done.values())).sim_time_us / 1e6
+        self.drain()
+
+    def close(self) -> None:
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        if self.coord is not None:
+            self.coord.close()
+        self.conn.close()

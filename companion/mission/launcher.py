@@ -1,0 +1,370 @@
+"""``skyweave mission run [SCENARIO]``: the multi-process SITL mission over Zenoh.
+
+Starts, as OS processes: one SITL autopilot (``sitl.autopilot``, JSBSim) and one companion
+(``companion.companion_proc``) per UAV, the world (``sitl.world``) and the MUAV
+(``companion.muav``); the launcher itself holds the embedded Zenoh router
+(``tcp/127.0.0.1:<port>``; ``--listen`` for other hosts) and the mission clock:
+
+* lockstep (default): TICK(k) on ``clock/tick``; each companion grants its autopilot the
+  cycle's physics steps (``sitl.clock``) after commanding it; the launcher waits for the
+  DONE(k) of the world, the MUAV and every present companion before TICK(k+1). Same seed,
+  same mission, whatever the machine's load.
+* realtime: TICK(k) at wall time ``k * dt``; the autopilots run on the wall clock.
+
+Stops cleanly on Ctrl-C / SIGTERM or when the world, the MUAV or the launcher's clock fails
+(every child runs in its own process group and is terminated, then killed; children also
+exit when the launcher's pid disappears). A lost companion or autopilot is a lost UAV: the
+MUAV reallocates the VFTs and the mission goes on (``--stop-on-uav-loss`` to stop instead).
+
+Run folder (``--out``, default ``out/mission/<scenario>-<UTC time>``)::
+
+    mission.npz / mission.json   the mission record (see :func:`load_run`)
+    summary.json                 collision, following error, events, eps_P, timings
+    uav<id>.tlog                 per-UAV MAVLink telemetry (mavlogdump.py readable)
+    plots/*.png                  3-D trajectories, following error, obstacle error / eps_P, distances
+    logs/*.log                   every process's output; world/muav/uav<id>.{npz,json} raw parts
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SITL_RATE_HZ: float = 120.0
+STREAMS = ["SR_LOCAL_POS=50", "SR_ATTITUDE=50", "SR_GLOBAL_POS=0", "SR_VFR_HUD=10", "SR_GPS_RAW=0",
+           "SR_SYSTEM_TIME=0"]
+
+
+class MissionFailed(RuntimeError):
+    pass
+
+
+@dataclass
+class Child:
+    name: str
+    cmd: list[str]
+    log: Path
+    role: str
+    uav_id: int = 0
+    proc: subprocess.Popen | None = None
+    _fh: object = None
+
+    def start(self, env) -> None:
+        self._fh = open(self.log, "wb")
+        self.proc = subprocess.Popen(self.cmd, cwd=str(REPO_ROOT), env=env, stdout=self._fh, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+    def tail(self, n: int = 2000) -> str:
+        try:
+            return self.log.read_text(errors="replace")[-n:]
+        except OSError:
+            return ""
+
+
+@dataclass
+class Processes:
+    children: list[Child] = field(default_factory=list)
+
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        for c in self.children:
+            c.signal(signal.SIGTERM)
+        end = time.monotonic() + grace_s
+        for c in self.children:
+            if c.proc is None:
+                continue
+            try:
+                c.proc.wait(max(end - time.monotonic(), 0.05))
+            except subprocess.TimeoutExpired:
+                c.signal(signal.SIGKILL)
+                c.proc.wait(5.0)
+            if c._fh is not None:
+                c._fh.close()
+                c._fh = None
+
+
+def _free_udp_pair() -> int:
+    import socket
+
+    for _ in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a:
+            a.bind(("127.0.0.1", 0))
+            p = a.getsockname()[1]
+            if p >= 65535:
+                continue
+            try:
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
+                    b.bind(("127.0.0.1", p + 1))
+                return p
+            except OSError:
+                continue
+    raise RuntimeError("no free UDP port pair")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="skyweave mission run", description=__doc__.split("\n\n")[0])
+    ap.add_argument("scenario", nargs="?", default="fixedwing",
+                    help="scenario name (companion/scenarios/*.toml) or TOML path (default %(default)s)")
+    ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
+    ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds of the scenario")
+    ap.add_argument("--uavs", type=int, default=None, help="fly only the first N UAVs of the scenario")
+    ap.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    ap.add_argument("--mission", default=None, help="mission name in the key expressions (default: run id)")
+    ap.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
+    ap.add_argument("--listen", action="append", default=[],
+                    help="router listen endpoint (default tcp/127.0.0.1:<port>); repeatable, for other hosts")
+    ap.add_argument("--no-router", action="store_true", help="do not embed a router; --connect to an existing one")
+    ap.add_argument("--connect", action="append", default=[], help="endpoints the children connect to")
+    ap.add_argument("--kill-companion", default=None, metavar="UID@T",
+                    help="test: SIGKILL companion UID at mission time T s (a lost UAV)")
+    ap.add_argument("--stop-on-uav-loss", action="store_true", help="stop the mission when a UAV is lost")
+    ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap
+
+
+def prepare_scenario(args):
+    from companion.scenario import load_scenario
+
+    scn = load_scenario(args.scenario)
+    ch = {}
+    if args.seed is not None:
+        ch["seed"] = int(args.seed)
+    if args.duration is not None:
+        ch["duration_s"] = float(args.duration)
+        ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
+    if args.uavs is not None:
+        if not 1 <= args.uavs <= len(scn.uavs):
+            raise ValueError(f"--uavs {args.uavs} outside [1, {len(scn.uavs)}]")
+        ch["uavs"] = scn.uavs[:args.uavs]
+        if scn.altitude_offsets_m:
+            ch["altitude_offsets_m"] = scn.altitude_offsets_m[:args.uavs]
+        if scn.muav_id not in [u.uav_id for u in ch["uavs"]]:
+            ch["muav_id"] = ch["uavs"][0].uav_id
+    return scn.replace(**ch) if ch else scn
+
+
+def _heading_deg(vel) -> float:
+    v = np.asarray(vel, dtype=np.float64)
+    return math.degrees(math.atan2(v[0], v[1])) % 360.0     # from north, clockwise
+
+
+def run(argv: list[str] | None = None) -> dict:
+    args = build_parser().parse_args(argv)
+    from companion.mesh import codec
+    from companion.mesh.keys import Keys
+    from companion.mesh.session import MeshNode, PresenceTracker, free_tcp_port, open_session, router_endpoint
+
+    scn = prepare_scenario(args)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    run_dir = Path(args.out) if args.out else REPO_ROOT / "out" / "mission" / f"{scn.name}-{stamp}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "logs").mkdir(exist_ok=True)
+    overrides = []
+    for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs)):
+        if v is not None:
+            overrides += [flag, str(v)]
+    mission = args.mission or f"r{os.getpid()}"
+    keys = Keys(mission)
+    port = args.port or free_tcp_port()
+    listen = args.listen or [router_endpoint(port)]
+    connect = args.connect or ([router_endpoint(port)] if not args.listen else
+                               [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
+    if args.no_router and not args.connect:
+        raise ValueError("--no-router needs --connect")
+    session = open_session("client", connect=connect) if args.no_router else open_session("router", listen=listen)
+    node = MeshNode(keys, session)
+    presence = PresenceTracker(keys, session)
+    node.declare_alive("launcher", 1)
+    done_box = {}
+
+    def on_done(msg, key):
+        done_box.setdefault(msg.cycle, set()).add((msg.role, msg.sender_id))
+
+    node.subscribe(keys.all_done, on_done)
+
+    env = dict(os.environ, MAVLINK20="1", JSBSIM_DEBUG="0", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    py = sys.executable
+    common = ["--scenario", str(args.scenario), *overrides, "--mission", mission, "--clock", args.clock, "--run-dir", str(run_dir),
+              "--parent-pid", str(os.getpid())] + sum((["--connect", c] for c in connect), [])
+    procs = Processes()
+    steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
+    for i, u in enumerate(scn.uavs):
+        p = _free_udp_pair()
+        sitl = [py, "-m", "sitl.autopilot", "--instance", str(i), "--port", str(p), "--lockstep-port", str(p + 1),
+                "--clock", args.clock, "--model", "jsbsim", "--position", *map(str, u.start_enu_m),
+                "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
+                "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
+                "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
+        sitl += sum((["--param", s] for s in STREAMS), [])
+        procs.children.append(Child(f"sitl{u.uav_id}", sitl, run_dir / "logs" / f"sitl{u.uav_id}.log", "sitl",
+                                    u.uav_id))
+        comp = [py, "-m", "companion.companion_proc", "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
+                "--target-system", str(1 + i)] + common
+        if args.clock == "lockstep":
+            comp += ["--lockstep-port", str(p + 1)]
+        procs.children.append(Child(f"companion{u.uav_id}", comp, run_dir / "logs" / f"companion{u.uav_id}.log",
+                                    "companion", u.uav_id))
+    procs.children.append(Child("world", [py, "-m", "sitl.world"] + common, run_dir / "logs" / "world.log", "world"))
+    procs.children.append(Child("muav", [py, "-m", "companion.muav"] + common, run_dir / "logs" / "muav.log", "muav"))
+
+    stopping = {"flag": False}
+
+    def _sig(signum, frame):
+        stopping["flag"] = True
+
+    old = {s: signal.signal(s, _sig) for s in (signal.SIGINT, signal.SIGTERM)}
+    atexit.register(procs.stop_all)
+    kill_uid, kill_t = None, None
+    if args.kill_companion:
+        a, _, b = args.kill_companion.partition("@")
+        kill_uid, kill_t = int(a), float(b)
+    t_wall0 = time.perf_counter()
+    info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
+                  "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen}
+    lost: set[int] = set()
+    status = "ok"
+    try:
+        for c in procs.children:
+            c.start(env)
+        # everyone present
+        want = [("companion", scn.uav_ids), ("world", [1]), ("muav", [1])]
+        end = time.monotonic() + 120.0
+        while not all(set(ids) <= set(presence.present(r)) for r, ids in want):
+            _check_children(procs, lost, args, scn, presence=None)
+            if stopping["flag"]:
+                raise KeyboardInterrupt
+            if time.monotonic() > end:
+                raise MissionFailed("processes did not come up within 120 s")
+            time.sleep(0.05)
+        info["startup_s"] = time.perf_counter() - t_wall0
+        n = scn.n_steps
+        bar = None
+        if not args.quiet:
+            from tqdm import tqdm
+            bar = tqdm(total=n, desc=f"mission {scn.name} ({len(scn.uavs)} UAVs, {args.clock})", unit="cycle")
+        t_fly0 = time.perf_counter()
+        late = 0
+        kill_info = None
+        for k in range(n):
+            t = k * scn.dt_s
+            if kill_uid is not None and kill_info is None and t >= kill_t:
+                ch = next(c for c in procs.children if c.role == "companion" and c.uav_id == kill_uid)
+                ch.signal(signal.SIGKILL)
+                kill_info = {"uav_id": kill_uid, "time_s": t, "wall_monotonic": time.monotonic()}
+            if args.clock == "realtime":
+                delay = t_fly0 + t - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -scn.dt_s:
+                    late += 1
+            node.publish(keys.tick, codec.TickMsg(k, t, steps_per_cycle))
+            deadline = time.monotonic() + (20.0 if args.clock == "lockstep" else 0.9 * scn.dt_s)
+            while True:
+                if stopping["flag"]:
+                    raise KeyboardInterrupt
+                _check_children(procs, lost, args, scn, presence)
+                expected = {("world", 1), ("muav", 1)} | {("companion", u) for u in presence.present("companion")
+                                                          if u in scn.uav_ids}
+                if expected <= done_box.get(k, set()):
+                    break
+                if time.monotonic() > deadline:
+                    if args.clock == "realtime":
+                        late += 1
+                        break
+                    missing = sorted(expected - done_box.get(k, set()))
+                    raise MissionFailed(f"cycle {k} (t={t:.2f} s): no DONE from {missing} within 20 s")
+                time.sleep(0.0002 if args.clock == "lockstep" else 0.001)
+            done_box.pop(k - 2, None)
+            if bar is not None:
+                bar.update(1)
+                if k % 50 == 0:
+                    bar.set_postfix(uavs=len(presence.present("companion")), lost=len(lost))
+        if bar is not None:
+            bar.close()
+        info["fly_wall_s"] = time.perf_counter() - t_fly0
+        info["real_time_factor"] = scn.duration_s / info["fly_wall_s"]
+        info["late_cycles"] = late
+        info["kill"] = kill_info
+        node.publish(keys.tick, codec.TickMsg(n, n * scn.dt_s, 0))     # stop: everyone writes its record
+        end = time.monotonic() + 30.0
+        for c in procs.children:
+            if c.role in ("world", "muav", "companion") and c.proc is not None:
+                try:
+                    c.proc.wait(max(end - time.monotonic(), 0.1))
+                except subprocess.TimeoutExpired:
+                    pass
+    except KeyboardInterrupt:
+        status = "interrupted"
+    except MissionFailed as exc:
+        status = f"failed: {exc}"
+    finally:
+        procs.stop_all()
+        for s, h in old.items():
+            signal.signal(s, h)
+        presence_events = [(e[1], e[2], e[3], e[0]) for e in presence.events]
+        presence.close()
+        node.close()
+    info["status"] = status
+    info["lost_uavs"] = sorted(lost)
+    info["presence_events"] = presence_events
+    info["wall_s"] = time.perf_counter() - t_wall0
+    from companion.mission.mesh_record import write_run
+
+    summary = write_run(run_dir, scn, info, plots=not args.no_plots)
+    return summary
+
+
+def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
+    for c in procs.children:
+        if c.proc is None or c.proc.poll() is None:
+            continue
+        if c.role in ("world", "muav"):
+            raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+        if c.uav_id in lost:
+            continue
+        lost.add(c.uav_id)
+        if args.stop_on_uav_loss:
+            raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+        for o in procs.children:            # a UAV is its autopilot + companion: take both down
+            if o.uav_id == c.uav_id and o.role in ("sitl", "companion"):
+                o.signal(signal.SIGKILL)
+        if len(lost) >= len(scn.uavs):
+            raise MissionFailed("every UAV is lost")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "run":
+        argv = argv[1:]
+    summary = run(argv)
+    print(json.dumps({k: summary[k] for k in ("status", "run_dir", "collision", "following_error_mean_m",
+                                              "real_time_factor") if k in summary}, indent=1))
+    return 0 if summary.get("status") == "ok" else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

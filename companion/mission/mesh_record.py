@@ -1,0 +1,269 @@
+"""Record of a multi-process mission run (``skyweave mission run``): merge, summary, plots, loader.
+
+Format (``<run>/mission.npz`` + ``<run>/mission.json``); arrays over cycles ``T``, UAVs ``P``
+(scenario order, ``uav_ids``) and obstacles ``O`` (scenario order, ``obstacle_names``);
+NaN where a UAV was absent (lost) or an obstacle inactive / untracked:
+
+=========================  ===============  ===================================================
+``time_s``                 [T]              cycle times, s
+``uav_pos_enu_m``          [T, P, 3]        UAV positions the world saw (autopilot truth), ENU m
+``uav_vel_enu_mps``        [T, P, 3]        UAV velocities, ENU m/s
+``vft_enu_m``              [T, P, 3]        the MUAV's VFT of each UAV at ``time_s``
+``following_error_m``      [T, P]           ``|VFT - position|`` (MUAV), m
+``present``                [T, P] bool      in the MUAV's formation this cycle
+``obstacle_pos_enu_m``     [T, O, 3]        obstacle truth (world)
+``obstacle_est_enu_m``     [T, O, 3]        the MUAV's track (fix or eq. 17 prediction)
+``obstacle_eps_p_m``       [T, O]           eq. (56) of the track's covariance, m
+``obstacle_error_m``       [T, O]           ``|estimate - truth|``, m
+``obstacle_dist_m``        [T, O, P]        UAV-obstacle distance at the cycle (world), m
+``v_cmd_enu_mps``          [T, P, 3]        each companion's velocity command (after N-HSF)
+``accel_cmd_enu_mps2``     [T, P, 3]        its acceleration command (eq. 7-9 input)
+``roll_sp_rad`` ...        [T, P]           SET_ATTITUDE_TARGET roll / pitch / thrust sent
+``avoid_active``           [T, P] bool      avoidance active
+=========================  ===============  ===================================================
+
+``mission.json``: ``info`` (launcher: clock, wall times, real-time factor, presence events),
+``events`` (all processes, time-sorted: vfeo, avoid-start/end, track-new/lost, reallocate,
+collision), ``mesh`` (per-process received / dropped payload counters).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
+#: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
+FOLLOWING_THRESHOLD_M: float = 3.0
+
+
+@dataclass(frozen=True)
+class MissionRun:
+    arrays: dict
+    meta: dict
+
+    def __getitem__(self, k):
+        return self.arrays[k]
+
+    @property
+    def events(self) -> list[dict]:
+        return self.meta["events"]
+
+
+def load_run(run_dir: str | Path) -> MissionRun:
+    """The mission record of a run folder."""
+    d = Path(run_dir)
+    with np.load(d / "mission.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    return MissionRun(arrays, json.loads((d / "mission.json").read_text()))
+
+
+def _load(p: Path) -> dict:
+    if not p.exists():
+        return {}
+    with np.load(p, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _json(p: Path) -> dict:
+    return json.loads(p.read_text()) if p.exists() else {}
+
+
+def merge(run_dir: Path, scn, info: dict) -> MissionRun:
+    d = Path(run_dir)
+    world, muav = _load(d / "world.npz"), _load(d / "muav.npz")
+    T = len(world.get("time_s", []))
+    P, O = len(scn.uav_ids), len(scn.obstacles)
+    a: dict[str, np.ndarray] = {"time_s": np.asarray(world.get("time_s", np.zeros(0)), dtype=np.float64),
+                                "uav_ids": np.asarray(scn.uav_ids),
+                                "obstacle_names": np.asarray([o.name for o in scn.obstacles])}
+    for k in ("uav_pos_enu_m", "uav_vel_enu_mps", "obstacle_pos_enu_m", "obstacle_dist_m"):
+        a[k] = world.get(k, np.zeros((0,)))
+    tm = len(muav.get("time_s", []))
+    for k, shape in (("vft_enu_m", (P, 3)), ("following_error_m", (P,)), ("obstacle_est_enu_m", (O, 3)),
+                     ("obstacle_eps_p_m", (O,))):
+        x = np.full((T,) + shape, np.nan)
+        if tm:
+            x[:min(T, tm)] = muav[k][:T]
+        a[k] = x
+    pres = np.zeros((T, P), dtype=bool)
+    if tm:
+        pres[:min(T, tm)] = muav["present"][:T]
+    a["present"] = pres
+    a["obstacle_error_m"] = np.linalg.norm(a["obstacle_est_enu_m"] - a["obstacle_pos_enu_m"], axis=2) if T else \
+        np.zeros((0, O))
+    events, mesh = [], {}
+    for name in ("world", "muav"):
+        j = _json(d / f"{name}.json")
+        events += j.get("events", [])
+        mesh[name] = j.get("mesh", {})
+    for f in COMPANION_FIELDS:
+        sample = None
+        for u in scn.uav_ids:
+            c = _load(d / f"uav{u}.npz")
+            if f in c and len(c[f]):
+                sample = c[f]
+                break
+        shape = () if sample is None else sample.shape[1:]
+        dtype = bool if f == "avoid_active" else np.float64
+        a[f] = np.full((T, P) + shape, False if dtype is bool else np.nan, dtype=dtype)
+    for i, u in enumerate(scn.uav_ids):
+        c = _load(d / f"uav{u}.npz")
+        j = _json(d / f"uav{u}.json")
+        events += j.get("events", [])
+        mesh[f"uav{u}"] = j.get("mesh", {})
+        if not c:
+            continue
+        n = min(T, len(c["time_s"]))
+        for f in COMPANION_FIELDS:
+            a[f][:n, i] = c[f][:n]
+    events.sort(key=lambda e: (e.get("time_s", 0.0), e.get("kind", "")))
+    meta = {"info": info, "events": events, "mesh": mesh, "scenario": scn.name, "seed": scn.seed}
+    np.savez_compressed(d / "mission.npz", **a)
+    (d / "mission.json").write_text(json.dumps(meta, indent=1, default=_jsonable))
+    return MissionRun(a, meta)
+
+
+def _jsonable(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def summarize(run: MissionRun, scn) -> dict:
+    a, info = run.arrays, run.meta["info"]
+    d = run.meta
+    world = {}
+    T = len(a["time_s"])
+    fe = a["following_error_m"]
+    pres = a["present"]
+    with np.errstate(invalid="ignore"):
+        ok = np.where(pres, fe < FOLLOWING_THRESHOLD_M, True).all(axis=1) & pres.any(axis=1)
+    start = int(np.argmax(ok)) if ok.any() else T
+    quiet = ~a["avoid_active"].any(axis=1)
+    vfeo_times = {round(e["time_s"], 6) for e in d["events"] if e["kind"] == "vfeo"}
+    sense = np.array([round(t, 6) in vfeo_times for t in a["time_s"]]) if T else np.zeros(0, bool)
+    sel = np.zeros(T, dtype=bool)
+    sel[start:] = True
+    sel &= quiet & ~sense
+    vals = fe[sel][pres[sel]] if sel.any() else np.zeros(0)
+    collisions = [e for e in d["events"] if e["kind"] == "collision"]
+    dist = a["obstacle_dist_m"]
+    min_obs = {}
+    for j, nm in enumerate(a["obstacle_names"]):
+        col = dist[:, j, :] if T else np.zeros((0, 0))
+        min_obs[str(nm)] = float(np.nanmin(col)) if np.isfinite(col).any() else None
+    # VFEO / avoidance events with eps_P before and after
+    ev = []
+    t = a["time_s"]
+    for e in d["events"]:
+        if e["kind"] not in ("vfeo", "avoid-start", "avoid-end"):
+            continue
+        x = dict(e)
+        k = int(np.argmin(np.abs(t - e["time_s"]))) if T else 0
+        k1 = min(k + int(round(scn.sensing.period_s / scn.dt_s)), T - 1)
+        eps = a["obstacle_eps_p_m"]
+        if T and np.isfinite(eps[k]).any():
+            j = int(np.nanargmin(np.where(np.isfinite(eps[k]), eps[k], np.inf)))
+            x["eps_p_before_m"] = float(eps[k, j])
+            x["eps_p_after_m"] = float(eps[k1, j]) if np.isfinite(eps[k1, j]) else None
+            x["error_after_m"] = float(a["obstacle_error_m"][k1, j]) if np.isfinite(a["obstacle_error_m"][k1, j]) \
+                else None
+        ev.append(x)
+    pos = a["uav_pos_enu_m"]
+    inter = None
+    if T and pos.shape[1] > 1:
+        dd = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=3)
+        iu = np.triu_indices(pos.shape[1], 1)
+        v = dd[:, iu[0], iu[1]]
+        inter = float(np.nanmin(v)) if np.isfinite(v).any() else None
+    return {
+        "status": info.get("status"), "run_dir": info.get("run_dir"), "scenario": scn.name, "seed": scn.seed,
+        "clock": info.get("clock"), "uavs": len(scn.uav_ids), "cycles": T, "duration_s": scn.duration_s,
+        "collision": bool(collisions), "collisions": collisions, "min_obstacle_distance_m": min_obs,
+        "min_inter_uav_distance_m": inter,
+        "following_start_s": float(t[start]) if start < T else None,
+        "following_error_mean_m": float(np.mean(vals)) if vals.size else None,
+        "following_error_p95_m": float(np.percentile(vals, 95)) if vals.size else None,
+        "following_error_max_all_m": float(np.nanmax(fe)) if np.isfinite(fe).any() else None,
+        "events": ev, "lost_uavs": info.get("lost_uavs", []), "presence_events": info.get("presence_events", []),
+        "startup_s": info.get("startup_s"), "fly_wall_s": info.get("fly_wall_s"),
+        "real_time_factor": info.get("real_time_factor"), "late_cycles": info.get("late_cycles"),
+        "wall_s": info.get("wall_s"), "kill": info.get("kill"),
+        "mesh_dropped": {k: v.get("dropped", 0) for k, v in d["mesh"].items()},
+    }
+
+
+def make_plots(run: MissionRun, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    a = run.arrays
+    t = a["time_s"]
+    files = []
+    fig = plt.figure(figsize=(8, 6))
+    ax = fig.add_subplot(projection="3d")
+    for i, u in enumerate(a["uav_ids"]):
+        p = a["uav_pos_enu_m"][:, i]
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], lw=0.8, label=f"u{u}")
+    for j, nm in enumerate(a["obstacle_names"]):
+        p = a["obstacle_pos_enu_m"][:, j]
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], "k--", lw=1.2)
+    ax.set_xlabel("E m"), ax.set_ylabel("N m"), ax.set_zlabel("U m")
+    ax.legend(fontsize=7)
+    files.append(out / "trajectories_3d.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    for name, key, ylab in (("following_error", "following_error_m", "following error m"),):
+        fig, ax = plt.subplots(figsize=(9, 4))
+        for i, u in enumerate(a["uav_ids"]):
+            ax.plot(t, a[key][:, i], lw=0.8, label=f"u{u}")
+        ax.set_xlabel("t s"), ax.set_ylabel(ylab), ax.set_yscale("log"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
+        files.append(out / f"{name}.png")
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for j, nm in enumerate(a["obstacle_names"]):
+        ax.plot(t, a["obstacle_error_m"][:, j], lw=1, label=f"{nm} error")
+        ax.plot(t, a["obstacle_eps_p_m"][:, j], "--", lw=1, label=f"{nm} eps_P")
+    ax.set_xlabel("t s"), ax.set_ylabel("m"), ax.set_yscale("log"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
+    files.append(out / "obstacle_error.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for j, nm in enumerate(a["obstacle_names"]):
+        ax.plot(t, np.nanmin(a["obstacle_dist_m"][:, j, :], axis=1) if len(t) else [], lw=1, label=f"nearest UAV to {nm}")
+    pos = a["uav_pos_enu_m"]
+    if pos.shape[1] > 1 if pos.ndim == 3 else False:
+        dd = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=3)
+        iu = np.triu_indices(pos.shape[1], 1)
+        ax.plot(t, np.nanmin(dd[:, iu[0], iu[1]], axis=1), lw=1, label="closest UAV pair")
+    ax.set_xlabel("t s"), ax.set_ylabel("distance m"), ax.set_yscale("log"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
+    files.append(out / "distances.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    return files
+
+
+def write_run(run_dir: Path, scn, info: dict, *, plots: bool = True) -> dict:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run = merge(run_dir, scn, info)
+        summary = summarize(run, scn)
+        if plots and len(run.arrays["time_s"]):
+            try:
+                make_plots(run, Path(run_dir) / "plots")
+            except Exception as exc:            # plots never fail a mission
+                summary["plot_error"] = str(exc)
+    (Path(run_dir) / "summary.json").write_text(json.dumps(summary, indent=1, default=_jsonable))
+    return summary

@@ -1,0 +1,227 @@
+"""MUAV process of the multi-process mission: fusion, formation planning and VFT allocation.
+
+Per cycle ``k`` (after TICK(k)) it waits for the STATE(k) of every present companion
+(presence = their liveliness tokens) and, on sensing cycles, their REPORTS(k); then
+(all pure calls of ``companion.mission.runner`` / ``companion.fusion``):
+
+1. per obstacle (the echo's association travels with each report): TWLS fusion
+   (``fuse_reports``, eq. 40-55) with the eq. (17) prediction of its track as prior,
+   reports in UAV-id order, the MUAV's own report as reference (eq. 40-41);
+2. tracks: a fix replaces the track, otherwise the track is predicted (eq. 17, growing
+   covariance) and dropped after ``sensing.track_timeout_s`` without a fix (the MUAV has
+   no truth: unlike the in-process runner it cannot drop a track the moment the obstacle
+   vanishes);
+3. the VFTs of the PRESENT UAVs (eq. 10-12 on the sub-formation: a UAV that joins or is
+   lost changes P, and the remaining ones are re-spread uniformly on the circle: the
+   paper's variable formation size) and, on sensing cycles, the VFEO decision
+   (``plan_targets``, eq. 56-59);
+4. publishes VFTS(k) (slot NOW: VFTs at t_k; AHEAD: at t_k + look-ahead, the follower's
+   target; PLAN: VFEO's decision for t_k + period, sensing cycles), OBSTACLES(k)
+   (tracks with their 6x6 covariance), then DONE(k).
+
+Record (``muav.npz`` / ``muav.json`` in ``--run-dir``): VFTs, following error per UAV,
+obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, reallocation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from companion.mesh import codec
+from companion.mesh.proc import MeshProcess, add_common_args
+
+
+class Muav(MeshProcess):
+    def __init__(self, args) -> None:
+        super().__init__("muav", 1, args)
+        from companion.awpf.env import DEFAULT_LOOKAHEAD_S
+        from companion.mission.runner import make_dynamics
+
+        scn = self.scn
+        self.leader_path = scn.leader.path(scn.duration_s + 10.0)
+        self.look_s = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
+        self.v_max = make_dynamics(scn).max_speed_mps
+        self.sense_every = int(round(scn.sensing.period_s / scn.dt_s))
+        self.tracks: dict[int, object] = {}          # obstacle index -> runner.Track
+        self.rv: dict[int, float] = {}
+        self.vv: dict[int, float] = {}
+        self.plan = None
+        self._subs: dict[tuple[int, ...], object] = {}
+        self.events: list[dict] = []
+        self.rows: dict[str, list] = {k: [] for k in ("time_s", "vft_enu_m", "following_error_m", "present",
+                                                       "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports")}
+        for key in (self.keys.state("*"), self.keys.report("*"), self.keys.tick):
+            self.subscribe(key)
+        self.alive()
+        self._last_present: tuple[int, ...] | None = None
+
+    def sub_scenario(self, ids: tuple[int, ...]):
+        """The scenario restricted to the present UAVs (VFTs re-spread on the circle)."""
+        s = self._subs.get(ids)
+        if s is None:
+            scn = self.scn
+            keep = [i for i, u in enumerate(scn.uavs) if u.uav_id in ids]
+            offs = tuple(scn.altitude_offsets_m[i] for i in keep) if scn.altitude_offsets_m else ()
+            muav = scn.muav_id if scn.muav_id in ids else ids[0]
+            s = scn.replace(uavs=tuple(scn.uavs[i] for i in keep), altitude_offsets_m=offs, muav_id=muav)
+            self._subs[ids] = s
+        return s
+
+    def run(self) -> int:
+        k = 0
+        realtime = self.args.clock == "realtime"
+        self.presence.wait_for("companion", self.scn.uav_ids, timeout_s=60.0)
+        try:
+            while not self.stop.is_set():
+                tick = self.wait_tick(k)
+                if tick is None or tick.n_steps == 0:
+                    break
+                t = tick.time_s
+                w = 0.6 * self.scn.dt_s if realtime else None
+                states, _ = self.wait("state", k, self.companions, w)
+                reports = {}
+                if k % self.sense_every == 0:
+                    reports, _ = self.wait("report", k, lambda: self.companions() & set(states), w)
+                self.step(k, t, states, reports)
+                self.done(k, t)
+                self.inbox.forget_before(k)
+                k += 1
+        finally:
+            self.save()
+            self.close()
+        return 0
+
+    # ------------------------------------------------------------------ the cycle (pure calls)
+    def step(self, k: int, t: float, states: dict, reports: dict) -> None:
+        from companion.fusion import formation_crlb as fc
+        from companion.fusion.obstacle import predict_estimate
+        from companion.fusion.twls import fuse_reports
+        from companion.mission.runner import MissionState, Track, nominal_targets, plan_targets
+
+        scn = self.scn
+        ids = tuple(u for u in scn.uav_ids if u in states)
+        if not ids:
+            return
+        if ids != self._last_present:
+            if self._last_present is not None:
+                self.events.append({"kind": "reallocate", "time_s": t, "uav_ids": list(ids),
+                                    "lost": sorted(set(self._last_present) - set(ids)),
+                                    "joined": sorted(set(ids) - set(self._last_present))})
+            self._last_present = ids
+        sub = self.sub_scenario(ids)
+        pos = np.array([states[u].position_enu_m for u in ids])
+        vel = np.array([states[u].velocity_enu_mps for u in ids])
+        # 1-2: fusion and tracks
+        fixes = {}
+        n_rep = 0
+        if reports:
+            by_obs: dict[int, list] = {}
+            for u in sorted(reports):
+                m = reports[u]
+                for j, r in zip(m.obstacle_indices, m.reports):
+                    by_obs.setdefault(int(j), []).append(r)
+                    n_rep += 1
+            for j, reps in sorted(by_obs.items()):
+                if j >= len(scn.obstacles) or len(reps) < 4:
+                    continue
+                prior = (predict_estimate(self.tracks[j].estimate, t, scn.sensing.accel_var_m2ps4)
+                         if j in self.tracks else None)
+                rid = [r.uav_id for r in reps]
+                ref = sub.muav_id if sub.muav_id in rid else rid[0]
+                try:
+                    fix, _ = fuse_reports(reps, prior, reference_id=ref, time_s=t)
+                except ValueError as exc:
+                    self.events.append({"kind": "fusion-error", "time_s": t, "error": str(exc)})
+                    continue
+                if fix.status != "unobservable" and np.all(np.isfinite(fix.covariance)):
+                    fixes[j] = fix
+                    for r in reps:
+                        self.rv[r.uav_id] = r.range_var_m2
+                        self.vv[r.uav_id] = r.range_rate_var_m2ps2
+        new_tracks = {}
+        for j in sorted(set(self.tracks) | set(fixes)):
+            if j in fixes:
+                new_tracks[j] = Track(j, fixes[j], t)
+            elif t - self.tracks[j].last_fix_s <= scn.sensing.track_timeout_s + 1e-9:
+                tr = self.tracks[j]
+                new_tracks[j] = replace(tr, estimate=predict_estimate(tr.estimate, t, scn.sensing.accel_var_m2ps4))
+        for j in sorted(set(new_tracks) - set(self.tracks)):
+            self.events.append({"kind": "track-new", "time_s": t, "obstacle": scn.obstacles[j].name})
+        for j in sorted(set(self.tracks) - set(new_tracks)):
+            self.events.append({"kind": "track-lost", "time_s": t, "obstacle": scn.obstacles[j].name})
+        self.tracks = new_tracks
+        tracks = tuple(new_tracks[j] for j in sorted(new_tracks))
+        # 3: VFTs and VFEO
+        from companion.isac.crlb import range_rate_crlb
+
+        r0, v0 = range_rate_crlb(None, scn.sensing.snr_db)
+        rv = np.array([self.rv.get(u, float(r0)) for u in ids])
+        vv = np.array([self.vv.get(u, float(v0)) for u in ids])
+        now = nominal_targets(sub, self.leader_path, t)
+        if self.plan is not None and self.plan.vfeo_triggered and abs(self.plan.targets.time_s - t) < 1e-9 \
+                and self.plan.targets.uav_ids == ids:
+            now = self.plan.targets
+        if k % self.sense_every == 0:
+            st = MissionState(step=k, time_s=t, position_enu_m=pos, velocity_enu_mps=vel, dyn_state=None,
+                              targets=now, tracks=tracks, range_var_m2=rv if tracks else None, rate_var_m2ps2=vv)
+            self.plan = plan_targets(sub, self.leader_path, st, t + scn.sensing.period_s, self.v_max)
+            if self.plan.error:
+                self.events.append({"kind": "vfeo-error", "time_s": t, "error": self.plan.error})
+            if self.plan.vfeo_triggered:
+                self.events.append({"kind": "vfeo", "time_s": t,
+                                    "obstacle": scn.obstacles[self.plan.obstacle_index].name,
+                                    "predicted_eps_p_m": self.plan.predicted_eps_p_m,
+                                    "vfeo_eps_p_m": self.plan.vfeo_eps_p_m})
+            pl = self.plan
+            self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, pl.targets, pl.vfeo_triggered,
+                                                            pl.predicted_eps_p_m, pl.vfeo_eps_p_m, codec.SLOT_PLAN))
+        ahead = nominal_targets(sub, self.leader_path, t + self.look_s)
+        if self.plan is not None and self.plan.vfeo_triggered and scn.vfeo.mode == "vft" \
+                and self.plan.targets.uav_ids == ids:
+            ahead = self.plan.targets
+        self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, now, slot=codec.SLOT_NOW))
+        self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, ahead, slot=codec.SLOT_AHEAD))
+        self.node.publish(self.keys.obstacle, codec.ObstaclesMsg(
+            1, k, t, tuple(codec.TrackMsg(tr.index, tr.estimate, tr.last_fix_s) for tr in tracks)))
+        # record
+        P, O = len(scn.uav_ids), len(scn.obstacles)
+        col = {u: i for i, u in enumerate(scn.uav_ids)}
+        vft = np.full((P, 3), np.nan)
+        fe = np.full(P, np.nan)
+        present = np.zeros(P, dtype=bool)
+        for i, u in enumerate(ids):
+            vft[col[u]] = now.targets_enu_m[i]
+            fe[col[u]] = float(np.linalg.norm(now.targets_enu_m[i] - pos[i]))
+            present[col[u]] = True
+        oe = np.full((O, 3), np.nan)
+        ee = np.full(O, np.nan)
+        for tr in tracks:
+            oe[tr.index] = tr.estimate.position_enu_m
+            ee[tr.index] = float(fc.eps_p(tr.estimate.covariance))
+        for name, v in (("time_s", t), ("vft_enu_m", vft), ("following_error_m", fe), ("present", present),
+                        ("obstacle_est_enu_m", oe), ("obstacle_eps_p_m", ee), ("n_reports", n_rep)):
+            self.rows[name].append(v)
+
+    def save(self) -> None:
+        if not self.args.run_dir:
+            return
+        d = Path(self.args.run_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        np.savez(d / "muav.npz", **{k: np.asarray(v) for k, v in self.rows.items()})
+        (d / "muav.json").write_text(json.dumps({"events": self.events, "mesh": self.node.counter.as_dict(),
+                                                 "presence": self.presence_log}, indent=1, default=float))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = add_common_args(argparse.ArgumentParser(prog="skyweave-muav", description=__doc__.split("\n\n")[0]))
+    return Muav(ap.parse_args(argv)).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

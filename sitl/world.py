@@ -1,0 +1,190 @@
+"""World process of the multi-process mission: obstacle truth (eq. 17 constant velocity, from the
+scenario), the ISAC echo of every UAV, truth recording and the collision referee.
+
+Per cycle ``k`` (lockstep: after the launcher's TICK(k)): wait for the STATE(k) of every
+present companion; the UAV positions of those states are the truth the radio sees (SITL
+navigation is exact: the autopilot's own position). On sensing cycles, for each UAV and
+each active obstacle inside the DM-RS unambiguous region, synthesise the channel matrix
+(eq. 26/31, ``sitl.echo.synthesize_channel``, the runner's SNR model) and publish it as
+ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothing). Randomness:
+``default_rng([seed, k])`` per cycle, UAVs in id order: same seed, same echoes, whatever
+the arrival order. Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
+``world.json`` (referee events) into ``--run-dir``.
+
+Referee: collision if a UAV comes within ``obstacle radius + UAV half span`` of an
+obstacle, checked on the straight-line relative motion between consecutive cycles
+(closest approach within the segment), and inter-UAV minimum distance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from companion.mesh import codec
+from companion.mesh.proc import MeshProcess, add_common_args
+
+#: Fraction of the unambiguous region used (as the in-process runner).
+REGION_MARGIN: float = 0.98
+
+
+def segment_min_distance(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
+    """Closest approach ``[...]`` (m) of relative positions moving straight from ``d0`` to ``d1`` ``[..., 3]``."""
+    w = d1 - d0
+    ww = np.einsum("...i,...i->...", w, w)
+    s = np.where(ww > 0, np.clip(-np.einsum("...i,...i->...", d0, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0), 0.0)
+    return np.linalg.norm(d0 + s[..., None] * w, axis=-1)
+
+
+def echoes(scn, config, pos: np.ndarray, vel: np.ndarray, obstacles, rng) -> list[tuple[list[int], np.ndarray]]:
+    """Per UAV row: (obstacle indices, channels [K, M, N] complex64) of the active ``obstacles``
+    (list of (index, position, velocity)) inside the unambiguous region."""
+    from companion.isac.snr import SNR_DB_LIMITS
+    from companion.mission.runner import snr_model
+    from sitl.echo import synthesize_channel
+
+    sm = snr_model(scn, config)
+    out: list[tuple[list[int], list]] = [([], []) for _ in range(len(pos))]
+    _, rhi = config.range_limits_m
+    _, vhi = config.range_rate_limits_mps
+    for j, p_o, v_o in obstacles:
+        d = p_o[None, :] - pos
+        r = np.linalg.norm(d, axis=1)
+        rate = np.einsum("pi,pi->p", d, v_o[None, :] - vel) / np.maximum(r, 1e-9)
+        ok = (r < REGION_MARGIN * rhi) & (r > 0) & (np.abs(rate) < REGION_MARGIN * vhi)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            continue
+        snr = np.clip(sm.snr_db(np.maximum(r[idx], 1.0)), SNR_DB_LIMITS[0], SNR_DB_LIMITS[1])
+        z = synthesize_channel(r[idx], rate[idx], config, snr, rng, convention=scn.sensing.convention)
+        for n, i in enumerate(idx):
+            out[i][0].append(j)
+            out[i][1].append(z[n])
+    m, nn = config.channel_shape
+    return [(ids, np.asarray(chs, dtype=np.complex64) if chs else np.zeros((0, m, nn), np.complex64))
+            for ids, chs in out]
+
+
+class World(MeshProcess):
+    def __init__(self, args) -> None:
+        super().__init__("world", 1, args)
+        from companion.isac.dmrs import DmrsConfig
+
+        self.config = DmrsConfig.paper_table1()
+        self.sense_every = int(round(self.scn.sensing.period_s / self.scn.dt_s))
+        self.subscribe(self.keys.state("*"))
+        self.subscribe(self.keys.tick)
+        self.alive()
+        ids = self.scn.uav_ids
+        self.col = {u: i for i, u in enumerate(ids)}
+        self.half_span = np.array([u.half_span_m for u in self.scn.uavs])
+        self.rows: dict[str, list] = {k: [] for k in ("time_s", "uav_pos_enu_m", "uav_vel_enu_mps",
+                                                       "obstacle_pos_enu_m", "obstacle_dist_m", "echo_count")}
+        self.events: list[dict] = []
+        self.min_obstacle_m = np.full((len(self.scn.obstacles), len(ids)), np.inf)
+        self.min_inter_uav_m = np.inf
+        self.collision = False
+        self._prev = None
+
+    def obstacles_at(self, t: float):
+        return [(j, o.position_at(t), np.asarray(o.velocity_enu_mps, dtype=np.float64))
+                for j, o in enumerate(self.scn.obstacles) if o.active(t)]
+
+    def cycle(self, k: int, t: float, states: dict[int, codec.StateMsg]) -> None:
+        scn = self.scn
+        P = len(scn.uav_ids)
+        pos = np.full((P, 3), np.nan)
+        vel = np.full((P, 3), np.nan)
+        for u, s in states.items():
+            pos[self.col[u]] = s.position_enu_m
+            vel[self.col[u]] = s.velocity_enu_mps
+        obs = self.obstacles_at(t)
+        opos = np.full((len(scn.obstacles), 3), np.nan)
+        for j, p_o, _ in obs:
+            opos[j] = p_o
+        # referee
+        dist = np.linalg.norm(opos[:, None, :] - pos[None, :, :], axis=2)
+        if self._prev is not None:
+            d0 = self._prev[1][:, None, :] - self._prev[0][None, :, :]
+            d1 = opos[:, None, :] - pos[None, :, :]
+            seg = segment_min_distance(d0, d1)
+            dist_seg = np.where(np.isfinite(seg), seg, dist)
+        else:
+            dist_seg = dist
+        with np.errstate(invalid="ignore"):
+            self.min_obstacle_m = np.fmin(self.min_obstacle_m, dist_seg)
+            radius = np.array([o.radius_m for o in scn.obstacles])[:, None] + self.half_span[None, :]
+            hit = np.argwhere(dist_seg < radius)
+        for j, i in hit:
+            self.collision = True
+            self.events.append({"kind": "collision", "time_s": t, "obstacle": scn.obstacles[j].name,
+                                "uav_id": int(scn.uav_ids[i]), "distance_m": float(dist_seg[j, i])})
+        ok = np.all(np.isfinite(pos), axis=1)
+        if ok.sum() > 1:
+            q = pos[ok]
+            dd = np.linalg.norm(q[:, None] - q[None], axis=2)
+            dd[np.diag_indices_from(dd)] = np.inf
+            self.min_inter_uav_m = min(self.min_inter_uav_m, float(dd.min()))
+        self._prev = (pos, opos)
+        # echoes
+        n_echo = np.zeros(P, dtype=np.int64)
+        if k % self.sense_every == 0:
+            rng = np.random.default_rng([scn.seed, k])
+            present = sorted(states)
+            rows = [self.col[u] for u in present]
+            ech = echoes(scn, self.config, pos[rows], vel[rows], obs, rng) if present else []
+            for u, (idx, ch) in zip(present, ech):
+                n_echo[self.col[u]] = len(idx)
+                self.node.publish(self.keys.echo(u), codec.EchoMsg(u, k, t, tuple(idx), ch))
+        for name, v in (("time_s", t), ("uav_pos_enu_m", pos), ("uav_vel_enu_mps", vel),
+                        ("obstacle_pos_enu_m", opos), ("obstacle_dist_m", dist), ("echo_count", n_echo)):
+            self.rows[name].append(v)
+
+    def save(self) -> None:
+        if not self.args.run_dir:
+            return
+        d = Path(self.args.run_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        np.savez(d / "world.npz", **{k: np.asarray(v) for k, v in self.rows.items()},
+                 uav_ids=np.asarray(self.scn.uav_ids), obstacle_names=np.asarray([o.name for o in self.scn.obstacles]))
+        summary = {"collision": self.collision, "events": self.events,
+                   "min_obstacle_distance_m": {o.name: dict(zip(map(str, self.scn.uav_ids),
+                                                                 map(float, self.min_obstacle_m[j])))
+                                               for j, o in enumerate(self.scn.obstacles)},
+                   "min_inter_uav_m": float(self.min_inter_uav_m), "mesh": self.node.counter.as_dict(),
+                   "presence": self.presence_log}
+        (d / "world.json").write_text(json.dumps(summary, indent=1, default=float))
+
+    def run(self) -> int:
+        k = 0
+        realtime = self.args.clock == "realtime"
+        self.presence.wait_for("companion", self.scn.uav_ids, timeout_s=60.0)
+        try:
+            while not self.stop.is_set():
+                tick = self.wait_tick(k)
+                if tick is None or tick.n_steps == 0:
+                    break
+                t = tick.time_s
+                wait_s = 0.6 * self.scn.dt_s if realtime else None
+                states, _ = self.wait("state", k, self.companions, wait_s)
+                self.cycle(k, t, states)
+                self.done(k, t)
+                self.inbox.forget_before(k)
+                k += 1
+        finally:
+            self.save()
+            self.close()
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = add_common_args(argparse.ArgumentParser(prog="skyweave-world", description=__doc__.split("\n\n")[0]))
+    return World(ap.parse_args(argv)).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
