@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +86,7 @@ class Companion(MeshProcess):
                                                        "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad",
                                                        "thrust_sp", "avoid_active", "airspeed_mps")}
         self.events: list[dict] = []
+        self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
         for key in (self.keys.state("*"), self.keys.echo(self.uid), self.keys.vfts, self.keys.obstacle,
                     self.keys.tick):
@@ -160,6 +162,7 @@ class Companion(MeshProcess):
         self.presence.wait_for("companion", scn.uav_ids, timeout_s=60.0)
         self.presence.wait_for("muav", [1], timeout_s=60.0)
         me_set = {self.uid}
+        self._cpu0 = time.process_time()
         k = 0
         try:
             while not self.stop.is_set():
@@ -168,6 +171,7 @@ class Companion(MeshProcess):
                     break
                 t = tick.time_s
                 w = 0.7 * scn.dt_s if realtime else None
+                c0 = time.perf_counter()
                 self.link.drain()
                 me = self.nav_state(k, t)
                 self.node.publish(self.keys.state(self.uid), me)
@@ -175,6 +179,7 @@ class Companion(MeshProcess):
                 if sensing:
                     echo, _ = self.wait("echo", k, lambda: me_set, w)
                     self.node.publish(self.keys.report(self.uid), self.sense(k, t, me, echo.get(self.uid)))
+                c1 = time.perf_counter()
                 states, _ = self.wait("state", k, self.companions, w)
                 want = lambda: {1}  # noqa: E731  (the MUAV)
                 v0, _ = self.wait("vfts0", k, want, w)
@@ -184,13 +189,19 @@ class Companion(MeshProcess):
                     v2, ok2 = self.wait("vfts2", k, want, w)
                     if ok2:
                         self.plan = v2[1]
+                c2 = time.perf_counter()
                 if 1 in v0 and 1 in v1:
                     v_cmd, avoid = self.command(t, states, {0: v0[1], 1: v1[1]}, ob.get(1))
                 else:                       # no VFTs this cycle (real time): hold the velocity
                     v_cmd, avoid = me.velocity_enu_mps, False
                 self.actuate(k, t, me, v_cmd, avoid)
+                c3 = time.perf_counter()
                 if self.link.coord is not None:
                     self.link.grant(int(tick.n_steps))
+                c4 = time.perf_counter()
+                for name, dt in (("state_sense", c1 - c0), ("wait_mesh", c2 - c1), ("guidance", c3 - c2),
+                                 ("grant", c4 - c3)):
+                    self.timing[name] = self.timing.get(name, 0.0) + dt
                 self.done(k, t)
                 self.inbox.forget_before(k)
                 k += 1
@@ -223,6 +234,7 @@ class Companion(MeshProcess):
         np.savez(d / f"uav{self.uid}.npz", **{k: np.asarray(v) for k, v in self.rows.items()})
         (d / f"uav{self.uid}.json").write_text(json.dumps(
             {"events": self.events, "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
+             "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),
              "presence": self.presence_log}, indent=1, default=float))
 
 
@@ -238,7 +250,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return Companion(build_parser().parse_args(argv)).run()
+    import os
+
+    c = Companion(build_parser().parse_args(argv))
+    prof = os.environ.get("SKYWEAVE_PROFILE_DIR")
+    if prof:                    # diagnostics: cProfile of the companion loop
+        import cProfile
+
+        return cProfile.runctx("c.run()", globals(), {"c": c}, str(Path(prof) / f"companion{c.uid}.prof")) or 0
+    return c.run()
 
 
 if __name__ == "__main__":

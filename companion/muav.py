@@ -215,7 +215,7 @@ class Muav(MeshProcess):
         d.mkdir(parents=True, exist_ok=True)
         np.savez(d / "muav.npz", **{k: np.asarray(v) for k, v in self.rows.items()})
         (d / "muav.json").write_text(json.dumps({"events": self.events, "mesh": self.node.counter.as_dict(),
-                                                 "presence": self.presence_log}, indent=1, default=float))
+                                                 "presence": self.presence_log, "cpu_s": __import__("time").process_time()}, indent=1, default=float))
 
 
 def main(argv: list[str] | None = None) -> int:

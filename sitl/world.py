@@ -156,7 +156,7 @@ class World(MeshProcess):
                                                                  map(float, self.min_obstacle_m[j])))
                                                for j, o in enumerate(self.scn.obstacles)},
                    "min_inter_uav_m": float(self.min_inter_uav_m), "mesh": self.node.counter.as_dict(),
-                   "presence": self.presence_log}
+                   "presence": self.presence_log, "cpu_s": __import__("time").process_time()}
         (d / "world.json").write_text(json.dumps(summary, indent=1, default=float))
 
     def run(self) -> int:

@@ -66,14 +66,15 @@ class MeshProcess:
         self.inbox = CycleInbox()
         self.presence = PresenceTracker(self.keys, self.node.session, on_change=self._presence_changed)
         self.stop = threading.Event()
-        self.presence_log: list[tuple[str, str, int]] = []
+        #: (join / leave, role, id, time.monotonic() of this host: comparable between processes on one host)
+        self.presence_log: list[tuple[str, str, int, float]] = []
         signal.signal(signal.SIGTERM, lambda *a: self.stop.set())
         signal.signal(signal.SIGINT, lambda *a: self.stop.set())
         if args.parent_pid is not None:
             threading.Thread(target=self._watch_parent, args=(args.parent_pid,), daemon=True).start()
 
     def _presence_changed(self, role: str, ident: int, alive: bool) -> None:
-        self.presence_log.append(("join" if alive else "leave", role, ident))
+        self.presence_log.append(("join" if alive else "leave", role, ident, time.monotonic()))
         self.inbox.wake()
 
     def _watch_parent(self, pid: int) -> None:

@@ -199,9 +199,14 @@ def run(argv: list[str] | None = None) -> dict:
     presence = PresenceTracker(keys, session)
     node.declare_alive("launcher", 1)
     done_box = {}
+    import threading
+
+    done_cond = threading.Condition()
 
     def on_done(msg, key):
-        done_box.setdefault(msg.cycle, set()).add((msg.role, msg.sender_id))
+        with done_cond:
+            done_box.setdefault(msg.cycle, set()).add((msg.role, msg.sender_id))
+            done_cond.notify_all()
 
     node.subscribe(keys.all_done, on_done)
 
@@ -269,6 +274,7 @@ def run(argv: list[str] | None = None) -> dict:
         t_fly0 = time.perf_counter()
         late = 0
         kill_info = None
+        next_check = 0.0
         for k in range(n):
             t = k * scn.dt_s
             if kill_uid is not None and kill_info is None and t >= kill_t:
@@ -286,18 +292,22 @@ def run(argv: list[str] | None = None) -> dict:
             while True:
                 if stopping["flag"]:
                     raise KeyboardInterrupt
-                _check_children(procs, lost, args, scn, presence)
+                now = time.monotonic()
+                if now > next_check:
+                    _check_children(procs, lost, args, scn, presence)
+                    next_check = now + 0.2
                 expected = {("world", 1), ("muav", 1)} | {("companion", u) for u in presence.present("companion")
                                                           if u in scn.uav_ids}
-                if expected <= done_box.get(k, set()):
-                    break
-                if time.monotonic() > deadline:
-                    if args.clock == "realtime":
-                        late += 1
+                with done_cond:
+                    if expected <= done_box.get(k, set()):
                         break
-                    missing = sorted(expected - done_box.get(k, set()))
-                    raise MissionFailed(f"cycle {k} (t={t:.2f} s): no DONE from {missing} within 20 s")
-                time.sleep(0.0002 if args.clock == "lockstep" else 0.001)
+                    if now > deadline:
+                        if args.clock == "realtime":
+                            late += 1
+                            break
+                        missing = sorted(expected - done_box.get(k, set()))
+                        raise MissionFailed(f"cycle {k} (t={t:.2f} s): no DONE from {missing} within 20 s")
+                    done_cond.wait(0.05)
             done_box.pop(k - 2, None)
             if bar is not None:
                 bar.update(1)
