@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import dataclasses
 import json
 import math
 import os
@@ -43,6 +44,8 @@ import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SITL_RATE_HZ: float = 120.0
+#: Most UAVs one launcher starts (2 OS processes each).
+MAX_UAVS: int = 64
 STREAMS = ["SR_LOCAL_POS=50", "SR_ATTITUDE=50", "SR_GLOBAL_POS=0", "SR_VFR_HUD=10", "SR_GPS_RAW=0",
            "SR_SYSTEM_TIME=0"]
 
@@ -129,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
     ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds of the scenario")
-    ap.add_argument("--uavs", type=int, default=None, help="fly only the first N UAVs of the scenario")
+    ap.add_argument("--uavs", type=int, default=None, help="fly the first N UAVs of the scenario (more: copies further back)")
     ap.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     ap.add_argument("--mission", default=None, help="mission name in the key expressions (default: run id)")
     ap.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
@@ -156,13 +159,24 @@ def prepare_scenario(args):
         ch["duration_s"] = float(args.duration)
         ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
     if args.uavs is not None:
-        if not 1 <= args.uavs <= len(scn.uavs):
-            raise ValueError(f"--uavs {args.uavs} outside [1, {len(scn.uavs)}]")
-        ch["uavs"] = scn.uavs[:args.uavs]
+        if not 1 <= args.uavs <= MAX_UAVS:
+            raise ValueError(f"--uavs {args.uavs} outside [1, {MAX_UAVS}]")
+        uavs, offs = list(scn.uavs[:args.uavs]), list(scn.altitude_offsets_m[:args.uavs])
+        for n in range(len(uavs), args.uavs):       # more UAVs than the scenario: a grid further back
+            base = scn.uavs[n % len(scn.uavs)]
+            row = n // len(scn.uavs)
+            fwd = np.asarray(base.start_vel_enu_mps, dtype=np.float64)
+            fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 0 else np.array([1.0, 0.0, 0.0])
+            start = np.asarray(base.start_enu_m) - fwd * 60.0 * row + np.array([0.0, 0.0, 8.0 * row])
+            uavs.append(dataclasses.replace(base, uav_id=max(u.uav_id for u in uavs) + 1,
+                                            start_enu_m=tuple(float(x) for x in start)))
+            if scn.altitude_offsets_m:
+                offs.append(scn.altitude_offsets_m[n % len(scn.altitude_offsets_m)])
+        ch["uavs"] = tuple(uavs)
         if scn.altitude_offsets_m:
-            ch["altitude_offsets_m"] = scn.altitude_offsets_m[:args.uavs]
-        if scn.muav_id not in [u.uav_id for u in ch["uavs"]]:
-            ch["muav_id"] = ch["uavs"][0].uav_id
+            ch["altitude_offsets_m"] = tuple(offs)
+        if scn.muav_id not in [u.uav_id for u in uavs]:
+            ch["muav_id"] = uavs[0].uav_id
     return scn.replace(**ch) if ch else scn
 
 

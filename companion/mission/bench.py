@@ -1,0 +1,69 @@
+"""Speed of the multi-process mission (``scripts/bench_mission.py``): real-time factor for
+1, 5, 10, 20 UAVs in lockstep, with the raw JSBSim step rate measured in the same run.
+
+The real-time factor is simulated seconds / wall seconds of the flying phase (start-up of
+the processes excluded, reported separately). The ceiling row: raw JSBSim steps/s on one
+core / 120 Hz x min(cores, N) / N, i.e. what the physics alone would allow for N UAVs on
+this machine's cores (no autopilot logic, no MAVLink, no companions)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench_mission", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--uavs", type=int, nargs="+", default=[1, 5, 10, 20])
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run (default %(default)s)")
+    ap.add_argument("--scenario", default="fixedwing")
+    ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "bench_mission")
+    args = ap.parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from tqdm import tqdm
+
+    from companion.mission.launcher import run
+    from sitl.physics_bench import raw_step_rate
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    cores = len(os.sched_getaffinity(0))
+    raw = raw_step_rate()
+    rows = []
+    for n in tqdm(args.uavs, desc="bench_mission", unit="run"):
+        s = run([args.scenario, "--uavs", str(n), "--duration", str(args.duration), "--quiet", "--no-plots",
+                 "--out", str(args.out / f"uavs{n}")])
+        ceiling = raw / 120.0 * min(cores, n) / n
+        rows.append({"uavs": n, "status": s["status"], "rtf": s["real_time_factor"], "fly_wall_s": s["fly_wall_s"],
+                     "startup_s": s["startup_s"], "ceiling_rtf": ceiling, "collision": s["collision"]})
+    load = os.getloadavg()
+    lines = [f"raw JSBSim step rate: {raw:,.0f} steps/s on one core ({raw / 120:.0f}x real time at 120 Hz); "
+             f"{cores} cores; load average {load[0]:.1f} at the end",
+             f"| UAVs | processes | real-time factor | fly wall s ({args.duration:.0f} s sim) | start-up s | "
+             f"JSBSim ceiling (x RT) | fraction of ceiling | status |",
+             "|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['uavs']} | {2 * r['uavs'] + 2} | {r['rtf']:.2f} | {r['fly_wall_s']:.1f} | "
+                     f"{r['startup_s']:.1f} | {r['ceiling_rtf']:.1f} | {r['rtf'] / r['ceiling_rtf']:.2f} | "
+                     f"{r['status']} |")
+    table = "\n".join(lines)
+    print(table)
+    (args.out / "table.md").write_text(table + "\n")
+    (args.out / "results.json").write_text(json.dumps({"raw_steps_per_s": raw, "cores": cores, "rows": rows,
+                                                       "time": time.time()}, indent=1))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    n = [r["uavs"] for r in rows]
+    ax.plot(n, [r["rtf"] for r in rows], "o-", label="multi-process mission (lockstep)")
+    ax.plot(n, [r["ceiling_rtf"] for r in rows], "k--", label="raw JSBSim ceiling")
+    ax.axhline(10, color="r", lw=0.8, label="10x bar")
+    ax.set_xlabel("UAVs"), ax.set_ylabel("real-time factor"), ax.set_yscale("log"), ax.grid(alpha=0.3)
+    ax.legend()
+    fig.savefig(args.out / "bench_mission.png", dpi=110)
+    return 0
