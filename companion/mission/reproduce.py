@@ -384,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
         name = getattr(follower, "name", "policy")
     except ValueError as exc:
         print(f"WARNING: no usable AWPF policy ({exc}); flying the analytic deadbeat follower instead")
-        follower = DeadbeatFollower(1.0)
+        follower = DeadbeatFollower(scn.dt_s)
         name = "deadbeat (no shipped policy)"
     t0 = time.perf_counter()
     runs = _runs(scn, follower)

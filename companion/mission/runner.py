@@ -136,13 +136,20 @@ class Follower(Protocol):
     def __call__(self, pos, vel, vft_now, vft_ahead, leader_vel) -> np.ndarray: ...
 
 
+#: Horizon of the deadbeat follower per dynamics, s (None: one control cycle).
+DEADBEAT_HORIZON_S = {"paper": None, "fixedwing": 2.0}
+
+
 class DeadbeatFollower:
     """Analytic stand-in for AWPF: ``v = (u_ie(t + L) - u) / L`` (clipped by the dynamics).
 
     Not the paper's algorithm: used by the tests (no torch) and as the ideal reference."""
 
     def __init__(self, lookahead_s: float) -> None:
+        if not (np.isfinite(lookahead_s) and lookahead_s > 0):
+            raise ValueError(f"DeadbeatFollower: lookahead_s must be > 0, got {lookahead_s}")
         self.lookahead_s = float(lookahead_s)
+        self.name = "deadbeat"
 
     def __call__(self, pos, vel, vft_now, vft_ahead, leader_vel) -> np.ndarray:
         return (np.asarray(vft_ahead) - np.asarray(pos)) / self.lookahead_s
@@ -150,11 +157,13 @@ class DeadbeatFollower:
 
 class PolicyFollower:
     """AWPF actor (``companion.awpf.policy``) on the observation the trainer used
-    (``AwpfEnv._obs``: VFT slot = ``u_ie(t + L)``, ``e_d`` slot = ``|u_ie(t) - u|``, clipped)."""
+    (``AwpfEnv._obs``: VFT slot = ``u_ie(t + L)`` with the policy's look-ahead ``L``, ``e_d`` slot =
+    ``|u_ie(t) - u|``, clipped)."""
 
-    def __init__(self, act_fn, name: str) -> None:
+    def __init__(self, act_fn, name: str, lookahead_s: float = 0.0) -> None:
         self.act_fn = act_fn
         self.name = name
+        self.lookahead_s = float(lookahead_s)
 
     def __call__(self, pos, vel, vft_now, vft_ahead, leader_vel) -> np.ndarray:
         from companion.awpf.env import OBS_BOUND
@@ -170,21 +179,22 @@ def make_follower(scn: Scenario) -> Follower:
     fo = scn.follower
     look = DEFAULT_LOOKAHEAD_S[fo.dynamics]
     if fo.kind == "deadbeat":
-        return DeadbeatFollower(look)
+        h = DEADBEAT_HORIZON_S[fo.dynamics]
+        return DeadbeatFollower(scn.dt_s if h is None else h)
     if fo.actor_file:
         from pathlib import Path
 
         from companion.awpf.evaluate import actor_fn
         from companion.awpf.policy import load_actor_file
 
-        return PolicyFollower(actor_fn(load_actor_file(Path(fo.actor_file))), f"file:{fo.actor_file}")
+        return PolicyFollower(actor_fn(load_actor_file(Path(fo.actor_file))), f"file:{fo.actor_file}", look)
     from companion.awpf.policy import load_policy
 
     pol = load_policy(fo.policy_name)
     if pol.dynamics != fo.dynamics:
         raise ValueError(f"policy {fo.policy_name!r} was trained for dynamics {pol.dynamics!r}, "
                          f"the scenario flies {fo.dynamics!r}")
-    return PolicyFollower(pol.act, f"shipped:{fo.policy_name}")
+    return PolicyFollower(pol.act, f"shipped:{fo.policy_name}", float(getattr(pol, "lookahead_s", look)))
 
 
 # =========================================================================== 1. truth
@@ -466,7 +476,7 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
     follower = follower if follower is not None else make_follower(scn)
     dynamics = make_dynamics(scn)
     config = DmrsConfig.paper_table1()
-    look = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
+    look = float(getattr(follower, "lookahead_s", DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]))
     sense_every = int(round(scn.sensing.period_s / scn.dt_s))
     plan_dt = scn.sensing.period_s
     state = initial_state(scn, leader_path, dynamics)
