@@ -251,12 +251,20 @@ class VfeoSpec:
 @dataclass(frozen=True)
 class FollowerSpec:
     """Path following: ``policy`` (shipped AWPF actor ``policy_name`` or ``actor_file``) or
-    ``deadbeat`` (analytic ``(u_ie(k+1) - u)/dt``, the test stand-in) and the dynamics."""
+    ``deadbeat`` (analytic ``(u_ie(k+1) - u)/dt``, the test stand-in) and the dynamics.
+
+    ``track_frame``: the policy is evaluated in a horizontal frame rotated about the formation
+    centre so that the leader's track is ``track_frame_deg`` (the AWPF training paths head
+    radially outward from near [100, 100], i.e. about 45 deg); the command is rotated back. Exact
+    for the isotropic (windless) kinematics; it lets a policy trained on outward headings fly
+    every heading of a closed circuit."""
 
     kind: str = "policy"
     policy_name: str = "paper"
     actor_file: str = ""
     dynamics: str = "paper"
+    track_frame: bool = True
+    track_frame_deg: float = 45.0
 
 
 @dataclass(frozen=True)
@@ -404,6 +412,8 @@ def validate(s: Scenario) -> None:
     fo = s.follower
     _choice("follower.kind", fo.kind, FOLLOWERS)
     _choice("follower.dynamics", fo.dynamics, DYNAMICS)
+    _bool("follower.track_frame", fo.track_frame)
+    _num("follower.track_frame_deg", fo.track_frame_deg, lo=-360.0, hi=360.0)
     if not isinstance(fo.policy_name, str) or not isinstance(fo.actor_file, str):
         raise ValueError("follower.policy_name and follower.actor_file must be strings")
     if fo.dynamics == "fixedwing" and s.dt_s > se.period_s:

@@ -160,18 +160,33 @@ class PolicyFollower:
     (``AwpfEnv._obs``: VFT slot = ``u_ie(t + L)`` with the policy's look-ahead ``L``, ``e_d`` slot =
     ``|u_ie(t) - u|``, clipped)."""
 
-    def __init__(self, act_fn, name: str, lookahead_s: float = 0.0) -> None:
+    def __init__(self, act_fn, name: str, lookahead_s: float = 0.0, track_frame_deg: float | None = None) -> None:
         self.act_fn = act_fn
         self.name = name
         self.lookahead_s = float(lookahead_s)
+        self.track_frame_deg = track_frame_deg
 
     def __call__(self, pos, vel, vft_now, vft_ahead, leader_vel) -> np.ndarray:
         from companion.awpf.env import OBS_BOUND
         from companion.awpf.observation import ED_SCALE_M, OBS_ED, observation
 
-        obs = np.stack([observation(pos[i], vel[i], vft_ahead[i], leader_vel) for i in range(len(pos))])
-        obs[:, OBS_ED] = np.linalg.norm(np.asarray(vft_now) - np.asarray(pos), axis=1) / ED_SCALE_M
-        return self.act_fn(np.clip(obs, -OBS_BOUND, OBS_BOUND))
+        pos, vel = np.asarray(pos, dtype=np.float64), np.asarray(vel, dtype=np.float64)
+        vft_now, vft_ahead = np.asarray(vft_now, dtype=np.float64), np.asarray(vft_ahead, dtype=np.float64)
+        lv = np.asarray(leader_vel, dtype=np.float64)
+        rot = None
+        if self.track_frame_deg is not None and np.hypot(lv[0], lv[1]) > 1e-6:
+            # rotate the horizontal plane about the formation centre so that the leader's track is
+            # track_frame_deg: the kinematics are isotropic, so the command rotates back exactly
+            psi = np.deg2rad(self.track_frame_deg) - np.arctan2(lv[1], lv[0])
+            c, s_ = np.cos(psi), np.sin(psi)
+            rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+            o = vft_now.mean(axis=0)
+            pos, vft_now, vft_ahead = ((x - o) @ rot.T + o for x in (pos, vft_now, vft_ahead))
+            vel, lv = vel @ rot.T, lv @ rot.T
+        obs = np.stack([observation(pos[i], vel[i], vft_ahead[i], lv) for i in range(len(pos))])
+        obs[:, OBS_ED] = np.linalg.norm(vft_now - pos, axis=1) / ED_SCALE_M
+        v = self.act_fn(np.clip(obs, -OBS_BOUND, OBS_BOUND))
+        return v if rot is None else v @ rot      # rot^-1 = rot^T: v_enu = v' R
 
 
 def make_follower(scn: Scenario) -> Follower:
@@ -181,20 +196,21 @@ def make_follower(scn: Scenario) -> Follower:
     if fo.kind == "deadbeat":
         h = DEADBEAT_HORIZON_S[fo.dynamics]
         return DeadbeatFollower(scn.dt_s if h is None else h)
+    tf = fo.track_frame_deg if fo.track_frame else None
     if fo.actor_file:
         from pathlib import Path
 
         from companion.awpf.evaluate import actor_fn
         from companion.awpf.policy import load_actor_file
 
-        return PolicyFollower(actor_fn(load_actor_file(Path(fo.actor_file))), f"file:{fo.actor_file}", look)
+        return PolicyFollower(actor_fn(load_actor_file(Path(fo.actor_file))), f"file:{fo.actor_file}", look, tf)
     from companion.awpf.policy import load_policy
 
     pol = load_policy(fo.policy_name)
     if pol.dynamics != fo.dynamics:
         raise ValueError(f"policy {fo.policy_name!r} was trained for dynamics {pol.dynamics!r}, "
                          f"the scenario flies {fo.dynamics!r}")
-    return PolicyFollower(pol.act, f"shipped:{fo.policy_name}", float(getattr(pol, "lookahead_s", look)))
+    return PolicyFollower(pol.act, f"shipped:{fo.policy_name}", float(getattr(pol, "lookahead_s", look)), tf)
 
 
 # =========================================================================== 1. truth

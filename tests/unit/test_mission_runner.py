@@ -161,3 +161,22 @@ def test_track_is_predicted_between_reports_with_growing_covariance():
         assert rec["est_sigma_p_m"][k, 0] > rec["est_sigma_p_m"][k - 1, 0]
     kinds = {e["kind"] for e in rec.events}
     assert {"track-new", "avoid-start", "avoid-end"} <= kinds
+
+
+def test_policy_track_frame_is_rotation_equivariant(rng):
+    """The track-frame wrapper rotates inputs and the command consistently: for a rotation-
+    equivariant law (here the deadbeat law written as a 'policy') it changes nothing."""
+    from companion.awpf.observation import OBS_VEL, OBS_VFT, POS_SCALE_M, VEL_SCALE_MPS
+    from companion.mission.runner import PolicyFollower
+
+    def law(obs):   # v = (vft - pos) + 0.5 v, from the normalised 13-vector
+        return (obs[:, OBS_VFT] - obs[:, 0:3]) * POS_SCALE_M + 0.5 * obs[:, OBS_VEL] * VEL_SCALE_MPS
+
+    plain = PolicyFollower(law, "law", 0.0, None)
+    rot = PolicyFollower(law, "law", 0.0, 45.0)
+    for _ in range(20):
+        pos = rng.normal(size=(5, 3)) * 30.0
+        vel = rng.normal(size=(5, 3)) * 10.0
+        vft = rng.normal(size=(5, 3)) * 30.0
+        lv = np.array([*rng.normal(size=2) * 15.0, 1.0])
+        np.testing.assert_allclose(rot(pos, vel, vft, vft, lv), plain(pos, vel, vft, vft, lv), atol=1e-3)
