@@ -163,6 +163,7 @@ class Companion(MeshProcess):
         self.presence.wait_for("muav", [1], timeout_s=60.0)
         me_set = {self.uid}
         self._cpu0 = time.process_time()
+        self._thr0 = time.thread_time()
         k = 0
         try:
             while not self.stop.is_set():
@@ -235,6 +236,7 @@ class Companion(MeshProcess):
         (d / f"uav{self.uid}.json").write_text(json.dumps(
             {"events": self.events, "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),
+             "cpu_main_thread_loop_s": time.thread_time() - getattr(self, "_thr0", 0.0),
              "presence": self.presence_log}, indent=1, default=float))
 
 
@@ -257,7 +259,11 @@ def main(argv: list[str] | None = None) -> int:
     if prof:                    # diagnostics: cProfile of the companion loop
         import cProfile
 
-        return cProfile.runctx("c.run()", globals(), {"c": c}, str(Path(prof) / f"companion{c.uid}.prof")) or 0
+        pr = cProfile.Profile(time.process_time)
+        try:
+            return pr.runcall(c.run)
+        finally:
+            pr.dump_stats(str(Path(prof) / f"companion{c.uid}.prof"))
     return c.run()
 
 

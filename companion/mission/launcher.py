@@ -46,7 +46,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 SITL_RATE_HZ: float = 120.0
 #: Most UAVs one launcher starts (2 OS processes each).
 MAX_UAVS: int = 64
-STREAMS = ["SR_LOCAL_POS=50", "SR_ATTITUDE=50", "SR_GLOBAL_POS=0", "SR_VFR_HUD=10", "SR_GPS_RAW=0",
+STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0", "SR_GPS_RAW=0", "SR_SYS_STATUS=0",
            "SR_SYSTEM_TIME=0"]
 
 
@@ -132,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
     ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds of the scenario")
+    ap.add_argument("--dt", type=float, default=None, help="override the guidance period dt_s (s)")
     ap.add_argument("--uavs", type=int, default=None, help="fly the first N UAVs of the scenario (more: copies further back)")
     ap.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     ap.add_argument("--mission", default=None, help="mission name in the key expressions (default: run id)")
@@ -155,6 +156,8 @@ def prepare_scenario(args):
     ch = {}
     if args.seed is not None:
         ch["seed"] = int(args.seed)
+    if getattr(args, "dt", None) is not None:
+        ch["dt_s"] = float(args.dt)
     if args.duration is not None:
         ch["duration_s"] = float(args.duration)
         ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
@@ -197,7 +200,7 @@ def run(argv: list[str] | None = None) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "logs").mkdir(exist_ok=True)
     overrides = []
-    for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs)):
+    for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs), ("--dt", args.dt)):
         if v is not None:
             overrides += [flag, str(v)]
     mission = args.mission or f"r{os.getpid()}"

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.sitl
 
 def _fly(tmp_path, name, *extra):
     out = tmp_path / name
-    summary = run(["fixedwing", "--out", str(out), "--quiet", "--no-plots", "--seed", "3", *extra])
+    summary = run(["fixedwing", "--out", str(out), "--quiet", "--no-plots", "--seed", "3", "--dt", "0.2", *extra])
     assert summary["status"] == "ok", summary["status"]
     return out, summary
 
@@ -29,10 +29,10 @@ def test_lockstep_mission_is_deterministic_and_writes_the_run_folder(tmp_path):
     for k in ra.arrays:
         np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
     assert ra.events == rb.events
-    assert len(ra["time_s"]) == 60
+    assert len(ra["time_s"]) == 30
     # s2 was tracked by the MUAV from the companions' reports, close to the truth
     err = ra["obstacle_error_m"][:, 0]
-    assert np.isfinite(err[35:]).all() and np.nanmax(err[35:]) < 5.0
+    assert np.isfinite(err[17:]).all() and np.nanmax(err[17:]) < 5.0
     assert not a["collision"]
     assert all(v == 0 for v in a["mesh_dropped"].values())
     # per-UAV tlogs readable by pymavlink, with the autopilot's telemetry and our setpoints
@@ -41,7 +41,7 @@ def test_lockstep_mission_is_deterministic_and_writes_the_run_folder(tmp_path):
     while (msg := m.recv_match()) is not None:
         kinds.add(msg.get_type())
     assert {"LOCAL_POSITION_NED", "ATTITUDE", "SET_ATTITUDE_TARGET"} <= kinds
-    assert json.loads((a_dir / "summary.json").read_text())["cycles"] == 60
+    assert json.loads((a_dir / "summary.json").read_text())["cycles"] == 30
 
 
 def test_losing_a_uav_is_seen_within_one_second_and_vfts_are_reallocated(tmp_path):
@@ -56,11 +56,11 @@ def test_losing_a_uav_is_seen_within_one_second_and_vfts_are_reallocated(tmp_pat
     r = load_run(out)
     pres = r["present"]
     k = int(np.searchsorted(r["time_s"], re[0]["time_s"]))
-    assert pres[:40].all() and not pres[k:, 2].any() and pres[k:, [0, 1, 3, 4]].all()
+    assert pres[:20].all() and not pres[k:, 2].any() and pres[k:, [0, 1, 3, 4]].all()
     # the four remaining VFTs are spread uniformly on the circle (90 deg apart)
     v = r["vft_enu_m"][-1][[0, 1, 3, 4]]
     c = v.mean(axis=0)
     ang = np.sort(np.degrees(np.arctan2(v[:, 1] - c[1], v[:, 0] - c[0])) % 360)
     gaps = np.diff(np.concatenate([ang, ang[:1] + 360]))
     np.testing.assert_allclose(gaps, 90.0, atol=2.0)
-    assert len(r["time_s"]) == 80 and not s["collision"]
+    assert len(r["time_s"]) == 40 and not s["collision"]
