@@ -58,7 +58,7 @@ def actor_meta(path: Path) -> dict:
 
 def eval_run(run: Path, variant: str, duration_s: float) -> dict:
     actor = load_actor_file(run / "actor.pt")
-    look = actor_meta(run / "actor.pt").get("lookahead_s")
+    look = actor_meta(run / "actor.pt").get("lookahead_s")  # the final actor of every run
     f = E.actor_fn(actor)
     if variant == "fwpf-d-f":
         res = E.rollout_formation_joint(f, 5, duration_s, lookahead_s=look)
@@ -88,7 +88,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=400.0, help="mission evaluation length, s")
     ap.add_argument("--fixedwing-run", default=None, help="run dir of a fixedwing AWPF policy (3/5/8 UAV table)")
     ap.add_argument("--ship", action="append", default=[], metavar="NAME=RUN_DIR",
-                    help="ship RUN_DIR/actor.pt as policy NAME (paper, fixedwing) into companion/awpf/policies")
+                    help="ship RUN_DIR/actor.pt (or a given .pt file) as policy NAME (paper, fixedwing) "
+                         "into companion/awpf/policies")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -136,7 +137,9 @@ def main(argv=None) -> int:
         row = {"variant": LABEL[v], "seeds": len(per), "conv_mean": float(np.nanmean(cv)), "conv_max": float(np.nanmax(cv)),
                "err_mean": float(np.nanmean(fe)), "err_sd": float(np.nanstd(fe)),
                "err_seeds": [float(x) for x in fe], "chase_s": float(np.nanmean([p["chase_time_s"] for p in per])),
-               "wall_mean_s": float(np.mean(wall)), "never_followed": int(np.sum(~np.isfinite(fe)))}
+               "wall_mean_s": float(np.mean(wall)), "never_followed": int(np.sum(~np.isfinite(fe))),
+               "ed_last": float(np.mean([p["mean_e_d_last_100s_m"] for p in per])),
+               "ev_last": float(np.mean([p.get("mean_e_v_last_100s_mps", np.nan) for p in per]))}
         rows.append(row)
         results["variants"][v] = {"summary": row, "per_seed": per}
 
@@ -154,12 +157,12 @@ def main(argv=None) -> int:
 
     print(f"\nAWPF and reference algorithms, paper dynamics, mission scenario 5 UAVs {a.duration:.0f} s "
           f"(following phase: e_d < 3 m)")
-    print("| algorithm | seeds | episodes to convergence (mean / max) | following error m (mean +- sd) | per seed | chase s | train wall s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| algorithm | seeds | episodes to convergence (mean / max) | following error m (mean +- sd) | per seed | chase s | e_d / e_v last 100 s | train wall s |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['variant']} | {r['seeds']} | {fmt(r['conv_mean'], 0)} / {fmt(r['conv_max'], 0)} | "
               f"{fmt(r['err_mean'])} +- {fmt(r['err_sd'])} | {', '.join(fmt(x) for x in r['err_seeds'])} | "
-              f"{fmt(r['chase_s'], 0)} | {fmt(r['wall_mean_s'], 0)} |")
+              f"{fmt(r['chase_s'], 0)} | {fmt(r['ed_last'])} m / {fmt(r['ev_last'])} m/s | {fmt(r['wall_mean_s'], 0)} |")
 
     if a.fixedwing_run:
         actor = load_actor_file(Path(a.fixedwing_run) / "actor.pt")
@@ -191,7 +194,8 @@ def main(argv=None) -> int:
 
     for item in a.ship:
         name, _, run = item.partition("=")
-        entry = E.ship_policy(name, Path(run) / "actor.pt", commit=git_commit(), duration_s=a.duration)
+        src = Path(run) if run.endswith(".pt") else Path(run) / "actor.pt"
+        entry = E.ship_policy(name, src, commit=git_commit(), duration_s=a.duration)
         print(f"\nshipped {name}: {entry['file']} sha256 {entry['sha256'][:12]}..., "
               f"5-UAV following error {entry['evaluation']['formations']['5_uav']['following_error_m']:.3f} m")
     (out / "results.json").write_text(json.dumps(results, indent=2, default=float) + "\n")

@@ -24,16 +24,18 @@ Dynamics:
 ``FormationEnv``: FWPF-d-F, all P UAVs in one environment (joint observation ``[13 P]``,
 joint action ``[3 P]``), reward :func:`companion.awpf.rewards.reward_fwpf_d_f`.
 
-VFT look-ahead: the VFT slot of the observation is the VFT ``lookahead_s`` ahead,
-``u_ie(t + L)`` (the MUAV knows the virtual leader's predetermined path and sends each
-UAV the target for the end of the current control cycle; ``L`` = 1 s for ``paper``,
-2 s for ``fixedwing``); ``e_d`` in the observation and in the reward is eq. (13) at the
-current time. Reason: the 13-vector carries only the norm ``e_v`` of the leader's
-velocity error, not its direction, so with the current VFT a memoryless policy cannot
-anticipate the VFT's motion: any ``v_cmd = v + k e`` law gives the undamped loop
-``lambda^2 - (2 - k) lambda + 1 = 0`` (|lambda| = 1), which oscillates (measured: 11 <-> 44 m
-with k = 1). With ``u_ie(t + L)`` the deadbeat command ``(u_ie(t + L) - u)/L`` exists
-(paper) and gives a damped loop with the fixed-wing velocity lag (zeta = sqrt(L/tau)/2).
+VFT look-ahead: the VFT slot of the observation is ``u_ie(t + L)``. ``paper`` uses
+``L = 0`` (the literal 13-vector: the current VFT); ``fixedwing`` uses ``L = 2 s`` (the MUAV
+knows the virtual leader's predetermined path and sends each UAV its target 2 s ahead);
+``e_d`` in the observation and in the reward is always eq. (13) at the current time. Why: the
+13-vector carries only the norm ``e_v`` of the velocity error, not the leader's velocity
+direction, so with the current VFT a linear memoryless law ``v_cmd = v + k e`` gives the
+undamped loop ``lambda^2 - (2 - k) lambda + 1 = 0`` (|lambda| = 1; measured 11 <-> 44 m with
+k = 1); with a fixed-wing velocity lag tau the lead ``L`` gives a damped loop
+(zeta = sqrt(L/tau)/2; a hand law ``(u_ie(t+2) - u)/2`` follows to 0.15-1.2 m). In the
+``paper`` setting the learned policies did better WITHOUT the look-ahead (seed 0, 5-UAV
+mission: AWPF 3.3 m / FWPF-d-S 1.5 m with L = 0, AWPF 6 m standoff with L = 1 s: there the
+deadbeat step exists and AWPF's 0.95 e_v weight makes pure velocity matching nearly as good).
 
 Reset options (evaluation): ``path`` (a LeaderPath), ``beta_rad``, ``start_enu_m``
 (``[3]``, or ``[P, 3]`` for the formation env), ``start_vel_enu_mps``.

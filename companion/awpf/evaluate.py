@@ -114,20 +114,22 @@ def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 
         o, _ = env.reset(seed=i, options=opts)
         envs.append(env)
         obs.append(o)
-    t, e_d, speed, lead = [], [], [], []
+    t, e_d, e_v, speed, lead = [], [], [], [], []
     for k in range(envs[0].max_steps):
         acts = policy_fn(np.stack(obs))
-        obs, ed, sp = [], [], []
+        obs, ed, ev, sp = [], [], [], []
         for i, env in enumerate(envs):
             o, _, _, _, info = env.step(acts[i])
             obs.append(o)
             ed.append(info["e_d_m"])
+            ev.append(info["e_v_mps"])
             sp.append(info["speed_mps"])
         t.append(envs[0].t_s)
         e_d.append(ed)
+        e_v.append(ev)
         speed.append(sp)
         lead.append(float(np.linalg.norm(path.velocity(envs[0].t_s))))
-    out = {"t_s": np.array(t), "e_d_m": np.array(e_d), "speed_mps": np.array(speed),
+    out = {"t_s": np.array(t), "e_d_m": np.array(e_d), "e_v_mps": np.array(e_v), "speed_mps": np.array(speed),
            "leader_speed_mps": np.array(lead),
            "commands": sum(e.dyn.commands for e in envs), "saturations": sum(e.dyn.saturations for e in envs)}
     if dynamics == "fixedwing":
@@ -192,7 +194,10 @@ def formation_summary(res: dict) -> dict:
     out = {"following_error_m": following_phase_error(e),
            "chase_time_s": float("nan") if k is None else float(res["t_s"][k]),
            "max_following_error_m": float("nan") if k is None else float(e[k:].max()),
-           "saturation_fraction": res["saturations"] / max(res["commands"], 1)}
+           "saturation_fraction": res["saturations"] / max(res["commands"], 1),
+           "mean_e_d_last_100s_m": float(np.mean(e[res["t_s"] > res["t_s"][-1] - 100.0]))}
+    if "e_v_mps" in res:
+        out["mean_e_v_last_100s_mps"] = float(np.mean(res["e_v_mps"][res["t_s"] > res["t_s"][-1] - 100.0]))
     for key in ("velocity_saturations", "control_saturations"):
         if key in res:
             out[key.replace("saturations", "saturation_fraction")] = res[key] / max(res["commands"], 1)

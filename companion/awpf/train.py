@@ -157,6 +157,7 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     # ---- 4. the loop of Algorithm 1 ----
     t0 = time.perf_counter()
     total_steps = 0
+    best_eval_return = -np.inf
     bar = tqdm(range(1, cfg.episodes + 1), desc=f"{cfg.variant}/{cfg.dynamics}/s{cfg.seed}",
                disable=not cfg.progress, mininterval=2.0)
     for ep in bar:
@@ -216,6 +217,9 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
             eval_w.writerow(erow)
             eval_f.flush()
             result.evals.append(erow)
+            if g["return"] > best_eval_return:   # keep the best validation actor (actor_best.pt)
+                best_eval_return = g["return"]
+                save_actor(actor, out / "actor_best.pt", dict(meta, best_episode=ep, best_eval_return=g["return"]))
             bar.set_postfix(ret=f"{ep_ret:.0f}", eval_err=f"{erow['following_error_m']:.2f}")
         if cfg.checkpoint_every and ep % cfg.checkpoint_every == 0:
             torch.save({"actor": actor.state_dict(), "critic": critic.state_dict(), "episode": ep},
