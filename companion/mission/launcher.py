@@ -270,8 +270,22 @@ def run(argv: list[str] | None = None) -> dict:
     lost: set[int] = set()
     status = "ok"
     try:
+        # the slow starters first (imports take seconds), the autopilots when the MUAV and the world
+        # are up: in real time the aircraft then fly on their own for as short as possible
         for c in procs.children:
-            c.start(env)
+            if c.role != "sitl":
+                c.start(env)
+        end = time.monotonic() + 120.0
+        while not (presence.present("world") and presence.present("muav")):
+            _check_children(procs, lost, args, scn, presence=None)
+            if stopping["flag"]:
+                raise KeyboardInterrupt
+            if time.monotonic() > end:
+                raise MissionFailed("world / MUAV did not come up within 120 s")
+            time.sleep(0.05)
+        for c in procs.children:
+            if c.role == "sitl":
+                c.start(env)
         # everyone present
         want = [("companion", scn.uav_ids), ("world", [1]), ("muav", [1])]
         end = time.monotonic() + 120.0
@@ -332,6 +346,10 @@ def run(argv: list[str] | None = None) -> dict:
                     bar.set_postfix(uavs=len(presence.present("companion")), lost=len(lost))
         if bar is not None:
             bar.close()
+        if args.clock == "realtime":        # the last cycle lasts dt too
+            delay = t_fly0 + n * scn.dt_s - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
         info["fly_wall_s"] = time.perf_counter() - t_fly0
         info["real_time_factor"] = scn.duration_s / info["fly_wall_s"]
         info["late_cycles"] = late
@@ -369,7 +387,7 @@ def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
     for c in procs.children:
         if c.proc is None or c.proc.poll() is None:
             continue
-        if c.role in ("world", "muav"):
+        if c.role in ("world", "muav") or presence is None:     # presence None: start-up, every exit fails
             raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
         if c.uav_id in lost:
             continue
