@@ -25,8 +25,11 @@ from companion.mission.guidance import closest_approach
 FOLLOWING_THRESHOLD_M = 3.0
 #: Pre-avoidance level: max formation error over this many seconds before an avoidance episode.
 PRE_WINDOW_S = 10.0
-#: An error is "back to the pre-avoidance level" when <= pre level + this tolerance (m).
+#: VFEO reshaping this long before an avoidance episode counts as part of the disturbance, s.
+DISTURBANCE_LOOKBACK_S = 30.0
+#: An error is "back to the pre-avoidance level" when <= pre level + max(RECOVERY_TOL_M, RECOVERY_TOL_REL * pre level).
 RECOVERY_TOL_M = 0.1
+RECOVERY_TOL_REL = 0.1
 
 
 def following_error(rec) -> np.ndarray:
@@ -107,8 +110,9 @@ class AvoidanceEpisode:
     start_s: float
     end_s: float                  #: first sample after the last active cycle
     max_error_m: float            #: max formation following error during [start, end]
-    pre_level_m: float            #: max formation error over PRE_WINDOW_S before start
-    recovered_s: float            #: seconds after end until error <= pre level + tol (nan: never)
+    pre_level_m: float            #: max formation error over PRE_WINDOW_S before the disturbance
+                                  #: (the episode or an earlier VFEO reshaping within 30 s)
+    recovered_s: float            #: seconds after end until error <= pre level + max(0.1 m, 10 %) (nan: never)
 
 
 def avoidance_episodes(rec, merge_gap_s: float = 3.0) -> list[AvoidanceEpisode]:
@@ -130,13 +134,13 @@ def avoidance_episodes(rec, merge_gap_s: float = 3.0) -> list[AvoidanceEpisode]:
     for a, b in groups:
         end = b + 1
         n_pre = int(round(PRE_WINDOW_S / dt))
-        # pre-avoidance level: outside VFEO reshaping cycles (and the cycle after each)
-        vf = rec["vfeo_triggered"].copy()
-        vf[1:] |= vf[:-1].copy()
-        lo = max(a - n_pre, 0)
-        pre = e[lo:a][~vf[lo:a]]
+        # pre-avoidance level: the PRE_WINDOW_S before the first disturbance (VFEO reshaping within
+        # DISTURBANCE_LOOKBACK_S before the episode, else the episode start)
+        vf = np.flatnonzero(rec["vfeo_triggered"][max(a - int(round(DISTURBANCE_LOOKBACK_S / dt)), 0):a])
+        stop = a if vf.size == 0 else max(a - int(round(DISTURBANCE_LOOKBACK_S / dt)), 0) + int(vf[0])
+        pre = e[max(stop - n_pre, 0):stop]
         pre_level = float(pre.max()) if pre.size else float(e[a])
-        after = np.flatnonzero(e[end:] <= pre_level + RECOVERY_TOL_M)
+        after = np.flatnonzero(e[end:] <= pre_level + max(RECOVERY_TOL_M, RECOVERY_TOL_REL * pre_level))
         rec_s = float(after[0] * dt) if after.size else float("nan")
         out.append(AvoidanceEpisode(float(t[a]), float(t[min(end, len(t) - 1)]), float(e[a:end + 1].max()),
                                     pre_level, rec_s))
