@@ -20,8 +20,10 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_mission", description=__doc__.split("\n\n")[0])
     ap.add_argument("--uavs", type=int, nargs="+", default=[1, 5, 10, 20])
-    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run (default %(default)s)")
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run (default %(default)s)")
     ap.add_argument("--scenario", default="fixedwing")
+    ap.add_argument("--realtime", type=float, default=30.0,
+                    help="also fly this many seconds on the wall clock (5 UAVs) and report the timing (0: skip)")
     ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "bench_mission")
     args = ap.parse_args(argv)
     import matplotlib
@@ -43,6 +45,12 @@ def main(argv: list[str] | None = None) -> int:
         ceiling = raw / 120.0 * min(cores, n) / n
         rows.append({"uavs": n, "status": s["status"], "rtf": s["real_time_factor"], "fly_wall_s": s["fly_wall_s"],
                      "startup_s": s["startup_s"], "ceiling_rtf": ceiling, "collision": s["collision"]})
+    rt = None
+    if args.realtime > 0:
+        s = run([args.scenario, "--clock", "realtime", "--duration", str(args.realtime), "--quiet", "--no-plots",
+                 "--out", str(args.out / "realtime")])
+        rt = {"duration_s": args.realtime, "fly_wall_s": s["fly_wall_s"], "late_cycles": s["late_cycles"],
+              "status": s["status"], "error_pct": 100.0 * (s["fly_wall_s"] / args.realtime - 1.0)}
     load = os.getloadavg()
     lines = [f"raw JSBSim step rate: {raw:,.0f} steps/s on one core ({raw / 120:.0f}x real time at 120 Hz); "
              f"{cores} cores; load average {load[0]:.1f} at the end",
@@ -53,10 +61,13 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {r['uavs']} | {2 * r['uavs'] + 2} | {r['rtf']:.2f} | {r['fly_wall_s']:.1f} | "
                      f"{r['startup_s']:.1f} | {r['ceiling_rtf']:.1f} | {r['rtf'] / r['ceiling_rtf']:.2f} | "
                      f"{r['status']} |")
+    if rt is not None:
+        lines.append(f"\nreal time, 5 UAVs: {rt['duration_s']:.0f} s scenario flew in {rt['fly_wall_s']:.3f} s wall "
+                     f"({rt['error_pct']:+.2f} %, bar +-5 %), {rt['late_cycles']} late cycles, {rt['status']}")
     table = "\n".join(lines)
     print(table)
     (args.out / "table.md").write_text(table + "\n")
-    (args.out / "results.json").write_text(json.dumps({"raw_steps_per_s": raw, "cores": cores, "rows": rows,
+    (args.out / "results.json").write_text(json.dumps({"raw_steps_per_s": raw, "cores": cores, "rows": rows, "realtime": rt,
                                                        "time": time.time()}, indent=1))
     fig, ax = plt.subplots(figsize=(6, 4))
     n = [r["uavs"] for r in rows]

@@ -141,6 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="router listen endpoint (default tcp/127.0.0.1:<port>); repeatable, for other hosts")
     ap.add_argument("--no-router", action="store_true", help="do not embed a router; --connect to an existing one")
     ap.add_argument("--connect", action="append", default=[], help="endpoints the children connect to")
+    ap.add_argument("--netns-prefix", default=None, metavar="PREFIX",
+                    help="several hosts: run UAV i (autopilot + companion) in network namespace PREFIXuav<id>, the "
+                         "world in PREFIXworld, the MUAV in PREFIXmuav (ip netns exec; see scripts/mission_netns)")
     ap.add_argument("--kill-companion", default=None, metavar="UID@T",
                     help="test: SIGKILL companion UID at mission time T s (a lost UAV)")
     ap.add_argument("--stop-on-uav-loss", action="store_true", help="stop the mission when a UAV is lost")
@@ -252,6 +255,10 @@ def run(argv: list[str] | None = None) -> dict:
                                     "companion", u.uav_id))
     procs.children.append(Child("world", [py, "-m", "sitl.world"] + common, run_dir / "logs" / "world.log", "world"))
     procs.children.append(Child("muav", [py, "-m", "companion.muav"] + common, run_dir / "logs" / "muav.log", "muav"))
+    if args.netns_prefix:
+        for c in procs.children:
+            host = c.role if c.role in ("world", "muav") else f"uav{c.uav_id}"
+            c.cmd = ["ip", "netns", "exec", f"{args.netns_prefix}{host}"] + c.cmd
 
     stopping = {"flag": False}
 
