@@ -127,3 +127,25 @@ def test_killed_process_liveliness_lost_within_one_second(mesh):
         child.wait()
         pres.close()
     assert pres.present("companion") == []
+
+
+@pytest.mark.sitl
+def test_hung_process_liveliness_lost_after_its_lease(mesh):
+    """A stopped (hung) process keeps its socket open: it is seen as gone once its 1 s lease expires."""
+    ep, a, _ = mesh
+    pres = PresenceTracker(K, a.session)
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, ep], stdout=subprocess.PIPE, text=True,
+                             cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        assert pres.wait_for("companion", [7], timeout_s=5.0)
+        child.send_signal(signal.SIGSTOP)
+        t0 = time.monotonic()
+        assert pres.wait_gone("companion", 7, timeout_s=5.0), "hung process still present after 5 s"
+        leave = [e for e in pres.events if e[1] == "leave" and e[3] == 7]
+        assert leave[0][0] - t0 < 3.0       # lease 1 s (+ the router's lease check period)
+    finally:
+        child.send_signal(signal.SIGCONT)
+        child.kill()
+        child.wait()
+        pres.close()
