@@ -162,7 +162,7 @@ def summarize(run: MissionRun, scn) -> dict:
     ev = []
     t = a["time_s"]
     for e in d["events"]:
-        if e["kind"] not in ("vfeo", "avoid-start", "avoid-end"):
+        if e["kind"] not in ("vfeo", "vfeo-rejected", "avoid-start", "avoid-end"):
             continue
         x = dict(e)
         k = int(np.argmin(np.abs(t - e["time_s"]))) if T else 0
