@@ -144,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--netns-prefix", default=None, metavar="PREFIX",
                     help="several hosts: run UAV i (autopilot + companion) in network namespace PREFIXuav<id>, the "
                          "world in PREFIXworld, the MUAV in PREFIXmuav (ip netns exec; see scripts/mission_netns)")
+    ap.add_argument("--attach", action="store_true",
+                    help="start no process: be the router and the mission clock for processes started by hand "
+                         "(other hosts, real aircraft); they must use this --mission name and --run-dir")
     ap.add_argument("--kill-companion", default=None, metavar="UID@T",
                     help="test: SIGKILL companion UID at mission time T s (a lost UAV)")
     ap.add_argument("--stop-on-uav-loss", action="store_true", help="stop the mission when a UAV is lost")
@@ -260,6 +263,10 @@ def run(argv: list[str] | None = None) -> dict:
             host = c.role if c.role in ("world", "muav") else f"uav{c.uav_id}"
             c.cmd = ["ip", "netns", "exec", f"{args.netns_prefix}{host}"] + c.cmd
 
+    if args.attach:
+        procs.children = []
+        print(f"attach: mission {mission!r}, router {listen}, waiting for companions {list(scn.uav_ids)}, world, MUAV",
+              file=sys.stderr)
     stopping = {"flag": False}
 
     def _sig(signum, frame):
@@ -282,7 +289,7 @@ def run(argv: list[str] | None = None) -> dict:
         for c in procs.children:
             if c.role != "sitl":
                 c.start(env)
-        end = time.monotonic() + 120.0
+        end = time.monotonic() + (3600.0 if args.attach else 120.0)
         while not (presence.present("world") and presence.present("muav")):
             _check_children(procs, lost, args, scn, presence=None)
             if stopping["flag"]:
@@ -295,7 +302,7 @@ def run(argv: list[str] | None = None) -> dict:
                 c.start(env)
         # everyone present
         want = [("companion", scn.uav_ids), ("world", [1]), ("muav", [1])]
-        end = time.monotonic() + 120.0
+        end = time.monotonic() + (3600.0 if args.attach else 120.0)
         while not all(set(ids) <= set(presence.present(r)) for r, ids in want):
             _check_children(procs, lost, args, scn, presence=None)
             if stopping["flag"]:
