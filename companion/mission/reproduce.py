@@ -279,7 +279,7 @@ def figures(runs, out: Path) -> list[Path]:
         ax.plot(s[:, 0], s[:, 1], "k-.", marker="^", lw=1.5, label=f"{vf.meta['obstacles'][o]['name']} (truth)")
         d = np.linalg.norm(vf["uav_pos_enu_m"][win] - vf["obstacle_pos_enu_m"][win, o][:, None, :], axis=2)
         if np.isfinite(d).any():
-            kk = int(np.nanargmin(np.nanmin(d, axis=1)))
+            kk = int(np.argmin(np.where(np.isfinite(d), d, np.inf).min(axis=1)))
             th = np.linspace(0, 2 * np.pi, 60)
             ax.plot(s[kk, 0] + vf.meta["r_s_m"] * np.cos(th), s[kk, 1] + vf.meta["r_s_m"] * np.sin(th), "k:", lw=0.8,
                     label="r_s at closest sample")
