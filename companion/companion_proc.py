@@ -213,10 +213,9 @@ class Companion(MeshProcess):
         return 0
 
     def actuate(self, k: int, t: float, me: codec.StateMsg, v_cmd: np.ndarray, avoid: bool) -> None:
-        if self.scn.follower.dynamics == "fixedwing":
-            accel = own_fixedwing_accel(me.position_enu_m, me.velocity_enu_mps, v_cmd)
-        else:
-            accel = (v_cmd - me.velocity_enu_mps) / self.scn.dt_s
+        # the aircraft is a fixed wing whatever dynamics the follower was trained for: always the
+        # fixed-wing velocity loop (a kinematic (v_cmd - v)/dt would saturate every setpoint)
+        accel = own_fixedwing_accel(me.position_enu_m, me.velocity_enu_mps, v_cmd)
         sp = self.tracker.update(t, accel, me.velocity_enu_mps, me.yaw_rad)
         self.link.send_setpoint(sp, t)
         if avoid != self._avoid:
