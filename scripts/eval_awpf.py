@@ -75,6 +75,23 @@ def git_commit() -> str:
         return "unknown"
 
 
+def print_fixedwing_table(title: str, fw: dict, duration_s: float) -> None:
+    """The 3/5/8-UAV fixedwing table from formation summaries keyed "3_uav", "5_uav", "8_uav"."""
+    from companion.envelope import load_envelope
+    env = load_envelope()
+    print(f"\nfixedwing AWPF ({title}), mission path at 25 m/s, {duration_s:.0f} s, the same policy per UAV")
+    print("| UAVs | following error m | max in phase m | chase s | e_d / e_v last 100 s | saturated commands | "
+          "max bank deg (limit) | n range (limits) | max thrust N (limit) | airspeed m/s (band) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for key, s in fw.items():
+        print(f"| {key.split('_')[0]} | {fmt(s['following_error_m'])} | {fmt(s['max_following_error_m'])} | "
+              f"{fmt(s['chase_time_s'], 1)} | {fmt(s['mean_e_d_last_100s_m'])} m / {fmt(s.get('mean_e_v_last_100s_mps', float('nan')))} m/s | "
+              f"{100 * s['saturation_fraction']:.1f} % | {np.degrees(s['max_abs_bank_rad']):.1f} "
+              f"({np.degrees(env.max_bank_rad):.0f}) | {s['min_load_factor']:.2f}-{s['max_load_factor']:.2f} "
+              f"({env.min_load_factor:.1f}-{env.max_load_factor:.1f}) | {s['max_thrust_n']:.1f} ({env.max_thrust_n:.1f}) | "
+              f"{s['min_airspeed_mps']:.1f}-{s['max_airspeed_mps']:.1f} ({env.min_airspeed_mps:.1f}-{env.max_airspeed_mps:.1f}) |")
+
+
 def fmt(x: float, d: int = 2) -> str:
     return "nan" if not np.isfinite(x) else f"{x:.{d}f}"
 
@@ -165,31 +182,21 @@ def main(argv=None) -> int:
               f"{fmt(r['chase_s'], 0)} | {fmt(r['ed_last'])} m / {fmt(r['ev_last'])} m/s | {fmt(r['wall_mean_s'], 0)} |")
 
     if a.fixedwing_run:
-        actor = load_actor_file(Path(a.fixedwing_run) / "actor.pt")
-        f = E.actor_fn(actor)
-        from companion.envelope import load_envelope
-        env = load_envelope()
+        src = Path(a.fixedwing_run)
+        src = src if src.suffix == ".pt" else src / "actor.pt"
+        f = E.actor_fn(load_actor_file(src))
         fw = {}
         fig, ax = plt.subplots(figsize=(7, 4))
-        print(f"\nfixedwing AWPF ({a.fixedwing_run}), mission scenario {a.duration:.0f} s, same policy per UAV")
-        print("| UAVs | following error m | max in phase m | chase s | saturated commands | max bank deg (limit) | n range (limits) | max thrust N (limit) | airspeed m/s (band) |")
-        print("|---|---|---|---|---|---|---|---|---|")
         for n in (3, 5, 8):
-            res = E.rollout_formation(f, "fixedwing", n, a.duration,
-                                      lookahead_s=actor_meta(Path(a.fixedwing_run) / "actor.pt").get("lookahead_s"))
-            s = E.formation_summary(res)
-            fw[n] = s
+            res = E.rollout_formation(f, "fixedwing", n, a.duration, lookahead_s=actor_meta(src).get("lookahead_s"))
+            fw[f"{n}_uav"] = E.formation_summary(res)
             ax.plot(res["t_s"], res["e_d_m"].mean(axis=1), label=f"{n} UAVs")
-            print(f"| {n} | {fmt(s['following_error_m'])} | {fmt(s['max_following_error_m'])} | {fmt(s['chase_time_s'], 1)} | "
-                  f"{100 * s['saturation_fraction']:.1f} % | {np.degrees(s['max_abs_bank_rad']):.1f} "
-                  f"({np.degrees(env.max_bank_rad):.0f}) | {s['min_load_factor']:.2f}-{s['max_load_factor']:.2f} "
-                  f"({env.min_load_factor:.1f}-{env.max_load_factor:.1f}) | {s['max_thrust_n']:.1f} ({env.max_thrust_n:.1f}) | "
-                  f"{s['min_airspeed_mps']:.1f}-{s['max_airspeed_mps']:.1f} ({env.min_airspeed_mps:.1f}-{env.max_airspeed_mps:.1f}) |")
         ax.set(xlabel="t (s)", ylabel="mean following error (m)", yscale="log", title="fixedwing AWPF formations")
         ax.legend()
         ax.grid(alpha=0.3)
         fig.tight_layout()
         fig.savefig(out / "fixedwing_formations.png", dpi=120)
+        print_fixedwing_table(str(src), fw, a.duration)
         results["fixedwing"] = fw
 
     for item in a.ship:
@@ -198,6 +205,9 @@ def main(argv=None) -> int:
         entry = E.ship_policy(name, src, commit=git_commit(), duration_s=a.duration)
         print(f"\nshipped {name}: {entry['file']} sha256 {entry['sha256'][:12]}..., "
               f"5-UAV following error {entry['evaluation']['formations']['5_uav']['following_error_m']:.3f} m")
+        if entry["dynamics"] == "fixedwing":
+            print_fixedwing_table(f"shipped {name} ({src})", entry["evaluation"]["formations"], a.duration)
+        results.setdefault("shipped", {})[name] = entry
     (out / "results.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
     print(f"\nplots and results.json in {out}")
     return 0

@@ -260,6 +260,7 @@ class FormationEnv(_AlternatingStarts, gym.Env):
         self.radius_m = float(formation_radius_m)
         self.betas = P.uniform_betas(self.n)
         self.lookahead_s = DEFAULT_LOOKAHEAD_S["paper"]
+        self.max_error_m = DIVERGENCE_GUARD_M
         v = self.dyn.max_speed_mps
         self.action_space = spaces.Box(-v, v, shape=(3 * self.n,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_DIM * self.n,), dtype=np.float32)
@@ -310,7 +311,9 @@ class FormationEnv(_AlternatingStarts, gym.Env):
         e = self.errors()
         r = R.reward_fwpf_d_f(e, self.dyn.pos, self._vfts(self.t_s))
         info = {"e_d_m": e, "speed_mps": np.linalg.norm(self.dyn.vel, axis=-1)}
-        return self._obs(), float(r), False, bool(self.k >= self.max_steps or np.max(e) > DIVERGENCE_GUARD_M), info
+        # guard on the formation's MEAN error: with the max, one of 5 UAVs of the untrained joint
+        # policy passes 300 m within 2-3 steps and 200 episodes hold only ~500 steps (measured)
+        return self._obs(), float(r), False, bool(self.k >= self.max_steps or np.mean(e) > self.max_error_m), info
 
 
 def formation_starts(n_uav: int) -> list[tuple[float, float, float]]:

@@ -55,6 +55,10 @@ def episodes_to_convergence(returns: np.ndarray, window: int = 10, tol: float = 
     return j + window  # episode number (1-based) of the last episode in window j
 
 
+#: Leader speed of the ``fixedwing`` mission evaluation, m/s (inside the 19.7-34.7 m/s band with
+#: room for the outer formation slots in turns; the training leaders fly 22.7-28.7 m/s).
+FIXEDWING_MISSION_SPEED_MPS: float = 25.0
+
 # ---------------------------------------------------------------------------
 # rollouts (policy_fn: [B, 13] normalised observations -> [B, 3] commanded velocities, m/s)
 # ---------------------------------------------------------------------------
@@ -64,7 +68,7 @@ def rollout_single(policy_fn, dynamics: str, seed: int, episode_s: float | None 
     """One episode of :class:`AwpfEnv` on the seeded random path: ``e_d_m [T]``, ``speed_mps [T]``, return."""
     from companion.awpf.env import AwpfEnv
 
-    env = AwpfEnv(variant, dynamics, episode_s, lookahead_s=lookahead_s)
+    env = AwpfEnv(variant, dynamics, episode_s, lookahead_s=lookahead_s, max_error_m=np.inf)
     obs, _ = env.reset(seed=seed)
     e_d, speed, ret, done = [], [], 0.0, False
     while not done:
@@ -80,7 +84,8 @@ def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 
                       radius_m: float | None = None, lookahead_s: float | None = None) -> dict:
     """The mission scenario (Section VI-A): ``n_uav`` UAVs fly the SAME policy, each following its
     eq. (10)-(12) VFT (uniform ``beta_i``, ``r_f = 20 m``) of the virtual leader on ``path``
-    (default :func:`companion.awpf.paths.mission_path`).
+    (default :func:`companion.awpf.paths.mission_path`, at 16 m/s for ``paper`` and
+    ``FIXEDWING_MISSION_SPEED_MPS`` for ``fixedwing``).
 
     ``paper``: UAVs start at rest at Section VI-A's positions (more on the same grid for P > 5).
     ``fixedwing``: UAVs start airborne at cruise airspeed, heading like the leader, 40-80 m behind
@@ -94,11 +99,14 @@ def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 
     from companion.awpf.env import AwpfEnv, formation_starts
 
     radius_m = P.FORMATION_RADIUS_M if radius_m is None else radius_m
-    path = path if path is not None else P.mission_path(duration_s + 2.0)
+    if path is None:
+        # the fixed wing cannot fly the paper's 16 m/s: its mission leader flies at cruise speed
+        speed = FIXEDWING_MISSION_SPEED_MPS if dynamics == "fixedwing" else P.MISSION_SPEED_MPS
+        path = P.mission_path(duration_s + 5.0, speed_mps=speed)
     betas = P.uniform_betas(n_uav)
     envs, obs = [], []
     for i in range(n_uav):
-        env = AwpfEnv("awpf", dynamics, duration_s, radius_m, lookahead_s=lookahead_s)
+        env = AwpfEnv("awpf", dynamics, duration_s, radius_m, lookahead_s=lookahead_s, max_error_m=np.inf)
         opts = {"path": path, "beta_rad": float(betas[i])}
         if dynamics == "paper":
             opts["start_enu_m"] = np.array(formation_starts(n_uav)[i])
@@ -151,8 +159,9 @@ def rollout_formation_joint(policy_fn, n_uav: int = 5, duration_s: float = 400.0
     from companion.awpf import paths as P
     from companion.awpf.env import FormationEnv, formation_starts
 
-    path = path if path is not None else P.mission_path(duration_s + 2.0)
+    path = path if path is not None else P.mission_path(duration_s + 5.0)
     env = FormationEnv(n_uav, duration_s)
+    env.max_error_m = np.inf   # no divergence guard in evaluation
     if lookahead_s is not None:
         env.lookahead_s = float(lookahead_s)
     obs, _ = env.reset(seed=0, options={"path": path, "start_enu_m": np.array(formation_starts(n_uav))})

@@ -111,7 +111,11 @@ def random_path(rng: np.random.Generator, duration_s: float, start_enu_m=PAPER_L
                        rng.uniform(0, 2 * np.pi), dt_s)
 
 
-def mission_path(duration_s: float = 400.0, speed_mps: float = 16.0, dt_s: float = GRID_DT_S) -> LeaderPath:
+#: Leader speed of the paper-setting mission path, m/s.
+MISSION_SPEED_MPS: float = 16.0
+
+
+def mission_path(duration_s: float = 400.0, speed_mps: float = MISSION_SPEED_MPS, dt_s: float = GRID_DT_S) -> LeaderPath:
     """The fixed evaluation path: starts at Section VI-A's ``p_l(0) = [100, 100, 50]`` m, heads north-east
     (45 deg, away from the UAVs' start), gentle S-turns (peak 0.36 m/s^2 lateral at 16 m/s) and a slow climb/descent."""
     return smooth_path(PAPER_LEADER_START_ENU_M, duration_s, speed_mps, 1.0, 0.03, 0.0, np.pi / 4,

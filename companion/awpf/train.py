@@ -7,7 +7,9 @@ Usage (``scripts/train_awpf.py`` is a thin wrapper)::
 
 Writes into ``out_dir``: ``log.csv`` (one row per episode), ``eval.csv`` (greedy evaluation
 every ``eval_every`` episodes), ``ckpt_XXXX.pt`` (actor + critic) every ``checkpoint_every``
-episodes and ``actor.pt`` (the final actor, the format :mod:`companion.awpf.policy` loads).
+episodes, ``actor.pt`` (the final actor, the format :mod:`companion.awpf.policy` loads) and
+``actor_best.pt`` (the actor of the greedy evaluation with the highest return: a validation
+episode on its own seeded random path, never the mission path).
 
 Determinism: one seed (``cfg.seed``) drives torch's initialisation, the numpy generator
 of exploration noise and replay sampling, and the environment's first reset; torch runs
@@ -152,7 +154,7 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     result = TrainResult(actor=actor, out_dir=out)
     meta = {k: v for k, v in asdict(cfg).items() if k in ("variant", "dynamics", "seed", "episodes", "episode_s")}
     meta["lookahead_s"] = float(getattr(env, "lookahead_s", 0.0))
-    meta["velocity_lag_s"] = float(getattr(env.dyn, "tau_s", 0.0))
+    meta["velocity_lag_s"] = float(getattr(getattr(env, "dyn", None), "tau_s", 0.0))
 
     # ---- 4. the loop of Algorithm 1 ----
     t0 = time.perf_counter()
