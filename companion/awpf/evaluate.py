@@ -191,8 +191,16 @@ def actor_fn(actor):
 # summaries and shipping
 # ---------------------------------------------------------------------------
 
-#: Short evaluation stored in the manifest and re-run by the tests: 5 UAVs, mission path, 100 s.
-SHORT_EVAL = {"n_uav": 5, "duration_s": 100.0}
+#: Short evaluation stored in the manifest and re-run by the tests: 5 UAVs on the mission path,
+#: 100 s (paper) / 200 s (fixedwing: its chase lasts longer than 100 s).
+SHORT_EVAL = {"paper": {"n_uav": 5, "duration_s": 100.0}, "fixedwing": {"n_uav": 5, "duration_s": 200.0}}
+
+
+def short_evaluation(policy_fn, dynamics: str, lookahead_s: float | None) -> dict:
+    """The manifest's short figure: following error and mean e_d over the whole run (always finite)."""
+    cfg = SHORT_EVAL[dynamics]
+    res = rollout_formation(policy_fn, dynamics, cfg["n_uav"], cfg["duration_s"], lookahead_s=lookahead_s)
+    return dict(cfg, following_error_m=following_phase_error(res["e_d_m"]), mean_e_d_m=float(np.mean(res["e_d_m"])))
 
 
 def formation_summary(res: dict) -> dict:
@@ -243,8 +251,7 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
     evals = {}
     for n in formation_sizes:
         evals[f"{n}_uav"] = formation_summary(rollout_formation(f, dyn, n, duration_s, lookahead_s=look))
-    short = formation_summary(rollout_formation(f, dyn, SHORT_EVAL["n_uav"], SHORT_EVAL["duration_s"],
-                                                lookahead_s=look))
+    short = short_evaluation(f, dyn, look)
     from companion.awpf.env import DEFAULT_LOOKAHEAD_S, AwpfEnv
     entry = {"file": dst.name, "sha256": pol.sha256_file(dst), "variant": meta["variant"], "dynamics": dyn,
              "seed": meta["seed"], "episodes": meta["episodes"], "commit": commit,
@@ -253,7 +260,7 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
              "vft_lookahead_s": float(look if look is not None else DEFAULT_LOOKAHEAD_S[dyn]),
              "evaluation": {"scenario": f"mission_path, {duration_s:.0f} s, uniform beta, r_f 20 m",
                             "formations": evals,
-                            "short": dict(SHORT_EVAL, following_error_m=short["following_error_m"])}}
+                            "short": short}}
     mpath = policy_dir / "manifest.json"
     man = json.loads(mpath.read_text()) if mpath.is_file() else {"format": pol.MANIFEST_FORMAT, "policies": {}}
     man["policies"][name] = entry

@@ -81,12 +81,15 @@ def test_missing_entry_and_file_refused(tmp_path):
         pol.load_policy("paper", tmp_path / "nope.json")
 
 
-@pytest.mark.parametrize("name", ["paper", "fixedwing"])
+@pytest.mark.parametrize("name", ["paper", pytest.param("fixedwing", marks=pytest.mark.slow)])
 def test_shipped_policy_reproduces_manifest(name):
+    # the shipped checkpoint re-run on the manifest's short evaluation gives its figures within 10 %
     man = pol.read_manifest()
     assert name in man["policies"], f"shipped policy {name!r} missing from the manifest"
     p = pol.load_policy(name)
     short = p.entry["evaluation"]["short"]
-    res = E.rollout_formation(p.act, p.dynamics, short["n_uav"], short["duration_s"], lookahead_s=p.lookahead_s)
-    err = E.following_phase_error(res["e_d_m"])
-    assert err == pytest.approx(short["following_error_m"], rel=0.10)
+    got = E.short_evaluation(p.act, p.dynamics, p.lookahead_s)
+    assert got["duration_s"] == short["duration_s"] and got["n_uav"] == short["n_uav"]
+    assert np.isfinite(short["following_error_m"])
+    assert got["following_error_m"] == pytest.approx(short["following_error_m"], rel=0.10)
+    assert got["mean_e_d_m"] == pytest.approx(short["mean_e_d_m"], rel=0.10)
