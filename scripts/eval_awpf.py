@@ -17,7 +17,8 @@ Plots into --out: fig8_reward.png, fig9_error.png, figv_velocity.png (and fixedw
 its manifest entry (with the evaluation figures and the current git commit).
 
     .venv/bin/python scripts/eval_awpf.py --seeds 0 1 2
-    .venv/bin/python scripts/eval_awpf.py --seeds 0 --ship paper=out/awpf/awpf_paper_s0
+    .venv/bin/python scripts/eval_awpf.py --seeds 0 --ship paper=out/awpf/runs/awpf_paper_s0 \
+        --ship fixedwing=out/awpf/runs/awpf_fixedwing_s0:100
 """
 
 from __future__ import annotations
@@ -67,6 +68,18 @@ def eval_run(run: Path, variant: str, duration_s: float) -> dict:
     return res
 
 
+def checkpoint_actor(run: Path, episode: int) -> Path:
+    """Write ``run/actor_epEPISODE.pt`` (shipped format) from ``run/ckpt_EPISODE.pt`` and return its path."""
+    import torch
+    from companion.awpf.train import save_actor
+    actor = load_actor_file(run / "actor.pt")
+    meta = actor_meta(run / "actor.pt")
+    actor.load_state_dict(torch.load(run / f"ckpt_{episode:04d}.pt", map_location="cpu", weights_only=True)["actor"])
+    dst = run / f"actor_ep{episode}.pt"
+    save_actor(actor, dst, dict(meta, checkpoint_episode=episode))
+    return dst
+
+
 def git_commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
@@ -104,9 +117,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--duration", type=float, default=400.0, help="mission evaluation length, s")
     ap.add_argument("--fixedwing-run", default=None, help="run dir of a fixedwing AWPF policy (3/5/8 UAV table)")
-    ap.add_argument("--ship", action="append", default=[], metavar="NAME=RUN_DIR",
-                    help="ship RUN_DIR/actor.pt (or a given .pt file) as policy NAME (paper, fixedwing) "
-                         "into companion/awpf/policies")
+    ap.add_argument("--ship", action="append", default=[], metavar="NAME=RUN_DIR[:EPISODE]",
+                    help="ship RUN_DIR/actor.pt (or a given .pt file, or with :EPISODE the actor of "
+                         "RUN_DIR/ckpt_EPISODE.pt) as policy NAME (paper, fixedwing) into companion/awpf/policies")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -201,7 +214,10 @@ def main(argv=None) -> int:
 
     for item in a.ship:
         name, _, run = item.partition("=")
+        run, _, ckpt = run.partition(":")
         src = Path(run) if run.endswith(".pt") else Path(run) / "actor.pt"
+        if ckpt:   # RUN_DIR:EPISODE -> the actor of checkpoint ckpt_EPISODE.pt
+            src = checkpoint_actor(Path(run), int(ckpt))
         entry = E.ship_policy(name, src, commit=git_commit(), duration_s=a.duration)
         print(f"\nshipped {name}: {entry['file']} sha256 {entry['sha256'][:12]}..., "
               f"5-UAV following error {entry['evaluation']['formations']['5_uav']['following_error_m']:.3f} m")
