@@ -15,11 +15,12 @@ one every UAV of a 3-, 5- or 8-UAV formation flies (only the VFT allocation chan
 Dynamics:
 
 * ``paper``: 1 s control cycle, the UAV flies the commanded velocity for one cycle
-  (speed clipped to [0, 78] m/s), starting at rest near the origin (Section VI-A) in half of
-  the training episodes and near its VFT with the leader's velocity in the other half (so
-  the following phase is trained from the first episodes); evaluation uses the paper's starts.
+  (speed clipped to [0, 78] m/s), starting at rest near the origin (Section VI-A) in every
+  other training episode and near its VFT with the leader's velocity in the others (so the
+  following phase is trained from the first episodes); evaluation uses the paper's starts.
 * ``fixedwing``: eq. (1)-(9) point mass with the aircraft envelope at 10 Hz (see
-  :class:`FixedWingDynamics`), starting airborne at cruise airspeed.
+  :class:`FixedWingDynamics`), starting airborne at cruise airspeed 30-120 m from the
+  leader, or (every other episode) within 15 m of its VFT with the leader's velocity.
 
 ``FormationEnv``: FWPF-d-F, all P UAVs in one environment (joint observation ``[13 P]``,
 joint action ``[3 P]``), reward :func:`companion.awpf.rewards.reward_fwpf_d_f`.
