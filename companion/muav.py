@@ -78,28 +78,13 @@ class Muav(MeshProcess):
         return s
 
     def run(self) -> int:
-        k = 0
-        realtime = self.args.clock == "realtime"
-        self.presence.wait_for("companion", self.scn.uav_ids, timeout_s=60.0)
-        try:
-            while not self.stop.is_set():
-                tick = self.wait_tick(k)
-                if tick is None or tick.n_steps == 0:
-                    break
-                t = tick.time_s
-                w = 0.6 * self.scn.dt_s if realtime else None
-                states, _ = self.wait("state", k, self.companions, w)
-                reports = {}
-                if k % self.sense_every == 0:
-                    reports, _ = self.wait("report", k, lambda: self.companions() & set(states), w)
-                self.step(k, t, states, reports)
-                self.done(k, t)
-                self.inbox.forget_before(k)
-                k += 1
-        finally:
-            self.save()
-            self.close()
-        return 0
+        return self.run_cycles(self._cycle)
+
+    def _cycle(self, k: int, t: float, states: dict, wait_s) -> None:
+        reports = {}
+        if k % self.sense_every == 0:
+            reports, _ = self.wait("report", k, lambda: self.companions() & set(states), wait_s)
+        self.step(k, t, states, reports)
 
     # ------------------------------------------------------------------ the cycle (pure calls)
     def step(self, k: int, t: float, states: dict, reports: dict) -> None:

@@ -160,25 +160,7 @@ class World(MeshProcess):
         (d / "world.json").write_text(json.dumps(summary, indent=1, default=float))
 
     def run(self) -> int:
-        k = 0
-        realtime = self.args.clock == "realtime"
-        self.presence.wait_for("companion", self.scn.uav_ids, timeout_s=60.0)
-        try:
-            while not self.stop.is_set():
-                tick = self.wait_tick(k)
-                if tick is None or tick.n_steps == 0:
-                    break
-                t = tick.time_s
-                wait_s = 0.6 * self.scn.dt_s if realtime else None
-                states, _ = self.wait("state", k, self.companions, wait_s)
-                self.cycle(k, t, states)
-                self.done(k, t)
-                self.inbox.forget_before(k)
-                k += 1
-        finally:
-            self.save()
-            self.close()
-        return 0
+        return self.run_cycles(lambda k, t, states, wait_s: self.cycle(k, t, states))
 
 
 def main(argv: list[str] | None = None) -> int:

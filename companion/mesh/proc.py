@@ -113,6 +113,37 @@ class MeshProcess:
             self.keys.uav_done(self.ident)
         self.node.publish(key, codec.DoneMsg(self.role, self.ident, cycle, time_s))
 
+    def run_cycles(self, cycle) -> int:
+        """The shared tick loop of the world and the MUAV.
+
+        Waits for every companion, then per mission tick ``k``: waits for the
+        tick (``n_steps == 0`` ends the mission), gathers the companions'
+        states (bounded by 0.6 of a cycle in real time, by the lockstep wait
+        otherwise), calls ``cycle(k, t, states, wait_s)``, announces done and
+        forgets older messages. ``save()`` and ``close()`` always run.
+        """
+        k = 0
+        realtime = self.args.clock == "realtime"
+        self.presence.wait_for("companion", self.scn.uav_ids, timeout_s=60.0)
+        try:
+            while not self.stop.is_set():
+                tick = self.wait_tick(k)
+                if tick is None or tick.n_steps == 0:
+                    break
+                wait_s = 0.6 * self.scn.dt_s if realtime else None
+                states, _ = self.wait("state", k, self.companions, wait_s)
+                cycle(k, tick.time_s, states, wait_s)
+                self.done(k, tick.time_s)
+                self.inbox.forget_before(k)
+                k += 1
+        finally:
+            self.save()
+            self.close()
+        return 0
+
+    def save(self) -> None:  # overridden by processes that keep a record
+        pass
+
     def close(self) -> None:
         self.presence.close()
         self.node.close()
