@@ -23,6 +23,7 @@ from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from sitl.clock import LockstepCoordinator  # noqa: E402
@@ -344,3 +345,25 @@ def connect_lockstep(proc: SitlProcess, timeout_s: float = 30.0, wanted: set[str
 
 def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def accel_controller(a_fn, tracker=None):
+    """A scripted companion step for ``SitlClient.run_for(each=...)``: ENU acceleration
+    ``a_fn(client, v_enu)`` -> ``companion.setpoint.AccelSetpointTracker`` (one per UAV, timed
+    by the autopilot's LOCAL_POSITION_NED clock) -> SET_ATTITUDE_TARGET."""
+    from companion.setpoint import AccelSetpointTracker
+
+    tracker = tracker if tracker is not None else AccelSetpointTracker()
+
+    def each(c: "SitlClient") -> None:
+        v = np.array(c.velocity_enu())
+        t_s = c.last["LOCAL_POSITION_NED"].time_boot_ms / 1000.0
+        c.send_setpoint(tracker.update(t_s, a_fn(c, v), v, c.yaw()))
+    return each
+
+
+def horizontal_axes(v_enu) -> tuple[np.ndarray, np.ndarray]:
+    """(left, along) horizontal unit vectors of an ENU velocity ``[3]`` (left = z x along)."""
+    vh = np.array([v_enu[0], v_enu[1], 0.0])
+    vh /= np.linalg.norm(vh)
+    return np.cross([0.0, 0.0, 1.0], vh), vh

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.client import SitlClient, SitlProcess, connect_lockstep
+from sitl.client import SitlClient, SitlProcess, accel_controller, connect_lockstep, horizontal_axes
 from sitl.jsbsim_flight import raw_step_rate
 
 RATE_HZ = 120.0
@@ -187,26 +187,6 @@ def realtime_speed(speed: float, wall_s: float = 4.0) -> float:
 
 
 # --------------------------------------------------------------------------- step responses
-def _accel_each(a_fn, tracker=None):
-    """Companion step per grant: ENU acceleration -> AccelSetpointTracker (one per UAV, timed by
-    the telemetry) -> SET_ATTITUDE_TARGET."""
-    from companion.setpoint import AccelSetpointTracker
-
-    tracker = tracker if tracker is not None else AccelSetpointTracker()
-
-    def each(c: SitlClient):
-        v = np.array(c.velocity_enu())
-        t_s = c.last["LOCAL_POSITION_NED"].time_boot_ms / 1000.0
-        c.send_setpoint(tracker.update(t_s, a_fn(c, v), v, c.yaw()))
-    return each
-
-
-def _left(v):
-    vh = np.array([v[0], v[1], 0.0])
-    vh /= np.linalg.norm(vh)
-    return np.cross([0.0, 0.0, 1.0], vh), vh
-
-
 FAST = ["--param", "SR_LOCAL_POS=50", "--param", "SR_ATTITUDE=50"]
 
 
@@ -239,7 +219,7 @@ def altitude_hold(duration_s: float = 60.0) -> dict:
     try:
         h0 = c.position_enu()[2]
         t0 = c.sim_time_s
-        c.run_for(duration_s, 6, each=_accel_each(
+        c.run_for(duration_s, 6, each=accel_controller(
             lambda c, v: np.array([0.0, 0.0, 0.09 * (h0 - c.position_enu()[2]) - 0.45 * v[2]])))
         c.close()
     finally:
@@ -256,15 +236,15 @@ def accel_response(axis: str, magnitude: float, duration_s: float = 4.0) -> dict
     proc, c = _guided_process(FAST)
 
     def a_fn(c, v):
-        return magnitude * _left(v)[0] if axis == "horizontal" else np.array([0.0, 0.0, magnitude])
+        return magnitude * horizontal_axes(v)[0] if axis == "horizontal" else np.array([0.0, 0.0, magnitude])
 
     from companion.setpoint import AccelSetpointTracker
 
     tracker = AccelSetpointTracker()
     try:
-        c.run_for(1.0, 6, each=_accel_each(lambda c, v: np.zeros(3), tracker))
+        c.run_for(1.0, 6, each=accel_controller(lambda c, v: np.zeros(3), tracker))
         t0 = c.sim_time_s
-        c.run_for(duration_s, 6, each=_accel_each(a_fn, tracker))
+        c.run_for(duration_s, 6, each=accel_controller(a_fn, tracker))
         c.close()
     finally:
         proc.stop()
@@ -276,7 +256,7 @@ def accel_response(axis: str, magnitude: float, duration_s: float = 4.0) -> dict
     for tm in np.arange(0.25, duration_s - 0.2, 0.1):
         i1, i2 = np.searchsorted(t, tm - 0.2), np.searchsorted(t, tm + 0.2)
         a = (v[i2] - v[i1]) / (t[i2] - t[i1])
-        left, along = _left(v[(i1 + i2) // 2])
+        left, along = horizontal_axes(v[(i1 + i2) // 2])
         ts.append(tm)
         if axis == "horizontal":
             comp.append(float(a @ left))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from companion.setpoint import AccelSetpointTracker
-from sitl.client import SitlClient, SitlProcess, connect_lockstep
+from sitl.client import SitlClient, SitlProcess, accel_controller, connect_lockstep, horizontal_axes
 
 pytestmark = pytest.mark.sitl
 
@@ -38,24 +38,6 @@ def guided():
             client.close()
         proc.stop()
         proc.cleanup()
-
-
-def _accel_ctl(a_fn, tracker: AccelSetpointTracker | None = None):
-    """Per-period companion step: ENU acceleration a_fn(client, v) -> companion/setpoint.py
-    (AccelSetpointTracker, one per UAV, timed by the telemetry) -> SET_ATTITUDE_TARGET."""
-    tracker = tracker if tracker is not None else AccelSetpointTracker()
-
-    def each(c: SitlClient):
-        v = np.array(c.velocity_enu())
-        t_s = c.last["LOCAL_POSITION_NED"].time_boot_ms / 1000.0
-        c.send_setpoint(tracker.update(t_s, a_fn(c, v), v, c.yaw()))
-    return each
-
-
-def _left_unit(v):
-    vh = np.array([v[0], v[1], 0.0])
-    vh /= np.linalg.norm(vh)
-    return np.cross([0.0, 0.0, 1.0], vh), vh
 
 
 def test_bank_step_30deg_settles_within_3s(guided):
@@ -83,7 +65,7 @@ def test_level_flight_holds_altitude_within_5m_for_60s(guided):
         return np.array([0.0, 0.0, 0.09 * (h0 - c.position_enu()[2]) - 0.45 * v[2]])
 
     t0 = c.sim_time_s
-    c.run_for(60.0, CHUNK, each=_accel_ctl(a_fn))
+    c.run_for(60.0, CHUNK, each=accel_controller(a_fn))
     pos = np.array([p for p in c.tel.position if p[0] >= t0])
     alt = -pos[:, 3]
     assert pos[-1, 0] - pos[0, 0] >= 59.9
@@ -105,15 +87,15 @@ def test_commanded_acceleration_achieved_within_20pct_after_2s(guided, axis, mag
     _, c = guided
 
     def a_fn(c, v):
-        left, _ = _left_unit(v)
+        left, _ = horizontal_axes(v)
         return magnitude * left if axis == "horizontal" else np.array([0.0, 0.0, magnitude])
 
     tracker = AccelSetpointTracker()
-    c.run_for(1.0, CHUNK, each=_accel_ctl(lambda c, v: np.zeros(3), tracker))
+    c.run_for(1.0, CHUNK, each=accel_controller(lambda c, v: np.zeros(3), tracker))
     t0 = c.sim_time_s
-    c.run_for(2.5, CHUNK, each=_accel_ctl(a_fn, tracker))
+    c.run_for(2.5, CHUNK, each=accel_controller(a_fn, tracker))
     a, v = _measured_accel(c.tel.position, t0 + 2.0)
-    left, _ = _left_unit(v)
+    left, _ = horizontal_axes(v)
     achieved = float(a @ left) if axis == "horizontal" else float(a[2])
     assert abs(achieved - magnitude) <= 0.2 * magnitude, \
         f"{axis} acceleration after 2 s: {achieved:.2f} m/s^2 for {magnitude} commanded"
