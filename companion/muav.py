@@ -30,10 +30,8 @@ obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, realloca
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
@@ -206,13 +204,7 @@ class Muav(MeshProcess):
             self.rows[name].append(v)
 
     def save(self) -> None:
-        if not self.args.run_dir:
-            return
-        d = Path(self.args.run_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        np.savez(d / "muav.npz", **{k: np.asarray(v) for k, v in self.rows.items()})
-        (d / "muav.json").write_text(json.dumps({"events": self.events, "mesh": self.node.counter.as_dict(),
-                                                 "presence": self.presence_log, "cpu_s": __import__("time").process_time()}, indent=1, default=float))
+        self.write_record("muav", {}, {"events": self.events})
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,9 +19,7 @@ obstacle, checked on the straight-line relative motion between consecutive cycle
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -145,19 +143,13 @@ class World(MeshProcess):
             self.rows[name].append(v)
 
     def save(self) -> None:
-        if not self.args.run_dir:
-            return
-        d = Path(self.args.run_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        np.savez(d / "world.npz", **{k: np.asarray(v) for k, v in self.rows.items()},
-                 uav_ids=np.asarray(self.scn.uav_ids), obstacle_names=np.asarray([o.name for o in self.scn.obstacles]))
         summary = {"collision": self.collision, "events": self.events,
                    "min_obstacle_distance_m": {o.name: dict(zip(map(str, self.scn.uav_ids),
                                                                  map(float, self.min_obstacle_m[j])))
                                                for j, o in enumerate(self.scn.obstacles)},
-                   "min_inter_uav_m": float(self.min_inter_uav_m), "mesh": self.node.counter.as_dict(),
-                   "presence": self.presence_log, "cpu_s": __import__("time").process_time()}
-        (d / "world.json").write_text(json.dumps(summary, indent=1, default=float))
+                   "min_inter_uav_m": float(self.min_inter_uav_m)}
+        self.write_record("world", {"uav_ids": np.asarray(self.scn.uav_ids),
+                                    "obstacle_names": np.asarray([o.name for o in self.scn.obstacles])}, summary)
 
     def run(self) -> int:
         return self.run_cycles(lambda k, t, states, wait_s: self.cycle(k, t, states))

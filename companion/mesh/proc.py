@@ -5,10 +5,14 @@ presence, liveliness, stop on SIGTERM / SIGINT or when the parent process is gon
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import threading
 import time
+from pathlib import Path
+
+import numpy as np
 
 from companion.mesh import codec
 from companion.mesh.inbox import CycleInbox
@@ -143,6 +147,19 @@ class MeshProcess:
 
     def save(self) -> None:  # overridden by processes that keep a record
         pass
+
+    def write_record(self, name: str, arrays: dict, summary: dict) -> None:
+        """Write ``<run_dir>/<name>.npz`` (the per-cycle rows plus ``arrays``) and
+        ``<name>.json`` (``summary`` plus the mesh counters, presence log and CPU
+        time). No-op without ``--run-dir``."""
+        if not self.args.run_dir:
+            return
+        d = Path(self.args.run_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        np.savez(d / f"{name}.npz", **{k: np.asarray(v) for k, v in self.rows.items()}, **arrays)
+        summary = {**summary, "mesh": self.node.counter.as_dict(), "presence": self.presence_log,
+                   "cpu_s": time.process_time()}
+        (d / f"{name}.json").write_text(json.dumps(summary, indent=1, default=float))
 
     def close(self) -> None:
         self.presence.close()
