@@ -471,9 +471,9 @@ class LinkChannel:
     def submit(self, time_s: float, payload: bytes) -> int:
         """Offer one packet at link time ``time_s`` (s); returns its seq. Faults are decided now."""
         imp = self.impairment
-        t = self._advance(time_s, "time_s")
         if not isinstance(payload, (bytes, bytearray, memoryview)):
             raise ValueError(f"payload must be bytes, got {type(payload).__name__}")
+        t = self._advance(time_s, "time_s")
         data = bytes(payload)
         seq = self._seq
         self._seq += 1
