@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "mission": ("companion.mission.launcher:main", "mission run [SCENARIO]: the multi-process SITL mission over Zenoh"),
     "sitl": ("sitl.autopilot:main", "one SITL UAV: JSBSim behind an ArduPlane-like MAVLink autopilot (UDP)"),
     "envelope": ("sitl.envelope_measure:main", "measure the UAV flight envelope from the JSBSim model, write envelope.json"),
+    "keygen": ("companion.signing:main", "keygen --uavs N --out DIR: one MAVLink 2 signing key file per UAV"),
     "bench-autopilot": ("sitl.physics_bench:main", "JSBSim step responses under the control laws (no MAVLink), raw step rate"),
 }
 

@@ -54,6 +54,15 @@ def own_fixedwing_accel(pos: np.ndarray, vel: np.ndarray, v_cmd: np.ndarray) -> 
 _DYN: dict = {}
 
 
+def _load_signing_key(path: str | None) -> bytes | None:
+    """The MAVLink signing key of ``--signing-key`` (None: signing off)."""
+    if path is None:
+        return None
+    from companion.signing import load_key
+
+    return load_key(path)
+
+
 class Companion(MeshProcess):
     def __init__(self, args) -> None:
         super().__init__("companion", args.uav_id, args)
@@ -80,7 +89,8 @@ class Companion(MeshProcess):
             ls = (args.lockstep_host, args.lockstep_port)
         self.link = AutopilotLink(args.mavlink, target_system=args.target_system, lockstep=ls,
                                   tlog=(run_dir / f"uav{self.uid}.tlog") if run_dir else None,
-                                  wall_clock_log=args.clock == "realtime")
+                                  wall_clock_log=args.clock == "realtime",
+                                  signing_key=_load_signing_key(args.signing_key))
         self.plan = None
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "pos_enu_m", "vel_enu_mps", "v_cmd_enu_mps",
                                                        "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad",
@@ -245,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mavlink", required=True,
                     help="pymavlink connection string: udpout:127.0.0.1:5760 (SITL), /dev/ttyAMA0,921600 (serial)")
     ap.add_argument("--target-system", type=int, default=1, help="autopilot's MAVLink system id")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing key file shared with the autopilot (default: no signing)")
     ap.add_argument("--lockstep-port", type=int, default=None, help="SITL lockstep port (lockstep clock only)")
     ap.add_argument("--lockstep-host", default="127.0.0.1")
     return ap

@@ -12,6 +12,13 @@ Every received message and every sent setpoint goes to the optional telemetry lo
 ``mavlogdump.py`` and MAVExplorer read). Timestamps are ``TLOG_EPOCH_US`` + the
 autopilot's ``time_boot_ms`` (deterministic in lockstep), or the wall clock when
 ``wall_clock_log`` is set.
+
+``signing_key`` (32 bytes, :func:`companion.signing.load_key`) turns on MAVLink 2 signing:
+every message we send is signed, and incoming messages are accepted only if signed with
+the same key (unsigned or wrongly signed telemetry is dropped and counted in
+``self.mav.signing``: ``goodsig_count``, ``badsig_count``, ``reject_count``). Incoming
+signatures are checked by :class:`companion.signing.SignatureGate` (signature before
+timestamp), not by pymavlink's ``check_signature``.
 """
 
 from __future__ import annotations
@@ -34,11 +41,27 @@ WANTED = ("LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "HEARTBEAT", "COMMAND_ACK
 
 class AutopilotLink:
     def __init__(self, connection: str, *, target_system: int = 1, lockstep: tuple[str, int] | None = None,
-                 tlog: Path | None = None, wall_clock_log: bool = False, timeout_s: float = 20.0) -> None:
+                 tlog: Path | None = None, wall_clock_log: bool = False, timeout_s: float = 20.0,
+                 signing_key: bytes | None = None, signing_link_id: int = 1) -> None:
         self.conn = mavutil.mavlink_connection(connection, source_system=COMPANION_SYSID,
                                                source_component=COMPANION_COMPID, dialect="ardupilotmega",
                                                autoreconnect=True)
         self.mav = self.conn.mav
+        self.signing_gate = None
+        if signing_key is not None:
+            from companion.signing import SignatureGate, signing_timestamp
+
+            ts = signing_timestamp(time.time())
+            self.signing_gate = gate = SignatureGate(signing_key, ts)
+            self.conn.setup_signing(gate.key, sign_outgoing=True, allow_unsigned_callback=None,
+                                    initial_timestamp=ts, link_id=int(signing_link_id))
+
+            def _check(msgbuf, src_system, src_component):
+                ok = gate.check(bytes(msgbuf), src_system, src_component) == "ok"
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp, gate.timestamp)
+                return ok
+
+            self.mav.check_signature = _check  # decode() calls self.check_signature(...)
         self.target_system = int(target_system)
         self.timeout_s = timeout_s
         self.last: dict[str, object] = {}
@@ -51,6 +74,12 @@ class AutopilotLink:
 
             self.coord = LockstepCoordinator([lockstep], timeout_s=timeout_s)
         self.sim_time_s = 0.0
+
+    def signing_stats(self) -> dict[str, int]:
+        """pymavlink's signing counters of this link (all 0 without a key)."""
+        s = self.mav.signing
+        return {"goodsig": s.goodsig_count, "badsig": s.badsig_count, "unsigned": s.unsigned_count,
+                "rejected": s.reject_count}
 
     # ------------------------------------------------------------ log
     def _stamp_us(self) -> int:

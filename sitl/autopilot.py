@@ -108,6 +108,8 @@ class AutopilotProcess:
             self.clock = lsclock.RealtimeClock(flight.dt_s, speed)
         self.outs = list(outs or [])
         self.peers: dict[tuple[str, int], float] = {}
+        #: peers that sent a correctly signed message (signing only; evicted last)
+        self.signed_peers: set[tuple[str, int]] = set()
         self.idle_timeout_s = float(idle_timeout_s)
         self.duration_s = duration_s
         self.stop = False
@@ -179,12 +181,20 @@ class AutopilotProcess:
                 self.send_errors += 1
                 continue
             before = self.surface.counters["rx_msgs"]
+            sig = self.surface.decoder.sig_counters
+            signed_before = sig["sig_ok"]
             replies = self.surface.handle_datagram(data, self.now_us)
             if self.surface.counters["rx_msgs"] > before:
                 self.peers[addr] = time.monotonic()
+                if sig["sig_ok"] > signed_before:
+                    self.signed_peers.add(addr)
                 if len(self.peers) > MAX_PEERS:
-                    oldest = min(self.peers, key=self.peers.get)
+                    # with signing, unsigned peers (e.g. a flood of unsigned heartbeats) go first,
+                    # so they cannot push the signed companion off the telemetry list
+                    pool = [a for a in self.peers if a not in self.signed_peers] or list(self.peers)
+                    oldest = min(pool, key=self.peers.get)
                     del self.peers[oldest]
+                    self.signed_peers.discard(oldest)
             self._send(replies)
 
     def run_steps(self, n: int) -> None:
@@ -268,6 +278,7 @@ class AutopilotProcess:
             "realtime_lagged_steps": self.clock.lagged_steps if self.clock is not None else 0,
             "lockstep_grants": self.tracker.grants,
             "lockstep_duplicates": self.tracker.duplicates,
+            "signing": self.surface.signing_gate is not None,
             "mode": self.surface.mode,
             "armed": self.surface.armed,
             "exit_reason": self.exit_reason,
@@ -319,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-batch", action="store_true",
                     help="one MAVLink frame per UDP datagram (default: frames of one tick share datagrams)")
     ap.add_argument("--stats-file", type=Path, default=None, help="write the run's counters as JSON on exit")
+    ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                    help="MAVLink 2 signing key file (64 hex digits, `skyweave keygen`): sign our stream and "
+                         "accept setpoints/commands only if signed with it (README 'MAVLink 2 signing')")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
     return ap
@@ -343,9 +357,15 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.speed > 0 and args.rate_hz > 0):
         raise ValueError(f"--speed ({args.speed}) and --rate-hz ({args.rate_hz}) must be > 0")
     unix = (lambda now_us: int(time.time() * 1e6)) if args.realtime_epoch else None
+    signing_key, signing_ts = None, 0
+    if args.signing_key is not None:
+        from companion.signing import load_key, signing_timestamp
+
+        signing_key = load_key(args.signing_key)
+        signing_ts = signing_timestamp(time.time())  # signing time is wall time, even in lockstep
     cfg = SurfaceConfig(sysid=1 + args.instance, origin_lat_deg=args.origin[0], origin_lon_deg=args.origin[1],
                         origin_alt_m=args.origin[2], armed=args.armed, initial_mode=MODE_BY_NAME[args.mode],
-                        unix_time_us=unix)
+                        unix_time_us=unix, signing_key=signing_key, signing_timestamp=signing_ts)
     surface = AutopilotSurface(cfg)
     surface.params.force("SIM_RATE_HZ", args.rate_hz)
     for item in args.param:

@@ -135,7 +135,8 @@ class SitlClient:
     """pymavlink GCS for one autopilot, plus the lockstep coordinator when given a lockstep port."""
 
     def __init__(self, port: int, lockstep_port: int | None = None, *, sysid: int = 1,
-                 host: str = "127.0.0.1", timeout_s: float = 10.0, wanted: set[str] | None = None) -> None:
+                 host: str = "127.0.0.1", timeout_s: float = 10.0, wanted: set[str] | None = None,
+                 signing_key: bytes | None = None, signing_link_id: int = 1) -> None:
         self.sysid = sysid
         #: message names :meth:`drain` decodes (None: all); others are skipped undecoded
         self.wanted_ids = None if wanted is None else {getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in wanted}
@@ -144,6 +145,11 @@ class SitlClient:
         self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=GCS_SYSID,
                                                source_component=GCS_COMPID, dialect="ardupilotmega")
         self.mav = self.conn.mav
+        if signing_key is not None:  # sign everything we send; accept only signed telemetry
+            from companion.signing import signing_timestamp
+
+            self.conn.setup_signing(bytes(signing_key), sign_outgoing=True, allow_unsigned_callback=None,
+                                    initial_timestamp=signing_timestamp(time.time()), link_id=signing_link_id)
         self.coord = LockstepCoordinator([(host, lockstep_port)], timeout_s=timeout_s) \
             if lockstep_port is not None else None
         self.tel = Telemetry()
@@ -327,9 +333,11 @@ class SitlClient:
         return SUPPORTED_MODES.get(hb.custom_mode) if hb is not None else None
 
 
-def connect_lockstep(proc: SitlProcess, timeout_s: float = 30.0, wanted: set[str] | None = None) -> SitlClient:
+def connect_lockstep(proc: SitlProcess, timeout_s: float = 30.0, wanted: set[str] | None = None,
+                     signing_key: bytes | None = None) -> SitlClient:
     """Client for a lockstep process: waits (bounded) until it answers, grants one step."""
-    c = SitlClient(proc.port, proc.lockstep_port, sysid=proc.sysid, timeout_s=timeout_s, wanted=wanted)
+    c = SitlClient(proc.port, proc.lockstep_port, sysid=proc.sysid, timeout_s=timeout_s, wanted=wanted,
+                   signing_key=signing_key)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if not proc.alive():

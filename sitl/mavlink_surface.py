@@ -88,6 +88,25 @@ COUNTER_NAMES: tuple[str, ...] = (
     "guid_tmo",     # guided setpoint timeouts (fallbacks to LOITER)
 )
 
+#: Signing counters (only when a signing key is configured; stats() and the process stats).
+SIGNING_COUNTER_NAMES: tuple[str, ...] = (
+    "sig_ok",       # correctly signed messages accepted
+    "sig_bad",      # signed with a wrong key / bad signature: rejected
+    "sig_replay",   # correct signature but old timestamp (replay) or stale new stream: rejected
+    "unsig_rej",    # unsigned messages of a state-changing type: rejected
+    "unsig_ok",     # unsigned messages accepted by UNSIGNED_ALLOWED (read-only)
+)
+
+#: Message types accepted UNSIGNED when signing is on (README "MAVLink 2 signing"): only
+#: messages that change no vehicle state and no stream a companion relies on. Everything
+#: else (SET_ATTITUDE_TARGET, COMMAND_LONG/INT, SET_MODE, PARAM_SET, REQUEST_DATA_STREAM,
+#: SET_MESSAGE_INTERVAL via COMMAND_*, MISSION_*, FILE_TRANSFER_PROTOCOL, unknown types)
+#: must be correctly signed.
+UNSIGNED_ALLOWED: frozenset[str] = frozenset({
+    "HEARTBEAT", "SYSTEM_TIME", "TIMESYNC", "RADIO_STATUS",
+    "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "AUTOPILOT_VERSION_REQUEST", "MISSION_REQUEST_LIST",
+})
+
 # Sensor bits reported present/enabled/healthy in SYS_STATUS.
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -215,11 +234,34 @@ class FrameDecoder:
     Each datagram is parsed on its own (a truncated frame never leaks into the
     next datagram). Garbage, bad CRC, bad length and unknown incompat flags are
     counted in ``counters`` and dropped; never raises.
+
+    With a ``gate`` (:class:`companion.signing.SignatureGate`), a decoded message passes
+    only if correctly signed, or unsigned and of a type in ``unsigned_allowed``; the
+    others are dropped and counted in ``sig_counters`` (not in ``rx_msgs``). A frame
+    with a bad signature is rejected whatever its type.
     """
 
-    def __init__(self, counters: dict[str, int]) -> None:
+    def __init__(self, counters: dict[str, int], gate=None,
+                 unsigned_allowed: frozenset[str] = UNSIGNED_ALLOWED) -> None:
         self.counters = counters
         self._mav = mavlink.MAVLink(None)
+        self.gate = gate
+        self.unsigned_allowed = frozenset(unsigned_allowed)
+        self.sig_counters: dict[str, int] = {k: 0 for k in SIGNING_COUNTER_NAMES}
+
+    def _admit(self, frame: bytearray, msg) -> bool:
+        """Signing policy for one decoded frame (only called with a gate)."""
+        signed = frame[0] == mavlink.PROTOCOL_MARKER_V2 and frame[2] & mavlink.MAVLINK_IFLAG_SIGNED
+        if signed:
+            verdict = self.gate.check(bytes(frame), msg.get_srcSystem(), msg.get_srcComponent())
+            key = {"ok": "sig_ok", "bad": "sig_bad"}.get(verdict, "sig_replay")
+            self.sig_counters[key] += 1
+            return verdict == "ok"
+        if msg.get_type() in self.unsigned_allowed:
+            self.sig_counters["unsig_ok"] += 1
+            return True
+        self.sig_counters["unsig_rej"] += 1
+        return False
 
     def decode_datagram(self, data: bytes) -> list:
         out = []
@@ -266,7 +308,11 @@ class FrameDecoder:
                 continue
             i += length
             if isinstance(msg, mavlink.MAVLink_unknown):
+                if self.gate is not None and not self._admit(frame, msg):
+                    continue
                 self.counters["unhandled"] += 1
+                continue
+            if self.gate is not None and not self._admit(frame, msg):
                 continue
             out.append(msg)
         if not out and (bad or n == 0):
@@ -325,6 +371,10 @@ class SurfaceConfig:
     trim_throttle: float = 0.5
     #: SYSTEM_TIME unix time source (microseconds); default fixed epoch + sim time
     unix_time_us: Callable[[int], int] | None = None
+    #: MAVLink 2 signing key (32 bytes); None: no signing (everything accepted, nothing signed)
+    signing_key: bytes | None = None
+    #: initial signing timestamp, 10 us ticks since 2015 (the process passes the wall clock)
+    signing_timestamp: int = 0
 
 
 class AutopilotSurface:
@@ -344,8 +394,18 @@ class AutopilotSurface:
         #: valid messages without a handler, by type; unsupported commands, by id (diagnostics)
         self.unhandled_types: dict[str, int] = {}
         self.unsupported_commands: dict[int, int] = {}
-        self.decoder = FrameDecoder(self.counters)
         self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID)
+        gate = None
+        if cfg.signing_key is not None:
+            from companion.signing import SignatureGate
+
+            gate = SignatureGate(cfg.signing_key, cfg.signing_timestamp)
+            # sign our own stream (pymavlink signs in pack(); link id 0)
+            self.mav.signing.secret_key = gate.key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = int(cfg.signing_timestamp)
+        self.signing_gate = gate
+        self.decoder = FrameDecoder(self.counters, gate)
         self.armed = bool(cfg.armed)
         self.mode = cfg.initial_mode
         self.setpoint: GuidedSetpoint | None = None
@@ -411,8 +471,12 @@ class AutopilotSurface:
         return out
 
     def stats(self) -> dict[str, int]:
-        """The input counters (see :data:`COUNTER_NAMES`)."""
-        return dict(self.counters)
+        """The input counters (see :data:`COUNTER_NAMES`), plus :data:`SIGNING_COUNTER_NAMES`
+        when signing is configured."""
+        out = dict(self.counters)
+        if self.signing_gate is not None:
+            out.update(self.decoder.sig_counters)
+        return out
 
     # ------------------------------------------------------------------ mode machine
     def set_mode(self, mode: int, state: VehicleState | None, reason: str = "") -> bool:
@@ -496,6 +560,8 @@ class AutopilotSurface:
         out = []
         for msg in self.decoder.decode_datagram(data):
             out.extend(self.handle(msg, now_us))
+        if self.signing_gate is not None:  # we send with at least the newest timestamp accepted
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, self.signing_gate.timestamp)
         return out
 
     def handle(self, msg, now_us: int) -> list:
@@ -930,7 +996,7 @@ class AutopilotSurface:
 
     def _stats_messages(self, st, now_us):
         return [self.mav.named_value_int_encode((now_us // 1000) % 2**32, k.encode("ascii"), min(v, 2**31 - 1))
-                for k, v in self.counters.items()]
+                for k, v in self.stats().items()]
 
 
 def _wrap_pi(a: float) -> float:

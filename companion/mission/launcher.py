@@ -150,6 +150,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--kill-companion", default=None, metavar="UID@T",
                     help="test: SIGKILL companion UID at mission time T s (a lost UAV)")
     ap.add_argument("--stop-on-uav-loss", action="store_true", help="stop the mission when a UAV is lost")
+    ap.add_argument("--signing", action="store_true",
+                    help="MAVLink 2 signing between each companion and its autopilot with fresh per-UAV keys "
+                         "(written to RUN/keys/uav<I>.key, I = SITL instance); default off")
+    ap.add_argument("--signing-keys", type=Path, default=None, metavar="DIR",
+                    help="MAVLink 2 signing with the keys DIR/uav<I>.key of `skyweave keygen` (implies --signing)")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -239,6 +244,16 @@ def run(argv: list[str] | None = None) -> dict:
     common = ["--scenario", str(args.scenario), *overrides, "--mission", mission, "--clock", args.clock, "--run-dir", str(run_dir),
               "--parent-pid", str(os.getpid())] + sum((["--connect", c] for c in connect), [])
     procs = Processes()
+    key_dir = None
+    if args.signing_keys is not None or args.signing:
+        from companion.signing import key_path, load_key, write_keys
+
+        key_dir = args.signing_keys
+        if key_dir is None:
+            key_dir = run_dir / "keys"
+            write_keys(key_dir, len(scn.uavs), overwrite=True)
+        for i in range(len(scn.uavs)):   # fail before starting anything on a missing/bad key
+            load_key(key_path(key_dir, i))
     steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
     for i, u in enumerate(scn.uavs):
         p = _free_udp_pair()
@@ -248,12 +263,16 @@ def run(argv: list[str] | None = None) -> dict:
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
                 "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
         sitl += sum((["--param", s] for s in STREAMS), [])
+        if key_dir is not None:
+            sitl += ["--signing-key", str(key_path(key_dir, i))]
         procs.children.append(Child(f"sitl{u.uav_id}", sitl, run_dir / "logs" / f"sitl{u.uav_id}.log", "sitl",
                                     u.uav_id))
         comp = [py, "-m", "companion.companion_proc", "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
                 "--target-system", str(1 + i)] + common
         if args.clock == "lockstep":
             comp += ["--lockstep-port", str(p + 1)]
+        if key_dir is not None:
+            comp += ["--signing-key", str(key_path(key_dir, i))]
         procs.children.append(Child(f"companion{u.uav_id}", comp, run_dir / "logs" / f"companion{u.uav_id}.log",
                                     "companion", u.uav_id))
     procs.children.append(Child("world", [py, "-m", "sitl.world"] + common, run_dir / "logs" / "world.log", "world"))
