@@ -162,3 +162,35 @@ class _Setpoint:
     type_mask = 7
     quaternion_wxyz = (1.0, 0.0, 0.0, 0.0)
     thrust = 0.6
+
+
+def test_mission_with_signing_flies_the_same_as_without(tmp_path):
+    """``skyweave mission run --signing``: per-UAV keys, every MAVLink frame in the companions'
+    tlogs signed, and (lockstep, same seed) the same trajectories as the unsigned run, so no
+    setpoint of the companion was rejected."""
+    import numpy as np
+
+    from companion.mission.launcher import run
+    from companion.signing import load_key
+
+    common = ["fixedwing", "--quiet", "--no-plots", "--seed", "3", "--duration", "4"]
+    a = run(common + ["--out", str(tmp_path / "signed"), "--signing"])
+    b = run(common + ["--out", str(tmp_path / "plain")])
+    assert a["status"] == b["status"] == "ok"
+    keys = sorted((tmp_path / "signed" / "keys").glob("uav*.key"))
+    assert len(keys) >= 2 and len({load_key(k) for k in keys}) == len(keys)
+    tlogs = sorted((tmp_path / "signed").glob("uav*.tlog"))
+    assert tlogs
+    for tlog in tlogs:
+        data, i, n_signed, n_all = tlog.read_bytes(), 0, 0, 0
+        while i + 8 < len(data):
+            i += 8                                        # tlog timestamp
+            assert data[i] == mavlink.PROTOCOL_MARKER_V2
+            signed = bool(data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED)
+            n_signed += signed
+            n_all += 1
+            i += data[i + 1] + mavlink.HEADER_LEN_V2 + 2 + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
+        assert n_all > 0 and n_signed == n_all
+        ua = np.load(tmp_path / "signed" / tlog.with_suffix(".npz").name)
+        ub = np.load(tmp_path / "plain" / tlog.with_suffix(".npz").name)
+        np.testing.assert_array_equal(ua["pos_enu_m"], ub["pos_enu_m"])
