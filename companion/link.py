@@ -39,6 +39,12 @@ MODE_GUIDED: int = 15
 WANTED = ("LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "HEARTBEAT", "COMMAND_ACK", "STATUSTEXT")
 
 
+def _reject_unsigned(mav, msg_id: int) -> bool:
+    """pymavlink allow_unsigned_callback: accept no unsigned message (and count it in reject_count,
+    which pymavlink only does when a callback is set)."""
+    return False
+
+
 class AutopilotLink:
     def __init__(self, connection: str, *, target_system: int = 1, lockstep: tuple[str, int] | None = None,
                  tlog: Path | None = None, wall_clock_log: bool = False, timeout_s: float = 20.0,
@@ -53,7 +59,7 @@ class AutopilotLink:
 
             ts = signing_timestamp(time.time())
             self.signing_gate = gate = SignatureGate(signing_key, ts)
-            self.conn.setup_signing(gate.key, sign_outgoing=True, allow_unsigned_callback=None,
+            self.conn.setup_signing(gate.key, sign_outgoing=True, allow_unsigned_callback=_reject_unsigned,
                                     initial_timestamp=ts, link_id=int(signing_link_id))
 
             def _check(msgbuf, src_system, src_component):
@@ -149,7 +155,12 @@ class AutopilotLink:
             if ack is not None:
                 break
         else:
-            raise TimeoutError(f"autopilot {self.target_system} did not answer within {self.timeout_s} s")
+            hint = ""
+            sg = self.mav.signing
+            if self.signing_gate is not None and (sg.badsig_count or sg.reject_count):
+                hint = (f" ({sg.badsig_count} wrongly signed / {sg.reject_count} rejected messages received: "
+                        f"does the autopilot have the same signing key?)")
+            raise TimeoutError(f"autopilot {self.target_system} did not answer within {self.timeout_s} s{hint}")
         ack = self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_GUIDED)
         if ack is None or ack.result != 0:
             raise RuntimeError(f"autopilot {self.target_system} refused GUIDED: {ack}")

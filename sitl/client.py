@@ -54,6 +54,11 @@ def free_port_pair(host: str = "127.0.0.1", tries: int = 200) -> int:
     raise RuntimeError("no free UDP port pair found")
 
 
+def _reject_unsigned(mav, msg_id: int) -> bool:
+    """pymavlink allow_unsigned_callback: no unsigned telemetry (counted in signing.reject_count)."""
+    return False
+
+
 class SitlProcess:
     """One ``sitl.autopilot`` OS process; a context manager that always kills it.
 
@@ -148,7 +153,7 @@ class SitlClient:
         if signing_key is not None:  # sign everything we send; accept only signed telemetry
             from companion.signing import signing_timestamp
 
-            self.conn.setup_signing(bytes(signing_key), sign_outgoing=True, allow_unsigned_callback=None,
+            self.conn.setup_signing(bytes(signing_key), sign_outgoing=True, allow_unsigned_callback=_reject_unsigned,
                                     initial_timestamp=signing_timestamp(time.time()), link_id=signing_link_id)
         self.coord = LockstepCoordinator([(host, lockstep_port)], timeout_s=timeout_s) \
             if lockstep_port is not None else None

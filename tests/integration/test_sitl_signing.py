@@ -194,3 +194,23 @@ def test_mission_with_signing_flies_the_same_as_without(tmp_path):
         ua = np.load(tmp_path / "signed" / tlog.with_suffix(".npz").name)
         ub = np.load(tmp_path / "plain" / tlog.with_suffix(".npz").name)
         np.testing.assert_array_equal(ua["pos_enu_m"], ub["pos_enu_m"])
+
+
+def test_companion_with_key_rejects_an_unsigned_autopilot():
+    """A companion configured with a key does not fly an autopilot that sends unsigned telemetry
+    (e.g. one not provisioned with the key): its handshake fails and says why."""
+    from companion.link import AutopilotLink
+
+    proc = SitlProcess(model="kinematic", extra_args=["--armed"]).start()
+    link = None
+    try:
+        link = AutopilotLink(f"udpout:127.0.0.1:{proc.port}", target_system=proc.sysid, timeout_s=2.0,
+                             signing_key=generate_key())
+        with pytest.raises(TimeoutError, match="same signing key"):
+            link.handshake()
+        assert link.signing_stats()["rejected"] > 0 and link.signing_stats()["goodsig"] == 0
+    finally:
+        if link is not None:
+            link.close()
+        proc.stop()
+    proc.cleanup()

@@ -190,3 +190,17 @@ def test_surface_accepts_signed_and_policy_unsigned(rng):
     buf = bytes(replies[0].pack(s.mav))
     assert buf[2] & mavlink.MAVLINK_IFLAG_SIGNED
     assert SignatureGate(key, 0).check(buf, 1, 1) == "ok"
+
+
+def test_surface_rejects_a_replayed_signed_setpoint(rng):
+    key = bytes(rng.integers(0, 256, 32, dtype=int).tolist())
+    s = _surface(key)
+    g = _signer(key, TS0 + 5)
+    m = _msgs(g)
+    s.handle_datagram(bytes(m["mode"]().pack(g)), 1000)
+    frame = bytes(m["setpoint"]().pack(g))
+    s.handle_datagram(frame, 2000)
+    for k in range(10):                       # an eavesdropper replays the captured frame
+        s.handle_datagram(frame, 3000 + k)
+    st = s.stats()
+    assert st["setpoints"] == 1 and st["sig_replay"] == 10 and st["sig_ok"] == 2
