@@ -278,6 +278,18 @@ def _size(payload, expected: int, what: str) -> None:
         raise CodecError(f"{what}: {len(payload)} bytes, expected {expected}")
 
 
+def _counted(payload, o: int, limit: int, record_size: int, what: str) -> int:
+    """Read the one-byte record count at ``o``, check it against ``limit`` and the
+    payload size (``o + 1 + n * record_size``); return ``n``."""
+    if len(payload) < o + 1:
+        raise CodecError(f"{what}: missing count")
+    n = payload[o]
+    if n > limit:
+        raise CodecError(f"{what}: count {n} > {limit}")
+    _size(payload, o + 1 + n * record_size, what)
+    return n
+
+
 def decode(payload: bytes) -> Message:
     """The typed message in ``payload``; CodecError naming the problem if it is invalid."""
     payload = bytes(payload)
@@ -290,12 +302,7 @@ def decode(payload: bytes) -> Message:
             _finite("state", v)
             return StateMsg(check_uav_id(sender), cycle, t, np.array(v[0:3]), np.array(v[3:6]), *v[6:10])
         if kind == KIND_REPORTS:
-            if len(payload) < o + 1:
-                raise CodecError("reports: missing count")
-            n = payload[o]
-            if n > MAX_REPORTS:
-                raise CodecError(f"reports: count {n} > {MAX_REPORTS}")
-            _size(payload, o + 1 + n * _REPORT.size, "reports")
+            n = _counted(payload, o, MAX_REPORTS, _REPORT.size, "reports")
             idx, reps = [], []
             for j in range(n):
                 f = _REPORT.unpack_from(payload, o + 1 + j * _REPORT.size)
@@ -343,12 +350,7 @@ def decode(payload: bytes) -> Message:
                                   leader_velocity_enu_mps=np.array(h[6:9]), radius_m=h[2], reason=_untext(h[12]))
             return VftsMsg(sender, cycle, ft, bool(h[1]), h[9], h[10], slot)
         if kind == KIND_OBSTACLES:
-            if len(payload) < o + 1:
-                raise CodecError("obstacles: missing count")
-            n = payload[o]
-            if n > MAX_TRACKS:
-                raise CodecError(f"obstacles: {n} tracks > {MAX_TRACKS}")
-            _size(payload, o + 1 + n * _TRACK.size, "obstacles")
+            n = _counted(payload, o, MAX_TRACKS, _TRACK.size, "obstacles")
             tracks = []
             for j in range(n):
                 f = _TRACK.unpack_from(payload, o + 1 + j * _TRACK.size)
