@@ -47,6 +47,18 @@ def mesh():
     router.close()
 
 
+def _until_routed(publish_probe, arrived, timeout_s=10.0):
+    """Publish a probe every 0.1 s until it arrives: a zenoh subscription reaches the publisher
+    through the router only after a delay that grows with machine load, so a fixed sleep flakes."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        publish_probe()
+        if _wait(arrived, 0.1):
+            time.sleep(0.3)          # let any probes still in flight land before baselines are taken
+            return True
+    return False
+
+
 def _wait(cond, timeout_s=5.0):
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -66,7 +78,10 @@ def test_every_payload_round_trips_over_zenoh_and_garbage_is_counted(mesh, rng):
             got.append((key, msg))
 
     b.subscribe(f"{K.base}/**", cb)
-    time.sleep(0.3)
+    assert _until_routed(lambda: a.publish(K.tick, codec.TickMsg(1, 0.0, 1)), lambda: len(got) > 0)
+    with lock:
+        got.clear()
+    received0, dropped0 = b.counter.received, b.counter.dropped
     msgs = messages(rng)
     for m in msgs:
         a.publish(_keys_for(m), m)
@@ -75,10 +90,10 @@ def test_every_payload_round_trips_over_zenoh_and_garbage_is_counted(mesh, rng):
         a.put_raw(K.state(3), g)
     a.put_raw(K.state(4), codec.encode(msgs[0]))        # UAV 3's state on UAV 4's key
     a.put_raw(K.report(3), codec.encode(msgs[0]))       # a state on a report key
-    assert _wait(lambda: len(got) >= len(msgs) and b.counter.dropped >= len(garbage) + 2)
+    assert _wait(lambda: len(got) >= len(msgs) and b.counter.dropped - dropped0 >= len(garbage) + 2)
     time.sleep(0.2)
-    assert b.counter.received == len(msgs)
-    assert b.counter.dropped == len(garbage) + 2
+    assert b.counter.received - received0 == len(msgs)
+    assert b.counter.dropped - dropped0 == len(garbage) + 2
     assert b.callback_errors == 0
     for m, (key, r) in zip(msgs, got):
         assert key == _keys_for(m)
@@ -92,9 +107,11 @@ def test_callback_exception_is_counted_not_raised(mesh, rng):
         raise RuntimeError("boom")
 
     b.subscribe(K.tick, boom)
-    time.sleep(0.3)
-    a.publish(K.tick, codec.TickMsg(1, 0.1, 12))
-    assert _wait(lambda: b.callback_errors == 1)
+    assert _until_routed(lambda: a.publish(K.tick, codec.TickMsg(1, 0.1, 12)), lambda: b.callback_errors >= 1)
+    n = b.callback_errors
+    assert n == b.counter.received          # every delivered tick raised in the callback, each one counted
+    a.publish(K.tick, codec.TickMsg(1, 0.2, 12))
+    assert _wait(lambda: b.callback_errors == n + 1)
 
 
 _CHILD = """
