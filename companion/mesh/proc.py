@@ -36,6 +36,10 @@ def add_common_args(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ap.add_argument("--uavs", type=int, default=None, help="fly only the first N UAVs of the scenario")
     ap.add_argument("--run-dir", default=None, help="folder for this process's record")
     ap.add_argument("--parent-pid", type=int, default=None, help="exit when this process is gone")
+    ap.add_argument("--mesh-security", default=None, metavar="FILE",
+                    help="TLS + user/password settings of this process (companion.mesh.security, "
+                         "`skyweave mission run --secure` writes RUN/security/<principal>.json); "
+                         "--connect endpoints are then tls/host:port")
     return ap
 
 
@@ -67,7 +71,13 @@ class MeshProcess:
         self.keys = Keys(args.mission)
         if not args.connect:
             raise ValueError("--connect ENDPOINT is required (the launcher's router)")
-        self.node = MeshNode(self.keys, open_session("client", connect=args.connect, lease_ms=args.lease_ms))
+        security = None
+        if getattr(args, "mesh_security", None):
+            from companion.mesh.security import MeshSecurity
+
+            security = MeshSecurity.from_file(args.mesh_security)
+        self.node = MeshNode(self.keys, open_session("client", connect=args.connect, lease_ms=args.lease_ms,
+                                                     security=security))
         self.inbox = CycleInbox()
         self.presence = PresenceTracker(self.keys, self.node.session, on_change=self._presence_changed)
         self.stop = threading.Event()

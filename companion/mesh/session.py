@@ -36,8 +36,13 @@ def router_endpoint(port: int = DEFAULT_PORT, host: str = "127.0.0.1") -> str:
 
 
 def session_config(mode: str = "client", *, listen: list[str] | tuple[str, ...] = (),
-                   connect: list[str] | tuple[str, ...] = (), lease_ms: int = DEFAULT_LEASE_MS):
-    """A ``zenoh.Config`` for one Skyweave process (see the module docstring)."""
+                   connect: list[str] | tuple[str, ...] = (), lease_ms: int = DEFAULT_LEASE_MS,
+                   security=None):
+    """A ``zenoh.Config`` for one Skyweave process (see the module docstring).
+
+    ``security``: a :class:`companion.mesh.security.MeshSecurity` (TLS files, user/password,
+    and for a router the password dictionary and ACL); its :meth:`overlay` is inserted last,
+    and every endpoint must then be ``tls/...``."""
     import zenoh
 
     if mode not in ("router", "client", "peer"):
@@ -59,13 +64,19 @@ def session_config(mode: str = "client", *, listen: list[str] | tuple[str, ...] 
     c.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
     c.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     c.insert_json5("transport/link/tx/keep_alive", "4")
+    if security is not None:
+        bad = [e for e in list(listen) + list(connect) if not e.startswith("tls/")]
+        if bad:
+            raise ValueError(f"with mesh security every endpoint must be tls/host:port, got {bad}")
+        for path, value in security.overlay(mode).items():
+            c.insert_json5(path, json.dumps(value))
     return c
 
 
-def open_session(mode: str = "client", *, listen=(), connect=(), lease_ms: int = DEFAULT_LEASE_MS):
+def open_session(mode: str = "client", *, listen=(), connect=(), lease_ms: int = DEFAULT_LEASE_MS, security=None):
     import zenoh
 
-    return zenoh.open(session_config(mode, listen=listen, connect=connect, lease_ms=lease_ms))
+    return zenoh.open(session_config(mode, listen=listen, connect=connect, lease_ms=lease_ms, security=security))
 
 
 class MeshNode:

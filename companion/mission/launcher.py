@@ -155,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "(written to RUN/keys/uav<I>.key, I = SITL instance); default off")
     ap.add_argument("--signing-keys", type=Path, default=None, metavar="DIR",
                     help="MAVLink 2 signing with the keys DIR/uav<I>.key of `skyweave keygen` (implies --signing)")
+    ap.add_argument("--secure", action="store_true",
+                    help="mesh security: fresh test CA, certificates and passwords in RUN/security/, the embedded "
+                         "router on TLS (mTLS) with user/password authentication and the access control of "
+                         "companion.mesh.security (each UAV publishes only under its own keys, only the MUAV "
+                         "publishes VFTs / obstacles); default off")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -222,7 +227,20 @@ def run(argv: list[str] | None = None) -> dict:
                                [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
     if args.no_router and not args.connect:
         raise ValueError("--no-router needs --connect")
-    session = open_session("client", connect=connect) if args.no_router else open_session("router", listen=listen)
+    msec = None
+    if args.secure:
+        from companion.mesh.security import tls_endpoint, write_mission_security
+
+        if args.no_router:
+            raise ValueError("--secure makes the embedded router's credentials: it cannot be used with --no-router")
+        listen = args.listen or [tls_endpoint(port)]
+        connect = args.connect or ([tls_endpoint(port)] if not args.listen else
+                                   [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
+        hosts = ["localhost", "127.0.0.1"] + [e.split("/", 1)[1].rsplit(":", 1)[0] for e in listen + connect]
+        msec = write_mission_security(run_dir / "security", mission, scn.uav_ids,
+                                      router_hosts=list(dict.fromkeys(h for h in hosts if h != "0.0.0.0")))
+    session = open_session("client", connect=connect) if args.no_router else \
+        open_session("router", listen=listen, security=msec.router if msec else None)
     node = MeshNode(keys, session)
     presence = PresenceTracker(keys, session)
     node.declare_alive("launcher", 1)
@@ -273,10 +291,15 @@ def run(argv: list[str] | None = None) -> dict:
             comp += ["--lockstep-port", str(p + 1)]
         if key_dir is not None:
             comp += ["--signing-key", str(key_path(key_dir, i))]
+        if msec is not None:
+            comp += ["--mesh-security", str(msec.files[f"uav{u.uav_id}"])]
         procs.children.append(Child(f"companion{u.uav_id}", comp, run_dir / "logs" / f"companion{u.uav_id}.log",
                                     "companion", u.uav_id))
-    procs.children.append(Child("world", [py, "-m", "sitl.world"] + common, run_dir / "logs" / "world.log", "world"))
-    procs.children.append(Child("muav", [py, "-m", "companion.muav"] + common, run_dir / "logs" / "muav.log", "muav"))
+    sec_arg = (lambda name: ["--mesh-security", str(msec.files[name])]) if msec is not None else (lambda name: [])
+    procs.children.append(Child("world", [py, "-m", "sitl.world"] + common + sec_arg("world"),
+                                run_dir / "logs" / "world.log", "world"))
+    procs.children.append(Child("muav", [py, "-m", "companion.muav"] + common + sec_arg("muav"),
+                                run_dir / "logs" / "muav.log", "muav"))
     if args.netns_prefix:
         for c in procs.children:
             host = c.role if c.role in ("world", "muav") else f"uav{c.uav_id}"
@@ -299,7 +322,8 @@ def run(argv: list[str] | None = None) -> dict:
         kill_uid, kill_t = int(a), float(b)
     t_wall0 = time.perf_counter()
     info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
-                  "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen}
+                  "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
+                  "secure": msec is not None}
     lost: set[int] = set()
     status = "ok"
     try:

@@ -1,0 +1,189 @@
+"""Mesh security on loopback with real zenoh sessions: TLS (mTLS) + user/password + the ACL of
+companion.mesh.security. A session without the MUAV's credentials cannot inject VFTs or obstacle
+estimates, a UAV's credentials cannot publish under another UAV's keys, a correctly credentialed
+session still works; the same injection against an unsecured router does arrive (positive control)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from companion.mesh import codec
+from companion.mesh.keys import Keys
+from companion.mesh.security import MeshSecurity, tls_endpoint, write_mission_security
+from companion.mesh.session import MeshNode, PresenceTracker, free_tcp_port, open_session, router_endpoint
+from companion.records import FormationTargets, ObstacleEstimate
+
+MISSION = "sec1"
+K = Keys(MISSION)
+UAVS = (1, 2, 3)
+INJECTED_CYCLE = 666          #: cycle number of every injected message (the receiver must never see it)
+FENCE_CYCLE = 667
+
+
+def _vfts(cycle: int, rng) -> codec.VftsMsg:
+    ft = FormationTargets(time_s=1.0, uav_ids=UAVS, targets_enu_m=rng.normal(size=(3, 3)) * 1e3,
+                          angles_rad=np.zeros(3), leader_position_enu_m=np.zeros(3),
+                          leader_velocity_enu_mps=np.array([25.0, 0, 0]), radius_m=20.0)
+    return codec.VftsMsg(1, cycle, ft, slot=codec.SLOT_NOW)
+
+
+def _obstacles(cycle: int) -> codec.ObstaclesMsg:
+    est = ObstacleEstimate(time_s=1.0, position_enu_m=np.array([10.0, 0, 100]), velocity_enu_mps=np.zeros(3),
+                           covariance=np.eye(6))
+    return codec.ObstaclesMsg(1, cycle, 1.0, (codec.TrackMsg(0, est, 1.0),))
+
+
+def _state(uav: int, cycle: int) -> codec.StateMsg:
+    return codec.StateMsg(uav, cycle, 1.0, np.array([0.0, 0, 100]), np.array([25.0, 0, 0]))
+
+
+class Receiver:
+    """A legitimate companion's view: every valid VFTS / OBSTACLES / STATE it receives."""
+
+    def __init__(self, node: MeshNode) -> None:
+        self.node = node
+        self.got: list[tuple[str, int, int]] = []          # (kind, sender, cycle)
+        self.cond = threading.Condition()
+        for key in (K.vfts, K.obstacle, K.state("*")):
+            node.subscribe(key, self._on)
+        self.presence = PresenceTracker(K, node.session)
+
+    def _on(self, msg, key) -> None:
+        kind, _ = K.parse(key)
+        sender = msg.uav_id if isinstance(msg, codec.StateMsg) else msg.sender_id
+        with self.cond:
+            self.got.append((kind, sender, msg.cycle))
+            self.cond.notify_all()
+
+    def seen(self, kind: str, sender: int | None, cycle: int) -> bool:
+        with self.cond:
+            return any(k == kind and (sender is None or s == sender) and c == cycle for k, s, c in self.got)
+
+    def wait(self, kind, sender, cycle, timeout_s: float = 10.0) -> bool:
+        end = time.monotonic() + timeout_s
+        with self.cond:
+            while not any(k == kind and (sender is None or s == sender) and c == cycle for k, s, c in self.got):
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(left)
+        return True
+
+
+def _until(publish, arrived, timeout_s: float = 15.0) -> bool:
+    """Publish a probe every 0.1 s until ``arrived()`` (subscription routing takes a load-dependent time)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        publish()
+        t = time.monotonic() + 0.1
+        while time.monotonic() < t:
+            if arrived():
+                return True
+            time.sleep(0.01)
+    return False
+
+
+def _inject(attacker: MeshNode, rng) -> None:
+    """Codec-valid messages a receiver would accept: VFTs and obstacles as 'the MUAV', UAV 2's state,
+    and a liveliness token of a UAV 7 that does not exist."""
+    for _ in range(5):
+        attacker.publish(K.vfts, _vfts(INJECTED_CYCLE, rng))
+        attacker.publish(K.obstacle, _obstacles(INJECTED_CYCLE))
+        attacker.publish(K.state(2), _state(2, INJECTED_CYCLE))
+    attacker.declare_alive("companion", 7)
+
+
+@pytest.fixture()
+def secured(tmp_path):
+    ms = write_mission_security(tmp_path / "security", MISSION, UAVS)
+    ep = tls_endpoint(free_tcp_port())
+    router = open_session("router", listen=[ep], security=ms.router)
+    nodes = []
+
+    def client(sec: MeshSecurity, endpoint: str = ep) -> MeshNode:
+        n = MeshNode(K, open_session("client", connect=[endpoint], security=sec))
+        nodes.append(n)
+        return n
+
+    yield ms, ep, client
+    for n in nodes:
+        n.close()
+    router.close()
+
+
+def test_acl_blocks_injection_and_impersonation_credentialed_sessions_work(secured, rng):
+    ms, ep, client = secured
+    rx = Receiver(client(ms.client("uav2")))          # companion 2: the receiver
+    muav = client(ms.client("muav"))
+    # positive control: the MUAV's VFTs and obstacles reach companion 2
+    assert _until(lambda: muav.publish(K.vfts, _vfts(1, rng)), lambda: rx.seen("vfts", 1, 1))
+    muav.publish(K.obstacle, _obstacles(1))
+    assert rx.wait("obstacle", 1, 1)
+
+    # an insider: UAV 3's valid credentials and certificate
+    uav3 = client(ms.client("uav3"))
+    uav3.declare_alive("companion", 3)
+    assert _until(lambda: uav3.publish(K.state(3), _state(3, 1)), lambda: rx.seen("state", 3, 1))
+    assert rx.presence.wait_for("companion", [3], timeout_s=10.0)        # its own token is allowed
+    _inject(uav3, rng)
+    uav3.publish(K.state(3), _state(3, FENCE_CYCLE))     # same session, same link: after the injections
+    assert rx.wait("state", 3, FENCE_CYCLE)
+    # a stolen password without the MUAV's key: UAV 3's certificate with the MUAV's user/password
+    m, c3 = ms.client("muav"), ms.client("uav3")
+    thief = client(MeshSecurity(root_ca=c3.root_ca, cert=c3.cert, key=c3.key, user="muav", password=m.password))
+    _inject(thief, rng)
+    # no ordering across sessions: the MUAV's fence comes after the thief's puts were sent; then 1 s more
+    assert _until(lambda: muav.publish(K.vfts, _vfts(FENCE_CYCLE, rng)), lambda: rx.seen("vfts", 1, FENCE_CYCLE))
+    time.sleep(1.0)
+    for kind in ("vfts", "obstacle", "state"):
+        assert not rx.seen(kind, None, INJECTED_CYCLE), f"injected {kind} arrived: {rx.got}"
+    assert 7 not in rx.presence.present("companion")
+    assert rx.node.counter.dropped == 0                  # never delivered at all (not even to be dropped)
+    # and UAV 3 still works on its own keys after the attempt
+    uav3.publish(K.state(3), _state(3, FENCE_CYCLE + 1))
+    assert rx.wait("state", 3, FENCE_CYCLE + 1)
+
+
+def test_sessions_without_valid_credentials_cannot_even_connect(secured):
+    ms, ep, client = secured
+    c2 = ms.client("uav2")
+    port = int(ep.rsplit(":", 1)[1])
+    attempts = {
+        "plain tcp, no TLS, no password": lambda: MeshNode(K, open_session(
+            "client", connect=[router_endpoint(port)])),
+        "TLS without client certificate or password": lambda: client(MeshSecurity(root_ca=c2.root_ca, mtls=False)),
+        "UAV 2's certificate, wrong password": lambda: client(MeshSecurity(
+            root_ca=c2.root_ca, cert=c2.cert, key=c2.key, user="uav2", password="not-" + c2.password)),
+        "UAV 2's certificate, no password": lambda: client(MeshSecurity(root_ca=c2.root_ca, cert=c2.cert,
+                                                                        key=c2.key)),
+    }
+    for what, attempt in attempts.items():
+        with pytest.raises(Exception, match="(?i)unable to connect"):
+            attempt()
+            pytest.fail(f"{what}: the session opened")
+    # control: the right ones connect
+    client(c2)
+
+
+def test_positive_control_the_same_injection_arrives_without_security(rng):
+    """Without security the very same messages are accepted: the test above can fail."""
+    ep = router_endpoint(free_tcp_port())
+    router = open_session("router", listen=[ep])
+    rx = Receiver(MeshNode(K, open_session("client", connect=[ep])))
+    attacker = MeshNode(K, open_session("client", connect=[ep]))
+    try:
+        assert _until(lambda: attacker.publish(K.state(3), _state(3, 1)), lambda: rx.seen("state", 3, 1))
+        _inject(attacker, rng)
+        attacker.publish(K.state(3), _state(3, FENCE_CYCLE))
+        assert rx.wait("state", 3, FENCE_CYCLE)
+        for kind, sender in (("vfts", 1), ("obstacle", 1), ("state", 2)):
+            assert rx.seen(kind, sender, INJECTED_CYCLE), kind
+        assert rx.presence.wait_for("companion", [7], timeout_s=10.0)
+    finally:
+        attacker.close()
+        rx.node.close()
+        router.close()
