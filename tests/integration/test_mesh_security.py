@@ -187,3 +187,115 @@ def test_positive_control_the_same_injection_arrives_without_security(rng):
         attacker.close()
         rx.node.close()
         router.close()
+
+
+# ============================================================================ a running mission
+class MissionAttacker(threading.Thread):
+    """From the mission's start-up to its end: an insider with UAV 2's credentials (``--secure``: its
+    settings file from the run folder; else plain TCP) floods codec-valid VFTs and obstacles as 'the
+    MUAV' and states as UAV 1 (cycle 999 999: never consumed, only counted by the receivers). Also
+    tries to connect without credentials. Publishes only after it has seen the mission's first TICK."""
+
+    def __init__(self, endpoint: str, sec_file=None, rng=None) -> None:
+        super().__init__(daemon=True)
+        self.endpoint, self.sec_file, self.rng = endpoint, sec_file, rng
+        self.stop = threading.Event()
+        self.ticks = 0
+        self.injected = 0
+        self.unauthenticated_refused: list[str] = []
+        self.error = None
+
+    def _open(self):
+        end = time.monotonic() + 60.0
+        while not self.stop.is_set() and time.monotonic() < end:
+            try:
+                sec = MeshSecurity.from_file(self.sec_file) if self.sec_file is not None else None
+                return MeshNode(MK, open_session("client", connect=[self.endpoint], security=sec))
+            except Exception:           # the run folder / router is not there yet
+                time.sleep(0.05)
+        raise TimeoutError("attacker could not connect")
+
+    def run(self) -> None:
+        try:
+            node = self._open()
+            if self.sec_file is not None:
+                port = int(self.endpoint.rsplit(":", 1)[1])
+                ca = MeshSecurity.from_file(self.sec_file).root_ca
+                for what, sec, ep in (("plain tcp", None, router_endpoint(port)),
+                                      ("tls, no certificate, no password", MeshSecurity(root_ca=ca, mtls=False),
+                                       self.endpoint)):
+                    try:
+                        open_session("client", connect=[ep], security=sec).close()
+                    except Exception:
+                        self.unauthenticated_refused.append(what)
+
+            def on_tick(msg, key):
+                self.ticks += 1
+
+            node.subscribe(MK.tick, on_tick)
+            ft = FormationTargets(time_s=1.0, uav_ids=(1, 2), targets_enu_m=np.full((2, 3), 5e3),
+                                  angles_rad=np.zeros(2), leader_position_enu_m=np.zeros(3),
+                                  leader_velocity_enu_mps=np.zeros(3), radius_m=20.0)
+            cyc = 999_999
+            while not self.stop.is_set():
+                if self.ticks:
+                    node.publish(MK.vfts, codec.VftsMsg(1, cyc, ft, slot=codec.SLOT_NOW))
+                    node.publish(MK.obstacle, _obstacles(cyc))
+                    node.publish(MK.state(1), _state(1, cyc))
+                    self.injected += 3
+                time.sleep(0.005)
+            node.close()
+        except Exception as exc:        # reported by the test
+            self.error = exc
+
+
+MK = Keys("secm")
+
+
+def _companion_expected_received(n_cycles: int, n_uavs: int, sense_every: int) -> int:
+    """Valid messages a companion receives in a lockstep mission: TICK per cycle + the stop tick,
+    every STATE, VFTS now + ahead per cycle (+ plan on sensing cycles), OBSTACLES, its ECHO."""
+    n_sense = len(range(0, n_cycles, sense_every))
+    return (n_cycles + 1) + n_uavs * n_cycles + 2 * n_cycles + n_sense + n_cycles + n_sense
+
+
+@pytest.mark.sitl
+def test_running_secure_mission_ignores_an_insider_and_flies_as_without_security(tmp_path, rng):
+    import json
+
+    from companion.mission.launcher import run
+    from companion.mission.mesh_record import load_run
+
+    runs = {}
+    for secure in (True, False):
+        port = free_tcp_port()
+        out = tmp_path / ("secure" if secure else "open")
+        ep = tls_endpoint(port) if secure else router_endpoint(port)
+        att = MissionAttacker(ep, out / "security" / "uav2.json" if secure else None, rng)
+        att.start()
+        try:
+            s = run(["fixedwing", "--out", str(out), "--quiet", "--no-plots", "--seed", "3", "--uavs", "2",
+                     "--duration", "4", "--mission", "secm", "--port", str(port)] + (["--secure"] if secure else []))
+        finally:
+            att.stop.set()
+            att.join(30.0)
+        assert att.error is None, att.error
+        assert s["status"] == "ok", s["status"]
+        assert att.ticks >= 1 and att.injected > 0       # it was attacking while the mission flew
+        runs[secure] = (out, s, att)
+    out, s, att = runs[True]
+    assert (out / "security" / "router.json").is_file() and att.unauthenticated_refused == ["plain tcp", "tls, no certificate, no password"]
+    want = _companion_expected_received(s["cycles"], 2, 2)
+    for u in (1, 2):
+        mesh = json.loads((out / f"uav{u}.json").read_text())["mesh"]
+        assert mesh == {"received": want, "dropped": 0, "reasons": {}}, (u, mesh)   # not one injected message
+    # positive control: without security the same attacker's messages reach the companions
+    out_o, s_o, _ = runs[False]
+    for u in (1, 2):
+        mesh = json.loads((out_o / f"uav{u}.json").read_text())["mesh"]
+        assert mesh["received"] > want, (u, mesh)
+    # and the secured mission flew exactly the same trajectories as the open one
+    ra, rb = load_run(out), load_run(out_o)
+    assert set(ra.arrays) == set(rb.arrays) and "vft_enu_m" in ra.arrays
+    for k in ra.arrays:
+        np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
