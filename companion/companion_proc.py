@@ -98,17 +98,155 @@ class Companion(MeshProcess):
         self.events: list[dict] = []
         self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
+        # issue 8: link impairments of the MAVLink link (set up at the first tick) and the failsafes
+        from companion.linkfaults import mavlink_channels
+
+        self.fs = scn.failsafe
+        self._mav_faults = mavlink_channels(scn.link_impairments, scn.seed, self.uid)
+        self._plan_t = -1e9
+        self._vft = {0: None, 1: None}          # last delivered VftsMsg per slot (now, ahead)
+        self._turn_rate = 0.0                   # leader turn rate from the last two NOW VFTs, rad/s
+        self._muav_lost: float | None = None    # time the MUAV was declared lost
+        self._muav_loiter = False               # VFT hold expired: LOITER until the MUAV is back
+        self._obs_last = None
+        self._link_lost: float | None = None    # time the autopilot link was declared lost
+        self._mode_seen: int | None = None
+        self._guided_lost: float | None = None  # time the autopilot was seen out of GUIDED (unasked)
+        self._mode_req_t = -1e9
+        self._truth_pub = self._mav_faults[1] is not None
+        self._mav_fault_log: list[dict] = []
         for key in (self.keys.state("*"), self.keys.echo(self.uid), self.keys.vfts, self.keys.obstacle,
                     self.keys.tick):
             self.subscribe(key)
 
+    # ------------------------------------------------------------------ failsafes (issue 8)
+    def autopilot_failsafe(self, t: float) -> None:
+        """Autopilot link lost (no message for ``failsafe.autopilot_timeout_s``: every autopilot
+        message counts as a heartbeat, it streams at 10 Hz) / restored, its mode as seen in its
+        HEARTBEAT, and taking GUIDED back (DO_SET_MODE every ``retake_interval_s`` at most) when it
+        left GUIDED on its own (the guided timeout's LOITER); LOITER while the VFT hold expired."""
+        from companion.link import MODE_GUIDED, MODE_LOITER
+
+        fs, link = self.fs, self.link
+        age = t - link.last_rx_s
+        if self._link_lost is None and age > fs.autopilot_timeout_s + 1e-9:
+            self._link_lost = t
+            self.events.append({"kind": "autopilot-link-lost", "time_s": t, "uav_id": self.uid,
+                                "last_rx_s": link.last_rx_s})
+        elif self._link_lost is not None and age <= fs.autopilot_timeout_s + 1e-9:
+            self.events.append({"kind": "autopilot-link-restored", "time_s": t, "uav_id": self.uid,
+                                "lost_s": t - self._link_lost})
+            self._link_lost = None
+        mode = link.autopilot_mode
+        if mode is not None and mode != self._mode_seen:
+            from sitl.mavlink_surface import SUPPORTED_MODES
+
+            self.events.append({"kind": "autopilot-mode", "time_s": t, "uav_id": self.uid,
+                                "mode": SUPPORTED_MODES.get(mode, str(mode))})
+            self._mode_seen = mode
+        want = MODE_LOITER if self._muav_loiter else MODE_GUIDED
+        if mode is None:
+            return
+        if mode != MODE_GUIDED and want == MODE_GUIDED and self._guided_lost is None:
+            self._guided_lost = t
+            self.events.append({"kind": "guided-lost", "time_s": t, "uav_id": self.uid, "mode": mode})
+        if mode == MODE_GUIDED and self._guided_lost is not None:
+            self.events.append({"kind": "guided-restored", "time_s": t, "uav_id": self.uid,
+                                "out_of_guided_s": t - self._guided_lost})
+            self._guided_lost = None
+        if mode != want and t - self._mode_req_t >= fs.retake_interval_s - 1e-9:
+            link.request_mode(want)
+            self._mode_req_t = t
+            self.events.append({"kind": "mode-request", "time_s": t, "uav_id": self.uid,
+                                "mode": "GUIDED" if want == MODE_GUIDED else "LOITER"})
+
+    def states_failsafe(self, t: float, states: dict) -> dict:
+        """The other UAVs' states where their STATE was lost: the last known one propagated with
+        constant velocity, for up to ``failsafe.state_timeout_s``."""
+        from dataclasses import replace
+
+        from companion.failsafe import propagate_state
+
+        out = dict(states)
+        for u in self.companions():
+            if u in out:
+                continue
+            last = self.latest.get(("state", u))
+            if last is not None and t - last.time_s <= self.fs.state_timeout_s + 1e-9:
+                out[u] = replace(last, time_s=t, position_enu_m=propagate_state(
+                    last.position_enu_m, last.velocity_enu_mps, t - last.time_s))
+        return out
+
+    def vfts_failsafe(self, t: float, now_msg, ahead_msg):
+        """VFTs (now, ahead) for this cycle: the delivered ones, else the last ones propagated with the
+        leader's last known motion (:func:`companion.failsafe.propagate_targets`) while the MUAV is
+        silent for less than ``failsafe.vft_hold_s``; then None (LOITER, event ``vft-hold-expired``).
+        Events ``muav-lost`` (silent for ``muav_timeout_s``) and ``muav-restored``."""
+        from dataclasses import replace
+
+        from companion.failsafe import leader_turn_rate, propagate_targets
+
+        fs, dt = self.fs, self.scn.dt_s
+        if now_msg is not None:
+            old = self._vft[0]
+            if old is not None and now_msg.cycle > old.cycle:
+                self._turn_rate = leader_turn_rate(old.targets, now_msg.targets)
+            if old is None or now_msg.cycle >= old.cycle:
+                self._vft[0] = now_msg
+        if ahead_msg is not None and (self._vft[1] is None or ahead_msg.cycle >= self._vft[1].cycle):
+            self._vft[1] = ahead_msg
+        last = self._vft[0]
+        if last is None or self._vft[1] is None:
+            return None
+        age = t - last.cycle * dt
+        if age > fs.muav_timeout_s + 1e-9 and self._muav_lost is None:
+            self._muav_lost = t
+            self.events.append({"kind": "muav-lost", "time_s": t, "uav_id": self.uid, "last_vft_s": last.cycle * dt})
+        if now_msg is not None and self._muav_lost is not None and age <= fs.muav_timeout_s + 1e-9:
+            self.events.append({"kind": "muav-restored", "time_s": t, "uav_id": self.uid,
+                                "lost_s": t - self._muav_lost, "loitered": self._muav_loiter})
+            self._muav_lost = None
+            self._muav_loiter = False
+        if age > fs.vft_hold_s + 1e-9:
+            if not self._muav_loiter:
+                self._muav_loiter = True
+                self.events.append({"kind": "vft-hold-expired", "time_s": t, "uav_id": self.uid,
+                                    "action": "LOITER"})
+            return None
+        out = {}
+        for slot in (0, 1):
+            m = self._vft[slot]
+            tau = t - m.cycle * dt
+            if tau > 1e-9:
+                m = replace(m, targets=propagate_targets(m.targets, m.targets.time_s + tau, self._turn_rate,
+                                                         self.scn.orientation))
+            out[slot] = m
+        return out
+
+    def obstacles_failsafe(self, t: float, msg):
+        """OBSTACLES for this cycle: the delivered ones, else the last ones predicted to ``t`` with
+        eq. (17) and its growing covariance, for up to ``failsafe.obstacle_hold_s``."""
+        from dataclasses import replace
+
+        from companion.failsafe import predict_tracks
+
+        if msg is not None:
+            if self._obs_last is None or msg.cycle >= self._obs_last.cycle:
+                self._obs_last = msg
+            return msg
+        last = self._obs_last
+        if last is None or t - last.time_s > self.fs.obstacle_hold_s + 1e-9:
+            return None
+        return replace(last, time_s=t, tracks=predict_tracks(last.tracks, t, self.scn.sensing.accel_var_m2ps4))
+
     # ------------------------------------------------------------------ pieces
-    def nav_state(self, k: int, t: float) -> codec.StateMsg:
+    def nav_state(self, k: int, t: float, last: dict | None = None) -> codec.StateMsg:
         from companion import frames
 
-        lp = self.link.last.get("LOCAL_POSITION_NED")
-        att = self.link.last.get("ATTITUDE")
-        hud = self.link.last.get("VFR_HUD")
+        last = self.link.last if last is None else last
+        lp = last.get("LOCAL_POSITION_NED")
+        att = last.get("ATTITUDE")
+        hud = last.get("VFR_HUD")
         if lp is None or att is None:
             raise RuntimeError(f"UAV {self.uid}: no LOCAL_POSITION_NED / ATTITUDE from the autopilot yet")
         pos = np.asarray(frames.ned_to_enu([lp.x, lp.y, lp.z]), dtype=np.float64)
@@ -141,8 +279,8 @@ class Companion(MeshProcess):
 
         now, ahead = vfts[0].targets, vfts[1].targets
         ids = [u for u in now.uav_ids if u in states and u in ahead.uav_ids]
-        if self.uid not in ids:
-            raise RuntimeError(f"UAV {self.uid} has no VFT in cycle at {t}")
+        if self.uid not in ids:         # not in the MUAV's formation (e.g. dropped after lost reports)
+            return None
         rows_now = [now.uav_ids.index(u) for u in ids]
         rows_ahead = [ahead.uav_ids.index(u) for u in ids]
         pos = np.array([states[u].position_enu_m for u in ids])
@@ -151,7 +289,8 @@ class Companion(MeshProcess):
                            now.leader_velocity_enu_mps)
         plan = None
         p = self.plan
-        if p is not None and p.vfeo_triggered and tuple(p.targets.uav_ids) == tuple(ids):
+        fresh = t - self._plan_t < self.scn.sensing.period_s - 1e-9     # a lost PLAN does not linger
+        if p is not None and fresh and p.vfeo_triggered and tuple(p.targets.uav_ids) == tuple(ids):
             plan = PlanResult(p.targets, p.targets, p.predicted_eps_p_m, True, p.vfeo_eps_p_m, -1)
         tracks = tuple(Track(tr.index, tr.estimate, tr.last_fix_s) for tr in (obstacles.tracks if obstacles else ()))
         g = guide(self.scn, pos, vel, v3, plan, tracks, self.scn.dt_s, t)
@@ -181,11 +320,20 @@ class Companion(MeshProcess):
                 if tick is None or tick.n_steps == 0:
                     break
                 t = tick.time_s
+                if k == 0:
+                    self.link.step_s = scn.dt_s / max(int(tick.n_steps), 1)
+                    self.link.repeat_s = self.fs.setpoint_repeat_s
+                    if any(ch is not None for ch in self._mav_faults):
+                        self.link.impair(*self._mav_faults, step_s=self.link.step_s)
+                self.link.set_time(t)
                 w = 0.7 * scn.dt_s if realtime else None
                 c0 = time.perf_counter()
                 self.link.drain()
+                self.autopilot_failsafe(t)
                 me = self.nav_state(k, t)
                 self.node.publish(self.keys.state(self.uid), me)
+                if self._truth_pub:      # SITL referee: the telemetry before impairment (issue 8)
+                    self.node.publish(truth_key(self.keys, self.uid), self.nav_state(k, t, self.link.truth_last))
                 sensing = k % self.sense_every == 0
                 if sensing:
                     echo, _ = self.wait("echo", k, lambda: me_set, w)
@@ -198,12 +346,20 @@ class Companion(MeshProcess):
                 ob, _ = self.wait("obstacle", k, want, w)
                 if sensing:
                     v2, ok2 = self.wait("vfts2", k, want, w)
-                    if ok2:
+                    if 1 in v2:
                         self.plan = v2[1]
+                        self._plan_t = t
                 c2 = time.perf_counter()
-                if 1 in v0 and 1 in v1:
-                    v_cmd, avoid = self.command(t, states, {0: v0[1], 1: v1[1]}, ob.get(1))
-                else:                       # no VFTs this cycle (real time): hold the velocity
+                obs = ob.get(1)
+                vf = {0: v0[1], 1: v1[1]} if 1 in v0 and 1 in v1 else None
+                if self.rx_faults is not None:  # issue 8: last known values where a link lost them
+                    states = self.states_failsafe(t, states)
+                    vf = self.vfts_failsafe(t, v0.get(1), v1.get(1))
+                    obs = self.obstacles_failsafe(t, obs)
+                cmd = self.command(t, states, vf, obs) if vf is not None else None
+                if cmd is not None:
+                    v_cmd, avoid = cmd
+                else:                       # no VFTs this cycle (real time, MUAV lost): hold the velocity
                     v_cmd, avoid = me.velocity_enu_mps, False
                 self.actuate(k, t, me, v_cmd, avoid)
                 c3 = time.perf_counter()
@@ -213,8 +369,10 @@ class Companion(MeshProcess):
                 for name, dt in (("state_sense", c1 - c0), ("wait_mesh", c2 - c1), ("guidance", c3 - c2),
                                  ("grant", c4 - c3)):
                     self.timing[name] = self.timing.get(name, 0.0) + dt
+                for e in self.link.fault_events():
+                    self._mav_fault_log.append(e.as_dict())
                 self.done(k, t)
-                self.inbox.forget_before(k)
+                self.forget_before(k)
                 k += 1
         finally:
             self.save()
@@ -246,7 +404,14 @@ class Companion(MeshProcess):
             {"events": self.events, "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),
              "cpu_main_thread_loop_s": time.thread_time() - getattr(self, "_thr0", 0.0),
-             "presence": self.presence_log}, indent=1, default=float))
+             "presence": self.presence_log, "faults": self.fault_events() + self._mav_fault_log,
+             "fault_decode_drops": self.fault_decode_drops}, indent=1, default=float))
+
+
+def truth_key(keys, uav_id: int) -> str:
+    """SITL only (issue 8): ``skyweave/<m>/uav/<id>/truth``, the UAV's state from its telemetry before
+    any link impairment (a StateMsg), for the world's referee when the MAVLink link is impaired."""
+    return f"{keys.base}/uav/{int(uav_id)}/truth"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -569,6 +569,14 @@ class LinkChannel:
             self._now_s = max(self._now_s, out[-1].deliver_time_s)
         return out
 
+    def next_due_s(self) -> float | None:
+        """Earliest time (s) at which :meth:`poll` would release something (a scheduled arrival or
+        a held packet's timeout); None when nothing is in flight."""
+        ts = [h.timeout_s for h in self._held]
+        if self._heap:
+            ts.append(self._heap[0][0])
+        return min(ts) if ts else None
+
     def drain_events(self) -> list[FaultEvent]:
         """The events logged since the last call (for the mission record)."""
         new = self.events[self._events_read:]

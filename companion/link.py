@@ -23,6 +23,8 @@ timestamp), not by pymavlink's ``check_signature``.
 
 from __future__ import annotations
 
+import collections
+import math
 import struct
 import time
 from pathlib import Path
@@ -36,6 +38,7 @@ COMPANION_SYSID: int = 255
 COMPANION_COMPID: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 #: ArduPlane custom mode numbers used here.
 MODE_GUIDED: int = 15
+MODE_LOITER: int = 12
 WANTED = ("LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "HEARTBEAT", "COMMAND_ACK", "STATUSTEXT")
 
 
@@ -80,6 +83,104 @@ class AutopilotLink:
 
             self.coord = LockstepCoordinator([lockstep], timeout_s=timeout_s)
         self.sim_time_s = 0.0
+        # issue 8: link impairments (impair()) and the failsafes' view of the autopilot
+        self.up = self.down = None          #: companion.linkfaults.ChainChannel or None
+        self.step_s: float | None = None
+        self._rt_now_s = 0.0
+        self._rxq: collections.deque = collections.deque()
+        self._down_t = -math.inf
+        self.truth_last: dict[str, object] = self.last   #: unimpaired telemetry (the same dict without faults)
+        self._truth_mav = None
+        self.last_rx_s = 0.0                #: link time of the last message from the autopilot
+        self.autopilot_mode: int | None = None   #: custom_mode of its last HEARTBEAT / accepted DO_SET_MODE
+        self._mode_asked: int | None = None
+        self.events: list = []              #: FaultEvent of this link (both directions)
+        #: lockstep: re-send the cycle's setpoint every this many s of simulated time (None: once)
+        self.repeat_s: float | None = None
+        self._last_setpoint = None
+
+    # ------------------------------------------------------------ impairments (issue 8)
+    @property
+    def clock_s(self) -> float:
+        """Link time (s): the autopilot's simulated time in lockstep, else the time set by :meth:`set_time`."""
+        return self.sim_time_s if self.coord is not None else self._rt_now_s
+
+    def set_time(self, time_s: float) -> None:
+        """Real time: the mission time the impairments run on (lockstep: the grants set it)."""
+        self._rt_now_s = max(self._rt_now_s, float(time_s))
+
+    def impair(self, to_autopilot=None, to_companion=None, *, step_s: float | None = None) -> None:
+        """Run what we send through ``to_autopilot`` and what we receive through ``to_companion``
+        (:class:`companion.linkfaults.ChainChannel`, None: perfect), on :attr:`clock_s`.
+
+        Sent frames are submitted at the link time; in lockstep :meth:`grant` splits the cycle's
+        physics steps where a delayed frame is due (``step_s``: one physics step, s) and writes it
+        there. Received datagrams are submitted at the ``time_boot_ms`` of their first timed frame
+        (clamped to [previous, now]) and released when due; :attr:`truth_last` keeps the
+        telemetry before impairment (SITL truth for the referee)."""
+        self.up, self.down, self.step_s = to_autopilot, to_companion, step_s
+        if to_companion is not None:
+            self.truth_last = dict(self.last)
+            self._truth_mav = mavlink.MAVLink(None)
+            self._raw_recv = self.conn.recv
+            self.conn.recv = self._recv_impaired
+
+    def _recv_impaired(self, n=None):
+        now = self.clock_s
+        while True:
+            data = self._raw_recv()
+            if not data:
+                break
+            data = bytes(data)
+            t = None
+            try:
+                for m in self._truth_mav.parse_buffer(data) or ():
+                    if m.get_type() in WANTED:
+                        self.truth_last[m.get_type()] = m
+                    if t is None and hasattr(m, "time_boot_ms"):
+                        t = m.time_boot_ms / 1000.0
+            except Exception:       # the truth tap never breaks the link
+                pass
+            t = min(max(self._down_t, now if t is None else t), now)
+            self._down_t = t
+            self.down.submit(t, data)
+        if not self._rxq:
+            self._down_t = max(self._down_t, now)
+            self._rxq.extend(d.payload for d in self.down.poll(now))
+        return self._rxq.popleft() if self._rxq else b""
+
+    def _flush_up(self, now_s: float) -> None:
+        for d in self.up.poll(now_s):
+            self.conn.write(d.payload)
+
+    def fault_events(self) -> list:
+        """New :class:`companion.faults.FaultEvent` s of both directions (also kept in :attr:`events`)."""
+        new = []
+        for ch in (self.up, self.down):
+            if ch is not None:
+                new.extend(ch.drain_events())
+        self.events.extend(new)
+        return new
+
+    def request_mode(self, custom_mode: int) -> None:
+        """DO_SET_MODE without waiting (the failsafes; the answer arrives with the telemetry)."""
+        self._mode_asked = int(custom_mode)
+        self._send(self.mav.command_long_encode(self.target_system, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(custom_mode),
+                                                0, 0, 0, 0, 0))
+
+    def _observe(self, m) -> None:
+        """Link health and the autopilot's mode from one received message."""
+        if m.get_srcSystem() != self.target_system:
+            return
+        self.last_rx_s = self.clock_s
+        t = m.get_type()
+        if t == "HEARTBEAT" and m.type != mavlink.MAV_TYPE_GCS:
+            self.autopilot_mode = int(m.custom_mode)
+        elif t == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE and self._mode_asked is not None:
+            if m.result == mavlink.MAV_RESULT_ACCEPTED:
+                self.autopilot_mode = self._mode_asked
+            self._mode_asked = None
 
     def signing_stats(self) -> dict[str, int]:
         """pymavlink's signing counters of this link (all 0 without a key)."""
@@ -111,6 +212,7 @@ class AutopilotLink:
             n += 1
             self.received += 1
             self.last[m.get_type()] = m
+            self._observe(m)
             self._log(m.get_msgbuf())
 
     def wait(self, mtype: str, timeout_s: float, cond=None):
@@ -120,6 +222,7 @@ class AutopilotLink:
             if m is None or m.get_type() == "BAD_DATA":
                 continue
             self.last[m.get_type()] = m
+            self._observe(m)
             self._log(m.get_msgbuf())
             if m.get_type() == mtype and (cond is None or cond(m)):
                 return m
@@ -128,7 +231,11 @@ class AutopilotLink:
     # ------------------------------------------------------------ send
     def _send(self, msg) -> None:
         buf = msg.pack(self.mav)
-        self.conn.write(buf)
+        if self.up is not None:     # issue 8: through the impaired uplink
+            self.up.submit(self.clock_s, buf)
+            self._flush_up(self.clock_s)
+        else:
+            self.conn.write(buf)
         self._log(buf)
 
     def heartbeat(self) -> None:
@@ -167,16 +274,46 @@ class AutopilotLink:
 
     def send_setpoint(self, sp, time_s: float) -> None:
         """SET_ATTITUDE_TARGET from a :class:`companion.setpoint.AttitudeSetpoint` (ArduPlane GUIDED)."""
-        self._send(self.mav.set_attitude_target_encode(int(time_s * 1000) % 2**32, self.target_system, 1,
-                                                       int(sp.type_mask), [float(v) for v in sp.quaternion_wxyz],
-                                                       0.0, 0.0, 0.0, float(sp.thrust)))
+        msg = self.mav.set_attitude_target_encode(int(time_s * 1000) % 2**32, self.target_system, 1,
+                                                  int(sp.type_mask), [float(v) for v in sp.quaternion_wxyz],
+                                                  0.0, 0.0, 0.0, float(sp.thrust))
+        self._last_setpoint = msg
+        self._send(msg)
 
     # ------------------------------------------------------------ lockstep
     def grant(self, n_steps: int) -> None:
         if self.coord is None:
             raise ValueError("grant() needs a lockstep endpoint")
-        done = self.coord.step(n_steps)
-        self.sim_time_s = next(iter(done.values())).sim_time_us / 1e6
+        if (self.up is None and not self.repeat_s) or not self.step_s:
+            done = self.coord.step(n_steps)
+            self.sim_time_s = next(iter(done.values())).sim_time_us / 1e6
+        else:   # split the steps where a delayed frame is due or the setpoint is repeated
+            left = int(n_steps)
+            t0 = self.sim_time_s
+            reps = []
+            if self.repeat_s and self._last_setpoint is not None:
+                j = 1
+                while t0 + j * self.repeat_s < t0 + left * self.step_s - 1e-9:
+                    reps.append(t0 + j * self.repeat_s)
+                    j += 1
+            while left > 0:
+                now = self.sim_time_s
+                if self.up is not None:
+                    self._flush_up(now)
+                if reps and reps[0] <= now + 1e-9:
+                    reps.pop(0)
+                    self._send(self._last_setpoint)
+                    continue
+                cands = [c for c in ((self.up.next_due_s() if self.up is not None else None),
+                                     reps[0] if reps else None) if c is not None]
+                chunk = left
+                if cands and min(cands) < now + left * self.step_s - 1e-9:
+                    chunk = min(left, max(1, math.ceil((min(cands) - now) / self.step_s - 1e-9)))
+                done = self.coord.step(chunk)
+                self.sim_time_s = next(iter(done.values())).sim_time_us / 1e6
+                left -= chunk
+            if self.up is not None:
+                self._flush_up(self.sim_time_s)
         self.drain()
 
     def close(self) -> None:

@@ -62,6 +62,11 @@ class Muav(MeshProcess):
             self.subscribe(key)
         self.alive()
         self._last_present: tuple[int, ...] | None = None
+        # issue 8 failsafes (only with link impairments)
+        self._silent: dict[int, float] = {}      # uav -> time of its last STATE
+        self._dropped: set[int] = set()
+        self._starved = False                    # this sensing cycle lost reports (< 4 left)
+        self._starved_s: dict[int, float] = {}   # track -> starved time since its last fix
 
     def sub_scenario(self, ids: tuple[int, ...]):
         """The scenario restricted to the present UAVs (VFTs re-spread on the circle)."""
@@ -81,8 +86,51 @@ class Muav(MeshProcess):
     def _cycle(self, k: int, t: float, states: dict, wait_s) -> None:
         reports = {}
         if k % self.sense_every == 0:
-            reports, _ = self.wait("report", k, lambda: self.companions() & set(states), wait_s)
+            # expect the reports of those whose STATE reached us (before any link impairment:
+            # lockstep never waits for a packet an impaired link dropped)
+            seen = self.raw_seen("state", k)
+            reports, _ = self.wait("report", k, lambda: self.companions() & seen, wait_s)
+            self._starved = (self.rx_faults is not None and len(reports) < len(self.raw_seen("report", k))
+                             and len(reports) < 4)
+        else:
+            self._starved = False
+        if self.rx_faults is not None:
+            states = self.failsafe_states(t, states)
         self.step(k, t, states, reports)
+
+    def failsafe_states(self, t: float, states: dict) -> dict:
+        """Issue 8 (lost reports): a present UAV whose STATE this cycle was lost on its link flies
+        on, for the MUAV, at its last known state propagated with constant velocity (eq. 17's
+        motion model) for up to ``failsafe.state_timeout_s``; after that it leaves the formation
+        (its VFT is re-allocated) until a STATE arrives again. Events: ``reports-lost`` (nothing for
+        ``failsafe.muav_timeout_s``), ``uav-dropped`` (after ``state_timeout_s``), ``reports-restored``.
+        If nobody is heard (the MUAV is partitioned) the formation is kept as it was."""
+        from companion.failsafe import propagate_state
+
+        fs = self.scn.failsafe
+        out = dict(states)
+        for u in sorted(self.companions()):
+            last = self.latest.get(("state", u))
+            if u in states:
+                if u in self._silent:
+                    self.events.append({"kind": "reports-restored", "time_s": t, "uav_id": u,
+                                        "silent_s": t - self._silent.pop(u)})
+                continue
+            if last is None:
+                continue
+            age = t - last.time_s
+            if age > fs.muav_timeout_s + 1e-9 and u not in self._silent:
+                self._silent[u] = last.time_s
+                self.events.append({"kind": "reports-lost", "time_s": t, "uav_id": u, "last_s": last.time_s})
+            if age <= fs.state_timeout_s + 1e-9 or not states:
+                out[u] = replace(last, time_s=t,
+                                 position_enu_m=propagate_state(last.position_enu_m, last.velocity_enu_mps, age))
+            elif u not in self._dropped:
+                self._dropped.add(u)
+                self.events.append({"kind": "uav-dropped", "time_s": t, "uav_id": u, "silent_s": age})
+        for u in sorted(self._dropped & set(states)):
+            self._dropped.discard(u)
+        return out
 
     # ------------------------------------------------------------------ the cycle (pure calls)
     def step(self, k: int, t: float, states: dict, reports: dict) -> None:
@@ -132,10 +180,14 @@ class Muav(MeshProcess):
                         self.rv[r.uav_id] = r.range_var_m2
                         self.vv[r.uav_id] = r.range_rate_var_m2ps2
         new_tracks = {}
+        if self._starved:       # issue 8: no fix because reports were lost: the track timeout waits
+            for j in self.tracks:
+                self._starved_s[j] = self._starved_s.get(j, 0.0) + scn.sensing.period_s
         for j in sorted(set(self.tracks) | set(fixes)):
             if j in fixes:
                 new_tracks[j] = Track(j, fixes[j], t)
-            elif t - self.tracks[j].last_fix_s <= scn.sensing.track_timeout_s + 1e-9:
+                self._starved_s.pop(j, None)
+            elif t - self.tracks[j].last_fix_s - self._starved_s.get(j, 0.0) <= scn.sensing.track_timeout_s + 1e-9:
                 tr = self.tracks[j]
                 new_tracks[j] = replace(tr, estimate=predict_estimate(tr.estimate, t, scn.sensing.accel_var_m2ps4))
         for j in sorted(set(new_tracks) - set(self.tracks)):

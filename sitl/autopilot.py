@@ -117,6 +117,10 @@ class AutopilotProcess:
         self.parent_pid: int | None = None
         self.send_errors = 0
         self.sent = 0
+        #: MAVLink datagrams received / of those, the ones that yielded no decoded message (input
+        #: validation accounting, scripts/fuzz_links.py: rx_dgrams == datagrams sent to us)
+        self.rx_dgrams = 0
+        self.rx_dgrams_no_msg = 0
         self.wall_start = time.monotonic()
         self.last_grant_wall = self.wall_start
         self.exit_reason = "stopped"
@@ -184,6 +188,9 @@ class AutopilotProcess:
             sig = self.surface.decoder.sig_counters
             signed_before = sig["sig_ok"]
             replies = self.surface.handle_datagram(data, self.now_us)
+            self.rx_dgrams += 1
+            if self.surface.counters["rx_msgs"] == before:
+                self.rx_dgrams_no_msg += 1
             if self.surface.counters["rx_msgs"] > before:
                 self.peers[addr] = time.monotonic()
                 if sig["sig_ok"] > signed_before:
@@ -275,11 +282,14 @@ class AutopilotProcess:
             "realtime_factor": sim_s / wall if wall > 0 else 0.0,
             "sent": self.sent,
             "send_errors": self.send_errors,
+            "rx_dgrams": self.rx_dgrams,
+            "rx_dgrams_no_msg": self.rx_dgrams_no_msg,
             "realtime_lagged_steps": self.clock.lagged_steps if self.clock is not None else 0,
             "lockstep_grants": self.tracker.grants,
             "lockstep_duplicates": self.tracker.duplicates,
             "signing": self.surface.signing_gate is not None,
             "mode": self.surface.mode,
+            "mode_changes": list(self.surface.mode_log),
             "armed": self.surface.armed,
             "exit_reason": self.exit_reason,
             "counters": self.surface.stats(),

@@ -409,6 +409,7 @@ class AutopilotSurface:
         self.armed = bool(cfg.armed)
         self.mode = cfg.initial_mode
         self.setpoint: GuidedSetpoint | None = None
+        self.mode_log: list[tuple[float, str, str]] = []
         self.loiter_center: tuple[float, float] | None = None
         self.hold_alt_m: float | None = None
         #: (x, y, z) ENU of home in the local frame (the origin unless DO_SET_HOME)
@@ -490,6 +491,8 @@ class AutopilotSurface:
         if mode == MODE_GUIDED:
             self.setpoint = None
         self.statustext(mavlink.MAV_SEVERITY_INFO, f"Mode {SUPPORTED_MODES[mode]}{reason}")
+        #: (sim time s, mode name, reason) of every mode change (the stats; issue 8 failsafe checks)
+        self.mode_log.append((self.now_us / 1e6, SUPPORTED_MODES[mode], reason.strip(" ()")))
         return True
 
     def nav_target(self, state: VehicleState) -> NavTarget:

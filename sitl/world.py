@@ -87,6 +87,34 @@ class World(MeshProcess):
         self.min_inter_uav_m = np.inf
         self.collision = False
         self._prev = None
+        # issue 8: where a UAV's MAVLink telemetry is impaired its STATE is the companion's belief; the
+        # referee uses the companion's unimpaired telemetry (key uav/<id>/truth) instead
+        from companion.linkfaults import mavlink_impairment
+
+        links = self.scn.link_impairments
+        self.truth_uids = {u for u in ids if mavlink_impairment(links, u, "to_companion") is not None}
+        if self.truth_uids:
+            self._truth_sub = self.node.session.declare_subscriber(f"{self.keys.base}/uav/*/truth",
+                                                                   self._on_truth)
+
+    def _on_truth(self, sample) -> None:
+        """A TRUTH sample (a StateMsg on ``uav/<id>/truth``): validated, else dropped and counted."""
+        try:
+            key = str(sample.key_expr)
+            uid = int(key.split("/")[-2])
+            msg = codec.decode(sample.payload.to_bytes())
+            if not isinstance(msg, codec.StateMsg) or msg.uav_id != uid:
+                raise ValueError(f"truth payload on {key} is not the StateMsg of UAV {uid}")
+        except Exception as exc:
+            self.node.counter.drop(f"truth: {exc}")
+            return
+        self.inbox.put("truth", msg.cycle, uid, msg)
+
+    def with_truth(self, k: int, states: dict, wait_s) -> dict:
+        if not self.truth_uids:
+            return states
+        truth, _ = self.wait("truth", k, lambda: self.companions() & self.truth_uids & set(states), wait_s)
+        return {**states, **{u: m for u, m in truth.items() if u in states}}
 
     def obstacles_at(self, t: float):
         return [(j, o.position_at(t), np.asarray(o.velocity_enu_mps, dtype=np.float64))
@@ -152,7 +180,7 @@ class World(MeshProcess):
                                     "obstacle_names": np.asarray([o.name for o in self.scn.obstacles])}, summary)
 
     def run(self) -> int:
-        return self.run_cycles(lambda k, t, states, wait_s: self.cycle(k, t, states))
+        return self.run_cycles(lambda k, t, states, wait_s: self.cycle(k, t, self.with_truth(k, states, wait_s)))
 
 
 def main(argv: list[str] | None = None) -> int:

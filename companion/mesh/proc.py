@@ -21,6 +21,9 @@ from companion.mesh.session import DEFAULT_LEASE_MS, MeshNode, PresenceTracker, 
 
 #: Lockstep: how long a process waits for a cycle's messages before it gives up (wall s).
 LOCKSTEP_WAIT_S: float = 20.0
+#: Inbox kinds that travel over an impaired Zenoh flow (issue 8; companion.linkfaults).
+FLOW_OF_KIND: dict[str, str] = {"state": "states", "report": "reports", "vfts0": "vfts", "vfts1": "vfts",
+                                "vfts2": "vfts", "obstacle": "obstacles"}
 
 
 def add_common_args(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -87,6 +90,21 @@ class MeshProcess:
         signal.signal(signal.SIGINT, lambda *a: self.stop.set())
         if args.parent_pid is not None:
             threading.Thread(target=self._watch_parent, args=(args.parent_pid,), daemon=True).start()
+        # issue 8: the impaired view of the incoming Zenoh flows (companions and the MUAV; the world
+        # is the referee and sees everything). None: no impairment, the inbox as it is.
+        self.rx_faults = None
+        self.now_s = 0.0                    #: mission time of the current cycle (its TICK)
+        self._delivered: dict[tuple[str, int], dict[int, object]] = {}
+        self._raw_seen: dict[tuple[str, int], set[int]] = {}
+        #: newest message delivered per (kind, sender) (by cycle): the failsafes' last known values
+        self.latest: dict[tuple[str, int], object] = {}
+        self.fault_decode_drops = 0
+        if role in ("companion", "muav"):
+            from companion.linkfaults import ReceiveFaults
+
+            rf = ReceiveFaults(self.scn.link_impairments, self.scn.seed, "muav" if role == "muav" else
+                               f"uav{self.ident}")
+            self.rx_faults = rf if rf.active else None
 
     def _presence_changed(self, role: str, ident: int, alive: bool) -> None:
         self.presence_log.append(("join" if alive else "leave", role, ident, time.monotonic()))
@@ -115,12 +133,85 @@ class MeshProcess:
         return set(self.presence.present("companion")) & set(self.scn.uav_ids)
 
     def wait(self, kind: str, cycle: int, expected, timeout_s: float | None = None):
+        """``(messages of (kind, cycle) by sender, complete)``. ``complete``: every expected sender's
+        message reached this process. With link impairments (issue 8) the messages are those the
+        impaired links delivered by this cycle's time (a subset; ``complete`` still says whether
+        the raw messages all arrived, so lockstep never waits for a packet the link dropped)."""
         t = LOCKSTEP_WAIT_S if timeout_s is None else timeout_s
-        return self.inbox.wait(kind, cycle, expected, t, stop=self.stop.is_set)
+        msgs, ok = self.inbox.wait(kind, cycle, expected, t, stop=self.stop.is_set)
+        self._raw_seen[(kind, cycle)] = set(msgs)
+        if self.rx_faults is not None and kind in FLOW_OF_KIND:
+            msgs = self._impaired(kind, cycle, msgs)
+        for s, m in msgs.items():
+            self._note_latest(kind, s, m)
+        return msgs, ok
+
+    def raw_seen(self, kind: str, cycle: int) -> set[int]:
+        """Senders whose (kind, cycle) message reached this process (before impairment)."""
+        return set(self._raw_seen.get((kind, cycle), ()))
+
+    def _note_latest(self, kind: str, sender: int, msg) -> None:
+        old = self.latest.get((kind, sender))
+        if old is None or msg.cycle >= old.cycle:
+            self.latest[(kind, sender)] = msg
+
+    def _impaired(self, kind: str, cycle: int, msgs: dict) -> dict:
+        """Run this cycle's raw messages through their links (submit at ``now_s``) and return the
+        (kind, cycle) messages delivered by ``now_s``; deliveries of other kinds / older cycles
+        are kept for their own wait and as last known values."""
+        rf = self.rx_faults
+        flow = FLOW_OF_KIND[kind]
+        t = self.now_s
+        direct = {}
+        for s in sorted(msgs):
+            snode = "muav" if flow in ("vfts", "obstacles") else f"uav{s}"
+            ch = None if snode == rf.me else rf.channel(flow, snode)
+            if ch is None:
+                direct[s] = msgs[s]
+            else:
+                ch.submit(t, codec.encode(msgs[s]))
+        for (fl, snode), ch in sorted(rf._ch.items()):
+            if fl != flow or ch is None:
+                continue
+            for d in ch.poll(t):
+                key = self._flow_key(flow, snode)
+                try:
+                    m = codec.decode_for_key(self.keys, key, d.payload)
+                except ValueError:      # a corrupted payload the codec catches: dropped, counted
+                    self.fault_decode_drops += 1
+                    continue
+                k2, s2 = kind_of(m), sender_of(m)
+                if m.cycle >= cycle:
+                    self._delivered.setdefault((k2, m.cycle), {})[s2] = m
+                if (k2, m.cycle) != (kind, cycle):
+                    self._note_latest(k2, s2, m)
+        rf.collect_events()
+        out = dict(self._delivered.get((kind, cycle), {}))
+        out.update(direct)
+        return out
+
+    def _flow_key(self, flow: str, snode: str) -> str:
+        k = self.keys
+        if flow == "vfts":
+            return k.vfts
+        if flow == "obstacles":
+            return k.obstacle
+        uid = int(snode[3:])
+        return k.state(uid) if flow == "states" else k.report(uid)
+
+    def fault_events(self) -> list[dict]:
+        """Every injected Zenoh fault of this process's incoming links (``FaultEvent.as_dict``)."""
+        if self.rx_faults is None:
+            return []
+        self.rx_faults.collect_events()
+        return [e.as_dict() for e in self.rx_faults.events]
 
     def wait_tick(self, cycle: int, timeout_s: float = 600.0):
         msgs, ok = self.wait("tick", cycle, lambda: {0}, timeout_s)
-        return msgs.get(0) if ok else None
+        tick = msgs.get(0) if ok else None
+        if tick is not None:
+            self.now_s = float(tick.time_s)
+        return tick
 
     def done(self, cycle: int, time_s: float) -> None:
         key = {"world": self.keys.world_done, "muav": self.keys.muav_done}.get(self.role) or \
@@ -148,12 +239,19 @@ class MeshProcess:
                 states, _ = self.wait("state", k, self.companions, wait_s)
                 cycle(k, tick.time_s, states, wait_s)
                 self.done(k, tick.time_s)
-                self.inbox.forget_before(k)
+                self.forget_before(k)
                 k += 1
         finally:
             self.save()
             self.close()
         return 0
+
+    def forget_before(self, cycle: int) -> None:
+        """Drop the messages of cycles before ``cycle`` (raw and delivered; last known values stay)."""
+        self.inbox.forget_before(cycle)
+        for store in (self._delivered, self._raw_seen):
+            for key in [key for key in store if key[1] < cycle]:
+                del store[key]
 
     def save(self) -> None:  # overridden by processes that keep a record
         pass
@@ -168,7 +266,8 @@ class MeshProcess:
         d.mkdir(parents=True, exist_ok=True)
         np.savez(d / f"{name}.npz", **{k: np.asarray(v) for k, v in self.rows.items()}, **arrays)
         summary = {**summary, "mesh": self.node.counter.as_dict(), "presence": self.presence_log,
-                   "cpu_s": time.process_time()}
+                   "cpu_s": time.process_time(), "faults": self.fault_events(),
+                   "fault_decode_drops": self.fault_decode_drops}
         (d / f"{name}.json").write_text(json.dumps(summary, indent=1, default=float))
 
     def close(self) -> None:

@@ -281,6 +281,9 @@ def run(argv: list[str] | None = None) -> dict:
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
                 "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
         sitl += sum((["--param", s] for s in STREAMS), [])
+        if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
+            sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
+        sitl += ["--stats-file", str(run_dir / "logs" / f"sitl{u.uav_id}.json")]
         if key_dir is not None:
             sitl += ["--signing-key", str(key_path(key_dir, i))]
         procs.children.append(Child(f"sitl{u.uav_id}", sitl, run_dir / "logs" / f"sitl{u.uav_id}.log", "sitl",

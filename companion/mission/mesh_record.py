@@ -24,7 +24,14 @@ NaN where a UAV was absent (lost) or an obstacle inactive / untracked:
 
 ``mission.json``: ``info`` (launcher: clock, wall times, real-time factor, presence events),
 ``events`` (all processes, time-sorted: vfeo, avoid-start/end, track-new/lost, reallocate,
-collision), ``mesh`` (per-process received / dropped payload counters).
+collision; issue 8 failsafes: autopilot-link-lost/-restored, autopilot-mode, guided-lost/-restored,
+mode-request, muav-lost/-restored, vft-hold-expired, reports-lost/-restored, uav-dropped),
+``mesh`` (per-process received / dropped payload counters), ``faults`` (issue 8: every injected
+link fault, time-sorted, as ``companion.faults.FaultEvent.as_dict()``; :func:`load_faults`),
+``autopilots`` (per UAV: the SITL autopilot's mode changes and counters, when it wrote them).
+
+``following_error_m`` is ``|VFT - truth|`` (the world's positions); ``following_error_muav_m`` is
+the MUAV's own view (its received or, with lost STATEs, propagated positions).
 """
 
 from __future__ import annotations
@@ -38,6 +45,10 @@ import numpy as np
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
 FOLLOWING_THRESHOLD_M: float = 3.0
+#: issue 8: failsafe event kinds (summary.json ``failsafe_events``).
+FAILSAFE_EVENT_KINDS = frozenset({"autopilot-link-lost", "autopilot-link-restored", "guided-lost", "guided-restored",
+                                  "muav-lost", "muav-restored", "vft-hold-expired", "reports-lost",
+                                  "reports-restored", "uav-dropped"})
 
 
 @dataclass(frozen=True)
@@ -59,6 +70,24 @@ def load_run(run_dir: str | Path) -> MissionRun:
     with np.load(d / "mission.npz", allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     return MissionRun(arrays, json.loads((d / "mission.json").read_text()))
+
+
+def load_faults(run_dir: str | Path) -> list:
+    """Every injected link fault of a run (:class:`companion.faults.FaultEvent`, time-sorted)."""
+    from companion.faults import FaultEvent, FaultKind
+
+    meta = json.loads((Path(run_dir) / "mission.json").read_text())
+    return [FaultEvent(float(e["time_s"]), str(e["link"]), FaultKind(e["kind"]), int(e["seq"]), str(e.get("detail", "")))
+            for e in meta.get("faults", [])]
+
+
+def fault_counts(faults: list[dict]) -> dict[str, int]:
+    """``{"<link table> <kind>": count}`` (e.g. ``"zenoh.states loss"``) of fault dicts."""
+    out: dict[str, int] = {}
+    for e in faults:
+        k = f"{str(e['link']).split(' ')[0]} {e['kind']}"
+        out[k] = out.get(k, 0) + 1
+    return dict(sorted(out.items()))
 
 
 def _load(p: Path) -> dict:
@@ -95,11 +124,15 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
     a["present"] = pres
     a["obstacle_error_m"] = np.linalg.norm(a["obstacle_est_enu_m"] - a["obstacle_pos_enu_m"], axis=2) if T else \
         np.zeros((0, O))
-    events, mesh = [], {}
+    a["following_error_muav_m"] = a["following_error_m"]
+    if T and a["uav_pos_enu_m"].shape == a["vft_enu_m"].shape:     # issue 8: against the truth
+        a["following_error_m"] = np.linalg.norm(a["vft_enu_m"] - a["uav_pos_enu_m"], axis=2)
+    events, mesh, faults, autopilots = [], {}, [], {}
     for name in ("world", "muav"):
         j = _json(d / f"{name}.json")
         events += j.get("events", [])
         mesh[name] = j.get("mesh", {})
+        faults += j.get("faults", [])
     for f in COMPANION_FIELDS:
         sample = None
         for u in scn.uav_ids:
@@ -115,13 +148,19 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
         j = _json(d / f"uav{u}.json")
         events += j.get("events", [])
         mesh[f"uav{u}"] = j.get("mesh", {})
+        faults += j.get("faults", [])
+        s = _json(d / "logs" / f"sitl{u}.json")
+        if s:
+            autopilots[str(u)] = {"mode_changes": s.get("mode_changes", []), "counters": s.get("counters", {})}
         if not c:
             continue
         n = min(T, len(c["time_s"]))
         for f in COMPANION_FIELDS:
             a[f][:n, i] = c[f][:n]
     events.sort(key=lambda e: (e.get("time_s", 0.0), e.get("kind", "")))
-    meta = {"info": info, "events": events, "mesh": mesh, "scenario": scn.name, "seed": scn.seed}
+    faults.sort(key=lambda e: (e["time_s"], e["link"], e["seq"], e["kind"]))
+    meta = {"info": info, "events": events, "mesh": mesh, "scenario": scn.name, "seed": scn.seed,
+            "faults": faults, "autopilots": autopilots}
     np.savez_compressed(d / "mission.npz", **a)
     (d / "mission.json").write_text(json.dumps(meta, indent=1, default=_jsonable))
     return MissionRun(a, meta)
@@ -196,6 +235,8 @@ def summarize(run: MissionRun, scn) -> dict:
         "real_time_factor": info.get("real_time_factor"), "late_cycles": info.get("late_cycles"),
         "wall_s": info.get("wall_s"), "kill": info.get("kill"),
         "mesh_dropped": {k: v.get("dropped", 0) for k, v in d["mesh"].items()},
+        "faults": fault_counts(d.get("faults", [])),
+        "failsafe_events": [e for e in d["events"] if e["kind"] in FAILSAFE_EVENT_KINDS],
     }
 
 
