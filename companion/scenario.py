@@ -47,6 +47,9 @@ from typing import Any
 
 import numpy as np
 
+from companion.failsafe import FailsafeSpec
+from companion.faults import parse_link_impairments
+
 #: Shipped scenarios (``companion/scenarios/<name>.toml``).
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -291,9 +294,18 @@ class Scenario:
     follower: FollowerSpec = field(default_factory=FollowerSpec)
     description: str = ""
     altitude_offsets_m: tuple[float, ...] = ()
+    #: issue 8: link impairments ``((name, LinkImpairment), ...)`` (``[links]``, companion.linkfaults)
+    links: tuple = ()
+    #: issue 8: failsafe timeouts (``[failsafe]``, companion.failsafe.FailsafeSpec)
+    failsafe: FailsafeSpec = field(default_factory=FailsafeSpec)
 
     def __post_init__(self) -> None:
         validate(self)
+
+    @property
+    def link_impairments(self) -> dict:
+        """``{link name: companion.faults.LinkImpairment}`` of ``[links]``."""
+        return dict(self.links)
 
     @property
     def uav_ids(self) -> tuple[int, ...]:
@@ -421,11 +433,16 @@ def validate(s: Scenario) -> None:
     ratio = se.period_s / s.dt_s
     if abs(ratio - round(ratio)) > 1e-9:
         raise ValueError(f"sensing.period_s ({se.period_s}) must be a whole number of dt_s ({s.dt_s})")
+    from companion.linkfaults import check_link_names
+
+    check_link_names(dict(s.links))
+    if not isinstance(s.failsafe, FailsafeSpec):
+        raise ValueError("failsafe must be a FailsafeSpec")
 
 
 # --------------------------------------------------------------------------- loading
 _TOP = {"name", "description", "duration_s", "dt_s", "seed", "formation", "uav", "leader", "obstacle",
-        "sensing", "avoidance", "vfeo", "follower"}
+        "sensing", "avoidance", "vfeo", "follower", "links", "failsafe"}
 _FORMATION = {"radius_m", "r_min_m", "r_s_m", "zeta_m", "max_speed_mps", "muav_id", "orientation",
               "altitude_offsets_m"}
 
@@ -497,7 +514,9 @@ def scenario_from_dict(d: dict) -> Scenario:
                     altitude_offsets_m=_offsets(f.get("altitude_offsets_m", [])),
                     obstacles=tuple(obstacles), sensing=sub("sensing", SensingSpec),
                     avoidance=sub("avoidance", AvoidanceSpec), vfeo=sub("vfeo", VfeoSpec),
-                    follower=sub("follower", FollowerSpec))
+                    follower=sub("follower", FollowerSpec),
+                    links=tuple(sorted(parse_link_impairments(d.get("links", {})).items())),
+                    failsafe=FailsafeSpec.from_dict(d.get("failsafe", {})))
 
 
 def _offsets(v) -> tuple[float, ...]:
