@@ -681,8 +681,9 @@ class AutopilotSurface:
             else:
                 result = M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            ok = (int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and math.isfinite(p[1]) \
-                and self.set_mode(int(p[1]), None)
+            # NaN / inf parameters are refused (int() of them raised: found by scripts/fuzz_links.py)
+            ok = math.isfinite(p[0]) and math.isfinite(p[1]) \
+                and (int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self.set_mode(int(p[1]), None)
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
         elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.set_mode(MODE_RTL, None)
