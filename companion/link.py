@@ -116,9 +116,10 @@ class AutopilotLink:
         Sent frames are submitted at the link time; in lockstep :meth:`grant` splits the cycle's
         physics steps where a delayed frame is due (``step_s``: one physics step, s) and writes it
         there. Received datagrams are submitted at the ``time_boot_ms`` of their first timed frame
-        (clamped to [previous, now]) and released when due; :attr:`truth_last` keeps the
+        (clamped to [previous, now]; untimed ones: the previous time) and released when due; :attr:`truth_last` keeps the
         telemetry before impairment (SITL truth for the referee)."""
         self.up, self.down, self.step_s = to_autopilot, to_companion, step_s
+        self._down_t = self.clock_s
         if to_companion is not None:
             self.truth_last = dict(self.last)
             self._truth_mav = mavlink.MAVLink(None)
@@ -141,7 +142,8 @@ class AutopilotLink:
                         t = m.time_boot_ms / 1000.0
             except Exception:       # the truth tap never breaks the link
                 pass
-            t = min(max(self._down_t, now if t is None else t), now)
+            # untimed datagrams (HEARTBEAT, STATUSTEXT only) take the time of the last timed one
+            t = min(max(self._down_t, self._down_t if t is None else t), now)
             self._down_t = t
             self.down.submit(t, data)
         if not self._rxq:

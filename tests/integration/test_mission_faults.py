@@ -1,0 +1,111 @@
+"""Issue 8 must-show rows on the multi-process lockstep mission (real JSBSim autopilots, pymavlink
+over UDP, real zenoh): link impairments from the scenario's [links] table and the failsafes.
+
+Shorter windows than the bench (scripts/bench_faults.py flies the whole 400 s scenario): 80 s of
+the fixedwing scenario (following phase from ~22 s; the leader turns from 60 s), seed 3, dt 0.5 s.
+"""
+
+import numpy as np
+import pytest
+
+from companion.mission.bench_faults import Row, formation_error, recovery_time_s, rows, scenario_text
+from companion.mission.launcher import run
+from companion.mission.mesh_record import load_faults, load_run
+
+pytestmark = pytest.mark.sitl
+
+WINDOW_S = 80.0
+PARTITION_S = (62.0, 72.0)          # in the leader's turn: the held VFTs must turn with it
+BLACKOUT_S = (30.0, 32.0)
+
+
+def _fly(tmp_path_factory, row: Row, duration_s: float = WINDOW_S):
+    d = tmp_path_factory.mktemp(row.name)
+    scn = d / f"{row.name}.toml"
+    scn.write_text(scenario_text("fixedwing", row))
+    summary = run([str(scn), "--out", str(d / "run"), "--quiet", "--no-plots", "--seed", "3", "--dt", "0.5",
+                   "--duration", str(duration_s)])
+    assert summary["status"] == "ok", summary["status"]
+    return summary, load_run(d / "run"), d / "run"
+
+
+@pytest.fixture(scope="module")
+def nominal(tmp_path_factory):
+    return _fly(tmp_path_factory, rows()[0])
+
+
+def _row(name):
+    return next(r for r in rows(PARTITION_S[0], BLACKOUT_S[0]) if r.name == name)
+
+
+def test_30pct_zenoh_20pct_mavlink_loss_no_collision_following_within_2x_nominal(nominal, tmp_path_factory):
+    s, r, d = _fly(tmp_path_factory, _row("loss"))
+    s0 = nominal[0]
+    assert not s["collision"] and not s0["collision"]
+    assert s["following_error_mean_m"] <= 2.0 * s0["following_error_mean_m"], (s["following_error_mean_m"],
+                                                                              s0["following_error_mean_m"])
+    faults = load_faults(d)
+    kinds = {f.kind.value for f in faults}
+    tables = {f.link.split(" ")[0] for f in faults}
+    assert kinds == {"loss"} and tables == {"zenoh.all", "mavlink.to_autopilot", "mavlink.to_companion"}
+    # every Zenoh flow and both MAVLink directions of every UAV lost packets, and the log is per link
+    links = {f.link for f in faults}
+    for u in range(1, 6):
+        assert f"mavlink.to_autopilot uav{u}" in links and f"mavlink.to_companion uav{u}" in links
+        assert f"zenoh.all uav{u}->muav" in links and f"zenoh.all muav->uav{u}" in links
+    # the VFT/STATE loss on the MUAV's links: 30 % of (80 s / 0.5 s) x 5 UAVs states, +-5 sigma
+    n = int(WINDOW_S / 0.5) * 5
+    lost = sum(1 for f in faults if f.link.startswith("zenoh.all uav") and f.link.endswith("->muav")
+               and f.detail.startswith("random loss"))
+    # states (n) + reports (n / 2) reach the MUAV over these links
+    m = n + n // 2
+    assert abs(lost - 0.3 * m) < 5 * np.sqrt(m * 0.3 * 0.7), (lost, m)
+    assert not any(e["kind"] == "vft-hold-expired" for e in r.events)
+
+
+def test_10s_muav_partition_no_collision_formation_back_to_nominal_within_10s(nominal, tmp_path_factory):
+    row = _row("partition")
+    s, r, d = _fly(tmp_path_factory, row)
+    assert not s["collision"]
+    ev = r.events
+    lost = {e["uav_id"]: e["time_s"] for e in ev if e["kind"] == "muav-lost"}
+    back = {e["uav_id"]: e["time_s"] for e in ev if e["kind"] == "muav-restored"}
+    assert set(lost) == set(back) == {1, 2, 3, 4, 5}
+    # detected within muav_timeout_s (1.5 s) + one cycle; restored in the first cycle after
+    assert all(PARTITION_S[0] < t <= PARTITION_S[0] + 2.0 for t in lost.values()), lost
+    assert all(PARTITION_S[1] <= t <= PARTITION_S[1] + 0.5 for t in back.values()), back
+    assert not any(e["kind"] == "vft-hold-expired" for e in ev)         # 10 s < the 15 s hold
+    reports_lost = {e["uav_id"] for e in ev if e["kind"] == "reports-lost"}
+    assert reports_lost == {1, 2, 3, 4, 5}                              # the MUAV saw it too
+    assert all(f.kind.value == "blackout" and f.link.startswith("node.muav") for f in load_faults(d))
+    rec = recovery_time_s(r, nominal[1], PARTITION_S)
+    assert rec is not None and rec <= 10.0, rec
+    # the formation flew on during the partition (held VFTs turning with the leader): bounded error
+    t = r["time_s"]
+    inside = (t >= PARTITION_S[0]) & (t < PARTITION_S[1])
+    assert np.nanmax(formation_error(r)[inside]) < 10.0
+
+
+def test_2s_mavlink_blackout_autopilot_loiters_then_companion_takes_control_back(nominal, tmp_path_factory):
+    s, r, d = _fly(tmp_path_factory, _row("mavlink-blackout"), duration_s=50.0)
+    assert not s["collision"]
+    b0, b1 = BLACKOUT_S
+    aps = r.meta["autopilots"]
+    assert set(aps) == {"1", "2", "3", "4", "5"}
+    for u, ap in aps.items():
+        ch = ap["mode_changes"]
+        loiter = [t for t, m, why in ch if m == "LOITER" and "timeout" in why]
+        guided = [t for t, m, why in ch if m == "GUIDED" and t > b0]
+        # the guided timeout (1.5 s after the last setpoint, sent <= 0.125 s before the blackout)
+        assert len(loiter) == 1 and b0 + 1.3 <= loiter[0] <= b0 + 1.6, (u, ch)
+        assert len(guided) == 1 and b1 <= guided[0] <= b1 + 2.0, (u, ch)   # taken back after the link returned
+        assert ap["counters"]["guid_tmo"] == 1
+    ev = r.events
+    for kind in ("autopilot-link-lost", "autopilot-link-restored", "guided-lost", "guided-restored"):
+        assert {e["uav_id"] for e in ev if e["kind"] == kind} == {1, 2, 3, 4, 5}, kind
+    assert all(b0 < e["time_s"] < b1 for e in ev if e["kind"] == "autopilot-link-lost")
+    assert all(b1 <= e["time_s"] <= b1 + 2.0 for e in ev if e["kind"] == "guided-restored")
+    # and it flies back to the formation: the formation error is back to nominal within 10 s
+    rec = recovery_time_s(r, nominal[1], BLACKOUT_S)
+    assert rec is not None and rec <= 10.0, rec
+    assert {f.kind.value for f in load_faults(d)} == {"blackout"}
