@@ -229,7 +229,8 @@ class FuzzResult:
 
     @property
     def counted(self) -> int:
-        return self.dropped + self.accepted
+        """Inputs accounted for (a datagram that held several messages counts once: ``extra``)."""
+        return self.dropped + self.accepted - self.extra
 
 
 def _drain(sock) -> list:

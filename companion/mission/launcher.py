@@ -433,6 +433,7 @@ def run(argv: list[str] | None = None) -> dict:
         presence_events = [(e[1], e[2], e[3], e[0]) for e in presence.events]
         presence.close()
         node.close()
+    info["launcher_mesh"] = node.counter.as_dict()      # DONE messages received / dropped (input validation)
     info["status"] = status
     info["lost_uavs"] = sorted(lost)
     info["presence_events"] = presence_events

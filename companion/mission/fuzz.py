@@ -1,0 +1,264 @@
+"""Input-validation fuzz of the live processes (``scripts/fuzz_links.py``).
+
+Two targets, each a real OS process fed over its real transport:
+
+* MAVLink: :func:`sitl.fuzz.fuzz_sitl`: malformed datagrams into ``skyweave sitl`` over UDP
+  (accounting in :mod:`sitl.fuzz`).
+* Zenoh: :func:`fuzz_mission`: a lockstep mission (``skyweave mission run``, N UAVs: MUAV,
+  world, companions, JSBSim autopilots) flies while a fuzzer session puts
+  :func:`companion.mesh.fuzz.mesh_payloads` (every case invalid by construction) on the keys
+  the processes subscribe to. An observer session sees every fuzz payload pass the router
+  (fence), the mission goes on for at least two more ticks, then ends normally. From each
+  process's record (``mesh`` counters): ``dropped`` must equal the cases on its subscriptions
+  and ``received`` must equal the mission's nominal message count (so ``accepted`` = received -
+  nominal = 0 fuzz payloads); a crash is a failed mission, a lost UAV or a missing record.
+
+:func:`format_table` prints: target, frames sent, counted as dropped/invalid, accepted, crashes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sitl.fuzz import FuzzResult
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def nominal_received(proc: str, n_cycles: int, n_uavs: int, sense_every: int) -> int:
+    """Valid messages a process receives in a lockstep mission that ran ``n_cycles`` and ended
+    normally (TICKs incl. the stop tick, every STATE, the MUAV's VFTS now/ahead (+ plan on sensing
+    cycles) and OBSTACLES, the own ECHO / everyone's REPORTS on sensing cycles, DONEs)."""
+    n_sense = len(range(0, n_cycles, sense_every))
+    ticks, states = n_cycles + 1, n_uavs * n_cycles
+    if proc.startswith("companion"):
+        return ticks + states + 2 * n_cycles + n_sense + n_cycles + n_sense
+    if proc == "muav":
+        return ticks + states + n_uavs * n_sense
+    if proc == "world":
+        return ticks + states
+    if proc == "launcher":
+        return (2 + n_uavs) * n_cycles
+    raise ValueError(f"unknown process {proc!r}")
+
+
+class MeshFuzzer(threading.Thread):
+    """Connects to the mission's router, waits until every process is present and the first TICK
+    has come, puts every case (reliable, congestion control BLOCK: none dropped at the sender),
+    then waits for the fence (module docstring)."""
+
+    def __init__(self, endpoint: str, keys, uav_ids, cases, *, progress: bool = True,
+                 timeout_s: float = 600.0) -> None:
+        super().__init__(daemon=True)
+        self.endpoint, self.keys, self.uav_ids, self.cases = endpoint, keys, list(uav_ids), cases
+        self.progress, self.timeout_s = progress, timeout_s
+        self.sent = 0
+        self.observed_invalid = 0
+        self.observed_ticks = 0
+        self.ticks_after_fence: int | None = None
+        self.fence_ok = False
+        self.send_wall_s = 0.0
+        self.error: BaseException | None = None
+        self._cond = threading.Condition()
+
+    def _on_sample(self, sample) -> None:
+        from companion.mesh import codec
+
+        try:
+            msg = codec.decode_for_key(self.keys, str(sample.key_expr), sample.payload.to_bytes())
+        except ValueError:
+            with self._cond:
+                self.observed_invalid += 1
+                self._cond.notify_all()
+            return
+        if isinstance(msg, codec.TickMsg):
+            with self._cond:
+                self.observed_ticks += 1
+                self._cond.notify_all()
+
+    def _wait(self, pred, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        with self._cond:
+            while not pred():
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.5))
+        return True
+
+    def run(self) -> None:
+        import zenoh
+
+        from companion.mesh.session import PresenceTracker, open_session
+
+        sessions = []
+        try:
+            end = time.monotonic() + 120.0
+            while True:
+                try:
+                    obs = open_session("client", connect=[self.endpoint])
+                    break
+                except Exception:
+                    if time.monotonic() > end:
+                        raise
+                    time.sleep(0.1)
+            sessions.append(obs)
+            sub = obs.declare_subscriber(f"{self.keys.base}/**", self._on_sample)
+            snd = open_session("client", connect=[self.endpoint])
+            sessions.append(snd)
+            pres = PresenceTracker(self.keys, snd)
+            for role, ids in (("companion", self.uav_ids), ("world", [1]), ("muav", [1])):
+                if not pres.wait_for(role, ids, timeout_s=180.0):
+                    raise TimeoutError(f"{role} {ids} never came up")
+            if not self._wait(lambda: self.observed_ticks >= 1, 180.0):
+                raise TimeoutError("the mission never ticked")
+            pubs = {}
+            bar = None
+            if self.progress:
+                from tqdm import tqdm
+                bar = tqdm(total=len(self.cases), desc="fuzz zenoh -> mission", unit="payload")
+            t0 = time.perf_counter()
+            for i, (_, key, data) in enumerate(self.cases):
+                pub = pubs.get(key)
+                if pub is None:
+                    pub = pubs[key] = snd.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                                            reliability=zenoh.Reliability.RELIABLE)
+                pub.put(data)
+                self.sent += 1
+                if bar is not None and i % 500 == 499:
+                    bar.update(500)
+            self.send_wall_s = time.perf_counter() - t0
+            if bar is not None:
+                bar.update(self.sent - bar.n)
+                bar.close()
+            n = len(self.cases)
+            if self._wait(lambda: self.observed_invalid >= n, self.timeout_s):
+                t_fence = self.observed_ticks
+                self.fence_ok = self._wait(lambda: self.observed_ticks >= t_fence + 2, 120.0)
+                self.ticks_after_fence = self.observed_ticks - t_fence
+            for p in pubs.values():
+                p.undeclare()
+            pres.close()
+            sub.undeclare()
+        except BaseException as exc:        # reported by fuzz_mission
+            self.error = exc
+        finally:
+            for s in sessions:
+                try:
+                    s.close()
+                except Exception:
+                    pass
+
+
+def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60.0, out: Path | None = None,
+                 progress: bool = True, scenario: str = "fixedwing") -> tuple[list[FuzzResult], dict]:
+    """Fuzz a live mission's Zenoh subscriptions with ``n`` invalid payloads (module docstring);
+    returns one :class:`FuzzResult` per process and diagnostics."""
+    from companion.mesh.fuzz import expected_drops, mesh_payloads, subscriptions
+    from companion.mesh.keys import Keys
+    from companion.mesh.session import free_tcp_port, router_endpoint
+    from companion.mission.launcher import build_parser, prepare_scenario, run
+
+    mission = f"fz{seed}"
+    out = Path(out) if out is not None else REPO_ROOT / "out" / "fuzz" / f"mission-{time.strftime('%Y%m%dT%H%M%S')}"
+    argv = [scenario, "--out", str(out), "--no-plots", "--seed", str(seed), "--uavs", str(uavs), "--duration",
+            str(duration_s), "--mission", mission]
+    scn = prepare_scenario(build_parser().parse_args(argv))
+    ids = list(scn.uav_ids)
+    keys = Keys(mission)
+    rng = np.random.default_rng([seed, 1])
+    made = mesh_payloads(rng, n, keys, ids)
+    subs = subscriptions(keys, ids)
+    expect = expected_drops(made.cases, subs)
+    port = free_tcp_port()
+    fz = MeshFuzzer(router_endpoint(port), keys, ids, made.cases, progress=progress)
+    fz.start()
+    t0 = time.perf_counter()
+    try:
+        summary = run(argv + ["--port", str(port)] + ([] if progress else ["--quiet"]))
+    finally:
+        fz.join(600.0)
+    wall = time.perf_counter() - t0
+    n_cycles = int(summary.get("cycles", 0))
+    sense_every = int(round(scn.sensing.period_s / scn.dt_s))
+    status = summary.get("status")
+    lost = summary.get("lost_uavs", [])
+    meta = json.loads((out / "mission.json").read_text()) if (out / "mission.json").exists() else {}
+    records = {"world": out / "world.json", "muav": out / "muav.json"}
+    records.update({f"companion{u}": out / f"uav{u}.json" for u in ids})
+    rows = []
+    for proc in ["muav", "world"] + [f"companion{u}" for u in ids] + ["launcher"]:
+        if proc == "launcher":
+            mesh = meta.get("info", {}).get("launcher_mesh")
+        else:
+            f = records[proc]
+            mesh = json.loads(f.read_text()).get("mesh") if f.exists() else None
+        crashes = int(mesh is None) + int(status != "ok") + int(bool(lost))
+        mesh = mesh or {"received": 0, "dropped": 0, "reasons": {}}
+        accepted = int(mesh["received"]) - nominal_received(proc, n_cycles, len(ids), sense_every)
+        rows.append(FuzzResult(f"{proc} (zenoh)", expect[proc], int(mesh["dropped"]) + accepted,
+                               int(mesh["dropped"]), accepted, crashes, 0,
+                               {"reasons": mesh.get("reasons", {}), "received": mesh["received"]}))
+    diag = {"status": status, "lost_uavs": lost, "cycles": n_cycles, "fuzz_sent": fz.sent,
+            "observer_invalid": fz.observed_invalid, "fence_ok": fz.fence_ok, "ticks_after_fence": fz.ticks_after_fence,
+            "fuzzer_error": repr(fz.error) if fz.error else None, "send_wall_s": fz.send_wall_s, "wall_s": wall,
+            "codec_accepted_mutations": made.codec_accepted, "run_dir": str(out),
+            "by_class": {c: sum(1 for k, _, _ in made.cases if k == c) for c in sorted({k for k, _, _ in made.cases})}}
+    return rows, diag
+
+
+def format_table(rows: list[FuzzResult]) -> str:
+    head = "| target | frames sent | counted as dropped/invalid | accepted | crashes | counted == sent |\n" \
+           "|---|---:|---:|---:|---:|---|\n"
+    return head + "".join(f"| {r.target} | {r.sent} | {r.dropped} | {r.accepted} | {r.crashes} | "
+                          f"{'yes' if r.counted == r.sent else 'NO'} |\n" for r in rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from sitl.fuzz import fuzz_sitl
+
+    ap = argparse.ArgumentParser(prog="fuzz_links.py", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--mavlink", type=int, default=100_000, help="malformed MAVLink datagrams (default %(default)s)")
+    ap.add_argument("--zenoh", type=int, default=100_000, help="malformed Zenoh payloads (default %(default)s)")
+    ap.add_argument("--uavs", type=int, default=2, help="UAVs of the fuzzed mission (default %(default)s)")
+    ap.add_argument("--duration", type=float, default=400.0,
+                    help="simulated seconds of the fuzzed mission: it must outlast the fuzz (default %(default)s)")
+    ap.add_argument("--model", default="jsbsim", choices=("jsbsim", "kinematic"), help="SITL flight model")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "fuzz", help="output folder (default out/fuzz)")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    a.out.mkdir(parents=True, exist_ok=True)
+    rows, diag = [], {}
+    if a.mavlink:
+        r = fuzz_sitl(a.mavlink, a.seed, model=a.model, progress=not a.quiet)
+        rows.append(r)
+        diag["mavlink"] = r.detail
+    if a.zenoh:
+        mr, d = fuzz_mission(a.zenoh, a.seed, uavs=a.uavs, duration_s=a.duration, out=a.out / "mission",
+                             progress=not a.quiet)
+        rows += mr
+        diag["zenoh"] = d
+    table = format_table(rows)
+    print(table)
+    print(json.dumps({"mavlink_by_class": diag.get("mavlink", {}).get("by_class"),
+                      "mavlink_health": diag.get("mavlink", {}).get("health"),
+                      "mavlink_extra_msgs": rows[0].extra if a.mavlink else None,
+                      "zenoh": {k: v for k, v in diag.get("zenoh", {}).items() if k != "by_class"},
+                      "zenoh_by_class": diag.get("zenoh", {}).get("by_class")}, indent=1, default=str))
+    (a.out / "fuzz_table.md").write_text(table)
+    (a.out / "fuzz.json").write_text(json.dumps({"rows": [r.__dict__ for r in rows], "diag": diag}, indent=1,
+                                                default=str))
+    ok = all(r.crashes == 0 and r.counted == r.sent for r in rows) and diag.get("zenoh", {}).get("fence_ok", True)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
