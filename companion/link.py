@@ -204,6 +204,8 @@ class AutopilotLink:
     # ------------------------------------------------------------ receive
     def drain(self) -> int:
         """Read every message already received (no waiting); returns how many."""
+        if self.up is not None:     # real time: delayed frames to the autopilot that are due now
+            self._flush_up(self.clock_s)
         n = 0
         while True:
             m = self.conn.recv_msg()

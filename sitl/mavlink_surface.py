@@ -501,12 +501,15 @@ class AutopilotSurface:
         The record is cached and rebuilt only when an input changed (mode, arming,
         setpoint, loiter point, a parameter): it is asked for every physics step.
         """
-        key = (self.mode, self.armed, id(self.setpoint), self.loiter_center, self.hold_alt_m,
+        # the setpoint itself (compared by value), not id(): two setpoints handled between two steps
+        # let the first one's freed address be reused by the third, and id() then matched a stale key
+        # (a nondeterministic stale attitude; found with duplicated / delayed frames, issue 8)
+        key = (self.mode, self.armed, self.setpoint, self.loiter_center, self.hold_alt_m,
                self.home_enu_m, self._param_version)
         if key == self._nav_key and self.loiter_center is not None:
             return self._nav_cached
         t = self._nav_target(state)
-        self._nav_key = (self.mode, self.armed, id(self.setpoint), self.loiter_center, self.hold_alt_m,
+        self._nav_key = (self.mode, self.armed, self.setpoint, self.loiter_center, self.hold_alt_m,
                          self.home_enu_m, self._param_version)
         self._nav_cached = t
         return t

@@ -109,3 +109,39 @@ def test_2s_mavlink_blackout_autopilot_loiters_then_companion_takes_control_back
     rec = recovery_time_s(r, nominal[1], BLACKOUT_S)
     assert rec is not None and rec <= 10.0, rec
     assert {f.kind.value for f in load_faults(d)} == {"blackout"}
+
+
+ALL_MECHANISMS = Row("mechanisms", """[links.mavlink]
+loss_prob = 0.1
+delay_s = 0.02
+jitter_s = 0.03
+duplicate_prob = 0.05
+reorder_prob = 0.05
+corrupt_prob = 0.05
+
+[links.zenoh.all]
+loss_prob = 0.1
+jitter_s = 0.6
+duplicate_prob = 0.1
+reorder_prob = 0.1
+corrupt_prob = 0.05
+
+[links.zenoh.states.gilbert_elliott]
+p_good_to_bad = 0.05
+p_bad_to_good = 0.3
+""")
+
+
+def test_impaired_lockstep_mission_is_deterministic_with_every_mechanism(tmp_path_factory):
+    # delays into later cycles, duplicates, reordering, corruption and bursty loss on every flow and
+    # both MAVLink directions: no process crashes, and the same seed gives the same mission and faults
+    runs = [_fly(tmp_path_factory, ALL_MECHANISMS, duration_s=10.0) for _ in range(2)]
+    (sa, ra, da), (sb, rb, db) = runs
+    for k in ra.arrays:
+        np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
+    assert ra.events == rb.events
+    fa, fb = load_faults(da), load_faults(db)
+    assert fa == fb
+    kinds = {f.kind.value for f in fa}
+    assert {"loss", "burst_loss", "duplicate", "reorder", "corrupt"} <= kinds, kinds
+    assert len(ra["time_s"]) == 20
