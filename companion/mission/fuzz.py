@@ -51,12 +51,17 @@ def nominal_received(proc: str, n_cycles: int, n_uavs: int, sense_every: int) ->
 
 class MeshFuzzer(threading.Thread):
     """Connects to the mission's router, waits until every process is present and the first TICK
-    has come, puts every case (reliable, congestion control BLOCK: none dropped at the sender),
-    then waits for the fence (module docstring)."""
+    has come, puts the cases in bursts of ``burst`` (reliable, congestion control BLOCK: none
+    dropped at the sender), each after the previous one has passed the router and the mission has
+    ticked (an unpaced flood of 100 000 queued ahead of the mission's own messages stalled cycle 0
+    past the 20 s lockstep wait), then waits for the fence (module docstring)."""
 
     def __init__(self, endpoint: str, keys, uav_ids, cases, *, progress: bool = True,
-                 timeout_s: float = 600.0) -> None:
+                 timeout_s: float = 120.0, burst: int = 500) -> None:
         super().__init__(daemon=True)
+        if burst < 1:
+            raise ValueError(f"burst must be >= 1, got {burst}")
+        self.burst = int(burst)
         self.endpoint, self.keys, self.uav_ids, self.cases = endpoint, keys, list(uav_ids), cases
         self.progress, self.timeout_s = progress, timeout_s
         self.sent = 0
@@ -66,6 +71,7 @@ class MeshFuzzer(threading.Thread):
         self.fence_ok = False
         self.send_wall_s = 0.0
         self.error: BaseException | None = None
+        self.abort = threading.Event()          #: set when the mission is over: stop waiting
         self._cond = threading.Condition()
 
     def _on_sample(self, sample) -> None:
@@ -88,7 +94,7 @@ class MeshFuzzer(threading.Thread):
         with self._cond:
             while not pred():
                 left = end - time.monotonic()
-                if left <= 0:
+                if left <= 0 or self.abort.is_set():
                     return False
                 self._cond.wait(min(left, 0.5))
         return True
@@ -125,18 +131,26 @@ class MeshFuzzer(threading.Thread):
                 from tqdm import tqdm
                 bar = tqdm(total=len(self.cases), desc="fuzz zenoh -> mission", unit="payload")
             t0 = time.perf_counter()
-            for i, (_, key, data) in enumerate(self.cases):
-                pub = pubs.get(key)
-                if pub is None:
-                    pub = pubs[key] = snd.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                                            reliability=zenoh.Reliability.RELIABLE)
-                pub.put(data)
-                self.sent += 1
-                if bar is not None and i % 500 == 499:
-                    bar.update(500)
+            n = len(self.cases)
+            for b0 in range(0, n, self.burst):
+                ticks0 = self.observed_ticks
+                for _, key, data in self.cases[b0:b0 + self.burst]:
+                    pub = pubs.get(key)
+                    if pub is None:
+                        pub = pubs[key] = snd.declare_publisher(
+                            key, congestion_control=zenoh.CongestionControl.BLOCK,
+                            reliability=zenoh.Reliability.RELIABLE)
+                    pub.put(data)
+                    self.sent += 1
+                # pace by the mission: this burst has passed the router and the mission has
+                # ticked since (the receivers' queues hold about one burst, lockstep is not starved)
+                if not self._wait(lambda: self.observed_invalid >= self.sent and self.observed_ticks > ticks0,
+                                  self.timeout_s):
+                    raise TimeoutError(f"burst at {b0}: the mission stopped ticking")
+                if bar is not None:
+                    bar.update(self.sent - bar.n)
             self.send_wall_s = time.perf_counter() - t0
             if bar is not None:
-                bar.update(self.sent - bar.n)
                 bar.close()
             n = len(self.cases)
             if self._wait(lambda: self.observed_invalid >= n, self.timeout_s):
@@ -184,7 +198,9 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     try:
         summary = run(argv + ["--port", str(port)] + ([] if progress else ["--quiet"]))
     finally:
-        fz.join(600.0)
+        fz.join(10.0)           # the fence's last ticks are in by now, or never will be
+        fz.abort.set()
+        fz.join(60.0)
     wall = time.perf_counter() - t0
     n_cycles = int(summary.get("cycles", 0))
     sense_every = int(round(scn.sensing.period_s / scn.dt_s))
