@@ -145,3 +145,33 @@ def test_impaired_lockstep_mission_is_deterministic_with_every_mechanism(tmp_pat
     kinds = {f.kind.value for f in fa}
     assert {"loss", "burst_loss", "duplicate", "reorder", "corrupt"} <= kinds, kinds
     assert len(ra["time_s"]) == 20
+
+
+def test_vft_hold_expires_then_loiter_and_guided_again_when_the_muav_returns(tmp_path_factory):
+    # a 6 s partition with a 3 s VFT hold: the AUAVs loiter (their autopilots in LOITER, asked by the
+    # companion), and fly the formation again when the MUAV is back
+    d = tmp_path_factory.mktemp("hold")
+    scn = d / "hold.toml"
+    base = scenario_text("fixedwing", Row("x", "")).split("[failsafe]")[0]
+    scn.write_text(base + "[links.node.muav]\nblackout_windows_s = [[26.0, 32.0]]\n\n[failsafe]\n"
+                   "guided_timeout_s = 1.5\nsetpoint_repeat_s = 0.125\nvft_hold_s = 3.0\n")
+    s = run([str(scn), "--out", str(d / "run"), "--quiet", "--no-plots", "--seed", "3", "--dt", "0.5",
+             "--duration", "36"])
+    assert s["status"] == "ok" and not s["collision"]
+    r = load_run(d / "run")
+    ev = r.events
+    for u in range(1, 6):
+        mine = [(e["kind"], e["time_s"], e.get("mode")) for e in ev if e.get("uav_id") == u]
+        expired = [t for k, t, _ in mine if k == "vft-hold-expired"]
+        restored = [t for k, t, _ in mine if k == "muav-restored"]
+        # the last VFTs were those of 25.5 s (the cycle before the window): held until 25.5 + 3 s
+        assert len(expired) == 1 and 25.5 + 3.0 < expired[0] <= 25.5 + 3.5, mine
+        assert len(restored) == 1 and 32.0 <= restored[0] <= 32.5, mine
+        # LOITER asked in the next cycle's autopilot check (it runs before the mesh waits)
+        assert any(k == "mode-request" and m == "LOITER" and expired[0] <= t <= expired[0] + 0.5 for k, t, m in mine)
+        assert any(k == "mode-request" and m == "GUIDED" and restored[0] <= t <= restored[0] + 1.0 for k, t, m in mine)
+        ap = r.meta["autopilots"][str(u)]["mode_changes"]
+        lo = [t for t, m, _ in ap if m == "LOITER"]
+        gu = [t for t, m, _ in ap if m == "GUIDED" and t > 26.0]
+        assert lo and expired[0] <= lo[0] <= expired[0] + 1.0, ap
+        assert gu and restored[0] <= gu[0] <= restored[0] + 1.0, ap
