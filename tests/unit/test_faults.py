@@ -358,3 +358,15 @@ def test_drain_events_returns_only_new_events(rng):
     ch.submit(1.0, b"y")
     assert [e.seq for e in ch.drain_events()] == [1]
     assert isinstance(Delivery(0.0, b"", 0, 0.0), Delivery)
+
+
+def test_next_due_is_the_earliest_arrival_or_held_timeout(rng):
+    ch = LinkChannel(LinkImpairment(delay_s=0.5, reorder_prob=1.0, reorder_depth=5, reorder_timeout_s=2.0), rng, "x")
+    assert ch.next_due_s() is None
+    ch.submit(0.0, b"a")                      # held (reorder_prob 1): due at its timeout 0.5 + 2.0
+    assert ch.next_due_s() == pytest.approx(2.5)
+    ch2 = LinkChannel(LinkImpairment(delay_s=0.5), rng, "y")
+    ch2.submit(0.1, b"a")
+    ch2.submit(0.3, b"b")
+    assert ch2.next_due_s() == pytest.approx(0.6)
+    assert ch2.poll(ch2.next_due_s())[0].payload == b"a" and ch2.next_due_s() == pytest.approx(0.8)
