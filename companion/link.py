@@ -40,6 +40,14 @@ COMPANION_COMPID: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 MODE_GUIDED: int = 15
 MODE_LOITER: int = 12
 WANTED = ("LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "HEARTBEAT", "COMMAND_ACK", "STATUSTEXT")
+#: Input validation of the telemetry the companion flies on: these fields must be finite and within
+#: TELEMETRY_ABS_MAX, or the message is dropped and counted (``AutopilotLink.rx_rejected``).
+TELEMETRY_FINITE_FIELDS: dict[str, tuple[str, ...]] = {
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+    "ATTITUDE": ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"),
+    "VFR_HUD": ("airspeed", "groundspeed", "alt", "climb"),
+}
+TELEMETRY_ABS_MAX: float = 1e7
 
 
 def _reject_unsigned(mav, msg_id: int) -> bool:
@@ -75,6 +83,9 @@ class AutopilotLink:
         self.timeout_s = timeout_s
         self.last: dict[str, object] = {}
         self.received = 0
+        #: dropped input (issue 8 item 5): undecodable frames, messages not from the autopilot
+        #: (``target_system``), telemetry with non-finite / absurd fields
+        self.rx_rejected: dict[str, int] = {"bad_data": 0, "other_sender": 0, "bad_fields": 0}
         self._tlog = open(tlog, "wb") if tlog is not None else None
         self._wall = wall_clock_log
         self.coord = None
@@ -171,6 +182,23 @@ class AutopilotLink:
                                                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(custom_mode),
                                                 0, 0, 0, 0, 0))
 
+    def _admit(self, m) -> bool:
+        """Input validation of one received message: only decodable messages from the autopilot
+        (system ``target_system``) with finite, bounded telemetry fields are taken; the rest are
+        dropped and counted in :attr:`rx_rejected` (never raised)."""
+        if m.get_type() == "BAD_DATA":
+            self.rx_rejected["bad_data"] += 1
+            return False
+        if m.get_srcSystem() != self.target_system:
+            self.rx_rejected["other_sender"] += 1
+            return False
+        for f in TELEMETRY_FINITE_FIELDS.get(m.get_type(), ()):
+            v = getattr(m, f, None)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or abs(v) > TELEMETRY_ABS_MAX:
+                self.rx_rejected["bad_fields"] += 1
+                return False
+        return True
+
     def _observe(self, m) -> None:
         """Link health and the autopilot's mode from one received message."""
         if m.get_srcSystem() != self.target_system:
@@ -211,7 +239,7 @@ class AutopilotLink:
             m = self.conn.recv_msg()
             if m is None:
                 return n
-            if m.get_type() == "BAD_DATA":
+            if not self._admit(m):
                 continue
             n += 1
             self.received += 1
@@ -223,7 +251,7 @@ class AutopilotLink:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             m = self.conn.recv_match(blocking=True, timeout=0.1)
-            if m is None or m.get_type() == "BAD_DATA":
+            if m is None or not self._admit(m):
                 continue
             self.last[m.get_type()] = m
             self._observe(m)
