@@ -48,8 +48,15 @@ LABEL = {"awpf": "AWPF", "fwpf-d": "FWPF-d-S", "fwpf-dv": "FWPF-dv-S", "fwpf-d-f
 def read_log(run: Path) -> dict:
     with open(run / "log.csv") as f:
         rows = list(csv.DictReader(f))
-    return {"return": np.array([float(r["return"]) for r in rows]),
-            "wall_s": float(rows[-1]["wall_s"]) if rows else float("nan")}
+    out = {"return": np.array([float(r["return"]) for r in rows]),
+           "wall_s": float(rows[-1]["wall_s"]) if rows else float("nan")}
+    ev = []
+    if (run / "eval.csv").is_file():
+        with open(run / "eval.csv") as f:
+            ev = list(csv.DictReader(f))
+    out["eval_episode"] = np.array([int(r["episode"]) for r in ev], dtype=np.int64)
+    out["eval_return"] = np.array([float(r["return"]) for r in ev])
+    return out
 
 
 def actor_meta(path: Path) -> dict:
@@ -78,6 +85,15 @@ def checkpoint_actor(run: Path, episode: int) -> Path:
     dst = run / f"actor_ep{episode}.pt"
     save_actor(actor, dst, dict(meta, checkpoint_episode=episode))
     return dst
+
+
+def reach_law_actor(dynamics: str):
+    """An actor whose residual is exactly 0: the reach law ``(u_ie(t + L) - u) / L`` through the action box."""
+    from companion.awpf.env import DEFAULT_LOOKAHEAD_S, AwpfEnv
+    from companion.awpf.networks import Actor
+    v = AwpfEnv("awpf", dynamics, 10.0).action_space.high.astype(np.float64)
+    return Actor(13, 3, -v, v, (8,), residual_mps=1.0, final_init=0.0, base="reach",
+                 base_horizon_s=DEFAULT_LOOKAHEAD_S[dynamics])
 
 
 def git_commit() -> str:
@@ -116,6 +132,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="+", default=["awpf", "fwpf-d", "fwpf-dv", "fwpf-d-f"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--duration", type=float, default=400.0, help="mission evaluation length, s")
+    ap.add_argument("--reach-baseline", action="store_true",
+                    help="also evaluate the residual base alone (reach law (u_ie(t+L) - u)/L, no network)")
     ap.add_argument("--fixedwing-run", default=None, help="run dir of a fixedwing AWPF policy (3/5/8 UAV table)")
     ap.add_argument("--ship", action="append", default=[], metavar="NAME=RUN_DIR[:EPISODE]",
                     help="ship RUN_DIR/actor.pt (or a given .pt file, or with :EPISODE the actor of "
@@ -142,8 +160,14 @@ def main(argv=None) -> int:
             log = read_log(run)
             res = eval_run(run, v, a.duration)
             summ = E.formation_summary(res)
+            ah = E.all_heading_error(E.actor_fn(load_actor_file(run / "actor.pt")), "paper",
+                                     actor_meta(run / "actor.pt").get("lookahead_s")) if v != "fwpf-d-f" else {}
+            summ["all_heading_error_m"] = ah.get("following_error_m", float("nan"))
             conv = E.episodes_to_convergence(log["return"]) if len(log["return"]) >= 10 else float("nan")
+            conv_ev = (E.episodes_to_convergence_eval(log["eval_episode"], log["eval_return"])
+                       if len(log["eval_return"]) >= 10 else float("nan"))
             per.append({"seed": seed, "episodes": len(log["return"]), "convergence_episode": conv,
+                        "convergence_episode_eval": conv_ev,
                         "train_wall_s": log["wall_s"], **summ})
             rets.append(log["return"])
             e_t.append(res["e_d_m"].mean(axis=1))
@@ -163,11 +187,17 @@ def main(argv=None) -> int:
         axv.plot(t, np.mean(s_t, 0), label=LABEL[v])
         fe = np.array([p["following_error_m"] for p in per])
         cv = np.array([p["convergence_episode"] for p in per], dtype=float)
+        cve = np.array([p["convergence_episode_eval"] for p in per], dtype=float)
         wall = np.array([p["train_wall_s"] for p in per])
         row = {"variant": LABEL[v], "seeds": len(per), "conv_mean": float(np.nanmean(cv)), "conv_max": float(np.nanmax(cv)),
+               "conv_eval_mean": float(np.nanmean(cve)) if np.any(np.isfinite(cve)) else float("nan"),
+               "conv_eval_max": float(np.nanmax(cve)) if np.any(np.isfinite(cve)) else float("nan"),
+               "conv_eval_seeds": [float(x) for x in cve],
                "err_mean": float(np.nanmean(fe)), "err_sd": float(np.nanstd(fe)),
                "err_seeds": [float(x) for x in fe], "chase_s": float(np.nanmean([p["chase_time_s"] for p in per])),
                "wall_mean_s": float(np.mean(wall)), "never_followed": int(np.sum(~np.isfinite(fe))),
+               "all_heading": float(np.nanmean([p["all_heading_error_m"] for p in per]))
+               if any(np.isfinite(p["all_heading_error_m"]) for p in per) else float("nan"),
                "ed_last": float(np.mean([p["mean_e_d_last_100s_m"] for p in per])),
                "ev_last": float(np.mean([p.get("mean_e_v_last_100s_mps", np.nan) for p in per]))}
         rows.append(row)
@@ -187,12 +217,32 @@ def main(argv=None) -> int:
 
     print(f"\nAWPF and reference algorithms, paper dynamics, mission scenario 5 UAVs {a.duration:.0f} s "
           f"(following phase: e_d < 3 m)")
-    print("| algorithm | seeds | episodes to convergence (mean / max) | following error m (mean +- sd) | per seed | chase s | e_d / e_v last 100 s | train wall s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("convergence: first episode after which the 10-point moving average of the return stays within 5 % "
+          "of its final value; 'eval' = on the noise-free greedy evaluation return (fixed seeded path and start, "
+          "eval.csv), 'train' = on the noisy training return (random path per episode)")
+    print("| algorithm | seeds | convergence eval: mean / max (per seed) | convergence train: mean / max | "
+          "following error m (mean +- sd) | per seed | chase s | e_d / e_v last 100 s | all-heading check m | "
+          "train wall s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['variant']} | {r['seeds']} | {fmt(r['conv_mean'], 0)} / {fmt(r['conv_max'], 0)} | "
+        print(f"| {r['variant']} | {r['seeds']} | {fmt(r['conv_eval_mean'], 0)} / {fmt(r['conv_eval_max'], 0)} "
+              f"({', '.join(fmt(x, 0) for x in r['conv_eval_seeds'])}) | {fmt(r['conv_mean'], 0)} / {fmt(r['conv_max'], 0)} | "
               f"{fmt(r['err_mean'])} +- {fmt(r['err_sd'])} | {', '.join(fmt(x) for x in r['err_seeds'])} | "
-              f"{fmt(r['chase_s'], 0)} | {fmt(r['ed_last'])} m / {fmt(r['ev_last'])} m/s | {fmt(r['wall_mean_s'], 0)} |")
+              f"{fmt(r['chase_s'], 0)} | {fmt(r['ed_last'])} m / {fmt(r['ev_last'])} m/s | {fmt(r['all_heading'])} | "
+              f"{fmt(r['wall_mean_s'], 0)} |")
+    print("all-heading check: mean following error of one UAV on 20 seeded random paths with every mean track "
+          "(companion.awpf.evaluate.ALL_HEADING_SEEDS, far starts, 100 s)")
+
+    if a.reach_baseline:
+        print("\nreach law alone, (u_ie(t+L) - u)/L = the residual actors' base with a zero residual (no DDPG):")
+        for dyn, n_list in (("paper", (5,)), ("fixedwing", (3,))):
+            for n in n_list:
+                f = E.actor_fn(reach_law_actor(dyn))
+                look = 1.0 if dyn == "paper" else 2.0
+                s_ = E.formation_summary(E.rollout_formation(f, dyn, n, a.duration, lookahead_s=look))
+                print(f"  {dyn}, {n} UAVs, L = {look:.0f} s: following error {fmt(s_['following_error_m'], 3)} m, "
+                      f"chase {fmt(s_['chase_time_s'], 1)} s, e_d last 100 s {fmt(s_['mean_e_d_last_100s_m'], 3)} m")
+                results.setdefault("reach_baseline", {})[f"{dyn}_{n}_uav"] = s_
 
     if a.fixedwing_run:
         src = Path(a.fixedwing_run)
@@ -221,6 +271,9 @@ def main(argv=None) -> int:
         entry = E.ship_policy(name, src, commit=git_commit(), duration_s=a.duration)
         print(f"\nshipped {name}: {entry['file']} sha256 {entry['sha256'][:12]}..., "
               f"5-UAV following error {entry['evaluation']['formations']['5_uav']['following_error_m']:.3f} m")
+        ah = entry["evaluation"]["all_heading"]
+        print(f"  all-heading check ({ah['episodes']} seeded single-UAV episodes, every mean track): following error "
+              f"{fmt(ah['following_error_m'], 3)} m, never followed {ah['never_followed']}, mean e_d {fmt(ah['mean_e_d_m'], 2)} m")
         if entry["dynamics"] == "fixedwing":
             print_fixedwing_table(f"shipped {name} ({src})", entry["evaluation"]["formations"], a.duration)
         results.setdefault("shipped", {})[name] = entry

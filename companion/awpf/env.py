@@ -50,7 +50,7 @@ from gymnasium import spaces
 
 from companion.awpf import paths as P
 from companion.awpf import rewards as R
-from companion.awpf.observation import ED_SCALE_M, OBS_DIM, OBS_ED, observation
+from companion.awpf.observation import ED_SCALE_M, OBS_BOUND, OBS_DIM, OBS_ED, observation  # noqa: F401 (OBS_BOUND re-exported)
 
 #: Paper Section VI-A: speed limit, m/s, and control cycle, s.
 PAPER_MAX_SPEED_MPS: float = 78.0
@@ -59,8 +59,6 @@ PAPER_DT_S: float = 1.0
 PAPER_VELOCITY_LAG_S: float = 0.0
 #: Guidance rate of the ``fixedwing`` dynamics (the companion's rate), s.
 FIXEDWING_DT_S: float = 0.1
-#: Observation bound (normalised units); observations are clipped to it.
-OBS_BOUND: float = 100.0
 #: Default training episode lengths, s.
 DEFAULT_EPISODE_S = {"paper": 100.0, "fixedwing": 60.0}
 
@@ -90,7 +88,15 @@ class _AlternatingStarts:
     def _near_start_next(self) -> bool:
         return self._resets_since_seed % 2 == 1
 #: Look-ahead of the VFT in the observation (see module doc "VFT look-ahead"), s.
-DEFAULT_LOOKAHEAD_S = {"paper": 0.0, "fixedwing": 2.0}
+DEFAULT_LOOKAHEAD_S = {"paper": 1.0, "fixedwing": 2.0}
+#: Training leader headings: ``any`` (mean track uniform in [-pi, pi), :func:`paths.random_path_any_heading`;
+#: the default) or ``outward`` (within +-60 deg of radially outward from a start near [100, 100, 50] m, the
+#: first session's distribution, kept for reproducing its figures).
+HEADINGS: tuple[str, ...] = ("any", "outward")
+#: ``any``-heading far start (paper): at rest, 20-150 m horizontally from the VFT and 0-60 m below it
+#: (Section VI-A's geometry: the UAVs start ~130 m from the leader, 50 m below it).
+FAR_START_RANGE_M = (20.0, 150.0)
+FAR_START_BELOW_M = (0.0, 60.0)
 
 
 def clip_norm(v: np.ndarray, max_norm: float) -> np.ndarray:
@@ -155,8 +161,12 @@ class AwpfEnv(_AlternatingStarts, gym.Env):
 
     def __init__(self, variant: str = "awpf", dynamics: str = "paper", episode_s: float | None = None,
                  formation_radius_m: float = P.FORMATION_RADIUS_M, lookahead_s: float | None = None,
-                 max_error_m: float = DIVERGENCE_GUARD_M, velocity_lag_s: float | None = None) -> None:
+                 max_error_m: float = DIVERGENCE_GUARD_M, velocity_lag_s: float | None = None,
+                 headings: str = "any") -> None:
         self.max_error_m = float(max_error_m)
+        if headings not in HEADINGS:
+            raise ValueError(f"AwpfEnv: headings must be one of {HEADINGS}, got {headings!r}")
+        self.headings = headings
         if variant not in ("awpf", "fwpf-d", "fwpf-dv"):
             raise ValueError(f"AwpfEnv: variant must be awpf, fwpf-d or fwpf-dv, got {variant!r} "
                              "(fwpf-d-f uses FormationEnv)")
@@ -199,8 +209,11 @@ class AwpfEnv(_AlternatingStarts, gym.Env):
         rng = self.np_random
         dur = self.episode_s + self.lookahead_s + 5.0
         if self.dynamics_name == "paper":
-            start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
-            path = options.get("path") or P.random_path(rng, dur, start_leader)
+            path = options.get("path")
+            if path is None and self.headings == "any":
+                path = P.random_path_any_heading(rng, dur)
+            elif path is None:
+                path = P.random_path(rng, dur, np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3))
             start = options.get("start_enu_m")
             start_vel = options.get("start_vel_enu_mps", np.zeros(3))
             if start is None:
@@ -211,10 +224,18 @@ class AwpfEnv(_AlternatingStarts, gym.Env):
                     q0 = P.vft_positions(path.position(0.0), beta, self.radius_m)[0]
                     start = q0 + rng.uniform(-NEAR_START_M, NEAR_START_M, 3)
                     start_vel = path.velocity(0.0) + rng.normal(0.0, 2.0, 3)
+                elif self.headings == "any":
+                    # Section VI-A-like start at rest, placed relative to the VFT (any heading)
+                    beta = float(options.get("beta_rad", rng.uniform(0, 2 * np.pi)))
+                    options["beta_rad"] = beta
+                    q0 = P.vft_positions(path.position(0.0), beta, self.radius_m)[0]
+                    d, az = rng.uniform(*FAR_START_RANGE_M), rng.uniform(-np.pi, np.pi)
+                    start = q0 + np.array([d * np.cos(az), d * np.sin(az), -rng.uniform(*FAR_START_BELOW_M)])
                 else:
                     # Section VI-A start: at rest near the origin
                     start = np.array([rng.uniform(0, 20), rng.uniform(0, 20), 0.0])
         else:
+            options.setdefault("headings", self.headings)
             if "start_enu_m" not in options and self._near_start_next():
                 options["near_start"] = True
                 options["beta_rad"] = float(options.get("beta_rad", rng.uniform(0, 2 * np.pi)))
@@ -250,7 +271,13 @@ class FormationEnv(_AlternatingStarts, gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, n_uav: int = 5, episode_s: float = DEFAULT_EPISODE_S["paper"],
-                 formation_radius_m: float = P.FORMATION_RADIUS_M, velocity_lag_s: float | None = None) -> None:
+                 formation_radius_m: float = P.FORMATION_RADIUS_M, velocity_lag_s: float | None = None,
+                 headings: str = "any", guard: str = "max") -> None:
+        if headings not in HEADINGS:
+            raise ValueError(f"FormationEnv: headings must be one of {HEADINGS}, got {headings!r}")
+        if guard not in ("max", "mean"):
+            raise ValueError(f"FormationEnv: guard must be 'max' (any UAV) or 'mean', got {guard!r}")
+        self.headings, self.guard = headings, guard
         if n_uav < 2:
             raise ValueError(f"FormationEnv needs n_uav >= 2, got {n_uav}")
         self.n = int(n_uav)
@@ -286,8 +313,12 @@ class FormationEnv(_AlternatingStarts, gym.Env):
         self._count_reset(seed)
         options = dict(options or {})
         rng = self.np_random
-        start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
-        self.path = options.get("path") or P.random_path(rng, self.episode_s + self.lookahead_s + 5.0, start_leader)
+        dur = self.episode_s + self.lookahead_s + 5.0
+        self.path = options.get("path")
+        if self.path is None and self.headings == "any":
+            self.path = P.random_path_any_heading(rng, dur)
+        elif self.path is None:
+            self.path = P.random_path(rng, dur, np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3))
         start = options.get("start_enu_m")
         start_vel = np.zeros((self.n, 3))
         if start is None:
@@ -297,6 +328,12 @@ class FormationEnv(_AlternatingStarts, gym.Env):
             else:
                 base = np.array(formation_starts(self.n))
                 start = base + np.concatenate([rng.uniform(-3, 3, (self.n, 2)), np.zeros((self.n, 1))], axis=1)
+                if self.headings == "any":
+                    # Section VI-A's geometry relative to the leader, rotated by a random angle
+                    rel = start - np.array(P.PAPER_LEADER_START_ENU_M)
+                    c, s_ = np.cos(a := rng.uniform(-np.pi, np.pi)), np.sin(a)
+                    rel[:, :2] = rel[:, :2] @ np.array([[c, s_], [-s_, c]])
+                    start = self.path.position(0.0) + rel
         self.t_s = 0.0
         self.k = 0
         self.dyn.reset(np.asarray(start), start_vel)
@@ -312,9 +349,11 @@ class FormationEnv(_AlternatingStarts, gym.Env):
         e = self.errors()
         r = R.reward_fwpf_d_f(e, self.dyn.pos, self._vfts(self.t_s))
         info = {"e_d_m": e, "speed_mps": np.linalg.norm(self.dyn.vel, axis=-1)}
-        # guard on the formation's MEAN error: with the max, one of 5 UAVs of the untrained joint
-        # policy passes 300 m within 2-3 steps and 200 episodes hold only ~500 steps (measured)
-        return self._obs(), float(r), False, bool(self.k >= self.max_steps or np.mean(e) > self.max_error_m), info
+        # guard per UAV (``max``, default: any UAV past 300 m cuts the episode; a shared per-UAV actor keeps
+        # the untrained formation together) or on the MEAN error (``mean``, the first session's choice for
+        # its joint 65 -> 15 actor, of which one of 5 UAVs passed 300 m within 2-3 steps)
+        worst = np.max(e) if self.guard == "max" else np.mean(e)
+        return self._obs(), float(r), False, bool(self.k >= self.max_steps or worst > self.max_error_m), info
 
 
 def formation_starts(n_uav: int) -> list[tuple[float, float, float]]:
@@ -328,14 +367,16 @@ def formation_starts(n_uav: int) -> list[tuple[float, float, float]]:
 
 
 def make_env(variant: str, dynamics: str = "paper", episode_s: float | None = None,
-             lookahead_s: float | None = None, velocity_lag_s: float | None = None) -> gym.Env:
+             lookahead_s: float | None = None, velocity_lag_s: float | None = None,
+             headings: str = "any", formation_guard: str = "max") -> gym.Env:
     """The training environment of ``variant`` (``fwpf-d-f`` -> FormationEnv of 5 UAVs, paper dynamics)."""
     if variant == "fwpf-d-f":
         if dynamics != "paper":
             raise ValueError("fwpf-d-f is only defined for the paper dynamics")
         env = FormationEnv(5, episode_s if episode_s is not None else DEFAULT_EPISODE_S["paper"],
-                           velocity_lag_s=velocity_lag_s)
+                           velocity_lag_s=velocity_lag_s, headings=headings, guard=formation_guard)
         if lookahead_s is not None:
             env.lookahead_s = float(lookahead_s)
         return env
-    return AwpfEnv(variant, dynamics, episode_s, lookahead_s=lookahead_s, velocity_lag_s=velocity_lag_s)
+    return AwpfEnv(variant, dynamics, episode_s, lookahead_s=lookahead_s, velocity_lag_s=velocity_lag_s,
+                   headings=headings)

@@ -5,9 +5,14 @@ Definitions (used by the trainer, ``scripts/eval_awpf.py`` and the manifest):
 * following phase: from the first step whose following error ``e_d`` (eq. 13) is below
   ``FOLLOWING_THRESHOLD_M`` = 3 m (Section VI-A) to the end of the episode;
 * following error: the mean of ``e_d`` over the following phase (NaN if it never starts);
-* episodes to convergence: the first episode ``k`` after which the 10-episode moving
-  average of the episode return stays within 5 % of its final value (the moving average
-  of the last 10 episodes).
+* episodes to convergence (the issue's definition): the first episode ``k`` after which the
+  10-episode moving average of the episode return stays within 5 % of its final value (the
+  moving average of the last 10 episodes). On the TRAINING return this is dominated by the
+  random paths, starts and exploration noise of each episode (+-10 % between episodes), so the
+  benchmark reports it on the deterministic EVALUATION return as well
+  (:func:`episodes_to_convergence_eval`): a noise-free greedy episode on one fixed seeded path
+  and start, run every ``eval_every`` episodes during training (``eval.csv``); same 10-point
+  moving average and 5 % band, reported as the training episode at which it is reached.
 """
 
 from __future__ import annotations
@@ -55,6 +60,18 @@ def episodes_to_convergence(returns: np.ndarray, window: int = 10, tol: float = 
     return j + window  # episode number (1-based) of the last episode in window j
 
 
+def episodes_to_convergence_eval(episodes, returns, window: int = 10, tol: float = 0.05) -> int:
+    """:func:`episodes_to_convergence` on the greedy evaluation returns ``returns [N]`` taken after training
+    episodes ``episodes [N]``: the training episode after which the ``window``-point moving average of the
+    evaluation return stays within ``tol`` of its final value."""
+    ep = np.asarray(episodes, dtype=np.int64)
+    r = np.asarray(returns, dtype=np.float64)
+    if ep.shape != r.shape or ep.ndim != 1:
+        raise ValueError(f"episodes_to_convergence_eval: need two equal 1-D arrays, got {ep.shape} and {r.shape}")
+    j = episodes_to_convergence(r, window, tol)   # 1-based index of the last evaluation of the first good window
+    return int(ep[j - 1])
+
+
 #: Leader speed of the ``fixedwing`` mission evaluation, m/s (inside the 19.7-34.7 m/s band with
 #: room for the outer formation slots in turns; the training leaders fly 22.7-28.7 m/s).
 FIXEDWING_MISSION_SPEED_MPS: float = 25.0
@@ -78,6 +95,24 @@ def rollout_single(policy_fn, dynamics: str, seed: int, episode_s: float | None 
         ret += r
         done = term or trunc
     return {"e_d_m": np.array(e_d), "speed_mps": np.array(speed), "return": ret}
+
+
+#: Seeds of the all-heading check (random leader paths with every mean track, random formation slot, the
+#: training start distribution's far start); disjoint from the trainer's default evaluation seed 12345.
+ALL_HEADING_SEEDS = tuple(range(1000, 1020))
+
+
+def all_heading_error(policy_fn, dynamics: str, lookahead_s: float | None = None, seeds=ALL_HEADING_SEEDS,
+                      episode_s: float | None = None) -> dict:
+    """Mean following error (and mean e_d) of single-UAV episodes on seeded all-heading paths (far starts)."""
+    fe, md = [], []
+    for s in seeds:
+        r = rollout_single(policy_fn, dynamics, int(s), episode_s, "awpf", lookahead_s)
+        fe.append(following_phase_error(r["e_d_m"]))
+        md.append(float(np.mean(r["e_d_m"])))
+    fe = np.array(fe)
+    return {"following_error_m": float(np.nanmean(fe)) if np.any(np.isfinite(fe)) else float("nan"),
+            "never_followed": int(np.sum(~np.isfinite(fe))), "episodes": len(fe), "mean_e_d_m": float(np.mean(md))}
 
 
 def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 400.0, path=None,
@@ -252,6 +287,7 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
     for n in formation_sizes:
         evals[f"{n}_uav"] = formation_summary(rollout_formation(f, dyn, n, duration_s, lookahead_s=look))
     short = short_evaluation(f, dyn, look)
+    all_heading = all_heading_error(f, dyn, look)
     from companion.awpf.env import DEFAULT_LOOKAHEAD_S, AwpfEnv
     entry = {"file": dst.name, "sha256": pol.sha256_file(dst), "variant": meta["variant"], "dynamics": dyn,
              "seed": meta["seed"], "episodes": meta["episodes"], "commit": commit,
@@ -260,7 +296,10 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
              "vft_lookahead_s": float(look if look is not None else DEFAULT_LOOKAHEAD_S[dyn]),
              "evaluation": {"scenario": f"mission_path, {duration_s:.0f} s, uniform beta, r_f 20 m",
                             "formations": evals,
-                            "short": short}}
+                            "all_heading": all_heading,
+                            "short": short},
+             "residual_mps": actor.residual_mps, "residual_base": actor.base, "headings": meta.get("headings", "outward"),
+             "track_frame_needed": meta.get("headings", "outward") != "any"}
     mpath = policy_dir / "manifest.json"
     man = json.loads(mpath.read_text()) if mpath.is_file() else {"format": pol.MANIFEST_FORMAT, "policies": {}}
     man["policies"][name] = entry

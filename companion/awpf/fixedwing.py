@@ -164,13 +164,20 @@ class FixedWingDynamics:
     def training_start(self, rng: np.random.Generator, duration_s: float, options: dict):
         """(path, start position, start velocity) of a training / evaluation episode.
 
-        The leader starts near Section VI-A's ``[100, 100, 50]`` m; the UAV starts airborne at
+        The UAV starts airborne at
         cruise airspeed 30-120 m from the leader, 0-10 m below it, its track within +-60 deg of
-        the leader's. Options ``path``, ``start_enu_m``, ``start_vel_enu_mps`` override.
+        the leader's. Options ``path``, ``start_enu_m``, ``start_vel_enu_mps`` override; ``headings``
+        (``any``, default: :func:`paths.random_path_any_heading`; ``outward``: the leader starts near
+        Section VI-A's ``[100, 100, 50]`` m heading within +-60 deg of radially outward).
         """
-        start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
-        path = options.get("path") or P.random_path(rng, duration_s, start_leader, self.leader_speed_range(),
-                                                    max_lat_accel_mps2=0.6, max_gamma_rad=0.05)
+        path = options.get("path")
+        if path is None and options.get("headings", "any") == "any":
+            path = P.random_path_any_heading(rng, duration_s, self.leader_speed_range(), max_lat_accel_mps2=0.6,
+                                             max_gamma_rad=0.05)
+        elif path is None:
+            start_leader = np.array(P.PAPER_LEADER_START_ENU_M) + rng.uniform(-20, 20, 3)
+            path = P.random_path(rng, duration_s, start_leader, self.leader_speed_range(),
+                                 max_lat_accel_mps2=0.6, max_gamma_rad=0.05)
         p0 = path.position(0.0)
         v0 = path.velocity(0.0)
         start = options.get("start_enu_m")

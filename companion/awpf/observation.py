@@ -64,3 +64,32 @@ def observation(pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps) -> np.nda
     out[OBS_ED] = np.linalg.norm(q - p) / ED_SCALE_M
     out[OBS_EV] = np.linalg.norm(lv - v) / VEL_SCALE_MPS
     return out.astype(np.float32)
+
+
+#: Observation bound (normalised units): the training environments clip every observation to +-this.
+OBS_BOUND: float = 100.0
+
+
+def training_observation(pos_enu_m, vel_enu_mps, vft_now_enu_m, vft_ahead_enu_m, leader_vel_enu_mps) -> np.ndarray:
+    """The policy input exactly as the training environments build it, ``[P, 13] float32``.
+
+    ``pos, vel, vft_now, vft_ahead``: ``[P, 3]`` (or ``[3]`` for one UAV) ENU m / m/s; ``leader_vel``:
+    ``[3]`` or ``[P, 3]`` ENU m/s. The VFT slot is ``vft_ahead`` (``u_ie(t + L)`` with the policy's
+    look-ahead ``L``, :attr:`companion.awpf.policy.Policy.lookahead_s`), the ``e_d`` slot is eq. (13) at
+    the current time, ``|vft_now - pos| / ED_SCALE_M``, and the result is clipped to ``+-OBS_BOUND``
+    (``AwpfEnv._obs``). With ``L = 0`` pass the same array twice.
+    """
+    p = np.atleast_2d(np.asarray(pos_enu_m, dtype=np.float64))
+    v = np.atleast_2d(np.asarray(vel_enu_mps, dtype=np.float64))
+    qn = np.atleast_2d(np.asarray(vft_now_enu_m, dtype=np.float64))
+    qa = np.atleast_2d(np.asarray(vft_ahead_enu_m, dtype=np.float64))
+    lv = np.atleast_2d(np.asarray(leader_vel_enu_mps, dtype=np.float64))
+    n = p.shape[0]
+    if lv.shape[0] == 1:
+        lv = np.repeat(lv, n, axis=0)
+    for name, a in (("vel_enu_mps", v), ("vft_now_enu_m", qn), ("vft_ahead_enu_m", qa), ("leader_vel_enu_mps", lv)):
+        if a.shape != (n, 3) or p.shape[1] != 3:
+            raise ValueError(f"training_observation: {name} has shape {a.shape}, expected ({n}, 3) like pos_enu_m")
+    obs = np.stack([observation(p[i], v[i], qa[i], lv[i]) for i in range(n)])
+    obs[:, OBS_ED] = np.linalg.norm(qn - p, axis=1) / ED_SCALE_M
+    return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)

@@ -111,6 +111,47 @@ def random_path(rng: np.random.Generator, duration_s: float, start_enu_m=PAPER_L
                        rng.uniform(0, 2 * np.pi), dt_s)
 
 
+#: All-heading training paths: the leader starts this far from the ENU origin (horizontal, m) ...
+ANY_HEADING_START_RADIUS_M = (300.0, 1500.0)
+#: ... and a path is redrawn if it passes closer than this to the origin's vertical, m: the eq. (10)-(11)
+#: bearing ``atan2(y_l, x_l)`` turns at ``V_perp / r``, so near the origin the VFTs would whirl round the
+#: leader (at 150 m and 20 m/s at most 0.13 rad/s, the slot then moves at most 2.7 m/s against the leader).
+ANY_HEADING_MIN_RADIUS_M: float = 150.0
+
+
+def random_path_any_heading(rng: np.random.Generator, duration_s: float, speed_range_mps=(12.0, 20.0),
+                            max_lat_accel_mps2: float = 0.6, max_gamma_rad: float = 0.06,
+                            alt_range_m=(30.0, 150.0), dt_s: float = GRID_DT_S, max_tries: int = 50) -> LeaderPath:
+    """Seeded random smooth leader path with its mean track uniform in [-pi, pi) (every heading).
+
+    The start is at a random bearing, ``ANY_HEADING_START_RADIUS_M`` from the origin, altitude in
+    ``alt_range_m``; paths passing within ``ANY_HEADING_MIN_RADIUS_M`` of the origin are redrawn
+    (at most ``max_tries`` draws; then the last one is kept). Speed, turn and climb profiles as
+    :func:`random_path`. This is the training distribution (the mission runner flies every heading).
+    """
+    path = None
+    for _ in range(max_tries):
+        r = rng.uniform(*ANY_HEADING_START_RADIUS_M)
+        b = rng.uniform(-np.pi, np.pi)
+        start = np.array([r * np.cos(b), r * np.sin(b), rng.uniform(*alt_range_m)])
+        lo, hi = speed_range_mps
+        if not (0 < lo <= hi):
+            raise ValueError(f"speed_range_mps must satisfy 0 < lo <= hi, got {speed_range_mps}")
+        v0 = rng.uniform(lo, hi)
+        dv = rng.uniform(0.0, 1.0) * min(v0 - lo, hi - v0, 2.0)
+        chi0 = rng.uniform(-np.pi, np.pi)
+        omegas = rng.uniform(0.02, 0.08, size=2)
+        share = rng.dirichlet([1.0, 1.0])
+        amps = np.minimum(share * (max_lat_accel_mps2 / (v0 + dv)) / omegas, 0.7)
+        phases = rng.uniform(0, 2 * np.pi, size=2)
+        path = smooth_path(start, duration_s, v0, dv, rng.uniform(0.02, 0.06), rng.uniform(0, 2 * np.pi), chi0,
+                           amps, omegas, phases, rng.uniform(0.0, max_gamma_rad), rng.uniform(0.02, 0.06),
+                           rng.uniform(0, 2 * np.pi), dt_s)
+        if np.min(np.hypot(path.pos_enu_m[:, 0], path.pos_enu_m[:, 1])) >= ANY_HEADING_MIN_RADIUS_M:
+            break
+    return path
+
+
 #: Leader speed of the paper-setting mission path, m/s.
 MISSION_SPEED_MPS: float = 16.0
 

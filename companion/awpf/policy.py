@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from companion.awpf.networks import Actor
-from companion.awpf.observation import observation
+from companion.awpf.observation import training_observation
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 MANIFEST_PATH = POLICY_DIR / "manifest.json"
@@ -91,12 +91,16 @@ class Policy:
             a = self.actor(torch.as_tensor(o.reshape(-1, self.actor.obs_dim))).numpy().astype(np.float64)
         return a.reshape(o.shape[:-1] + (self.actor.act_dim,))
 
-    def command(self, pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps) -> np.ndarray:
-        """Commanded velocity ``[3]`` ENU m/s for one UAV from its state, its VFT (at ``t + lookahead_s``)
-        and the leader's velocity (all ENU). Note: the observation's e_d slot is computed from the VFT
-        given here; the training env puts eq. (13) at the current time there (identical when
-        ``lookahead_s`` is 0)."""
-        return self.act(observation(pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps))
+    def command(self, pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps, vft_now_enu_m=None) -> np.ndarray:
+        """Commanded velocity ``[3]`` (or ``[P, 3]``) ENU m/s from the UAV state(s), the VFT at
+        ``t + lookahead_s`` (``vft_enu_m``) and the leader's velocity (all ENU), built by
+        :func:`companion.awpf.observation.training_observation` exactly as in training.
+        ``vft_now_enu_m``: the VFT at ``t`` for the e_d slot (eq. 13 at the current time, as in training);
+        ``None`` uses ``vft_enu_m`` (identical when ``lookahead_s`` is 0, a small difference otherwise)."""
+        single = np.ndim(pos_enu_m) == 1
+        now = vft_enu_m if vft_now_enu_m is None else vft_now_enu_m
+        a = self.act(training_observation(pos_enu_m, vel_enu_mps, now, vft_enu_m, leader_vel_enu_mps))
+        return a[0] if single else a
 
 
 def load_actor_file(path: Path, expect: dict | None = None) -> Actor:
@@ -117,9 +121,11 @@ def load_actor_file(path: Path, expect: dict | None = None) -> Actor:
     sd = blob["state_dict"]
     try:
         actor = Actor(meta["obs_dim"], meta["act_dim"], sd["act_mid"] - sd["act_half"],
-                      sd["act_mid"] + sd["act_half"], tuple(meta["hidden"]))
+                      sd["act_mid"] + sd["act_half"], tuple(meta["hidden"]),
+                      residual_mps=float(meta.get("residual_mps", 0.0)), shared=bool(meta.get("shared", False)),
+                      base=str(meta.get("base", "velocity")), base_horizon_s=float(meta.get("base_horizon_s", 1.0)))
         actor.load_state_dict(sd)
-    except (KeyError, RuntimeError) as exc:
+    except (KeyError, RuntimeError, ValueError) as exc:
         raise PolicyError(f"policy file {path}: weights do not fit the actor: {exc}") from exc
     actor.eval()
     return actor

@@ -45,6 +45,8 @@ class DdpgConfig:
     episode_s: float | None = None   #: None -> env default (paper 100 s, fixedwing 60 s)
     lookahead_s: float | None = None #: VFT look-ahead of the observation; None -> env default
     velocity_lag_s: float | None = None  #: ``paper`` dynamics velocity lag; None -> env default
+    headings: str = "any"            #: training leader headings: any (default) | outward (first session)
+    formation_guard: str = "max"     #: fwpf-d-f divergence guard: max (any UAV > 300 m) | mean
     # --- Table 1 ---
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
@@ -61,7 +63,19 @@ class DdpgConfig:
     warmup_random: bool = False      #: True: uniform-random actions during the warm-up (else mu(s) + noise)
     update_every: int = 1            #: environment steps per gradient update
     reward_scale: float = 0.01       #: rewards are multiplied by this inside the critic (keeps Q ~ O(1))
-    eval_every: int = 10             #: greedy evaluation episode every N episodes (0: never)
+    # --- documented additions of the second session (defaults = off = the first session's DDPG) ---
+    residual_mps: float = 0.0        #: > 0: actor outputs base + residual_mps * tanh(.) (networks.Actor)
+    residual_base: str = "velocity"  #: velocity (own velocity) | reach ((u_ie(t+L) - u)/L, L = the look-ahead)
+    n_step: int = 1                  #: n-step TD targets (1: the paper's eq. 22); documented addition
+    critic_miss: bool = False        #: critic also gets the predicted miss of the VFT slot (networks.Critic)
+    actor_delay_steps: int = 0       #: critic burn-in: no actor update before warmup + this many env steps
+    actor_every: int = 1             #: actor (and target) update every N critic updates (TD3's policy delay)
+    shared_actor: bool | None = None #: per-UAV actor shared over a formation; None -> True for fwpf-d-f only
+    final_init: float | None = None  #: actor output layer init +-final_init (DDPG paper: 3e-3); None: torch default
+    updates_per_step: int = 1        #: gradient updates per update step (with update_every: updates per env step)
+    target_noise_mps: float = 0.0    #: TD3-style target policy smoothing: N(0, sd) on the target action, m/s ...
+    target_noise_clip_mps: float = 0.0   #: ... clipped to +-this (0: 2 x sd); single critic, still DDPG
+    eval_every: int = 1              #: greedy evaluation episode every N episodes (0: never); convergence uses it
     eval_seed: int = 12345           #: seed of the evaluation episode
     checkpoint_every: int = 50
     out_dir: str = "out/awpf/run"
@@ -104,7 +118,9 @@ def greedy_episode(actor: Actor, env, seed: int) -> dict:
 def save_actor(actor: Actor, path: Path, meta: dict) -> None:
     """Save the actor in the shipped format: ``{"format", "state_dict", "meta"}`` (loadable with weights_only)."""
     torch.save({"format": "skyweave-awpf-actor-v1", "state_dict": actor.state_dict(),
-                "meta": dict(meta, obs_dim=actor.obs_dim, act_dim=actor.act_dim, hidden=list(actor.hidden))},
+                "meta": dict(meta, obs_dim=actor.obs_dim, act_dim=actor.act_dim, hidden=list(actor.hidden),
+                             residual_mps=actor.residual_mps, shared=actor.shared, base=actor.base,
+                             base_horizon_s=actor.base_horizon_s)},
                path)
 
 
@@ -120,17 +136,25 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
 
     # ---- 2. environment, networks, targets, optimisers ----
     env = env if env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s, cfg.lookahead_s,
-                                                    cfg.velocity_lag_s)
+                                                    cfg.velocity_lag_s, cfg.headings, cfg.formation_guard)
     eval_env = eval_env if eval_env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s,
-                                                              cfg.lookahead_s, cfg.velocity_lag_s)
+                                                              cfg.lookahead_s, cfg.velocity_lag_s, cfg.headings,
+                                                              cfg.formation_guard)
     obs_dim = env.observation_space.shape[0]
     act_dim = env.action_space.shape[0]
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     half = (high - low) / 2
-    actor = Actor(obs_dim, act_dim, low, high, cfg.hidden)
-    critic = Critic(obs_dim, act_dim, low, high, cfg.hidden)
-    actor_t = Actor(obs_dim, act_dim, low, high, cfg.hidden)
-    critic_t = Critic(obs_dim, act_dim, low, high, cfg.hidden)
+    shared = (cfg.variant == "fwpf-d-f") if cfg.shared_actor is None else bool(cfg.shared_actor)
+    horizon = float(getattr(env, "lookahead_s", 0.0)) or float(getattr(env, "dt_s", 1.0))
+    akw = dict(residual_mps=cfg.residual_mps, shared=shared, base=cfg.residual_base, base_horizon_s=horizon)
+    ckw = dict(residual_mps=cfg.residual_mps, base=cfg.residual_base, base_horizon_s=horizon,
+               miss_feature=cfg.critic_miss)
+    actor = Actor(obs_dim, act_dim, low, high, cfg.hidden, final_init=cfg.final_init, **akw)
+    critic = Critic(obs_dim, act_dim, low, high, cfg.hidden, **ckw)
+    actor_t = Actor(obs_dim, act_dim, low, high, cfg.hidden, **akw)
+    critic_t = Critic(obs_dim, act_dim, low, high, cfg.hidden, **ckw)
+    t_noise_clip = cfg.target_noise_clip_mps if cfg.target_noise_clip_mps > 0 else 2.0 * cfg.target_noise_mps
+    t_low, t_high = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
     actor_t.load_state_dict(actor.state_dict())
     critic_t.load_state_dict(critic.state_dict())
     opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
@@ -142,7 +166,25 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     buf_r = np.zeros((cfg.buffer_size, 1), np.float32)
     buf_o2 = np.zeros((cfg.buffer_size, obs_dim), np.float32)
     buf_d = np.zeros((cfg.buffer_size, 1), np.float32)   # 1 = terminal (never bootstrapped); truncation bootstraps
+    buf_g = np.zeros((cfg.buffer_size, 1), np.float32)   # discount of the bootstrap: gamma ** (steps summed)
     n_stored, ptr = 0, 0
+    if cfg.n_step < 1:
+        raise ValueError(f"n_step must be >= 1, got {cfg.n_step}")
+    pending: list[tuple[np.ndarray, np.ndarray, float]] = []   # (obs, act, scaled reward) awaiting n steps
+
+    def store(o2: np.ndarray, term: bool, flush: bool) -> None:
+        """Move the oldest pending transition(s) into the ring with their n-step reward (eq. 22 for n = 1)."""
+        nonlocal ptr, n_stored
+        while pending and (flush or len(pending) >= cfg.n_step):
+            m = len(pending)
+            ret = sum(cfg.gamma ** k * pending[k][2] for k in range(m))
+            buf_o[ptr], buf_a[ptr], buf_r[ptr, 0] = pending[0][0], pending[0][1], ret
+            buf_o2[ptr], buf_d[ptr, 0], buf_g[ptr, 0] = o2, float(term), cfg.gamma ** m
+            ptr = (ptr + 1) % cfg.buffer_size
+            n_stored = min(n_stored + 1, cfg.buffer_size)
+            pending.pop(0)
+            if not flush:
+                break
 
     log_f = open(out / "log.csv", "w", newline="")
     log_w = csv.DictWriter(log_f, ["episode", "return", "mean_e_d_m", "following_error_m", "steps",
@@ -152,13 +194,16 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     eval_w = csv.DictWriter(eval_f, ["episode", "return", "following_error_m", "final_e_d_m", "wall_s"])
     eval_w.writeheader()
     result = TrainResult(actor=actor, out_dir=out)
-    meta = {k: v for k, v in asdict(cfg).items() if k in ("variant", "dynamics", "seed", "episodes", "episode_s")}
+    meta = {k: v for k, v in asdict(cfg).items()
+            if k in ("variant", "dynamics", "seed", "episodes", "episode_s", "headings", "residual_mps")}
+    meta["shared"] = shared
     meta["lookahead_s"] = float(getattr(env, "lookahead_s", 0.0))
     meta["velocity_lag_s"] = float(getattr(getattr(env, "dyn", None), "tau_s", 0.0))
 
     # ---- 4. the loop of Algorithm 1 ----
     t0 = time.perf_counter()
     total_steps = 0
+    n_critic_updates = 0
     best_eval_return = -np.inf
     bar = tqdm(range(1, cfg.episodes + 1), desc=f"{cfg.variant}/{cfg.dynamics}/s{cfg.seed}",
                disable=not cfg.progress, mininterval=2.0)
@@ -177,31 +222,39 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
                 act = np.clip(act + rng.normal(0.0, noise, act_dim) * half, low, high)
             obs2, r, term, trunc, info = env.step(act)
             done = term or trunc
-            # 4b. store the transition
-            buf_o[ptr], buf_a[ptr], buf_r[ptr, 0], buf_o2[ptr], buf_d[ptr, 0] = obs, act, r * cfg.reward_scale, obs2, float(term)
-            ptr = (ptr + 1) % cfg.buffer_size
-            n_stored = min(n_stored + 1, cfg.buffer_size)
+            # 4b. store the transition (n-step: once n rewards are known, and all at the episode's end)
+            pending.append((obs, act, r * cfg.reward_scale))
+            store(obs2, bool(term), flush=done)
             obs = obs2
             ep_ret += r
             e_ds.append(float(np.mean(info["e_d_m"])))
             total_steps += 1
-            # 4c. one DDPG update from a random minibatch (eq. 20-22)
-            if total_steps >= cfg.warmup_steps and total_steps % cfg.update_every == 0 and n_stored >= cfg.batch_size:
+            # 4c. DDPG updates from random minibatches (eq. 20-22)
+            do_update = total_steps >= cfg.warmup_steps and total_steps % cfg.update_every == 0 \
+                and n_stored >= cfg.batch_size
+            for _ in range(cfg.updates_per_step if do_update else 0):
                 idx = rng.integers(0, n_stored, cfg.batch_size)
-                o, a, rr, o2, d = (torch.as_tensor(x[idx]) for x in (buf_o, buf_a, buf_r, buf_o2, buf_d))
+                o, a, rr, o2, d, g = (torch.as_tensor(x[idx]) for x in (buf_o, buf_a, buf_r, buf_o2, buf_d, buf_g))
                 with torch.no_grad():
-                    y = rr + cfg.gamma * (1.0 - d) * critic_t(o2, actor_t(o2))          # eq. (22)
+                    a2 = actor_t(o2)
+                    if cfg.target_noise_mps > 0:   # target policy smoothing (documented addition)
+                        eps = torch.as_tensor(rng.normal(0.0, cfg.target_noise_mps, a2.shape), dtype=torch.float32)
+                        a2 = torch.clamp(a2 + eps.clamp(-t_noise_clip, t_noise_clip), t_low, t_high)
+                    y = rr + g * (1.0 - d) * critic_t(o2, a2)                # eq. (22) (g = gamma for n = 1)
                 c_loss = torch.mean((y - critic(o, a)) ** 2)                              # eq. (21)
                 opt_c.zero_grad()
                 c_loss.backward()
                 opt_c.step()
+                _soft_update(critic_t, critic, cfg.tau)                                   # soft replacement
+                c_losses.append(c_loss.item())
+                n_critic_updates += 1
+                if total_steps < cfg.warmup_steps + cfg.actor_delay_steps or n_critic_updates % cfg.actor_every:
+                    continue   # critic burn-in / policy delay (documented additions; off by default)
                 a_loss = -critic(o, actor(o)).mean()                                      # eq. (20)
                 opt_a.zero_grad()
                 a_loss.backward()
                 opt_a.step()
-                _soft_update(critic_t, critic, cfg.tau)                                   # soft replacement
                 _soft_update(actor_t, actor, cfg.tau)
-                c_losses.append(c_loss.item())
                 a_losses.append(a_loss.item())
         # ---- 5. per-episode log, greedy evaluation, checkpoints ----
         row = {"episode": ep, "return": ep_ret, "mean_e_d_m": float(np.mean(e_ds)),
