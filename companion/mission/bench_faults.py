@@ -8,7 +8,10 @@ every row shares the ``[failsafe]`` table :data:`FAILSAFE_TOML`):
   link, both directions (``[links.mavlink]``), for the whole window;
 * ``partition`` - the MUAV partitioned for 10 s (``[links.node.muav]`` blackout: every Zenoh link into
   and out of the MUAV) during the following phase;
-* ``mavlink-blackout`` - every companion <-> autopilot link down for 2 s (``[links.mavlink]`` blackout).
+* ``mavlink-blackout`` - every companion <-> autopilot link down for 2 s (``[links.mavlink]`` blackout);
+* ``partition-turn-entry`` - the same 10 s partition, but across the leader's change of motion (in the
+  ``fixedwing`` scenario the turn starts at 60 s): the held VFTs fly straight on while the leader
+  turns, the harder case for "back to nominal".
 
 Metrics: injected faults (from the mission record), collisions (the world's referee), mean following
 error in the following phase (``|VFT - truth|``, ``summary.json``) and its ratio to the nominal row,
@@ -48,14 +51,20 @@ class Row:
     window_s: tuple[float, float] | None = None     #: the fault window (recovery is measured after it)
 
 
-def rows(partition_start_s: float = 100.0, blackout_start_s: float = 120.0) -> list[Row]:
+def rows(partition_start_s: float = 100.0, blackout_start_s: float = 120.0,
+         turn_entry_partition_s: float | None = 55.0) -> list[Row]:
     p0, b0 = float(partition_start_s), float(blackout_start_s)
+    extra = []
+    if turn_entry_partition_s is not None:
+        q0 = float(turn_entry_partition_s)
+        extra.append(Row("partition-turn-entry", f"[links.node.muav]\nblackout_windows_s = [[{q0!r}, {q0 + 10.0!r}]]\n",
+                         (q0, q0 + 10.0)))
     return [
         Row("nominal", ""),
         Row("loss", "[links.mavlink]\nloss_prob = 0.2\n\n[links.zenoh.all]\nloss_prob = 0.3\n"),
         Row("partition", f"[links.node.muav]\nblackout_windows_s = [[{p0!r}, {p0 + 10.0!r}]]\n", (p0, p0 + 10.0)),
         Row("mavlink-blackout", f"[links.mavlink]\nblackout_windows_s = [[{b0!r}, {b0 + 2.0!r}]]\n", (b0, b0 + 2.0)),
-    ]
+    ] + extra
 
 
 def scenario_text(base: str | Path, row: Row) -> str:
@@ -113,14 +122,15 @@ def guided_recovery_s(run, window_s: tuple[float, float]) -> float | None:
 
 def run_rows(scenario: str, out: Path, *, duration_s: float | None, seed: int, dt_s: float | None,
              uavs: int | None, partition_start_s: float, blackout_start_s: float, only: list[str] | None = None,
-             quiet: bool = False) -> list[dict]:
+             quiet: bool = False, turn_entry_partition_s: float | None = 55.0) -> list[dict]:
     from companion.mission.launcher import run
     from companion.mission.mesh_record import load_faults, load_run
 
     out.mkdir(parents=True, exist_ok=True)
     results = []
     runs = {}
-    todo = [r for r in rows(partition_start_s, blackout_start_s) if only is None or r.name in only or r.name == "nominal"]
+    todo = [r for r in rows(partition_start_s, blackout_start_s, turn_entry_partition_s)
+            if only is None or r.name in only or r.name == "nominal"]
     try:
         from tqdm import tqdm
         it = tqdm(todo, desc="bench_faults", unit="run", disable=quiet)
@@ -190,7 +200,7 @@ def table(results: list[dict]) -> str:
         rec = "-"
         peak = (f"; max formation error {f(r.get('window_max_error_m'), '{:.2f}')} m "
                 f"(nominal {f(r.get('window_max_error_nominal_m'), '{:.2f}')} m) from the start to 10 s after")
-        if r["row"] == "partition":
+        if r["row"].startswith("partition"):
             rec = f"formation back to nominal {f(r.get('recovery_s'), '{:.1f}')} s after the partition{peak}"
         elif r["row"] == "mavlink-blackout":
             rec = (f"{r.get('loiter', 0)} autopilots loitered; GUIDED back {f(r.get('guided_back_s'), '{:.1f}')} s, "
@@ -234,11 +244,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uavs", type=int, default=None)
     ap.add_argument("--partition-start", type=float, default=100.0, help="MUAV partition start (s; 10 s long)")
     ap.add_argument("--blackout-start", type=float, default=120.0, help="MAVLink blackout start (s; 2 s long)")
+    ap.add_argument("--turn-entry-partition", type=float, default=55.0,
+                    help="start of the extra partition across the leader's turn entry (s; negative: no such row)")
     ap.add_argument("--only", action="append", default=None, help="run only this row (and nominal); repeatable")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     res = run_rows(a.scenario, a.out, duration_s=a.duration, seed=a.seed, dt_s=a.dt, uavs=a.uavs,
-                   partition_start_s=a.partition_start, blackout_start_s=a.blackout_start, only=a.only, quiet=a.quiet)
+                   partition_start_s=a.partition_start, blackout_start_s=a.blackout_start, only=a.only, quiet=a.quiet,
+                   turn_entry_partition_s=a.turn_entry_partition if a.turn_entry_partition >= 0 else None)
     print(table(res))
     print(f"plot: {plot(res, a.out)}; results: {a.out / 'results.json'}")
     return 0 if all(r["status"] == "ok" for r in res) else 1
