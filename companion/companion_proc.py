@@ -402,7 +402,8 @@ class Companion(MeshProcess):
         np.savez(d / f"uav{self.uid}.npz", **{k: np.asarray(v) for k, v in self.rows.items()})
         (d / f"uav{self.uid}.json").write_text(json.dumps(
             {"events": self.events, "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
-             "mavlink_rejected": dict(self.link.rx_rejected),
+             "mavlink_rejected": dict(self.link.rx_rejected), "mavlink_rx_dgrams": self.link.rx_dgrams,
+             "mavlink_rx_dgrams_rejected": self.link.rx_dgrams_rejected,
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),
              "cpu_main_thread_loop_s": time.thread_time() - getattr(self, "_thr0", 0.0),
              "presence": self.presence_log, "faults": self.fault_events() + self._mav_fault_log,

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import collections
 import math
+import select
 import struct
 import time
 from pathlib import Path
@@ -64,6 +65,13 @@ class AutopilotLink:
                                                source_component=COMPANION_COMPID, dialect="ardupilotmega",
                                                autoreconnect=True)
         self.mav = self.conn.mav
+        if isinstance(self.conn, mavutil.mavudp):   # room for bursts between two reads (one per cycle)
+            import socket
+
+            try:
+                self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            except OSError:
+                pass
         self.signing_gate = None
         if signing_key is not None:
             from companion.signing import SignatureGate, signing_timestamp
@@ -85,7 +93,10 @@ class AutopilotLink:
         self.received = 0
         #: dropped input (issue 8 item 5): undecodable frames, messages not from the autopilot
         #: (``target_system``), telemetry with non-finite / absurd fields
-        self.rx_rejected: dict[str, int] = {"bad_data": 0, "other_sender": 0, "bad_fields": 0}
+        self.rx_rejected: dict[str, int] = {"bad_data": 0, "partial": 0, "other_sender": 0, "bad_fields": 0}
+        #: UDP: datagrams read / of those, the ones from which no message was admitted
+        self.rx_dgrams = 0
+        self.rx_dgrams_rejected = 0
         self._tlog = open(tlog, "wb") if tlog is not None else None
         self._wall = wall_clock_log
         self.coord = None
@@ -236,29 +247,83 @@ class AutopilotLink:
             self._flush_up(self.clock_s)
         n = 0
         while True:
-            m = self.conn.recv_msg()
-            if m is None:
+            msgs = self._recv_msgs()
+            if msgs is None:
                 return n
-            if not self._admit(m):
-                continue
-            n += 1
-            self.received += 1
-            self.last[m.get_type()] = m
-            self._observe(m)
-            self._log(m.get_msgbuf())
+            admitted = 0
+            for m in msgs:
+                if not self._admit(m):
+                    continue
+                admitted += 1
+                n += 1
+                self.received += 1
+                self.last[m.get_type()] = m
+                self._observe(m)
+                self._log(m.get_msgbuf())
+            if self._per_datagram and not admitted:
+                self.rx_dgrams_rejected += 1
 
     def wait(self, mtype: str, timeout_s: float, cond=None):
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            m = self.conn.recv_match(blocking=True, timeout=0.1)
-            if m is None or not self._admit(m):
-                continue
-            self.last[m.get_type()] = m
-            self._observe(m)
-            self._log(m.get_msgbuf())
-            if m.get_type() == mtype and (cond is None or cond(m)):
-                return m
+            if self._per_datagram:
+                msgs = self._recv_msgs()
+                if msgs is None:
+                    select.select([self.conn.port], [], [], 0.1)
+                    continue
+            else:
+                m = self.conn.recv_match(blocking=True, timeout=0.1)
+                msgs = [] if m is None else [m]
+            found, admitted = None, 0
+            for m in msgs:          # every message of the datagram is taken, the first match returned
+                if not self._admit(m):
+                    continue
+                admitted += 1
+                self.last[m.get_type()] = m
+                self._observe(m)
+                self._log(m.get_msgbuf())
+                if found is None and m.get_type() == mtype and (cond is None or cond(m)):
+                    found = m
+            if self._per_datagram and not admitted:
+                self.rx_dgrams_rejected += 1
+            if found is not None:
+                return found
         return None
+
+    @property
+    def _per_datagram(self) -> bool:
+        return isinstance(self.conn, mavutil.mavudp)
+
+    def _recv_msgs(self) -> list | None:
+        """Messages of the next waiting input (None: nothing waiting). UDP: one datagram decoded ON
+        ITS OWN (:meth:`_datagram_msgs`); serial / TCP: pymavlink's stream parser, one message."""
+        if not self._per_datagram:
+            m = self.conn.recv_msg()
+            return None if m is None else [m]
+        data = self.conn.recv()
+        if not data:
+            return None
+        return self._datagram_msgs(bytes(data))
+
+    def _datagram_msgs(self, data: bytes) -> list:
+        """Decode one UDP datagram by itself: a truncated or length-corrupted frame at its end is
+        discarded (counted ``partial``) instead of swallowing the start of the next datagram, which
+        pymavlink's stream parser does (measured: fuzzing a companion's link that way lost 30 % of
+        the autopilot's real telemetry)."""
+        mav = self.mav
+        self.rx_dgrams += 1
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except Exception:           # a malformed frame pymavlink raises on: dropped, counted
+            msgs = []
+            self.rx_rejected["bad_data"] += 1
+        if mav.buf_len() > 0:
+            self.rx_rejected["partial"] += 1
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
+        return msgs
 
     # ------------------------------------------------------------ send
     def _send(self, msg) -> None:

@@ -4,6 +4,10 @@ Two targets, each a real OS process fed over its real transport:
 
 * MAVLink: :func:`sitl.fuzz.fuzz_sitl`: malformed datagrams into ``skyweave sitl`` over UDP
   (accounting in :mod:`sitl.fuzz`).
+* MAVLink into the companions (``link_frames``): while the same mission flies, malformed
+  datagrams (:func:`companion_link_frames`) go to each companion's autopilot link (its UDP
+  port, found from ``/proc``); per datagram the companion reads the autopilot's datagrams (the
+  autopilot's ``sent``) plus ours, and counts the ones from which it admitted no message.
 * Zenoh: :func:`fuzz_mission`: a lockstep mission (``skyweave mission run``, N UAVs: MUAV,
   world, companions, JSBSim autopilots) flies while a fuzzer session puts
   :func:`companion.mesh.fuzz.mesh_payloads` (every case invalid by construction) on the keys
@@ -171,8 +175,145 @@ class MeshFuzzer(threading.Thread):
                     pass
 
 
+def udp_sockets_of(pid: int) -> list[tuple[str, int]]:
+    """``(local address, port)`` of process ``pid``'s IPv4 UDP sockets (Linux ``/proc``)."""
+    import os
+
+    inodes = set()
+    d = f"/proc/{pid}/fd"
+    for fd in os.listdir(d):
+        try:
+            t = os.readlink(f"{d}/{fd}")
+        except OSError:
+            continue
+        if t.startswith("socket:["):
+            inodes.add(t[8:-1])
+    out = []
+    with open("/proc/net/udp") as f:
+        for line in f.read().splitlines()[1:]:
+            cols = line.split()
+            if len(cols) > 9 and cols[9] in inodes:
+                a, port = cols[1].split(":")
+                addr = ".".join(str(int(a[i:i + 2], 16)) for i in (6, 4, 2, 0))
+                out.append((addr, int(port, 16)))
+    return out
+
+
+def companion_mavlink_ports(mission: str) -> dict[int, int]:
+    """UDP port of each running companion's MAVLink link (``udpout``: the socket bound to 0.0.0.0;
+    its lockstep socket is on 127.0.0.1), found from ``/proc`` by its ``--mission`` argument."""
+    import os
+
+    out = {}
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"companion.companion_proc" not in argv or b"--mission" not in argv:
+            continue
+        if argv[argv.index(b"--mission") + 1].decode() != mission:
+            continue
+        uid = int(argv[argv.index(b"--uav-id") + 1])
+        try:
+            ports = [p for a, p in udp_sockets_of(int(name)) if a == "0.0.0.0"]
+        except OSError:
+            continue
+        if ports:
+            out[uid] = ports[0]
+    return out
+
+
+def companion_link_frames(rng, n: int, autopilot_sysid: int) -> list[tuple[str, bytes]]:
+    """Malformed MAVLink for a companion's link: :func:`sitl.fuzz.mavlink_frames` (from system 255)
+    and, 1 in 10, telemetry SPOOFING the autopilot's system id with NaN / inf / absurd fields."""
+    from sitl.fuzz import mavlink, mavlink_frames
+
+    out = []
+    g = mavlink.MAVLink(None, srcSystem=int(autopilot_sysid), srcComponent=1)
+    bad = (float("nan"), float("inf"), -float("inf"), 1e9)
+    for kind, data in mavlink_frames(rng, n, autopilot_sysid):
+        if rng.random() < 0.1:
+            v = bad[int(rng.integers(len(bad)))]
+            j = int(rng.integers(3))
+            m = (g.local_position_ned_encode(1000, v, 0.0, -100.0, 25.0, 0.0, 0.0) if j == 0 else
+                 g.attitude_encode(1000, 0.0, v, 0.0, 0.0, 0.0, 0.0) if j == 1 else
+                 g.vfr_hud_encode(v, 25.0, 90, 50, 100.0, 0.0))
+            kind, data = "spoofed_bad_telemetry", bytes(m.pack(g))
+        out.append((kind, data))
+    return out
+
+
+class CompanionLinkFuzzer(threading.Thread):
+    """Sends :func:`companion_link_frames` to every companion's MAVLink port while the mission flies:
+    ``burst`` datagrams per companion per mission tick (the companion reads its socket once per
+    cycle; its receive buffer must not overflow)."""
+
+    def __init__(self, mission: str, endpoint: str, uav_ids, frames: dict[int, list], *, burst: int = 50) -> None:
+        super().__init__(daemon=True)
+        self.mission, self.endpoint, self.uav_ids, self.frames, self.burst = (mission, endpoint, list(uav_ids), frames,
+                                                                              burst)
+        self.n_ticks = 0
+        self.sent = {u: 0 for u in self.uav_ids}
+        self.ports: dict[int, int] = {}
+        self.abort = threading.Event()
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        import socket
+
+        from companion.mesh.keys import Keys
+        from companion.mesh.session import open_session
+
+        sess = None
+        try:
+            end = time.monotonic() + 180.0
+            while sess is None:
+                try:
+                    sess = open_session("client", connect=[self.endpoint])
+                except Exception:
+                    if time.monotonic() > end:
+                        raise
+                    time.sleep(0.1)
+
+            def on_tick(sample):
+                self.n_ticks += 1
+
+            sess.declare_subscriber(Keys(self.mission).tick, on_tick)
+            while set(self.ports) != set(self.uav_ids):
+                if time.monotonic() > end or self.abort.is_set():
+                    raise TimeoutError(f"companion MAVLink ports not found: {self.ports}")
+                self.ports = companion_mavlink_ports(self.mission)
+                time.sleep(0.1)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                last = self.n_ticks
+                while not self.abort.is_set() and any(self.sent[u] < len(self.frames[u]) for u in self.uav_ids):
+                    now = self.n_ticks
+                    if now == last:
+                        time.sleep(0.002)
+                        continue
+                    last = now
+                    for u in self.uav_ids:
+                        i = self.sent[u]
+                        for _, data in self.frames[u][i:i + self.burst]:
+                            sock.sendto(data, ("127.0.0.1", self.ports[u]))
+                            self.sent[u] += 1
+            finally:
+                sock.close()
+        except BaseException as exc:
+            self.error = exc
+        finally:
+            if sess is not None:
+                sess.close()
+
+
 def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60.0, out: Path | None = None,
-                 progress: bool = True, scenario: str = "fixedwing") -> tuple[list[FuzzResult], dict]:
+                 progress: bool = True, scenario: str = "fixedwing",
+                 link_frames: int = 0) -> tuple[list[FuzzResult], dict]:
     """Fuzz a live mission's Zenoh subscriptions with ``n`` invalid payloads (module docstring);
     returns one :class:`FuzzResult` per process and diagnostics."""
     from companion.mesh.fuzz import expected_drops, mesh_payloads, subscriptions
@@ -194,6 +335,15 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     port = free_tcp_port()
     fz = MeshFuzzer(router_endpoint(port), keys, ids, made.cases, progress=progress)
     fz.start()
+    cl = None
+    if link_frames:
+        lrng = np.random.default_rng([seed, 2])
+        # spread over about half of the mission's cycles (the companion reads once per cycle)
+        burst = max(50, int(np.ceil(link_frames / (0.5 * max(scn.n_steps, 1)))))
+        cl = CompanionLinkFuzzer(mission, router_endpoint(port), ids,
+                                 {u: companion_link_frames(lrng, link_frames, 1 + i) for i, u in enumerate(ids)},
+                                 burst=burst)
+        cl.start()
     t0 = time.perf_counter()
     try:
         summary = run(argv + ["--port", str(port)] + ([] if progress else ["--quiet"]))
@@ -201,6 +351,9 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
         fz.join(10.0)           # the fence's last ticks are in by now, or never will be
         fz.abort.set()
         fz.join(60.0)
+        if cl is not None:
+            cl.abort.set()
+            cl.join(30.0)
     wall = time.perf_counter() - t0
     n_cycles = int(summary.get("cycles", 0))
     sense_every = int(round(scn.sensing.period_s / scn.dt_s))
@@ -222,7 +375,20 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
         rows.append(FuzzResult(f"{proc} (zenoh)", expect[proc], int(mesh["dropped"]) + accepted,
                                int(mesh["dropped"]), accepted, crashes, 0,
                                {"reasons": mesh.get("reasons", {}), "received": mesh["received"]}))
+    for u in ids if cl is not None else ():
+        # per datagram: the companion reads the autopilot's datagrams (its stats' "sent") and ours
+        f, fs = records[f"companion{u}"], out / "logs" / f"sitl{u}.json"
+        rec = json.loads(f.read_text()) if f.exists() else None
+        ap_sent = json.loads(fs.read_text()).get("sent", 0) if fs.exists() else 0
+        rej = (rec or {}).get("mavlink_rejected", {})
+        received = int((rec or {}).get("mavlink_rx_dgrams", 0)) - ap_sent
+        dropped = int((rec or {}).get("mavlink_rx_dgrams_rejected", 0))
+        crashes = int(rec is None) + int(status != "ok") + int(bool(lost))
+        rows.append(FuzzResult(f"companion{u} MAVLink link (UDP)", cl.sent[u], received, dropped, received - dropped,
+                               crashes, 0, {"rejected": rej, "mavlink_received": (rec or {}).get("mavlink_received"),
+                                            "autopilot_datagrams": ap_sent, "port": cl.ports.get(u)}))
     diag = {"status": status, "lost_uavs": lost, "cycles": n_cycles, "fuzz_sent": fz.sent,
+            "link_fuzzer_error": repr(cl.error) if cl is not None and cl.error else None,
             "observer_invalid": fz.observed_invalid, "fence_ok": fz.fence_ok, "ticks_after_fence": fz.ticks_after_fence,
             "fuzzer_error": repr(fz.error) if fz.error else None, "send_wall_s": fz.send_wall_s, "wall_s": wall,
             "codec_accepted_mutations": made.codec_accepted, "run_dir": str(out),
@@ -243,6 +409,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fuzz_links.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--mavlink", type=int, default=100_000, help="malformed MAVLink datagrams (default %(default)s)")
     ap.add_argument("--zenoh", type=int, default=100_000, help="malformed Zenoh payloads (default %(default)s)")
+    ap.add_argument("--link", type=int, default=50_000,
+                    help="malformed MAVLink datagrams into EACH companion's autopilot link during the mission "
+                         "(default %(default)s)")
     ap.add_argument("--uavs", type=int, default=2, help="UAVs of the fuzzed mission (default %(default)s)")
     ap.add_argument("--duration", type=float, default=400.0,
                     help="simulated seconds of the fuzzed mission: it must outlast the fuzz (default %(default)s)")
@@ -257,9 +426,9 @@ def main(argv: list[str] | None = None) -> int:
         r = fuzz_sitl(a.mavlink, a.seed, model=a.model, progress=not a.quiet)
         rows.append(r)
         diag["mavlink"] = r.detail
-    if a.zenoh:
+    if a.zenoh or a.link:
         mr, d = fuzz_mission(a.zenoh, a.seed, uavs=a.uavs, duration_s=a.duration, out=a.out / "mission",
-                             progress=not a.quiet)
+                             progress=not a.quiet, link_frames=a.link)
         rows += mr
         diag["zenoh"] = d
     table = format_table(rows)

@@ -1,6 +1,7 @@
 """Fuzz of live processes (scripts/fuzz_links.py at 5 000 + 5 000): malformed MAVLink into a real
 `skyweave sitl` over UDP and malformed Zenoh payloads into a flying lockstep mission (MUAV, world,
-companions, launcher): zero crashes, every input counted by the process that received it."""
+companions, launcher) and into each companion's MAVLink link: zero crashes, every input counted
+by the process that received it, and the fuzzed mission flies exactly as the same mission unfuzzed."""
 
 from __future__ import annotations
 
@@ -30,13 +31,35 @@ def test_mavlink_fuzz_into_live_autopilot_zero_crashes_every_datagram_counted():
     assert d["health"] == {"param_echoed": True, "heartbeat": True, "guided": True, "armed": True, "acks": 2}
 
 
-def test_zenoh_fuzz_into_flying_mission_zero_crashes_every_payload_counted(tmp_path):
-    rows, diag = fuzz_mission(N, seed=11, uavs=2, duration_s=60.0, out=tmp_path / "mission", progress=False)
+def test_zenoh_and_companion_link_fuzz_into_flying_mission_zero_crashes_every_input_counted(tmp_path):
+    import numpy as np
+
+    from companion.mission.launcher import run
+
+    rows, diag = fuzz_mission(N, seed=11, uavs=2, duration_s=60.0, out=tmp_path / "mission", progress=False,
+                              link_frames=N // 2)
     print(format_table(rows))
-    assert diag["fuzzer_error"] is None, diag
+    assert diag["fuzzer_error"] is None and diag["link_fuzzer_error"] is None, diag
     assert diag["status"] == "ok" and diag["lost_uavs"] == [], diag
     assert diag["fuzz_sent"] == N and diag["observer_invalid"] == N and diag["fence_ok"], diag
     assert diag["codec_accepted_mutations"] == {}
-    for r in rows:
+    mesh = [r for r in rows if r.target.endswith("(zenoh)")]
+    links = [r for r in rows if "MAVLink link" in r.target]
+    assert len(mesh) == 5 and len(links) == 2
+    for r in mesh:
         assert r.crashes == 0, r
         assert r.sent > 0 and r.dropped == r.sent and r.accepted == 0, r
+    for r in links:
+        assert r.crashes == 0 and r.sent == N // 2, r
+        assert r.received == r.sent and r.dropped + r.accepted == r.sent, r        # every datagram counted
+        # accepted = well-formed frames that carry the autopilot's system id by chance (random sender ids)
+        assert r.accepted <= 0.002 * r.sent, r
+        assert r.detail["rejected"]["bad_fields"] > 0 and r.detail["rejected"]["other_sender"] > 0, r
+    # none of it changed the flight: bit-identical to the same mission without any fuzz
+    s = run(["fixedwing", "--out", str(tmp_path / "nominal"), "--quiet", "--no-plots", "--seed", "11", "--uavs", "2",
+             "--duration", "60", "--mission", "fz11"])
+    assert s["status"] == "ok"
+    for u in (1, 2):
+        a, b = np.load(tmp_path / "nominal" / f"uav{u}.npz"), np.load(tmp_path / "mission" / f"uav{u}.npz")
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"uav{u} {k}")

@@ -1,0 +1,61 @@
+"""Input validation of the companion's MAVLink link (companion.link.AutopilotLink): only the
+autopilot's decodable, finite telemetry is taken, each UDP datagram is decoded on its own, and
+everything dropped is counted (real UDP sockets on loopback, no autopilot process)."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+from companion.link import AutopilotLink
+from sitl.mavlink_surface import mavlink
+
+
+@pytest.fixture()
+def link():
+    lk = AutopilotLink("udpout:127.0.0.1:9", target_system=1)
+    lk.heartbeat()                      # binds the link's UDP socket (udpout: on first send)
+    yield lk
+    lk.close()
+
+
+def _send_all(link, datagrams) -> None:
+    port = link.conn.port.getsockname()[1]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for d in datagrams:
+            s.sendto(d, ("127.0.0.1", port))
+    time.sleep(0.05)
+
+
+def _lp(sysid: int, x: float):
+    g = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    return bytes(g.local_position_ned_encode(1000, x, 2.0, -100.0, 25.0, 0.0, 0.0).pack(g))
+
+
+def test_only_the_autopilots_finite_telemetry_is_taken_the_rest_counted(link):
+    good = _lp(1, 10.0)
+    _send_all(link, [_lp(7, 99.0),                 # another system
+                     _lp(1, float("nan")),         # NaN
+                     _lp(1, 1e9),                  # absurd
+                     b"\x00garbage\xfd\x09",       # undecodable
+                     good])
+    n = link.drain()
+    assert n == 1 and link.last["LOCAL_POSITION_NED"].x == pytest.approx(10.0)
+    r = link.rx_rejected
+    assert r["other_sender"] == 1 and r["bad_fields"] == 2 and r["bad_data"] >= 1 and r["partial"] == 1
+    assert link.rx_dgrams == 5 and link.rx_dgrams_rejected == 4
+
+
+def test_a_truncated_frame_does_not_swallow_the_next_datagram(link):
+    good = _lp(1, 42.0)
+    trunc = _lp(1, 1.0)[:8]                       # header says 28 payload bytes; only 8 bytes arrive
+    _send_all(link, [trunc, good])
+    assert link.drain() == 1 and link.last["LOCAL_POSITION_NED"].x == pytest.approx(42.0)
+    assert link.rx_rejected["partial"] == 1 and link.rx_dgrams_rejected == 1
+    # pymavlink's stream parser, fed the same two datagrams, loses the good frame
+    mav = mavlink.MAVLink(None)
+    mav.robust_parsing = True
+    got = (mav.parse_buffer(trunc) or []) + (mav.parse_buffer(good) or [])
+    assert not any(m.get_type() == "LOCAL_POSITION_NED" for m in got)
