@@ -89,6 +89,12 @@ class _AlternatingStarts:
         return self._resets_since_seed % 2 == 1
 #: Look-ahead of the VFT in the observation (see module doc "VFT look-ahead"), s.
 DEFAULT_LOOKAHEAD_S = {"paper": 1.0, "fixedwing": 2.0}
+#: Velocity reference of the reward's e_v: ``leader`` (eq. (14) as printed: the virtual leader's velocity;
+#: the default, and always the observation's e_v slot) or ``vft`` (the velocity of the UAV's own VFT slot,
+#: which differs from the leader's in turns and while the eq. (10)-(11) bearing turns; with the 0.95 weight
+#: of the following phase the printed e_v rewards matching the LEADER's velocity 19x more than holding the
+#: slot). An option only: tried for fixedwing, it did not remove the standoff (README "AWPF").
+VELOCITY_REFERENCES: tuple[str, ...] = ("leader", "vft")
 #: Training leader headings: ``any`` (mean track uniform in [-pi, pi), :func:`paths.random_path_any_heading`;
 #: the default) or ``outward`` (within +-60 deg of radially outward from a start near [100, 100, 50] m, the
 #: first session's distribution, kept for reproducing its figures).
@@ -162,8 +168,11 @@ class AwpfEnv(_AlternatingStarts, gym.Env):
     def __init__(self, variant: str = "awpf", dynamics: str = "paper", episode_s: float | None = None,
                  formation_radius_m: float = P.FORMATION_RADIUS_M, lookahead_s: float | None = None,
                  max_error_m: float = DIVERGENCE_GUARD_M, velocity_lag_s: float | None = None,
-                 headings: str = "any") -> None:
+                 headings: str = "any", velocity_reference: str = "leader") -> None:
         self.max_error_m = float(max_error_m)
+        if velocity_reference not in VELOCITY_REFERENCES:
+            raise ValueError(f"AwpfEnv: velocity_reference must be one of {VELOCITY_REFERENCES}, got {velocity_reference!r}")
+        self.velocity_reference = velocity_reference
         if headings not in HEADINGS:
             raise ValueError(f"AwpfEnv: headings must be one of {HEADINGS}, got {headings!r}")
         self.headings = headings
@@ -196,10 +205,17 @@ class AwpfEnv(_AlternatingStarts, gym.Env):
         o[OBS_ED] = self.errors()[0] / ED_SCALE_M
         return np.clip(o, -OBS_BOUND, OBS_BOUND)
 
+    def vft_velocity(self, t_s: float) -> np.ndarray:
+        """Velocity of the VFT slot ``d u_ie / dt`` at ``t_s`` (central difference over +-0.1 s), ``[3]`` m/s."""
+        h = P.GRID_DT_S
+        t0, t1 = max(t_s - h, 0.0), min(t_s + h, self.path.duration_s)
+        return (self._vft(t1) - self._vft(t0)) / (t1 - t0)
+
     def errors(self) -> tuple[float, float]:
-        """Current ``(e_d, e_v)`` (eq. 13, 14), m and m/s."""
+        """Current ``(e_d, e_v)`` (eq. 13, 14), m and m/s; ``e_v`` against the reward's velocity reference."""
         e_d = float(R.distance_error(self._vft(self.t_s), self.dyn.pos[0]))
-        e_v = float(R.velocity_error(self.path.velocity(self.t_s), self.dyn.vel[0]))
+        ref = self.path.velocity(self.t_s) if self.velocity_reference == "leader" else self.vft_velocity(self.t_s)
+        e_v = float(R.velocity_error(ref, self.dyn.vel[0]))
         return e_d, e_v
 
     def reset(self, *, seed=None, options=None):
@@ -368,7 +384,7 @@ def formation_starts(n_uav: int) -> list[tuple[float, float, float]]:
 
 def make_env(variant: str, dynamics: str = "paper", episode_s: float | None = None,
              lookahead_s: float | None = None, velocity_lag_s: float | None = None,
-             headings: str = "any", formation_guard: str = "max") -> gym.Env:
+             headings: str = "any", formation_guard: str = "max", velocity_reference: str = "leader") -> gym.Env:
     """The training environment of ``variant`` (``fwpf-d-f`` -> FormationEnv of 5 UAVs, paper dynamics)."""
     if variant == "fwpf-d-f":
         if dynamics != "paper":
@@ -379,4 +395,4 @@ def make_env(variant: str, dynamics: str = "paper", episode_s: float | None = No
             env.lookahead_s = float(lookahead_s)
         return env
     return AwpfEnv(variant, dynamics, episode_s, lookahead_s=lookahead_s, velocity_lag_s=velocity_lag_s,
-                   headings=headings)
+                   headings=headings, velocity_reference=velocity_reference)

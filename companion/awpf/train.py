@@ -35,7 +35,35 @@ from companion.awpf.networks import Actor, Critic
 
 @dataclass
 class DdpgConfig:
-    """DDPG hyperparameters. Table 1 gives the first six; the rest are Skyweave's documented choices."""
+    """DDPG hyperparameters. Table 1 gives the first six; the rest are Skyweave's documented choices.
+
+    Documented additions of the second session (all off by default, so the defaults are the first
+    session's DDPG; the shipped policies and the benchmark set them, see README "AWPF" and
+    ``scripts/train_awpf.py``):
+
+    * ``headings`` ``any``: training leader paths with every mean track (the first session's paths
+      only headed radially outward +-60 deg, and the mission runner had to rotate the policy into
+      that frame); default ``any``.
+    * ``residual_mps``/``residual_base``/``final_init``: the actor outputs the commanded velocity as a
+      bounded residual around a base command (``networks.Actor``): ``reach`` = ``(u_ie(t+L) - u)/L``,
+      the velocity that reaches the observed VFT slot in the look-ahead ``L`` (on station: the VFT's
+      velocity, i.e. the leader velocity the observation implies); ``velocity`` = the own velocity.
+      The base law alone is reported next to every trained figure (it follows to 0.00 m in ``paper``
+      and 0.03 m in ``fixedwing``), so what DDPG adds or costs is visible.
+    * ``actor_delay_steps``: critic burn-in (no actor update for this many steps after the warm-up);
+      measured: without it the untrained critic's gradients pushed a residual actor to +-3 m/s within
+      ~10 episodes (paper: 0 -> 3 m following error).
+    * ``actor_every`` (TD3's policy delay), ``target_noise_mps`` (TD3's target policy smoothing; one
+      critic, so still DDPG), ``updates_per_step``, ``n_step`` (n-step targets), ``critic_miss``
+      (critic input: the predicted miss of the VFT slot): implemented and tried; not used by the
+      shipped policies unless their manifest/README says so.
+    * ``velocity_reference`` ``vft``: the reward's e_v against the VFT slot's velocity instead of the
+      leader's (eq. 14 as printed); an option, tried for ``fixedwing``, not used by the shipped policies.
+    * ``shared_actor`` (default for ``fwpf-d-f``): one per-UAV actor shared over the formation, and
+      ``formation_guard`` ``max``: the 300 m divergence cut per UAV.
+    * evaluation every ``eval_every`` episodes (default 1): the noise-free return on which
+      convergence is judged (``evaluate.episodes_to_convergence_eval``).
+    """
 
     # --- what to train ---
     variant: str = "awpf"            #: awpf | fwpf-d | fwpf-dv | fwpf-d-f
@@ -47,6 +75,7 @@ class DdpgConfig:
     velocity_lag_s: float | None = None  #: ``paper`` dynamics velocity lag; None -> env default
     headings: str = "any"            #: training leader headings: any (default) | outward (first session)
     formation_guard: str = "max"     #: fwpf-d-f divergence guard: max (any UAV > 300 m) | mean
+    velocity_reference: str = "leader"   #: reward e_v against: leader (eq. 14 as printed) | vft (own slot)
     # --- Table 1 ---
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
@@ -136,10 +165,11 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
 
     # ---- 2. environment, networks, targets, optimisers ----
     env = env if env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s, cfg.lookahead_s,
-                                                    cfg.velocity_lag_s, cfg.headings, cfg.formation_guard)
+                                                    cfg.velocity_lag_s, cfg.headings, cfg.formation_guard,
+                                                    cfg.velocity_reference)
     eval_env = eval_env if eval_env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s,
                                                               cfg.lookahead_s, cfg.velocity_lag_s, cfg.headings,
-                                                              cfg.formation_guard)
+                                                              cfg.formation_guard, cfg.velocity_reference)
     obs_dim = env.observation_space.shape[0]
     act_dim = env.action_space.shape[0]
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
@@ -195,7 +225,8 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     eval_w.writeheader()
     result = TrainResult(actor=actor, out_dir=out)
     meta = {k: v for k, v in asdict(cfg).items()
-            if k in ("variant", "dynamics", "seed", "episodes", "episode_s", "headings", "residual_mps")}
+            if k in ("variant", "dynamics", "seed", "episodes", "episode_s", "headings", "residual_mps",
+                     "velocity_reference")}
     meta["shared"] = shared
     meta["lookahead_s"] = float(getattr(env, "lookahead_s", 0.0))
     meta["velocity_lag_s"] = float(getattr(getattr(env, "dyn", None), "tau_s", 0.0))

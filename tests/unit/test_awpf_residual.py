@@ -115,3 +115,26 @@ def test_convergence_on_evaluation_returns_hand_points():
     assert E.episodes_to_convergence(r) == 13
     with pytest.raises(ValueError):
         E.episodes_to_convergence_eval(ep[:-1], r)
+
+
+def test_vft_velocity_reference():
+    # a UAV flying exactly on its VFT with the VFT's velocity has e_v = 0 against the slot but not against
+    # the leader when the eq. (10)-(11) bearing turns (leader passing the origin at 150-300 m)
+    path = P.smooth_path([-300.0, 200.0, 50.0], 60.0, 16.0, 0.0, 0.0, 0.0, 0.0, (0.0,), (0.1,), (0.0,), 0.0, 0.1, 0.0)
+    env = AwpfEnv("awpf", "paper", 20.0, velocity_reference="vft")
+    env.reset(seed=0, options={"path": path, "beta_rad": 0.5})
+    t = 10.0
+    env.t_s = t
+    v = env.vft_velocity(t)
+    np.testing.assert_allclose(v, (env._vft(t + 1e-3) - env._vft(t - 1e-3)) / 2e-3, atol=1e-2)
+    env.dyn.reset(env._vft(t), v)
+    e_d, e_v = env.errors()
+    assert e_d == pytest.approx(0.0, abs=1e-9) and e_v == pytest.approx(0.0, abs=1e-9)
+    lead = AwpfEnv("awpf", "paper", 20.0)
+    lead.reset(seed=0, options={"path": path, "beta_rad": 0.5})
+    lead.t_s = t
+    lead.dyn.reset(env._vft(t), v)
+    # slot speed relative to the leader: r_f * bearing rate = 20 m * 16 m/s * cos(...) / r  ~ 0.6-0.9 m/s here
+    assert lead.errors()[1] > 0.3
+    with pytest.raises(ValueError, match="velocity_reference"):
+        AwpfEnv("awpf", "paper", 20.0, velocity_reference="nope")
