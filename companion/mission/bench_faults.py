@@ -126,6 +126,12 @@ def run_rows(scenario: str, out: Path, *, duration_s: float | None, seed: int, d
     from companion.mission.launcher import run
     from companion.mission.mesh_record import load_faults, load_run
 
+    if duration_s is not None:
+        for r in rows(partition_start_s, blackout_start_s, turn_entry_partition_s):
+            if r.window_s is not None and (only is None or r.name in only) and r.window_s[1] >= duration_s:
+                raise ValueError(f"row {r.name!r}: its fault window {r.window_s} s does not end before "
+                                 f"--duration {duration_s} s (move it with --partition-start / --blackout-start / "
+                                 f"--turn-entry-partition)")
     out.mkdir(parents=True, exist_ok=True)
     results = []
     runs = {}
