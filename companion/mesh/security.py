@@ -235,7 +235,7 @@ class MeshSecurity:
             if v is None:
                 return None
             q = Path(v)
-            q = q if q.is_absolute() else path.parent / q
+            q = q if q.is_absolute() else (path.parent / q).resolve()
             if not q.is_file():
                 raise ValueError(f"mesh security file {path}: {name} {q} does not exist")
             return q

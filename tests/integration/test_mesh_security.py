@@ -299,3 +299,38 @@ def test_running_secure_mission_ignores_an_insider_and_flies_as_without_security
     assert set(ra.arrays) == set(rb.arrays) and "vft_enu_m" in ra.arrays
     for k in ra.arrays:
         np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
+
+
+def test_generated_json5_files_open_real_sessions(tmp_path):
+    """The JSON5 files of `python -m companion.mesh.security --out` (what `zenohd -c` and zenoh's own
+    tools read) work: a router from router.json5, the MUAV and UAV 2 from their client files; the
+    ACL in the file holds (UAV 2 cannot publish VFTs)."""
+    import json
+
+    import zenoh
+
+    from companion.mesh.security import main
+
+    port = free_tcp_port()
+    assert main(["--out", str(tmp_path / "m"), "--mission", MISSION, "--uavs", "1", "2", "3", "--port", str(port)]) == 0
+
+    def cfg(name, endpoint_key, endpoint):
+        c = zenoh.Config.from_file(str(tmp_path / "m" / name))
+        c.insert_json5(endpoint_key, json.dumps([endpoint]))
+        return c
+
+    router = zenoh.open(cfg("router.json5", "listen/endpoints", f"tls/127.0.0.1:{port}"))
+    muav = MeshNode(K, zenoh.open(cfg("client-muav.json5", "connect/endpoints", f"tls/localhost:{port}")))
+    uav2 = MeshNode(K, zenoh.open(cfg("client-uav2.json5", "connect/endpoints", f"tls/localhost:{port}")))
+    rx = Receiver(MeshNode(K, zenoh.open(cfg("client-uav1.json5", "connect/endpoints", f"tls/localhost:{port}"))))
+    try:
+        rng = np.random.default_rng(0)
+        assert _until(lambda: muav.publish(K.vfts, _vfts(1, rng)), lambda: rx.seen("vfts", 1, 1))
+        uav2.publish(K.vfts, _vfts(INJECTED_CYCLE, rng))
+        uav2.publish(K.state(2), _state(2, FENCE_CYCLE))
+        assert rx.wait("state", 2, FENCE_CYCLE)
+        assert not rx.seen("vfts", None, INJECTED_CYCLE)
+    finally:
+        for n in (muav, uav2, rx.node):
+            n.close()
+        router.close()
