@@ -131,12 +131,22 @@ class UavSpec:
 
 @dataclass(frozen=True)
 class LeaderSegment:
-    """Constant speed / turn rate / climb rate for ``duration_s`` (turn > 0: left, CCW)."""
+    """Turn rate / climb rate for ``duration_s`` (turn > 0: left, CCW) at horizontal speed ``speed_mps``,
+    or, with ``speed_end_mps`` (None: constant), a speed ramping linearly from ``speed_mps`` to
+    ``speed_end_mps`` over the segment (constant acceleration along the track)."""
 
     duration_s: float
     speed_mps: float
     turn_rate_rad_s: float = 0.0
     climb_rate_mps: float = 0.0
+    speed_end_mps: float | None = None
+
+    def speed_at(self, tau_s: float) -> float:
+        """Horizontal speed ``tau_s`` s into the segment, m/s."""
+        if self.speed_end_mps is None:
+            return self.speed_mps
+        f = min(max(tau_s / self.duration_s, 0.0), 1.0)
+        return self.speed_mps + f * (self.speed_end_mps - self.speed_mps)
 
 
 @dataclass(frozen=True)
@@ -156,25 +166,37 @@ class LeaderSpec:
         t = np.arange(n) * dt_s
         ends = np.cumsum([s.duration_s for s in self.segments])
         seg = np.minimum(np.searchsorted(ends, t, side="right"), len(self.segments) - 1)
+        starts = ends - np.array([s.duration_s for s in self.segments])
         pos = np.zeros((n, 3))
         vel = np.zeros((n, 3))
         p = np.array(self.start_enu_m, dtype=np.float64)
         chi = float(self.track_rad)
         pos[0] = p
+        last = len(self.segments) - 1
         for k in range(n):
             s = self.segments[seg[k]]
-            vel[k] = (s.speed_mps * math.cos(chi), s.speed_mps * math.sin(chi), s.climb_rate_mps)
+            v0 = s.speed_at(t[k] - starts[seg[k]])
+            vel[k] = (v0 * math.cos(chi), v0 * math.sin(chi), s.climb_rate_mps)
             if k == n - 1:
                 break
-            # exact arc over one grid step with the segment of the step's start
-            w = s.turn_rate_rad_s
-            if abs(w) < 1e-12:
-                dx, dy = s.speed_mps * dt_s * math.cos(chi), s.speed_mps * dt_s * math.sin(chi)
-            else:
-                dx = s.speed_mps / w * (math.sin(chi + w * dt_s) - math.sin(chi))
-                dy = -s.speed_mps / w * (math.cos(chi + w * dt_s) - math.cos(chi))
-            p = p + np.array([dx, dy, s.climb_rate_mps * dt_s])
-            chi += w * dt_s
+            # one grid step, split at segment boundaries; each piece an exact arc (mean speed of the
+            # piece for a speed ramp: exact on a straight segment)
+            a, j = t[k], int(seg[k])
+            while a < t[k] + dt_s - 1e-12:
+                g = self.segments[j]
+                b = t[k] + dt_s if j == last else min(t[k] + dt_s, float(ends[j]))
+                h = b - a
+                vm = 0.5 * (g.speed_at(a - starts[j]) + g.speed_at(b - starts[j]))
+                w = g.turn_rate_rad_s
+                if abs(w) < 1e-12:
+                    dx, dy = vm * h * math.cos(chi), vm * h * math.sin(chi)
+                else:
+                    dx = vm / w * (math.sin(chi + w * h) - math.sin(chi))
+                    dy = -vm / w * (math.cos(chi + w * h) - math.cos(chi))
+                p = p + np.array([dx, dy, g.climb_rate_mps * h])
+                chi += w * h
+                a = b
+                j = min(j + 1, last)
             pos[k + 1] = p
         return LeaderPath(dt_s=dt_s, pos_enu_m=pos, vel_enu_mps=vel)
 
@@ -260,7 +282,14 @@ class FollowerSpec:
     centre so that the leader's track is ``track_frame_deg`` (the AWPF training paths head
     radially outward from near [100, 100], i.e. about 45 deg); the command is rotated back. Exact
     for the isotropic (windless) kinematics; it lets a policy trained on outward headings fly
-    every heading of a closed circuit."""
+    every heading of a closed circuit.
+
+    ``speed_frame_mps`` (0: off): the policy is also evaluated in a frame moving along the leader's
+    track so that the leader's horizontal speed appears to be ``speed_frame_mps`` (the training
+    paths fly 12-20 m/s; the paper scenario's leader slows to the obstacle's 4.55 m/s): UAV and
+    leader velocities get the same ``c = (speed_frame_mps - |v_l,h|) t_hat`` added and the command
+    ``c`` subtracted. Exact (Galilean) for the ``paper`` kinematics below the speed limit; not for
+    fixed-wing dynamics (airspeed is not frame-invariant)."""
 
     kind: str = "policy"
     policy_name: str = "paper"
@@ -268,6 +297,7 @@ class FollowerSpec:
     dynamics: str = "paper"
     track_frame: bool = True
     track_frame_deg: float = 45.0
+    speed_frame_mps: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -373,8 +403,10 @@ def validate(s: Scenario) -> None:
         _num(f"leader.segment[{i}].speed_mps", g.speed_mps, lo=0.0, lo_open=True, hi=s.max_speed_mps)
         _num(f"leader.segment[{i}].turn_rate_deg_s", g.turn_rate_rad_s)
         _num(f"leader.segment[{i}].climb_rate_mps", g.climb_rate_mps)
-        if abs(g.climb_rate_mps) >= g.speed_mps:
-            raise ValueError(f"leader.segment[{i}].climb_rate_mps must be below speed_mps")
+        if g.speed_end_mps is not None:
+            _num(f"leader.segment[{i}].speed_end_mps", g.speed_end_mps, lo=0.0, lo_open=True, hi=s.max_speed_mps)
+        if abs(g.climb_rate_mps) >= min(g.speed_mps, g.speed_mps if g.speed_end_mps is None else g.speed_end_mps):
+            raise ValueError(f"leader.segment[{i}].climb_rate_mps must be below speed_mps (and speed_end_mps)")
     names = [o.name for o in s.obstacles]
     if len(set(names)) != len(names):
         raise ValueError(f"obstacle names must be unique, got {names}")
@@ -426,6 +458,9 @@ def validate(s: Scenario) -> None:
     _choice("follower.dynamics", fo.dynamics, DYNAMICS)
     _bool("follower.track_frame", fo.track_frame)
     _num("follower.track_frame_deg", fo.track_frame_deg, lo=-360.0, hi=360.0)
+    _num("follower.speed_frame_mps", fo.speed_frame_mps, lo=0.0, hi=s.max_speed_mps)
+    if fo.speed_frame_mps > 0 and fo.dynamics != "paper":
+        raise ValueError("follower.speed_frame_mps is only valid with follower.dynamics 'paper' (Galilean frame)")
     if not isinstance(fo.policy_name, str) or not isinstance(fo.actor_file, str):
         raise ValueError("follower.policy_name and follower.actor_file must be strings")
     if fo.dynamics == "fixedwing" and s.dt_s > se.period_s:
@@ -468,14 +503,16 @@ def scenario_from_dict(d: dict) -> Scenario:
         raise ValueError("leader.segment must be an array of tables ([[leader.segment]])")
     segs = []
     for i, g in enumerate(L["segment"]):
-        g = _table(f"leader.segment[{i}]", g, {"duration_s", "speed_mps", "turn_rate_deg_s", "climb_rate_mps"},
-                   {"duration_s", "speed_mps"})
+        g = _table(f"leader.segment[{i}]", g, {"duration_s", "speed_mps", "turn_rate_deg_s", "climb_rate_mps",
+                                               "speed_end_mps"}, {"duration_s", "speed_mps"})
         segs.append(LeaderSegment(duration_s=_num(f"leader.segment[{i}].duration_s", g["duration_s"]),
                                   speed_mps=_num(f"leader.segment[{i}].speed_mps", g["speed_mps"]),
                                   turn_rate_rad_s=math.radians(_num(f"leader.segment[{i}].turn_rate_deg_s",
                                                                     g.get("turn_rate_deg_s", 0.0))),
                                   climb_rate_mps=_num(f"leader.segment[{i}].climb_rate_mps",
-                                                      g.get("climb_rate_mps", 0.0))))
+                                                      g.get("climb_rate_mps", 0.0)),
+                                  speed_end_mps=(None if "speed_end_mps" not in g else
+                                                 _num(f"leader.segment[{i}].speed_end_mps", g["speed_end_mps"]))))
     leader = LeaderSpec(start_enu_m=_vec3("leader.start_enu_m", L["start_enu_m"]),
                         track_rad=math.radians(_num("leader.track_deg", L["track_deg"])),
                         segments=tuple(segs), description=str(L.get("description", "")))

@@ -157,18 +157,28 @@ class DeadbeatFollower:
 
 class PolicyFollower:
     """AWPF actor (``companion.awpf.policy``) on the observation the trainer used
-    (``AwpfEnv._obs``: VFT slot = ``u_ie(t + L)`` with the policy's look-ahead ``L``, ``e_d`` slot =
-    ``|u_ie(t) - u|``, clipped)."""
+    (``companion.awpf.observation.training_observation``: VFT slot = ``u_ie(t + L)`` with the policy's
+    look-ahead ``L``, ``e_d`` slot = ``|u_ie(t) - u|``, clipped).
 
-    def __init__(self, act_fn, name: str, lookahead_s: float = 0.0, track_frame_deg: float | None = None) -> None:
+    ``track_frame_deg`` (None: off): rotate the horizontal plane about the formation centre so that
+    the leader's track is this angle, rotate the command back. ``speed_frame_mps`` (0: off): add
+    ``c = (speed_frame_mps - |v_l,h|) t_hat`` to the UAV and leader velocities (a frame moving along
+    the track, in which the leader flies ``speed_frame_mps``; the look-ahead VFT moves by ``c L``)
+    and subtract it from the command.
+    Both are exact symmetries of the windless ``paper`` kinematics (below the speed limit)."""
+
+    def __init__(self, act_fn, name: str, lookahead_s: float = 0.0, track_frame_deg: float | None = None,
+                 speed_frame_mps: float = 0.0) -> None:
         self.act_fn = act_fn
         self.name = name
         self.lookahead_s = float(lookahead_s)
         self.track_frame_deg = track_frame_deg
+        self.speed_frame_mps = float(speed_frame_mps)
+        if not (np.isfinite(self.speed_frame_mps) and self.speed_frame_mps >= 0):
+            raise ValueError(f"PolicyFollower: speed_frame_mps must be >= 0, got {speed_frame_mps}")
 
     def __call__(self, pos, vel, vft_now, vft_ahead, leader_vel) -> np.ndarray:
-        from companion.awpf.env import OBS_BOUND
-        from companion.awpf.observation import ED_SCALE_M, OBS_ED, observation
+        from companion.awpf.observation import training_observation
 
         pos, vel = np.asarray(pos, dtype=np.float64), np.asarray(vel, dtype=np.float64)
         vft_now, vft_ahead = np.asarray(vft_now, dtype=np.float64), np.asarray(vft_ahead, dtype=np.float64)
@@ -183,9 +193,14 @@ class PolicyFollower:
             o = vft_now.mean(axis=0)
             pos, vft_now, vft_ahead = ((x - o) @ rot.T + o for x in (pos, vft_now, vft_ahead))
             vel, lv = vel @ rot.T, lv @ rot.T
-        obs = np.stack([observation(pos[i], vel[i], vft_ahead[i], lv) for i in range(len(pos))])
-        obs[:, OBS_ED] = np.linalg.norm(vft_now - pos, axis=1) / ED_SCALE_M
-        v = self.act_fn(np.clip(obs, -OBS_BOUND, OBS_BOUND))
+        boost = np.zeros(3)
+        vh = float(np.hypot(lv[0], lv[1]))
+        if self.speed_frame_mps > 0 and vh > 1e-6:
+            boost = (self.speed_frame_mps - vh) * np.array([lv[0] / vh, lv[1] / vh, 0.0])
+            # the frame x' = x + c (t' - t): a VFT L s ahead appears shifted by c L
+            vel, lv, vft_ahead = vel + boost, lv + boost, vft_ahead + boost * self.lookahead_s
+        obs = training_observation(pos, vel, vft_now, vft_ahead, lv)
+        v = np.asarray(self.act_fn(obs), dtype=np.float64) - boost
         return v if rot is None else v @ rot      # rot^-1 = rot^T: v_enu = v' R
 
 
@@ -197,20 +212,21 @@ def make_follower(scn: Scenario) -> Follower:
         h = DEADBEAT_HORIZON_S[fo.dynamics]
         return DeadbeatFollower(scn.dt_s if h is None else h)
     tf = fo.track_frame_deg if fo.track_frame else None
+    sf = fo.speed_frame_mps
     if fo.actor_file:
         from pathlib import Path
 
         from companion.awpf.evaluate import actor_fn
         from companion.awpf.policy import load_actor_file
 
-        return PolicyFollower(actor_fn(load_actor_file(Path(fo.actor_file))), f"file:{fo.actor_file}", look, tf)
+        return PolicyFollower(actor_fn(load_actor_file(Path(fo.actor_file))), f"file:{fo.actor_file}", look, tf, sf)
     from companion.awpf.policy import load_policy
 
     pol = load_policy(fo.policy_name)
     if pol.dynamics != fo.dynamics:
         raise ValueError(f"policy {fo.policy_name!r} was trained for dynamics {pol.dynamics!r}, "
                          f"the scenario flies {fo.dynamics!r}")
-    return PolicyFollower(pol.act, f"shipped:{fo.policy_name}", float(getattr(pol, "lookahead_s", look)), tf)
+    return PolicyFollower(pol.act, f"shipped:{fo.policy_name}", float(getattr(pol, "lookahead_s", look)), tf, sf)
 
 
 # =========================================================================== 1. truth

@@ -180,3 +180,45 @@ def test_policy_track_frame_is_rotation_equivariant(rng):
         vft = rng.normal(size=(5, 3)) * 30.0
         lv = np.array([*rng.normal(size=2) * 15.0, 1.0])
         np.testing.assert_allclose(rot(pos, vel, vft, vft, lv), plain(pos, vel, vft, vft, lv), atol=1e-3)
+
+
+def test_policy_speed_frame_is_galilean(rng):
+    """The speed-frame wrapper (leader made to look 16 m/s) is a Galilean boost: for a law that only
+    depends on relative position and velocity it changes nothing (look-ahead VFT shifted by c L)."""
+    from companion.awpf.observation import OBS_VEL, OBS_VFT, POS_SCALE_M, VEL_SCALE_MPS
+    from companion.mission.runner import PolicyFollower
+
+    def law(obs):   # v = (vft_ahead - pos) / 1 s + 0.5 v : invariant under v -> v + c iff L = 0.5 s
+        return (obs[:, OBS_VFT] - obs[:, 0:3]) * POS_SCALE_M + 0.5 * obs[:, OBS_VEL] * VEL_SCALE_MPS
+
+    plain = PolicyFollower(law, "law", 0.5, None, 0.0)
+    boosted = PolicyFollower(law, "law", 0.5, None, 16.0)
+    both = PolicyFollower(law, "law", 0.5, 45.0, 16.0)
+    for _ in range(20):
+        pos = rng.normal(size=(5, 3)) * 30.0 + 150.0
+        vel = rng.normal(size=(5, 3)) * 5.0
+        vft = pos + rng.normal(size=(5, 3)) * 3.0
+        lv = np.array([*rng.normal(size=2) * 3.0, 1.0])
+        ref = plain(pos, vel, vft, vft, lv)
+        np.testing.assert_allclose(boosted(pos, vel, vft, vft, lv), ref, atol=2e-3)
+        np.testing.assert_allclose(both(pos, vel, vft, vft, lv), ref, atol=2e-3)
+    with pytest.raises(ValueError, match="speed_frame_mps"):
+        PolicyFollower(law, "law", 0.5, None, -1.0)
+
+
+def test_paper_chase_meets_s2_at_2_s():
+    """The designed leader heads north-west (s1's direction): in the chase, s2 (1-6 s) comes within
+    r_s of a UAV without avoidance; with avoidance it is triggered at 2 s (the paper's 2 s), no collision."""
+    from dataclasses import replace as dreplace
+
+    from companion.scenario import load_scenario
+
+    s = load_scenario("paper")
+    s = s.replace(duration_s=16.0, obstacles=s.obstacles[:1], follower=dreplace(s.follower, kind="deadbeat"))
+    on = M.summarize(run_mission(s))
+    off = M.summarize(run_mission(s.replace(avoidance=dreplace(s.avoidance, enabled=False),
+                                            vfeo=dreplace(s.vfeo, enabled=False))))
+    assert off.min_obstacle_distance_m[0].min() < s.r_s_m
+    assert on.episodes and on.episodes[0].start_s == 2.0 and on.episodes[0].end_s <= 6.0
+    assert not on.collision
+    assert on.min_obstacle_distance_m[0].min() >= s.r_s_m - 0.1

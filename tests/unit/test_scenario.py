@@ -1,6 +1,7 @@
 """Scenario loader: the shipped paper scenario and strict validation (ValueError naming the field)."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -19,12 +20,48 @@ def test_paper_scenario_values():
     assert s2.position_enu_m == (90.0, 160.0, 70.0) and s2.velocity_enu_mps == (-10.0, -20.0, -10.0)
     assert (s2.appear_s, s2.disappear_s) == (1.0, 6.0)
     assert s1.position_enu_m == (172.0, 113.0, 94.0) and s1.appear_s == 270.0 and math.isinf(s1.disappear_s)
-    # the designed leader path: starts at [100,100,50], 16 m/s, and is near s1 at 281 s (within r_f + 5 m)
     p = s.leader.path(401.0)
     np.testing.assert_allclose(p.position(0.0), [100.0, 100.0, 50.0])
-    np.testing.assert_allclose(np.linalg.norm(p.vel_enu_mps[:, :2], axis=1), 16.0, atol=1e-9)
-    assert np.linalg.norm(p.position(281.0) - s1.position_at(281.0)) < s.radius_m + 5.0
     assert np.min(np.linalg.norm(p.pos_enu_m[:, :2], axis=1)) > 140.0   # far from the ENU origin
+
+
+def test_paper_leader_path_design():
+    """The designed leader (paper.toml header): 16 m/s racetrack (lateral acceleration <= 0.6 m/s^2),
+    slow-down to s1's velocity at 254-274 s; on the nominal VFTs (eq. 10-12) s1 is within r_s of u_3's
+    VFT from ~280 s to ~330 s (closest 3-4 m: a deviation of ~1-2 m keeps r_s) and >= 15 m from the others."""
+    from companion.mission.runner import nominal_targets
+
+    s = load_scenario("paper")
+    p = s.leader.path(401.0)
+    t = np.arange(len(p.pos_enu_m)) * p.dt_s
+    vh = np.linalg.norm(p.vel_enu_mps[:, :2], axis=1)
+    np.testing.assert_allclose(vh[t < 254.0 - 1e-9], 16.0, atol=1e-9)
+    s1 = s.obstacles[1]
+    late = t > 274.0 + 1e-9
+    np.testing.assert_allclose(p.vel_enu_mps[late] - np.asarray(s1.velocity_enu_mps), 0.0, atol=0.3)
+    chi = np.unwrap(np.arctan2(p.vel_enu_mps[:, 1], p.vel_enu_mps[:, 0]))
+    lat = vh[1:] * np.abs(np.diff(chi)) / p.dt_s
+    assert lat.max() <= 0.6 + 1e-6
+    ts = np.arange(262.0, 400.0, 0.5)
+    d = np.array([np.linalg.norm(nominal_targets(s, p, tt).targets_enu_m - s1.position_at(tt), axis=1) for tt in ts])
+    inside = ts[d[:, 2] < s.r_s_m]
+    assert 276.0 <= inside[0] <= 286.0 and 325.0 <= inside[-1] <= 336.0, (inside[0], inside[-1])
+    assert 3.0 <= d[:, 2].min() <= 4.0
+    assert np.delete(d, 2, axis=1).min() >= 15.0
+
+
+def test_leader_speed_ramp_is_exact_on_a_straight_segment():
+    text = PAPER_TEXT
+    s = load_scenario("paper")
+    seg = s.leader.segments[5]
+    assert seg.speed_end_mps is not None
+    p = s.leader.path(300.0)
+    t0 = sum(g.duration_s for g in s.leader.segments[:5])
+    d = np.linalg.norm(p.position(t0 + seg.duration_s)[:2] - p.position(t0)[:2])
+    assert d == pytest.approx(0.5 * (seg.speed_mps + seg.speed_end_mps) * seg.duration_s, rel=1e-6)
+    assert np.hypot(*p.velocity(t0 + seg.duration_s + 0.5)[:2]) == pytest.approx(seg.speed_end_mps, rel=1e-9)
+    with pytest.raises(ValueError, match=r"leader.segment\[5\].speed_end_mps"):
+        loads_scenario(re.sub(r"speed_end_mps = [0-9.]+", "speed_end_mps = -1.0", text))
 
 
 @pytest.mark.parametrize("old,new,field", [
