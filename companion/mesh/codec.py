@@ -44,6 +44,9 @@ MAX_ECHO_SUBCARRIERS: int = 4096
 MAX_VFTS: int = 256
 MAX_TRACKS: int = 16
 MAX_OBSTACLE_INDEX: int = 65535
+#: Most physics steps one TICK may grant (sitl.clock.MAX_STEPS_PER_GRANT: a larger value made the
+#: companion's grant raise and the companion exit - found by the input-validation work, issue 8).
+MAX_TICK_STEPS: int = 1_000_000
 #: |value| bound for positions / velocities (m, m/s): beyond it the payload is garbage.
 MAX_ABS_VALUE: float = 1e7
 
@@ -365,7 +368,10 @@ def decode(payload: bytes) -> Message:
             return ObstaclesMsg(sender, cycle, t, tuple(tracks))
         if kind == KIND_TICK:
             _size(payload, o + _TICK.size, "tick")
-            return TickMsg(cycle, t, _TICK.unpack_from(payload, o)[0])
+            n_steps = _TICK.unpack_from(payload, o)[0]
+            if n_steps > MAX_TICK_STEPS:
+                raise CodecError(f"tick: {n_steps} steps > {MAX_TICK_STEPS}")
+            return TickMsg(cycle, t, n_steps)
         if kind == KIND_DONE:
             _size(payload, o + _DONE.size, "done")
             code = _DONE.unpack_from(payload, o)[0]

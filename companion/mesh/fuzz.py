@@ -197,9 +197,15 @@ def mesh_payloads(rng, n: int, keys: Keys, uav_ids, weights: dict[str, float] | 
                 if data is None:
                     continue
             elif kind == "out_of_range":
-                if keys.parse(key)[0] == "echo":        # the echo's samples have no range bound
+                kk = keys.parse(key)[0]
+                if kk == "echo":                        # the echo's samples have no range bound
                     continue
-                data = _put_number(keys, key, v, rng, (1e12, -1e12, 1e300, -5.0e8))
+                if kk == "tick":                        # more physics steps than a grant may hold
+                    b = bytearray(v)
+                    struct.pack_into("<I", b, codec.HEADER.size, int(rng.integers(codec.MAX_TICK_STEPS + 1, 2**32)))
+                    data = bytes(b)
+                else:
+                    data = _put_number(keys, key, v, rng, (1e12, -1e12, 1e300, -5.0e8))
                 if data is None:
                     continue
             elif kind == "oversize":

@@ -58,3 +58,17 @@ def test_key_matching_agrees_with_zenoh(rng):
     for e in subs:
         for k in keys:
             assert matches(e, k) == zenoh.KeyExpr(e).intersects(zenoh.KeyExpr(k)), (e, k)
+
+
+def test_tick_steps_are_bounded_by_what_a_grant_can_hold():
+    """A codec-valid TICK with 4e9 steps used to reach the companion, whose lockstep grant then
+    raised (sitl.clock accepts at most MAX_STEPS_PER_GRANT): the companion exited. Now refused."""
+    from sitl.clock import MAX_STEPS_PER_GRANT, encode_grant
+
+    assert codec.MAX_TICK_STEPS == MAX_STEPS_PER_GRANT
+    ok = codec.encode(codec.TickMsg(3, 1.5, codec.MAX_TICK_STEPS))
+    assert codec.decode(ok).n_steps == codec.MAX_TICK_STEPS
+    with pytest.raises(ValueError):
+        encode_grant(1, MAX_STEPS_PER_GRANT + 1)
+    with pytest.raises(codec.CodecError, match="steps"):
+        codec.decode(codec.encode(codec.TickMsg(3, 1.5, 4_000_000_000)))
