@@ -131,13 +131,15 @@ def test_companion_link_signs_and_wrong_key_link_is_ignored(tmp_path):
     proc = SitlProcess(model="kinematic", extra_args=["--armed", "--signing-key", str(key_file)]).start()
     link = bad = None
     try:
+        link = AutopilotLink(f"udpout:127.0.0.1:{proc.port}", target_system=proc.sysid,
+                             lockstep=("127.0.0.1", proc.lockstep_port), timeout_s=20.0, signing_key=key)
+        link.handshake()
+        # the wrong-key link only after the good handshake: the SITL is then certainly bound and
+        # answering, so its silence to `bad` is the signature check, not a start-up race
         bad = AutopilotLink(f"udpout:127.0.0.1:{proc.port}", target_system=proc.sysid, timeout_s=1.5,
                             signing_key=generate_key())
         with pytest.raises(TimeoutError):
             bad.handshake()
-        link = AutopilotLink(f"udpout:127.0.0.1:{proc.port}", target_system=proc.sysid,
-                             lockstep=("127.0.0.1", proc.lockstep_port), timeout_s=20.0, signing_key=key)
-        link.handshake()
         sp = _Setpoint()
         for k in range(50):
             link.send_setpoint(sp, 0.01 * k)
