@@ -264,13 +264,27 @@ class VfeoSpec:
     and when: ``gating="always"`` (the paper: whenever eps_P(k+1) > zeta) or ``"threat"`` (only while
     the estimated obstacle closes on the leader and its predicted closest approach to the leader
     is within ``r_f + r_s + threat_margin_m``: sensing accuracy is bought only when avoidance
-    may need it)."""
+    may need it).
+
+    ``confidence`` (0: the paper's rule ``eps_P(k+1) > zeta``): VFEO also runs when a single fix
+    with the predicted ``eps_P`` would fall within ``zeta`` with probability below ``confidence``
+    (isotropic Gaussian error: ``eps_P > zeta sqrt(3 / chi2_3^-1(confidence))``, e.g. 0.69 zeta at
+    0.9). ``eps_P = zeta`` itself only gives ``P(chi2_3 < 3) = 61 %``."""
 
     enabled: bool = True
     method: str = "fast"
     mode: str = "velocity"
     gating: str = "threat"
     threat_margin_m: float = 20.0
+    confidence: float = 0.0
+
+    def trigger_threshold_m(self, zeta_m: float) -> float:
+        """The eps_P(k+1) above which VFEO runs (``zeta_m`` for ``confidence = 0``), m."""
+        if self.confidence <= 0.0:
+            return float(zeta_m)
+        from scipy.stats import chi2
+
+        return float(zeta_m * math.sqrt(3.0 / chi2.ppf(self.confidence, 3)))
 
 
 @dataclass(frozen=True)
@@ -453,6 +467,7 @@ def validate(s: Scenario) -> None:
     _choice("vfeo.mode", s.vfeo.mode, VFEO_MODES)
     _choice("vfeo.gating", s.vfeo.gating, ("always", "threat"))
     _num("vfeo.threat_margin_m", s.vfeo.threat_margin_m, lo=0.0)
+    _num("vfeo.confidence", s.vfeo.confidence, lo=0.0, hi=0.999)
     fo = s.follower
     _choice("follower.kind", fo.kind, FOLLOWERS)
     _choice("follower.dynamics", fo.dynamics, DYNAMICS)

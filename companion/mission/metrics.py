@@ -158,6 +158,26 @@ class VfeoEvent:
     vfeo_eps_p_m: float           #: eps_P at VFEO's optimum
     actual_error_next_m: float    #: |estimate - truth| at k+1 (fresh fix; nan if none)
     below_zeta: bool
+    fix_eps_p_m: float = float("nan")     #: eq. (56) of the fix at k+1: sqrt(tr CRLB_P) at the actual geometry
+    p_below_zeta: float = float("nan")    #: P(|e| < zeta) for e ~ N(0, CRLB_P of the fix at k+1)
+
+
+#: Samples of the deterministic Monte Carlo in :func:`prob_error_below` (+-0.4 % at p = 0.5, 1 sigma).
+PROB_SAMPLES = 16384
+
+
+def prob_error_below(cov_pos_m2, zeta_m: float, n: int = PROB_SAMPLES) -> float:
+    """``P(|e| < zeta)`` for a position error ``e ~ N(0, C)`` (``C`` ``[3, 3]`` m^2): the fraction of
+    single fixes an unbiased efficient estimator with covariance ``C`` (the CRLB) puts within
+    ``zeta`` of the truth. ``|e|^2 = sum lambda_i chi^2_1``; evaluated by a fixed-seed Monte Carlo
+    (deterministic). NaN for a non-finite ``C``. E.g. isotropic with ``eps_P = sqrt(tr C) = zeta``:
+    ``P(chi^2_3 < 3) = 0.608``."""
+    c = np.asarray(cov_pos_m2, dtype=np.float64)
+    if c.shape != (3, 3) or not np.all(np.isfinite(c)):
+        return float("nan")
+    lam = np.clip(np.linalg.eigvalsh(0.5 * (c + c.T)), 0.0, None)
+    z = np.random.default_rng(20240).standard_normal((n, 3))
+    return float(np.mean((z**2 @ lam) < zeta_m**2))
 
 
 def vfeo_events(rec) -> list[VfeoEvent]:
@@ -174,9 +194,11 @@ def vfeo_events(rec) -> list[VfeoEvent]:
         ok = np.flatnonzero(fresh & np.isfinite(errs))
         o = int(ok[np.argmin(errs[ok])]) if ok.size else -1
         err = float(errs[o]) if o >= 0 else float("nan")
+        cov = rec["est_cov_pos_m2"][k + 1, o] if o >= 0 and "est_cov_pos_m2" in rec.arrays else np.full((3, 3), np.nan)
+        fe = float(np.sqrt(np.trace(cov))) if np.all(np.isfinite(cov)) else float("nan")
         out.append(VfeoEvent(float(rec["time_s"][k]), names[o] if o >= 0 else "?", float(pe[k]),
                              bool(rec["vfeo_triggered"][k]), float(rec["vfeo_eps_p_m"][k]), err,
-                             bool(np.isfinite(err) and err < z)))
+                             bool(np.isfinite(err) and err < z), fe, prob_error_below(cov, z)))
     return out
 
 
@@ -213,3 +235,22 @@ def summarize(rec) -> MissionSummary:
                           float("nan") if k0 is None else float(rec["time_s"][k0]),
                           float(e[mask].mean()) if mask.any() else float("nan"),
                           tuple(avoidance_episodes(rec)), tuple(vfeo_events(rec)))
+
+
+def nees(rec, obstacle: int, window=(0, None)) -> np.ndarray:
+    """Normalised estimation error squared ``e^T C^-1 e`` of the fresh fixes of ``obstacle`` on the
+    samples ``window`` (``C``: the fix's position covariance = CRLB at the geometry). For a
+    consistent, efficient estimator it is chi^2_3 distributed (mean 3). ``[n]``."""
+    if "est_cov_pos_m2" not in rec.arrays:
+        return np.zeros(0)
+    sl = slice(*window)
+    e = (rec["est_pos_enu_m"][sl, obstacle] - rec["obstacle_pos_enu_m"][sl, obstacle])
+    c = rec["est_cov_pos_m2"][sl, obstacle]
+    ok = rec["est_fresh"][sl, obstacle] & np.all(np.isfinite(e), axis=1) & np.all(np.isfinite(c), axis=(1, 2))
+    out = []
+    for ei, ci in zip(e[ok], c[ok]):
+        try:
+            out.append(float(ei @ np.linalg.solve(ci, ei)))
+        except np.linalg.LinAlgError:
+            continue
+    return np.asarray(out)

@@ -99,6 +99,7 @@ class RecordBuilder:
             "obstacle_pos_enu_m": np.full((T + 1, O, 3), nan), "obstacle_active": np.zeros((T + 1, O), bool),
             "est_pos_enu_m": np.full((T + 1, O, 3), nan), "est_vel_enu_mps": np.full((T + 1, O, 3), nan),
             "est_fresh": np.zeros((T + 1, O), bool), "est_sigma_p_m": np.full((T + 1, O), nan),
+            "est_cov_pos_m2": np.full((T + 1, O, 3, 3), nan),
             "n_reports": np.zeros((T + 1, O), np.int64),
             "predicted_eps_p_m": np.full(T + 1, nan), "vfeo_eps_p_m": np.full(T + 1, nan),
             "vfeo_triggered": np.zeros(T + 1, bool),
@@ -130,6 +131,7 @@ class RecordBuilder:
             a["est_pos_enu_m"][k, tr.index] = tr.estimate.position_enu_m
             a["est_vel_enu_mps"][k, tr.index] = tr.estimate.velocity_enu_mps
             a["est_sigma_p_m"][k, tr.index] = float(np.sqrt(max(np.trace(tr.estimate.covariance[:3, :3]), 0.0)))
+            a["est_cov_pos_m2"][k, tr.index] = tr.estimate.covariance[:3, :3]
             a["est_fresh"][k, tr.index] = abs(tr.last_fix_s - t) < 1e-9
 
     def cycle(self, k, t, state, truths, sensing, tracks, plan, g, dyn) -> None:

@@ -1,12 +1,18 @@
 """Reproduce the paper's Section VI in one command (``skyweave reproduce`` / ``scripts/reproduce_paper.py``).
 
-Runs the paper scenario (``companion/scenarios/paper.toml``) with the shipped AWPF
-``paper`` policy (or ``--actor FILE``; ``--retrain`` trains one first with
-``companion.awpf.train``), variable formation (VF) and fixed formation (FF), with
-and without avoidance, at the paper's fixed 20 dB SNR and with the radar-equation
-SNR; writes the figures matching Fig. 6, 7, v, 10, 11, 13, 14, 15, 16, 17 (Fig. 8
-and 9 from the AWPF helper's training logs when ``--awpf-dir`` holds them) and
-``table.md``: paper value, ours, difference.
+Runs, with the shipped AWPF ``paper`` policy (or ``--actor FILE``; ``--retrain`` trains one first
+with ``companion.awpf.train``; ``--deadbeat`` the analytic follower):
+
+* the avoidance scenario ``companion/scenarios/paper.toml`` (Section VI-A/C: chase, following,
+  avoidance of s2 and s1): variable formation (VF), fixed formation (FF), avoidance off;
+* the sensing scenario ``companion/scenarios/paper_vfeo.toml`` (Section VI-B, s1 first seen far
+  away): VF / FF at 20 dB and radar-equation SNR, planar formation, the paper's VFEO rule
+  ("always"), ``vfeo.confidence = 0.9``; and an FF-vs-VF Monte Carlo over ``--seeds``;
+
+writes the figures matching Fig. 6, 7, v, 10, 11, 13, 14, 15, 16, 17 (Fig. 8 and 9 from the AWPF
+helper's training logs when ``--awpf-dir`` holds them), ``table.md`` (paper value, ours,
+difference) and ``vfeo_events.md`` (every eps_P(k+1) > zeta cycle with the CRLB-expected
+probability of an error below zeta).
 """
 
 from __future__ import annotations
@@ -34,29 +40,22 @@ def variants(scn) -> dict:
             "no-avoid": scn.replace(avoidance=replace(scn.avoidance, enabled=False), vfeo=ff),
             "VF-radar": scn.replace(sensing=radar), "VF-always": scn.replace(vfeo=replace(scn.vfeo, gating="always")), "FF-radar": scn.replace(sensing=radar, vfeo=ff),
             "VF-planar": scn.replace(altitude_offsets_m=planar),
+            "VF-conf90": scn.replace(vfeo=replace(scn.vfeo, confidence=0.9)),
             "FF-planar": scn.replace(altitude_offsets_m=planar, vfeo=ff)}
 
 
-#: Graze variant: the leader ends its climb this much lower, so s1 passes ~3 m (not 0.3 m) from a VFT.
-GRAZE_DROP_M = 3.0
+#: Variants of the avoidance scenario (paper.toml) the table and figures need.
+AVOID_VARIANTS = ("VF", "FF", "no-avoid")
+#: Prefix of the runs of the sensing (VFEO) scenario (paper_vfeo.toml).
+SENSE = "S-"
 
 
-def graze_variant(scn, drop_m: float = GRAZE_DROP_M):
-    """The scenario with the leader's climbing segments scaled so that it is ``drop_m`` lower when it
-    levels off: s1 then passes about ``drop_m`` below the formation plane instead of through a VFT."""
-    segs = list(scn.leader.segments)
-    climb_t = sum(g.duration_s for g in segs if g.climb_rate_mps != 0.0)
-    rise = sum(g.duration_s * g.climb_rate_mps for g in segs)
-    if climb_t <= 0 or rise <= drop_m:
-        return scn
-    k = (rise - drop_m) / rise
-    segs = tuple(replace(g, climb_rate_mps=g.climb_rate_mps * k) for g in segs)
-    return scn.replace(name=scn.name + "-graze", leader=replace(scn.leader, segments=segs))
-
-
-def _runs(scn, follower, progress: bool = True):
-    """name -> record for :func:`variants`."""
-    items = list(variants(scn).items())
+def _runs(scn, follower, progress: bool = True, sensing_scn=None):
+    """name -> record: :data:`AVOID_VARIANTS` of ``scn`` and every :func:`variants` of ``sensing_scn``
+    (prefixed :data:`SENSE`)."""
+    items = [(k, v) for k, v in variants(scn).items() if k in AVOID_VARIANTS]
+    if sensing_scn is not None:
+        items += [(SENSE + k, v) for k, v in variants(sensing_scn).items()]
     if progress:
         from tqdm import tqdm
         items = tqdm(items, desc="missions", unit="mission")
@@ -79,7 +78,12 @@ def monte_carlo(scn, follower, seeds, window=(270, 286), obstacle: int = 1, prog
         vf = run_mission(base, follower=follower)
         fx = run_mission(base.replace(vfeo=ff), follower=follower)
         ev = np.flatnonzero(vf["vfeo_triggered"][:-1] & (vf["time_s"][:-1] >= window[0] - 1))
-        d = out.setdefault(snr, {"vf_event": [], "ff_event": [], "vf_win": [], "ff_win": [], "events": 0})
+        d = out.setdefault(snr, {"vf_event": [], "ff_event": [], "vf_win": [], "ff_win": [], "events": 0,
+                                 "p_below": [], "nees": []})
+        for x in M.vfeo_events(vf):
+            if x.triggered and np.isfinite(x.p_below_zeta):
+                d["p_below"].append(x.p_below_zeta)
+        d["nees"] += list(M.nees(vf, obstacle, window))
         ev_err_vf = M.obstacle_errors(vf)[ev + 1, obstacle]
         ev_err_ff = M.obstacle_errors(fx)[ev + 1, obstacle]
         d["vf_event"] += list(ev_err_vf)
@@ -96,27 +100,34 @@ def _err_at(rec, t_s: float, obstacle: int = 1) -> float:
     return float(M.obstacle_errors(rec)[k, obstacle])
 
 
-def miss_sweep(scn, follower, drops=(3.0, 4.0, 5.0)) -> list[tuple]:
-    """Max following error during the s1 avoidance against the miss distance: the leader levels off
-    ``drop`` m lower (:func:`graze_variant`). Rows ``(drop, miss without avoidance, max error,
-    recovery s, min distance with avoidance)``."""
-    out = []
-    for drop in drops:
-        g = graze_variant(scn, drop)
-        off = g.replace(avoidance=replace(g.avoidance, enabled=False), vfeo=replace(g.vfeo, enabled=False))
-        Son = M.summarize(run_mission(g, follower=follower))
-        Soff = M.summarize(run_mission(off, follower=follower))
-        ep = [x for x in Son.episodes if x.start_s >= 250]
-        mx = max((x.max_error_m for x in ep), default=float("nan"))
-        out.append((drop, float(Soff.min_obstacle_distance_m[1].min()), mx,
-                    ep[-1].recovered_s if ep else float("nan"), float(Son.min_obstacle_distance_m[1].min())))
-    return out
+def _event_rows(runs, names_labels) -> list[tuple]:
+    """VFEO event rows: observed fraction below zeta vs the fraction the CRLB predicts."""
+    rows = []
+    for nm, lab in names_labels:
+        if nm not in runs:
+            continue
+        rec = runs[nm]
+        z = rec.meta["zeta_m"]
+        evs = [x for x in M.vfeo_events(rec) if x.triggered]
+        okn = sum(x.below_zeta for x in evs)
+        opt = sum(np.isfinite(x.vfeo_eps_p_m) and x.vfeo_eps_p_m <= z for x in evs)
+        pexp = float(np.nansum([x.p_below_zeta for x in evs]))
+        rows.append((f"VFEO events, {lab} -> actual error < zeta at k+1", "every event",
+                     f"{len(evs)} events, {okn} below zeta",
+                     f"CRLB-expected {pexp:.1f} of {len(evs)}; VFEO's own optimum <= zeta in {opt}; "
+                     + ", ".join(f"{x.time_s:.0f}s:{x.actual_error_next_m:.2f}m(p={x.p_below_zeta:.2f})"
+                                 for x in evs[:4])))
+    return rows
 
 
-def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0, sweep=None) -> str:
-    vf, ff = runs["VF"], runs["FF"]
+def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0) -> str:
+    """The markdown table. ``runs``: :func:`_runs` (avoidance variants of paper.toml and the
+    :data:`SENSE`-prefixed variants of the sensing scenario)."""
+    vf, na = runs["VF"], runs["no-avoid"]
+    sv = runs.get(SENSE + "VF", vf)
+    sf = runs.get(SENSE + "FF", runs["FF"])
     S = M.summarize(vf)
-    e = M.following_error(vf)
+    Sna = M.summarize(na)
     rows = [("Quantity", "Paper", "Ours", "Difference / note")]
     rows += list(awpf_rows)
     k0 = M.following_phase_start(vf)
@@ -124,70 +135,81 @@ def table(runs, follower_name: str, awpf_rows=(), mc=None, n_seeds: int = 0, swe
     rows.append(("chasing -> following (all e_d < 3 m)", "10 s", f"{t_follow:.0f} s", f"{t_follow - 10:+.0f} s"))
     rows.append(("mission following error (mean, following phase, no avoid/VFEO)", "< 1.7 m",
                  f"{S.following_error_mean_m:.3f} m", f"{S.following_error_mean_m - 1.7:+.3f} m ({follower_name})"))
+    tag = f" ({sv.meta['scenario']})" if sv is not vf else ""
     for t in (276.0, 278.0):
         pf = {276.0: 2.05, 278.0: 0.78}[t]
         pv = {276.0: 0.02, 278.0: 0.03}[t]
-        rows.append((f"FF obstacle error at {t:.0f} s (20 dB)", f"{pf} m", f"{_err_at(ff, t):.3f} m",
-                     f"{_err_at(ff, t) - pf:+.3f} m"))
-        rows.append((f"VF obstacle error at {t:.0f} s (20 dB)", f"{pv} m", f"{_err_at(vf, t):.3f} m",
-                     f"{_err_at(vf, t) - pv:+.3f} m"))
-        rows.append((f"FF / VF obstacle error at {t:.0f} s (radar SNR)", "-",
-                     f"{_err_at(runs['FF-radar'], t):.3f} / {_err_at(runs['VF-radar'], t):.3f} m", "radar-equation SNR"))
-        rows.append((f"FF / VF obstacle error at {t:.0f} s (planar formation, eq. 12)", f"{pf} / {pv} m",
-                     f"{_err_at(runs['FF-planar'], t):.3f} / {_err_at(runs['VF-planar'], t):.3f} m",
-                     "mirror image of s1 in the formation plane"))
+        rows.append((f"FF obstacle error at {t:.0f} s (20 dB){tag}", f"{pf} m", f"{_err_at(sf, t):.3f} m",
+                     f"{_err_at(sf, t) - pf:+.3f} m"))
+        rows.append((f"VF obstacle error at {t:.0f} s (20 dB){tag}", f"{pv} m", f"{_err_at(sv, t):.3f} m",
+                     f"{_err_at(sv, t) - pv:+.3f} m"))
+        if SENSE + "FF-radar" in runs:
+            rows.append((f"FF / VF obstacle error at {t:.0f} s (radar SNR){tag}", "-",
+                         f"{_err_at(runs[SENSE + 'FF-radar'], t):.3f} / {_err_at(runs[SENSE + 'VF-radar'], t):.3f} m",
+                         "radar-equation SNR"))
+            rows.append((f"FF / VF obstacle error at {t:.0f} s (planar formation, eq. 12){tag}", f"{pf} / {pv} m",
+                         f"{_err_at(runs[SENSE + 'FF-planar'], t):.3f} / {_err_at(runs[SENSE + 'VF-planar'], t):.3f} m",
+                         "mirror image of s1 in the formation plane"))
+    rows.append(("FF / VF obstacle error at 276 / 278 s in the avoidance scenario (20 dB)", "-",
+                 f"{_err_at(runs['FF'], 276.0):.3f} / {_err_at(vf, 276.0):.3f}, "
+                 f"{_err_at(runs['FF'], 278.0):.3f} / {_err_at(vf, 278.0):.3f} m",
+                 "s1 appears 27 m from the leader there: no eps_P > zeta"))
     for snr, d in (mc or {}).items():
         if d["events"]:
             vfe, ffe = np.array(d["vf_event"]), np.array(d["ff_event"])
-            rows.append((f"obstacle error after VFEO events, {n_seeds} seeds, {snr}: FF / VF median", "FF 2.05/0.78 -> VF 0.02/0.03 m",
-                         f"{np.nanmedian(ffe):.3f} / {np.nanmedian(vfe):.3f} m",
-                         f"{d['events']} events; VF < zeta in {np.mean(vfe < 0.5) * 100:.0f} %, FF < zeta in "
+            pb = np.array(d["p_below"])
+            rows.append((f"obstacle error after VFEO events, {n_seeds} seeds, {snr}: FF / VF median{tag}",
+                         "FF 2.05/0.78 -> VF 0.02/0.03 m", f"{np.nanmedian(ffe):.3f} / {np.nanmedian(vfe):.3f} m",
+                         f"{d['events']} events; VF < zeta in {np.mean(vfe < 0.5) * 100:.0f} % (CRLB-expected "
+                         f"{np.mean(pb) * 100 if pb.size else float('nan'):.0f} %), FF < zeta in "
                          f"{np.mean(ffe < 0.5) * 100:.0f} %"))
         fw, vw = np.array(d["ff_win"]), np.array(d["vf_win"])
-        rows.append((f"obstacle error 270-285 s, {n_seeds} seeds, {snr}: FF / VF RMS", "-",
-                     f"{np.sqrt(np.nanmean(fw**2)):.3f} / {np.sqrt(np.nanmean(vw**2)):.3f} m", ""))
+        ne = np.array(d["nees"])
+        rows.append((f"obstacle error 270-285 s, {n_seeds} seeds, {snr}: FF / VF RMS{tag}", "-",
+                     f"{np.sqrt(np.nanmean(fw**2)):.3f} / {np.sqrt(np.nanmean(vw**2)):.3f} m",
+                     f"VF NEES e'C^-1 e mean {np.mean(ne) if ne.size else float('nan'):.2f} over {ne.size} fixes "
+                     "(3 if the CRLB is the error covariance)"))
     ep = list(S.episodes)
     chase = [x for x in ep if x.start_s < 50]
     foll = [x for x in ep if x.start_s >= 250]
+    d_na = Sna.min_obstacle_distance_m
     if chase:
         c = chase[0]
-        rows.append(("avoidance trigger (chasing, s2)", "2 s", f"{c.start_s:.0f} s", f"{c.start_s - 2:+.0f} s"))
-        rows.append(("return to path following (chasing)", "16 s", f"{c.end_s:.0f} s", f"{c.end_s - 16:+.0f} s"))
+        rows.append(("avoidance trigger (chasing, s2)", "2 s", f"{c.start_s:.0f} s",
+                     f"{c.start_s - 2:+.0f} s; without avoidance s2 passes {d_na[0].min():.2f} m from a UAV "
+                     f"(r_s {vf.meta['r_s_m']:.0f} m)"))
+        rows.append(("return to path following (chasing)", "16 s", f"{c.end_s:.0f} s",
+                     f"{c.end_s - 16:+.0f} s; s2 exists 1-6 s only; avoidance active {c.start_s:.0f}-{c.end_s:.0f} s"))
     else:
         rows.append(("avoidance trigger (chasing, s2)", "2 s", "not triggered",
                      f"s2 never within the (predictive) r_s: min distance {S.min_obstacle_distance_m[0].min():.1f} m"))
     if foll:
         f0, f1 = foll[0], foll[-1]
         mx = max(x.max_error_m for x in foll)
-        rows.append(("avoidance during (following, s1)", "281-330 s", f"{f0.start_s:.0f}-{f1.end_s:.0f} s", ""))
+        rows.append(("avoidance during (following, s1)", "281-330 s", f"{f0.start_s:.0f}-{f1.end_s:.0f} s",
+                     f"{f0.start_s - 281:+.0f} / {f1.end_s - 330:+.0f} s"))
         rows.append(("max following error during avoidance", "2.92 m", f"{mx:.2f} m", f"{mx - 2.92:+.2f} m"))
         rec_s = f1.recovered_s
         rows.append(("back to pre-avoidance error after avoidance", "<= 15 s (331-350 s)",
                      "never" if not np.isfinite(rec_s) else f"{rec_s:.0f} s", f"pre level {f1.pre_level_m:.2f} m"))
     else:
         rows.append(("avoidance during (following, s1)", "281-330 s", "not triggered", ""))
-    for drop, miss, mx, rec_s, dmin_av in (sweep or ()):
-        rows.append((f"max following error during avoidance, leader {drop:.0f} m lower (s1 passes {miss:.2f} m "
-                     "from the nearest UAV without avoidance)", "2.92 m", f"{mx:.2f} m",
-                     f"{mx - 2.92:+.2f} m; min distance with avoidance {dmin_av:.2f} m; back {rec_s:.0f} s after"))
     dmin = S.min_obstacle_distance_m
     cd = S.collision_distance_m
     rows.append(("collision", "none", "none" if not S.collision else "COLLISION",
                  f"min distance s2 {dmin[0].min():.2f} m, s1 {dmin[1].min():.2f} m (collision distance "
                  f"{cd.max():.4f} m, checked between samples)"))
+    rows.append(("min distance without avoidance (s2 / s1)", "-", f"{d_na[0].min():.2f} / {d_na[1].min():.2f} m",
+                 "COLLISION" if Sna.collision else f"inside r_s = {vf.meta['r_s_m']:.0f} m, above the collision distance"))
     rows.append(("min inter-UAV distance, following phase", ">= 5 m", f"{S.inter_uav_min_m:.2f} m", ""))
     ev = [x for x in S.vfeo if x.triggered]
     ok = sum(x.below_zeta for x in ev)
-    rows.append(("VFEO events (eps_P(k+1) > zeta, run) -> actual error < zeta at k+1", "276, 278 s",
+    rows.append(("VFEO events, avoidance scenario (eps_P(k+1) > zeta) -> error < zeta at k+1", "276, 278 s",
                  f"{len(ev)} events, {ok} below zeta", ", ".join(f"{x.time_s:.0f}s:{x.actual_error_next_m:.2f}m"
                                                                  for x in ev[:8])))
-    for nm, lab in (("VF-radar", "radar SNR"), ("VF-always", "20 dB, gating 'always' (the paper's rule)")):
-        if nm in runs:
-            evs = [x for x in M.vfeo_events(runs[nm]) if x.triggered]
-            okn = sum(x.below_zeta for x in evs)
-            opt = sum(np.isfinite(x.vfeo_eps_p_m) and x.vfeo_eps_p_m <= runs[nm].meta["zeta_m"] for x in evs)
-            rows.append((f"VFEO events, {lab} -> actual error < zeta at k+1", "every event",
-                         f"{len(evs)} events, {okn} below zeta", f"VFEO's own optimum <= zeta in {opt} of them"))
+    rows += _event_rows(runs, ((SENSE + "VF", f"20 dB{tag}"), (SENSE + "VF-radar", f"radar SNR{tag}"),
+                               (SENSE + "VF-always", f"20 dB, gating 'always' (the paper's rule){tag}"),
+                               (SENSE + "VF-conf90", f"20 dB, vfeo.confidence 0.9{tag}")))
     rows.append(("mission wall time (one process)", "-", f"{vf.wall_s:.1f} s", "<= 30 s required"))
     w = [max(len(str(r[i])) for r in rows) for i in range(4)]
     out = ["| " + " | ".join(str(r[i]).ljust(w[i]) for i in range(4)) + " |" for r in rows]
@@ -233,7 +255,10 @@ def figures(runs, out: Path) -> list[Path]:
     ax.set_xlim(0, 60); ax.set_xlabel("t (s)"); ax.set_ylabel("speed (m/s)"); ax.legend()
     ax.set_title("Fig. v: formation velocity")
     save(fig, "fig_v_velocity.png")
-    # Fig. 10 / 11: VF vs FF obstacle estimation
+    # Fig. 10 / 11 / 13: VF vs FF obstacle estimation (the sensing scenario when it was flown)
+    av_vf = vf
+    vf, ff = runs.get(SENSE + "VF", vf), runs.get(SENSE + "FF", ff)
+    rr = SENSE if SENSE + "FF-radar" in runs else ""
     sl = slice(270, 291)
     fig, ax = plt.subplots(figsize=(6, 5))
     s = vf["obstacle_pos_enu_m"][sl, 1]
@@ -247,7 +272,7 @@ def figures(runs, out: Path) -> list[Path]:
     ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)"); ax.legend(); ax.set_title("Fig. 10: x-y view, 270-290 s")
     save(fig, "fig10_vfeo_xy.png")
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    for rec, nm in ((ff, "FF 20 dB"), (vf, "VF 20 dB"), (runs["FF-radar"], "FF radar SNR"), (runs["VF-radar"], "VF radar SNR")):
+    for rec, nm in ((ff, "FF 20 dB"), (vf, "VF 20 dB"), (runs.get(rr + "FF-radar", ff), "FF radar SNR"), (runs.get(rr + "VF-radar", vf), "VF radar SNR")):
         ax.plot(t[sl], M.obstacle_errors(rec)[sl, 1], "o-", ms=3, label=nm)
     ax.axhline(vf.meta["zeta_m"], color="k", ls=":", label="zeta")
     ax.set_yscale("log"); ax.set_xlabel("t (s)"); ax.set_ylabel("|s_hat - s| (m)"); ax.legend(fontsize=7)
@@ -265,9 +290,10 @@ def figures(runs, out: Path) -> list[Path]:
         ax.plot(*vf["obstacle_pos_enu_m"][k, 1, :2], "k^", label="s1")
         ax.set_aspect("equal"); ax.set_title(f"Fig. 13: {tt} s"); ax.legend(fontsize=7)
     save(fig, "fig13_formation_276_278.png")
+    vf = av_vf
     # Fig. 14-17: avoidance
     for name, o, win, ttl in (("fig14_avoid_chasing.png", 0, slice(0, 8), "Fig. 14: avoidance, chasing (s2)"),
-                              ("fig16_avoid_following.png", 1, slice(276, 286), "Fig. 16: avoidance, following (s1)")):
+                              ("fig16_avoid_following.png", 1, slice(270, 340), "Fig. 16: avoidance, following (s1)")):
         fig, ax = plt.subplots(figsize=(6, 5))
         colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
         for rec, ls in ((na, "--"), (vf, "-")):
@@ -342,23 +368,29 @@ def awpf_evaluation(awpf_dir: Path, out: Path, seeds=(0, 1, 2)) -> tuple[list[Pa
     return figs, rows
 
 
-def vfeo_event_table(runs, names=("VF", "VF-radar", "VF-always")) -> str:
-    """Every cycle with predicted eps_P(k+1) > zeta in the given runs (markdown)."""
-    lines = ["| run | t (s) | obstacle | predicted eps_P(k+1) m | VFEO run | VFEO optimum eps_P m | actual error at k+1 m | < zeta |",
-             "|---|---|---|---|---|---|---|---|"]
+def vfeo_event_table(runs, names=("VF", SENSE + "VF", SENSE + "VF-radar", SENSE + "VF-always",
+                                  SENSE + "VF-conf90")) -> str:
+    """Every cycle with predicted eps_P(k+1) > zeta in the given runs (markdown), with the fix's
+    eps_P at k+1 and P(|e| < zeta) under its CRLB (what a single fix can be expected to meet)."""
+    lines = ["| run | t (s) | obstacle | predicted eps_P(k+1) m | VFEO run | VFEO optimum eps_P m | fix eps_P at k+1 m | "
+             "P(err < zeta) from CRLB | actual error at k+1 m | < zeta |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for nm in names:
         if nm not in runs:
             continue
         for e in M.vfeo_events(runs[nm]):
             lines.append(f"| {nm} | {e.time_s:.0f} | {e.obstacle} | {e.predicted_eps_p_m:.3f} | {'yes' if e.triggered else 'gated'} | "
-                         f"{e.vfeo_eps_p_m:.3f} | {e.actual_error_next_m:.3f} | {'yes' if e.below_zeta else 'no'} |")
+                         f"{e.vfeo_eps_p_m:.3f} | {e.fix_eps_p_m:.3f} | {e.p_below_zeta:.3f} | {e.actual_error_next_m:.3f} | "
+                         f"{'yes' if e.below_zeta else 'no'} |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="skyweave reproduce", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", default="paper", help="scenario name or TOML file (default: paper)")
+    ap.add_argument("--scenario", default="paper", help="avoidance scenario name or TOML file (default: paper)")
+    ap.add_argument("--sensing-scenario", default="paper_vfeo",
+                    help="VFEO sensing scenario (Section VI-B, default: paper_vfeo; '' to skip)")
     ap.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/reproduce)")
     ap.add_argument("--actor", default="", help="fly this actor file instead of the shipped policy")
     ap.add_argument("--deadbeat", action="store_true", help="fly the analytic deadbeat follower (no policy)")
@@ -369,6 +401,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     scn = load_scenario(a.scenario)
+    sens = load_scenario(a.sensing_scenario) if a.sensing_scenario else None
     if a.retrain:
         from companion.awpf.train import DdpgConfig, train
 
@@ -379,6 +412,8 @@ def main(argv: list[str] | None = None) -> int:
         scn = scn.replace(follower=replace(scn.follower, kind="deadbeat"))
     elif a.actor:
         scn = scn.replace(follower=replace(scn.follower, actor_file=a.actor))
+    if sens is not None:
+        sens = sens.replace(follower=scn.follower)
     try:
         follower = make_follower(scn)
         name = getattr(follower, "name", "policy")
@@ -387,18 +422,17 @@ def main(argv: list[str] | None = None) -> int:
         follower = DeadbeatFollower(scn.dt_s)
         name = "deadbeat (no shipped policy)"
     t0 = time.perf_counter()
-    runs = _runs(scn, follower)
+    runs = _runs(scn, follower, sensing_scn=sens)
     for k, r in runs.items():
         r.save(out / f"mission_{k}")
-    mc = monte_carlo(scn, follower, range(a.seeds)) if a.seeds > 0 else None
+    mc = monte_carlo(sens if sens is not None else scn, follower, range(a.seeds)) if a.seeds > 0 else None
     figs = figures(runs, out)
     f89, awpf_rows = awpf_evaluation(Path(a.awpf_dir), out)
-    sweep = miss_sweep(scn, follower)
-    md = table(runs, name, awpf_rows, mc, a.seeds, sweep)
+    md = table(runs, name, awpf_rows, mc, a.seeds)
     (out / "table.md").write_text(md + "\n")
     (out / "vfeo_events.md").write_text(vfeo_event_table(runs) + "\n")
     print(md)
-    print(f"\nfollower: {name}; {len(runs) + 4 * a.seeds + 6} missions in {time.perf_counter() - t0:.1f} s; figures: "
+    print(f"\nfollower: {name}; {len(runs) + 4 * a.seeds} missions in {time.perf_counter() - t0:.1f} s; figures: "
           f"{', '.join(p.name for p in figs + f89)} -> {out}")
     return 0
 

@@ -336,7 +336,8 @@ def plan_targets(scn: Scenario, leader_path, state: MissionState, next_time_s: f
         with np.errstate(all="ignore"):
             targets, res, e_plan = plan_formation(tr.estimate, nominal, state.position_enu_m,
                                                   range_var=state.range_var_m2, rate_var=state.rate_var_m2ps2,
-                                                  dt_s=dt, zeta_m=scn.zeta_m, method=scn.vfeo.method,
+                                                  dt_s=dt, zeta_m=scn.vfeo.trigger_threshold_m(scn.zeta_m),
+                                                  method=scn.vfeo.method,
                                                   orientation=scn.orientation, r_min_m=scn.r_min_m,
                                                   r_s_m=scn.r_s_m, v_max_mps=v_max_mps)
     except (AttributeError, ValueError, np.linalg.LinAlgError) as exc:   # solver failure: keep the nominal VFTs
