@@ -111,6 +111,18 @@ class DdpgConfig:
     progress: bool = True
 
 
+#: The recipes of the shipped policies and of the benchmark (``scripts/train_awpf.py --recipe residual``,
+#: the script's default): DdpgConfig overrides per dynamics (all variants of a dynamics get the same).
+RECIPES: dict[str, dict[str, dict]] = {
+    "residual": {
+        "paper": {"residual_mps": 3.0, "final_init": 0.003, "residual_base": "reach", "actor_delay_steps": 5000},
+        "fixedwing": {"residual_mps": 0.5, "final_init": 0.003, "residual_base": "reach", "actor_delay_steps": 6000,
+                      "episode_s": 20.0, "update_every": 2, "eval_every": 5, "noise_halflife_steps": 10000.0},
+    },
+    "plain": {"paper": {}, "fixedwing": {"update_every": 2, "noise_halflife_steps": 10000.0}},
+}
+
+
 @dataclass
 class TrainResult:
     actor: Actor
