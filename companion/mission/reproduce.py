@@ -292,26 +292,51 @@ def figures(runs, out: Path) -> list[Path]:
     save(fig, "fig13_formation_276_278.png")
     vf = av_vf
     # Fig. 14-17: avoidance
-    for name, o, win, ttl in (("fig14_avoid_chasing.png", 0, slice(0, 8), "Fig. 14: avoidance, chasing (s2)"),
-                              ("fig16_avoid_following.png", 1, slice(270, 340), "Fig. 16: avoidance, following (s1)")):
+    # Fig. 14 in the world frame (s2 crosses the chase fast); Fig. 16 relative to s1 (the formation flies
+    # with s1, so only u_i - s1 shows the avoidance), UAVs that come within 25 m
+    for name, o, win, ttl, rel in (("fig14_avoid_chasing.png", 0, slice(0, 8), "Fig. 14: avoidance, chasing (s2)", False),
+                                   ("fig16_avoid_following.png", 1, slice(270, 340),
+                                    "Fig. 16: avoidance, following (s1), x-y relative to s1", True)):
         fig, ax = plt.subplots(figsize=(6, 5))
         colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        s = vf["obstacle_pos_enu_m"][win, o]
+        ref = s if rel else np.zeros_like(s)
         for rec, ls in ((na, "--"), (vf, "-")):
-            uu = rec["uav_pos_enu_m"][win]
+            uu = rec["uav_pos_enu_m"][win] - ref[:, None, :]
             for i in range(uu.shape[1]):
+                if rel and not np.nanmin(np.linalg.norm(uu[:, i], axis=1)) < 25.0:
+                    continue
                 ax.plot(uu[:, i, 0], uu[:, i, 1], ls, marker="." if ls == "-" else None, lw=0.9,
                         color=colors[i % len(colors)], label=f"u{vf.meta['uav_ids'][i]}" if ls == "-" else None)
-        s = vf["obstacle_pos_enu_m"][win, o]
-        ax.plot(s[:, 0], s[:, 1], "k-.", marker="^", lw=1.5, label=f"{vf.meta['obstacles'][o]['name']} (truth)")
+        if rel:
+            ax.plot([0.0], [0.0], "k^", ms=8, label=f"{vf.meta['obstacles'][o]['name']}")
+        else:
+            ax.plot(s[:, 0], s[:, 1], "k-.", marker="^", lw=1.5, label=f"{vf.meta['obstacles'][o]['name']} (truth)")
         d = np.linalg.norm(vf["uav_pos_enu_m"][win] - vf["obstacle_pos_enu_m"][win, o][:, None, :], axis=2)
         if np.isfinite(d).any():
             kk = int(np.argmin(np.where(np.isfinite(d), d, np.inf).min(axis=1)))
             th = np.linspace(0, 2 * np.pi, 60)
-            ax.plot(s[kk, 0] + vf.meta["r_s_m"] * np.cos(th), s[kk, 1] + vf.meta["r_s_m"] * np.sin(th), "k:", lw=0.8,
-                    label="r_s at closest sample")
+            c0 = np.zeros(3) if rel else s[kk]
+            ax.plot(c0[0] + vf.meta["r_s_m"] * np.cos(th), c0[1] + vf.meta["r_s_m"] * np.sin(th), "k:", lw=0.8,
+                    label="r_s" if rel else "r_s at closest sample")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)"); ax.set_title(ttl + "\n(dashed: avoidance off)"); ax.legend(fontsize=7)
+        ax.set_xlabel("x (m)" + (" - x_s1" if rel else "")); ax.set_ylabel("y (m)" + (" - y_s1" if rel else ""))
+        ax.set_title(ttl + "\n(dashed: avoidance off)"); ax.legend(fontsize=7)
         save(fig, name)
+        # the 3-D distance to the obstacle over time (the x-y view hides the vertical part)
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        tt = vf["time_s"][win]
+        for rec, ls in ((na, "--"), (vf, "-")):
+            dd = np.linalg.norm(rec["uav_pos_enu_m"][win] - rec["obstacle_pos_enu_m"][win, o][:, None, :], axis=2)
+            for i in range(dd.shape[1]):
+                if np.isfinite(dd[:, i]).any() and np.nanmin(dd[:, i]) < 25.0:
+                    ax.plot(tt, dd[:, i], ls, lw=0.9, color=colors[i % len(colors)],
+                            label=f"u{vf.meta['uav_ids'][i]}" + (" (avoidance off)" if ls == "--" else ""))
+        ax.axhline(vf.meta["r_s_m"], color="k", ls=":", label="r_s")
+        ax.axhline(float(np.max(M.collision_distances(vf))), color="r", ls=":", label="collision distance")
+        ax.set_xlabel("t (s)"); ax.set_ylabel(f"|u_i - {vf.meta['obstacles'][o]['name']}| (m)"); ax.legend(fontsize=7)
+        ax.set_title(ttl.split(",")[0] + f": distance to {vf.meta['obstacles'][o]['name']}")
+        save(fig, name.replace(".png", "_distance.png"))
     for name, win, ttl in (("fig15_error_chasing.png", slice(0, 21), "Fig. 15: following error, chasing"),
                            ("fig17_error_following.png", slice(250, 351), "Fig. 17: following error, following")):
         fig, ax = plt.subplots(figsize=(7, 3.5))

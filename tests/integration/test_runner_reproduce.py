@@ -17,7 +17,8 @@ def test_reproduce_writes_table_figures_and_records(tmp_path):
     assert "| collision" in md and "COLLISION" not in md
     for fig in ("fig06_trajectories.png", "fig07_following_error.png", "fig_v_velocity.png", "fig10_vfeo_xy.png",
                 "fig11_obstacle_error.png", "fig13_formation_276_278.png", "fig14_avoid_chasing.png",
-                "fig15_error_chasing.png", "fig16_avoid_following.png", "fig17_error_following.png"):
+                "fig15_error_chasing.png", "fig16_avoid_following.png", "fig16_avoid_following_distance.png",
+                "fig17_error_following.png"):
         assert (tmp_path / fig).stat().st_size > 5000, fig
     rec = load_record(tmp_path / "mission_VF")
     assert rec.meta["scenario"] == "paper" and rec["uav_pos_enu_m"].shape == (401, 5, 3)
