@@ -135,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--dt", type=float, default=None, help="override the guidance period dt_s (s)")
     ap.add_argument("--uavs", type=int, default=None, help="fly the first N UAVs of the scenario (more: copies further back)")
     ap.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    ap.add_argument("--follower", choices=("policy", "deadbeat"), default=None,
+                    help="override the scenario's path follower: the AWPF policy (fixedwing default) or the "
+                         "analytic law (u_ie(t+L) - u)/L")
     ap.add_argument("--mission", default=None, help="mission name in the key expressions (default: run id)")
     ap.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
     ap.add_argument("--listen", action="append", default=[],
@@ -174,6 +177,8 @@ def prepare_scenario(args):
         ch["seed"] = int(args.seed)
     if getattr(args, "dt", None) is not None:
         ch["dt_s"] = float(args.dt)
+    if getattr(args, "follower", None) is not None:
+        ch["follower"] = dataclasses.replace(scn.follower, kind=args.follower)
     if args.duration is not None:
         ch["duration_s"] = float(args.duration)
         ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
@@ -216,7 +221,8 @@ def run(argv: list[str] | None = None) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "logs").mkdir(exist_ok=True)
     overrides = []
-    for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs), ("--dt", args.dt)):
+    for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs), ("--dt", args.dt),
+                    ("--follower", args.follower)):
         if v is not None:
             overrides += [flag, str(v)]
     mission = args.mission or f"r{os.getpid()}"

@@ -205,7 +205,9 @@ class PolicyFollower:
 
 
 def make_follower(scn: Scenario) -> Follower:
-    """The scenario's path follower (shipped policy by name, an actor file, or deadbeat)."""
+    """The scenario's path follower (shipped policy by name, an actor file, or deadbeat).
+    A shipped policy is evaluated with ``follower.backend`` (numpy export by default, see
+    :mod:`companion.awpf.numpy_actor`); an ``actor_file`` always with torch."""
     fo = scn.follower
     look = DEFAULT_LOOKAHEAD_S[fo.dynamics]
     if fo.kind == "deadbeat":
@@ -220,7 +222,10 @@ def make_follower(scn: Scenario) -> Follower:
         from companion.awpf.policy import load_actor_file
 
         return PolicyFollower(actor_fn(load_actor_file(Path(fo.actor_file))), f"file:{fo.actor_file}", look, tf, sf)
-    from companion.awpf.policy import load_policy
+    if fo.backend == "numpy":            # the .npz export: no torch import (companion processes)
+        from companion.awpf.numpy_actor import load_numpy_policy as load_policy
+    else:
+        from companion.awpf.policy import load_policy
 
     pol = load_policy(fo.policy_name)
     if pol.dynamics != fo.dynamics:
