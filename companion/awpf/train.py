@@ -116,7 +116,7 @@ class DdpgConfig:
 RECIPES: dict[str, dict[str, dict]] = {
     "residual": {
         "paper": {"residual_mps": 3.0, "final_init": 0.003, "residual_base": "reach", "actor_delay_steps": 5000},
-        "fixedwing": {"residual_mps": 0.5, "final_init": 0.003, "residual_base": "reach", "actor_delay_steps": 6000,
+        "fixedwing": {"residual_mps": 0.25, "final_init": 0.003, "residual_base": "reach", "actor_delay_steps": 6000,
                       "episode_s": 20.0, "update_every": 2, "eval_every": 5, "noise_halflife_steps": 10000.0},
     },
     "plain": {"paper": {}, "fixedwing": {"update_every": 2, "noise_halflife_steps": 10000.0}},
