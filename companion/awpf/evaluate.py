@@ -262,7 +262,8 @@ def formation_summary(res: dict) -> dict:
 
 def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
                 formation_sizes=(3, 5, 8), duration_s: float = 400.0) -> dict:
-    """Copy a trained ``actor.pt`` into ``policies/awpf_<name>.pt``, evaluate it and write its manifest entry.
+    """Copy a trained ``actor.pt`` into ``policies/awpf_<name>.pt``, evaluate it, write its manifest entry
+    and its torch-free ``awpf_<name>.npz`` export (:mod:`companion.awpf.numpy_actor`).
 
     Evaluation: the mission scenario with 3, 5 and 8 UAVs (``duration_s``) and the
     :data:`SHORT_EVAL` figure the tests reproduce.
@@ -304,4 +305,8 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
     man = json.loads(mpath.read_text()) if mpath.is_file() else {"format": pol.MANIFEST_FORMAT, "policies": {}}
     man["policies"][name] = entry
     mpath.write_text(json.dumps(man, indent=2, sort_keys=True) + "\n")
+    # the torch-free export the companions fly (companion.awpf.numpy_actor) must follow every re-ship,
+    # else load_numpy_policy refuses it as stale
+    from companion.awpf.numpy_actor import export_actor
+    export_actor(actor, policy_dir / f"awpf_{name}.npz", entry["sha256"])
     return entry
