@@ -171,14 +171,10 @@ def load_actor_npz(path: Path, expect_source_sha256: str | None = None) -> Numpy
                       str(meta["base"]), float(meta["base_horizon_s"]))
 
 
-@dataclass
-class NumpyPolicy:
-    """A shipped policy evaluated without torch: same API as :class:`companion.awpf.policy.Policy`
-    (``act``, ``command``, ``lookahead_s``, ``control_period_s``, ``dynamics``)."""
-
-    name: str
-    actor: NumpyActor
-    entry: dict
+class PolicyApi:
+    """What every loaded policy offers (torch-free; :class:`companion.awpf.policy.Policy` and
+    :class:`NumpyPolicy` derive from it and only supply ``_forward``). Needs attributes ``name``,
+    ``actor`` (with ``obs_dim``, ``act_dim``) and ``entry`` (the manifest entry)."""
 
     @property
     def dynamics(self) -> str:
@@ -186,27 +182,48 @@ class NumpyPolicy:
 
     @property
     def lookahead_s(self) -> float:
+        """How far ahead (s) the VFT passed to :meth:`command` must be: ``u_ie(t + lookahead_s)``."""
         return float(self.entry.get("vft_lookahead_s", 0.0))
 
     @property
     def control_period_s(self) -> float:
+        """The control cycle the policy was trained at, s."""
         return float(self.entry.get("control_period_s", 1.0))
+
+    def _forward(self, obs: np.ndarray) -> np.ndarray:     # [B, obs_dim] float32 -> [B, act_dim]
+        raise NotImplementedError
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Normalised 13-vector(s) ``[13]`` or ``[B, 13]`` -> commanded velocity ``[3]`` / ``[B, 3]`` ENU m/s."""
         o = np.asarray(obs, dtype=np.float32)
         if o.shape[-1] != self.actor.obs_dim or not np.all(np.isfinite(o)):
-            raise ValueError(f"NumpyPolicy.act: need finite observations with last axis {self.actor.obs_dim}, "
-                             f"got {o.shape}")
-        a = self.actor(o.reshape(-1, self.actor.obs_dim)).astype(np.float64)
+            raise ValueError(f"{type(self).__name__}.act: need finite observations with last axis "
+                             f"{self.actor.obs_dim}, got {o.shape}")
+        a = np.asarray(self._forward(o.reshape(-1, self.actor.obs_dim)), dtype=np.float64)
         return a.reshape(o.shape[:-1] + (self.actor.act_dim,))
 
     def command(self, pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps, vft_now_enu_m=None) -> np.ndarray:
-        """As :meth:`companion.awpf.policy.Policy.command`."""
+        """Commanded velocity ``[3]`` (or ``[P, 3]``) ENU m/s from the UAV state(s), the VFT at
+        ``t + lookahead_s`` (``vft_enu_m``) and the leader's velocity (all ENU), built by
+        :func:`companion.awpf.observation.training_observation` exactly as in training.
+        ``vft_now_enu_m``: the VFT at ``t`` for the e_d slot (eq. 13 at the current time, as in training);
+        ``None`` uses ``vft_enu_m`` (identical when ``lookahead_s`` is 0, a small difference otherwise)."""
         single = np.ndim(pos_enu_m) == 1
         now = vft_enu_m if vft_now_enu_m is None else vft_now_enu_m
         a = self.act(training_observation(pos_enu_m, vel_enu_mps, now, vft_enu_m, leader_vel_enu_mps))
         return a[0] if single else a
+
+
+@dataclass
+class NumpyPolicy(PolicyApi):
+    """A shipped policy evaluated without torch: same API as :class:`companion.awpf.policy.Policy`."""
+
+    name: str
+    actor: NumpyActor
+    entry: dict
+
+    def _forward(self, obs: np.ndarray) -> np.ndarray:
+        return self.actor(obs)
 
 
 def npz_path(entry: dict, manifest_path: Path = MANIFEST_PATH) -> Path:

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from companion.awpf.networks import Actor
-from companion.awpf.observation import training_observation
+from companion.awpf.numpy_actor import PolicyApi
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 MANIFEST_PATH = POLICY_DIR / "manifest.json"
@@ -61,46 +61,17 @@ def read_manifest(path: Path = MANIFEST_PATH) -> dict:
 
 
 @dataclass
-class Policy:
-    """A loaded actor with its manifest entry."""
+class Policy(PolicyApi):
+    """A loaded actor with its manifest entry (``act``, ``command``, ``lookahead_s``,
+    ``control_period_s``, ``dynamics``: :class:`companion.awpf.numpy_actor.PolicyApi`)."""
 
     name: str
     actor: Actor
     entry: dict
 
-    @property
-    def dynamics(self) -> str:
-        return self.entry["dynamics"]
-
-    @property
-    def lookahead_s(self) -> float:
-        """How far ahead (s) the VFT passed to :meth:`command` must be: ``u_ie(t + lookahead_s)``."""
-        return float(self.entry.get("vft_lookahead_s", 0.0))
-
-    @property
-    def control_period_s(self) -> float:
-        """The control cycle the policy was trained at, s."""
-        return float(self.entry.get("control_period_s", 1.0))
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Normalised 13-vector(s) ``[13]`` or ``[B, 13]`` -> commanded velocity ``[3]`` / ``[B, 3]`` ENU m/s."""
-        o = np.asarray(obs, dtype=np.float32)
-        if o.shape[-1] != self.actor.obs_dim or not np.all(np.isfinite(o)):
-            raise ValueError(f"Policy.act: need finite observations with last axis {self.actor.obs_dim}, got {o.shape}")
+    def _forward(self, obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            a = self.actor(torch.as_tensor(o.reshape(-1, self.actor.obs_dim))).numpy().astype(np.float64)
-        return a.reshape(o.shape[:-1] + (self.actor.act_dim,))
-
-    def command(self, pos_enu_m, vel_enu_mps, vft_enu_m, leader_vel_enu_mps, vft_now_enu_m=None) -> np.ndarray:
-        """Commanded velocity ``[3]`` (or ``[P, 3]``) ENU m/s from the UAV state(s), the VFT at
-        ``t + lookahead_s`` (``vft_enu_m``) and the leader's velocity (all ENU), built by
-        :func:`companion.awpf.observation.training_observation` exactly as in training.
-        ``vft_now_enu_m``: the VFT at ``t`` for the e_d slot (eq. 13 at the current time, as in training);
-        ``None`` uses ``vft_enu_m`` (identical when ``lookahead_s`` is 0, a small difference otherwise)."""
-        single = np.ndim(pos_enu_m) == 1
-        now = vft_enu_m if vft_now_enu_m is None else vft_now_enu_m
-        a = self.act(training_observation(pos_enu_m, vel_enu_mps, now, vft_enu_m, leader_vel_enu_mps))
-        return a[0] if single else a
+            return self.actor(torch.as_tensor(obs)).numpy()
 
 
 def load_actor_file(path: Path, expect: dict | None = None) -> Actor:
