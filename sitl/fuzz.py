@@ -130,14 +130,9 @@ def _wire_len(name: str) -> int:
 
 def mavlink_frames(rng, n: int, sysid: int = 1, weights: dict[str, float] | None = None) -> list[tuple[str, bytes]]:
     """``n`` malformed UDP datagrams ``(class, bytes)`` for an autopilot of ``sysid`` (see the module doc)."""
-    if n < 0:
-        raise ValueError(f"n must be >= 0, got {n}")
-    w = dict(CLASS_WEIGHTS if weights is None else weights)
-    names = [c for c in MAVLINK_CLASSES if w.get(c, 0) > 0]
-    if not names:
-        raise ValueError("no fuzz class has a positive weight")
-    p = [w[c] for c in names]
-    p = [x / sum(p) for x in p]
+    from companion.mesh.fuzz import class_draw
+
+    names, p = class_draw(n, MAVLINK_CLASSES, CLASS_WEIGHTS if weights is None else weights)
     pk = _Packer(sysid)
     bases, nans = pk.bases(), pk.nan_frames()
     garbage_ids = [getattr(mavlink, "MAVLINK_MSG_ID_" + t) for t in GARBAGE_TYPES]

@@ -146,16 +146,21 @@ def _put_number(keys: Keys, key: str, p: bytes, rng, values) -> bytes | None:
     return bytes(b)
 
 
-def mesh_payloads(rng, n: int, keys: Keys, uav_ids, weights: dict[str, float] | None = None) -> MeshFuzzCases:
-    """``n`` invalid ``(class, key, payload)`` cases (module docstring)."""
+def class_draw(n: int, classes, weights: dict[str, float]) -> tuple[list[str], np.ndarray]:
+    """The fuzz classes with a positive weight and their draw probabilities (shared by the Zenoh
+    and the MAVLink fuzzers); ValueError for ``n < 0`` or no positive weight."""
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
-    w = dict(CLASS_WEIGHTS if weights is None else weights)
-    names = [c for c in MESH_CLASSES if w.get(c, 0) > 0]
+    names = [c for c in classes if weights.get(c, 0) > 0]
     if not names:
         raise ValueError("no fuzz class has a positive weight")
-    p = np.array([w[c] for c in names])
-    p = p / p.sum()
+    p = np.array([float(weights[c]) for c in names])
+    return names, p / p.sum()
+
+
+def mesh_payloads(rng, n: int, keys: Keys, uav_ids, weights: dict[str, float] | None = None) -> MeshFuzzCases:
+    """``n`` invalid ``(class, key, payload)`` cases (module docstring)."""
+    names, p = class_draw(n, MESH_CLASSES, CLASS_WEIGHTS if weights is None else weights)
     tkeys = fuzz_keys(keys, uav_ids)
     per_uav = [k for k in tkeys if keys.parse(k)[1]]
     out = MeshFuzzCases([])
