@@ -14,9 +14,10 @@ Per cycle ``k`` (after TICK(k)) it waits for the STATE(k) of every present compa
 3. the VFTs of the PRESENT UAVs (eq. 10-12 on the sub-formation: a UAV that joins or is
    lost changes P, and the remaining ones are re-spread uniformly on the circle: the
    paper's variable formation size) and, on sensing cycles, the VFEO decision
-   (``plan_targets``, eq. 56-59). Deviation: a VFEO result whose own eps_P is not below
-   the nominal formation's predicted eps_P is rejected (event ``vfeo-rejected``, nominal
-   VFTs kept): in the fixedwing scenario the optimum of eq. (59) is out of reach of
+   (``plan_targets``, eq. 56-59). Deviation (``vfeo.reject_worse``, default; decided in
+   ``runner.plan_targets`` so the in-process runner does the same): a VFEO result whose own eps_P
+   is not below the nominal formation's predicted eps_P is rejected (event ``vfeo-rejected``,
+   nominal VFTs kept): in the fixedwing scenario the optimum of eq. (59) is out of reach of
    fixed-wing UAVs within one sensing period and applying it sent two UAVs 60 m off
    their VFTs for 15 s (measured, 400 s lockstep run);
 4. publishes VFTS(k) (slot NOW: VFTs at t_k; AHEAD: at t_k + look-ahead, the follower's
@@ -213,13 +214,10 @@ class Muav(MeshProcess):
             if self.plan.error:
                 self.events.append({"kind": "vfeo-error", "time_s": t, "error": self.plan.error})
             pl = self.plan
-            if pl.vfeo_triggered and not (pl.vfeo_eps_p_m < pl.predicted_eps_p_m):
-                # VFEO's optimum is no better than the uniform VFTs (e.g. out of reach of fixed-wing
-                # UAVs within one period): keep the nominal VFTs (not in the paper; see module docstring)
+            if pl.rejected:      # VFEO's optimum no better than the uniform VFTs (vfeo.reject_worse)
                 self.events.append({"kind": "vfeo-rejected", "time_s": t,
                                     "obstacle": scn.obstacles[pl.obstacle_index].name,
                                     "predicted_eps_p_m": pl.predicted_eps_p_m, "vfeo_eps_p_m": pl.vfeo_eps_p_m})
-                self.plan = replace(pl, targets=pl.nominal, vfeo_triggered=False)
             if self.plan.vfeo_triggered:
                 self.events.append({"kind": "vfeo", "time_s": t,
                                     "obstacle": scn.obstacles[self.plan.obstacle_index].name,

@@ -270,7 +270,13 @@ class VfeoSpec:
     ``confidence`` (0: the paper's rule ``eps_P(k+1) > zeta``): VFEO also runs when a single fix
     with the predicted ``eps_P`` would fall within ``zeta`` with probability below ``confidence``
     (isotropic Gaussian error: ``eps_P > zeta sqrt(3 / chi2_3^-1(confidence))``, e.g. 0.69 zeta at
-    0.9). ``eps_P = zeta`` itself only gives ``P(chi2_3 < 3) = 61 %``."""
+    0.9). ``eps_P = zeta`` itself only gives ``P(chi2_3 < 3) = 61 %``.
+
+    ``reject_worse`` (Skyweave default; ``false`` is the paper's rule): a VFEO optimum whose own
+    eps_P(k+1) is not below the uniform formation's is not flown (the nominal VFTs are kept and the
+    plan is logged as rejected). It happens when the optimum is out of the UAVs' reach within one
+    period (fixed-wing speed band): in the JSBSim mission two UAVs were sent 60 m off for 15 s
+    for an eps_P of 15-34 m against 0.56-0.74 m uniform."""
 
     enabled: bool = True
     method: str = "fast"
@@ -278,6 +284,7 @@ class VfeoSpec:
     gating: str = "threat"
     threat_margin_m: float = 20.0
     confidence: float = 0.0
+    reject_worse: bool = True
 
     def trigger_threshold_m(self, zeta_m: float) -> float:
         """The eps_P(k+1) above which VFEO runs (``zeta_m`` for ``confidence = 0``), m."""
@@ -478,6 +485,7 @@ def validate(s: Scenario) -> None:
     _choice("follower.kind", fo.kind, FOLLOWERS)
     _choice("follower.dynamics", fo.dynamics, DYNAMICS)
     _choice("follower.backend", fo.backend, POLICY_BACKENDS)
+    _bool("vfeo.reject_worse", s.vfeo.reject_worse)
     _bool("follower.track_frame", fo.track_frame)
     _num("follower.track_frame_deg", fo.track_frame_deg, lo=-360.0, hi=360.0)
     _num("follower.speed_frame_mps", fo.speed_frame_mps, lo=0.0, hi=s.max_speed_mps)

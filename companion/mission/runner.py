@@ -94,6 +94,8 @@ class PlanResult:
     vfeo_eps_p_m: float                     #: eq. (56) at k+1 at VFEO's optimum (nan if not run)
     obstacle_index: int                     #: obstacle that drove the decision (-1: none)
     error: str = ""                         #: VFEO solver failure (nominal VFTs kept)
+    rejected: bool = False                  #: VFEO ran but its optimum was not better than the nominal
+                                            #: VFTs (``vfeo.reject_worse``): nominal VFTs kept
 
 
 @dataclass(frozen=True)
@@ -349,8 +351,10 @@ def plan_targets(scn: Scenario, leader_path, state: MissionState, next_time_s: f
         return PlanResult(nominal, nominal, float("nan"), False, float("nan"), tr.index, error=str(exc))
     if res is not None:
         targets = with_altitude_offsets(scn, targets)
-    return PlanResult(nominal, targets, float(e_plan), res is not None,
-                      float("nan") if res is None else float(res.eps_p_m), tr.index)
+    e_vfeo = float("nan") if res is None else float(res.eps_p_m)
+    if res is not None and scn.vfeo.reject_worse and not e_vfeo < float(e_plan):
+        return PlanResult(nominal, nominal, float(e_plan), False, e_vfeo, tr.index, rejected=True)
+    return PlanResult(nominal, targets, float(e_plan), res is not None, e_vfeo, tr.index)
 
 
 def is_threat(scn: Scenario, estimate: ObstacleEstimate, nominal: FormationTargets) -> bool:
@@ -550,8 +554,9 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
             plan = plan_targets(scn, leader_path, state, t + plan_dt, dynamics.max_speed_mps)
             if plan.error:
                 builder.event("vfeo-error", t, error=plan.error)
-            if plan.vfeo_triggered:
-                builder.event("vfeo", t, obstacle=scn.obstacles[plan.obstacle_index].name,
+            if plan.vfeo_triggered or plan.rejected:
+                builder.event("vfeo-rejected" if plan.rejected else "vfeo", t,
+                              obstacle=scn.obstacles[plan.obstacle_index].name,
                               predicted_eps_p_m=plan.predicted_eps_p_m, vfeo_eps_p_m=plan.vfeo_eps_p_m)
         vft_ahead = None if plan is None or not plan.vfeo_triggered or scn.vfeo.mode != "vft" else \
             plan.targets.targets_enu_m

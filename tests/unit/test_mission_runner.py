@@ -222,3 +222,40 @@ def test_paper_chase_meets_s2_at_2_s():
     assert on.episodes and on.episodes[0].start_s == 2.0 and on.episodes[0].end_s <= 6.0
     assert not on.collision
     assert on.min_obstacle_distance_m[0].min() >= s.r_s_m - 0.1
+
+
+def test_vfeo_optimum_worse_than_uniform_is_rejected_unless_paper_rule(monkeypatch):
+    """``vfeo.reject_worse``: a VFEO optimum whose own eps_P is not below the uniform formation's
+    is not flown (nominal VFTs, ``rejected``); with ``reject_worse = false`` (the paper) it is."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from companion.mission import runner
+    from companion.records import ObstacleEstimate
+    from companion.scenario import load_scenario
+
+    scn = load_scenario("paper")
+    path = scn.leader.path(20.0)
+    t = 10.0
+    nominal = runner.nominal_targets(scn, path, t + 1.0)
+    est = ObstacleEstimate(time_s=t, position_enu_m=nominal.leader_position_enu_m + [15.0, 0.0, 0.0],
+                           velocity_enu_mps=-path.velocity(t), covariance=np.eye(6) * 4.0)
+    tr = runner.Track(index=0, estimate=est, last_fix_s=t)
+    P = len(scn.uavs)
+    state = runner.MissionState(step=10, time_s=t, position_enu_m=runner.nominal_targets(scn, path, t).targets_enu_m,
+                                velocity_enu_mps=np.tile(path.velocity(t), (P, 1)), dyn_state=None,
+                                targets=runner.nominal_targets(scn, path, t), tracks=(tr,),
+                                range_var_m2=np.full(P, 1e-2), rate_var_m2ps2=np.full(P, 1e-2))
+    far = dataclasses.replace(nominal, targets_enu_m=nominal.targets_enu_m + 40.0)
+    monkeypatch.setattr(runner, "plan_formation",
+                        lambda *a, **k: (far, SimpleNamespace(eps_p_m=1e3), 1.0))      # worse than uniform (1.0)
+    gate = dataclasses.replace(scn.vfeo, gating="always")
+    pl = runner.plan_targets(scn.replace(vfeo=gate), path, state, t + 1.0, 30.0)
+    assert pl.rejected and not pl.vfeo_triggered
+    assert np.array_equal(pl.targets.targets_enu_m, pl.nominal.targets_enu_m)
+    pl = runner.plan_targets(scn.replace(vfeo=dataclasses.replace(gate, reject_worse=False)), path, state, t + 1.0,
+                             30.0)
+    assert pl.vfeo_triggered and not pl.rejected
+    assert np.allclose(pl.targets.targets_enu_m[:, :2], far.targets_enu_m[:, :2])
