@@ -184,7 +184,7 @@ class Companion(MeshProcess):
         Events ``muav-lost`` (silent for ``muav_timeout_s``) and ``muav-restored``."""
         from dataclasses import replace
 
-        from companion.failsafe import leader_turn_rate, propagate_targets
+        from companion.failsafe import leader_turn_rate, propagate_targets, retarget_to_leader
 
         fs, dt = self.fs, self.scn.dt_s
         if now_msg is not None:
@@ -217,11 +217,22 @@ class Companion(MeshProcess):
         for slot in (0, 1):
             m = self._vft[slot]
             tau = t - m.cycle * dt
-            if tau > 1e-9:
+            if tau > 1e-9 and fs.vft_hold_reference == "planned":
+                tt = m.targets.time_s + tau
+                path = self._planned_leader_path()
+                m = replace(m, targets=retarget_to_leader(m.targets, tt, path.position(tt), path.velocity(tt),
+                                                          self.scn.orientation))
+            elif tau > 1e-9:
                 m = replace(m, targets=propagate_targets(m.targets, m.targets.time_s + tau, self._turn_rate,
                                                          self.scn.orientation))
             out[slot] = m
         return out
+
+    def _planned_leader_path(self):
+        """The scenario's virtual-leader path (``failsafe.vft_hold_reference = "planned"``), built once."""
+        if getattr(self, "_leader_path", None) is None:
+            self._leader_path = self.scn.leader.path(self.scn.duration_s + 60.0)
+        return self._leader_path
 
     def obstacles_failsafe(self, t: float, msg):
         """OBSTACLES for this cycle: the delivered ones, else the last ones predicted to ``t`` with

@@ -57,6 +57,9 @@ def _pos_time(where: str, v: Any, *, allow_none: bool = False) -> float | None:
     return x
 
 
+HOLD_REFERENCES: tuple[str, ...] = ("last_motion", "planned")
+
+
 @dataclass(frozen=True)
 class FailsafeSpec:
     """Failsafe timeouts (s); see the module docstring."""
@@ -69,9 +72,18 @@ class FailsafeSpec:
     state_timeout_s: float = 5.0
     obstacle_hold_s: float = 15.0
     setpoint_repeat_s: float | None = None
+    #: what held VFTs move with while the MUAV is silent: ``"last_motion"`` (the issue's rule: the
+    #: leader's last known speed, turn rate and climb) or ``"planned"`` (the virtual leader's planned
+    #: path of the scenario, which every node loads: exact through turns that start during the outage)
+    vft_hold_reference: str = "last_motion"
 
     def __post_init__(self) -> None:
+        if self.vft_hold_reference not in HOLD_REFERENCES:
+            raise ValueError(f"failsafe.vft_hold_reference must be one of {HOLD_REFERENCES}, "
+                             f"got {self.vft_hold_reference!r}")
         for f in fields(self):
+            if f.name == "vft_hold_reference":
+                continue
             v = _pos_time(f"failsafe.{f.name}", getattr(self, f.name),
                           allow_none=f.name in ("guided_timeout_s", "setpoint_repeat_s"))
             object.__setattr__(self, f.name, v)
@@ -147,8 +159,32 @@ def propagate_targets(ft: FormationTargets, time_s: float, turn_rate_rad_s: floa
     p1[2] = p0[2] + v0[2] * tau
     v1 = v0.copy()
     v1[:2] = _rot(d) @ v0[:2]
+    return _move_formation(ft, time_s, p1, v1, orientation, heading_change_rad=d)
+
+
+def retarget_to_leader(ft: FormationTargets, time_s: float, leader_position_enu_m, leader_velocity_enu_mps,
+                       orientation: str = "heading") -> FormationTargets:
+    """The VFTs ``ft`` moved rigidly with the leader to a KNOWN leader state at ``time_s`` (the
+    virtual leader's planned path: ``failsafe.vft_hold_reference = "planned"``): the offsets
+    ``u_i - p_l`` (eq. 10-12, altitude offsets included) turn with the formation angle of
+    ``orientation`` (``heading``: the change of the leader's horizontal track; ``paper``: of
+    ``atan2(y_l, x_l)``). Positions ``[3]`` m, velocity ``[3]`` m/s, ENU; shapes as ``ft``."""
+    p1 = np.asarray(leader_position_enu_m, dtype=np.float64).reshape(3)
+    v1 = np.asarray(leader_velocity_enu_mps, dtype=np.float64).reshape(3)
+    if not (np.all(np.isfinite(p1)) and np.all(np.isfinite(v1))):
+        raise ValueError("retarget_to_leader: leader position and velocity must be finite")
+    v0 = np.asarray(ft.leader_velocity_enu_mps, dtype=np.float64)
+    d = _wrap_pi(math.atan2(v1[1], v1[0]) - math.atan2(v0[1], v0[0])) if np.hypot(v0[0], v0[1]) > 1e-9 \
+        and np.hypot(v1[0], v1[1]) > 1e-9 else 0.0
+    return _move_formation(ft, time_s, p1, v1, orientation, heading_change_rad=d)
+
+
+def _move_formation(ft: FormationTargets, time_s: float, p1: np.ndarray, v1: np.ndarray, orientation: str,
+                    heading_change_rad: float) -> FormationTargets:
+    """``ft``'s VFTs carried to the leader state ``(p1, v1)`` at ``time_s`` (see the two callers)."""
+    p0 = np.asarray(ft.leader_position_enu_m, dtype=np.float64)
     if orientation == "heading":
-        dth = d
+        dth = heading_change_rad
     elif orientation == "paper":
         dth = _wrap_pi(math.atan2(p1[1], p1[0]) - math.atan2(p0[1], p0[0]))
     else:

@@ -11,7 +11,9 @@ every row shares the ``[failsafe]`` table :data:`FAILSAFE_TOML`):
 * ``mavlink-blackout`` - every companion <-> autopilot link down for 2 s (``[links.mavlink]`` blackout);
 * ``partition-turn-entry`` - the same 10 s partition, but across the leader's change of motion (in the
   ``fixedwing`` scenario the turn starts at 60 s): the held VFTs fly straight on while the leader
-  turns, the harder case for "back to nominal".
+  turns, the harder case for "back to nominal";
+* ``partition-turn-entry-planned`` - the same with ``failsafe.vft_hold_reference = "planned"``: the
+  held VFTs move with the virtual leader's planned path (the scenario's, which every node loads).
 
 Metrics: injected faults (from the mission record), collisions (the world's referee), mean following
 error in the following phase (``|VFT - truth|``, ``summary.json``) and its ratio to the nominal row,
@@ -49,6 +51,7 @@ class Row:
     name: str
     links_toml: str
     window_s: tuple[float, float] | None = None     #: the fault window (recovery is measured after it)
+    failsafe_toml: str = ""                          #: extra lines of the row's [failsafe] table
 
 
 def rows(partition_start_s: float = 100.0, blackout_start_s: float = 120.0,
@@ -57,8 +60,9 @@ def rows(partition_start_s: float = 100.0, blackout_start_s: float = 120.0,
     extra = []
     if turn_entry_partition_s is not None:
         q0 = float(turn_entry_partition_s)
-        extra.append(Row("partition-turn-entry", f"[links.node.muav]\nblackout_windows_s = [[{q0!r}, {q0 + 10.0!r}]]\n",
-                         (q0, q0 + 10.0)))
+        blk = f"[links.node.muav]\nblackout_windows_s = [[{q0!r}, {q0 + 10.0!r}]]\n"
+        extra.append(Row("partition-turn-entry", blk, (q0, q0 + 10.0)))
+        extra.append(Row("partition-turn-entry-planned", blk, (q0, q0 + 10.0), 'vft_hold_reference = "planned"\n'))
     return [
         Row("nominal", ""),
         Row("loss", "[links.mavlink]\nloss_prob = 0.2\n\n[links.zenoh.all]\nloss_prob = 0.3\n"),
@@ -72,7 +76,7 @@ def scenario_text(base: str | Path, row: Row) -> str:
     p = Path(base)
     if not p.suffix and not p.exists():
         p = REPO_ROOT / "companion" / "scenarios" / f"{base}.toml"
-    return p.read_text() + "\n" + row.links_toml + FAILSAFE_TOML
+    return p.read_text() + "\n" + row.links_toml + FAILSAFE_TOML + row.failsafe_toml
 
 
 def formation_error(run) -> np.ndarray:

@@ -139,3 +139,31 @@ def test_propagated_state_and_tracks():
     tr2, tr8 = np.trace(out2[0].estimate.covariance), np.trace(out8[0].estimate.covariance)
     assert 0.06 < tr2 < tr8                          # the covariance grows with the age
     assert out2[0].last_fix_s == 10.0 and out2[0].estimate.status == "predicted"
+
+
+def test_retarget_to_the_planned_leader_matches_the_nominal_vfts_through_a_turn_entry():
+    """failsafe.vft_hold_reference = "planned": held VFTs moved with the planned leader state equal the
+    eq. (10)-(12) VFTs the MUAV would have sent (fixedwing racetrack, 10 s across the turn entry at
+    60 s), while the last-motion propagation drifts off; and it agrees with propagate_targets when
+    the leader state is the one propagate_targets predicts."""
+    import numpy as np
+
+    from companion.failsafe import FailsafeSpec, propagate_targets, retarget_to_leader
+    from companion.mission.runner import nominal_targets
+    from companion.scenario import load_scenario
+
+    scn = load_scenario("fixedwing")
+    path = scn.leader.path(120.0)
+    held = nominal_targets(scn, path, 55.0)
+    want = nominal_targets(scn, path, 65.0)
+    got = retarget_to_leader(held, 65.0, path.position(65.0), path.velocity(65.0), scn.orientation)
+    assert np.max(np.abs(got.targets_enu_m - want.targets_enu_m)) < 1e-6          # m
+    drift = propagate_targets(held, 65.0, 0.0, scn.orientation)                    # straight on: misses the turn
+    assert np.max(np.linalg.norm(drift.targets_enu_m - want.targets_enu_m, axis=1)) > 5.0
+    pred = propagate_targets(held, 63.0, 0.03, scn.orientation)
+    same = retarget_to_leader(held, 63.0, pred.leader_position_enu_m, pred.leader_velocity_enu_mps, scn.orientation)
+    assert np.max(np.abs(same.targets_enu_m - pred.targets_enu_m)) < 1e-9
+    with pytest.raises(ValueError, match="vft_hold_reference"):
+        FailsafeSpec(vft_hold_reference="guess")
+    with pytest.raises(ValueError, match="finite"):
+        retarget_to_leader(held, 65.0, [np.nan, 0, 0], [25.0, 0, 0])
