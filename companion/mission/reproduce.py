@@ -380,9 +380,16 @@ def awpf_evaluation(awpf_dir: Path, out: Path, seeds=(0, 1, 2)) -> tuple[list[Pa
         rows.append((f"{sm['variant']} following error (mission, {sm['seeds']} seeds)",
                      "worst" if v == "fwpf-d-f" else f"{pe} m", f"{sm['err_mean']:.3f} +- {sm['err_sd']:.3f} m",
                      "" if not np.isfinite(pe) else f"{sm['err_mean'] - pe:+.3f} m"))
-        rows.append((f"{sm['variant']} episodes to convergence", "slowest" if v == "fwpf-d-f" else f"{pc}",
+        if "conv_eval_mean" in sm:       # on the noise-free evaluation return (the meaningful one)
+            rows.append((f"{sm['variant']} episodes to convergence (evaluation return)",
+                         "slowest" if v == "fwpf-d-f" else f"{pc}",
+                         f"{sm['conv_eval_mean']:.0f} (max {sm['conv_eval_max']:.0f})",
+                         "" if not np.isfinite(pc) else f"{sm['conv_eval_mean'] - pc:+.0f}"))
+        rows.append((f"{sm['variant']} episodes to convergence (training return)",
+                     "slowest" if v == "fwpf-d-f" else f"{pc}",
                      f"{sm['conv_mean']:.0f} (max {sm['conv_max']:.0f})",
-                     "" if not np.isfinite(pc) else f"{sm['conv_mean'] - pc:+.0f}"))
+                     ("" if not np.isfinite(pc) else f"{sm['conv_mean'] - pc:+.0f}; ")
+                     + "the +-10 % spread of the noisy per-episode return (random paths), not convergence"))
     if "awpf" in res:
         ea = res["awpf"]["summary"]["err_mean"]
         imp = [(res[v]["summary"]["err_mean"] / ea - 1.0) * 100.0 for v in res if v != "awpf"]
