@@ -23,7 +23,6 @@ The observation and the features are the training ones
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,16 +41,8 @@ FEATURES_PER_UAV: int = 10
 
 
 class PolicyError(ValueError):
-    """A shipped policy export or its manifest entry is missing, corrupt, stale or mismatched.
-    (The same name as :class:`companion.awpf.policy.PolicyError`; both are ``ValueError``.)"""
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    """A shipped policy file, its export or its manifest entry is missing, corrupt, stale or
+    mismatched (also raised by :mod:`companion.awpf.policy`, which re-exports it)."""
 
 
 def _manifest(path: Path) -> dict:

@@ -27,16 +27,12 @@ import numpy as np
 import torch
 
 from companion.awpf.networks import Actor
-from companion.awpf.numpy_actor import PolicyApi
+from companion.awpf.numpy_actor import PolicyApi, PolicyError  # noqa: F401  (re-exported)
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 MANIFEST_PATH = POLICY_DIR / "manifest.json"
 ACTOR_FORMAT = "skyweave-awpf-actor-v1"
 MANIFEST_FORMAT = "skyweave-awpf-manifest-v1"
-
-
-class PolicyError(ValueError):
-    """A shipped policy file or its manifest entry is missing, corrupt or mismatched."""
 
 
 def sha256_file(path: Path) -> str:
