@@ -34,24 +34,47 @@ GCS_SYSID: int = 255
 GCS_COMPID: int = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 
-def free_port_pair(host: str = "127.0.0.1", tries: int = 200) -> int:
-    """A port p such that UDP p and p+1 are free now (for MAVLink + lockstep)."""
-    rnd = random.Random(os.getpid() ^ time.monotonic_ns())
-    for _ in range(tries):
-        p = rnd.randrange(20000, 60000, 2)
-        socks = []
+def ephemeral_port_range() -> tuple[int, int]:
+    """The kernel's ephemeral (auto-assigned) port range (Linux; the IANA range elsewhere)."""
+    try:
+        lo, hi = (int(x) for x in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
+        return lo, hi
+    except (OSError, ValueError):
+        return 49152, 65535
+
+
+def free_udp_pairs(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct ports p such that UDP p and p+1 are free now (MAVLink + lockstep), chosen
+    OUTSIDE the kernel's ephemeral range: the autopilot binds them only later, and in between every
+    ``udpout`` client socket (a companion's, a test's) gets an ephemeral port that could otherwise
+    be one chosen here (seen in CI: a SITL exiting with "address already in use"). The search
+    starts at a random even offset so that repeated and concurrent callers rarely probe the same
+    ports (ports are not part of any result: the run's seed is not used)."""
+    lo, hi = ephemeral_port_range()
+    base, top = (10000, lo - 2) if lo - 10000 >= 4 * n + 100 else (hi + 1, 65533)
+    span = (top - base) // 2
+    if span < n:
+        raise RuntimeError(f"no room for {n} UDP port pairs outside the ephemeral range {lo}-{hi}")
+    first = random.Random(os.getpid() ^ time.monotonic_ns()).randrange(span)
+    out: list[int] = []
+    for k in range(span):
+        p = base + 2 * ((first + k) % span)
         try:
-            for q in (p, p + 1):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, q))
-            return p
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a, \
+                    socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
+                a.bind((host, p))
+                b.bind((host, p + 1))
         except OSError:
             continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port pair found")
+        out.append(p)
+        if len(out) == n:
+            return out
+    raise RuntimeError(f"no {n} free UDP port pairs in {base}-{top}")
+
+
+def free_port_pair(host: str = "127.0.0.1") -> int:
+    """A port p such that UDP p and p+1 are free now (see :func:`free_udp_pairs`)."""
+    return free_udp_pairs(1, host)[0]
 
 
 def _reject_unsigned(mav, msg_id: int) -> bool:

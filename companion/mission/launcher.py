@@ -107,24 +107,6 @@ class Processes:
                 c._fh = None
 
 
-def _free_udp_pair() -> int:
-    import socket
-
-    for _ in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a:
-            a.bind(("127.0.0.1", 0))
-            p = a.getsockname()[1]
-            if p >= 65535:
-                continue
-            try:
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
-                    b.bind(("127.0.0.1", p + 1))
-                return p
-            except OSError:
-                continue
-    raise RuntimeError("no free UDP port pair")
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="skyweave mission run", description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", nargs="?", default="fixedwing",
@@ -279,8 +261,11 @@ def run(argv: list[str] | None = None) -> dict:
         for i in range(len(scn.uavs)):   # fail before starting anything on a missing/bad key
             load_key(key_path(key_dir, i))
     steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
+    from sitl.client import free_udp_pairs
+
+    pairs = free_udp_pairs(len(scn.uavs))
     for i, u in enumerate(scn.uavs):
-        p = _free_udp_pair()
+        p = pairs[i]
         sitl = [py, "-m", "sitl.autopilot", "--instance", str(i), "--port", str(p), "--lockstep-port", str(p + 1),
                 "--clock", args.clock, "--model", "jsbsim", "--position", *map(str, u.start_enu_m),
                 "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
