@@ -1,6 +1,7 @@
 """Real zenoh sessions on loopback: embedded router, clients, every payload over the wire,
 garbage dropped and counted (never raised), liveliness loss of a killed process."""
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -125,8 +126,9 @@ time.sleep(60)
 """
 
 
-@pytest.mark.sitl
-def test_killed_process_liveliness_lost_within_one_second(mesh):
+@contextlib.contextmanager
+def _present_child(mesh):
+    """A child process holding companion 7's liveliness token, seen present by a PresenceTracker."""
     ep, a, _ = mesh
     pres = PresenceTracker(K, a.session)
     child = subprocess.Popen([sys.executable, "-c", _CHILD, ep], stdout=subprocess.PIPE, text=True,
@@ -134,35 +136,35 @@ def test_killed_process_liveliness_lost_within_one_second(mesh):
     try:
         assert child.stdout.readline().strip() == "ready"
         assert pres.wait_for("companion", [7], timeout_s=5.0)
-        t_kill = time.monotonic()
-        child.send_signal(signal.SIGKILL)
-        assert pres.wait_gone("companion", 7, timeout_s=1.0), "liveliness loss not seen within 1 s"
-        leave = [e for e in pres.events if e[1] == "leave" and e[3] == 7]
-        assert leave and leave[0][0] - t_kill < 1.0
+        yield child, pres
     finally:
+        child.send_signal(signal.SIGCONT)
         child.kill()
         child.wait()
         pres.close()
+
+
+def _leave_time(pres):
+    leave = [e for e in pres.events if e[1] == "leave" and e[3] == 7]
+    assert leave, "no liveliness leave event"
+    return leave[0][0]
+
+
+@pytest.mark.sitl
+def test_killed_process_liveliness_lost_within_one_second(mesh):
+    with _present_child(mesh) as (child, pres):
+        t_kill = time.monotonic()
+        child.send_signal(signal.SIGKILL)
+        assert pres.wait_gone("companion", 7, timeout_s=1.0), "liveliness loss not seen within 1 s"
+        assert _leave_time(pres) - t_kill < 1.0
     assert pres.present("companion") == []
 
 
 @pytest.mark.sitl
 def test_hung_process_liveliness_lost_after_its_lease(mesh):
     """A stopped (hung) process keeps its socket open: it is seen as gone once its 1 s lease expires."""
-    ep, a, _ = mesh
-    pres = PresenceTracker(K, a.session)
-    child = subprocess.Popen([sys.executable, "-c", _CHILD, ep], stdout=subprocess.PIPE, text=True,
-                             cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
-    try:
-        assert child.stdout.readline().strip() == "ready"
-        assert pres.wait_for("companion", [7], timeout_s=5.0)
+    with _present_child(mesh) as (child, pres):
         child.send_signal(signal.SIGSTOP)
         t0 = time.monotonic()
         assert pres.wait_gone("companion", 7, timeout_s=5.0), "hung process still present after 5 s"
-        leave = [e for e in pres.events if e[1] == "leave" and e[3] == 7]
-        assert leave[0][0] - t0 < 3.0       # lease 1 s (+ the router's lease check period)
-    finally:
-        child.send_signal(signal.SIGCONT)
-        child.kill()
-        child.wait()
-        pres.close()
+        assert _leave_time(pres) - t0 < 3.0       # lease 1 s (+ the router's lease check period)
