@@ -26,51 +26,53 @@ Record: ``uav<id>.npz`` (commands, setpoints, avoidance flags) and ``uav<id>.tlo
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
+import os
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from pymavlink import mavutil
 
+from companion import frames
+from companion.awpf.env import DEFAULT_LOOKAHEAD_S
+from companion.failsafe import (
+    leader_turn_rate,
+    predict_tracks,
+    propagate_state,
+    propagate_targets,
+    retarget_to_leader,
+)
+from companion.isac.dmrs import DmrsConfig
+from companion.link import MODE_GUIDED, MODE_LOITER, AutopilotLink, StepClock
+from companion.linkfaults import mavlink_channels
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
-
-
-def own_fixedwing_accel(pos: np.ndarray, vel: np.ndarray, v_cmd: np.ndarray) -> np.ndarray:
-    """``[3]`` ENU m/s^2 for one UAV: the fixed-wing training dynamics' velocity saturation
-    (speed band, climb / sink limits, underspeed protection) and first-order velocity loop."""
-    from companion import kinetics as K
-    from companion.awpf.fixedwing import FixedWingDynamics, velocity_loop_accel
-
-    dyn = _DYN.get("d")
-    if dyn is None:
-        dyn = _DYN["d"] = FixedWingDynamics()
-    dyn.x = np.asarray(K.state_from_velocity(pos[None, :], vel[None, :]), dtype=np.float64)
-    v_sat, _ = dyn.saturate_velocity(v_cmd[None, :])
-    return velocity_loop_accel(v_sat, vel[None, :])[0]
-
-
-_DYN: dict = {}
+from companion.pipeline.actuate import Actuator
+from companion.pipeline.followers import make_follower
+from companion.pipeline.guide import guide
+from companion.pipeline.sense import sense
+from companion.pipeline.types import PlanResult, Track
+from companion.records import UavState
+from companion.signing import load_key
 
 
 def _load_signing_key(path: str | None) -> bytes | None:
     """The MAVLink signing key of ``--signing-key`` (None: signing off)."""
-    if path is None:
-        return None
-    from companion.signing import load_key
+    return None if path is None else load_key(path)
 
-    return load_key(path)
+
+#: ArduPlane mode names by custom_mode (pymavlink's table), for the event log.
+MODE_NAMES: dict[int, str] = {v: k for k, v in mavutil.mode_mapping_apm.items()}
 
 
 class Companion(MeshProcess):
-    def __init__(self, args) -> None:
+    def __init__(self, args, step_clock_factory: Callable[[float], StepClock] | None = None) -> None:
         super().__init__("companion", args.uav_id, args)
-        from companion.awpf.env import DEFAULT_LOOKAHEAD_S
-        from companion.isac.dmrs import DmrsConfig
-        from companion.link import AutopilotLink
-        from companion.mission.runner import make_follower
-        from companion.setpoint import AccelSetpointTracker
 
         scn = self.scn
         if self.ident not in scn.uav_ids:
@@ -80,13 +82,11 @@ class Companion(MeshProcess):
         self.follower = make_follower(scn)
         self.look_s = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
         self.sense_every = int(round(scn.sensing.period_s / scn.dt_s))
-        self.tracker = AccelSetpointTracker()
+        self.actuator = Actuator()
         run_dir = Path(args.run_dir) if args.run_dir else None
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
-        ls = None
-        if args.lockstep_port is not None:
-            ls = (args.lockstep_host, args.lockstep_port)
+        ls = step_clock_factory(20.0) if step_clock_factory is not None else None
         self.link = AutopilotLink(args.mavlink, target_system=args.target_system, lockstep=ls,
                                   tlog=(run_dir / f"uav{self.uid}.tlog") if run_dir else None,
                                   wall_clock_log=args.clock == "realtime",
@@ -99,8 +99,6 @@ class Companion(MeshProcess):
         self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
         # issue 8: link impairments of the MAVLink link (set up at the first tick) and the failsafes
-        from companion.linkfaults import mavlink_channels
-
         self.fs = scn.failsafe
         self._mav_faults = mavlink_channels(scn.link_impairments, scn.seed, self.uid)
         self._plan_t = -1e9
@@ -125,8 +123,6 @@ class Companion(MeshProcess):
         message counts as a heartbeat, it streams at 10 Hz) / restored, its mode as seen in its
         HEARTBEAT, and taking GUIDED back (DO_SET_MODE every ``retake_interval_s`` at most) when it
         left GUIDED on its own (the guided timeout's LOITER); LOITER while the VFT hold expired."""
-        from companion.link import MODE_GUIDED, MODE_LOITER
-
         fs, link = self.fs, self.link
         age = t - link.last_rx_s
         if self._link_lost is None and age > fs.autopilot_timeout_s + 1e-9:
@@ -139,10 +135,8 @@ class Companion(MeshProcess):
             self._link_lost = None
         mode = link.autopilot_mode
         if mode is not None and mode != self._mode_seen:
-            from sitl.mavlink_surface import SUPPORTED_MODES
-
             self.events.append({"kind": "autopilot-mode", "time_s": t, "uav_id": self.uid,
-                                "mode": SUPPORTED_MODES.get(mode, str(mode))})
+                                "mode": MODE_NAMES.get(mode, str(mode))})
             self._mode_seen = mode
         want = MODE_LOITER if self._muav_loiter else MODE_GUIDED
         if mode is None:
@@ -163,10 +157,6 @@ class Companion(MeshProcess):
     def states_failsafe(self, t: float, states: dict) -> dict:
         """The other UAVs' states where their STATE was lost: the last known one propagated with
         constant velocity, for up to ``failsafe.state_timeout_s``."""
-        from dataclasses import replace
-
-        from companion.failsafe import propagate_state
-
         out = dict(states)
         for u in self.companions():
             if u in out:
@@ -182,10 +172,6 @@ class Companion(MeshProcess):
         leader's last known motion (:func:`companion.failsafe.propagate_targets`) while the MUAV is
         silent for less than ``failsafe.vft_hold_s``; then None (LOITER, event ``vft-hold-expired``).
         Events ``muav-lost`` (silent for ``muav_timeout_s``) and ``muav-restored``."""
-        from dataclasses import replace
-
-        from companion.failsafe import leader_turn_rate, propagate_targets, retarget_to_leader
-
         fs, dt = self.fs, self.scn.dt_s
         if now_msg is not None:
             old = self._vft[0]
@@ -237,10 +223,6 @@ class Companion(MeshProcess):
     def obstacles_failsafe(self, t: float, msg):
         """OBSTACLES for this cycle: the delivered ones, else the last ones predicted to ``t`` with
         eq. (17) and its growing covariance, for up to ``failsafe.obstacle_hold_s``."""
-        from dataclasses import replace
-
-        from companion.failsafe import predict_tracks
-
         if msg is not None:
             if self._obs_last is None or msg.cycle >= self._obs_last.cycle:
                 self._obs_last = msg
@@ -252,8 +234,6 @@ class Companion(MeshProcess):
 
     # ------------------------------------------------------------------ pieces
     def nav_state(self, k: int, t: float, last: dict | None = None) -> codec.StateMsg:
-        from companion import frames
-
         last = self.link.last if last is None else last
         lp = last.get("LOCAL_POSITION_NED")
         att = last.get("ATTITUDE")
@@ -267,27 +247,15 @@ class Companion(MeshProcess):
                               float(hud.airspeed) if hud is not None else float(np.linalg.norm(vel)))
 
     def sense(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None) -> codec.ReportsMsg:
-        from companion.isac.estimators import estimate_arrays, to_report
-        from companion.records import UavState
-
+        """Stage 1 of the pipeline on this UAV's echo (:func:`companion.pipeline.sense.sense`)."""
         if echo is None or echo.channels.shape[0] == 0:
             return codec.ReportsMsg(self.uid, k, t)
-        est = estimate_arrays(echo.channels.astype(np.complex128), self.config, self.scn.sensing.estimator,
-                              convention=self.scn.sensing.convention)
         st = UavState(uav_id=self.uid, time_s=t, position_enu_m=me.position_enu_m, velocity_enu_mps=me.velocity_enu_mps)
-        idx, reps = [], []
-        for j in range(len(est)):
-            e = est[j]
-            if e.snr_db < self.scn.sensing.min_snr_db:
-                continue
-            idx.append(int(echo.obstacle_indices[j]))
-            reps.append(to_report(e, st))
-        return codec.ReportsMsg(self.uid, k, t, tuple(idx), tuple(reps))
+        labels, reps = sense(echo.channels, echo.obstacle_indices, self.config, self.scn.sensing, st)
+        return codec.ReportsMsg(self.uid, k, t, labels, reps)
 
     def command(self, t: float, states: dict, vfts: dict, obstacles: codec.ObstaclesMsg | None):
-        """Own velocity command ``[3]`` from the whole formation's guidance (runner's pure calls)."""
-        from companion.mission.runner import PlanResult, Track, guide
-
+        """Own velocity command ``[3]`` from the whole formation's guidance (the pipeline's pure calls)."""
         now, ahead = vfts[0].targets, vfts[1].targets
         ids = [u for u in now.uav_ids if u in states and u in ahead.uav_ids]
         if self.uid not in ids:         # not in the MUAV's formation (e.g. dropped after lost reports)
@@ -394,8 +362,7 @@ class Companion(MeshProcess):
     def actuate(self, k: int, t: float, me: codec.StateMsg, v_cmd: np.ndarray, avoid: bool) -> None:
         # the aircraft is a fixed wing whatever dynamics the follower was trained for: always the
         # fixed-wing velocity loop (a kinematic (v_cmd - v)/dt would saturate every setpoint)
-        accel = own_fixedwing_accel(me.position_enu_m, me.velocity_enu_mps, v_cmd)
-        sp = self.tracker.update(t, accel, me.velocity_enu_mps, me.yaw_rad)
+        accel, sp = self.actuator.update(t, me.position_enu_m, me.velocity_enu_mps, me.yaw_rad, v_cmd)
         self.link.send_setpoint(sp, t)
         if avoid != self._avoid:
             self.events.append({"kind": "avoid-start" if avoid else "avoid-end", "time_s": t, "uav_id": self.uid})
@@ -435,19 +402,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--target-system", type=int, default=1, help="autopilot's MAVLink system id")
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="MAVLink 2 signing key file shared with the autopilot (default: no signing)")
-    ap.add_argument("--lockstep-port", type=int, default=None, help="SITL lockstep port (lockstep clock only)")
-    ap.add_argument("--lockstep-host", default="127.0.0.1")
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    import os
-
-    c = Companion(build_parser().parse_args(argv))
+def main(argv: list[str] | None = None, step_clock_factory: Callable[[float], StepClock] | None = None) -> int:
+    """Run one companion. ``step_clock_factory(timeout_s)``: the simulation's lockstep clock of this
+    UAV's autopilot (only ``sitl.lockstep_companion`` passes one; a real autopilot has none)."""
+    c = Companion(build_parser().parse_args(argv), step_clock_factory)
     prof = os.environ.get("SKYWEAVE_PROFILE_DIR")
     if prof:                    # diagnostics: cProfile of the companion loop
-        import cProfile
-
         pr = cProfile.Profile(time.process_time)
         try:
             return pr.runcall(c.run)

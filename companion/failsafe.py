@@ -41,6 +41,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from companion.fusion.obstacle import predict_estimate
 from companion.records import FormationTargets
 
 __all__ = ["FailsafeSpec", "leader_turn_rate", "propagate_targets", "propagate_state", "predict_tracks"]
@@ -212,7 +213,6 @@ def predict_tracks(tracks, time_s: float, accel_var_m2ps4: float) -> tuple:
     to ``time_s`` with eq. (17) and its process noise (``accel_var_m2ps4``, m^2/s^4): the
     covariance grows, so the avoidance margin (``margin_sigma`` sigma) grows with the age.
     Tracks already at or after ``time_s`` are kept as they are."""
-    from companion.fusion.obstacle import predict_estimate
 
     out = []
     for tr in tracks:

@@ -2,10 +2,10 @@
 
 ``AutopilotLink(connection)`` takes a pymavlink connection string, as on hardware:
 ``udpout:127.0.0.1:5760`` (SITL), ``udpin:0.0.0.0:14550``, ``/dev/ttyAMA0,921600``
-(serial: a flight controller's TELEM port). For the Skyweave SITL in lockstep,
-``lockstep=("127.0.0.1", port)`` makes the companion the owner of its autopilot's time
-(``sitl.clock`` GRANT/DONE): :meth:`grant` runs ``n`` physics steps, and the telemetry
-they produced is read right after.
+(serial: a flight controller's TELEM port). For the Skyweave SITL in lockstep, the simulation
+passes a :class:`StepClock` (``lockstep=``; ``sitl.lockstep_companion`` makes it from the SITL's
+lockstep port) that makes the companion the owner of its autopilot's time: :meth:`grant` runs
+``n`` physics steps, and the telemetry they produced is read right after.
 
 Every received message and every sent setpoint goes to the optional telemetry log
 (``.tlog``: 8-byte big-endian microsecond timestamp + raw MAVLink frame, what
@@ -29,9 +29,12 @@ import select
 import struct
 import time
 from pathlib import Path
+from typing import Protocol
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.signing import SignatureGate, signing_timestamp
 
 #: tlog timestamps = this epoch + simulated time (2026-01-01T00:00:00Z).
 TLOG_EPOCH_US: int = 1_767_225_600_000_000
@@ -57,8 +60,18 @@ def _reject_unsigned(mav, msg_id: int) -> bool:
     return False
 
 
+class StepClock(Protocol):
+    """A simulated autopilot's physics clock (lockstep SITL only; a real autopilot has none).
+    ``step(n)`` lets the autopilot run ``n`` physics steps and returns when it has; the simulation
+    supplies the implementation (``sitl.clock.LockstepCoordinator``), the companion never imports it."""
+
+    def step(self, n_steps: int) -> object: ...
+
+    def close(self) -> None: ...
+
+
 class AutopilotLink:
-    def __init__(self, connection: str, *, target_system: int = 1, lockstep: tuple[str, int] | None = None,
+    def __init__(self, connection: str, *, target_system: int = 1, lockstep: StepClock | None = None,
                  tlog: Path | None = None, wall_clock_log: bool = False, timeout_s: float = 20.0,
                  signing_key: bytes | None = None, signing_link_id: int = 1) -> None:
         self.conn = mavutil.mavlink_connection(connection, source_system=COMPANION_SYSID,
@@ -74,7 +87,6 @@ class AutopilotLink:
                 pass
         self.signing_gate = None
         if signing_key is not None:
-            from companion.signing import SignatureGate, signing_timestamp
 
             ts = signing_timestamp(time.time())
             self.signing_gate = gate = SignatureGate(signing_key, ts)
@@ -99,11 +111,8 @@ class AutopilotLink:
         self.rx_dgrams_rejected = 0
         self._tlog = open(tlog, "wb") if tlog is not None else None
         self._wall = wall_clock_log
-        self.coord = None
-        if lockstep is not None:
-            from sitl.clock import LockstepCoordinator      # SITL only
-
-            self.coord = LockstepCoordinator([lockstep], timeout_s=timeout_s)
+        #: SITL only: the simulator's step clock, supplied by the simulation (``sitl.lockstep_companion``)
+        self.coord = lockstep
         self.sim_time_s = 0.0
         # issue 8: link impairments (impair()) and the failsafes' view of the autopilot
         self.up = self.down = None          #: companion.linkfaults.ChainChannel or None

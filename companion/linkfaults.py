@@ -42,10 +42,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from companion import seeds
 from companion.faults import Delivery, FaultEvent, LinkChannel, LinkImpairment
 
 #: SeedSequence tag of link randomness (keeps it apart from the other users of the seed).
-LINK_SEED_TAG: int = 0x11F8
+LINK_SEED_TAG: int = seeds.TAGS["link"]
 ZENOH_FLOWS: tuple[str, ...] = ("states", "reports", "vfts", "obstacles")
 MAVLINK_DIRECTIONS: tuple[str, ...] = ("to_autopilot", "to_companion")
 _FLOW_CODE = {f"zenoh.{f}": i + 1 for i, f in enumerate(ZENOH_FLOWS)} | {"mavlink.to_autopilot": 11,
@@ -89,8 +90,7 @@ def _node_code(node: str) -> int:
 
 def link_rng(seed: int, flow: str, sender: str, receiver: str, element: int = 0) -> np.random.Generator:
     """The generator of one link element (see the module docstring)."""
-    return np.random.default_rng([int(seed), LINK_SEED_TAG, _FLOW_CODE[flow], _node_code(sender),
-                                  _node_code(receiver), int(element)])
+    return seeds.stream(seed, "link", _FLOW_CODE[flow], _node_code(sender), _node_code(receiver), int(element))
 
 
 def mavlink_impairment(links: Mapping[str, LinkImpairment], uav_id: int, direction: str) -> LinkImpairment | None:

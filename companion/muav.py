@@ -2,20 +2,19 @@
 
 Per cycle ``k`` (after TICK(k)) it waits for the STATE(k) of every present companion
 (presence = their liveliness tokens) and, on sensing cycles, their REPORTS(k); then
-(all pure calls of ``companion.mission.runner`` / ``companion.fusion``):
+(the pure stages of :mod:`companion.pipeline`, the same calls as the in-process runner):
 
 1. per obstacle (the echo's association travels with each report): TWLS fusion
    (``fuse_reports``, eq. 40-55) with the eq. (17) prediction of its track as prior,
    reports in UAV-id order, the MUAV's own report as reference (eq. 40-41);
 2. tracks: a fix replaces the track, otherwise the track is predicted (eq. 17, growing
-   covariance) and dropped after ``sensing.track_timeout_s`` without a fix (the MUAV has
-   no truth: unlike the in-process runner it cannot drop a track the moment the obstacle
-   vanishes);
+   covariance) and dropped after ``sensing.track_timeout_s`` without a fix or beyond the
+   stated uncertainty limits (:mod:`companion.pipeline.track`; no truth anywhere);
 3. the VFTs of the PRESENT UAVs (eq. 10-12 on the sub-formation: a UAV that joins or is
    lost changes P, and the remaining ones are re-spread uniformly on the circle: the
    paper's variable formation size) and, on sensing cycles, the VFEO decision
    (``plan_targets``, eq. 56-59). Deviation (``vfeo.reject_worse``, default; decided in
-   ``runner.plan_targets`` so the in-process runner does the same): a VFEO result whose own eps_P
+   ``companion.pipeline.plan.plan_targets`` so the in-process runner does the same): a VFEO result whose own eps_P
    is not below the nominal formation's predicted eps_P is rejected (event ``vfeo-rejected``,
    nominal VFTs kept): in the fixedwing scenario the optimum of eq. (59) is out of reach of
    fixed-wing UAVs within one sensing period and applying it sent two UAVs 60 m off
@@ -36,24 +35,36 @@ from dataclasses import replace
 
 import numpy as np
 
+from companion.awpf.env import DEFAULT_LOOKAHEAD_S
+from companion.failsafe import propagate_state
+from companion.fusion import formation_crlb as fc
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
+from companion.pipeline.plan import (
+    formation_max_speed_mps,
+    nominal_targets,
+    plan_targets,
+)
+from companion.pipeline.track import (
+    fuse_groups,
+    group_reports,
+    note_variances,
+    update_tracks,
+    variances_for,
+)
+from companion.pipeline.types import MissionState, Track
 
 
 class Muav(MeshProcess):
     def __init__(self, args) -> None:
         super().__init__("muav", 1, args)
-        from companion.awpf.env import DEFAULT_LOOKAHEAD_S
-        from companion.mission.runner import make_dynamics
-
         scn = self.scn
         self.leader_path = scn.leader.path(scn.duration_s + 10.0)
         self.look_s = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
-        self.v_max = make_dynamics(scn).max_speed_mps
+        self.v_max = formation_max_speed_mps(scn)
         self.sense_every = int(round(scn.sensing.period_s / scn.dt_s))
-        self.tracks: dict[int, object] = {}          # obstacle index -> runner.Track
-        self.rv: dict[int, float] = {}
-        self.vv: dict[int, float] = {}
+        self.tracks: dict[int, Track] = {}           # association label -> track
+        self.variances: dict[int, tuple[float, float]] = {}   # uav -> latest (range, rate) variance
         self.plan = None
         self._subs: dict[tuple[int, ...], object] = {}
         self.events: list[dict] = []
@@ -67,7 +78,6 @@ class Muav(MeshProcess):
         self._silent: dict[int, float] = {}      # uav -> time of its last STATE
         self._dropped: set[int] = set()
         self._starved = False                    # this sensing cycle lost reports (< 4 left)
-        self._starved_s: dict[int, float] = {}   # track -> starved time since its last fix
 
     def sub_scenario(self, ids: tuple[int, ...]):
         """The scenario restricted to the present UAVs (VFTs re-spread on the circle)."""
@@ -106,8 +116,6 @@ class Muav(MeshProcess):
         (its VFT is re-allocated) until a STATE arrives again. Events: ``reports-lost`` (nothing for
         ``failsafe.muav_timeout_s``), ``uav-dropped`` (after ``state_timeout_s``), ``reports-restored``.
         If nobody is heard (the MUAV is partitioned) the formation is kept as it was."""
-        from companion.failsafe import propagate_state
-
         fs = self.scn.failsafe
         out = dict(states)
         for u in sorted(self.companions()):
@@ -135,11 +143,6 @@ class Muav(MeshProcess):
 
     # ------------------------------------------------------------------ the cycle (pure calls)
     def step(self, k: int, t: float, states: dict, reports: dict) -> None:
-        from companion.fusion import formation_crlb as fc
-        from companion.fusion.obstacle import predict_estimate
-        from companion.fusion.twls import fuse_reports
-        from companion.mission.runner import MissionState, Track, nominal_targets, plan_targets
-
         scn = self.scn
         ids = tuple(u for u in scn.uav_ids if u in states)
         if not ids:
@@ -153,56 +156,23 @@ class Muav(MeshProcess):
         sub = self.sub_scenario(ids)
         pos = np.array([states[u].position_enu_m for u in ids])
         vel = np.array([states[u].velocity_enu_mps for u in ids])
-        # 1-2: fusion and tracks
-        fixes = {}
-        n_rep = 0
+        # 1-2: fuse and track (the pipeline's stages, as the in-process runner)
+        n_rep = sum(len(m.reports) for m in reports.values())
+        tracks_in = tuple(self.tracks[j] for j in sorted(self.tracks))
+        fixes, events = {}, []
         if reports:
-            by_obs: dict[int, list] = {}
-            for u in sorted(reports):
-                m = reports[u]
-                for j, r in zip(m.obstacle_indices, m.reports):
-                    by_obs.setdefault(int(j), []).append(r)
-                    n_rep += 1
-            for j, reps in sorted(by_obs.items()):
-                if j >= len(scn.obstacles) or len(reps) < 4:
-                    continue
-                prior = (predict_estimate(self.tracks[j].estimate, t, scn.sensing.accel_var_m2ps4)
-                         if j in self.tracks else None)
-                rid = [r.uav_id for r in reps]
-                ref = sub.muav_id if sub.muav_id in rid else rid[0]
-                try:
-                    fix, _ = fuse_reports(reps, prior, reference_id=ref, time_s=t)
-                except ValueError as exc:
-                    self.events.append({"kind": "fusion-error", "time_s": t, "error": str(exc)})
-                    continue
-                if fix.status != "unobservable" and np.all(np.isfinite(fix.covariance)):
-                    fixes[j] = fix
-                    for r in reps:
-                        self.rv[r.uav_id] = r.range_var_m2
-                        self.vv[r.uav_id] = r.range_rate_var_m2ps2
-        new_tracks = {}
-        if self._starved:       # issue 8: no fix because reports were lost: the track timeout waits
-            for j in self.tracks:
-                self._starved_s[j] = self._starved_s.get(j, 0.0) + scn.sensing.period_s
-        for j in sorted(set(self.tracks) | set(fixes)):
-            if j in fixes:
-                new_tracks[j] = Track(j, fixes[j], t)
-                self._starved_s.pop(j, None)
-            elif t - self.tracks[j].last_fix_s - self._starved_s.get(j, 0.0) <= scn.sensing.track_timeout_s + 1e-9:
-                tr = self.tracks[j]
-                new_tracks[j] = replace(tr, estimate=predict_estimate(tr.estimate, t, scn.sensing.accel_var_m2ps4))
-        for j in sorted(set(new_tracks) - set(self.tracks)):
-            self.events.append({"kind": "track-new", "time_s": t, "obstacle": scn.obstacles[j].name})
-        for j in sorted(set(self.tracks) - set(new_tracks)):
-            self.events.append({"kind": "track-lost", "time_s": t, "obstacle": scn.obstacles[j].name})
-        self.tracks = new_tracks
-        tracks = tuple(new_tracks[j] for j in sorted(new_tracks))
+            groups = group_reports({u: (m.obstacle_indices, m.reports) for u, m in reports.items()})
+            groups = {j: r for j, r in groups.items() if 0 <= j < len(scn.obstacles)}
+            fixes, events = fuse_groups(groups, tracks_in, t, scn.sensing, sub.muav_id)
+            for j in fixes:
+                note_variances(self.variances, groups[j])
+        starved = scn.sensing.period_s if self._starved else 0.0   # issue 8: lost reports do not time out a track
+        tracks, tev = update_tracks(tracks_in, fixes, t, scn.sensing, starved_s=starved)
+        names = [o.name for o in scn.obstacles]
+        self.events.extend(e.as_dict(names) for e in events + tev)
+        self.tracks = {tr.index: tr for tr in tracks}
         # 3: VFTs and VFEO
-        from companion.isac.crlb import range_rate_crlb
-
-        r0, v0 = range_rate_crlb(None, scn.sensing.snr_db)
-        rv = np.array([self.rv.get(u, float(r0)) for u in ids])
-        vv = np.array([self.vv.get(u, float(v0)) for u in ids])
+        rv, vv = variances_for(ids, self.variances, scn.sensing.snr_db)
         now = nominal_targets(sub, self.leader_path, t)
         if self.plan is not None and self.plan.vfeo_triggered and abs(self.plan.targets.time_s - t) < 1e-9 \
                 and self.plan.targets.uav_ids == ids:

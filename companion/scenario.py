@@ -1,7 +1,7 @@
 """Mission scenarios: frozen dataclasses and a strict TOML loader (``tomllib``).
 
 A scenario file describes one mission of the in-process runner
-(:mod:`companion.mission.runner`): the formation (UAV starts, MUAV, ``r_f``,
+(:mod:`sitl.mission.runner`): the formation (UAV starts, MUAV, ``r_f``,
 ``r_min``, ``r_s``, ``zeta``), the virtual leader's path, the obstacles, and the
 options of every pipeline stage (sensing, fusion, VFEO, avoidance, path
 following, dynamics). All vectors are ENU (m, m/s), times in s, angles in the
@@ -47,8 +47,10 @@ from typing import Any
 
 import numpy as np
 
+from companion.awpf.paths import LeaderPath
 from companion.failsafe import FailsafeSpec
 from companion.faults import parse_link_impairments
+from companion.linkfaults import check_link_names
 
 #: Shipped scenarios (``companion/scenarios/<name>.toml``).
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -161,7 +163,6 @@ class LeaderSpec:
 
     def path(self, duration_s: float, dt_s: float = 0.1):
         """Integrate the segments into a :class:`companion.awpf.paths.LeaderPath` of ``duration_s`` s."""
-        from companion.awpf.paths import LeaderPath
 
         n = int(round(duration_s / dt_s)) + 1
         t = np.arange(n) * dt_s
@@ -229,7 +230,10 @@ class SensingSpec:
     the obstacle acceleration variance used by the eq. (17) prediction between reports, and the
     detection threshold: a report whose estimated per-RE SNR is below ``min_snr_db`` is dropped
     (no detection; -20 dB per RE is +17 dB after the 5120-RE coherent gain). A track without a
-    fix for ``track_timeout_s`` is dropped (the obstacle is lost)."""
+    fix for ``track_timeout_s`` is dropped (the obstacle is lost), and so is a track whose
+    position uncertainty ``eps_P`` (eq. 56) exceeds ``track_max_eps_p_m`` or whose velocity
+    uncertainty (root trace of the velocity covariance) exceeds ``track_max_sigma_v_mps``; a fix
+    beyond those limits is not used (:mod:`companion.pipeline.track`)."""
 
     snr_model: str = "fixed"
     snr_db: float = 20.0
@@ -240,11 +244,13 @@ class SensingSpec:
     accel_var_m2ps4: float = 1.0
     min_snr_db: float = -20.0
     track_timeout_s: float = 5.0
+    track_max_eps_p_m: float = 100.0
+    track_max_sigma_v_mps: float = 100.0
 
 
 @dataclass(frozen=True)
 class AvoidanceSpec:
-    """Online avoidance (eq. 61-62) and N-HSF (eq. 63) options (see :mod:`companion.mission.runner`)."""
+    """Online avoidance (eq. 61-62) and N-HSF (eq. 63) options (see :mod:`sitl.mission.runner`)."""
 
     enabled: bool = True
     gain_per_s: float = 1.0
@@ -463,6 +469,8 @@ def validate(s: Scenario) -> None:
     _num("sensing.accel_var_m2ps4", se.accel_var_m2ps4, lo=0.0)
     _num("sensing.min_snr_db", se.min_snr_db, lo=-60.0, hi=150.0)
     _num("sensing.track_timeout_s", se.track_timeout_s, lo=0.0, lo_open=True)
+    _num("sensing.track_max_eps_p_m", se.track_max_eps_p_m, lo=0.0, hi=1e3, lo_open=True)
+    _num("sensing.track_max_sigma_v_mps", se.track_max_sigma_v_mps, lo=0.0, hi=1e3, lo_open=True)
     _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
     _num("avoidance.horizon_s", s.avoidance.horizon_s, lo=0.0, lo_open=True)
     _bool("avoidance.deconflict", s.avoidance.deconflict)
@@ -498,7 +506,6 @@ def validate(s: Scenario) -> None:
     ratio = se.period_s / s.dt_s
     if abs(ratio - round(ratio)) > 1e-9:
         raise ValueError(f"sensing.period_s ({se.period_s}) must be a whole number of dt_s ({s.dt_s})")
-    from companion.linkfaults import check_link_names
 
     check_link_names(dict(s.links))
     if not isinstance(s.failsafe, FailsafeSpec):
@@ -613,3 +620,45 @@ def loads_scenario(text: str) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"scenario text is not valid TOML: {exc}") from exc
     return scenario_from_dict(data)
+
+
+#: Most UAVs in one mission (each is two OS processes in the SITL mission).
+MAX_UAVS: int = 64
+
+
+def prepare_scenario(args) -> Scenario:
+    """The scenario of a process's command line: ``args.scenario`` (name or TOML path) with the
+    ``--seed``, ``--dt``, ``--follower``, ``--duration`` and ``--uavs`` overrides applied (more UAVs
+    than the scenario has: copies in rows further back). Every process of a mission calls this with
+    the same arguments, so they all fly the same scenario."""
+    scn = load_scenario(args.scenario)
+    ch = {}
+    if args.seed is not None:
+        ch["seed"] = int(args.seed)
+    if getattr(args, "dt", None) is not None:
+        ch["dt_s"] = float(args.dt)
+    if getattr(args, "follower", None) is not None:
+        ch["follower"] = replace(scn.follower, kind=args.follower)
+    if args.duration is not None:
+        ch["duration_s"] = float(args.duration)
+        ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
+    if args.uavs is not None:
+        if not 1 <= args.uavs <= MAX_UAVS:
+            raise ValueError(f"--uavs {args.uavs} outside [1, {MAX_UAVS}]")
+        uavs, offs = list(scn.uavs[:args.uavs]), list(scn.altitude_offsets_m[:args.uavs])
+        for n in range(len(uavs), args.uavs):       # more UAVs than the scenario: a grid further back
+            base = scn.uavs[n % len(scn.uavs)]
+            row = n // len(scn.uavs)
+            fwd = np.asarray(base.start_vel_enu_mps, dtype=np.float64)
+            fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 0 else np.array([1.0, 0.0, 0.0])
+            start = np.asarray(base.start_enu_m) - fwd * 60.0 * row + np.array([0.0, 0.0, 8.0 * row])
+            uavs.append(replace(base, uav_id=max(u.uav_id for u in uavs) + 1,
+                                            start_enu_m=tuple(float(x) for x in start)))
+            if scn.altitude_offsets_m:
+                offs.append(scn.altitude_offsets_m[n % len(scn.altitude_offsets_m)])
+        ch["uavs"] = tuple(uavs)
+        if scn.altitude_offsets_m:
+            ch["altitude_offsets_m"] = tuple(offs)
+        if scn.muav_id not in [u.uav_id for u in uavs]:
+            ch["muav_id"] = uavs[0].uav_id
+    return scn.replace(**ch) if ch else scn

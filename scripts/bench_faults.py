@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from companion.mission.bench_faults import main  # noqa: E402
+from sitl.mission.bench_faults import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Sensing benchmark: DM-RS ISAC range/range-rate estimators vs the CRLB (issue 2).
 
-Thin shell around :func:`companion.isac.bench.main`; same as ``skyweave bench-sensing``.
+Thin shell around :func:`sitl.bench_sensing.main`; same as ``skyweave bench-sensing``.
 Run ``.venv/bin/python scripts/bench_sensing.py --help``.
 """
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from companion.isac.bench import main  # noqa: E402
+from sitl.bench_sensing import main  # noqa: E402
 
 if __name__ == "__main__":
     raise SystemExit(main(sys.argv[1:]))

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from companion.mission.fuzz import main  # noqa: E402
+from sitl.mission.fuzz import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

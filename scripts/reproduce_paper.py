@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reproduce the paper's Section VI (thin wrapper around companion.mission.reproduce; see --help)."""
+"""Reproduce the paper's Section VI (thin wrapper around sitl.mission.reproduce; see --help)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from companion.mission.reproduce import main  # noqa: E402
+from sitl.mission.reproduce import main  # noqa: E402
 
 if __name__ == "__main__":
     raise SystemExit(main())

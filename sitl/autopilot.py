@@ -37,6 +37,9 @@ from sitl import clock as lsclock  # noqa: E402
 from sitl.mavlink_surface import (  # noqa: E402
     MODE_BY_NAME, NavTarget, SurfaceConfig, AutopilotSurface, VehicleState,
 )
+from sitl.fake_vehicle import KinematicFlight
+from sitl.jsbsim_flight import JsbsimFlight
+from companion.signing import load_key, signing_timestamp
 
 #: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
 BASE_PORT: int = 5760
@@ -351,9 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
 def make_flight(model: str, position, heading_rad: float, airspeed_mps: float, dt_s: float,
                 seed: int, params=None, origin: tuple[float, float, float] | None = None) -> FlightModel:
     if model == "kinematic":
-        from sitl.fake_vehicle import KinematicFlight
         return KinematicFlight(position, heading_rad, airspeed_mps, dt_s, seed)
-    from sitl.jsbsim_flight import JsbsimFlight  # physics-side adapter (imports JSBSim)
     return JsbsimFlight(position, heading_rad, airspeed_mps, dt_s, seed, params=params, origin=origin)
 
 
@@ -369,7 +370,6 @@ def main(argv: list[str] | None = None) -> int:
     unix = (lambda now_us: int(time.time() * 1e6)) if args.realtime_epoch else None
     signing_key, signing_ts = None, 0
     if args.signing_key is not None:
-        from companion.signing import load_key, signing_timestamp
 
         signing_key = load_key(args.signing_key)
         signing_ts = signing_timestamp(time.time())  # signing time is wall time, even in lockstep

@@ -28,6 +28,8 @@ from pymavlink import mavutil  # noqa: E402
 
 from sitl.clock import LockstepCoordinator  # noqa: E402
 from sitl.mavlink_surface import MODE_BY_NAME, SUPPORTED_MODES, mavlink, roll_pitch_yaw_to_quaternion  # noqa: E402
+from companion.signing import signing_timestamp
+from companion.setpoint import AccelSetpointTracker
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 GCS_SYSID: int = 255
@@ -174,7 +176,6 @@ class SitlClient:
                                                source_component=GCS_COMPID, dialect="ardupilotmega")
         self.mav = self.conn.mav
         if signing_key is not None:  # sign everything we send; accept only signed telemetry
-            from companion.signing import signing_timestamp
 
             self.conn.setup_signing(bytes(signing_key), sign_outgoing=True, allow_unsigned_callback=_reject_unsigned,
                                     initial_timestamp=signing_timestamp(time.time()), link_id=signing_link_id)
@@ -387,7 +388,6 @@ def accel_controller(a_fn, tracker=None):
     """A scripted companion step for ``SitlClient.run_for(each=...)``: ENU acceleration
     ``a_fn(client, v_enu)`` -> ``companion.setpoint.AccelSetpointTracker`` (one per UAV, timed
     by the autopilot's LOCAL_POSITION_NED clock) -> SET_ATTITUDE_TARGET."""
-    from companion.setpoint import AccelSetpointTracker
 
     tracker = tracker if tracker is not None else AccelSetpointTracker()
 

@@ -17,7 +17,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 from companion.constants import AIR_DENSITY_SEA_LEVEL_KGPM3, GRAVITY_MPS2
-from companion.envelope import AircraftEnvelope
+from companion.envelope import AircraftEnvelope, envelope_path, save_envelope
+from sitl.jsbsim_sim import InitialCondition, JsbsimSim
 
 #: Parameters of the model (must equal the values in aircraft/skyweave_uav/*.xml and
 #: aircraft/engine/*.xml; test_jsbsim_model checks the JSBSim model against them).
@@ -210,7 +211,6 @@ def measure_envelope(name: str = "skyweave_uav", progress: bool = False, p=PARAM
     """
     from tqdm import tqdm  # noqa: PLC0415
 
-    from sitl.jsbsim_sim import InitialCondition, JsbsimSim  # noqa: PLC0415
 
     sim = JsbsimSim(name)
     alt = MEASURE_ALT_M
@@ -305,7 +305,6 @@ def main(argv: list[str] | None = None) -> int:
     import argparse  # noqa: PLC0415
     from pathlib import Path  # noqa: PLC0415
 
-    from companion.envelope import envelope_path, save_envelope  # noqa: PLC0415
 
     ap = argparse.ArgumentParser(prog="aircraft_envelope",
                                  description="Measure the flight envelope of the Skyweave JSBSim UAV "

@@ -37,6 +37,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from pymavlink.generator.mavcrc import x25crc  # noqa: E402
 
+from companion.mesh.fuzz import class_draw
+from sitl.client import SitlProcess
+from sitl.clock import LockstepCoordinator
+
 MAVLINK_CLASSES: tuple[str, ...] = ("random", "truncated", "extended", "bad_crc", "garbage_fields", "wrong_length",
                                     "nan_fields", "wrong_ids", "oversize", "unknown_msgid", "bad_flags", "v1_garbage")
 #: Share of each class (oversize datagrams are big: keep them rare).
@@ -130,7 +134,6 @@ def _wire_len(name: str) -> int:
 
 def mavlink_frames(rng, n: int, sysid: int = 1, weights: dict[str, float] | None = None) -> list[tuple[str, bytes]]:
     """``n`` malformed UDP datagrams ``(class, bytes)`` for an autopilot of ``sysid`` (see the module doc)."""
-    from companion.mesh.fuzz import class_draw
 
     names, p = class_draw(n, MAVLINK_CLASSES, CLASS_WEIGHTS if weights is None else weights)
     pk = _Packer(sysid)
@@ -249,8 +252,6 @@ def fuzz_sitl(n: int, seed: int = 0, *, model: str = "jsbsim", progress: bool = 
     and exceptions caught in its handlers."""
     import numpy as np
 
-    from sitl.client import SitlProcess
-    from sitl.clock import LockstepCoordinator
 
     rng = np.random.default_rng(seed)
     proc = SitlProcess(model=model, extra_args=["--armed", "--mode", "GUIDED"]).start()

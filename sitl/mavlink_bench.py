@@ -14,8 +14,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.client import SitlClient, SitlProcess, accel_controller, connect_lockstep, horizontal_axes
-from sitl.jsbsim_flight import raw_step_rate
+from companion.setpoint import AccelSetpointTracker
+from sitl.autopilot import AutopilotProcess
+from sitl.client import (
+    SitlClient,
+    SitlProcess,
+    accel_controller,
+    connect_lockstep,
+    free_port_pair,
+    horizontal_axes,
+)
+from sitl.clock import LockstepCoordinator
+from sitl.jsbsim_flight import JsbsimFlight, raw_step_rate
+from sitl.mavlink_surface import (
+    MODE_GUIDED,
+    AutopilotSurface,
+    GuidedSetpoint,
+    SurfaceConfig,
+    mavlink,
+)
 
 RATE_HZ = 120.0
 
@@ -75,10 +92,6 @@ def in_process_loop_rate(n_steps: int = 6000) -> float:
     and sent to one UDP peer) in this process, without lockstep or a client: the autopilot's own cost."""
     import socket
 
-    from sitl.autopilot import AutopilotProcess
-    from sitl.client import free_port_pair
-    from sitl.jsbsim_flight import JsbsimFlight
-    from sitl.mavlink_surface import MODE_GUIDED, AutopilotSurface, GuidedSetpoint, SurfaceConfig
 
     s = AutopilotSurface(SurfaceConfig(armed=True, initial_mode=MODE_GUIDED))
     f = JsbsimFlight((0.0, 0.0, 100.0), 0.0, 25.0, 1.0 / RATE_HZ, params=s.params)
@@ -100,8 +113,6 @@ def in_process_loop_rate(n_steps: int = 6000) -> float:
 
 def multi_instance_run(n_instances: int, sim_s: float, chunk_steps: int) -> float:
     """N SITL processes under one coordinator, a setpoint to each per grant; returns wall seconds."""
-    from sitl.clock import LockstepCoordinator
-    from sitl.mavlink_surface import mavlink
 
     procs = [SitlProcess(instance=i, extra_args=["--armed"]).start() for i in range(n_instances)]
     clients: list[SitlClient] = []
@@ -238,7 +249,6 @@ def accel_response(axis: str, magnitude: float, duration_s: float = 4.0) -> dict
     def a_fn(c, v):
         return magnitude * horizontal_axes(v)[0] if axis == "horizontal" else np.array([0.0, 0.0, magnitude])
 
-    from companion.setpoint import AccelSetpointTracker
 
     tracker = AccelSetpointTracker()
     try:

@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from companion import frames  # noqa: E402
 from sitl.params import STREAM_RATE_PARAMS, ParamRejected, ParamTable  # noqa: E402
+from companion.signing import SignatureGate
 
 # --------------------------------------------------------------------------- modes
 #: ArduPlane custom_mode numbers (ArduPlane's Mode::Number).
@@ -397,7 +398,6 @@ class AutopilotSurface:
         self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPID)
         gate = None
         if cfg.signing_key is not None:
-            from companion.signing import SignatureGate
 
             gate = SignatureGate(cfg.signing_key, cfg.signing_timestamp)
             # sign our own stream (pymavlink signs in pack(); link id 0)

@@ -5,10 +5,10 @@ Per cycle ``k`` (lockstep: after the launcher's TICK(k)): wait for the STATE(k) 
 present companion; the UAV positions of those states are the truth the radio sees (SITL
 navigation is exact: the autopilot's own position). On sensing cycles, for each UAV and
 each active obstacle inside the DM-RS unambiguous region, synthesise the channel matrix
-(eq. 26/31, ``sitl.echo.synthesize_channel``, the runner's SNR model) and publish it as
-ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothing). Randomness:
-``default_rng([seed, k])`` per cycle, UAVs in id order: same seed, same echoes, whatever
-the arrival order. Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
+(eq. 26/31, :func:`sitl.scene.formation_echoes`, the same call as the in-process runner) and
+publish it as ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothing). Randomness:
+``companion.seeds.stream(seed, "echo", k)`` per cycle, UAVs in id order: same seed, same echoes,
+whatever the arrival order. Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
 ``world.json`` (referee events) into ``--run-dir``.
 
 Referee: collision if a UAV comes within ``obstacle radius + UAV half span`` of an
@@ -23,11 +23,11 @@ import sys
 
 import numpy as np
 
+from companion.isac.dmrs import DmrsConfig
+from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
-
-#: Fraction of the unambiguous region used (as the in-process runner).
-REGION_MARGIN: float = 0.98
+from sitl.scene import echo_rng, formation_echoes, obstacle_truth
 
 
 def segment_min_distance(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
@@ -38,40 +38,9 @@ def segment_min_distance(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
     return np.linalg.norm(d0 + s[..., None] * w, axis=-1)
 
 
-def echoes(scn, config, pos: np.ndarray, vel: np.ndarray, obstacles, rng) -> list[tuple[list[int], np.ndarray]]:
-    """Per UAV row: (obstacle indices, channels [K, M, N] complex64) of the active ``obstacles``
-    (list of (index, position, velocity)) inside the unambiguous region."""
-    from companion.isac.snr import SNR_DB_LIMITS
-    from companion.mission.runner import snr_model
-    from sitl.echo import synthesize_channel
-
-    sm = snr_model(scn, config)
-    out: list[tuple[list[int], list]] = [([], []) for _ in range(len(pos))]
-    _, rhi = config.range_limits_m
-    _, vhi = config.range_rate_limits_mps
-    for j, p_o, v_o in obstacles:
-        d = p_o[None, :] - pos
-        r = np.linalg.norm(d, axis=1)
-        rate = np.einsum("pi,pi->p", d, v_o[None, :] - vel) / np.maximum(r, 1e-9)
-        ok = (r < REGION_MARGIN * rhi) & (r > 0) & (np.abs(rate) < REGION_MARGIN * vhi)
-        idx = np.flatnonzero(ok)
-        if idx.size == 0:
-            continue
-        snr = np.clip(sm.snr_db(np.maximum(r[idx], 1.0)), SNR_DB_LIMITS[0], SNR_DB_LIMITS[1])
-        z = synthesize_channel(r[idx], rate[idx], config, snr, rng, convention=scn.sensing.convention)
-        for n, i in enumerate(idx):
-            out[i][0].append(j)
-            out[i][1].append(z[n])
-    m, nn = config.channel_shape
-    return [(ids, np.asarray(chs, dtype=np.complex64) if chs else np.zeros((0, m, nn), np.complex64))
-            for ids, chs in out]
-
-
 class World(MeshProcess):
     def __init__(self, args) -> None:
         super().__init__("world", 1, args)
-        from companion.isac.dmrs import DmrsConfig
-
         self.config = DmrsConfig.paper_table1()
         self.sense_every = int(round(self.scn.sensing.period_s / self.scn.dt_s))
         self.subscribe(self.keys.state("*"))
@@ -89,8 +58,6 @@ class World(MeshProcess):
         self._prev = None
         # issue 8: where a UAV's MAVLink telemetry is impaired its STATE is the companion's belief; the
         # referee uses the companion's unimpaired telemetry (key uav/<id>/truth) instead
-        from companion.linkfaults import mavlink_impairment
-
         links = self.scn.link_impairments
         self.truth_uids = {u for u in ids if mavlink_impairment(links, u, "to_companion") is not None}
         if self.truth_uids:
@@ -116,10 +83,6 @@ class World(MeshProcess):
         truth, _ = self.wait("truth", k, lambda: self.companions() & self.truth_uids & set(states), wait_s)
         return {**states, **{u: m for u, m in truth.items() if u in states}}
 
-    def obstacles_at(self, t: float):
-        return [(j, o.position_at(t), np.asarray(o.velocity_enu_mps, dtype=np.float64))
-                for j, o in enumerate(self.scn.obstacles) if o.active(t)]
-
     def cycle(self, k: int, t: float, states: dict[int, codec.StateMsg]) -> None:
         scn = self.scn
         P = len(scn.uav_ids)
@@ -128,10 +91,10 @@ class World(MeshProcess):
         for u, s in states.items():
             pos[self.col[u]] = s.position_enu_m
             vel[self.col[u]] = s.velocity_enu_mps
-        obs = self.obstacles_at(t)
+        obs = obstacle_truth(scn, t)
         opos = np.full((len(scn.obstacles), 3), np.nan)
-        for j, p_o, _ in obs:
-            opos[j] = p_o
+        for tr in obs:
+            opos[tr.index] = tr.position_enu_m
         # referee
         dist = np.linalg.norm(opos[:, None, :] - pos[None, :, :], axis=2)
         if self._prev is not None:
@@ -159,10 +122,10 @@ class World(MeshProcess):
         # echoes
         n_echo = np.zeros(P, dtype=np.int64)
         if k % self.sense_every == 0:
-            rng = np.random.default_rng([scn.seed, k])
             present = sorted(states)
             rows = [self.col[u] for u in present]
-            ech = echoes(scn, self.config, pos[rows], vel[rows], obs, rng) if present else []
+            ech = formation_echoes(scn, self.config, pos[rows], vel[rows], obs, echo_rng(scn.seed, k)) \
+                if present else []
             for u, (idx, ch) in zip(present, ech):
                 n_echo[self.col[u]] = len(idx)
                 self.node.publish(self.keys.echo(u), codec.EchoMsg(u, k, t, tuple(idx), ch))

@@ -50,7 +50,14 @@ from gymnasium import spaces
 
 from companion.awpf import paths as P
 from companion.awpf import rewards as R
-from companion.awpf.observation import ED_SCALE_M, OBS_BOUND, OBS_DIM, OBS_ED, observation  # noqa: F401 (OBS_BOUND re-exported)
+from companion.awpf.fixedwing import FixedWingDynamics
+from companion.awpf.observation import (  # noqa: F401 (OBS_BOUND re-exported)
+    ED_SCALE_M,
+    OBS_BOUND,
+    OBS_DIM,
+    OBS_ED,
+    observation,
+)
 
 #: Paper Section VI-A: speed limit, m/s, and control cycle, s.
 PAPER_MAX_SPEED_MPS: float = 78.0
@@ -155,7 +162,6 @@ def make_dynamics(name: str, velocity_lag_s: float | None = None):
     if name == "paper":
         return PaperDynamics(PAPER_VELOCITY_LAG_S if velocity_lag_s is None else velocity_lag_s)
     if name == "fixedwing":
-        from companion.awpf.fixedwing import FixedWingDynamics  # needs companion.kinetics
         return FixedWingDynamics()
     raise ValueError(f"unknown dynamics {name!r}; expected one of {DYNAMICS}")
 

@@ -19,6 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.awpf import paths as P
+from companion.awpf import policy as pol
+from companion.awpf.numpy_actor import export_actor
 from companion.awpf.rewards import FOLLOWING_THRESHOLD_M
 
 
@@ -130,7 +133,6 @@ def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 
     saturation counters (``commands``, ``saturations`` and, for ``fixedwing``, the extreme
     applied controls and airspeeds).
     """
-    from companion.awpf import paths as P
     from companion.awpf.env import AwpfEnv, formation_starts
 
     radius_m = P.FORMATION_RADIUS_M if radius_m is None else radius_m
@@ -191,7 +193,6 @@ def rollout_formation(policy_fn, dynamics: str, n_uav: int, duration_s: float = 
 def rollout_formation_joint(policy_fn, n_uav: int = 5, duration_s: float = 400.0, path=None,
                             lookahead_s: float | None = None) -> dict:
     """FWPF-d-F on the mission scenario: the joint policy ``[1, 13 P] -> [1, 3 P]`` flies all UAVs."""
-    from companion.awpf import paths as P
     from companion.awpf.env import FormationEnv, formation_starts
 
     path = path if path is not None else P.mission_path(duration_s + 5.0)
@@ -272,7 +273,6 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
     import shutil
     from pathlib import Path
 
-    from companion.awpf import policy as pol
 
     policy_dir = Path(policy_dir) if policy_dir is not None else pol.POLICY_DIR
     policy_dir.mkdir(parents=True, exist_ok=True)
@@ -307,6 +307,5 @@ def ship_policy(name: str, actor_file, policy_dir=None, commit: str = "unknown",
     mpath.write_text(json.dumps(man, indent=2, sort_keys=True) + "\n")
     # the torch-free export the companions fly (companion.awpf.numpy_actor) must follow every re-ship,
     # else load_numpy_policy refuses it as stale
-    from companion.awpf.numpy_actor import export_actor
     export_actor(actor, policy_dir / f"awpf_{name}.npz", entry["sha256"])
     return entry

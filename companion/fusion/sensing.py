@@ -10,32 +10,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.isac.crlb import range_rate_crlb
+
 #: REFERENCE.md fallback at 20 dB: sigma_r ~ 2.7 mm, sigma_v ~ 2.7 mm/s.
-_FALLBACK_20DB = (0.0027**2, 0.0027**2)
 
 
 def per_uav_variances(snr_db: float = 20.0) -> tuple[float, float]:
     """``(range_var_m2, range_rate_var_m2ps2)`` of one UAV's ISAC estimate at ``snr_db``.
 
-    Returns the sensing CRLB (eq. 38-39 as derived from the FIM) from
-    ``companion.isac.crlb`` when available, else the REFERENCE.md fallback.
+    Returns the sensing CRLB (eq. 38-39 as derived from the FIM) from ``companion.isac.crlb``.
     """
     snr_db = float(snr_db)
     if not np.isfinite(snr_db):
         raise ValueError(f"snr_db must be finite, got {snr_db!r}")
-    try:
-        from companion.isac.crlb import range_rate_crlb
-    except ImportError:
-        scale = 10.0 ** ((20.0 - snr_db) / 10.0)
-        return _FALLBACK_20DB[0] * scale, _FALLBACK_20DB[1] * scale
     rv, vv = range_rate_crlb(None, snr_db)
     return float(rv), float(vv)
 
 
 def variance_source() -> str:
     """Where :func:`per_uav_variances` takes its figures from (for benchmark tables)."""
-    try:
-        from companion.isac.crlb import range_rate_crlb  # noqa: F401
-    except ImportError:
-        return "REFERENCE.md fallback (2.7 mm, 2.7 mm/s at 20 dB)"
     return "companion.isac.crlb.range_rate_crlb"

@@ -7,7 +7,7 @@ Modules
 - :mod:`companion.isac.snr`: per-resource-element SNR models (fixed, radar equation).
 - :mod:`companion.isac.crlb`: CRLB of range and range rate from the FIM (eq. 34-37).
 - :mod:`companion.isac.estimators`: the ``paper`` (eq. 27-30) and ``refined`` estimators.
-- :mod:`companion.isac.bench`: the Monte Carlo benchmark (``skyweave bench-sensing``).
+- :mod:`sitl.bench_sensing`: the Monte Carlo benchmark (``skyweave bench-sensing``).
 
 The echo synthesis (eq. 26/31) that stands in for the radio lives in :mod:`sitl.echo`.
 """

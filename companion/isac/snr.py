@@ -27,7 +27,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from companion.constants import BOLTZMANN_J_PER_K, NOISE_TEMPERATURE_K, SPEED_OF_LIGHT_MPS
+from companion.constants import (
+    BOLTZMANN_J_PER_K,
+    NOISE_TEMPERATURE_K,
+    SPEED_OF_LIGHT_MPS,
+)
 
 #: Range of SNR values (dB) the chain accepts; outside it a ValueError is raised.
 SNR_DB_LIMITS: tuple[float, float] = (-60.0, 150.0)
@@ -123,3 +127,11 @@ class RadarEquationSnr:
         if np.any(r < self.min_range_m):
             raise ValueError(f"range_m must be >= min_range_m ({self.min_range_m} m), got min {r.min()}")
         return self.snr_at_1m_db - 40.0 * np.log10(r)
+
+
+def snr_model(sensing, config):
+    """The SNR model of a scenario's ``[sensing]`` table (``fixed``: Table 1; ``radar``: the radar
+    equation at ``sensing.rcs_m2``) for ``config``."""
+    if sensing.snr_model == "fixed":
+        return FixedSnr(sensing.snr_db)
+    return RadarEquationSnr.for_config(config, rcs_m2=sensing.rcs_m2)

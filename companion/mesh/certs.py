@@ -21,6 +21,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from companion.mesh.keys import principals
+
 #: Default validity of test certificates (days).
 DEFAULT_VALID_DAYS: int = 30
 CA_NAME: str = "skyweave-test-ca"
@@ -173,7 +175,6 @@ def main(argv: list[str] | None = None) -> int:
     """``scripts/make_test_certs``: CA + router + client certificates for a mission."""
     import argparse
 
-    from companion.mesh.security import principals
 
     ap = argparse.ArgumentParser(prog="make_test_certs", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, required=True, help="folder for ca.pem/key, router.pem/key, <name>.pem/key")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 ROOT: str = "skyweave"
@@ -119,3 +120,19 @@ def _parse_id(text: str, key: str) -> int:
     if not text.isdigit():
         raise ValueError(f"key {key!r}: id {text!r} is not a decimal integer")
     return check_uav_id(int(text))
+
+
+FIXED_PRINCIPALS: tuple[str, ...] = ("launcher", "world", "muav")
+
+
+def uav_user(uav_id: int) -> str:
+    """Zenoh user (and certificate common name) of UAV ``uav_id``'s companion: ``uav<id>``."""
+    return f"uav{check_uav_id(uav_id)}"
+
+
+def principals(uav_ids: Iterable[int]) -> list[str]:
+    """Every principal of a mission: ``launcher``, ``world``, ``muav``, ``uav<id>`` per UAV."""
+    ids = [check_uav_id(u) for u in uav_ids]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"duplicate UAV ids in {ids}")
+    return list(FIXED_PRINCIPALS) + [uav_user(u) for u in ids]

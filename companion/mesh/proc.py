@@ -14,10 +14,18 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.linkfaults import ReceiveFaults
 from companion.mesh import codec
 from companion.mesh.inbox import CycleInbox
 from companion.mesh.keys import Keys
-from companion.mesh.session import DEFAULT_LEASE_MS, MeshNode, PresenceTracker, open_session
+from companion.mesh.security import MeshSecurity
+from companion.mesh.session import (
+    DEFAULT_LEASE_MS,
+    MeshNode,
+    PresenceTracker,
+    open_session,
+)
+from companion.scenario import prepare_scenario
 
 #: Lockstep: how long a process waits for a cycle's messages before it gives up (wall s).
 LOCKSTEP_WAIT_S: float = 20.0
@@ -68,8 +76,6 @@ class MeshProcess:
     """``role`` / ``ident`` on the mesh; ``subscribe(key)`` routes messages into ``self.inbox``."""
 
     def __init__(self, role: str, ident: int, args) -> None:
-        from companion.mission.launcher import prepare_scenario
-
         self.args = args
         self.role, self.ident = role, int(ident)
         self.scn = prepare_scenario(args)
@@ -78,7 +84,6 @@ class MeshProcess:
             raise ValueError("--connect ENDPOINT is required (the launcher's router)")
         security = None
         if getattr(args, "mesh_security", None):
-            from companion.mesh.security import MeshSecurity
 
             security = MeshSecurity.from_file(args.mesh_security)
         self.node = MeshNode(self.keys, open_session("client", connect=args.connect, lease_ms=args.lease_ms,
@@ -102,7 +107,6 @@ class MeshProcess:
         self.latest: dict[tuple[str, int], object] = {}
         self.fault_decode_drops = 0
         if role in ("companion", "muav"):
-            from companion.linkfaults import ReceiveFaults
 
             rf = ReceiveFaults(self.scn.link_impairments, self.scn.seed, "muav" if role == "muav" else
                                f"uav{self.ident}")

@@ -41,30 +41,23 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from companion.mesh.keys import Keys, check_uav_id
+from companion.mesh import certs
+from companion.mesh.keys import (  # noqa: F401
+    FIXED_PRINCIPALS,
+    Keys,
+    check_uav_id,
+    principals,
+    uav_user,
+)
 
 #: Message kinds every authenticated session may send to the router (subscribing, liveliness
 #: subscribers / queries) and the router may send to them (delivery).
 SUBSCRIBE_MESSAGES: tuple[str, ...] = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
 DELIVER_MESSAGES: tuple[str, ...] = ("put", "liveliness_token", "declare_subscriber",
                                      "declare_liveliness_subscriber", "liveliness_query")
-FIXED_PRINCIPALS: tuple[str, ...] = ("launcher", "world", "muav")
 PASSWORD_BYTES: int = 24
 TLS_PREFIX: str = "transport/link/tls/"
 USRPWD_PREFIX: str = "transport/auth/usrpwd/"
-
-
-def uav_user(uav_id: int) -> str:
-    """Zenoh user (and certificate common name) of UAV ``uav_id``'s companion: ``uav<id>``."""
-    return f"uav{check_uav_id(uav_id)}"
-
-
-def principals(uav_ids: Iterable[int]) -> list[str]:
-    """Every principal of a mission: ``launcher``, ``world``, ``muav``, ``uav<id>`` per UAV."""
-    ids = [check_uav_id(u) for u in uav_ids]
-    if len(set(ids)) != len(ids):
-        raise ValueError(f"duplicate UAV ids in {ids}")
-    return list(FIXED_PRINCIPALS) + [uav_user(u) for u in ids]
 
 
 def principal_of(role: str, ident: int) -> str:
@@ -271,7 +264,6 @@ def write_mission_security(folder: Path, mission: str, uav_ids: Iterable[int], *
                            valid_days: int | None = None) -> MissionSecurity:
     """Fresh test CA + certificates, passwords, the router's dictionary and ACL, and one client
     settings file ``<principal>.json`` per principal, all in ``folder`` (private files 0600)."""
-    from companion.mesh import certs
 
     keys = Keys(mission)
     ids = list(uav_ids)

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import pytest
 
-from companion.mission.fuzz import format_table, fuzz_mission
 from sitl.fuzz import fuzz_sitl
+from sitl.mission.fuzz import format_table, fuzz_mission
 
 pytestmark = pytest.mark.sitl
 
@@ -34,7 +34,7 @@ def test_mavlink_fuzz_into_live_autopilot_zero_crashes_every_datagram_counted():
 def test_zenoh_and_companion_link_fuzz_into_flying_mission_zero_crashes_every_input_counted(tmp_path):
     import numpy as np
 
-    from companion.mission.launcher import run
+    from sitl.mission.launcher import run
 
     rows, diag = fuzz_mission(N, seed=11, uavs=2, duration_s=60.0, out=tmp_path / "mission", progress=False,
                               link_frames=N // 2)

@@ -14,7 +14,13 @@ import pytest
 from companion.mesh import codec
 from companion.mesh.keys import Keys
 from companion.mesh.security import MeshSecurity, tls_endpoint, write_mission_security
-from companion.mesh.session import MeshNode, PresenceTracker, free_tcp_port, open_session, router_endpoint
+from companion.mesh.session import (
+    MeshNode,
+    PresenceTracker,
+    free_tcp_port,
+    open_session,
+    router_endpoint,
+)
 from companion.records import FormationTargets, ObstacleEstimate
 
 MISSION = "sec1"
@@ -263,8 +269,8 @@ def _companion_expected_received(n_cycles: int, n_uavs: int, sense_every: int) -
 def test_running_secure_mission_ignores_an_insider_and_flies_as_without_security(tmp_path, rng):
     import json
 
-    from companion.mission.launcher import run
-    from companion.mission.mesh_record import load_run
+    from sitl.mission.launcher import run
+    from sitl.mission.mesh_record import load_run
 
     runs = {}
     for secure in (True, False):

@@ -8,9 +8,15 @@ the fixedwing scenario (following phase from ~22 s; the leader turns from 60 s),
 import numpy as np
 import pytest
 
-from companion.mission.bench_faults import Row, formation_error, recovery_time_s, rows, scenario_text
-from companion.mission.launcher import run
-from companion.mission.mesh_record import load_faults, load_run
+from sitl.mission.bench_faults import (
+    Row,
+    formation_error,
+    recovery_time_s,
+    rows,
+    scenario_text,
+)
+from sitl.mission.launcher import run
+from sitl.mission.mesh_record import load_faults, load_run
 
 pytestmark = pytest.mark.sitl
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from companion.mission.launcher import run
-from companion.mission.mesh_record import load_run
+from sitl.mission.launcher import run
+from sitl.mission.mesh_record import load_run
 
 pytestmark = pytest.mark.sitl
 

@@ -32,7 +32,7 @@ def _ours(launcher_pid: int, out: Path) -> list[int]:
 
 def _start(out: Path):
     env = dict(os.environ, JSBSIM_DEBUG="0", MAVLINK20="1")
-    return subprocess.Popen([sys.executable, "-m", "companion.mission.launcher", "run", "fixedwing", "--out",
+    return subprocess.Popen([sys.executable, "-m", "sitl.mission.launcher", "run", "fixedwing", "--out",
                              str(out), "--quiet", "--no-plots", "--duration", "400"], cwd=str(REPO), env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 

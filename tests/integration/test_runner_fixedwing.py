@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from companion.envelope import load_envelope
-from companion.mission import metrics as M
-from companion.mission.runner import run_mission
 from companion.scenario import loads_scenario
+from sitl.mission import metrics as M
+from sitl.mission.runner import run_mission
 from tests.unit.test_mission_runner import SHORT
 
 

@@ -5,9 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from companion.mission import metrics as M
-from companion.mission.runner import run_mission
 from companion.scenario import load_scenario
+from sitl.mission import metrics as M
+from sitl.mission.runner import run_mission
 
 
 @pytest.mark.slow

@@ -2,8 +2,8 @@
 
 import pytest
 
-from companion.mission.record import load_record
-from companion.mission.reproduce import main
+from sitl.mission.record import load_record
+from sitl.mission.reproduce import main
 
 
 @pytest.mark.slow

@@ -17,7 +17,12 @@ import pytest
 
 from companion.signing import generate_key, signing_timestamp, write_key
 from sitl.client import GCS_COMPID, GCS_SYSID, SitlProcess, connect_lockstep
-from sitl.mavlink_surface import MODE_GUIDED, SUPPORTED_MODES, mavlink, roll_pitch_yaw_to_quaternion
+from sitl.mavlink_surface import (
+    MODE_GUIDED,
+    SUPPORTED_MODES,
+    mavlink,
+    roll_pitch_yaw_to_quaternion,
+)
 
 pytestmark = pytest.mark.sitl
 
@@ -172,8 +177,8 @@ def test_mission_with_signing_flies_the_same_as_without(tmp_path):
     setpoint of the companion was rejected."""
     import numpy as np
 
-    from companion.mission.launcher import run
     from companion.signing import load_key
+    from sitl.mission.launcher import run
 
     common = ["fixedwing", "--quiet", "--no-plots", "--seed", "3", "--duration", "4"]
     a = run(common + ["--out", str(tmp_path / "signed"), "--signing"])

@@ -89,8 +89,8 @@ def test_corrupt_missing_or_wrong_shaped_export_is_refused(tmp_path):
 def test_mission_follower_uses_the_numpy_backend_by_default():
     import dataclasses
 
-    from companion.mission.runner import make_follower
     from companion.scenario import load_scenario
+    from sitl.mission.runner import make_follower
 
     scn = load_scenario("fixedwing")
     assert scn.follower.kind == "policy" and scn.follower.backend == "numpy"

@@ -1,4 +1,4 @@
-"""Smoke test of the sensing benchmark (companion.isac.bench): table, PNG, JSON, threshold logic."""
+"""Smoke test of the sensing benchmark (sitl.bench_sensing): table, PNG, JSON, threshold logic."""
 
 from __future__ import annotations
 
@@ -6,7 +6,13 @@ import json
 
 import pytest
 
-from companion.isac.bench import BenchRow, format_table, main, run_benchmark, threshold_snr_db
+from sitl.bench_sensing import (
+    BenchRow,
+    format_table,
+    main,
+    run_benchmark,
+    threshold_snr_db,
+)
 
 
 def test_bench_runs_and_writes_outputs(tmp_path):

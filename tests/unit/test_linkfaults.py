@@ -6,12 +6,25 @@ import math
 import numpy as np
 import pytest
 
-from companion.failsafe import FailsafeSpec, leader_turn_rate, predict_tracks, propagate_state, propagate_targets
+from companion.failsafe import (
+    FailsafeSpec,
+    leader_turn_rate,
+    predict_tracks,
+    propagate_state,
+    propagate_targets,
+)
 from companion.faults import LinkChannel, LinkImpairment
-from companion.linkfaults import (ChainChannel, ReceiveFaults, check_link_names, link_rng, make_channel,
-                                  mavlink_channels, mavlink_impairment, zenoh_chain)
-from companion.scenario import load_scenario, loads_scenario
-from companion.scenario import SCENARIO_DIR
+from companion.linkfaults import (
+    ChainChannel,
+    ReceiveFaults,
+    check_link_names,
+    link_rng,
+    make_channel,
+    mavlink_channels,
+    mavlink_impairment,
+    zenoh_chain,
+)
+from companion.scenario import SCENARIO_DIR, load_scenario, loads_scenario
 
 BASE = (SCENARIO_DIR / "fixedwing.toml").read_text()
 
@@ -104,7 +117,7 @@ def _turn_scenario():
 
 
 def test_propagated_vfts_follow_a_coordinated_turn():
-    from companion.mission.runner import nominal_targets
+    from sitl.mission.runner import nominal_targets
 
     scn = _turn_scenario()            # leader: 60 s straight east, then a 2 deg/s left turn
     path = scn.leader.path(200.0)
@@ -126,8 +139,8 @@ def test_propagated_vfts_follow_a_coordinated_turn():
 
 
 def test_propagated_state_and_tracks():
-    from companion.mission.runner import Track
     from companion.records import ObstacleEstimate
+    from sitl.mission.runner import Track
 
     np.testing.assert_allclose(propagate_state([1.0, 2.0, 3.0], [2.0, 0.0, -1.0], 1.5), [4.0, 2.0, 1.5])
     est = ObstacleEstimate(time_s=10.0, position_enu_m=np.array([0.0, 0.0, 100.0]),
@@ -149,8 +162,8 @@ def test_retarget_to_the_planned_leader_matches_the_nominal_vfts_through_a_turn_
     import numpy as np
 
     from companion.failsafe import FailsafeSpec, propagate_targets, retarget_to_leader
-    from companion.mission.runner import nominal_targets
     from companion.scenario import load_scenario
+    from sitl.mission.runner import nominal_targets
 
     scn = load_scenario("fixedwing")
     path = scn.leader.path(120.0)

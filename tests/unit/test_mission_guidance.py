@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from companion.mission.guidance import closest_approach, cone_edge, nhsf_step
+from companion.guidance.nhsf import closest_approach, cone_edge, nhsf_step
 
 
 def test_closest_approach_hand_computed():
@@ -73,7 +73,7 @@ def test_bad_options_raise():
 
 
 def test_deconflict_keeps_r_min_between_uavs(rng):
-    from companion.mission.guidance import deconflict
+    from companion.guidance.nhsf import deconflict
 
     for _ in range(50):
         u = np.array([[0.0, 0.0, 0.0], [30.0, rng.uniform(-2, 2), rng.uniform(-1, 1)]])

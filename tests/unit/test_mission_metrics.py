@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from companion.mission import metrics as M
 from companion.scenario import VfeoSpec
+from sitl.mission import metrics as M
 
 
 def test_prob_error_below_matches_chi2_closed_forms():

@@ -10,9 +10,9 @@ import pytest
 
 from companion.isac.dmrs import DmrsConfig
 from companion.mesh.inbox import CycleInbox
-from companion.mission.launcher import prepare_scenario
-from companion.scenario import load_scenario
-from sitl.world import echoes, segment_min_distance
+from companion.scenario import load_scenario, prepare_scenario
+from sitl.scene import ObstacleTruth, formation_echoes
+from sitl.world import segment_min_distance
 
 
 def test_inbox_completes_when_expected_senders_delivered_and_when_one_leaves():
@@ -46,9 +46,9 @@ def test_echoes_are_per_uav_and_deterministic_for_a_seed():
     cfg = DmrsConfig.paper_table1()
     pos = np.array([[0.0, 0.0, 100.0], [10.0, 0.0, 100.0], [5000.0, 0.0, 100.0]])
     vel = np.array([[25.0, 0.0, 0.0]] * 3)
-    obs = [(1, np.array([200.0, 5.0, 100.0]), np.array([-3.0, 0.0, 0.0]))]
-    a = echoes(scn, cfg, pos, vel, obs, np.random.default_rng([0, 7]))
-    b = echoes(scn, cfg, pos, vel, obs, np.random.default_rng([0, 7]))
+    obs = [ObstacleTruth(1, "o", np.array([200.0, 5.0, 100.0]), np.array([-3.0, 0.0, 0.0]), 1.0)]
+    a = formation_echoes(scn, cfg, pos, vel, obs, np.random.default_rng([0, 7]))
+    b = formation_echoes(scn, cfg, pos, vel, obs, np.random.default_rng([0, 7]))
     assert [x[0] for x in a] == [[1], [1], []]          # the far UAV is outside the unambiguous range
     assert a[0][1].shape == (1,) + cfg.channel_shape and a[0][1].dtype == np.complex64
     assert a[2][1].shape == (0,) + cfg.channel_shape

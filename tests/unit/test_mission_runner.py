@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 
 from companion.envelope import load_envelope
-from companion.mission import metrics as M
-from companion.mission.record import load_record
-from companion.mission.runner import FixedWingKinematics, run_mission
 from companion.scenario import loads_scenario
+from sitl.mission import metrics as M
+from sitl.mission.record import load_record
+from companion.pipeline import plan as plan_mod
+from sitl.mission.runner import FixedWingKinematics, run_mission
 
 SHORT = """
 name = "short"
@@ -167,7 +168,7 @@ def test_policy_track_frame_is_rotation_equivariant(rng):
     """The track-frame wrapper rotates inputs and the command consistently: for a rotation-
     equivariant law (here the deadbeat law written as a 'policy') it changes nothing."""
     from companion.awpf.observation import OBS_VEL, OBS_VFT, POS_SCALE_M, VEL_SCALE_MPS
-    from companion.mission.runner import PolicyFollower
+    from sitl.mission.runner import PolicyFollower
 
     def law(obs):   # v = (vft - pos) + 0.5 v, from the normalised 13-vector
         return (obs[:, OBS_VFT] - obs[:, 0:3]) * POS_SCALE_M + 0.5 * obs[:, OBS_VEL] * VEL_SCALE_MPS
@@ -186,7 +187,7 @@ def test_policy_speed_frame_is_galilean(rng):
     """The speed-frame wrapper (leader made to look 16 m/s) is a Galilean boost: for a law that only
     depends on relative position and velocity it changes nothing (look-ahead VFT shifted by c L)."""
     from companion.awpf.observation import OBS_VEL, OBS_VFT, POS_SCALE_M, VEL_SCALE_MPS
-    from companion.mission.runner import PolicyFollower
+    from sitl.mission.runner import PolicyFollower
 
     def law(obs):   # v = (vft_ahead - pos) / 1 s + 0.5 v : invariant under v -> v + c iff L = 0.5 s
         return (obs[:, OBS_VFT] - obs[:, 0:3]) * POS_SCALE_M + 0.5 * obs[:, OBS_VEL] * VEL_SCALE_MPS
@@ -232,9 +233,9 @@ def test_vfeo_optimum_worse_than_uniform_is_rejected_unless_paper_rule(monkeypat
 
     import numpy as np
 
-    from companion.mission import runner
     from companion.records import ObstacleEstimate
     from companion.scenario import load_scenario
+    from sitl.mission import runner
 
     scn = load_scenario("paper")
     path = scn.leader.path(20.0)
@@ -249,7 +250,7 @@ def test_vfeo_optimum_worse_than_uniform_is_rejected_unless_paper_rule(monkeypat
                                 targets=runner.nominal_targets(scn, path, t), tracks=(tr,),
                                 range_var_m2=np.full(P, 1e-2), rate_var_m2ps2=np.full(P, 1e-2))
     far = dataclasses.replace(nominal, targets_enu_m=nominal.targets_enu_m + 40.0)
-    monkeypatch.setattr(runner, "plan_formation",
+    monkeypatch.setattr(plan_mod, "plan_formation",
                         lambda *a, **k: (far, SimpleNamespace(eps_p_m=1e3), 1.0))      # worse than uniform (1.0)
     gate = dataclasses.replace(scn.vfeo, gating="always")
     pl = runner.plan_targets(scn.replace(vfeo=gate), path, state, t + 1.0, 30.0)

@@ -29,7 +29,7 @@ def test_paper_leader_path_design():
     """The designed leader (paper.toml header): 16 m/s racetrack (lateral acceleration <= 0.6 m/s^2),
     slow-down to s1's velocity at 254-274 s; on the nominal VFTs (eq. 10-12) s1 is within r_s of u_3's
     VFT from ~280 s to ~330 s (closest 3-4 m: a deviation of ~1-2 m keeps r_s) and >= 15 m from the others."""
-    from companion.mission.runner import nominal_targets
+    from sitl.mission.runner import nominal_targets
 
     s = load_scenario("paper")
     p = s.leader.path(401.0)

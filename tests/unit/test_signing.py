@@ -64,7 +64,7 @@ def test_load_missing_file_names_it(tmp_path):
 
 
 def test_keygen_cli(tmp_path, capsys):
-    from companion.cli import main
+    from sitl.cli import main
 
     assert main(["keygen", "--uavs", "2", "--out", str(tmp_path)]) == 0
     assert len(load_key(tmp_path / "uav1.key")) == KEY_LEN_BYTES

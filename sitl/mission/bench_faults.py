@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sitl.mission.launcher import run
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: Failsafe settings of every row: a guided timeout below the 2 s blackout (ArduPlane's default is
 #: 3 s) and the setpoint repeated 8 times a cycle, so 20 % loss does not trip the timeout.
@@ -127,8 +129,7 @@ def guided_recovery_s(run, window_s: tuple[float, float]) -> float | None:
 def run_rows(scenario: str, out: Path, *, duration_s: float | None, seed: int, dt_s: float | None,
              uavs: int | None, partition_start_s: float, blackout_start_s: float, only: list[str] | None = None,
              quiet: bool = False, turn_entry_partition_s: float | None = 55.0) -> list[dict]:
-    from companion.mission.launcher import run
-    from companion.mission.mesh_record import load_faults, load_run
+    from sitl.mission.mesh_record import load_faults, load_run
 
     if duration_s is not None:
         for r in rows(partition_start_s, blackout_start_s, turn_entry_partition_s):
@@ -227,7 +228,7 @@ def plot(results: list[dict], out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from companion.mission.mesh_record import load_run
+    from sitl.mission.mesh_record import load_run
 
     fig, ax = plt.subplots(figsize=(10, 4))
     for r in results:

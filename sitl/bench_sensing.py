@@ -31,6 +31,7 @@ import numpy as np
 from companion.isac.crlb import range_rate_crlb
 from companion.isac.dmrs import DmrsConfig
 from companion.isac.estimators import METHODS, estimate, estimate_arrays
+from sitl.echo import synthesize_channel
 
 #: Required ratio RMSE / sqrt(CRLB) of ``refined`` at every SNR >= 0 dB (issue 2).
 RATIO_LIMIT: float = 1.15
@@ -98,7 +99,6 @@ def run_benchmark(trials: int = 500, snrs_db=DEFAULT_SNRS_DB, seed: int = DEFAUL
     """Run the Monte Carlo; see the module docstring. ``trials`` per SNR point."""
     from tqdm import tqdm
 
-    from sitl.echo import synthesize_channel
 
     config = DmrsConfig.paper_table1() if config is None else config
     if int(trials) < 2:

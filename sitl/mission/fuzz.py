@@ -31,7 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.fuzz import FuzzResult
+from companion.mesh import codec
+from companion.mesh.fuzz import expected_drops, mesh_payloads, subscriptions
+from companion.mesh.keys import Keys
+from companion.mesh.session import (
+    PresenceTracker,
+    free_tcp_port,
+    open_session,
+    router_endpoint,
+)
+from companion.scenario import prepare_scenario
+from sitl.fuzz import FuzzResult, fuzz_sitl, mavlink, mavlink_frames
+from sitl.mission.launcher import build_parser, run
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -79,7 +90,6 @@ class MeshFuzzer(threading.Thread):
         self._cond = threading.Condition()
 
     def _on_sample(self, sample) -> None:
-        from companion.mesh import codec
 
         try:
             msg = codec.decode_for_key(self.keys, str(sample.key_expr), sample.payload.to_bytes())
@@ -106,7 +116,6 @@ class MeshFuzzer(threading.Thread):
     def run(self) -> None:
         import zenoh
 
-        from companion.mesh.session import PresenceTracker, open_session
 
         sessions = []
         try:
@@ -230,7 +239,6 @@ def companion_mavlink_ports(mission: str) -> dict[int, int]:
 def companion_link_frames(rng, n: int, autopilot_sysid: int) -> list[tuple[str, bytes]]:
     """Malformed MAVLink for a companion's link: :func:`sitl.fuzz.mavlink_frames` (from system 255)
     and, 1 in 10, telemetry SPOOFING the autopilot's system id with NaN / inf / absurd fields."""
-    from sitl.fuzz import mavlink, mavlink_frames
 
     out = []
     g = mavlink.MAVLink(None, srcSystem=int(autopilot_sysid), srcComponent=1)
@@ -265,8 +273,6 @@ class CompanionLinkFuzzer(threading.Thread):
     def run(self) -> None:
         import socket
 
-        from companion.mesh.keys import Keys
-        from companion.mesh.session import open_session
 
         sess = None
         try:
@@ -316,10 +322,6 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
                  link_frames: int = 0) -> tuple[list[FuzzResult], dict]:
     """Fuzz a live mission's Zenoh subscriptions with ``n`` invalid payloads (module docstring);
     returns one :class:`FuzzResult` per process and diagnostics."""
-    from companion.mesh.fuzz import expected_drops, mesh_payloads, subscriptions
-    from companion.mesh.keys import Keys
-    from companion.mesh.session import free_tcp_port, router_endpoint
-    from companion.mission.launcher import build_parser, prepare_scenario, run
 
     mission = f"fz{seed}"
     out = Path(out) if out is not None else REPO_ROOT / "out" / "fuzz" / f"mission-{time.strftime('%Y%m%dT%H%M%S')}"
@@ -404,7 +406,6 @@ def format_table(rows: list[FuzzResult]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sitl.fuzz import fuzz_sitl
 
     ap = argparse.ArgumentParser(prog="fuzz_links.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--mavlink", type=int, default=100_000, help="malformed MAVLink datagrams (default %(default)s)")

@@ -42,10 +42,25 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.mesh import codec
+from companion.mesh.keys import Keys
+from companion.mesh.security import tls_endpoint, write_mission_security
+from companion.mesh.session import (
+    MeshNode,
+    PresenceTracker,
+    free_tcp_port,
+    open_session,
+    router_endpoint,
+)
+from companion.scenario import (  # noqa: F401  (MAX_UAVS: re-exported for tests)
+    MAX_UAVS,
+    prepare_scenario,
+)
+from companion.signing import key_path, load_key, write_keys
+from sitl.client import free_udp_pairs
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SITL_RATE_HZ: float = 120.0
-#: Most UAVs one launcher starts (2 OS processes each).
-MAX_UAVS: int = 64
 STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0", "SR_GPS_RAW=0", "SR_SYS_STATUS=0",
            "SR_SYSTEM_TIME=0"]
 
@@ -150,42 +165,6 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def prepare_scenario(args):
-    from companion.scenario import load_scenario
-
-    scn = load_scenario(args.scenario)
-    ch = {}
-    if args.seed is not None:
-        ch["seed"] = int(args.seed)
-    if getattr(args, "dt", None) is not None:
-        ch["dt_s"] = float(args.dt)
-    if getattr(args, "follower", None) is not None:
-        ch["follower"] = dataclasses.replace(scn.follower, kind=args.follower)
-    if args.duration is not None:
-        ch["duration_s"] = float(args.duration)
-        ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
-    if args.uavs is not None:
-        if not 1 <= args.uavs <= MAX_UAVS:
-            raise ValueError(f"--uavs {args.uavs} outside [1, {MAX_UAVS}]")
-        uavs, offs = list(scn.uavs[:args.uavs]), list(scn.altitude_offsets_m[:args.uavs])
-        for n in range(len(uavs), args.uavs):       # more UAVs than the scenario: a grid further back
-            base = scn.uavs[n % len(scn.uavs)]
-            row = n // len(scn.uavs)
-            fwd = np.asarray(base.start_vel_enu_mps, dtype=np.float64)
-            fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 0 else np.array([1.0, 0.0, 0.0])
-            start = np.asarray(base.start_enu_m) - fwd * 60.0 * row + np.array([0.0, 0.0, 8.0 * row])
-            uavs.append(dataclasses.replace(base, uav_id=max(u.uav_id for u in uavs) + 1,
-                                            start_enu_m=tuple(float(x) for x in start)))
-            if scn.altitude_offsets_m:
-                offs.append(scn.altitude_offsets_m[n % len(scn.altitude_offsets_m)])
-        ch["uavs"] = tuple(uavs)
-        if scn.altitude_offsets_m:
-            ch["altitude_offsets_m"] = tuple(offs)
-        if scn.muav_id not in [u.uav_id for u in uavs]:
-            ch["muav_id"] = uavs[0].uav_id
-    return scn.replace(**ch) if ch else scn
-
-
 def _heading_deg(vel) -> float:
     v = np.asarray(vel, dtype=np.float64)
     return math.degrees(math.atan2(v[0], v[1])) % 360.0     # from north, clockwise
@@ -193,9 +172,6 @@ def _heading_deg(vel) -> float:
 
 def run(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-    from companion.mesh import codec
-    from companion.mesh.keys import Keys
-    from companion.mesh.session import MeshNode, PresenceTracker, free_tcp_port, open_session, router_endpoint
 
     scn = prepare_scenario(args)
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
@@ -217,7 +193,6 @@ def run(argv: list[str] | None = None) -> dict:
         raise ValueError("--no-router needs --connect")
     msec = None
     if args.secure:
-        from companion.mesh.security import tls_endpoint, write_mission_security
 
         if args.no_router:
             raise ValueError("--secure makes the embedded router's credentials: it cannot be used with --no-router")
@@ -252,7 +227,6 @@ def run(argv: list[str] | None = None) -> dict:
     procs = Processes()
     key_dir = None
     if args.signing_keys is not None or args.signing:
-        from companion.signing import key_path, load_key, write_keys
 
         key_dir = args.signing_keys
         if key_dir is None:
@@ -261,7 +235,6 @@ def run(argv: list[str] | None = None) -> dict:
         for i in range(len(scn.uavs)):   # fail before starting anything on a missing/bad key
             load_key(key_path(key_dir, i))
     steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
-    from sitl.client import free_udp_pairs
 
     pairs = free_udp_pairs(len(scn.uavs))
     for i, u in enumerate(scn.uavs):
@@ -279,10 +252,11 @@ def run(argv: list[str] | None = None) -> dict:
             sitl += ["--signing-key", str(key_path(key_dir, i))]
         procs.children.append(Child(f"sitl{u.uav_id}", sitl, run_dir / "logs" / f"sitl{u.uav_id}.log", "sitl",
                                     u.uav_id))
-        comp = [py, "-m", "companion.companion_proc", "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
+        # lockstep: the companion with the SITL's step clock plugged in (sitl.lockstep_companion)
+        shell = ["sitl.lockstep_companion", "--lockstep-port", str(p + 1)] if args.clock == "lockstep" else \
+            ["companion.companion_proc"]
+        comp = [py, "-m", *shell, "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
                 "--target-system", str(1 + i)] + common
-        if args.clock == "lockstep":
-            comp += ["--lockstep-port", str(p + 1)]
         if key_dir is not None:
             comp += ["--signing-key", str(key_path(key_dir, i))]
         if msec is not None:
@@ -429,7 +403,7 @@ def run(argv: list[str] | None = None) -> dict:
     info["lost_uavs"] = sorted(lost)
     info["presence_events"] = presence_events
     info["wall_s"] = time.perf_counter() - t_wall0
-    from companion.mission.mesh_record import write_run
+    from sitl.mission.mesh_record import write_run
 
     summary = write_run(run_dir, scn, info, plots=not args.no_plots)
     return summary

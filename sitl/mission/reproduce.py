@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.mission import metrics as M
-from companion.mission.runner import DeadbeatFollower, make_follower, run_mission
 from companion.scenario import FollowerSpec, load_scenario
+from sitl.mission import metrics as M
+from sitl.mission.runner import DeadbeatFollower, make_follower, run_mission
 
 DEFAULT_OUT = Path("out") / "reproduce"
 

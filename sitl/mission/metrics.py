@@ -1,4 +1,4 @@
-"""Referee and metrics of a flown mission (:class:`companion.mission.record.MissionRecord`).
+"""Referee and metrics of a flown mission (:class:`sitl.mission.record.MissionRecord`).
 
 Collision: UAV ``i`` collides with obstacle ``o`` when their distance falls below
 ``collision_distance = obstacle radius + UAV half span`` (paper scenario: 1.0 m +
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.mission.guidance import closest_approach
+from companion.guidance.nhsf import closest_approach
 
 FOLLOWING_THRESHOLD_M = 3.0
 #: Pre-avoidance level: max formation error over this many seconds before an avoidance episode.

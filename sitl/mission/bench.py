@@ -14,6 +14,9 @@ import os
 import time
 from pathlib import Path
 
+from sitl.mission.launcher import run
+from sitl.physics_bench import raw_step_rate
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -32,8 +35,6 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
     from tqdm import tqdm
 
-    from companion.mission.launcher import run
-    from sitl.physics_bench import raw_step_rate
 
     args.out.mkdir(parents=True, exist_ok=True)
     cores = len(os.sched_getaffinity(0))

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.pipeline.plan import nominal_targets
+
 FORMAT = "skyweave-mission-record-v1"
 
 
@@ -80,7 +82,7 @@ def _json_default(o):
 
 @dataclass
 class RecordBuilder:
-    """Collects one mission cycle by cycle (used by :func:`companion.mission.runner.run_mission`)."""
+    """Collects one mission cycle by cycle (used by :func:`sitl.mission.runner.run_mission`)."""
 
     scn: object
     leader_path: object
@@ -114,7 +116,6 @@ class RecordBuilder:
         self.events.append({"kind": kind, "time_s": float(time_s), **data})
 
     def _state(self, k: int, t: float, state, truths, tracks) -> None:
-        from companion.mission.runner import nominal_targets
 
         a = self.a
         a["uav_pos_enu_m"][k] = state.position_enu_m

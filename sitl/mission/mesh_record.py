@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.faults import FaultEvent, FaultKind
+
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
 FOLLOWING_THRESHOLD_M: float = 3.0
@@ -74,7 +76,6 @@ def load_run(run_dir: str | Path) -> MissionRun:
 
 def load_faults(run_dir: str | Path) -> list:
     """Every injected link fault of a run (:class:`companion.faults.FaultEvent`, time-sorted)."""
-    from companion.faults import FaultEvent, FaultKind
 
     meta = json.loads((Path(run_dir) / "mission.json").read_text())
     return [FaultEvent(float(e["time_s"]), str(e["link"]), FaultKind(e["kind"]), int(e["seq"]), str(e.get("detail", "")))

@@ -1,0 +1,39 @@
+"""Stage 5 (actuate): one UAV's velocity command -> acceleration (fixed-wing velocity loop,
+eq. 7-9 input) -> the SET_ATTITUDE_TARGET fields an autopilot accepts.
+
+Pure apart from the tracker's integrated flight-path reference (explicit state, one object per
+UAV). The companion process calls :meth:`Actuator.update` every cycle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion import kinetics as K
+from companion.awpf.fixedwing import FixedWingDynamics, velocity_loop_accel
+from companion.setpoint import AccelSetpointTracker, AttitudeSetpoint
+
+
+class Actuator:
+    """Velocity command -> acceleration -> attitude setpoint, for one fixed-wing UAV."""
+
+    def __init__(self) -> None:
+        self._dyn = FixedWingDynamics()
+        self.tracker = AccelSetpointTracker()
+
+    def accel(self, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray, v_cmd_enu_mps: np.ndarray) -> np.ndarray:
+        """``[3]`` ENU m/s^2: the fixed-wing training dynamics' velocity saturation (speed band,
+        climb / sink limits, underspeed protection) and first-order velocity loop. The aircraft is
+        a fixed wing whatever dynamics the follower was trained for (a kinematic (v_cmd - v)/dt
+        would saturate every setpoint)."""
+        pos = np.asarray(pos_enu_m, dtype=np.float64)[None, :]
+        vel = np.asarray(vel_enu_mps, dtype=np.float64)[None, :]
+        self._dyn.x = np.asarray(K.state_from_velocity(pos, vel), dtype=np.float64)
+        v_sat, _ = self._dyn.saturate_velocity(np.asarray(v_cmd_enu_mps, dtype=np.float64)[None, :])
+        return velocity_loop_accel(v_sat, vel)[0]
+
+    def update(self, time_s: float, pos_enu_m, vel_enu_mps, yaw_rad: float,
+               v_cmd_enu_mps) -> tuple[np.ndarray, AttitudeSetpoint]:
+        """``(accel [3] ENU m/s^2, setpoint)`` of one cycle."""
+        a = self.accel(pos_enu_m, vel_enu_mps, v_cmd_enu_mps)
+        return a, self.tracker.update(time_s, a, vel_enu_mps, yaw_rad)

@@ -1,0 +1,29 @@
+"""``python -m sitl.lockstep_companion --lockstep-port P [--lockstep-host H] <companion args>``.
+
+The companion process (:mod:`companion.companion_proc`) with the simulation's lockstep clock of its
+SITL autopilot plugged in (:class:`sitl.clock.LockstepCoordinator`, GRANT/DONE over UDP). What flies
+on an aircraft never imports ``sitl``: the lockstep hook reaches the companion through
+:class:`companion.link.StepClock`, supplied here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from companion import companion_proc
+from sitl.clock import LockstepCoordinator
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="skyweave-lockstep-companion", add_help=False)
+    ap.add_argument("--lockstep-port", type=int, required=True, help="the SITL autopilot's lockstep port")
+    ap.add_argument("--lockstep-host", default="127.0.0.1")
+    ns, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    addr = (ns.lockstep_host, ns.lockstep_port)
+    return companion_proc.main(rest, step_clock_factory=lambda timeout_s: LockstepCoordinator([addr],
+                                                                                              timeout_s=timeout_s))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,260 @@
+"""Fast in-process mission runner: the whole pipeline of Sections II-V, one cycle at a time.
+
+No MAVLink, no Zenoh, one process; the per-cycle stages are the pure functions of
+:mod:`companion.pipeline`, the very ones the companion, MUAV and world processes call. Each
+cycle ``k`` (time ``t_k``, period ``dt_s``):
+
+1. world (truth; :mod:`sitl.scene`): active obstacles and, every ``sensing.period_s``, each UAV's
+   echo (eq. 26/31; complex64, noise ``seeds.stream(seed, "echo", k)`` as in the world process);
+2. sense (:func:`companion.pipeline.sense.sense`) per UAV -> reports; fuse and track
+   (:mod:`companion.pipeline.track`): TWLS fixes with the eq. (17) prediction as prior, tracks
+   created from fixes, dropped on their own evidence (timeout, uncertainty limit), never from truth;
+3. plan (:func:`companion.pipeline.plan.plan_targets`): VFTs of ``t_{k+1}`` (eq. 10-12) and the
+   VFEO decision (eq. 56-59);
+4. guide: the path follower (:mod:`companion.pipeline.followers`) -> v3, then VFEO velocity,
+   avoidance and N-HSF (:func:`companion.pipeline.guide.guide`);
+5. the vehicle: ``paper`` (Section VI-A: ``u(k+1) = u(k) + v dt``, ``|v| <= 78 m/s``, the AWPF
+   training dynamics) or ``fixedwing`` (eq. 7-9 -> bank / load factor / thrust saturated to the
+   envelope -> eq. 1-6 RK4, ``companion.awpf.fixedwing``).
+
+All randomness comes from the scenario's ``seed`` through :mod:`companion.seeds`. Assumptions
+shared with the paper: a single point target per echo with the world's association label
+(label-free sensing replaces it), navigation states exact.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from tqdm import tqdm
+
+from companion import kinetics as K
+from companion.awpf.env import DEFAULT_LOOKAHEAD_S, clip_norm
+from companion.awpf.fixedwing import (
+    FixedWingDynamics,
+    level_priority_bank_limit,
+    velocity_loop_accel,
+)
+from companion.isac.dmrs import DmrsConfig
+from companion.pipeline.followers import (  # noqa: F401
+    DEADBEAT_HORIZON_S,
+    DeadbeatFollower,
+    Follower,
+    PolicyFollower,
+    follow,
+    make_follower,
+)
+from companion.pipeline.guide import guide
+from companion.pipeline.plan import (  # noqa: F401
+    is_threat,
+    nominal_targets,
+    plan_targets,
+    with_altitude_offsets,
+)
+from companion.pipeline.sense import sense
+from companion.pipeline.track import (
+    TrackEvent,
+    fuse_groups,
+    group_reports,
+    note_variances,
+    update_tracks,
+    variances_for,
+)
+from companion.pipeline.types import (  # noqa: F401
+    GuidanceResult,
+    MissionState,
+    PlanResult,
+    Track,
+)
+from companion.records import UavState
+from companion.scenario import Scenario
+from sitl.mission.record import RecordBuilder
+from sitl.scene import (  # noqa: F401
+    ObstacleTruth,
+    echo_rng,
+    formation_echoes,
+    obstacle_truth,
+)
+
+
+@dataclass(frozen=True)
+class SensingResult:
+    """One sensing instant for one association label: its reports and how many UAVs had none."""
+
+    reports: tuple
+    dropped: int
+
+
+# =========================================================================== the vehicle
+@dataclass(frozen=True)
+class DynamicsResult:
+    position_enu_m: np.ndarray
+    velocity_enu_mps: np.ndarray
+    dyn_state: np.ndarray | None
+    accel_cmd_enu_mps2: np.ndarray          #: (v_next - v) / dt, before limits
+    bank_rad: np.ndarray                    #: [P] applied (nan for 'paper')
+    load_factor: np.ndarray
+    thrust_n: np.ndarray
+    saturated: np.ndarray                   #: [P] bool
+
+
+class PaperKinematics:
+    """Section VI-A: ``v(k+1) = clip(v_cmd, 78 m/s)``, ``u(k+1) = u(k) + v(k+1) dt`` (AWPF training dynamics)."""
+
+    def __init__(self, max_speed_mps: float) -> None:
+        self.max_speed_mps = float(max_speed_mps)
+
+    def initial(self, pos, vel):
+        return None
+
+    def step(self, pos, vel, dyn_state, v_cmd, dt_s: float) -> DynamicsResult:
+        accel = (v_cmd - vel) / dt_s
+        v_new = clip_norm(v_cmd, self.max_speed_mps)
+        sat = np.linalg.norm(v_cmd, axis=1) > self.max_speed_mps + 1e-9
+        nan = np.full(pos.shape[0], np.nan)
+        return DynamicsResult(pos + v_new * dt_s, v_new, None, accel, nan, nan, nan, sat)
+
+
+class FixedWingKinematics:
+    """Eq. (1)-(9) point mass in the envelope, the AWPF ``fixedwing`` training dynamics made pure:
+    velocity saturation, velocity loop -> acceleration, eq. (7)-(9) -> controls saturated to the
+    envelope (bank, load factor incl. stall, thrust), RK4 (``companion.awpf.fixedwing``)."""
+
+    def __init__(self) -> None:
+        self._dyn = FixedWingDynamics()
+        self.env = self._dyn.env
+        self.params = self._dyn.params
+        self.max_speed_mps = float(self.env.max_airspeed_mps)
+
+    def initial(self, pos, vel):
+        return K.state_from_velocity(pos, vel)
+
+    def step(self, pos, vel, dyn_state, v_cmd, dt_s: float) -> DynamicsResult:
+        d = self._dyn
+        d.x = np.array(dyn_state, dtype=np.float64)
+        v_sat, vclip = d.saturate_velocity(v_cmd)
+        accel = velocity_loop_accel(v_sat, vel)
+        V, gam, chi = d.x[:, K.AIRSPEED_MPS], d.x[:, K.GAMMA_RAD], d.x[:, K.CHI_RAD]
+        raw = K.accel_to_controls(accel, V, gam, chi, self.params)
+        u = K.saturate_controls(level_priority_bank_limit(raw, V, self.env, self.params), V, self.env)
+        cclip = np.any(np.abs(raw.as_array() - u.as_array()) > 1e-9, axis=-1)
+        x = K.rk4_step(d.x, u, dt_s, self.params)
+        x[:, K.GAMMA_RAD] = np.clip(x[:, K.GAMMA_RAD], -1.2, 1.2)
+        return DynamicsResult(x[:, K.POSITION].copy(), K.velocity_enu(x), x, (v_cmd - vel) / dt_s,
+                              np.asarray(u.bank_rad), np.asarray(u.load_factor), np.asarray(u.thrust_n),
+                              vclip | cclip)
+
+
+def make_dynamics(scn: Scenario):
+    return PaperKinematics(scn.max_speed_mps) if scn.follower.dynamics == "paper" else FixedWingKinematics()
+
+
+# =========================================================================== the loop
+@dataclass
+class MissionLog:
+    """Per-cycle outputs collected by :func:`run_mission` (turned into a MissionRecord)."""
+
+    cycles: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+
+
+def initial_state(scn: Scenario, leader_path, dynamics) -> MissionState:
+    pos = np.array([u.start_enu_m for u in scn.uavs], dtype=np.float64)
+    vel = np.array([u.start_vel_enu_mps for u in scn.uavs], dtype=np.float64)
+    return MissionState(step=0, time_s=0.0, position_enu_m=pos, velocity_enu_mps=vel,
+                        dyn_state=dynamics.initial(pos, vel), targets=nominal_targets(scn, leader_path, 0.0))
+
+
+def sense_and_track(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths,
+                    tracks: tuple[Track, ...], variances: dict) -> tuple[dict, tuple[Track, ...], list[TrackEvent]]:
+    """One sensing instant: the world's echoes, then the pipeline's sense, fuse and track stages
+    (exactly the calls of the companion and MUAV processes). ``variances`` is updated in place."""
+    ech = formation_echoes(scn, config, pos, vel, truths, echo_rng(scn.seed, k))
+    by_uav = {}
+    for i, u in enumerate(scn.uav_ids):
+        labels, ch = ech[i]
+        st = UavState(uav_id=int(u), time_s=t, position_enu_m=pos[i], velocity_enu_mps=vel[i])
+        by_uav[int(u)] = sense(ch, labels, config, scn.sensing, st)
+    groups = group_reports(by_uav)
+    fixes, events = fuse_groups(groups, tracks, t, scn.sensing, scn.muav_id)
+    for j in fixes:
+        note_variances(variances, groups[j])
+    new_tracks, tev = update_tracks(tracks, fixes, t, scn.sensing)
+    sensing = {j: SensingResult(tuple(r), len(scn.uav_ids) - len(r)) for j, r in groups.items()}
+    return sensing, new_tracks, events + tev
+
+
+def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=None, progress: bool = False):
+    """Fly ``scn`` and return a :class:`sitl.mission.record.MissionRecord`."""
+    leader_path = leader_path if leader_path is not None else scn.leader.path(scn.duration_s + 5.0)
+    follower = follower if follower is not None else make_follower(scn)
+    dynamics = make_dynamics(scn)
+    config = DmrsConfig.paper_table1()
+    look = float(getattr(follower, "lookahead_s", DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]))
+    sense_every = int(round(scn.sensing.period_s / scn.dt_s))
+    plan_dt = scn.sensing.period_s
+    state = initial_state(scn, leader_path, dynamics)
+    builder = RecordBuilder(scn, leader_path, follower_name=getattr(follower, "name", type(follower).__name__))
+    names = [o.name for o in scn.obstacles]
+    variances: dict[int, tuple[float, float]] = {}
+    t0 = time.perf_counter()
+    steps = range(scn.n_steps)
+    if progress:
+        steps = tqdm(steps, desc=f"mission {scn.name}", unit="cycle")
+    plan = None
+    prev_active = np.zeros(len(scn.uavs), dtype=bool)
+    for k in steps:
+        t = k * scn.dt_s
+        truths = obstacle_truth(scn, t)
+        sensing: dict[int, SensingResult] = {}
+        if k % sense_every == 0:
+            sensing, tracks, tev = sense_and_track(scn, config, k, t, state.position_enu_m, state.velocity_enu_mps,
+                                                   truths, state.tracks, variances)
+        else:                       # between sensing instants the tracks are predicted (eq. 17), as in the MUAV
+            tracks, tev = update_tracks(state.tracks, {}, t, scn.sensing)
+        for e in tev:
+            builder.event(**e.as_dict(names))
+        rv, vv = variances_for(scn.uav_ids, variances, scn.sensing.snr_db)
+        state = replace(state, tracks=tracks, range_var_m2=rv if variances else None, rate_var_m2ps2=vv)
+        if k % sense_every == 0:
+            plan = plan_targets(scn, leader_path, state, t + plan_dt, dynamics.max_speed_mps)
+            if plan.error:
+                builder.event("vfeo-error", t, error=plan.error)
+            if plan.vfeo_triggered or plan.rejected:
+                builder.event("vfeo-rejected" if plan.rejected else "vfeo", t,
+                              obstacle=names[plan.obstacle_index],
+                              predicted_eps_p_m=plan.predicted_eps_p_m, vfeo_eps_p_m=plan.vfeo_eps_p_m)
+        vft_ahead = None if plan is None or not plan.vfeo_triggered or scn.vfeo.mode != "vft" else \
+            plan.targets.targets_enu_m
+        v3 = follow(follower, state.position_enu_m, state.velocity_enu_mps, state.targets, leader_path, t, look, scn,
+                    vft_ahead)
+        g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, plan, tracks, scn.dt_s, t)
+        dyn = dynamics.step(state.position_enu_m, state.velocity_enu_mps, state.dyn_state, g.v_cmd_enu_mps, scn.dt_s)
+        builder.cycle(k, t, state, truths, sensing, tracks, plan if k % sense_every == 0 else None, g, dyn)
+        _log_transitions(builder, scn, t, prev_active, g.avoid_active)
+        prev_active = g.avoid_active
+        t_next = (k + 1) * scn.dt_s
+        if (k + 1) % sense_every == 0 and plan is not None:
+            next_targets = plan.targets if plan.vfeo_triggered else nominal_targets(scn, leader_path, t_next)
+        else:
+            next_targets = nominal_targets(scn, leader_path, t_next)
+        state = MissionState(step=k + 1, time_s=t_next, position_enu_m=dyn.position_enu_m,
+                             velocity_enu_mps=dyn.velocity_enu_mps, dyn_state=dyn.dyn_state, targets=next_targets,
+                             tracks=tracks, range_var_m2=state.range_var_m2, rate_var_m2ps2=state.rate_var_m2ps2)
+    t_end = scn.n_steps * scn.dt_s
+    truths = obstacle_truth(scn, t_end)
+    tracks, tev = update_tracks(state.tracks, {}, t_end, scn.sensing)
+    for e in tev:
+        builder.event(**e.as_dict(names))
+    builder.final(scn.n_steps, t_end, replace(state, tracks=tracks), truths, tracks)
+    return builder.build(wall_s=time.perf_counter() - t0)
+
+
+def _log_transitions(builder, scn: Scenario, t: float, prev_active, active) -> None:
+    """Events: avoidance start / end per UAV (track events come from the track stage)."""
+    for i in np.flatnonzero(active & ~prev_active):
+        builder.event("avoid-start", t, uav_id=int(scn.uav_ids[i]))
+    for i in np.flatnonzero(prev_active & ~active):
+        builder.event("avoid-end", t, uav_id=int(scn.uav_ids[i]))
