@@ -14,7 +14,7 @@ import sys
 #: name -> ("module:function", one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "bench-sensing": ("companion.isac.bench:main", "Monte Carlo of the ISAC range/Doppler estimators vs the CRLB"),
-    "bench-fusion": ("companion.fusion.bench:main", "TWLS fusion vs the formation CRLB, VFEO paper vs fast, latency"),
+    "bench-fusion": ("sitl.bench_fusion_docs:main", "TWLS fusion vs the formation CRLB, VFEO paper vs fast, latency"),
     "reproduce": ("companion.mission.reproduce:main", "reproduce the paper's Section VI: missions, figures, table"),
     "mission": ("companion.mission.launcher:main", "mission run [SCENARIO]: the multi-process SITL mission over Zenoh"),
     "sitl": ("sitl.autopilot:main", "one SITL UAV: JSBSim behind an ArduPlane-like MAVLink autopilot (UDP)"),

@@ -31,6 +31,7 @@ import numpy as np
 from companion.isac.crlb import range_rate_crlb
 from companion.isac.dmrs import DmrsConfig
 from companion.isac.estimators import METHODS, estimate, estimate_arrays
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 
 #: Required ratio RMSE / sqrt(CRLB) of ``refined`` at every SNR >= 0 dB (issue 2).
 RATIO_LIMIT: float = 1.15
@@ -245,6 +246,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--timing-reps", type=int, default=200, help="repetitions of the speed timing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_docs_flag(p)
     return p
 
 
@@ -256,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     result = run_benchmark(trials=args.trials, snrs_db=tuple(args.snr_db), seed=args.seed,
                            methods=tuple(args.methods), timing_reps=max(1, args.timing_reps),
                            progress=not args.no_progress)
-    print(format_table(result))
+    text = format_table(result)
+    print(text)
     out: Path = args.out
     png = plot(result, out / "rmse_vs_snr.png")
     data = {
@@ -269,4 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     (out / "results.json").write_text(json.dumps(data, indent=2))
     print(f"wrote {png} and {out / 'results.json'}")
+    if args.docs:
+        write_bench_page(bench_page_path("sensing"), "Sensing benchmark: DM-RS range/range-rate estimators vs the CRLB",
+                         command_line("scripts/skyweave bench-sensing", argv), text, plots=[png])
     return 0

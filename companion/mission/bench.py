@@ -14,6 +14,8 @@ import os
 import time
 from pathlib import Path
 
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -25,6 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realtime", type=float, default=30.0,
                     help="also fly this many seconds on the wall clock (5 UAVs) and report the timing (0: skip)")
     ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "bench_mission")
+    add_docs_flag(ap)
     args = ap.parse_args(argv)
     import matplotlib
 
@@ -77,4 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_xlabel("UAVs"), ax.set_ylabel("real-time factor"), ax.set_yscale("log"), ax.grid(alpha=0.3)
     ax.legend()
     fig.savefig(args.out / "bench_mission.png", dpi=110)
+    if args.docs:
+        write_bench_page(bench_page_path("mission"), "Mission benchmark: real-time factor of the multi-process mission",
+                         command_line(".venv/bin/python scripts/bench_mission.py", argv), table,
+                         plots=[args.out / "bench_mission.png"])
     return 0

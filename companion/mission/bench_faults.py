@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: Failsafe settings of every row: a guided timeout below the 2 s blackout (ArduPlane's default is
 #: 3 s) and the setpoint repeated 8 times a cycle, so 20 % loss does not trip the timeout.
@@ -258,10 +260,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="start of the extra partition across the leader's turn entry (s; negative: no such row)")
     ap.add_argument("--only", action="append", default=None, help="run only this row (and nominal); repeatable")
     ap.add_argument("--quiet", action="store_true")
+    add_docs_flag(ap)
     a = ap.parse_args(argv)
     res = run_rows(a.scenario, a.out, duration_s=a.duration, seed=a.seed, dt_s=a.dt, uavs=a.uavs,
                    partition_start_s=a.partition_start, blackout_start_s=a.blackout_start, only=a.only, quiet=a.quiet,
                    turn_entry_partition_s=a.turn_entry_partition if a.turn_entry_partition >= 0 else None)
-    print(table(res))
-    print(f"plot: {plot(res, a.out)}; results: {a.out / 'results.json'}")
+    text = table(res)
+    print(text)
+    png = plot(res, a.out)
+    print(f"plot: {png}; results: {a.out / 'results.json'}")
+    if a.docs:
+        write_bench_page(bench_page_path("faults"), "Fault benchmark: the lockstep mission under link faults",
+                         command_line(".venv/bin/python scripts/bench_faults.py", argv), text, plots=[png])
     return 0 if all(r["status"] == "ok" for r in res) else 1

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 from sitl.fuzz import FuzzResult
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -419,6 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "fuzz", help="output folder (default out/fuzz)")
     ap.add_argument("--quiet", action="store_true")
+    add_docs_flag(ap)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     rows, diag = [], {}
@@ -442,6 +444,10 @@ def main(argv: list[str] | None = None) -> int:
     (a.out / "fuzz.json").write_text(json.dumps({"rows": [r.__dict__ for r in rows], "diag": diag}, indent=1,
                                                 default=str))
     ok = all(r.crashes == 0 and r.counted == r.sent for r in rows) and diag.get("zenoh", {}).get("fence_ok", True)
+    if a.docs:
+        write_bench_page(bench_page_path("fuzz"), "Fuzzing: malformed input into the live processes",
+                         command_line(".venv/bin/python scripts/fuzz_links.py", argv), table,
+                         notes="" if ok else "**FAILED: see out/fuzz/fuzz.json**")
     return 0 if ok else 1
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from companion.mission import metrics as M
 from companion.mission.runner import DeadbeatFollower, make_follower, run_mission
 from companion.scenario import FollowerSpec, load_scenario
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 
 DEFAULT_OUT = Path("out") / "reproduce"
 
@@ -429,6 +430,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--retrain", action="store_true", help="train the AWPF paper policy first (companion.awpf.train)")
     ap.add_argument("--awpf-dir", default="out/awpf", help="AWPF training runs (for Fig. 8/9)")
     ap.add_argument("--seeds", type=int, default=5, help="Monte Carlo seeds for the FF vs VF statistics (0: skip)")
+    add_docs_flag(ap)
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -466,6 +468,9 @@ def main(argv: list[str] | None = None) -> int:
     print(md)
     print(f"\nfollower: {name}; {len(runs) + 4 * a.seeds} missions in {time.perf_counter() - t0:.1f} s; figures: "
           f"{', '.join(p.name for p in figs + f89)} -> {out}")
+    if a.docs:
+        write_bench_page(bench_page_path("reproduction"), "Paper reproduction: paper vs ours",
+                         command_line("scripts/skyweave reproduce", argv), md, notes=f"follower: {name}")
     return 0
 
 
