@@ -1,3 +1,6 @@
-"""Skyweave SITL: JSBSim fixed-wing autopilot processes, the world (obstacles,
-ISAC echoes, referee) and the simulation clock. Stands in for the aircraft and
-the radio front end; the companion talks to it exactly as to real hardware."""
+"""Skyweave SITL: everything that stands in for the world. JSBSim fixed-wing
+autopilot processes, ISAC echo synthesis, the world (obstacles, echoes, referee),
+the lockstep clock, the mission launcher, the in-process runner, the paper
+reproduction, the benchmarks and their docs pages (``sitl.docs_page``). The
+companion talks to it exactly as to real hardware; ``companion`` never imports
+``sitl``."""
