@@ -1,0 +1,126 @@
+"""Each benchmark's ``--docs`` rewrites its page, and without ``--docs`` leaves it alone.
+
+The benchmarks' heavy parts (missions, Monte Carlo, fuzzing) are replaced by stubs that return a
+fixed table, so what is tested is the wiring at the end of each ``main``: the flag, the page path,
+the command on the page and the table on it. The sensing and fusion benchmarks run for real (tiny
+sizes) because they are cheap.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+import sitl.docs_page as docs_page
+from sitl.docs_page import REGENERATE_PREFIX
+
+TABLE = "| row | value |\n|---|---|\n| stub | 42 |"
+
+
+@pytest.fixture
+def pages(tmp_path, monkeypatch):
+    """Redirect every ``bench_page_path(name)`` to ``tmp_path/docs/bench/<name>.md``."""
+    def fake(name: str) -> Path:
+        return tmp_path / "docs" / "bench" / f"{name}.md"
+    for mod in ("companion.isac.bench", "companion.mission.bench", "companion.mission.bench_faults",
+                "companion.mission.fuzz", "companion.mission.reproduce", "sitl.bench_fusion_docs"):
+        monkeypatch.setattr(f"{mod}.bench_page_path", fake)
+    monkeypatch.setattr(docs_page, "bench_page_path", fake)
+    return fake
+
+
+def _command(page: Path) -> str:
+    line = next(ln for ln in page.read_text().splitlines() if ln.startswith(REGENERATE_PREFIX))
+    return line[len(REGENERATE_PREFIX):].strip("`")
+
+
+def test_sensing_docs_flag(pages, tmp_path):
+    from companion.isac import bench
+
+    args = ["--trials", "2", "--snr-db", "20", "--timing-reps", "1", "--no-progress", "--out", str(tmp_path / "o")]
+    assert bench.main(args) == 0
+    assert not pages("sensing").exists()                   # default off
+    assert bench.main(args + ["--docs"]) == 0
+    text = pages("sensing").read_text()
+    assert _command(pages("sensing")) == "scripts/skyweave bench-sensing " + " ".join(args) + " --docs"
+    assert "trials per point 2" in text and "![rmse_vs_snr](sensing/rmse_vs_snr.png)" in text
+    assert (pages("sensing").parent / "sensing" / "rmse_vs_snr.png").stat().st_size > 1000
+
+
+def test_fusion_docs_flag(pages, tmp_path, monkeypatch):
+    from sitl import bench_fusion_docs
+
+    def fake_main(argv):
+        out = Path(argv[argv.index("--out") + 1])
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "bench_fusion.txt").write_text("bench_fusion stub\n" + TABLE + "\n")
+        (out / "bench_fusion.png").write_bytes(b"png")
+        assert "--docs" not in argv                        # the fusion bench never sees the flag
+        return 0
+
+    monkeypatch.setattr(bench_fusion_docs.fusion_bench, "main", fake_main)
+    args = ["--quick", "--out", str(tmp_path / "o")]
+    assert bench_fusion_docs.main(args) == 0 and not pages("fusion").exists()
+    assert bench_fusion_docs.main(args + ["--docs"]) == 0
+    assert _command(pages("fusion")) == "scripts/skyweave bench-fusion --quick --out " + str(tmp_path / "o") + " --docs"
+    assert "bench_fusion stub" in pages("fusion").read_text()
+
+
+def test_mission_bench_docs_flag(pages, tmp_path, monkeypatch):
+    from companion.mission import bench
+
+    summary = {"status": "ok", "real_time_factor": 10.0, "fly_wall_s": 6.0, "startup_s": 2.0, "collision": False,
+               "late_cycles": 0}
+    monkeypatch.setattr("companion.mission.launcher.run", lambda argv: summary)
+    monkeypatch.setattr("sitl.physics_bench.raw_step_rate", lambda: 120_000.0)
+    args = ["--uavs", "1", "--duration", "60", "--realtime", "0", "--out", str(tmp_path / "o")]
+    assert bench.main(args) == 0 and not pages("mission").exists()
+    assert bench.main(args + ["--docs"]) == 0
+    text = pages("mission").read_text()
+    assert "| 1 | 4 | 10.00 | 6.0 | 2.0 |" in text and "![bench_mission](mission/bench_mission.png)" in text
+
+
+def test_faults_bench_docs_flag(pages, tmp_path, monkeypatch):
+    from companion.mission import bench_faults
+
+    png = tmp_path / "f.png"
+    png.write_bytes(b"png")
+    monkeypatch.setattr(bench_faults, "run_rows", lambda *a, **k: [{"status": "ok"}])
+    monkeypatch.setattr(bench_faults, "table", lambda res: TABLE)
+    monkeypatch.setattr(bench_faults, "plot", lambda res, out: png)
+    assert bench_faults.main(["--quiet"]) == 0 and not pages("faults").exists()
+    assert bench_faults.main(["--quiet", "--docs"]) == 0
+    assert TABLE in pages("faults").read_text()
+    assert _command(pages("faults")) == ".venv/bin/python scripts/bench_faults.py --quiet --docs"
+
+
+def test_fuzz_docs_flag(pages, tmp_path, monkeypatch):
+    from companion.mission import fuzz
+    from sitl.fuzz import FuzzResult
+
+    row = FuzzResult(target="t", sent=3, received=3, dropped=3, accepted=0, crashes=0)
+    monkeypatch.setattr("sitl.fuzz.fuzz_sitl", lambda *a, **k: row)
+    args = ["--zenoh", "0", "--link", "0", "--mavlink", "3", "--out", str(tmp_path / "o"), "--quiet"]
+    assert fuzz.main(args) == 0 and not pages("fuzz").exists()
+    assert fuzz.main(args + ["--docs"]) == 0
+    text = pages("fuzz").read_text()
+    assert "| t | 3 | 3 | 0 | 0 | yes |" in text and "FAILED" not in text
+
+
+def test_reproduce_docs_flag(pages, tmp_path, monkeypatch):
+    from companion.mission import reproduce
+
+    monkeypatch.setattr(reproduce, "make_follower", lambda scn: SimpleNamespace(name="stub-follower"))
+    monkeypatch.setattr(reproduce, "_runs", lambda *a, **k: {})
+    monkeypatch.setattr(reproduce, "figures", lambda runs, out: [])
+    monkeypatch.setattr(reproduce, "awpf_evaluation", lambda d, out: ([], []))
+    monkeypatch.setattr(reproduce, "table", lambda *a, **k: TABLE)
+    monkeypatch.setattr(reproduce, "vfeo_event_table", lambda runs: "")
+    args = ["--seeds", "0", "--out", str(tmp_path / "o")]
+    assert reproduce.main(args) == 0 and not pages("reproduction").exists()
+    assert reproduce.main(args + ["--docs"]) == 0
+    text = pages("reproduction").read_text()
+    assert TABLE in text and "follower: stub-follower" in text
+    assert _command(pages("reproduction")).startswith("scripts/skyweave reproduce --seeds 0 --out ")
