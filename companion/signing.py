@@ -1,6 +1,6 @@
 """MAVLink 2 signing keys and signature checks (pure: hashlib only, no pymavlink).
 
-Key files (README "MAVLink 2 signing"): one 32-byte secret per UAV, stored as one line
+Key files (docs/security.md, "MAVLink 2 signing"): one 32-byte secret per UAV, stored as one line
 of 64 hex digits in ``<dir>/uav<I>.key`` with permissions 0600. The same key is given to
 the UAV's autopilot (``skyweave sitl --signing-key FILE``; on ArduPilot/PX4 via
 SETUP_SIGNING) and to its companion (``AutopilotLink(..., signing_key=key)``).

@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Test certificates for the mesh's TLS: a CA, a router certificate and one client certificate per
-principal (launcher, world, muav, uav<ID>); see companion/mesh/certs.py and README "Mesh security".
+principal (launcher, world, muav, uav<ID>); see companion/mesh/certs.py and docs/security.md.
 
     .venv/bin/python scripts/make_test_certs.py --out certs/ --uavs 1 2 3 4 5 --host 10.0.0.1
 

@@ -2,7 +2,7 @@
 
 A thin shell: UDP sockets, a clock, a :class:`FlightModel` (JSBSim by default)
 and the pure :class:`sitl.mavlink_surface.AutopilotSurface`. Port scheme
-(README "SITL autopilot (MAVLink)")::
+(docs/autopilot.md)::
 
     MAVLink UDP   127.0.0.1:  base_port + 10*I      (bind; answers every sender)
     lockstep UDP  127.0.0.1:  base_port + 10*I + 1  (--clock lockstep only)
@@ -342,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stats-file", type=Path, default=None, help="write the run's counters as JSON on exit")
     ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                     help="MAVLink 2 signing key file (64 hex digits, `skyweave keygen`): sign our stream and "
-                         "accept setpoints/commands only if signed with it (README 'MAVLink 2 signing')")
+                         "accept setpoints/commands only if signed with it (docs/security.md)")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
     return ap

@@ -10,7 +10,7 @@ lockstep runs are deterministic.
 
 It mimics ArduPlane where a ground station can tell (HEARTBEAT type/autopilot,
 custom modes, base_mode flags, COMMAND_ACK results, parameter protocol), see the
-README section "SITL autopilot (MAVLink)". Deviations: after the guided timeout
+docs/autopilot.md. Deviations: after the guided timeout
 the mode becomes LOITER (ArduPlane stays in GUIDED and loiters about the guided
 point) so that the fallback shows in the heartbeat.
 
@@ -97,7 +97,7 @@ SIGNING_COUNTER_NAMES: tuple[str, ...] = (
     "unsig_ok",     # unsigned messages accepted by UNSIGNED_ALLOWED (read-only)
 )
 
-#: Message types accepted UNSIGNED when signing is on (README "MAVLink 2 signing"): only
+#: Message types accepted UNSIGNED when signing is on (docs/security.md, "MAVLink 2 signing"): only
 #: messages that change no vehicle state and no stream a companion relies on. Everything
 #: else (SET_ATTITUDE_TARGET, COMMAND_LONG/INT, SET_MODE, PARAM_SET, REQUEST_DATA_STREAM,
 #: SET_MESSAGE_INTERVAL via COMMAND_*, MISSION_*, FILE_TRANSFER_PROTOCOL, unknown types)

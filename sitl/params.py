@@ -62,7 +62,7 @@ STREAM_RATE_PARAMS: dict[str, str] = {
 
 
 def default_specs() -> list[ParamSpec]:
-    """The autopilot's parameters with their defaults (see README "SITL autopilot (MAVLink)")."""
+    """The autopilot's parameters with their defaults (see docs/autopilot.md)."""
     rate = dict(min_value=0.0, max_value=120.0, units="Hz")
     return [
         ParamSpec("SYSID_THISMAV", 1.0, 1.0, 255.0, "", "MAVLink system id (1 + instance)", read_only=True),

@@ -93,7 +93,7 @@ DEFAULT_LOOKAHEAD_S = {"paper": 1.0, "fixedwing": 2.0}
 #: the default, and always the observation's e_v slot) or ``vft`` (the velocity of the UAV's own VFT slot,
 #: which differs from the leader's in turns and while the eq. (10)-(11) bearing turns; with the 0.95 weight
 #: of the following phase the printed e_v rewards matching the LEADER's velocity 19x more than holding the
-#: slot). An option only: tried for fixedwing, it did not remove the standoff (README "AWPF").
+#: slot). An option only: tried for fixedwing, it did not remove the standoff (docs/awpf.md).
 VELOCITY_REFERENCES: tuple[str, ...] = ("leader", "vft")
 #: Training leader headings: ``any`` (mean track uniform in [-pi, pi), :func:`paths.random_path_any_heading`;
 #: the default) or ``outward`` (within +-60 deg of radially outward from a start near [100, 100, 50] m, the

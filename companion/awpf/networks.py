@@ -95,7 +95,7 @@ class Actor(nn.Module):
       flies. ``base="reach"``: ``b = (u_ie(t + L) - u) / L`` with ``L = base_horizon_s``, the
       velocity that reaches the observed VFT slot in ``L`` (= the leader velocity plus e/L: the
       leader velocity the observation implies, with a proportional correction; it is the hand law of
-      the README, so the DDPG part is a learned correction - residual policy learning).
+      docs/awpf.md, so the DDPG part is a learned correction - residual policy learning).
     * ``shared = True``: one per-UAV network applied to every 13-block of a formation observation
       ``[B, 13 P] -> [B, 3 P]`` (FWPF-d-F: parameter sharing over the UAVs).
     * ``final_init``: the last layer's weights and bias uniform in ``+-final_init`` (DDPG paper's

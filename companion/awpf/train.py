@@ -38,7 +38,7 @@ class DdpgConfig:
     """DDPG hyperparameters. Table 1 gives the first six; the rest are Skyweave's documented choices.
 
     Documented additions of the second session (all off by default, so the defaults are the first
-    session's DDPG; the shipped policies and the benchmark set them, see README "AWPF" and
+    session's DDPG; the shipped policies and the benchmark set them, see docs/awpf.md and
     ``scripts/train_awpf.py``):
 
     * ``headings`` ``any``: training leader paths with every mean track (the first session's paths
@@ -84,10 +84,10 @@ class DdpgConfig:
     tau: float = 0.01                #: soft replacement
     buffer_size: int = 50_000        #: memory capacity
     # --- not in the paper ---
-    hidden: tuple[int, ...] = (128, 128)   #: ReLU hidden layers of actor and critic (see README: CPU budget)
+    hidden: tuple[int, ...] = (128, 128)   #: ReLU hidden layers of actor and critic (see docs/awpf.md: CPU budget)
     noise_std: float = 0.1           #: Gaussian exploration noise (first episode), fraction of the action half-range
     noise_halflife_steps: float = 2000.0  #: noise_std halves every this many environment steps ...
-    noise_min: float = 0.005         #: ... down to this floor (0.39 m/s for paper): see README "AWPF" on why
+    noise_min: float = 0.005         #: ... down to this floor (0.39 m/s for paper): see docs/awpf.md on why
     warmup_steps: int = 256          #: transitions stored before the first update
     warmup_random: bool = False      #: True: uniform-random actions during the warm-up (else mu(s) + noise)
     update_every: int = 1            #: environment steps per gradient update

@@ -271,8 +271,7 @@ def crlb_absolute(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_
     """CRLB ``[..., 6, 6]`` when every UAV's *absolute* range and range rate are fused
     (``2P`` measurements, independent, per-UAV variances) instead of the ``2P-2``
     differences of eq. (40)-(41). A monostatic ISAC radar measures absolute ranges,
-    so this is the bound the paper's difference model gives away (README,
-    "Paper vs physics"). Not used by the fusion."""
+    so this is the bound the paper's difference model gives away (docs/paper-vs-physics.md). Not used by the fusion."""
     _, _, _, _, a, b = _unit_terms(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel)
     wr = 1.0 / np.asarray(range_var_m2, dtype=np.float64)[..., :, None]
     wv = 1.0 / np.asarray(rate_var_m2ps2, dtype=np.float64)[..., :, None]

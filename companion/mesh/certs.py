@@ -10,7 +10,7 @@ certificate has the principal's name as common name (what zenoh's ACL subjects m
 
 These are TEST certificates (short-lived by default, CA key written next to them so that more
 clients can be signed later): for aircraft, make the CA on an offline machine and give each
-aircraft only its own key (README "Mesh security").
+aircraft only its own key (docs/security.md).
 """
 
 from __future__ import annotations
