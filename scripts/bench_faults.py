@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Fault-injection benchmark of the multi-process mission (issue 8): nominal, 30 % Zenoh + 20 % MAVLink
 loss, a 10 s MUAV partition, a 2 s MAVLink blackout; prints the table, writes out/bench_faults/.
-Logic: companion/mission/bench_faults.py."""
+Logic: sitl/mission/bench_faults.py."""
 
 import sys
 from pathlib import Path

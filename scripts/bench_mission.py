@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Real-time factor of the multi-process mission for 1, 5, 10, 20 UAVs (see companion/mission/bench.py)."""
+"""Real-time factor of the multi-process mission for 1, 5, 10, 20 UAVs (see sitl/mission/bench.py)."""
 import sys
 from pathlib import Path
 
