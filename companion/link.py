@@ -19,6 +19,21 @@ the same key (unsigned or wrongly signed telemetry is dropped and counted in
 ``self.mav.signing``: ``goodsig_count``, ``badsig_count``, ``reject_count``). Incoming
 signatures are checked by :class:`companion.signing.SignatureGate` (signature before
 timestamp), not by pymavlink's ``check_signature``.
+
+Identity and hygiene (issue 12 item 2): the link speaks as system ``target_system`` (the
+aircraft's), component MAV_COMP_ID_ONBOARD_COMPUTER (191), and sends its own HEARTBEAT
+(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID) at 1 Hz from :meth:`drain`. The autopilot's
+mode and armed flag (:attr:`autopilot_mode`, :attr:`autopilot_mode_name`, :attr:`armed`) are read
+ONLY from the HEARTBEAT of the autopilot component (component 1, a vehicle type, not
+MAV_AUTOPILOT_INVALID); other heartbeats of the aircraft (gimbal 154, camera, another onboard
+computer) are counted in :attr:`hb_ignored`. :meth:`request_streams` asks for each message's rate
+with MAV_CMD_SET_MESSAGE_INTERVAL (511), falling back to REQUEST_DATA_STREAM, and
+:meth:`verify_streams` warns (``logging``) about streams below 80 % of the rate asked.
+GPS_GLOBAL_ORIGIN / HOME_POSITION are kept as :attr:`gps_origin` / :attr:`home`
+(:class:`companion.geodetic.GeodeticOrigin`). Engage / disengage requests addressed to the
+companion (COMMAND_LONG MAV_CMD_USER_1 param1 1 / 0, or PARAM_SET ``SKW_ENGAGE`` 1 / 0, from any
+system: a GCS routed through the autopilot) are acknowledged and queued for
+:meth:`pop_companion_requests`.
 """
 
 from __future__ import annotations
@@ -33,10 +48,12 @@ from pathlib import Path
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.dialect import AutopilotDialect
+from companion.link_hygiene import (AUTOPILOT_COMPID, COMPANION_COMPID, ENGAGE_PARAM,  # noqa: F401 (re-exported)
+                                    HEARTBEAT_PERIOD_S, NOT_AUTOPILOT_TYPES, CompanionRequest, LinkHygiene)
+
 #: tlog timestamps = this epoch + simulated time (2026-01-01T00:00:00Z).
 TLOG_EPOCH_US: int = 1_767_225_600_000_000
-COMPANION_SYSID: int = 255
-COMPANION_COMPID: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 #: ArduPlane custom mode numbers used here.
 MODE_GUIDED: int = 15
 MODE_LOITER: int = 12
@@ -57,11 +74,13 @@ def _reject_unsigned(mav, msg_id: int) -> bool:
     return False
 
 
-class AutopilotLink:
+class AutopilotLink(LinkHygiene):
     def __init__(self, connection: str, *, target_system: int = 1, lockstep: tuple[str, int] | None = None,
                  tlog: Path | None = None, wall_clock_log: bool = False, timeout_s: float = 20.0,
-                 signing_key: bytes | None = None, signing_link_id: int = 1) -> None:
-        self.conn = mavutil.mavlink_connection(connection, source_system=COMPANION_SYSID,
+                 signing_key: bytes | None = None, signing_link_id: int = 1,
+                 dialect: AutopilotDialect | None = None, auto_heartbeat: bool = True,
+                 rate_window_s: float = 5.0) -> None:
+        self.conn = mavutil.mavlink_connection(connection, source_system=int(target_system),
                                                source_component=COMPANION_COMPID, dialect="ardupilotmega",
                                                autoreconnect=True)
         self.mav = self.conn.mav
@@ -93,7 +112,8 @@ class AutopilotLink:
         self.received = 0
         #: dropped input (issue 8 item 5): undecodable frames, messages not from the autopilot
         #: (``target_system``), telemetry with non-finite / absurd fields
-        self.rx_rejected: dict[str, int] = {"bad_data": 0, "partial": 0, "other_sender": 0, "bad_fields": 0}
+        self.rx_rejected: dict[str, int] = {"bad_data": 0, "partial": 0, "other_sender": 0, "bad_fields": 0,
+                                             "other_component": 0}
         #: UDP: datagrams read / of those, the ones from which no message was admitted
         self.rx_dgrams = 0
         self.rx_dgrams_rejected = 0
@@ -114,8 +134,9 @@ class AutopilotLink:
         self.truth_last: dict[str, object] = self.last   #: unimpaired telemetry (the same dict without faults)
         self._truth_mav = None
         self.last_rx_s = 0.0                #: link time of the last message from the autopilot
-        self.autopilot_mode: int | None = None   #: custom_mode of its last HEARTBEAT / accepted DO_SET_MODE
+        self.autopilot_mode: int | None = None   #: custom_mode of the autopilot component's last HEARTBEAT
         self._mode_asked: int | None = None
+        self._init_hygiene(dialect, auto_heartbeat, rate_window_s)
         self.events: list = []              #: FaultEvent of this link (both directions)
         #: lockstep: re-send the cycle's setpoint every this many s of simulated time (None: once)
         self.repeat_s: float | None = None
@@ -195,13 +216,20 @@ class AutopilotLink:
 
     def _admit(self, m) -> bool:
         """Input validation of one received message: only decodable messages from the autopilot
-        (system ``target_system``) with finite, bounded telemetry fields are taken; the rest are
-        dropped and counted in :attr:`rx_rejected` (never raised)."""
+        (system ``target_system``, component 1) with finite, bounded telemetry fields are taken, and
+        commands addressed to the companion from any system; the rest are dropped and counted in
+        :attr:`rx_rejected` (never raised)."""
         if m.get_type() == "BAD_DATA":
             self.rx_rejected["bad_data"] += 1
             return False
+        if self._to_companion(m):
+            return True
         if m.get_srcSystem() != self.target_system:
             self.rx_rejected["other_sender"] += 1
+            return False
+        if m.get_srcComponent() != AUTOPILOT_COMPID:    # gimbal, camera, ...: not the autopilot's telemetry
+            self.rx_rejected["other_component"] += 1
+            self.hb_ignored += m.get_type() == "HEARTBEAT"
             return False
         for f in TELEMETRY_FINITE_FIELDS.get(m.get_type(), ()):
             v = getattr(m, f, None)
@@ -211,17 +239,15 @@ class AutopilotLink:
         return True
 
     def _observe(self, m) -> None:
-        """Link health and the autopilot's mode from one received message."""
+        """Link health, the autopilot's mode / armed flag (its own HEARTBEAT only), origins, rates
+        and requests to the companion from one received message."""
+        if self._to_companion(m):
+            self._companion_request(m)
+            return
         if m.get_srcSystem() != self.target_system:
             return
         self.last_rx_s = self.clock_s
-        t = m.get_type()
-        if t == "HEARTBEAT" and m.type != mavlink.MAV_TYPE_GCS:
-            self.autopilot_mode = int(m.custom_mode)
-        elif t == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE and self._mode_asked is not None:
-            if m.result == mavlink.MAV_RESULT_ACCEPTED:
-                self.autopilot_mode = self._mode_asked
-            self._mode_asked = None
+        self._observe_hygiene(m)
 
     def signing_stats(self) -> dict[str, int]:
         """pymavlink's signing counters of this link (all 0 without a key)."""
@@ -242,9 +268,12 @@ class AutopilotLink:
 
     # ------------------------------------------------------------ receive
     def drain(self) -> int:
-        """Read every message already received (no waiting); returns how many."""
+        """Read every message already received (no waiting); returns how many. Sends our 1 Hz
+        HEARTBEAT first when due (``auto_heartbeat``)."""
         if self.up is not None:     # real time: delayed frames to the autopilot that are due now
             self._flush_up(self.clock_s)
+        if self.auto_heartbeat:
+            self.keepalive()
         n = 0
         while True:
             msgs = self._recv_msgs()
@@ -336,8 +365,14 @@ class AutopilotLink:
         self._log(buf)
 
     def heartbeat(self) -> None:
+        """Our HEARTBEAT: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, state active."""
+        self._hb_next_s = self._rate_clock() + HEARTBEAT_PERIOD_S
         self._send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
-                                             0, 0, 0))
+                                             0, 0, mavlink.MAV_STATE_ACTIVE))
+
+    def statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT from the companion (<= 50 characters kept): what a pilot's GCS shows (refusals, releases)."""
+        self._send(self.mav.statustext_encode(int(severity), text[:50].encode()))
 
     def command(self, cmd: int, *params: float, timeout_s: float = 1.0, retries: int = 10):
         p = (list(params) + [0.0] * 7)[:7]
@@ -348,9 +383,10 @@ class AutopilotLink:
                 return ack
         return None
 
-    def handshake(self) -> None:
+    def handshake(self, set_mode: bool = True) -> None:
         """Heartbeat until the autopilot answers (it streams to the peers it has heard from),
-        then GUIDED (the mode that takes SET_ATTITUDE_TARGET)."""
+        then GUIDED (the mode that takes SET_ATTITUDE_TARGET) if ``set_mode`` (legacy; with
+        :mod:`companion.authority` pass False: the mode is requested only once engaged)."""
         end = time.monotonic() + self.timeout_s
         while time.monotonic() < end:
             self.heartbeat()
@@ -365,6 +401,8 @@ class AutopilotLink:
                 hint = (f" ({sg.badsig_count} wrongly signed / {sg.reject_count} rejected messages received: "
                         f"does the autopilot have the same signing key?)")
             raise TimeoutError(f"autopilot {self.target_system} did not answer within {self.timeout_s} s{hint}")
+        if not set_mode:
+            return
         ack = self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_GUIDED)
         if ack is None or ack.result != 0:
             raise RuntimeError(f"autopilot {self.target_system} refused GUIDED: {ack}")
