@@ -25,6 +25,7 @@ on a real ArduPlane the fallback is invisible in the mode and nothing has to be 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from pymavlink import mavutil
@@ -145,6 +146,20 @@ class AutopilotDialect:
     def is_fallback(self, name: str) -> bool:
         """Whether ``name`` is a mode this autopilot falls back to on its own setpoint timeout."""
         return name in self.fallback_modes
+
+    def setpoint_rate_problem(self, rate_hz: float) -> str | None:
+        """Why sending setpoints at ``rate_hz`` (Hz) would not hold this autopilot in the companion's
+        mode (None: it would). PX4: strictly above ``prestream_min_rate_hz`` (2 Hz); both: a gap
+        (1 / rate) shorter than ``setpoint_timeout_s``."""
+        if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+            return f"setpoint rate must be a finite number > 0 Hz, got {rate_hz!r}"
+        if self.prestream_required and not rate_hz > self.prestream_min_rate_hz:
+            return (f"{self.name}: setpoints at {rate_hz:g} Hz, {self.companion_mode} needs more than "
+                    f"{self.prestream_min_rate_hz:g} Hz")
+        if 1.0 / rate_hz >= self.setpoint_timeout_s:
+            return (f"{self.name}: setpoints every {1.0 / rate_hz:g} s, the autopilot falls back after "
+                    f"{self.setpoint_timeout_s:g} s")
+        return None
 
     # ----------------------------------------------------------- requesting a mode
     def mode_request(self, name: str) -> ModeRequest:

@@ -151,7 +151,9 @@ class LinkHygiene:
         """Ask for each message at its rate: MAV_CMD_SET_MESSAGE_INTERVAL (param1 message id, param2
         interval us), and where that is not ACCEPTED within ``timeout_s`` (2 tries), REQUEST_DATA_STREAM
         of its group (:data:`companion.streams.DATA_STREAM_OF`). Blocking, bounded: at most
-        ``2 * timeout_s`` per message. Returns message -> ``"interval"`` / ``"data_stream"`` / ``"refused"``."""
+        ``2 * timeout_s`` per message. Returns message -> ``"interval"`` / ``"data_stream"`` / ``"refused"``
+        for this call (:attr:`stream_method` / :attr:`streams_requested` keep every request so far)."""
+        out: dict[str, str] = {}
         for name, hz in rates_hz.items():
             iv = message_interval_us(hz)
             msgid = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
@@ -168,8 +170,8 @@ class LinkHygiene:
                 log.warning("autopilot %d: stream %s (%g Hz) refused and has no REQUEST_DATA_STREAM group",
                             self.target_system, name, hz)
             self.streams_requested[name] = float(hz)
-            self.stream_method[name] = how
-        return dict(self.stream_method)
+            self.stream_method[name] = out[name] = how
+        return out
 
     def verify_streams(self, rates_hz: dict[str, float] | None = None) -> list[StreamShortfall]:
         """Streams measured below 80 % of the rate asked (default: those of :meth:`request_streams`),

@@ -73,3 +73,11 @@ def test_mode_request_fields_round_trip(name, mode):
 def test_unknown_dialect_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown dialect 'apm'"):
         dialect("apm")
+
+
+def test_setpoint_rate_problem():
+    assert px4().setpoint_rate_problem(10.0) is None and ardupilot().setpoint_rate_problem(2.0) is None
+    assert "needs more than 2 Hz" in px4().setpoint_rate_problem(2.0)       # a 0.5 s cycle is not enough for PX4
+    assert "falls back after 3 s" in ardupilot().setpoint_rate_problem(0.25)
+    assert "falls back after 0.3 s" in px4(com_of_loss_t_s=0.3).setpoint_rate_problem(3.0)
+    assert "finite number" in ardupilot().setpoint_rate_problem(float("nan"))
