@@ -416,6 +416,11 @@ class AutopilotLink(LinkHygiene):
         self._last_setpoint = msg
         self._send(msg)
 
+    def stop_setpoints(self) -> None:
+        """Forget the last setpoint, so :meth:`grant` no longer repeats it (``repeat_s``): call it the
+        cycle authority is lost (``companion.authority``: ``may_command`` and ``prestream`` false)."""
+        self._last_setpoint = None
+
     # ------------------------------------------------------------ lockstep
     def grant(self, n_steps: int) -> None:
         if self.coord is None:

@@ -226,3 +226,13 @@ def test_shortfalls_and_interval():
             message_interval_us(bad)
     s = stream_shortfalls({"A": 7.9, "B": 8.0}, {"A": 10.0, "B": 10.0, "C": 1.0})
     assert [(x.message, x.measured_hz) for x in s] == [("A", 7.9), ("C", 0.0)]
+
+
+def test_stop_setpoints_ends_the_lockstep_repeat(link):
+    class _Sp:
+        type_mask, quaternion_wxyz, thrust = 7, (1.0, 0.0, 0.0, 0.0), 0.5
+
+    link.send_setpoint(_Sp(), 1.0)
+    assert link._last_setpoint is not None
+    link.stop_setpoints()
+    assert link._last_setpoint is None
