@@ -16,6 +16,7 @@ import time
 import pytest
 
 from companion.signing import generate_key, signing_timestamp, write_key
+from sitl.clock import LockstepCoordinator
 from sitl.client import GCS_COMPID, GCS_SYSID, SitlProcess, connect_lockstep
 from sitl.mavlink_surface import (
     MODE_GUIDED,
@@ -137,7 +138,7 @@ def test_companion_link_signs_and_wrong_key_link_is_ignored(tmp_path):
     link = bad = None
     try:
         link = AutopilotLink(f"udpout:127.0.0.1:{proc.port}", target_system=proc.sysid,
-                             lockstep=("127.0.0.1", proc.lockstep_port), timeout_s=20.0, signing_key=key)
+                             lockstep=LockstepCoordinator([("127.0.0.1", proc.lockstep_port)], timeout_s=20.0), timeout_s=20.0, signing_key=key)
         link.handshake()
         # the wrong-key link only after the good handshake: the SITL is then certainly bound and
         # answering, so its silence to `bad` is the signature check, not a start-up race
