@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion import seeds
 from companion.mesh import codec
 from companion.mesh.keys import Keys
 from companion.mesh.security import tls_endpoint, write_mission_security
@@ -128,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scenario name (companion/scenarios/*.toml) or TOML path (default %(default)s)")
     ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
     ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--model", choices=("jsbsim", "kinematic"), default="jsbsim",
+                    help="the autopilots' flight model: JSBSim (default) or the kinematic test stand-in "
+                         "(sitl.fake_vehicle: fast, deterministic; not the aircraft)")
     ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds of the scenario")
     ap.add_argument("--dt", type=float, default=None, help="override the guidance period dt_s (s)")
     ap.add_argument("--uavs", type=int, default=None, help="fly the first N UAVs of the scenario (more: copies further back)")
@@ -240,10 +244,11 @@ def run(argv: list[str] | None = None) -> dict:
     for i, u in enumerate(scn.uavs):
         p = pairs[i]
         sitl = [py, "-m", "sitl.autopilot", "--instance", str(i), "--port", str(p), "--lockstep-port", str(p + 1),
-                "--clock", args.clock, "--model", "jsbsim", "--position", *map(str, u.start_enu_m),
+                "--clock", args.clock, "--model", args.model, "--position", *map(str, u.start_enu_m),
                 "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
-                "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
+                "--seed", str(seeds.child_seed(scn.seed, "sitl", u.uav_id)), "--idle-timeout", "120",
+                "--parent-pid", str(os.getpid())]
         sitl += sum((["--param", s] for s in STREAMS), [])
         if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
             sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
@@ -289,8 +294,8 @@ def run(argv: list[str] | None = None) -> dict:
         a, _, b = args.kill_companion.partition("@")
         kill_uid, kill_t = int(a), float(b)
     t_wall0 = time.perf_counter()
-    info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
-                  "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
+    info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "model": args.model,
+                  "uavs": len(scn.uavs), "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
                   "secure": msec is not None}
     lost: set[int] = set()
     status = "ok"

@@ -31,13 +31,12 @@ import numpy as np
 from tqdm import tqdm
 
 from companion import kinetics as K
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S, clip_norm
+from companion.awpf.env import clip_norm
 from companion.awpf.fixedwing import (
     FixedWingDynamics,
     level_priority_bank_limit,
     velocity_loop_accel,
 )
-from companion.isac.dmrs import DmrsConfig
 from companion.pipeline.followers import (  # noqa: F401
     DEADBEAT_HORIZON_S,
     DeadbeatFollower,
@@ -46,30 +45,28 @@ from companion.pipeline.followers import (  # noqa: F401
     follow,
     make_follower,
 )
-from companion.pipeline.guide import guide
+from companion.pipeline.guide import guide  # noqa: F401
 from companion.pipeline.plan import (  # noqa: F401
     is_threat,
     nominal_targets,
     plan_targets,
     with_altitude_offsets,
 )
-from companion.pipeline.sense import sense
-from companion.pipeline.track import (
-    TrackEvent,
-    fuse_groups,
-    group_reports,
-    note_variances,
-    update_tracks,
-    variances_for,
-)
+from companion.pipeline.track import TrackEvent, update_tracks  # noqa: F401
 from companion.pipeline.types import (  # noqa: F401
     GuidanceResult,
     MissionState,
     PlanResult,
     Track,
 )
-from companion.records import UavState
 from companion.scenario import Scenario
+from sitl.mission.cycle import (  # noqa: F401  (SensingResult, sense_and_track: re-exported)
+    SensingResult,
+    make_pipeline,
+    next_targets,
+    pipeline_cycle,
+    sense_and_track,
+)
 from sitl.mission.record import RecordBuilder
 from sitl.scene import (  # noqa: F401
     ObstacleTruth,
@@ -77,14 +74,6 @@ from sitl.scene import (  # noqa: F401
     formation_echoes,
     obstacle_truth,
 )
-
-
-@dataclass(frozen=True)
-class SensingResult:
-    """One sensing instant for one association label: its reports and how many UAVs had none."""
-
-    reports: tuple
-    dropped: int
 
 
 # =========================================================================== the vehicle
@@ -167,37 +156,15 @@ def initial_state(scn: Scenario, leader_path, dynamics) -> MissionState:
                         dyn_state=dynamics.initial(pos, vel), targets=nominal_targets(scn, leader_path, 0.0))
 
 
-def sense_and_track(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths,
-                    tracks: tuple[Track, ...], variances: dict) -> tuple[dict, tuple[Track, ...], list[TrackEvent]]:
-    """One sensing instant: the world's echoes, then the pipeline's sense, fuse and track stages
-    (exactly the calls of the companion and MUAV processes). ``variances`` is updated in place."""
-    ech = formation_echoes(scn, config, pos, vel, truths, echo_rng(scn.seed, k))
-    by_uav = {}
-    for i, u in enumerate(scn.uav_ids):
-        labels, ch = ech[i]
-        st = UavState(uav_id=int(u), time_s=t, position_enu_m=pos[i], velocity_enu_mps=vel[i])
-        by_uav[int(u)] = sense(ch, labels, config, scn.sensing, st)
-    groups = group_reports(by_uav)
-    fixes, events = fuse_groups(groups, tracks, t, scn.sensing, scn.muav_id)
-    for j in fixes:
-        note_variances(variances, groups[j])
-    new_tracks, tev = update_tracks(tracks, fixes, t, scn.sensing)
-    sensing = {j: SensingResult(tuple(r), len(scn.uav_ids) - len(r)) for j, r in groups.items()}
-    return sensing, new_tracks, events + tev
-
-
 def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=None, progress: bool = False):
-    """Fly ``scn`` and return a :class:`sitl.mission.record.MissionRecord`."""
-    leader_path = leader_path if leader_path is not None else scn.leader.path(scn.duration_s + 5.0)
-    follower = follower if follower is not None else make_follower(scn)
+    """Fly ``scn`` and return a :class:`sitl.mission.record.MissionRecord`: per cycle the shared
+    :func:`sitl.mission.cycle.pipeline_cycle`, then the vehicle's step."""
+    pl = make_pipeline(scn, follower, leader_path)
     dynamics = make_dynamics(scn)
-    config = DmrsConfig.paper_table1()
-    look = float(getattr(follower, "lookahead_s", DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]))
-    sense_every = int(round(scn.sensing.period_s / scn.dt_s))
-    plan_dt = scn.sensing.period_s
-    state = initial_state(scn, leader_path, dynamics)
-    builder = RecordBuilder(scn, leader_path, follower_name=getattr(follower, "name", type(follower).__name__))
-    names = [o.name for o in scn.obstacles]
+    state = initial_state(scn, pl.leader_path, dynamics)
+    builder = RecordBuilder(scn, pl.leader_path, follower_name=getattr(pl.follower, "name",
+                                                                       type(pl.follower).__name__))
+    names = pl.names
     variances: dict[int, tuple[float, float]] = {}
     t0 = time.perf_counter()
     steps = range(scn.n_steps)
@@ -206,43 +173,26 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
     plan = None
     prev_active = np.zeros(len(scn.uavs), dtype=bool)
     for k in steps:
-        t = k * scn.dt_s
-        truths = obstacle_truth(scn, t)
-        sensing: dict[int, SensingResult] = {}
-        if k % sense_every == 0:
-            sensing, tracks, tev = sense_and_track(scn, config, k, t, state.position_enu_m, state.velocity_enu_mps,
-                                                   truths, state.tracks, variances)
-        else:                       # between sensing instants the tracks are predicted (eq. 17), as in the MUAV
-            tracks, tev = update_tracks(state.tracks, {}, t, scn.sensing)
-        for e in tev:
+        out = pipeline_cycle(pl, k, state, plan, variances)
+        t, plan, g = out.time_s, out.plan, out.guidance
+        for e in out.events:
             builder.event(**e.as_dict(names))
-        rv, vv = variances_for(scn.uav_ids, variances, scn.sensing.snr_db)
-        state = replace(state, tracks=tracks, range_var_m2=rv if variances else None, rate_var_m2ps2=vv)
-        if k % sense_every == 0:
-            plan = plan_targets(scn, leader_path, state, t + plan_dt, dynamics.max_speed_mps)
+        if out.planned:
             if plan.error:
                 builder.event("vfeo-error", t, error=plan.error)
             if plan.vfeo_triggered or plan.rejected:
                 builder.event("vfeo-rejected" if plan.rejected else "vfeo", t,
                               obstacle=names[plan.obstacle_index],
                               predicted_eps_p_m=plan.predicted_eps_p_m, vfeo_eps_p_m=plan.vfeo_eps_p_m)
-        vft_ahead = None if plan is None or not plan.vfeo_triggered or scn.vfeo.mode != "vft" else \
-            plan.targets.targets_enu_m
-        v3 = follow(follower, state.position_enu_m, state.velocity_enu_mps, state.targets, leader_path, t, look, scn,
-                    vft_ahead)
-        g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, plan, tracks, scn.dt_s, t)
+        state = out.state
         dyn = dynamics.step(state.position_enu_m, state.velocity_enu_mps, state.dyn_state, g.v_cmd_enu_mps, scn.dt_s)
-        builder.cycle(k, t, state, truths, sensing, tracks, plan if k % sense_every == 0 else None, g, dyn)
+        builder.cycle(k, t, state, out.truths, out.sensing, out.tracks, plan if out.planned else None, g, dyn)
         _log_transitions(builder, scn, t, prev_active, g.avoid_active)
         prev_active = g.avoid_active
-        t_next = (k + 1) * scn.dt_s
-        if (k + 1) % sense_every == 0 and plan is not None:
-            next_targets = plan.targets if plan.vfeo_triggered else nominal_targets(scn, leader_path, t_next)
-        else:
-            next_targets = nominal_targets(scn, leader_path, t_next)
-        state = MissionState(step=k + 1, time_s=t_next, position_enu_m=dyn.position_enu_m,
-                             velocity_enu_mps=dyn.velocity_enu_mps, dyn_state=dyn.dyn_state, targets=next_targets,
-                             tracks=tracks, range_var_m2=state.range_var_m2, rate_var_m2ps2=state.rate_var_m2ps2)
+        state = MissionState(step=k + 1, time_s=(k + 1) * scn.dt_s, position_enu_m=dyn.position_enu_m,
+                             velocity_enu_mps=dyn.velocity_enu_mps, dyn_state=dyn.dyn_state,
+                             targets=next_targets(pl, k, plan), tracks=out.tracks,
+                             range_var_m2=state.range_var_m2, rate_var_m2ps2=state.rate_var_m2ps2)
     t_end = scn.n_steps * scn.dt_s
     truths = obstacle_truth(scn, t_end)
     tracks, tev = update_tracks(state.tracks, {}, t_end, scn.sensing)
