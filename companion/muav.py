@@ -24,7 +24,9 @@ Per cycle ``k`` (after TICK(k)) it waits for the STATE(k) of every present compa
    (tracks with their 6x6 covariance), then DONE(k).
 
 Record (``muav.npz`` / ``muav.json`` in ``--run-dir``): VFTs, following error per UAV,
-obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, reallocation).
+obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, reallocation), and what
+VFTS / OBSTACLES carried (:data:`IDENTITY_ROWS`: AHEAD and PLAN VFTs, track states, covariances
+and last-fix times).
 """
 
 from __future__ import annotations
@@ -55,6 +57,11 @@ from companion.pipeline.track import (
 from companion.pipeline.types import MissionState, Track
 
 
+#: Per-cycle rows of what the MUAV published, for the identity check (see :meth:`Muav._record_published`).
+IDENTITY_ROWS: tuple[str, ...] = ("vft_ahead_enu_m", "vft_plan_enu_m", "vfeo_triggered", "track_state_enu",
+                                  "track_cov", "track_last_fix_s")
+
+
 class Muav(MeshProcess):
     def __init__(self, args) -> None:
         super().__init__("muav", 1, args)
@@ -69,7 +76,8 @@ class Muav(MeshProcess):
         self._subs: dict[tuple[int, ...], object] = {}
         self.events: list[dict] = []
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "vft_enu_m", "following_error_m", "present",
-                                                       "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports")}
+                                                       "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports",
+                                                       *IDENTITY_ROWS)}
         for key in (self.keys.state("*"), self.keys.report("*"), self.keys.tick):
             self.subscribe(key)
         self.alive()
@@ -221,6 +229,35 @@ class Muav(MeshProcess):
             ee[tr.index] = float(fc.eps_p(tr.estimate.covariance))
         for name, v in (("time_s", t), ("vft_enu_m", vft), ("following_error_m", fe), ("present", present),
                         ("obstacle_est_enu_m", oe), ("obstacle_eps_p_m", ee), ("n_reports", n_rep)):
+            self.rows[name].append(v)
+        self._record_published(k, ids, ahead, tracks)
+
+    def _record_published(self, k: int, ids: tuple[int, ...], ahead, tracks) -> None:
+        """Rows :data:`IDENTITY_ROWS`: exactly what VFTS(k) AHEAD / PLAN and OBSTACLES(k) carried
+        (float64, as the codec does), for the in-process versus mesh identity check
+        (``sitl.mission.replay``). NaN where a UAV was absent, a slot not sent or a label untracked."""
+        scn = self.scn
+        P, O = len(scn.uav_ids), len(scn.obstacles)
+        col = {u: i for i, u in enumerate(scn.uav_ids)}
+        va = np.full((P, 3), np.nan)
+        vp = np.full((P, 3), np.nan)
+        sensing = k % self.sense_every == 0
+        for i, u in enumerate(ids):
+            va[col[u]] = ahead.targets_enu_m[ahead.uav_ids.index(u)]
+            if sensing and u in self.plan.targets.uav_ids:
+                vp[col[u]] = self.plan.targets.targets_enu_m[self.plan.targets.uav_ids.index(u)]
+        xs = np.full((O, 6), np.nan)
+        cov = np.full((O, 6, 6), np.nan)
+        lf = np.full(O, np.nan)
+        for tr in tracks:
+            if 0 <= tr.index < O:
+                xs[tr.index, :3] = tr.estimate.position_enu_m
+                xs[tr.index, 3:] = tr.estimate.velocity_enu_mps
+                cov[tr.index] = tr.estimate.covariance
+                lf[tr.index] = tr.last_fix_s
+        for name, v in (("vft_ahead_enu_m", va), ("vft_plan_enu_m", vp),
+                        ("vfeo_triggered", bool(sensing and self.plan.vfeo_triggered)),
+                        ("track_state_enu", xs), ("track_cov", cov), ("track_last_fix_s", lf)):
             self.rows[name].append(v)
 
     def save(self) -> None:

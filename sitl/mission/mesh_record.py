@@ -16,6 +16,13 @@ NaN where a UAV was absent (lost) or an obstacle inactive / untracked:
 ``obstacle_eps_p_m``       [T, O]           eq. (56) of the track's covariance, m
 ``obstacle_error_m``       [T, O]           ``|estimate - truth|``, m
 ``obstacle_dist_m``        [T, O, P]        UAV-obstacle distance at the cycle (world), m
+``vft_ahead_enu_m``        [T, P, 3]        VFTS AHEAD the MUAV sent (the follower's look-ahead target)
+``vft_plan_enu_m``         [T, P, 3]        VFTS PLAN the MUAV sent (for ``t + sensing period``; NaN
+                                            on cycles without sensing)
+``vfeo_triggered``         [T] bool         the PLAN of this cycle is VFEO's (not the nominal VFTs)
+``track_state_enu``        [T, O, 6]        OBSTACLES: each track's state (ENU m, m/s) as sent
+``track_cov``              [T, O, 6, 6]     its covariance (m^2, m^2/s, m^2/s^2) as sent
+``track_last_fix_s``       [T, O]           its last fix time, s
 ``v_cmd_enu_mps``          [T, P, 3]        each companion's velocity command (after N-HSF)
 ``accel_cmd_enu_mps2``     [T, P, 3]        its acceleration command (eq. 7-9 input)
 ``roll_sp_rad`` ...        [T, P]           SET_ATTITUDE_TARGET roll / pitch / thrust sent
@@ -114,11 +121,16 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
         a[k] = world.get(k, np.zeros((0,)))
     tm = len(muav.get("time_s", []))
     for k, shape in (("vft_enu_m", (P, 3)), ("following_error_m", (P,)), ("obstacle_est_enu_m", (O, 3)),
-                     ("obstacle_eps_p_m", (O,))):
+                     ("obstacle_eps_p_m", (O,)), ("vft_ahead_enu_m", (P, 3)), ("vft_plan_enu_m", (P, 3)),
+                     ("track_state_enu", (O, 6)), ("track_cov", (O, 6, 6)), ("track_last_fix_s", (O,))):
         x = np.full((T,) + shape, np.nan)
-        if tm:
+        if tm and k in muav:
             x[:min(T, tm)] = muav[k][:T]
         a[k] = x
+    vt = np.zeros(T, dtype=bool)
+    if tm and "vfeo_triggered" in muav:
+        vt[:min(T, tm)] = muav["vfeo_triggered"][:T]
+    a["vfeo_triggered"] = vt
     pres = np.zeros((T, P), dtype=bool)
     if tm:
         pres[:min(T, tm)] = muav["present"][:T]
