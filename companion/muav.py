@@ -37,11 +37,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
+from companion.pipeline.followers import follower_lookahead_s, make_follower
 from companion.pipeline.plan import (
     formation_max_speed_mps,
     nominal_targets,
@@ -67,7 +67,8 @@ class Muav(MeshProcess):
         super().__init__("muav", 1, args)
         scn = self.scn
         self.leader_path = scn.leader.path(scn.duration_s + 10.0)
-        self.look_s = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
+        # VFTS AHEAD at the companions' follower's own look-ahead (the in-process runner's value)
+        self.look_s = follower_lookahead_s(make_follower(scn), scn)
         self.v_max = formation_max_speed_mps(scn)
         self.sense_every = int(round(scn.sensing.period_s / scn.dt_s))
         self.tracks: dict[int, Track] = {}           # association label -> track

@@ -117,6 +117,14 @@ def make_follower(scn: Scenario) -> Follower:
     return PolicyFollower(pol.act, f"shipped:{fo.policy_name}", float(getattr(pol, "lookahead_s", look)), tf, sf)
 
 
+def follower_lookahead_s(follower: Follower, scn: Scenario) -> float:
+    """The follower's look-ahead ``L``, s: the VFT it is given is ``u_ie(t + L)`` (VFTS AHEAD). The
+    in-process runner and the MUAV (which publishes AHEAD) both take it from here, so that the
+    companions' followers get the target they were built for (a deadbeat follower's horizon, a
+    policy's own ``lookahead_s``), not a per-dynamics default."""
+    return float(getattr(follower, "lookahead_s", DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]))
+
+
 def follow(follower: Follower, pos, vel, targets_now: FormationTargets, leader_path, time_s: float,
            lookahead_s: float, scn: Scenario, vfts_ahead=None) -> np.ndarray:
     """v3 of every UAV (``[P, 3]`` m/s) from the path follower."""

@@ -23,9 +23,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S
 from companion.isac.dmrs import DmrsConfig
-from companion.pipeline.followers import Follower, follow, make_follower
+from companion.pipeline.followers import Follower, follow, follower_lookahead_s, make_follower
 from companion.pipeline.guide import guide
 from companion.pipeline.plan import formation_max_speed_mps, nominal_targets, plan_targets
 from companion.pipeline.sense import sense
@@ -71,9 +70,11 @@ class Pipeline:
 def make_pipeline(scn: Scenario, follower: Follower | None = None, leader_path=None) -> Pipeline:
     """The pipeline of ``scn`` (leader path of ``duration + 5 s``, the scenario's follower by default)."""
     follower = follower if follower is not None else make_follower(scn)
-    return Pipeline(scn=scn, leader_path=leader_path if leader_path is not None else scn.leader.path(scn.duration_s + 5.0),
+    if leader_path is None:
+        leader_path = scn.leader.path(scn.duration_s + 5.0)
+    return Pipeline(scn=scn, leader_path=leader_path,
                     follower=follower, config=DmrsConfig.paper_table1(),
-                    lookahead_s=float(getattr(follower, "lookahead_s", DEFAULT_LOOKAHEAD_S[scn.follower.dynamics])),
+                    lookahead_s=follower_lookahead_s(follower, scn),
                     sense_every=int(round(scn.sensing.period_s / scn.dt_s)), v_max_mps=formation_max_speed_mps(scn))
 
 
