@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion import seeds
 from companion.mesh import codec
 from companion.mesh.fuzz import expected_drops, mesh_payloads, subscriptions
 from companion.mesh.keys import Keys
@@ -331,7 +332,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     scn = prepare_scenario(build_parser().parse_args(argv))
     ids = list(scn.uav_ids)
     keys = Keys(mission)
-    rng = np.random.default_rng([seed, 1])
+    rng = seeds.stream(seed, "fuzz", 1)
     made = mesh_payloads(rng, n, keys, ids)
     subs = subscriptions(keys, ids)
     expect = expected_drops(made.cases, subs)
@@ -340,7 +341,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     fz.start()
     cl = None
     if link_frames:
-        lrng = np.random.default_rng([seed, 2])
+        lrng = seeds.stream(seed, "fuzz", 2)
         # spread over about half of the mission's cycles (the companion reads once per cycle)
         burst = max(50, int(np.ceil(link_frames / (0.5 * max(scn.n_steps, 1)))))
         cl = CompanionLinkFuzzer(mission, router_endpoint(port), ids,
