@@ -123,7 +123,7 @@ def _float_slots(kind: str, payload: bytes) -> tuple[list[int], str]:
         return [h + 1 + j * codec._REPORT.size + 2 + 8 * i for j in range(n) for i in range(12)], "<d"
     if kind == "vfts":
         p = struct.unpack_from("<H", payload, h)[0]
-        head = [h + 4 + 8 * i for i in (0, 1, 2, 3, 4, 5, 6, 9)]     # radius, leader pos/vel, time (not the eps)
+        head = [h + 3 + 8 * i for i in (0, 1, 2, 3, 4, 5, 6, 9)]     # radius, leader pos/vel, time (not the eps)
         rows = [h + codec._VFTS_HEAD.size + r * codec._VFT_ROW.size + 2 + 8 * i for r in range(p) for i in range(4)]
         return head + rows, "<d"
     if kind == "obstacle":
@@ -195,7 +195,7 @@ def mesh_payloads(rng, n: int, keys: Keys, uav_ids, weights: dict[str, float] | 
             elif kind == "wrong_sender":
                 kk, ident = keys.parse(key)
                 b = bytearray(v)
-                struct.pack_into("<H", b, 6, (ident + int(rng.integers(1, 65535))) % 65536)
+                struct.pack_into("<H", b, codec.SENDER_OFFSET, (ident + int(rng.integers(1, 65535))) % 65536)
                 data = bytes(b)
             elif kind == "nan_fields":
                 data = _put_number(keys, key, v, rng, (np.nan, np.inf, -np.inf))
