@@ -412,7 +412,7 @@ class Companion(MeshProcess):
         d = Path(self.args.run_dir)
         np.savez(d / f"uav{self.uid}.npz", **{k: np.asarray(v) for k, v in self.rows.items()})
         (d / f"uav{self.uid}.json").write_text(json.dumps(
-            {"events": self.events, "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
+            {"events": self.events, "mesh": self.mesh_counters(), "mavlink_received": self.link.received,
              "mavlink_rejected": dict(self.link.rx_rejected), "mavlink_rx_dgrams": self.link.rx_dgrams,
              "mavlink_rx_dgrams_rejected": self.link.rx_dgrams_rejected,
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),

@@ -44,6 +44,8 @@ MAX_UAV_ID: int = 65535
 TRACK_STATUSES: tuple[str, ...] = ("ok", "degenerate", "predicted", "unobservable")
 ROLE_CODES: dict[str, int] = {"companion": 1, "muav": 2, "world": 3, "launcher": 4}
 N_SLOTS: int = 3        #: VFTS slots 0 (now), 1 (ahead), 2 (plan)
+#: Inbox kinds a DONE can list as published in its cycle (one bit each on the wire).
+MANIFEST_KINDS: tuple[str, ...] = ("state", "report", "echo", "vfts0", "vfts1", "vfts2", "obstacle", "truth")
 
 
 class CodecError(ValueError):
@@ -230,3 +232,6 @@ def check_done(m) -> None:
     if m.role not in ROLE_CODES:
         raise CodecError(f"done.role: {m.role!r} not one of {tuple(ROLE_CODES)}")
     header("done", 0, ROLE_CODES[m.role], m.sender_id, m.cycle, m.time_s)
+    bad = [k for k in m.sent_kinds if k not in MANIFEST_KINDS]
+    if bad:
+        raise CodecError(f"done.sent_kinds: {bad} not among {MANIFEST_KINDS}")

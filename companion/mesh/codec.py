@@ -10,6 +10,8 @@ the same fixed header, validated on its own (:func:`read_header`)::
 
     "SWMZ" u8 version u8 kind u8 sub u16 sender_id u32 cycle f64 time_s     (21 bytes, little endian)
 
+(DONE's body: the role code and a bit mask of the kinds the sender published in the cycle.)
+
 ``sub`` is the VFTS slot (now / ahead / plan) and the DONE role code, 0 for the other kinds,
 so a receiver that rejects a body still knows which inbox entry ``(kind, cycle, sender)`` it
 was (:func:`inbox_kind`) and can count it as arrived-but-rejected instead of waiting for it
@@ -57,7 +59,7 @@ _VFTS_HEAD = struct.Struct("<HBd3d3dddd16s")      # P, vfeo, radius, leader pos3
 _VFT_ROW = struct.Struct("<H4d")                  # uav id, target xyz, angle
 _TRACK = struct.Struct("<Hd6d36dBH16sd")          # index, t, state6, cov36, status, n_sensors, method, last fix
 _TICK = struct.Struct("<I")                       # n physics steps of this cycle
-_DONE = struct.Struct("<B")                       # role code (= the header's sub)
+_DONE = struct.Struct("<BB")                      # role code (= the header's sub), sent-kinds bit mask
 _STATUS = bounds.TRACK_STATUSES
 _ROLES = {v: k for k, v in ROLE_CODES.items()}
 
@@ -146,12 +148,16 @@ class TickMsg:
 
 @dataclass(frozen=True)
 class DoneMsg:
-    """``role`` / ``sender_id`` finished cycle ``cycle`` (lockstep barrier)."""
+    """``role`` / ``sender_id`` finished cycle ``cycle`` (lockstep barrier). ``sent_kinds``: the
+    inbox kinds (of :data:`companion.mesh.bounds.MANIFEST_KINDS`) it published in that cycle, so
+    a receiver that has the DONE knows which of them will not come (Zenoh does not keep the order
+    between keys: the DONE may arrive before the messages it lists, which are then waited for)."""
 
     role: str
     sender_id: int
     cycle: int
     time_s: float = 0.0
+    sent_kinds: tuple[str, ...] = ()
 
 
 Message = StateMsg | ReportsMsg | EchoMsg | VftsMsg | ObstaclesMsg | TickMsg | DoneMsg
@@ -266,7 +272,8 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, TickMsg):
         return _head(KIND_TICK, 0, 0, msg.cycle, msg.time_s) + _TICK.pack(int(msg.n_steps))
     code = ROLE_CODES[msg.role]                                                             # DoneMsg
-    return _head(KIND_DONE, code, msg.sender_id, msg.cycle, msg.time_s) + _DONE.pack(code)
+    mask = sum(1 << bounds.MANIFEST_KINDS.index(k) for k in set(msg.sent_kinds))
+    return _head(KIND_DONE, code, msg.sender_id, msg.cycle, msg.time_s) + _DONE.pack(code, mask)
 
 
 # =========================================================================== decode
@@ -389,9 +396,13 @@ def _unpack(payload: bytes, h: Header) -> Message:
         _size(payload, o + _TICK.size, "tick")
         return TickMsg(cycle, t, _TICK.unpack_from(payload, o)[0])
     _size(payload, o + _DONE.size, "done")
-    if _DONE.unpack_from(payload, o)[0] != h.sub:
-        raise CodecError(f"done.role: body role code {payload[o]} is not the header's {h.sub}")
-    return DoneMsg(_ROLES[h.sub], sender, cycle, t)
+    code, mask = _DONE.unpack_from(payload, o)
+    if code != h.sub:
+        raise CodecError(f"done.role: body role code {code} is not the header's {h.sub}")
+    if mask >> len(bounds.MANIFEST_KINDS):
+        raise CodecError(f"done.sent_kinds: bit mask {mask:#x} beyond {len(bounds.MANIFEST_KINDS)} kinds")
+    sent = tuple(k for i, k in enumerate(bounds.MANIFEST_KINDS) if mask >> i & 1)
+    return DoneMsg(_ROLES[h.sub], sender, cycle, t, sent)
 
 
 def decode(payload: bytes) -> Message:

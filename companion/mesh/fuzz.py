@@ -50,7 +50,8 @@ def matches(expr: str, key: str) -> bool:
 def subscriptions(keys: Keys, uav_ids) -> dict[str, list[str]]:
     """Key expressions each mission process subscribes to (companion.companion_proc, companion.muav,
     sitl.world, the launcher)."""
-    out = {f"companion{u}": [keys.state("*"), keys.echo(u), keys.vfts, keys.obstacle, keys.tick] for u in uav_ids}
+    out = {f"companion{u}": [keys.state("*"), keys.echo(u), keys.vfts, keys.obstacle, keys.tick, keys.muav_done,
+                             keys.world_done] for u in uav_ids}
     out["muav"] = [keys.state("*"), keys.report("*"), keys.tick]
     out["world"] = [keys.state("*"), keys.tick]
     out["launcher"] = [keys.all_done]

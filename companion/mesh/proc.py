@@ -17,10 +17,12 @@ import numpy as np
 from companion.mesh import codec
 from companion.mesh.inbox import CycleInbox
 from companion.mesh.keys import Keys
+from companion.mesh.lockstep import CYCLE_BUDGET_S, FINISHED_BY, RateLimitedLog, WaitStats, budget_left_s
 from companion.mesh.session import DEFAULT_LEASE_MS, MeshNode, PresenceTracker, open_session
 
-#: Lockstep: how long a process waits for a cycle's messages before it gives up (wall s).
-LOCKSTEP_WAIT_S: float = 20.0
+#: Lockstep: how long a process waits for a cycle's messages before it gives up (wall s, all the
+#: waits of one cycle together: companion.mesh.lockstep.CYCLE_BUDGET_S).
+LOCKSTEP_WAIT_S: float = CYCLE_BUDGET_S
 #: Inbox kinds that travel over an impaired Zenoh flow (issue 8; companion.linkfaults).
 FLOW_OF_KIND: dict[str, str] = {"state": "states", "report": "reports", "vfts0": "vfts", "vfts1": "vfts",
                                 "vfts2": "vfts", "obstacle": "obstacles"}
@@ -107,6 +109,14 @@ class MeshProcess:
             rf = ReceiveFaults(self.scn.link_impairments, self.scn.seed, "muav" if role == "muav" else
                                f"uav{self.ident}")
             self.rx_faults = rf if rf.active else None
+        # issue 11 item 3: bounded, counted, named waits (companion.mesh.lockstep)
+        self.wait_stats = WaitStats()
+        self._wlog = RateLimitedLog()
+        self._cycle_end: float | None = None        #: time.monotonic() at which this cycle's budget ends
+        self._finished_by: dict[str, str] = {}
+        if role == "companion":                     # the MUAV's and the world's DONE end their cycle
+            self.subscribe_finish("muav")
+            self.subscribe_finish("world")
 
     def _presence_changed(self, role: str, ident: int, alive: bool) -> None:
         self.presence_log.append(("join" if alive else "leave", role, ident, time.monotonic()))
@@ -125,8 +135,24 @@ class MeshProcess:
     def route(self, msg, key: str) -> None:
         self.inbox.put(kind_of(msg), msg.cycle, sender_of(msg), msg)
 
+    def rejected(self, header: codec.Header, key: str, reason: str) -> None:
+        """A payload with a valid header matching its key and a body this process rejects: it
+        counts as arrived-but-absent for its (kind, cycle, sender) (logged, rate-limited)."""
+        if self.inbox.reject(header.inbox_kind, header.cycle, header.sender_id):
+            self.wait_stats.rejected_payloads += 1
+        self._wlog.warn(f"reject {header.inbox_kind}", f"rejected {header.inbox_kind} cycle {header.cycle} from "
+                                                       f"{header.sender_id} on {key}: {reason}")
+
     def subscribe(self, key: str) -> None:
-        self.node.subscribe(key, self.route)
+        self.node.subscribe(key, self.route, on_reject=self.rejected)
+
+    def subscribe_finish(self, role: str) -> None:
+        """Subscribe to ``role``'s DONE and let it end the waits of the kinds it sends
+        (:data:`companion.mesh.lockstep.FINISHED_BY`)."""
+        self.subscribe(self.keys.world_done if role == "world" else self.keys.muav_done)
+        for kind, done in FINISHED_BY.items():
+            if done == f"done:{role}":
+                self._finished_by[kind] = done
 
     def alive(self) -> None:
         self.node.declare_alive(self.role, self.ident)
@@ -138,10 +164,21 @@ class MeshProcess:
         """``(messages of (kind, cycle) by sender, complete)``. ``complete``: every expected sender's
         message reached this process. With link impairments (issue 8) the messages are those the
         impaired links delivered by this cycle's time (a subset; ``complete`` still says whether
-        the raw messages all arrived, so lockstep never waits for a packet the link dropped)."""
-        t = LOCKSTEP_WAIT_S if timeout_s is None else timeout_s
-        msgs, ok = self.inbox.wait(kind, cycle, expected, t, stop=self.stop.is_set)
-        self._raw_seen[(kind, cycle)] = set(msgs)
+        the raw messages all arrived, so lockstep never waits for a packet the link dropped).
+
+        Bounded (issue 11 item 3): ``timeout_s`` if given, else what is left of this cycle's
+        lockstep budget (:data:`companion.mesh.lockstep.CYCLE_BUDGET_S` from its TICK). A sender
+        whose payload was rejected, or that finished the cycle without sending (its DONE is in,
+        :data:`~companion.mesh.lockstep.FINISHED_BY`), is absent and not waited for; a wait that
+        gives up is logged with the missing senders and keys and counted
+        (:attr:`wait_stats`); either way the cycle goes on as with a message lost on a link."""
+        lockstep = getattr(self.args, "clock", "lockstep") == "lockstep"
+        t = budget_left_s(self._cycle_end if lockstep else None, timeout_s, LOCKSTEP_WAIT_S)
+        o = self.inbox.wait_outcome(kind, cycle, expected, t, stop=self.stop.is_set,
+                                    finished_by=self._finished_by.get(kind))
+        self.wait_stats.note(o, self.keys, self._wlog)
+        msgs, ok = o.messages, o.complete
+        self._raw_seen[(kind, cycle)] = set(msgs) | set(o.rejected)
         if self.rx_faults is not None and kind in FLOW_OF_KIND:
             msgs = self._impaired(kind, cycle, msgs)
         for s, m in msgs.items():
@@ -213,12 +250,13 @@ class MeshProcess:
         tick = msgs.get(0) if ok else None
         if tick is not None:
             self.now_s = float(tick.time_s)
+            self._cycle_end = time.monotonic() + LOCKSTEP_WAIT_S
         return tick
 
     def done(self, cycle: int, time_s: float) -> None:
         key = {"world": self.keys.world_done, "muav": self.keys.muav_done}.get(self.role) or \
             self.keys.uav_done(self.ident)
-        self.node.publish(key, codec.DoneMsg(self.role, self.ident, cycle, time_s))
+        self.node.publish(key, codec.DoneMsg(self.role, self.ident, cycle, time_s, self.node.take_sent(cycle)))
 
     def run_cycles(self, cycle) -> int:
         """The shared tick loop of the world and the MUAV.
@@ -267,10 +305,16 @@ class MeshProcess:
         d = Path(self.args.run_dir)
         d.mkdir(parents=True, exist_ok=True)
         np.savez(d / f"{name}.npz", **{k: np.asarray(v) for k, v in self.rows.items()}, **arrays)
-        summary = {**summary, "mesh": self.node.counter.as_dict(), "presence": self.presence_log,
+        summary = {**summary, "mesh": self.mesh_counters(), "presence": self.presence_log,
                    "cpu_s": time.process_time(), "faults": self.fault_events(),
                    "fault_decode_drops": self.fault_decode_drops}
         (d / f"{name}.json").write_text(json.dumps(summary, indent=1, default=float))
+
+    def mesh_counters(self) -> dict:
+        """The record's ``mesh`` counters: received / dropped payloads (by reason), the inbox's
+        bound drops and rejected marks, and the lockstep waits' absences and timeouts."""
+        return {**self.node.counter.as_dict(), "callback_errors": self.node.callback_errors,
+                "inbox": self.inbox.counters.as_dict(), "lockstep": self.wait_stats.as_dict()}
 
     def close(self) -> None:
         self.presence.close()

@@ -27,6 +27,8 @@ from companion.mesh.keys import Keys, check_role
 
 DEFAULT_PORT: int = 7447
 DEFAULT_LEASE_MS: int = 1000
+#: Cycles of published kinds a node remembers for its DONE manifests (older ones are forgotten).
+SENT_CYCLES_KEPT: int = 16
 
 
 def router_endpoint(port: int = DEFAULT_PORT, host: str = "127.0.0.1") -> str:
@@ -96,9 +98,25 @@ class MeshNode:
         self._tokens: list = []
         self._pubs: dict[str, object] = {}
         self._lock = threading.Lock()
+        self._sent: dict[int, set[str]] = {}    #: cycle -> inbox kinds published (DONE's sent_kinds)
+
+    def take_sent(self, cycle: int) -> tuple[str, ...]:
+        """The manifest kinds published for ``cycle`` (sorted); forgets it and older cycles."""
+        with self._lock:
+            kinds = self._sent.get(int(cycle), set())
+            for c in [c for c in self._sent if c <= cycle]:
+                del self._sent[c]
+        return tuple(sorted(k for k in kinds if k in codec.bounds.MANIFEST_KINDS))
 
     def publish(self, key: str, msg: codec.Message) -> None:
+        """Encode (CodecError, naming the field, if a receiver would reject it) and send."""
         data = codec.encode(msg)
+        h = codec.read_header(data)
+        with self._lock:
+            sent = self._sent.setdefault(h.cycle, set())
+            sent.add(h.inbox_kind)
+            while len(self._sent) > SENT_CYCLES_KEPT:
+                del self._sent[min(self._sent)]
         pub = self._pubs.get(key)
         if pub is None:
             import zenoh
@@ -112,16 +130,36 @@ class MeshNode:
         """Send arbitrary bytes (tests of the receivers' validation)."""
         self.session.put(key, bytes(data))
 
-    def subscribe(self, key: str, callback: Callable[[codec.Message, str], None]) -> None:
+    def subscribe(self, key: str, callback: Callable[[codec.Message, str], None],
+                  on_reject: Callable[[codec.Header, str, str], None] | None = None) -> None:
+        """``callback(msg, key)`` for every valid sample on ``key``. Invalid samples are dropped
+        and counted; ``on_reject(header, key, reason)`` is called for the dropped ones whose
+        header is valid and matches the key (kind, sender id): their body was rejected, but the
+        receiver knows which (kind, cycle, sender) it was (issue 11 item 3). A header that does
+        not match its key (a forgery) is dropped without that call."""
         keys = self.keys
 
         def handler(sample) -> None:
             k = str(sample.key_expr)
+            data = sample.payload.to_bytes()
             try:
-                msg = codec.decode_for_key(keys, k, sample.payload.to_bytes())
+                h = codec.read_header(data)
+                codec.check_key(keys, k, h)
             except ValueError as exc:
                 with self._lock:
                     self.counter.drop(str(exc))
+                return
+            try:
+                msg = codec.decode(data)
+            except ValueError as exc:
+                with self._lock:
+                    self.counter.drop(str(exc))
+                if on_reject is not None:
+                    try:
+                        on_reject(h, k, str(exc))
+                    except Exception:   # never raise into zenoh's callback thread
+                        with self._lock:
+                            self.callback_errors += 1
                 return
             with self._lock:
                 self.counter.received += 1

@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.mesh.lockstep import LAUNCHER_DONE_WAIT_S, missing_dones
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SITL_RATE_HZ: float = 120.0
 #: Most UAVs one launcher starts (2 OS processes each).
@@ -370,7 +372,7 @@ def run(argv: list[str] | None = None) -> dict:
                 elif delay < -scn.dt_s:
                     late += 1
             node.publish(keys.tick, codec.TickMsg(k, t, steps_per_cycle))
-            deadline = time.monotonic() + (20.0 if args.clock == "lockstep" else 0.9 * scn.dt_s)
+            deadline = time.monotonic() + (LAUNCHER_DONE_WAIT_S if args.clock == "lockstep" else 0.9 * scn.dt_s)
             while True:
                 if stopping["flag"]:
                     raise KeyboardInterrupt
@@ -388,7 +390,8 @@ def run(argv: list[str] | None = None) -> dict:
                             late += 1
                             break
                         missing = sorted(expected - done_box.get(k, set()))
-                        raise MissionFailed(f"cycle {k} (t={t:.2f} s): no DONE from {missing} within 20 s")
+                        raise MissionFailed(f"cycle {k} (t={t:.2f} s): no DONE from {missing_dones(keys, missing)} "
+                                            f"within {LAUNCHER_DONE_WAIT_S:g} s")
                     done_cond.wait(0.05)
             done_box.pop(k - 2, None)
             if bar is not None:

@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.mesh.lockstep import absence_summary
+
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
 FOLLOWING_THRESHOLD_M: float = 3.0
@@ -101,6 +103,16 @@ def _json(p: Path) -> dict:
     return json.loads(p.read_text()) if p.exists() else {}
 
 
+def _rows_at(time_s: np.ndarray, part_time_s: np.ndarray, tol_s: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """``(row, keep)``: the row of ``time_s`` ``[T]`` (s) that each row of a part (times
+    ``part_time_s`` ``[N]``) belongs to, and whether it has one (within ``tol_s``)."""
+    t, pt = np.asarray(time_s, dtype=np.float64), np.asarray(part_time_s, dtype=np.float64)
+    if not len(t) or not len(pt):
+        return np.zeros(len(pt), dtype=int), np.zeros(len(pt), dtype=bool)
+    i = np.clip(np.searchsorted(t, pt - tol_s), 0, len(t) - 1)
+    return i, np.abs(t[i] - pt) <= tol_s
+
+
 def merge(run_dir: Path, scn, info: dict) -> MissionRun:
     d = Path(run_dir)
     world, muav = _load(d / "world.npz"), _load(d / "muav.npz")
@@ -111,16 +123,18 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
                                 "obstacle_names": np.asarray([o.name for o in scn.obstacles])}
     for k in ("uav_pos_enu_m", "uav_vel_enu_mps", "obstacle_pos_enu_m", "obstacle_dist_m"):
         a[k] = world.get(k, np.zeros((0,)))
-    tm = len(muav.get("time_s", []))
+    # the MUAV keeps no row for a cycle in which no STATE reached it (a delayed or lost link):
+    # its rows are placed by their time, not by their index
+    rows, keep = _rows_at(a["time_s"], muav.get("time_s", np.zeros(0)))
     for k, shape in (("vft_enu_m", (P, 3)), ("following_error_m", (P,)), ("obstacle_est_enu_m", (O, 3)),
                      ("obstacle_eps_p_m", (O,))):
         x = np.full((T,) + shape, np.nan)
-        if tm:
-            x[:min(T, tm)] = muav[k][:T]
+        if keep.any():
+            x[rows[keep]] = muav[k][keep]
         a[k] = x
     pres = np.zeros((T, P), dtype=bool)
-    if tm:
-        pres[:min(T, tm)] = muav["present"][:T]
+    if keep.any():
+        pres[rows[keep]] = muav["present"][keep]
     a["present"] = pres
     a["obstacle_error_m"] = np.linalg.norm(a["obstacle_est_enu_m"] - a["obstacle_pos_enu_m"], axis=2) if T else \
         np.zeros((0, O))
@@ -235,6 +249,7 @@ def summarize(run: MissionRun, scn) -> dict:
         "real_time_factor": info.get("real_time_factor"), "late_cycles": info.get("late_cycles"),
         "wall_s": info.get("wall_s"), "kill": info.get("kill"),
         "mesh_dropped": {k: v.get("dropped", 0) for k, v in d["mesh"].items()},
+        "mesh_absent": {k: absence_summary(v) for k, v in d["mesh"].items()},     # issue 11 item 3
         "faults": fault_counts(d.get("faults", [])),
         "failsafe_events": [e for e in d["events"] if e["kind"] in FAILSAFE_EVENT_KINDS],
     }

@@ -79,6 +79,7 @@ BAD = [
     ("obstacles", "tracks[0].estimate.n_sensors", 70000),
     ("tick", "cycle", -1), ("tick", "time_s", np.nan), ("tick", "n_steps", bounds.MAX_TICK_STEPS + 1),
     ("done", "role", "pilot"), ("done", "sender_id", 70000), ("done", "cycle", -1), ("done", "time_s", np.inf),
+    ("done", "sent_kinds", ("vfts0", "bogus")),
 ]
 #: Fields with no bound, and why: diagnostics nothing computes with (inf when the FIM is singular).
 UNBOUNDED = {("vfts", "predicted_eps_p_m"), ("vfts", "vfeo_eps_p_m")}
@@ -221,7 +222,9 @@ def _random_message(rng):
         return codec.ObstaclesMsg(_int(rng, 0, 65535), cyc, t, tuple(tracks))
     if kind == 5:
         return codec.TickMsg(cyc, t, _int(rng, 0, bounds.MAX_TICK_STEPS))
-    return codec.DoneMsg(str(rng.choice(list(bounds.ROLE_CODES))), _int(rng, 0, 65535), cyc, t)
+    kinds = list(bounds.MANIFEST_KINDS) + (["bogus"] if rng.random() < 0.05 else [])
+    sent = tuple(k for k in kinds if rng.random() < 0.4)
+    return codec.DoneMsg(str(rng.choice(list(bounds.ROLE_CODES))), _int(rng, 0, 65535), cyc, t, sent)
 
 
 def test_whatever_encode_accepts_decode_accepts():
