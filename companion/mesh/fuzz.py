@@ -31,6 +31,10 @@ CLASS_WEIGHTS: dict[str, float] = {"random": 0.12, "bad_header": 0.1, "truncated
                                    "kind_mismatch": 0.1, "wrong_sender": 0.1, "nan_fields": 0.12,
                                    "out_of_range": 0.12, "oversize": 0.005, "bad_key": 0.115}
 MAX_TRIES: int = 50
+#: Header cycle of the fuzz payloads: far beyond any mission, so a mutation that keeps the header
+#: valid (a bad body: counted as arrived-but-rejected for its cycle, issue 11 item 3) lands beyond
+#: the inbox's future-cycle bound (dropped, counted) and cannot mark a real cycle's sender absent.
+FUZZ_CYCLE: int = 2**31
 
 
 def matches(expr: str, key: str) -> bool:
@@ -59,34 +63,34 @@ def subscriptions(keys: Keys, uav_ids) -> dict[str, list[str]]:
 
 
 def _valid(keys: Keys, key: str, rng) -> bytes:
-    """A valid payload for the concrete ``key`` (its kind, its sender id)."""
+    """A valid payload for the concrete ``key`` (its kind, its sender id), of cycle :data:`FUZZ_CYCLE`."""
     kind, ident = keys.parse(key)
     u = ident or 1
     if kind == "state":
-        return codec.encode(codec.StateMsg(u, 3, 1.5, rng.normal(size=3), rng.normal(size=3), 0.1, 0.0, 1.0, 25.0))
+        return codec.encode(codec.StateMsg(u, FUZZ_CYCLE, 1.5, rng.normal(size=3), rng.normal(size=3), 0.1, 0.0, 1.0, 25.0))
     if kind == "report":
         reps = tuple(RangeDopplerReport(uav_id=u, time_s=1.0, range_m=50.0 + j, range_rate_mps=-3.0, range_var_m2=0.1,
                                         range_rate_var_m2ps2=0.01, snr_db=20.0, sensor_position_enu_m=np.zeros(3),
                                         sensor_velocity_enu_mps=np.array([25.0, 0, 0]), estimator="fft")
                      for j in range(2))
-        return codec.encode(codec.ReportsMsg(u, 3, 1.5, (0, 1), reps))
+        return codec.encode(codec.ReportsMsg(u, FUZZ_CYCLE, 1.5, (0, 1), reps))
     if kind == "echo":
         ch = (rng.normal(size=(1, 4, 8)) + 1j * rng.normal(size=(1, 4, 8))).astype(np.complex64)
-        return codec.encode(codec.EchoMsg(u, 3, 1.5, (0,), ch))
+        return codec.encode(codec.EchoMsg(u, FUZZ_CYCLE, 1.5, (0,), ch))
     if kind == "vfts":
         ft = FormationTargets(time_s=1.5, uav_ids=(1, 2), targets_enu_m=rng.normal(size=(2, 3)), angles_rad=np.zeros(2),
                               leader_position_enu_m=np.zeros(3), leader_velocity_enu_mps=np.array([25.0, 0, 0]),
                               radius_m=20.0)
-        return codec.encode(codec.VftsMsg(1, 3, ft, slot=codec.SLOT_NOW))
+        return codec.encode(codec.VftsMsg(1, FUZZ_CYCLE, ft, slot=codec.SLOT_NOW))
     if kind == "obstacle":
         est = ObstacleEstimate(time_s=1.5, position_enu_m=np.array([5.0, 0, 100]), velocity_enu_mps=np.zeros(3),
                                covariance=np.eye(6))
-        return codec.encode(codec.ObstaclesMsg(1, 3, 1.5, (codec.TrackMsg(0, est, 1.5),)))
+        return codec.encode(codec.ObstaclesMsg(1, FUZZ_CYCLE, 1.5, (codec.TrackMsg(0, est, 1.5),)))
     if kind == "tick":
-        return codec.encode(codec.TickMsg(3, 1.5, 60))
+        return codec.encode(codec.TickMsg(FUZZ_CYCLE, 1.5, 60))
     if kind == "done":
         role = "companion" if "/uav/" in key else ("world" if "/world/" in key else "muav")
-        return codec.encode(codec.DoneMsg(role, ident, 3, 1.5))
+        return codec.encode(codec.DoneMsg(role, ident, FUZZ_CYCLE, 1.5))
     raise ValueError(f"no valid payload for key {key!r}")          # pragma: no cover
 
 
