@@ -254,9 +254,10 @@ MK = Keys("secm")
 
 def _companion_expected_received(n_cycles: int, n_uavs: int, sense_every: int) -> int:
     """Valid messages a companion receives in a lockstep mission: TICK per cycle + the stop tick,
-    every STATE, VFTS now + ahead per cycle (+ plan on sensing cycles), OBSTACLES, its ECHO."""
+    every STATE, VFTS now + ahead per cycle (+ plan on sensing cycles), OBSTACLES, its ECHO, and
+    the DONE of the world and of the MUAV per cycle (they end its waits: companion.mesh.lockstep)."""
     n_sense = len(range(0, n_cycles, sense_every))
-    return (n_cycles + 1) + n_uavs * n_cycles + 2 * n_cycles + n_sense + n_cycles + n_sense
+    return (n_cycles + 1) + n_uavs * n_cycles + 2 * n_cycles + n_sense + n_cycles + n_sense + 2 * n_cycles
 
 
 @pytest.mark.sitl
@@ -288,7 +289,9 @@ def test_running_secure_mission_ignores_an_insider_and_flies_as_without_security
     want = _companion_expected_received(s["cycles"], 2, 2)
     for u in (1, 2):
         mesh = json.loads((out / f"uav{u}.json").read_text())["mesh"]
-        assert mesh == {"received": want, "dropped": 0, "reasons": {}}, (u, mesh)   # not one injected message
+        got = {k: mesh[k] for k in ("received", "dropped", "reasons")}
+        assert got == {"received": want, "dropped": 0, "reasons": {}}, (u, mesh)    # not one injected message
+        assert mesh["inbox"]["future_dropped"] == 0 and mesh["lockstep"]["timed_out"] == 0, (u, mesh)
     # positive control: without security the same attacker's messages reach the companions
     out_o, s_o, _ = runs[False]
     for u in (1, 2):

@@ -189,3 +189,15 @@ def test_node_remembers_what_it_published_for_the_done_manifest():
     for c in range(100):                             # never taken (the launcher's ticks): bounded
         node.publish(K.tick, codec.TickMsg(c, 0.5 * c, 60))
     assert len(node._sent) <= 16
+
+
+def test_muav_rows_are_merged_by_time_when_it_skipped_cycles():
+    """The MUAV keeps no row for a cycle without STATEs (row 7: cycle 0 under a delay): its rows
+    must land on their own cycles, not shifted one cycle early."""
+    from companion.mission.mesh_record import _rows_at
+
+    t = 0.5 * np.arange(6)
+    rows, keep = _rows_at(t, np.array([0.5, 1.0, 2.0, 9.0]))
+    assert rows[keep].tolist() == [1, 2, 4] and keep.tolist() == [True, True, True, False]
+    rows, keep = _rows_at(t, np.zeros(0))
+    assert len(rows) == 0 and not keep.any()
