@@ -3,8 +3,12 @@
 Layers (bottom-up):
 
 * :mod:`companion.mesh.keys` (pure): the key-expression scheme.
-* :mod:`companion.mesh.codec` (pure, no zenoh): typed, versioned binary payloads,
-  validated on receipt.
+* :mod:`companion.mesh.bounds` (pure): every bound of the messages, one check per message
+  type, used by the codec's encode (the sender raises, naming the field) and decode alike.
+* :mod:`companion.mesh.codec` (pure, no zenoh): typed, versioned binary payloads (version 2:
+  a fixed header that names the inbox entry even when the body is rejected).
+* :mod:`companion.mesh.inbox` / :mod:`companion.mesh.lockstep` (pure): the per-cycle inbox
+  (rejected = absent, at most 8 future cycles) and bounded, counted, named lockstep waits.
 * :mod:`companion.mesh.session` (zenoh): session configuration (embedded router,
   clients with endpoints, no multicast scouting, short lease), :class:`MeshNode`
   (typed publish / validated subscribe with drop counters), liveliness tokens and
@@ -17,10 +21,10 @@ UAV id, decimal 1..65535)::
     skyweave/<m>/uav/<id>/report         companion -> MUAV     REPORTS  (range/Doppler reports of one sensing cycle, 0..8)
     skyweave/<m>/uav/<id>/done           companion -> launcher DONE     (cycle barrier in lockstep)
     skyweave/<m>/world/echo/<id>         world -> companion    ECHO     (DM-RS channel matrices [K, M_J, N_J] complex64)
-    skyweave/<m>/world/done              world -> launcher     DONE
+    skyweave/<m>/world/done              world -> launcher, companions DONE
     skyweave/<m>/muav/vfts               MUAV -> companions    VFTS     (FormationTargets + VFEO decision)
     skyweave/<m>/muav/obstacle           MUAV -> companions    OBSTACLES(tracked estimates with 6x6 covariance)
-    skyweave/<m>/muav/done               MUAV -> launcher      DONE
+    skyweave/<m>/muav/done               MUAV -> launcher, companions  DONE (+ the kinds it sent that cycle)
     skyweave/<m>/clock/tick              launcher -> all       TICK     (cycle k starts, lockstep)
     skyweave/<m>/alive/<role>/<id>       liveliness token per process (role: companion, muav, world, launcher)
 

@@ -39,11 +39,12 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 def nominal_received(proc: str, n_cycles: int, n_uavs: int, sense_every: int) -> int:
     """Valid messages a process receives in a lockstep mission that ran ``n_cycles`` and ended
     normally (TICKs incl. the stop tick, every STATE, the MUAV's VFTS now/ahead (+ plan on sensing
-    cycles) and OBSTACLES, the own ECHO / everyone's REPORTS on sensing cycles, DONEs)."""
+    cycles) and OBSTACLES, the own ECHO / everyone's REPORTS on sensing cycles, DONEs: a companion
+    receives the world's and the MUAV's, which end its waits, companion.mesh.lockstep)."""
     n_sense = len(range(0, n_cycles, sense_every))
     ticks, states = n_cycles + 1, n_uavs * n_cycles
     if proc.startswith("companion"):
-        return ticks + states + 2 * n_cycles + n_sense + n_cycles + n_sense
+        return ticks + states + 2 * n_cycles + n_sense + n_cycles + n_sense + 2 * n_cycles
     if proc == "muav":
         return ticks + states + n_uavs * n_sense
     if proc == "world":
