@@ -1,0 +1,107 @@
+"""Typed messages of the Skyweave mesh (pure dataclasses; wire format: :mod:`companion.mesh.codec`,
+bounds: :mod:`companion.mesh.bounds`). Re-exported by :mod:`companion.mesh.codec`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.records import FormationTargets, ObstacleEstimate, RangeDopplerReport
+
+@dataclass(frozen=True)
+class StateMsg:
+    """A UAV's navigation state (ENU m, m/s; attitude rad, NED heading; airspeed m/s)."""
+
+    uav_id: int
+    cycle: int
+    time_s: float
+    position_enu_m: np.ndarray
+    velocity_enu_mps: np.ndarray
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    airspeed_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class ReportsMsg:
+    """The range/Doppler reports of one UAV for one sensing cycle; ``obstacle_indices[j]`` is the
+    scenario obstacle whose echo gave ``reports[j]`` (the echo's association). Empty: no detection."""
+
+    uav_id: int
+    cycle: int
+    time_s: float
+    obstacle_indices: tuple[int, ...] = ()
+    reports: tuple[RangeDopplerReport, ...] = ()
+
+
+@dataclass(frozen=True)
+class EchoMsg:
+    """DM-RS channel matrices one UAV receives (eq. 26): ``channels [K, M_J, N_J] complex64``,
+    one per obstacle in ``obstacle_indices``."""
+
+    uav_id: int
+    cycle: int
+    time_s: float
+    obstacle_indices: tuple[int, ...]
+    channels: np.ndarray
+
+
+@dataclass(frozen=True)
+class VftsMsg:
+    """The MUAV's VFT allocation (valid at ``targets.time_s``) and its VFEO decision."""
+
+    sender_id: int
+    cycle: int
+    targets: FormationTargets
+    vfeo_triggered: bool = False
+    predicted_eps_p_m: float = float("nan")
+    vfeo_eps_p_m: float = float("nan")
+    slot: int = 0       #: SLOT_NOW (VFTs at the cycle time), SLOT_AHEAD (follower target), SLOT_PLAN (VFEO, k+1)
+
+
+SLOT_NOW, SLOT_AHEAD, SLOT_PLAN = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class TrackMsg:
+    index: int
+    estimate: ObstacleEstimate
+    last_fix_s: float
+
+
+@dataclass(frozen=True)
+class ObstaclesMsg:
+    """The MUAV's obstacle tracks (estimate + 6x6 covariance) at ``time_s``."""
+
+    sender_id: int
+    cycle: int
+    time_s: float
+    tracks: tuple[TrackMsg, ...] = ()
+
+
+@dataclass(frozen=True)
+class TickMsg:
+    """Cycle ``cycle`` starts at ``time_s`` (lockstep); the autopilots were granted ``n_steps``."""
+
+    cycle: int
+    time_s: float
+    n_steps: int = 0
+
+
+@dataclass(frozen=True)
+class DoneMsg:
+    """``role`` / ``sender_id`` finished cycle ``cycle`` (lockstep barrier). ``sent_kinds``: the
+    inbox kinds (of :data:`companion.mesh.bounds.MANIFEST_KINDS`) it published in that cycle, so
+    a receiver that has the DONE knows which of them will not come (Zenoh does not keep the order
+    between keys: the DONE may arrive before the messages it lists, which are then waited for)."""
+
+    role: str
+    sender_id: int
+    cycle: int
+    time_s: float = 0.0
+    sent_kinds: tuple[str, ...] = ()
+
+
+Message = StateMsg | ReportsMsg | EchoMsg | VftsMsg | ObstaclesMsg | TickMsg | DoneMsg
