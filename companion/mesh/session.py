@@ -109,9 +109,17 @@ class MeshNode:
         return tuple(sorted(k for k in kinds if k in codec.bounds.MANIFEST_KINDS))
 
     def publish(self, key: str, msg: codec.Message) -> None:
-        """Encode (CodecError, naming the field, if a receiver would reject it) and send."""
+        """Encode and send. CodecError, naming the field, if a receiver would reject the message,
+        and naming the key if the key's kind or UAV id is not the message's (keys outside the
+        scheme of :meth:`Keys.parse`, e.g. the SITL referee's ``uav/<id>/truth``, are not checked)."""
         data = codec.encode(msg)
         h = codec.read_header(data)
+        try:
+            self.keys.parse(key)
+        except ValueError:
+            pass
+        else:
+            codec.check_key(self.keys, key, h)
         with self._lock:
             sent = self._sent.setdefault(h.cycle, set())
             sent.add(h.inbox_kind)

@@ -201,3 +201,16 @@ def test_muav_rows_are_merged_by_time_when_it_skipped_cycles():
     assert rows[keep].tolist() == [1, 2, 4] and keep.tolist() == [True, True, True, False]
     rows, keep = _rows_at(t, np.zeros(0))
     assert len(rows) == 0 and not keep.any()
+
+
+def test_node_refuses_to_publish_on_a_key_its_receivers_would_reject():
+    import pytest
+
+    node = MeshNode(K, _Session())
+    st = codec.StateMsg(3, 1, 0.5, np.zeros(3), np.ones(3))
+    node.publish(K.state(3), st)
+    with pytest.raises(codec.CodecError, match="payload says sender 3"):
+        node.publish(K.state(4), st)
+    with pytest.raises(codec.CodecError, match="carries 'report'"):
+        node.publish(K.report(3), st)
+    node.publish(f"{K.base}/uav/3/truth", st)        # outside the key scheme (the SITL referee's): not checked
