@@ -39,7 +39,7 @@ import numpy as np
 
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
-from companion.mesh import codec
+from companion.mesh import bounds, codec
 from companion.mesh.proc import MeshProcess, add_common_args
 from companion.pipeline.followers import follower_lookahead_s, make_follower
 from companion.pipeline.plan import (
@@ -211,8 +211,8 @@ class Muav(MeshProcess):
             ahead = self.plan.targets
         self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, now, slot=codec.SLOT_NOW))
         self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, ahead, slot=codec.SLOT_AHEAD))
-        self.node.publish(self.keys.obstacle, codec.ObstaclesMsg(
-            1, k, t, tuple(codec.TrackMsg(tr.index, tr.estimate, tr.last_fix_s) for tr in tracks)))
+        sent = self.publishable(t, tracks)
+        self.node.publish(self.keys.obstacle, codec.ObstaclesMsg(1, k, t, sent))
         # record
         P, O = len(scn.uav_ids), len(scn.obstacles)
         col = {u: i for i, u in enumerate(scn.uav_ids)}
@@ -231,9 +231,10 @@ class Muav(MeshProcess):
         for name, v in (("time_s", t), ("vft_enu_m", vft), ("following_error_m", fe), ("present", present),
                         ("obstacle_est_enu_m", oe), ("obstacle_eps_p_m", ee), ("n_reports", n_rep)):
             self.rows[name].append(v)
-        self._record_published(k, ids, ahead, tracks)
+        self._record_published(k, ids, ahead, sent)
 
-    def _record_published(self, k: int, ids: tuple[int, ...], ahead, tracks) -> None:
+    def _record_published(self, k: int, ids: tuple[int, ...], ahead,
+                          tracks: tuple[codec.TrackMsg, ...]) -> None:
         """Rows :data:`IDENTITY_ROWS`: exactly what VFTS(k) AHEAD / PLAN and OBSTACLES(k) carried
         (float64, as the codec does), for the in-process versus mesh identity check
         (``sitl.mission.replay``). NaN where a UAV was absent, a slot not sent or a label untracked."""
@@ -260,6 +261,21 @@ class Muav(MeshProcess):
                         ("vfeo_triggered", bool(sensing and self.plan.vfeo_triggered)),
                         ("track_state_enu", xs), ("track_cov", cov), ("track_last_fix_s", lf)):
             self.rows[name].append(v)
+
+    def publishable(self, t: float, tracks) -> tuple:
+        """The tracks as TrackMsg, each checked against the codec's bounds before it is sent (a
+        sender never publishes what its receivers reject): the track stage's limits keep every
+        track inside them, so a failure here is a bug, logged as event ``track-unpublishable``."""
+        out = []
+        for tr in tracks:
+            m = codec.TrackMsg(tr.index, tr.estimate, tr.last_fix_s)
+            try:
+                bounds.check_track("track", m)
+            except codec.CodecError as exc:
+                self.events.append({"kind": "track-unpublishable", "time_s": t, "label": tr.index, "error": str(exc)})
+                continue
+            out.append(m)
+        return tuple(out)
 
     def save(self) -> None:
         self.write_record("muav", {}, {"events": self.events})

@@ -27,6 +27,9 @@ from companion.scenario import SensingSpec
 
 #: Fewest reports TWLS needs for a fix (eq. 40-47: 3 differences against the reference).
 MIN_REPORTS: int = 4
+#: A track faster than this is not physical for the obstacles a formation meets (it is a broken
+#: fix: near-singular geometry at the edge of the sensing region), m/s.
+MAX_TRACK_SPEED_MPS: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -58,14 +61,20 @@ def group_reports(reports_by_uav: Mapping[int, tuple[Sequence[int], Sequence[Ran
 
 
 def usable(estimate: ObstacleEstimate, sensing: SensingSpec) -> bool:
-    """A finite estimate within the stated uncertainty limits (eq. 56 for the position block)."""
+    """A finite estimate within the stated uncertainty limits (eq. 56 for the position block), no
+    faster than :data:`MAX_TRACK_SPEED_MPS`. Measured (issue 11's 7-UAV stall): fresh fixes from the
+    minimum 4 reports at the edge of the sensing region came out "ok" with eps_P up to 7.6e6 m and
+    velocity variances of 3.6e13 m^2/s^2; this rule drops them (and keeps every published track
+    far inside the mesh codec's bounds)."""
     cov = np.asarray(estimate.covariance)
     if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(estimate.position_enu_m))
             and np.all(np.isfinite(estimate.velocity_enu_mps))):
         return False
     eps_p = float(np.sqrt(max(np.trace(cov[POS, POS]), 0.0)))
     sig_v = float(np.sqrt(max(np.trace(cov[VEL, VEL]), 0.0)))
-    return eps_p <= sensing.track_max_eps_p_m and sig_v <= sensing.track_max_sigma_v_mps
+    speed = float(np.linalg.norm(estimate.velocity_enu_mps))
+    return (eps_p <= sensing.track_max_eps_p_m and sig_v <= sensing.track_max_sigma_v_mps
+            and speed <= MAX_TRACK_SPEED_MPS)
 
 
 def fuse_groups(groups: Mapping[int, Sequence[RangeDopplerReport]], tracks: Sequence[Track], time_s: float,
