@@ -44,6 +44,10 @@ def test_mesh_mission_and_in_process_pipeline_agree_cycle_by_cycle(mesh_run):
     mesh = r.meta["mesh"]
     assert set(mesh) == {"world", "muav", *(f"uav{u}" for u in scn.uav_ids)}
     assert all(part["dropped"] == 0 and part["received"] > 0 for part in mesh.values()), mesh
+    for part in mesh.values():                      # and no lockstep wait ran out or went without a message
+        ls = part.get("lockstep", {})
+        assert ls.get("timed_out", 0) == 0 and not any(ls.get(f"absent_{w}") for w in ("missing", "rejected",
+                                                                                         "skipped")), part
     ra = replay_arrays(scn, replay_states(scn, r["uav_pos_enu_m"], r["uav_vel_enu_mps"]))
     np.testing.assert_array_equal(ra.time_s, r["time_s"])
     diff = differences(r, ra)
