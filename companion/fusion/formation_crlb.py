@@ -13,6 +13,18 @@ uses ``gamma = [s; s_dot]``, which is what eq. (51)-(57) compute.
 Array conventions: every function accepts a leading batch shape ``...``;
 ``sensor_pos`` ``[..., P, 3]`` (m, ENU), ``sensor_vel`` ``[..., P, 3]`` (m/s),
 ``obstacle_pos``/``obstacle_vel`` ``[..., 3]``, variances ``[..., P]``.
+
+Input checks: :func:`fim` (hence :func:`crlb`, :func:`formation_bound`,
+:func:`predicted_eps_p`) and :func:`crlb_absolute` validate their inputs with
+:func:`check_geometry` and raise ``ValueError``: non-finite values, wrong shapes,
+non-positive variances, a sensor on the obstacle, and too few UAVs (the ``2P-2``
+differences need ``P >= 4`` for the 6 unknowns, the ``2P`` absolute measurements
+``P >= 3``; fewer gave finite round-off garbage such as 5.7e13 m^2). The building
+blocks (:func:`ranges_and_rates`, :func:`measurement_model`, :func:`q_block`,
+:func:`q_matrix`, :func:`q_block_inverse`, :func:`q_inverse`, :func:`jacobian`,
+:func:`safe_inverse`, :func:`eps_p`, :func:`eps_v`, :func:`normalized_condition`)
+and the VFEO inner-loop :func:`trace_crlb_p_and_grad` do NOT validate (hot
+paths; their callers do).
 """
 
 from __future__ import annotations
@@ -22,6 +34,56 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.fusion.obstacle import predict_state, POS, VEL
+
+
+#: Fewest UAVs for a full-rank FIM: difference model (2P-2 >= 6) and absolute model (2P >= 6).
+MIN_UAVS_DIFFERENCE: int = 4
+MIN_UAVS_ABSOLUTE: int = 3
+
+
+def check_geometry(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2,
+                   rate_var_m2ps2, *, min_uavs: int = MIN_UAVS_DIFFERENCE):
+    """Validate the inputs of the bound functions; return them as float64 arrays.
+
+    Raises ``ValueError`` naming the argument: non-finite values, ``sensor_pos`` /
+    ``sensor_vel`` not ``[..., P, 3]`` of one shape, obstacle not ``[..., 3]``,
+    variances not broadcastable to ``[..., P]`` or not ``> 0``, fewer than
+    ``min_uavs`` UAVs, or a sensor within 1e-9 m of the obstacle (range 0: the
+    unit vectors of eq. (52) are undefined).
+    """
+    names = ("obstacle_pos", "obstacle_vel", "sensor_pos", "sensor_vel", "range_var_m2",
+             "rate_var_m2ps2")
+    arrs = []
+    for name, x in zip(names, (obstacle_pos, obstacle_vel, sensor_pos, sensor_vel,
+                               range_var_m2, rate_var_m2ps2)):
+        try:
+            a = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a real array, got {type(x).__name__}") from None
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be finite (found NaN or inf)")
+        arrs.append(a)
+    op, ov, sp, sv, rv, vv = arrs
+    if sp.ndim < 2 or sp.shape[-1] != 3:
+        raise ValueError(f"sensor_pos must have shape [..., P, 3], got {sp.shape}")
+    if sv.shape != sp.shape:
+        raise ValueError(f"sensor_vel must have the shape of sensor_pos {sp.shape}, got {sv.shape}")
+    p = sp.shape[-2]
+    if p < min_uavs:
+        raise ValueError(f"sensor_pos has {p} UAVs; this bound needs at least {min_uavs} "
+                         "(fewer make the FIM singular)")
+    for name, a in (("obstacle_pos", op), ("obstacle_vel", ov)):
+        if a.ndim < 1 or a.shape[-1] != 3:
+            raise ValueError(f"{name} must have shape [..., 3], got {a.shape}")
+    for name, a in (("range_var_m2", rv), ("rate_var_m2ps2", vv)):
+        if a.ndim < 1 or a.shape[-1] != p:
+            raise ValueError(f"{name} must have shape [..., {p}] (one per UAV), got {a.shape}")
+        if np.any(a <= 0.0):
+            raise ValueError(f"{name} must be > 0")
+    d = op[..., None, :] - sp
+    if np.any(np.einsum("...k,...k->...", d, d) < 1e-18):
+        raise ValueError("sensor_pos: a sensor sits on the obstacle (range 0)")
+    return op, ov, sp, sv, rv, vv
 
 
 # ----------------------------------------------------------------------------------------
@@ -112,7 +174,17 @@ def jacobian(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel) -> np.ndarray:
 # FIM and CRLB, eq. (50), (48), (56)-(57)
 # ----------------------------------------------------------------------------------------
 def fim(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2, rate_var_m2ps2) -> np.ndarray:
-    """Eq. (50) ``J = D^T Q^-1 D``: ``[..., 6, 6]`` (units 1/m^2, 1/(m m/s), 1/(m/s)^2)."""
+    """Eq. (50) ``J = D^T Q^-1 D``: ``[..., 6, 6]`` (units 1/m^2, 1/(m m/s), 1/(m/s)^2).
+
+    Inputs validated by :func:`check_geometry` (``P >= 4``; ``ValueError``)."""
+    return fim_unchecked(*check_geometry(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel,
+                                         range_var_m2, rate_var_m2ps2))
+
+
+def fim_unchecked(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2,
+                  rate_var_m2ps2) -> np.ndarray:
+    """:func:`fim` without input checks (inner loops such as the TWLS Gauss-Newton steps,
+    whose iterates may be NaN on rows that the caller masks out)."""
     D = jacobian(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel)
     pm1 = D.shape[-2] // 2
     qri = q_block_inverse(range_var_m2)
@@ -132,7 +204,8 @@ def fim(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2, rate_v
 def crlb(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2, rate_var_m2ps2) -> np.ndarray:
     """Eq. (48) ``CRLB_PV = J^-1``: ``[..., 6, 6]`` (m^2, m^2/s, m^2/s^2 blocks).
 
-    Singular FIMs (rank loss) give ``inf`` on the diagonal instead of raising.
+    Singular FIMs (rank loss, e.g. collinear sensors) give ``inf`` on the diagonal
+    instead of raising; invalid inputs and ``P < 4`` raise ``ValueError`` (:func:`fim`).
     """
     F = fim(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2, rate_var_m2ps2)
     return safe_inverse(F)
@@ -272,7 +345,11 @@ def crlb_absolute(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_
     (``2P`` measurements, independent, per-UAV variances) instead of the ``2P-2``
     differences of eq. (40)-(41). A monostatic ISAC radar measures absolute ranges,
     so this is the bound the paper's difference model gives away (README,
-    "Paper vs physics"). Not used by the fusion."""
+    "Paper vs physics"). Not used by the fusion. Inputs validated by
+    :func:`check_geometry` with ``P >= 3`` (``ValueError``)."""
+    (obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_var_m2,
+     rate_var_m2ps2) = check_geometry(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel,
+                                      range_var_m2, rate_var_m2ps2, min_uavs=MIN_UAVS_ABSOLUTE)
     _, _, _, _, a, b = _unit_terms(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel)
     wr = 1.0 / np.asarray(range_var_m2, dtype=np.float64)[..., :, None]
     wv = 1.0 / np.asarray(rate_var_m2ps2, dtype=np.float64)[..., :, None]

@@ -471,7 +471,7 @@ def gauss_newton_polish(position, velocity, sensor_pos, sensor_vel, range_diff, 
         e = m - fc.measurement_model(pos, vel, sensor_pos, sensor_vel)
         we = np.concatenate([np.einsum("nij,nj->ni", qri, e[:, :pm1]),
                              np.einsum("nij,nj->ni", qvi, e[:, pm1:])], axis=-1)
-        F = fc.fim(pos, vel, sensor_pos, sensor_vel, range_var, rate_var)
+        F = fc.fim_unchecked(pos, vel, sensor_pos, sensor_vel, range_var, rate_var)
         g = np.einsum("nij,ni->nj", D, we)
         d = np.sqrt(np.clip(np.diagonal(F, axis1=-2, axis2=-1), 1e-300, None))
         step = (_robust_inv(F / d[:, :, None] / d[:, None, :]) @ (g / d)[..., None])[..., 0] / d

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -187,7 +187,14 @@ class DmrsConfig:
 
     @classmethod
     def paper_table1(cls) -> "DmrsConfig":
-        """The paper's Table 1: fc 24 GHz, df 120 kHz, Ts 8.92 us, N 256, M 140, pos3, l0 = 2."""
+        """The paper's Table 1: fc 24 GHz, df 120 kHz, Ts 8.92 us, N 256, M 140, pos3, l0 = 2.
+
+        Returns one shared, cached instance (the config is frozen and its cached arrays
+        are read-only), so ``config=None`` defaults cost nothing after the first call;
+        a fresh instance recomputed the grating-lobe search (16-29 ms) every time.
+        """
+        if cls is DmrsConfig:
+            return _paper_table1_default()
         return cls()
 
     def replace(self, **changes) -> "DmrsConfig":
@@ -329,6 +336,14 @@ class DmrsConfig:
              * self.dmrs_symbol_indices / SPEED_OF_LIGHT_MPS)
         b.flags.writeable = False
         return b
+
+
+@lru_cache(maxsize=1)
+def _paper_table1_default() -> DmrsConfig:
+    """The one shared default :class:`DmrsConfig` (Table 1), its derived values warmed up."""
+    cfg = DmrsConfig()
+    cfg.max_range_m, cfg.max_range_rate_mps  # noqa: B018 - compute the cached properties once
+    return cfg
 
 
 def check_in_region(range_m, range_rate_mps, config: DmrsConfig) -> tuple[np.ndarray, np.ndarray]:
