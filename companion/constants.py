@@ -17,6 +17,11 @@ BOLTZMANN_J_PER_K: float = 1.380649e-23
 #: Reference noise temperature, K (IEEE standard 290 K).
 NOISE_TEMPERATURE_K: float = 290.0
 
+#: Monostatic radar cross-section of a formation airframe (2.9 m span fixed wing) at
+#: 24 GHz, m^2: a stated default for the friend echoes of the scene model (sitl.echo);
+#: small UAVs measure 0.01-1 m^2 at K band depending on aspect.
+AIRFRAME_RCS_M2: float = 0.5
+
 #: Sea-level air density (ISA), kg/m^3.
 AIR_DENSITY_SEA_LEVEL_KGPM3: float = 1.225
 

@@ -242,65 +242,90 @@ def _snr_db(z: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.clip(10.0 * np.log10(snr), lo, hi)
 
 
+def _coarse_map(z: np.ndarray, plan: _Plan) -> np.ndarray:
+    """Zero-padded 2-D periodogram grid ``[P, D, K] complex64``: FFT over the comb
+    (``plan.n_fft`` points, range ``k * plan.range_step_m``), DFT at the true symbol
+    times (rate ``plan.rates_mps[d]``). Single precision: it only locates peaks."""
+    if not plan.comb:  # pragma: no cover - DmrsConfig always builds a comb of 2
+        raise ValueError("refined estimator needs a comb-of-2 subcarrier set")
+    y = scipy.fft.ifft(z.astype(np.complex64), n=plan.n_fft, axis=-1)  # [P, M, K]
+    return plan.rate_dft64 @ y                                        # [P, D, K]
+
+
+def _newton_step(sm: np.ndarray, plan: _Plan, r: np.ndarray, v: np.ndarray):
+    """One Newton step on ``|s(r, v)|^2`` from the weighted sums ``sm`` ``[P, 3, 3]``,
+    ``sm[:, i, l] = sum_mn z_mn b_c^i a_c^l exp(j(a_c r + b_c v))`` (``s = sm[:, 0, 0]``).
+
+    Returns the new ``(r, v)``; steps clipped to one grid step, non-concave points stay.
+    """
+    s = sm[:, 0, 0]
+    s_r, s_v = 1j * sm[:, 0, 1], 1j * sm[:, 1, 0]
+    s_rr, s_vv, s_rv = -sm[:, 0, 2], -sm[:, 2, 0], -sm[:, 1, 1]
+    sc = np.conj(s)
+    g_r = 2.0 * np.real(sc * s_r)
+    g_v = 2.0 * np.real(sc * s_v)
+    h_rr = 2.0 * np.real(np.abs(s_r) ** 2 + sc * s_rr)
+    h_vv = 2.0 * np.real(np.abs(s_v) ** 2 + sc * s_vv)
+    h_rv = 2.0 * np.real(np.conj(s_r) * s_v + sc * s_rv)
+    det = h_rr * h_vv - h_rv**2
+    concave = (h_rr < 0.0) & (det > 0.0)
+    safe = np.where(concave, det, 1.0)
+    step_r = np.where(concave, -(h_vv * g_r - h_rv * g_v) / safe, 0.0)
+    step_v = np.where(concave, -(-h_rv * g_r + h_rr * g_v) / safe, 0.0)
+    return (r + np.clip(step_r, -plan.range_step_m, plan.range_step_m),
+            v + np.clip(step_v, -plan.rate_step_mps, plan.rate_step_mps))
+
+
+def _newton(z: np.ndarray, plan: _Plan, r: np.ndarray, v: np.ndarray, iterations: int):
+    """Newton steps on the concentrated likelihood ``|s(r, v)|^2`` of ``z`` ``[P, M, N]``.
+
+    Returns ``(r, v, s)``: the refined range / rate ``[P]`` and the matched sum ``s`` of
+    the last iterate before its final (converged) step (``_matched`` if no iterations).
+    Steps are clipped to one grid step; non-concave points do not move.
+    """
+    a_pow, b_pow = plan.a_pow, plan.b_pow                                       # [N, 3], [M, 3]
+    sm = None
+    for _ in range(iterations):
+        u = np.exp(1j * r[:, None] * plan.a_c)[:, :, None] * a_pow          # [P, N, 3]
+        e = np.exp(1j * v[:, None] * plan.b_c)[:, :, None] * b_pow          # [P, M, 3]
+        zu = z @ u                                                          # [P, M, 3]
+        sm = e.transpose(0, 2, 1) @ zu                                      # [P, 3, 3]
+        r, v = _newton_step(sm, plan, r, v)
+    s = sm[:, 0, 0] if sm is not None else _matched(z, plan, r, v)
+    return r, v, s
+
+
 def _refined(z: np.ndarray, config: DmrsConfig, convention: str, range_oversample: int,
              rate_oversample: int, newton_iterations: int):
     plan = _plan(config, convention, range_oversample, rate_oversample)
     p = z.shape[0]
     # coarse 2-D periodogram: FFT over the comb, DFT at the true symbol times
-    if plan.comb:
-        # single precision is ample for locating the peak and halves the cost
-        y = scipy.fft.ifft(z.astype(np.complex64), n=plan.n_fft, axis=-1)  # [P, M, K]
-        grid = plan.rate_dft64 @ y                                        # [P, D, K]
-        pw = np.abs(grid)            # peak and parabolic fit on the magnitude
-        n_rate, n_range = pw.shape[1], pw.shape[2]
-        flat = pw.reshape(p, -1).argmax(axis=1)
-        d, k = np.divmod(flat, n_range)
-        ar = np.arange(p)
-        p0 = pw[ar, d, k]
-        # parabolic interpolation: range axis is circular, rate axis is not
-        pm, pp = pw[ar, d, (k - 1) % n_range], pw[ar, d, (k + 1) % n_range]
-        den = pm - 2.0 * p0 + pp
-        dk = np.where(den < 0.0, 0.5 * (pm - pp) / np.where(den < 0.0, den, -1.0), 0.0)
-        dk = np.clip(dk, -0.5, 0.5)
-        inner = (d > 0) & (d < n_rate - 1)
-        dm1 = pw[ar, np.maximum(d - 1, 0), k]
-        dp1 = pw[ar, np.minimum(d + 1, n_rate - 1), k]
-        den = dm1 - 2.0 * p0 + dp1
-        ok = inner & (den < 0.0)
-        dd = np.where(ok, 0.5 * (dm1 - dp1) / np.where(ok, den, -1.0), 0.0)
-        dd = np.clip(dd, -0.5, 0.5)
-        # grid point k corresponds to the uncentred range phase; centring only
-        # rotates the sum by a constant phase, so the same r applies.
-        r = (k + dk) * plan.range_step_m
-        v = plan.rates_mps[d] + dd * plan.rate_step_mps
-    else:  # pragma: no cover - DmrsConfig always builds a comb of 2
-        raise ValueError("refined estimator needs a comb-of-2 subcarrier set")
-    # Newton on the concentrated likelihood P(r, v) = |s(r, v)|^2
-    a_pow, b_pow = plan.a_pow, plan.b_pow                                       # [N, 3], [M, 3]
-    max_dr, max_dv = plan.range_step_m, plan.rate_step_mps
-    for _ in range(newton_iterations):
-        u = np.exp(1j * r[:, None] * plan.a_c)[:, :, None] * a_pow          # [P, N, 3]
-        e = np.exp(1j * v[:, None] * plan.b_c)[:, :, None] * b_pow          # [P, M, 3]
-        zu = z @ u                                                          # [P, M, 3]
-        sm = e.transpose(0, 2, 1) @ zu                                      # [P, 3, 3]
-        s = sm[:, 0, 0]
-        s_r, s_v = 1j * sm[:, 0, 1], 1j * sm[:, 1, 0]
-        s_rr, s_vv, s_rv = -sm[:, 0, 2], -sm[:, 2, 0], -sm[:, 1, 1]
-        sc = np.conj(s)
-        g_r = 2.0 * np.real(sc * s_r)
-        g_v = 2.0 * np.real(sc * s_v)
-        h_rr = 2.0 * np.real(np.abs(s_r) ** 2 + sc * s_rr)
-        h_vv = 2.0 * np.real(np.abs(s_v) ** 2 + sc * s_vv)
-        h_rv = 2.0 * np.real(np.conj(s_r) * s_v + sc * s_rv)
-        det = h_rr * h_vv - h_rv**2
-        concave = (h_rr < 0.0) & (det > 0.0)
-        safe = np.where(concave, det, 1.0)
-        step_r = np.where(concave, -(h_vv * g_r - h_rv * g_v) / safe, 0.0)
-        step_v = np.where(concave, -(-h_rv * g_r + h_rr * g_v) / safe, 0.0)
-        r = r + np.clip(step_r, -max_dr, max_dr)
-        v = v + np.clip(step_v, -max_dv, max_dv)
-    # s of the last iterate (before its final, converged step) serves the SNR estimate
-    s = sm[:, 0, 0] if newton_iterations > 0 else _matched(z, plan, r, v)
+    grid = _coarse_map(z, plan)
+    pw = np.abs(grid)            # peak and parabolic fit on the magnitude
+    n_rate, n_range = pw.shape[1], pw.shape[2]
+    flat = pw.reshape(p, -1).argmax(axis=1)
+    d, k = np.divmod(flat, n_range)
+    ar = np.arange(p)
+    p0 = pw[ar, d, k]
+    # parabolic interpolation: range axis is circular, rate axis is not
+    pm, pp = pw[ar, d, (k - 1) % n_range], pw[ar, d, (k + 1) % n_range]
+    den = pm - 2.0 * p0 + pp
+    dk = np.where(den < 0.0, 0.5 * (pm - pp) / np.where(den < 0.0, den, -1.0), 0.0)
+    dk = np.clip(dk, -0.5, 0.5)
+    inner = (d > 0) & (d < n_rate - 1)
+    dm1 = pw[ar, np.maximum(d - 1, 0), k]
+    dp1 = pw[ar, np.minimum(d + 1, n_rate - 1), k]
+    den = dm1 - 2.0 * p0 + dp1
+    ok = inner & (den < 0.0)
+    dd = np.where(ok, 0.5 * (dm1 - dp1) / np.where(ok, den, -1.0), 0.0)
+    dd = np.clip(dd, -0.5, 0.5)
+    # grid point k corresponds to the uncentred range phase; centring only
+    # rotates the sum by a constant phase, so the same r applies.
+    r = (k + dk) * plan.range_step_m
+    v = plan.rates_mps[d] + dd * plan.rate_step_mps
+    # Newton on the concentrated likelihood P(r, v) = |s(r, v)|^2; s of the last
+    # iterate (before its final, converged step) serves the SNR estimate
+    r, v, s = _newton(z, plan, r, v, newton_iterations)
     snr_db = _snr_db(z, s)
     var_r, var_v = range_rate_crlb(config, snr_db)
     r = np.mod(r, config.max_range_m)
