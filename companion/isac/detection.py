@@ -266,6 +266,19 @@ def _residual(z, plan, sen, r, v, g) -> np.ndarray:
     return z - (onehot @ echoes).reshape(z.shape)
 
 
+def _alias_ratio(resid, plan, ap: _AliasPlan, sen, r, v, g):
+    """Doppler-lobe test (module doc step 6): ``(ratio [C], best [C] int)``, the best
+    matched power at the detection's range over the rates outside the region (index
+    ``best`` into ``ap.rates_mps``) over the power of the fitted hypothesis."""
+    own = _own(resid, plan, sen, r, v, g)                                   # [C, M, N]
+    zu = np.einsum("cmn,cn->cm", own, np.exp(1j * r[:, None] * plan.a_c))  # range-matched
+    p_out = np.abs(zu @ ap.dft.T) ** 2                                     # [C, V]
+    best = p_out.argmax(axis=1)
+    n_el = plan.a_c.size * plan.b_c.size
+    p_in = np.abs(g * n_el) ** 2
+    return p_out[np.arange(sen.size), best] / np.maximum(p_in, 1e-300), best
+
+
 def _own(resid, plan, sen, r, v, g) -> np.ndarray:
     """``[C, M, N]``: each detection's residual plus its own fitted echo."""
     em, un = _echo(plan, r, v, g)
@@ -282,6 +295,8 @@ def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBa
     r = np.zeros(0)
     v = np.zeros(0)
     g = np.zeros(0, dtype=np.complex128)
+    alt = np.zeros(0)                  # in-region rate of a detection moved to its alias
+    ap = _alias_plan(config, plan, convention)
     window = 10.0 ** (-cfar.same_pass_window_db / 10.0)
     passes = 0
     for _ in range(cfar.max_passes):
@@ -305,6 +320,7 @@ def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBa
         rank = np.arange(pi.size) - np.searchsorted(pi, pi)
         ok = rank < cfar.max_detections - count[pi]
         pi, di, ki = pi[ok], di[ok], ki[ok]
+        alt = np.concatenate([alt, np.full(pi.size, np.nan)])
         sen = np.concatenate([sen, pi])
         r = np.concatenate([r, ki * plan.range_step_m])
         v = np.concatenate([v, plan.rates_mps[di]])
@@ -314,34 +330,32 @@ def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBa
         r[act], v[act], g[act] = _joint_refine(z, plan, sen[act], r[act], v[act], g[act],
                                                cfar.max_sweeps, cfar.sweep_tolerance)
         resid = _residual(z, plan, sen, r, v, g)
+        # a Doppler-aliased echo is fitted at its true rate now, before its in-region
+        # lobes can be taken for targets of their own in later passes
+        cand = np.nonzero(act & np.isnan(alt) & (sen.size > 0))[0]
+        ratio, best = _alias_ratio(resid, plan, ap, sen[cand], r[cand], v[cand], g[cand])
+        better = np.zeros(sen.size, dtype=bool)
+        better[cand[ratio > 1.0]] = True
+        if np.any(better):
+            best = ap.rates_mps[best[ratio > 1.0]]
+            alt[better] = v[better]
+            v[better] = best
+            r[act], v[act], g[act] = _joint_refine(z, plan, sen[act], r[act], v[act], g[act],
+                                                   cfar.max_sweeps, cfar.sweep_tolerance)
+            resid = _residual(z, plan, sen, r, v, g)
         keep = _validated(resid, plan, sen, r, v, g, cfar.pfa)
         if not np.all(keep):
-            sen, r, v, g = sen[keep], r[keep], v[keep], g[keep]
+            sen, r, v, g, alt = sen[keep], r[keep], v[keep], g[keep], alt[keep]
             act = np.isin(sen, pi)
             r[act], v[act], g[act] = _joint_refine(z, plan, sen[act], r[act], v[act], g[act],
                                                    cfar.max_sweeps, cfar.sweep_tolerance)
             resid = _residual(z, plan, sen, r, v, g)
-    alt = np.full(sen.size, np.nan)
     rate_alias = np.abs(v) >= vmax
     if sen.size:
-        own = _own(resid, plan, sen, r, v, g)                               # [C, M, N]
-        ap = _alias_plan(config, plan, convention)
-        un = np.exp(1j * r[:, None] * plan.a_c)
-        zu = np.einsum("cmn,cn->cm", own, un)                              # range-matched, [C, M]
-        p_in = np.abs(g * n_el) ** 2
-        p_out = np.abs(zu @ ap.dft.T) ** 2                                 # [C, V]
-        best = p_out.argmax(axis=1)
-        ratio = p_out[np.arange(sen.size), best] / np.maximum(p_in, 1e-300)
-        rate_alias |= ratio >= 10.0 ** (-cfar.alias_margin_db / 10.0)
-        better = ratio > 1.0
-        if np.any(better):
-            idx = np.nonzero(better)[0]
-            alt[idx] = v[idx]
-            v[idx] = ap.rates_mps[best[idx]]
-            r, v, g = _joint_refine(z, plan, sen, r, v, g, cfar.max_sweeps, cfar.sweep_tolerance)
-            resid = _residual(z, plan, sen, r, v, g)
-        alt_src = rate_alias & ~better
-        alt[alt_src] = ap.rates_mps[best[alt_src]]
+        ratio, best = _alias_ratio(resid, plan, ap, sen, r, v, g)
+        rate_alias |= (ratio >= 10.0 ** (-cfar.alias_margin_db / 10.0)) | ~np.isnan(alt)
+        fill = rate_alias & np.isnan(alt)
+        alt[fill] = ap.rates_mps[best[fill]]
     # SNR from the final residual, CRLB at it
     k_per = np.bincount(sen, minlength=n_sensors)
     dof = np.maximum(n_el - 2 * k_per, 1)

@@ -1,0 +1,174 @@
+"""Label-free detection (companion.isac.detection, companion.isac.cfar) on scene echoes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.isac.cfar import CfarConfig, ca_cfar_alpha, cfar_threshold
+from companion.isac.crlb import range_rate_crlb
+from companion.isac.detection import detect
+from companion.isac.dmrs import DmrsConfig
+from companion.isac.estimators import _coarse_map, _plan, estimate
+from companion.isac.snr import RadarEquationSnr
+from sitl.echo import EchoOptions, channel_mean, folded_range_m, synthesize_channel, synthesize_scene
+
+CFG = DmrsConfig.paper_table1()
+#: 5-UAV cross formation at 100 m, flying east at 25 m/s (20 m spacing)
+UP = np.array([[0, 0, 100.0], [20, 0, 100], [0, 20, 100], [-20, 0, 100], [0, -20, 100]])
+UV = np.tile([25.0, 0.0, 0.0], (5, 1))
+
+
+def _cyc(a, b, period=CFG.max_range_m):
+    d = np.abs(np.asarray(a) - b) % period
+    return np.minimum(d, period - d)
+
+
+def test_ca_cfar_alpha_formula():
+    # P(X > alpha/N sum of N exponentials) = (1 + alpha/N)^-N = Pfa exactly
+    for n in (8, 64, 248):
+        a = ca_cfar_alpha(n, 1e-4)
+        assert (1.0 + a / n) ** (-n) == pytest.approx(1e-4, rel=1e-9)
+
+
+def test_single_target_matches_estimator_and_crlb(rng):
+    r, v = 234.5, -17.3
+    z = synthesize_channel(r, v, CFG, 20.0, rng)
+    d = detect(z[None])
+    assert len(d) == 1
+    est = estimate(z, CFG)
+    det = d[0]
+    assert det.sensor_index == 0 and not det.possibly_aliased
+    var_r, var_v = range_rate_crlb(CFG, 20.0)
+    assert abs(det.range_m - r) < 5 * np.sqrt(var_r)
+    assert abs(det.range_rate_mps - v) < 5 * np.sqrt(var_v)
+    # same ML as the single-target estimator (to a small fraction of the CRLB)
+    assert abs(det.range_m - est.range_m) < 0.05 * np.sqrt(var_r)
+    assert det.snr_db == pytest.approx(20.0, abs=0.5)
+    assert det.range_var_m2 == pytest.approx(range_rate_crlb(CFG, det.snr_db)[0], rel=1e-9)
+
+
+def _scene(seed, snr=None, **opt):
+    op = np.array([[300.0, 10, 100], [450, -30, 110], [700, 0, 100]])
+    snr = RadarEquationSnr.for_config(CFG) if snr is None else snr
+    return synthesize_scene(UP, UV, op, np.zeros((3, 3)), np.random.default_rng(seed), snr_db=snr,
+                            options=EchoOptions(**opt))
+
+
+def test_formation_scene_every_reflector_once_no_ghosts():
+    e = _scene(3)
+    d = detect(e.channels)
+    for p in range(5):
+        got = d.for_sensor(p)
+        ok = e.present[p]
+        # distinct (folded range, rate) of the truth: friends at equal range merge
+        truth = {(round(float(folded_range_m(r)), 1), round(float(v), 1))
+                 for r, v in zip(e.range_m[p, ok], e.range_rate_mps[p, ok])}
+        assert len(got) == len(truth), (p, got, truth)
+        for r, v in truth:
+            dist = [(_cyc(x.range_m, r), abs(x.range_rate_mps - v)) for x in got]
+            assert min(dr + dv for dr, dv in dist) < 0.5, (p, r, v)
+        assert not any(x.rate_alias for x in got)
+
+
+def test_batched_equals_one_sensor_at_a_time():
+    e = _scene(8)
+    d = detect(e.channels)
+    for p in (0, 2):
+        one = detect(e.channels[p:p + 1])
+        mine = d.for_sensor(p)
+        assert len(one) == len(mine)
+        np.testing.assert_allclose(sorted(one.range_m), sorted(x.range_m for x in mine), atol=1e-6)
+
+
+def test_noise_only_pfa_within_2x_of_design():
+    # >= 1e5 cells of noise-only maps: the per-cell crossing rate of the threshold
+    cfar = CfarConfig(pfa=1e-3)
+    plan = _plan(CFG, "physical", 2, 2)
+    rng = np.random.default_rng(2024)
+    z = (rng.standard_normal((8,) + CFG.channel_shape) + 1j * rng.standard_normal((8,) + CFG.channel_shape))
+    g = _coarse_map(z, plan)
+    pw = (g.real**2 + g.imag**2).astype(np.float64)
+    thr = cfar_threshold(pw, cfar)
+    cells = pw.size
+    assert cells >= 1e5
+    rate = np.count_nonzero(pw > thr) / cells
+    # 8 x 82 x 256 = 168k cells, ~168 expected crossings (Poisson sd 8 %)
+    assert 0.5e-3 <= rate <= 2e-3, rate
+
+
+def test_noise_only_gives_few_detections():
+    rng = np.random.default_rng(7)
+    z = rng.standard_normal((6,) + CFG.channel_shape) + 1j * rng.standard_normal((6,) + CFG.channel_shape)
+    d = detect(z)   # design Pfa 1e-6: 0.02 expected per map
+    assert len(d) <= 1
+
+
+def test_weak_target_detected_at_integrated_16db():
+    # per-RE -21.1 dB = 16 dB after the 5120-element coherent gain: Pd >= 0.9 by design
+    rng = np.random.default_rng(99)
+    n = 40
+    r = rng.uniform(0.0, CFG.max_range_m, n)
+    v = rng.uniform(-90.0, 90.0, n)
+    z = synthesize_channel(r, v, CFG, -21.1, rng)
+    d = detect(z)
+    hits = 0
+    for p in range(n):
+        got = d.for_sensor(p)
+        hits += any(_cyc(x.range_m, r[p]) < 2.5 and abs(x.range_rate_mps - v[p]) < 2.6 for x in got)
+    assert hits / n >= 0.85     # 40 trials: binomial sd ~ 4 % around the ~0.97 expected
+
+
+def test_doppler_alias_is_flagged_and_resolved(rng):
+    # 250 m/s is outside +-100.1 m/s; the pos3 pattern has a 0.88 lobe there
+    shape = CFG.channel_shape
+    noise = (rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) / np.sqrt(2.0)
+    z = channel_mean(180.0, 250.0, 10.0 * np.exp(1j * 0.3), CFG) + noise      # 20 dB
+    d = detect(z[None])
+    assert len(d) >= 1
+    top = d[0]
+    assert top.rate_alias and top.possibly_aliased
+    assert top.range_rate_mps == pytest.approx(250.0, abs=0.05)
+    assert abs(top.alt_range_rate_mps) < CFG.max_range_rate_mps + 5.0
+    assert _cyc(top.range_m, 180.0) < 0.05
+
+
+def test_in_region_targets_not_flagged(rng):
+    r = rng.uniform(0.0, CFG.max_range_m, 20)
+    v = rng.uniform(-95.0, 95.0, 20)
+    d = detect(synthesize_channel(r, v, CFG, 0.0, rng))
+    assert len(d) == 20
+    assert not np.any(d.rate_alias)
+
+
+def test_range_alias_flag_from_snr_model():
+    # 700 m folds to 75.4 m; a 0.01 m^2 reflector there would give ~7 dB, the echo has ~-12 dB
+    e = synthesize_scene(UP[:1], UV[:1], [[700.0, 0, 100], [300.0, 0, 100]], np.zeros((2, 3)),
+                         np.random.default_rng(1), snr_db=RadarEquationSnr.for_config(CFG),
+                         options=EchoOptions(include_friends=False))
+    weakest = RadarEquationSnr.for_config(CFG, rcs_m2=0.01)
+    d = detect(e.channels, range_alias_snr_model=weakest)
+    assert len(d) == 2
+    near = [x for x in d.records() if _cyc(x.range_m, 700.0 - CFG.max_range_m) < 0.5]
+    far = [x for x in d.records() if _cyc(x.range_m, 300.0) < 0.5]
+    assert len(near) == 1 and near[0].range_alias
+    assert len(far) == 1 and not far[0].range_alias
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros((2, 40, 128), complex), "zero energy"),
+    (np.full((1, 40, 128), np.nan, complex), "finite"),
+    (np.ones((40, 128), complex), "shape"),
+])
+def test_bad_channels_raise(bad, match):
+    with pytest.raises(ValueError, match=match):
+        detect(bad)
+
+
+def test_cfar_config_validates():
+    with pytest.raises(ValueError, match="pfa"):
+        CfarConfig(pfa=0.5)
+    with pytest.raises(ValueError, match="kind"):
+        CfarConfig(kind="os")
+    with pytest.raises(ValueError, match="cfar"):
+        detect(np.ones((1, 40, 128), complex), cfar={"pfa": 1e-6})
