@@ -132,13 +132,14 @@ def _echo(plan, r, v, g) -> tuple[np.ndarray, np.ndarray]:
     return g[:, None] * np.exp(-1j * v[:, None] * plan.b_c), np.exp(-1j * r[:, None] * plan.a_c)
 
 
-def _sums(z: np.ndarray, plan, sen: np.ndarray, r, v, g) -> np.ndarray:
-    """Newton sums ``[C, 3, 3]`` of each detection's own residual, without forming it.
+def _sums(z: np.ndarray, plan, sen: np.ndarray, r, v):
+    """Newton sums of every detection without forming per-detection residual copies.
 
-    ``sm[k, i, l] = sum_mn R_k[m, n] b_c^i a_c^l exp(j(a_c r_k + b_c v_k))`` with
-    ``R_k = z[sen_k] - sum_{j != k, sen_j = sen_k} g_j exp(-j(a_c r_j + b_c v_j))``:
-    the data part is one matmul per sensor, the other echoes enter through their
-    separable cross sums (rank-1 echoes), so no ``[C, M, N]`` copy is made.
+    Returns ``(data, cross, same)``: ``data[k, i, l] = sum_mn z[sen_k] b_c^i a_c^l
+    exp(j(a_c r_k + b_c v_k))`` ``[C, 3, 3]`` (one matmul per batch), ``cross[k, i, l, j]``
+    the same sums of the unit echo ``exp(-j(a_c r_j + b_c v_j))`` ``[C, 3, 3, C]``
+    (separable: rank-1 echoes), and ``same`` ``[C, C]`` (same sensor). The sums of
+    detection ``k``'s own residual are ``data - sum_{j != k, same} g_j cross[..., j]``.
     """
     c = sen.size
     n, m = plan.a_c.size, plan.b_c.size
@@ -156,15 +157,28 @@ def _sums(z: np.ndarray, plan, sen: np.ndarray, r, v, g) -> np.ndarray:
     ub[grp, slot] = u[order]
     zu = z[sens] @ ub.transpose(0, 2, 1, 3).reshape(sens.size, n, -1)      # [S, M, 3 Cmax]
     zu = zu.reshape(sens.size, m, cnt.max(), 3)[grp, :, slot]               # [C, M, 3] (sorted)
-    sm = np.empty((c, 3, 3), dtype=np.complex128)
-    sm[order] = e[order].transpose(0, 2, 1) @ zu
-    same = (sen[:, None] == sen[None, :]) & ~np.eye(c, dtype=bool)
-    if np.any(same):
-        em = e.transpose(0, 2, 1) @ np.conj(ev).T                           # [C, 3, C] (k, i, j)
-        un = u.transpose(0, 2, 1) @ np.conj(ur).T                           # [C, 3, C] (k, l, j)
-        w = np.where(same, g[None, :], 0.0)                                 # [C, C]
-        sm -= (em * w[:, None, :]) @ un.transpose(0, 2, 1)
-    return sm
+    data = np.empty((c, 3, 3), dtype=np.complex128)
+    data[order] = e[order].transpose(0, 2, 1) @ zu
+    em = e.transpose(0, 2, 1) @ np.conj(ev).T                               # [C, 3, C] (k, i, j)
+    un = u.transpose(0, 2, 1) @ np.conj(ur).T                               # [C, 3, C] (k, l, j)
+    cross = em[:, :, None, :] * un[:, None, :, :]                           # [C, 3, 3, C]
+    return data, cross, sen[:, None] == sen[None, :]
+
+
+def _gains(data, cross, same) -> np.ndarray:
+    """Least-squares complex gains of all echoes at fixed ``(r, v)`` ``[C]``: per sensor
+    ``(E^H E) g = E^H z`` (block-diagonal Gram matrix from the cross sums, a tiny ridge
+    keeps unresolved pairs finite); exact where parallel updates would oscillate."""
+    c = data.shape[0]
+    gram = np.where(same, cross[:, 0, 0, :], 0.0)
+    ridge = 1e-9 * np.real(np.trace(gram)) / max(c, 1)
+    return np.linalg.solve(gram + ridge * np.eye(c), data[:, 0, 0])
+
+
+def _own_sums(data, cross, same, g) -> np.ndarray:
+    """``[C, 3, 3]`` Newton sums of each detection's own residual (other echoes of its sensor removed)."""
+    w = np.where(same & ~np.eye(same.shape[0], dtype=bool), g[None, :], 0.0)
+    return data - np.einsum("kilj,kj->kil", cross, w)
 
 
 def _validated(resid, plan, sen, r, v, g, pfa: float) -> np.ndarray:
@@ -193,24 +207,26 @@ def _validated(resid, plan, sen, r, v, g, pfa: float) -> np.ndarray:
 
 
 def _joint_refine(z, plan, sen, r, v, g, max_sweeps: int, tol: float):
-    """Joint ML refinement of all detections (parallel Newton sweeps, module doc step 4).
+    """Joint ML refinement of all detections (module doc step 4).
 
-    Each sweep: every detection takes one Newton step on its own residual (the other
-    echoes of its sensor at their current fits) and its gain ``s / (M_J N_J)``. Stops
-    when no estimate moves by more than ``tol`` grid steps. Returns ``(r, v, g)``.
+    Each sweep: least-squares gains of all echoes of a sensor at the current
+    positions (:func:`_gains`), then every detection takes one Newton step on its own
+    residual. Stops when no estimate moves by more than ``tol`` grid steps. Returns
+    ``(r, v, g)`` (``g`` the gains at the final positions; the input ``g`` is unused).
     """
-    n_el = plan.a_c.size * plan.b_c.size
+    if sen.size == 0:
+        return r, v, g
     for _ in range(max_sweeps):
-        sm = _sums(z, plan, sen, r, v, g)
-        g = sm[:, 0, 0] / n_el
-        r2, v2 = _newton_step(sm, plan, r, v)
+        data, cross, same = _sums(z, plan, sen, r, v)
+        g = _gains(data, cross, same)
+        r2, v2 = _newton_step(_own_sums(data, cross, same, g), plan, r, v)
         moved = max(np.max(np.abs(r2 - r)) / plan.range_step_m,
                     np.max(np.abs(v2 - v)) / plan.rate_step_mps)
         r, v = r2, v2
         if moved < tol:
             break
-    g = _sums(z, plan, sen, r, v, g)[:, 0, 0] / n_el
-    return r, v, g
+    data, cross, same = _sums(z, plan, sen, r, v)
+    return r, v, _gains(data, cross, same)
 
 
 @dataclass(frozen=True)
@@ -255,6 +271,24 @@ def detect(channels, config: DmrsConfig | None = None, cfar: CfarConfig | None =
         return _detect(z, config, cfar, convention, range_alias_snr_model)
 
 
+def _parabolic(mag: np.ndarray, pi, di, ki):
+    """Sub-cell offsets ``(dk, dd)`` in [-0.5, 0.5] of peaks of the magnitude map ``[P, D, K]``
+    (parabola through the peak and its two neighbours; range circular, rate edges 0),
+    the refined estimator's start: Newton needs a start inside the concave core."""
+    n_rate, n_range = mag.shape[1], mag.shape[2]
+    p0 = mag[pi, di, ki]
+
+    def offset(lo, hi, valid):
+        den = lo - 2.0 * p0 + hi
+        ok = valid & (den < 0.0)
+        return np.clip(np.where(ok, 0.5 * (lo - hi) / np.where(ok, den, -1.0), 0.0), -0.5, 0.5)
+
+    dk = offset(mag[pi, di, (ki - 1) % n_range], mag[pi, di, (ki + 1) % n_range], True)
+    dd = offset(mag[pi, np.maximum(di - 1, 0), ki], mag[pi, np.minimum(di + 1, n_rate - 1), ki],
+                (di > 0) & (di < n_rate - 1))
+    return dk, dd
+
+
 def _residual(z, plan, sen, r, v, g) -> np.ndarray:
     """``z`` minus every fitted echo (``sen`` says whose channel each echo belongs to)."""
     if sen.size == 0:
@@ -267,16 +301,23 @@ def _residual(z, plan, sen, r, v, g) -> np.ndarray:
 
 
 def _alias_ratio(resid, plan, ap: _AliasPlan, sen, r, v, g):
-    """Doppler-lobe test (module doc step 6): ``(ratio [C], best [C] int)``, the best
-    matched power at the detection's range over the rates outside the region (index
-    ``best`` into ``ap.rates_mps``) over the power of the fitted hypothesis."""
+    """Doppler-lobe test (module doc step 6): ``(ratio, best, spread)`` ``[C]`` each: the
+    best matched power at the detection's range over the rates outside the region
+    (index ``best`` into ``ap.rates_mps``) over the power of the fitted hypothesis, and
+    the 3-sigma spread of that ratio from noise, ``3 sqrt(2 / SNR_int)`` (``SNR_int``
+    the detection's coherent SNR), below which the two hypotheses are not told apart."""
     own = _own(resid, plan, sen, r, v, g)                                   # [C, M, N]
     zu = np.einsum("cmn,cn->cm", own, np.exp(1j * r[:, None] * plan.a_c))  # range-matched
     p_out = np.abs(zu @ ap.dft.T) ** 2                                     # [C, V]
     best = p_out.argmax(axis=1)
     n_el = plan.a_c.size * plan.b_c.size
     p_in = np.abs(g * n_el) ** 2
-    return p_out[np.arange(sen.size), best] / np.maximum(p_in, 1e-300), best
+    res = own - (np.exp(-1j * v[:, None] * plan.b_c)[:, :, None]
+                 * np.exp(-1j * r[:, None] * plan.a_c)[:, None, :]) * g[:, None, None]
+    sigma2 = np.maximum(np.mean(res.real**2 + res.imag**2, axis=(1, 2)), 1e-300)
+    snr_int = np.maximum(np.abs(g) ** 2 * n_el / sigma2, 1e-12)
+    spread = 3.0 * np.sqrt(2.0 / snr_int)
+    return p_out[np.arange(sen.size), best] / np.maximum(p_in, 1e-300), best, spread
 
 
 def _own(resid, plan, sen, r, v, g) -> np.ndarray:
@@ -322,8 +363,9 @@ def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBa
         pi, di, ki = pi[ok], di[ok], ki[ok]
         alt = np.concatenate([alt, np.full(pi.size, np.nan)])
         sen = np.concatenate([sen, pi])
-        r = np.concatenate([r, ki * plan.range_step_m])
-        v = np.concatenate([v, plan.rates_mps[di]])
+        dk, dd = _parabolic(np.sqrt(power), pi, di, ki)
+        r = np.concatenate([r, (ki + dk) * plan.range_step_m])
+        v = np.concatenate([v, plan.rates_mps[di] + dd * plan.rate_step_mps])
         g = np.concatenate([g, np.zeros(pi.size, dtype=np.complex128)])
         # joint refinement of the sensors that got new detections (the others are unchanged)
         act = np.isin(sen, pi)
@@ -333,11 +375,12 @@ def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBa
         # a Doppler-aliased echo is fitted at its true rate now, before its in-region
         # lobes can be taken for targets of their own in later passes
         cand = np.nonzero(act & np.isnan(alt) & (sen.size > 0))[0]
-        ratio, best = _alias_ratio(resid, plan, ap, sen[cand], r[cand], v[cand], g[cand])
+        ratio, best, spread = _alias_ratio(resid, plan, ap, sen[cand], r[cand], v[cand], g[cand])
+        switch = ratio > 1.0 + spread
         better = np.zeros(sen.size, dtype=bool)
-        better[cand[ratio > 1.0]] = True
+        better[cand[switch]] = True
         if np.any(better):
-            best = ap.rates_mps[best[ratio > 1.0]]
+            best = ap.rates_mps[best[switch]]
             alt[better] = v[better]
             v[better] = best
             r[act], v[act], g[act] = _joint_refine(z, plan, sen[act], r[act], v[act], g[act],
@@ -352,8 +395,8 @@ def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBa
             resid = _residual(z, plan, sen, r, v, g)
     rate_alias = np.abs(v) >= vmax
     if sen.size:
-        ratio, best = _alias_ratio(resid, plan, ap, sen, r, v, g)
-        rate_alias |= (ratio >= 10.0 ** (-cfar.alias_margin_db / 10.0)) | ~np.isnan(alt)
+        ratio, best, spread = _alias_ratio(resid, plan, ap, sen, r, v, g)
+        rate_alias |= (ratio >= 10.0 ** (-cfar.alias_margin_db / 10.0) - spread) | ~np.isnan(alt)
         fill = rate_alias & np.isnan(alt)
         alt[fill] = ap.rates_mps[best[fill]]
     # SNR from the final residual, CRLB at it
