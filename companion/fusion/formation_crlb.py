@@ -15,7 +15,7 @@ Array conventions: every function accepts a leading batch shape ``...``;
 ``obstacle_pos``/``obstacle_vel`` ``[..., 3]``, variances ``[..., P]``.
 
 Input checks: :func:`fim` (hence :func:`crlb`, :func:`formation_bound`,
-:func:`predicted_eps_p`) and :func:`crlb_absolute` validate their inputs with
+:func:`predicted_eps_p`, which returns ``inf`` for ``P < 4`` instead) and :func:`crlb_absolute` validate their inputs with
 :func:`check_geometry` and raise ``ValueError``: non-finite values, wrong shapes,
 non-positive variances, a sensor on the obstacle, and too few UAVs (the ``2P-2``
 differences need ``P >= 4`` for the 6 unknowns, the ``2P`` absolute measurements
@@ -277,7 +277,12 @@ def formation_bound(obstacle_pos, obstacle_vel, sensor_pos, sensor_vel, range_va
 def predicted_eps_p(obstacle_state, dt_s: float, planned_pos, planned_vel, range_var_m2,
                     rate_var_m2ps2) -> np.ndarray:
     """eps_P at k+1 (Section IV-B): obstacle propagated with eq. (17), UAVs at their planned
-    positions/velocities at k+1 (``[..., P, 3]``). Returns ``[...]`` m."""
+    positions/velocities at k+1 (``[..., P, 3]``). Returns ``[...]`` m.
+
+    Fewer than 4 UAVs (a formation that lost members) give ``inf`` (no bound: the
+    planner's fail-safe reading), not an error; other invalid inputs raise."""
+    if np.shape(planned_pos)[-2] < MIN_UAVS_DIFFERENCE:
+        return np.full(np.shape(planned_pos)[:-2], np.inf)
     o = predict_state(obstacle_state, dt_s)
     c = crlb(o[..., POS], o[..., VEL], planned_pos, planned_vel, range_var_m2, rate_var_m2ps2)
     return eps_p(c)

@@ -84,3 +84,10 @@ def test_batched_bound_still_matches_unbatched():
                    np.stack([rv, rv]), np.stack([vv, vv]))
     np.testing.assert_allclose(many[1], one, rtol=1e-12)
     np.testing.assert_allclose(fc.fim_unchecked(S, SD, U5, UD5, rv, vv), fc.fim(S, SD, U5, UD5, rv, vv))
+
+
+def test_predicted_eps_p_is_inf_below_four_uavs():
+    o = np.concatenate([S, SD])
+    assert fc.predicted_eps_p(o, 0.5, U5[:3], UD5[:3], *_var(3)) == np.inf
+    e = fc.predicted_eps_p(o, 0.5, U5, UD5, *_var(5))
+    assert np.isfinite(e) and e > 0
