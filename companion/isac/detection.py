@@ -340,30 +340,33 @@ def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBa
     ap = _alias_plan(config, plan, convention)
     window = 10.0 ** (-cfar.same_pass_window_db / 10.0)
     passes = 0
+    live = np.arange(n_sensors)         # sensors whose residual changed in the last pass
     for _ in range(cfar.max_passes):
-        grid = _coarse_map(resid, plan)                                  # [P, D, K] complex64
+        grid = _coarse_map(resid[live], plan)                            # [L, D, K] complex64
         power = grid.real**2 + grid.imag**2
         hit = (power > cfar_threshold(power, cfar)) & local_max(power) & in_region[None, :, None]
         count = np.bincount(sen, minlength=n_sensors)
-        hit &= (count < cfar.max_detections)[:, None, None]
-        pi, di, ki = np.nonzero(hit)
-        if pi.size == 0:
+        hit &= (count[live] < cfar.max_detections)[:, None, None]
+        li, di, ki = np.nonzero(hit)
+        if li.size == 0:
             break
         passes += 1
-        pw = power[pi, di, ki]
+        pw = power[li, di, ki]
+        dk, dd = _parabolic(np.sqrt(power), li, di, ki)
+        pi = live[li]
+        live = np.unique(pi)
         strongest = np.zeros(n_sensors)
         np.maximum.at(strongest, pi, pw)
         keep = pw >= window * strongest[pi]
-        pi, di, ki, pw = pi[keep], di[keep], ki[keep], pw[keep]
+        pi, di, ki, pw, dk, dd = (x[keep] for x in (pi, di, ki, pw, dk, dd))
         # strongest first within each sensor, capped at the remaining room
         order = np.lexsort((-pw, pi))
-        pi, di, ki = pi[order], di[order], ki[order]
+        pi, di, ki, dk, dd = (x[order] for x in (pi, di, ki, dk, dd))
         rank = np.arange(pi.size) - np.searchsorted(pi, pi)
         ok = rank < cfar.max_detections - count[pi]
-        pi, di, ki = pi[ok], di[ok], ki[ok]
+        pi, di, ki, dk, dd = (x[ok] for x in (pi, di, ki, dk, dd))
         alt = np.concatenate([alt, np.full(pi.size, np.nan)])
         sen = np.concatenate([sen, pi])
-        dk, dd = _parabolic(np.sqrt(power), pi, di, ki)
         r = np.concatenate([r, (ki + dk) * plan.range_step_m])
         v = np.concatenate([v, plan.rates_mps[di] + dd * plan.rate_step_mps])
         g = np.concatenate([g, np.zeros(pi.size, dtype=np.complex128)])
