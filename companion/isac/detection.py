@@ -60,8 +60,8 @@ from companion.constants import SPEED_OF_LIGHT_MPS
 from companion.isac.cfar import CfarConfig, cfar_threshold, local_max
 from companion.isac.crlb import range_rate_crlb
 from companion.isac.dmrs import DmrsConfig, doppler_sign
-from companion.isac.estimators import (_check_channels, _check_config, _coarse_map, _newton_step,
-                                       _plan, _single_thread_blas)
+from companion.isac.estimators import (RangeDopplerEstimate, _check_channels, _check_config,
+                                       _coarse_map, _newton_step, _plan, _single_thread_blas)
 from companion.isac.snr import SNR_DB_LIMITS, SnrModel
 
 @dataclass(frozen=True)
@@ -84,6 +84,13 @@ class Detection:
     @property
     def possibly_aliased(self) -> bool:
         return self.rate_alias or self.range_alias
+
+    def to_estimate(self) -> RangeDopplerEstimate:
+        """The single-target record (method "refined"), e.g. for
+        :func:`companion.isac.estimators.to_report` with the sensor's own state.
+        The alias flags do not travel: check them before."""
+        return RangeDopplerEstimate(self.range_m, self.range_rate_mps, self.snr_db,
+                                    self.range_var_m2, self.range_rate_var_m2ps2, "refined")
 
 
 @dataclass(frozen=True)

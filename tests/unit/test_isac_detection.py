@@ -174,3 +174,11 @@ def test_cfar_config_validates():
         CfarConfig(kind="os")
     with pytest.raises(ValueError, match="cfar"):
         detect(np.ones((1, 40, 128), complex), cfar={"pfa": 1e-6})
+
+
+def test_detection_to_estimate_record(rng):
+    z = synthesize_channel(100.0, 3.0, CFG, 20.0, rng)
+    det = detect(z[None])[0]
+    est = det.to_estimate()
+    assert (est.range_m, est.range_rate_mps, est.snr_db, est.method) == \
+        (det.range_m, det.range_rate_mps, det.snr_db, "refined")
