@@ -313,24 +313,21 @@ def _alias_ratio(resid, plan, ap: _AliasPlan, sen, r, v, g):
     (index ``best`` into ``ap.rates_mps``) over the power of the fitted hypothesis, and
     the 3-sigma spread of that ratio from noise, ``3 sqrt(2 / SNR_int)`` (``SNR_int``
     the detection's coherent SNR), below which the two hypotheses are not told apart."""
-    own = _own(resid, plan, sen, r, v, g)                                   # [C, M, N]
-    zu = np.einsum("cmn,cn->cm", own, np.exp(1j * r[:, None] * plan.a_c))  # range-matched
+    n_el = plan.a_c.size * plan.b_c.size
+    ur = np.exp(1j * r[:, None] * plan.a_c)                                 # [C, N]
+    # range-matched own residual: resid @ ur + its own echo (N_J g exp(-j b_c v)), per sensor
+    zu = plan.a_c.size * g[:, None] * np.exp(-1j * v[:, None] * plan.b_c)  # [C, M]
+    sigma2 = np.empty(sen.size)
+    for p in np.unique(sen):
+        idx = np.nonzero(sen == p)[0]
+        zu[idx] += (resid[p] @ ur[idx].T).T
+        sigma2[idx] = np.mean(resid[p].real**2 + resid[p].imag**2)
     p_out = np.abs(zu @ ap.dft.T) ** 2                                     # [C, V]
     best = p_out.argmax(axis=1)
-    n_el = plan.a_c.size * plan.b_c.size
     p_in = np.abs(g * n_el) ** 2
-    res = own - (np.exp(-1j * v[:, None] * plan.b_c)[:, :, None]
-                 * np.exp(-1j * r[:, None] * plan.a_c)[:, None, :]) * g[:, None, None]
-    sigma2 = np.maximum(np.mean(res.real**2 + res.imag**2, axis=(1, 2)), 1e-300)
-    snr_int = np.maximum(np.abs(g) ** 2 * n_el / sigma2, 1e-12)
+    snr_int = np.maximum(np.abs(g) ** 2 * n_el / np.maximum(sigma2, 1e-300), 1e-12)
     spread = 3.0 * np.sqrt(2.0 / snr_int)
     return p_out[np.arange(sen.size), best] / np.maximum(p_in, 1e-300), best, spread
-
-
-def _own(resid, plan, sen, r, v, g) -> np.ndarray:
-    """``[C, M, N]``: each detection's residual plus its own fitted echo."""
-    em, un = _echo(plan, r, v, g)
-    return resid[sen] + em[:, :, None] * un[:, None, :]
 
 
 def _detect(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBatch:
