@@ -198,7 +198,8 @@ class SceneEcho:
 
     ``channels`` ``[P, M_J, N_J] complex128``; per (sensor ``p``, reflector slot ``k``)
     ``[P, K]`` arrays: true (unfolded) ``range_m``, ``range_rate_mps``, per-RE
-    ``snr_db`` after CP attenuation (``-inf`` where absent), ``present`` (in view, not
+    ``snr_db`` after CP attenuation against the total noise ``noise_var`` (``-inf``
+    where absent), ``present`` (in view, not
     the sensor itself); ``kind`` ``[P, K] int`` (:data:`KIND_OBSTACLE` ...),
     ``source_index`` ``[P, K] int`` (obstacle index, UAV index, or patch index);
     ``noise_var`` ``[P]`` (1 + CP interference).
