@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import math
 import os
 import select
 import signal
@@ -53,6 +54,8 @@ RCVBUF_BYTES: int = 1 << 20
 MAX_DRAIN: int = 5000
 #: Largest UDP datagram read.
 MAX_DATAGRAM: int = 65535
+#: Replies sent to every peer, not only to the one that asked.
+BROADCAST_REPLIES: frozenset[str] = frozenset({"STATUSTEXT", "PARAM_VALUE"})
 
 
 def instance_ports(instance: int, base_port: int = BASE_PORT) -> tuple[int, int]:
@@ -139,8 +142,8 @@ class AutopilotProcess:
             self.ls_sock.close()
 
     # ------------------------------------------------------------------ io
-    def _send(self, msgs: list) -> None:
-        """Pack ``msgs`` and send them to every peer and --out address.
+    def _send(self, msgs: list, targets: list | None = None) -> None:
+        """Pack ``msgs`` and send them to ``targets`` (default: every peer and --out address).
 
         Frames produced together (one tick's streams, a parameter list) share UDP
         datagrams of at most :data:`MAX_BATCH_BYTES` when ``batch`` is on, as
@@ -148,7 +151,8 @@ class AutopilotProcess:
         """
         if not msgs:
             return
-        targets = list(self.peers) + [a for a in self.outs if a not in self.peers]
+        if targets is None:
+            targets = list(self.peers) + [a for a in self.outs if a not in self.peers]
         if not targets:
             return
         mav = self.surface.mav
@@ -187,7 +191,7 @@ class AutopilotProcess:
             before = self.surface.counters["rx_msgs"]
             sig = self.surface.decoder.sig_counters
             signed_before = sig["sig_ok"]
-            replies = self.surface.handle_datagram(data, self.now_us)
+            replies = self.surface.handle_datagram(data, self.now_us, link=addr)
             self.rx_dgrams += 1
             if self.surface.counters["rx_msgs"] == before:
                 self.rx_dgrams_no_msg += 1
@@ -202,14 +206,38 @@ class AutopilotProcess:
                     oldest = min(pool, key=self.peers.get)
                     del self.peers[oldest]
                     self.signed_peers.discard(oldest)
-            self._send(replies)
+                    self.surface.links.forget(oldest)
+            self._send_replies(replies, addr)
+
+    def _send_replies(self, replies: list, addr: tuple[str, int]) -> None:
+        """Answers go to the link that asked (as ArduPilot answers on the requesting channel);
+        STATUSTEXT and PARAM_VALUE go to everyone (every GCS shows them)."""
+        if not replies:
+            return
+        mine = [m for m in replies if m.get_type() not in BROADCAST_REPLIES]
+        everyone = [m for m in replies if m.get_type() in BROADCAST_REPLIES]
+        if addr in self.peers:
+            self._send(mine, [addr])
+        self._send(everyone)
+
+    def _send_tick(self, common: list, per_link: dict) -> None:
+        """One tick's output: ``common`` to everyone, each link's streams to that link; the
+        default link's to the --out addresses and the peers without a rate table of their own."""
+        self._send(common)
+        links = self.surface.links
+        for link, msgs in per_link.items():
+            if link is None:
+                tg = [a for a in self.peers if a not in links] + [a for a in self.outs if a not in self.peers]
+                self._send(msgs, tg)
+            elif link in self.peers:
+                self._send(msgs, [link])
 
     def run_steps(self, n: int) -> None:
         t0 = time.perf_counter()
         surface, flight = self.surface, self.flight
         for _ in range(n):
             st = flight.state()
-            self._send(surface.tick(self.now_us, st))
+            self._send_tick(*surface.tick_links(self.now_us, st))
             flight.step(surface.nav_target(st))
             self.step_count += 1
         self.physics_wall_s += time.perf_counter() - t0
@@ -325,9 +353,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="start position, ENU metres about the origin (default 0 0 100)")
     ap.add_argument("--heading-deg", type=float, default=0.0, help="start heading, deg from north, clockwise")
     ap.add_argument("--airspeed", type=float, default=None, help="start airspeed m/s (default AIRSPEED_CRUISE)")
-    ap.add_argument("--origin", type=float, nargs=3, default=(47.397742, 8.545594, 0.0),
-                    metavar=("LAT", "LON", "ALT"), help="geodetic origin of the local frame = home")
-    ap.add_argument("--mode", default="FBWA", choices=sorted(MODE_BY_NAME), help="initial mode (default FBWA)")
+    ap.add_argument("--origin", nargs="+", default=["47.397742,8.545594,0"], metavar="LAT,LON,ALT",
+                    help="the mission's geodetic origin (deg, deg, m AMSL), where ENU (0,0,0) is = home; "
+                         "'LAT,LON,ALT' or three numbers (default %(default)s)")
+    ap.add_argument("--ekf-origin", nargs="+", default=None, metavar="LAT,LON,ALT",
+                    help="this autopilot's EKF origin: LOCAL_POSITION_NED, HOME_POSITION x/y/z and "
+                         "GPS_GLOBAL_ORIGIN refer to it (default: the mission origin)")
+    ap.add_argument("--dialect", choices=("ardupilot", "px4"), default="ardupilot",
+                    help="ardupilot: ArduPlane modes (default). px4: PX4's documented fixed-wing offboard "
+                         "behaviour EMULATED, not PX4: PX4 custom_mode encoding, OFFBOARD only after a "
+                         "setpoint stream > 2 Hz, COM_OF_LOSS_T / COM_OBL_RC_ACT fallback")
+    ap.add_argument("--mode", default="FBWA", choices=sorted(n for n in MODE_BY_NAME if n != "AUTO"),
+                    help="initial mode (default FBWA; AUTO needs an uploaded mission)")
     ap.add_argument("--armed", action="store_true", help="start armed (default: disarmed, throttle 0)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the flight model's randomness")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -348,6 +385,21 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def parse_geodetic(tokens, option: str) -> tuple[float, float, float]:
+    """``['LAT,LON,ALT']`` or ``['LAT', 'LON', 'ALT']`` -> (lat deg, lon deg, alt m); ValueError
+    with the option's name on anything else (not finite, latitude beyond 90, longitude beyond 180)."""
+    parts = [p for t in tokens for p in str(t).split(",") if p.strip() != ""]
+    if len(parts) != 3:
+        raise ValueError(f"{option}: expected LAT,LON,ALT, got {' '.join(map(str, tokens))!r}")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"{option}: not numbers: {' '.join(map(str, tokens))!r}") from None
+    if not all(math.isfinite(v) for v in (lat, lon, alt)) or abs(lat) > 90 or abs(lon) > 180:
+        raise ValueError(f"{option}: out of range: {lat}, {lon}, {alt}")
+    return lat, lon, alt
+
+
 def make_flight(model: str, position, heading_rad: float, airspeed_mps: float, dt_s: float,
                 seed: int, params=None, origin: tuple[float, float, float] | None = None) -> FlightModel:
     if model == "kinematic":
@@ -358,9 +410,13 @@ def make_flight(model: str, position, heading_rad: float, airspeed_mps: float, d
 
 
 def main(argv: list[str] | None = None) -> int:
-    import math
-
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.origin = parse_geodetic(args.origin, "--origin")
+        ekf_origin = parse_geodetic(args.ekf_origin, "--ekf-origin") if args.ekf_origin else None
+    except ValueError as exc:
+        parser.exit(2, f"error: {exc}\n")
     mav_port, ls_port = instance_ports(args.instance, args.base_port)
     mav_port = args.port if args.port is not None else mav_port
     ls_port = args.lockstep_port if args.lockstep_port is not None else mav_port + 1
@@ -375,7 +431,8 @@ def main(argv: list[str] | None = None) -> int:
         signing_ts = signing_timestamp(time.time())  # signing time is wall time, even in lockstep
     cfg = SurfaceConfig(sysid=1 + args.instance, origin_lat_deg=args.origin[0], origin_lon_deg=args.origin[1],
                         origin_alt_m=args.origin[2], armed=args.armed, initial_mode=MODE_BY_NAME[args.mode],
-                        unix_time_us=unix, signing_key=signing_key, signing_timestamp=signing_ts)
+                        unix_time_us=unix, signing_key=signing_key, signing_timestamp=signing_ts,
+                        ekf_origin=ekf_origin, dialect=args.dialect)
     surface = AutopilotSurface(cfg)
     surface.params.force("SIM_RATE_HZ", args.rate_hz)
     for item in args.param:

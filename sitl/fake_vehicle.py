@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from companion.constants import GRAVITY_MPS2
+from sitl.l1_guidance import l1_roll_target
 from sitl.mavlink_surface import NavTarget, VehicleState
 
 #: Time constants of the fake's attitude responses, s.
@@ -49,6 +50,9 @@ class KinematicFlight:
         pitch = max(-0.3, min(0.3, 0.05 * (t.alt_m - self.p[2])))
         if t.kind == "level":
             return 0.0, pitch, 0.5
+        if t.kind == "waypoint":
+            v = (self.V * math.sin(self.psi), self.V * math.cos(self.psi))
+            return l1_roll_target(self.p, v, t.track_from_enu_m, t.center_enu_m), pitch, 0.5
         # loiter, clockwise seen from above
         dx, dy = self.p[0] - t.center_enu_m[0], self.p[1] - t.center_enu_m[1]
         r = math.hypot(dx, dy)

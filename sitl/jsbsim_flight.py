@@ -24,6 +24,7 @@ from companion import frames
 from companion.constants import FT_TO_M
 from companion.envelope import load_envelope
 from sitl import control
+from sitl.l1_guidance import l1_roll_target
 from sitl.jsbsim_sim import GeodeticOrigin, InitialCondition, JsbsimSim, SimState
 from sitl.mavlink_surface import NavTarget, VehicleState
 from sitl.params import ParamSpec, ParamTable
@@ -131,6 +132,8 @@ class JsbsimFlight:
                 if target.kind == "loiter":
                     roll = control.loiter_guidance(st.position_enu_m, v, target.center_enu_m, target.radius_m,
                                                    LOITER_DIRECTION)
+                elif target.kind == "waypoint":
+                    roll = l1_roll_target(st.position_enu_m, v, target.track_from_enu_m, target.center_enu_m)
                 self._nav_out = (roll, pitch, thr)
             self._nav_count += 1
             cmd = self.att.update(*self._nav_out, st)

@@ -32,7 +32,9 @@ import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from companion import frames  # noqa: E402
-from sitl.params import STREAM_RATE_PARAMS, ParamRejected, ParamTable  # noqa: E402
+from sitl.params import STREAM_RATE_PARAMS, ParamRejected, ParamSpec, ParamTable  # noqa: E402
+from sitl import dialects, waypoints  # noqa: E402
+from sitl.link_rates import LinkRates  # noqa: E402
 
 # --------------------------------------------------------------------------- modes
 #: ArduPlane custom_mode numbers (ArduPlane's Mode::Number).
@@ -52,6 +54,7 @@ SUPPORTED_MODES: dict[int, str] = {
     MODE_RTL: "RTL",
     MODE_LOITER: "LOITER",
     MODE_GUIDED: "GUIDED",
+    MODE_AUTO: "AUTO",
 }
 MODE_BY_NAME: dict[str, int] = {v: k for k, v in SUPPORTED_MODES.items()}
 
@@ -86,6 +89,10 @@ COUNTER_NAMES: tuple[str, ...] = (
     "handler_ex",   # exceptions caught in handlers (should stay 0)
     "ls_bad",       # malformed lockstep datagrams
     "guid_tmo",     # guided setpoint timeouts (fallbacks to LOITER)
+    "mis_rej",      # mission uploads refused or cancelled
+    "ofb_rej",      # px4 dialect: switches to OFFBOARD refused (no setpoint stream > 2 Hz)
+    "ofb_loss",     # px4 dialect: OFFBOARD setpoint losses (COM_OF_LOSS_T fallbacks)
+    "arm_rej",      # disarm refused while flying (not forced with 21196)
 )
 
 #: Signing counters (only when a signing key is configured; stats() and the process stats).
@@ -122,7 +129,7 @@ _HEALTH_ONLY = mavlink.MAV_SYS_STATUS_GEOFENCE
 #: REQUEST_DATA_STREAM groups (ArduPilot's SRn_* groups) -> messages.
 DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
     mavlink.MAV_DATA_STREAM_RAW_SENSORS: ("GPS_RAW_INT",),
-    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: ("SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE"),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: ("SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE", "MISSION_CURRENT"),
     mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
     mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
     mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
@@ -141,6 +148,19 @@ FLIGHT_SW_VERSION: int = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VER
 
 #: Fixed epoch for SYSTEM_TIME in lockstep (2026-01-01T00:00:00Z), microseconds.
 DEFAULT_EPOCH_US: int = 1_767_225_600_000_000
+
+#: ArduPlane's "force" value of COMPONENT_ARM_DISARM param2 (skips the in-flight disarm check).
+ARM_FORCE_MAGIC: float = 21196.0
+#: The aircraft counts as flying (disarm refused unless forced) above this airspeed (m/s)
+#: and this height above home (m); ArduPlane's is_flying() uses airspeed and ground speed.
+FLYING_AIRSPEED_MPS: float = 8.0
+FLYING_HEIGHT_M: float = 5.0
+#: PX4 dialect parameters (PX4's names, defaults and ranges).
+PX4_PARAMS: tuple = (
+    ParamSpec("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "px4: OFFBOARD setpoint loss timeout"),
+    ParamSpec("COM_OBL_RC_ACT", 0.0, 0.0, 7.0, "", "px4: action after offboard loss: 0 Position, "
+              "2 Manual, 3 Return, 5 Hold (others: Hold)"),
+)
 
 
 # --------------------------------------------------------------------------- records
@@ -181,7 +201,10 @@ class NavTarget:
       * ``"attitude"`` - hold ``roll_rad``, ``pitch_rad``, ``throttle`` (GUIDED setpoint)
       * ``"level"``    - wings level, hold ``alt_m`` and ``airspeed_mps`` (FBWA without sticks)
       * ``"loiter"``   - circle ``center_enu_m`` (x, y), radius ``radius_m``, at ``alt_m``
-        (ENU z, m) and ``airspeed_mps`` (LOITER, RTL, GUIDED without setpoint)
+        (ENU z, m) and ``airspeed_mps`` (LOITER, RTL, GUIDED without setpoint or about a
+        guided point, AUTO loiter items)
+      * ``"waypoint"`` - follow the leg ``track_from_enu_m -> center_enu_m`` (L1,
+        :mod:`sitl.l1_guidance`) at ``alt_m`` and ``airspeed_mps`` (AUTO)
     ``armed`` False means throttle is forced to 0 (the inner loops still fly).
     """
 
@@ -194,6 +217,8 @@ class NavTarget:
     radius_m: float = 0.0
     alt_m: float = 0.0
     airspeed_mps: float = 0.0
+    #: ``"waypoint"`` only: start (E, N m) of the leg that ends at ``center_enu_m`` (L1 guidance)
+    track_from_enu_m: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass
@@ -375,6 +400,11 @@ class SurfaceConfig:
     signing_key: bytes | None = None
     #: initial signing timestamp, 10 us ticks since 2015 (the process passes the wall clock)
     signing_timestamp: int = 0
+    #: this autopilot's EKF origin (lat deg, lon deg, alt m AMSL): LOCAL_POSITION_NED, HOME_POSITION
+    #: x/y/z and GPS_GLOBAL_ORIGIN refer to it; None: the mission origin (origin_*)
+    ekf_origin: tuple[float, float, float] | None = None
+    #: "ardupilot" (ArduPlane) or "px4" (PX4's documented offboard rules emulated, sitl.dialects)
+    dialect: str = "ardupilot"
 
 
 class AutopilotSurface:
@@ -389,6 +419,18 @@ class AutopilotSurface:
         self.params.force("HOME_LAT", cfg.origin_lat_deg)
         self.params.force("HOME_LON", cfg.origin_lon_deg)
         self.params.force("HOME_ALT", cfg.origin_alt_m)
+        if cfg.dialect not in dialects.DIALECTS:
+            raise ValueError(f"dialect must be one of {sorted(dialects.DIALECTS)}, got {cfg.dialect!r}")
+        self.dialect = dialects.DIALECTS[cfg.dialect]
+        if self.dialect is dialects.PX4:
+            for spec in PX4_PARAMS:
+                if spec.name not in self.params:
+                    self.params.add(spec)
+        #: PX4 offboard control signal (setpoint arrival times; px4 dialect only)
+        self.offboard = dialects.OffboardSignal()
+        org = (cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m)
+        self.ekf_origin = tuple(float(v) for v in cfg.ekf_origin) if cfg.ekf_origin is not None else org
+        self._ekf_is_origin = self.ekf_origin == org
         self.sysid = int(cfg.sysid)
         self.counters: dict[str, int] = {k: 0 for k in COUNTER_NAMES}
         #: valid messages without a handler, by type; unsupported commands, by id (diagnostics)
@@ -415,9 +457,17 @@ class AutopilotSurface:
         #: (x, y, z) ENU of home in the local frame (the origin unless DO_SET_HOME)
         self.home_enu_m = (0.0, 0.0, 0.0)
         self.home_geo = (cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m)
+        #: the default link's scheduler (--out addresses, callers naming no link)
         self.streams = StreamScheduler()
+        #: per-link rate tables (sitl.link_rates); the link of the message being handled
+        self.links = LinkRates(self.streams)
+        self._link = None
         #: message name -> interval override from SET_MESSAGE_INTERVAL (-1 off); absent: param rate
-        self.interval_override_us: dict[str, int] = {}
+        self.interval_override_us: dict[str, int] = self.links.default_overrides
+        #: missions (sitl.waypoints): protocol + AUTO sequencer; GUIDED position target (ENU m)
+        self.mission = waypoints.MissionProtocol(self.mav, self.counters)
+        self.auto = waypoints.AutoSequencer(self.mission, self._item_enu)
+        self.guided_target_enu: tuple[float, float, float] | None = None
         self._outbox: list = []
         self._param_version = 0
         self._geo_memo: tuple | None = None
@@ -439,24 +489,30 @@ class AutopilotSurface:
             "HOME_POSITION": self._home_position,
             "AUTOPILOT_VERSION": self._autopilot_version,
             "NAMED_VALUE_INT": self._stats_messages,
+            "GPS_GLOBAL_ORIGIN": self._gps_global_origin,
+            "MISSION_CURRENT": self._mission_current,
         }
         for pname in STREAM_RATE_PARAMS:
             self._apply_stream_param(pname)
         self.params.on_change(self._on_param)
         self.statustext(mavlink.MAV_SEVERITY_INFO, f"Skyweave SITL sysid {self.sysid} "
-                        f"{SUPPORTED_MODES[self.mode]}")
+                        f"{self._mode_name(self.mode)}")
+        if self.dialect is dialects.PX4:
+            self.statustext(mavlink.MAV_SEVERITY_INFO, "PX4 offboard rules emulated (not PX4)")
 
     # ------------------------------------------------------------------ params
     def _apply_stream_param(self, pname: str) -> None:
         name = STREAM_RATE_PARAMS[pname]
-        if name in self.interval_override_us:
+        if name in self.links.overrides(self._link):
             return
-        self.streams.set_rate_hz(name, self.params.get(pname), self.now_us)
+        self.links.scheduler(self._link).set_rate_hz(name, self.params.get(pname), self.now_us)
 
     def _on_param(self, name: str, value: float) -> None:
+        """A parameter changed; an SR_* change applies to the link that sent it only
+        (the default link when the change came from no link: start-up, in-process)."""
         self._param_version += 1
         if name in STREAM_RATE_PARAMS:
-            self.interval_override_us.pop(STREAM_RATE_PARAMS[name], None)
+            self.links.overrides(self._link).pop(STREAM_RATE_PARAMS[name], None)
             self._apply_stream_param(name)
 
     @property
@@ -480,17 +536,27 @@ class AutopilotSurface:
         return out
 
     # ------------------------------------------------------------------ mode machine
+    def _mode_name(self, mode: int) -> str:
+        return self.dialect.mode_name(mode, SUPPORTED_MODES.get(mode, str(mode)))
+
     def set_mode(self, mode: int, state: VehicleState | None, reason: str = "") -> bool:
+        """Change mode (False: not flown here, or AUTO without a mission, as ArduPlane refuses)."""
         if mode not in SUPPORTED_MODES:
             return False
         st = state or self._last_state
+        if mode == MODE_AUTO:
+            if not self.mission.has_mission() or st is None:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, "AUTO refused: no mission")
+                return False
+            self.auto.start(st.position_enu_m)
         self.mode = mode
         if st is not None:
             self.loiter_center = (float(st.position_enu_m[0]), float(st.position_enu_m[1]))
             self.hold_alt_m = float(st.position_enu_m[2])
         if mode == MODE_GUIDED:
             self.setpoint = None
-        self.statustext(mavlink.MAV_SEVERITY_INFO, f"Mode {SUPPORTED_MODES[mode]}{reason}")
+            self.guided_target_enu = None
+        self.statustext(mavlink.MAV_SEVERITY_INFO, f"Mode {self._mode_name(mode)}{reason}")
         #: (sim time s, mode name, reason) of every mode change (the stats; issue 8 failsafe checks)
         self.mode_log.append((self.now_us / 1e6, SUPPORTED_MODES[mode], reason.strip(" ()")))
         return True
@@ -505,12 +571,12 @@ class AutopilotSurface:
         # let the first one's freed address be reused by the third, and id() then matched a stale key
         # (a nondeterministic stale attitude; found with duplicated / delayed frames, issue 8)
         key = (self.mode, self.armed, self.setpoint, self.loiter_center, self.hold_alt_m,
-               self.home_enu_m, self._param_version)
+               self.home_enu_m, self._param_version, self.guided_target_enu, self.auto.leg)
         if key == self._nav_key and self.loiter_center is not None:
             return self._nav_cached
         t = self._nav_target(state)
         self._nav_key = (self.mode, self.armed, self.setpoint, self.loiter_center, self.hold_alt_m,
-                         self.home_enu_m, self._param_version)
+                         self.home_enu_m, self._param_version, self.guided_target_enu, self.auto.leg)
         self._nav_cached = t
         return t
 
@@ -533,6 +599,18 @@ class AutopilotSurface:
             sp = self.setpoint
             return NavTarget("attitude", self.armed, roll_rad=sp.roll_rad, pitch_rad=sp.pitch_rad,
                              throttle=sp.throttle)
+        if self.mode == MODE_GUIDED and self.guided_target_enu is not None:
+            # ArduPlane flies to a guided point and loiters about it (DO_REPOSITION, guided items)
+            g = self.guided_target_enu
+            return NavTarget("loiter", self.armed, center_enu_m=(g[0], g[1]), radius_m=radius, alt_m=g[2],
+                             airspeed_mps=cruise)
+        if self.mode == MODE_AUTO and self.auto.leg is not None:
+            leg = self.auto.leg
+            if leg.command == waypoints.NAV_LOITER_UNLIM:
+                return NavTarget("loiter", self.armed, center_enu_m=leg.to_enu_m[:2], radius_m=radius,
+                                 alt_m=leg.to_enu_m[2], airspeed_mps=cruise)
+            return NavTarget("waypoint", self.armed, center_enu_m=leg.to_enu_m[:2], alt_m=leg.to_enu_m[2],
+                             airspeed_mps=cruise, track_from_enu_m=leg.from_en_m)
         # LOITER, and GUIDED before its first setpoint (ArduPlane loiters there too)
         return NavTarget("loiter", self.armed, center_enu_m=self.loiter_center, radius_m=radius,
                          alt_m=self.hold_alt_m, airspeed_mps=cruise)
@@ -544,28 +622,84 @@ class AutopilotSurface:
     # ------------------------------------------------------------------ tick
     def tick(self, now_us: int, state: VehicleState) -> list:
         """Advance to ``now_us``: guided timeout, due streams, queued STATUSTEXT."""
+        common, per_link = self.tick_links(now_us, state)
+        return common + per_link.get(None, [])
+
+    def tick_links(self, now_us: int, state: VehicleState) -> tuple[list, dict]:
+        """Like :meth:`tick`, with the streams per link: ``(to_everyone, {link: streams})``;
+        link ``None`` is the default link (``--out`` addresses, peers without a table)."""
         self.now_us = int(now_us)
         self._last_state = state
-        if (self.mode == MODE_GUIDED and self.setpoint is not None
+        self._link = None
+        if self.mode == MODE_GUIDED and self.dialect is dialects.PX4:
+            self._px4_offboard_loss(state)
+        elif (self.mode == MODE_GUIDED and self.setpoint is not None
                 and self.now_us - self.setpoint.time_us >= self.guided_timeout_us):
             self.counters["guid_tmo"] += 1
             self.set_mode(MODE_LOITER, state, reason=f" (GUIDED setpoint timeout "
                           f"{self.params.get('GUID_TIMEOUT'):g}s t={self.now_us / 1e6:.3f})")
+        if self.mode == MODE_AUTO:
+            self._auto_step(state)
+        if self.mission.upload is not None:
+            self._outbox.extend(self.mission.tick(self.now_us))
         out = self._take_outbox() if self._outbox else []
-        for name in self.streams.due(self.now_us):
-            msg = self._builders[name](state, self.now_us)
-            if isinstance(msg, list):
-                out.extend(msg)
-            else:
-                out.append(msg)
-        return out
+        due = self.links.due(self.now_us)
+        if not due:
+            return out, {}
+        built: dict[str, list] = {}
+        per_link: dict = {}
+        for link, names in due.items():
+            msgs = per_link[link] = []
+            for name in names:
+                m = built.get(name)
+                if m is None:
+                    b = self._builders[name](state, self.now_us)
+                    m = built[name] = b if isinstance(b, list) else [b]
+                msgs.extend(m)
+        return out, per_link
+
+    def _auto_step(self, state: VehicleState) -> None:
+        """AUTO: waypoint reached -> MISSION_ITEM_REACHED; RTL items and mission end -> RTL."""
+        for kind, seq in self.auto.update(state.position_enu_m, self.params.get("WP_RADIUS")):
+            if kind == "reached":
+                self._outbox.append(self.mav.mission_item_reached_encode(seq))
+                self.statustext(mavlink.MAV_SEVERITY_INFO, f"Reached waypoint #{seq}")
+            elif kind == "rtl":
+                self.set_mode(MODE_RTL, state, reason=" (mission RTL)")
+            elif kind == "complete":
+                self.statustext(mavlink.MAV_SEVERITY_INFO, "Mission complete, changing mode to RTL")
+                self.set_mode(MODE_RTL, state, reason=" (mission end)")
+
+    def _px4_offboard_loss(self, state: VehicleState) -> None:
+        """px4: in OFFBOARD, no setpoint for COM_OF_LOSS_T -> the COM_OBL_RC_ACT action."""
+        tmo_us = int(round(self.params.get("COM_OF_LOSS_T") * 1e6))
+        if not self.offboard.lost(self.now_us, tmo_us):
+            return
+        act = int(self.params.get("COM_OBL_RC_ACT"))
+        target = dialects.PX4_LOSS_ACTIONS.get(act)
+        note = "" if target is not None else f" (action {act} not emulated: Hold)"
+        self.counters["ofb_loss"] += 1
+        self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Offboard signal lost{note}"[:50])
+        self.set_mode(target if target is not None else MODE_LOITER, state,
+                      reason=f" (offboard loss {self.params.get('COM_OF_LOSS_T'):g}s t={self.now_us / 1e6:.3f})")
 
     # ------------------------------------------------------------------ input
-    def handle_datagram(self, data: bytes, now_us: int) -> list:
-        """Decode one UDP datagram and handle every message in it (never raises)."""
+    def handle_datagram(self, data: bytes, now_us: int, link=None) -> list:
+        """Decode one UDP datagram and handle every message in it (never raises).
+
+        ``link`` names the sender (the process passes its UDP address): stream-rate requests
+        in the datagram change that link's rates only (:mod:`sitl.link_rates`).
+        """
         out = []
-        for msg in self.decoder.decode_datagram(data):
-            out.extend(self.handle(msg, now_us))
+        msgs = self.decoder.decode_datagram(data)
+        if msgs and link is not None:
+            self.links.touch(link)
+        for msg in msgs:
+            self._link = link
+            try:
+                out.extend(self.handle(msg, now_us))
+            finally:
+                self._link = None
         if self.signing_gate is not None:  # we send with at least the newest timestamp accepted
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, self.signing_gate.timestamp)
         return out
@@ -624,6 +758,7 @@ class AutopilotSurface:
                 self.counters["bad_setpt"] += 1
                 return
             thr = t
+        self.offboard.setpoint(self.now_us)  # PX4 counts the stream in any mode
         if self.mode != MODE_GUIDED:
             self.counters["ign_mode"] += 1
             return
@@ -637,18 +772,78 @@ class AutopilotSurface:
             self.counters["clamp_setp"] += 1
         self.counters["setpoints"] += 1
         self.setpoint = GuidedSetpoint(r_c, p_c, thr, self.now_us)
+        self.guided_target_enu = None
+
+    def request_mode(self, mode: int | None, reason: str = "") -> int:
+        """A mode change asked for over MAVLink: the MAV_RESULT (px4: OFFBOARD needs a setpoint stream)."""
+        if mode is None or mode not in SUPPORTED_MODES:
+            return mavlink.MAV_RESULT_FAILED
+        if (self.dialect is dialects.PX4 and mode == MODE_GUIDED and self.mode != MODE_GUIDED
+                and not self.offboard.streaming(self.now_us)):
+            self.counters["ofb_rej"] += 1
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if mode == self.mode and mode == MODE_GUIDED and self.dialect is dialects.PX4:
+            return mavlink.MAV_RESULT_ACCEPTED  # PX4: already in OFFBOARD, setpoints kept
+        return mavlink.MAV_RESULT_ACCEPTED if self.set_mode(mode, None, reason) else mavlink.MAV_RESULT_FAILED
+
+    # guided position targets --------------------------------------------------
+    def _geo_to_enu(self, lat: float, lon: float, alt: float, frame: int) -> tuple[float, float, float] | None:
+        """Mission-ENU point (m) of a global position; altitude relative to home in the
+        RELATIVE_ALT frames, AMSL in the GLOBAL frames; None for other frames or bad values."""
+        if not all(math.isfinite(v) for v in (lat, lon, alt)) or abs(lat) > 90 or abs(lon) > 180:
+            return None
+        if frame in waypoints.RELATIVE_FRAMES:
+            amsl = self.home_geo[2] + alt
+        elif frame in waypoints.AMSL_FRAMES:
+            amsl = alt
+        else:
+            return None
+        c = self.config
+        e, n, u = frames.geodetic_to_enu(lat, lon, amsl, c.origin_lat_deg, c.origin_lon_deg, c.origin_alt_m)
+        return float(e), float(n), float(u)
+
+    def _item_enu(self, item: waypoints.MissionItem) -> tuple[float, float, float]:
+        p = self._geo_to_enu(item.lat_deg, item.lon_deg, item.alt_m, item.frame)
+        if p is None:  # checked on upload; a positionless flown item holds the current point
+            st = self._last_state
+            return tuple(float(v) for v in st.position_enu_m) if st is not None else (0.0, 0.0, 100.0)
+        return p
+
+    def set_guided_target(self, target_enu: tuple[float, float, float]) -> None:
+        """Fly to ``target_enu`` (mission ENU, m) and loiter there (GUIDED, ArduPlane's guided point)."""
+        self.guided_target_enu = tuple(float(v) for v in target_enu)
+        self.setpoint = None
+        self.statustext(mavlink.MAV_SEVERITY_INFO, "Guided target set")
+
+    def _on_set_position_target_global_int(self, msg) -> None:
+        if not self._targets_me(msg, allow_broadcast=False):
+            return
+        if int(msg.type_mask) & 0b111:  # position ignored: velocity/accel targets not flown
+            self.counters["unhandled"] += 1
+            return
+        p = self._geo_to_enu(msg.lat_int / 1e7, msg.lon_int / 1e7, float(msg.alt), int(msg.coordinate_frame))
+        if p is None:
+            self.counters["bad_setpt"] += 1
+            return
+        if self.mode != MODE_GUIDED:
+            self.counters["ign_mode"] += 1
+            return
+        self.counters["setpoints"] += 1
+        self.guided_target_enu = p
+        self.setpoint = None
 
     # modes / commands --------------------------------------------------------
     def _on_set_mode(self, msg) -> None:
         if not self._targets_me(msg):
             return
-        ok = (msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self.set_mode(msg.custom_mode, None)
-        if not ok:
+        result = mavlink.MAV_RESULT_FAILED
+        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = self.request_mode(self.dialect.decode(msg.custom_mode))
+        if result != mavlink.MAV_RESULT_ACCEPTED:
             self.counters["bad_cmd"] += 1
         ts, tc = self._reply_target(msg)
-        self._outbox.append(self.mav.command_ack_encode(
-            mavlink.MAV_CMD_DO_SET_MODE,
-            mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED, 0, 0, ts, tc))
+        self._outbox.append(self.mav.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, result, 0, 0, ts, tc))
 
     def _on_command_long(self, msg) -> None:
         if not self._targets_me(msg):
@@ -671,22 +866,25 @@ class AutopilotSurface:
         result = M.MAV_RESULT_UNSUPPORTED
         follow: list = []
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] == 1.0:
-                if not self.armed:
-                    self.statustext(M.MAV_SEVERITY_INFO, "Throttle armed")
-                self.armed = True
-                result = M.MAV_RESULT_ACCEPTED
-            elif p[0] == 0.0:
-                if self.armed:
-                    self.statustext(M.MAV_SEVERITY_INFO, "Throttle disarmed")
-                self.armed = False
-                result = M.MAV_RESULT_ACCEPTED
-            else:
-                result = M.MAV_RESULT_DENIED
+            result = self._arm_disarm(p[0], p[1])
         elif cmd == M.MAV_CMD_DO_SET_MODE:
             # NaN / inf parameters are refused (int() of them raised: found by scripts/fuzz_links.py)
-            ok = math.isfinite(p[0]) and math.isfinite(p[1]) \
-                and (int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self.set_mode(int(p[1]), None)
+            result = M.MAV_RESULT_FAILED
+            if all(math.isfinite(v) for v in p[:3]) and int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                if self.dialect is dialects.PX4:  # param2 main mode, param3 sub mode (PX4's form)
+                    want = self.dialect.decode_main_sub(int(p[1]) & 0xFF, int(p[2]) & 0xFF)
+                else:
+                    want = self.dialect.decode(int(p[1]))
+                result = self.request_mode(want)
+        elif cmd == M.MAV_CMD_DO_REPOSITION:
+            result = self._reposition(msg, p)
+        elif cmd in (M.MAV_CMD_DO_SET_MISSION_CURRENT, M.MAV_CMD_MISSION_START):
+            seq = p[0] if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT else max(1.0, p[0])
+            ok = math.isfinite(seq) and self.mission.set_current(int(seq))
+            if ok and cmd == M.MAV_CMD_MISSION_START:
+                ok = self.request_mode(MODE_AUTO) == M.MAV_RESULT_ACCEPTED
+            elif ok and self.mode == MODE_AUTO and self._last_state is not None:
+                self.auto.start(self._last_state.position_enu_m)
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
         elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.set_mode(MODE_RTL, None)
@@ -697,11 +895,14 @@ class AutopilotSurface:
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_message_interval(p[0], p[1])
         elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            # MESSAGE_INTERVAL of the asking link: > 0 streaming, -1 off, 0 not available
             name = self._msg_name(p[0])
             if name is None:
+                if math.isfinite(p[0]) and 0 <= p[0] < 2**24:
+                    follow.append(self.mav.message_interval_encode(int(p[0]), 0))
                 result = M.MAV_RESULT_DENIED
             else:
-                interval = self.streams.interval_us.get(name, 0)
+                interval = self.links.scheduler(self._link).interval_us.get(name, 0)
                 follow.append(self.mav.message_interval_encode(int(p[0]), interval if interval else -1))
                 result = M.MAV_RESULT_ACCEPTED
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
@@ -741,18 +942,58 @@ class AutopilotSurface:
         if name is None or not math.isfinite(interval_us):
             return mavlink.MAV_RESULT_DENIED
         iv = int(interval_us)
+        over, sched = self.links.overrides(self._link), self.links.scheduler(self._link)
         if iv == 0:  # default rate
-            self.interval_override_us.pop(name, None)
+            over.pop(name, None)
             pname = next((k for k, v in STREAM_RATE_PARAMS.items() if v == name), None)
-            self.streams.set_rate_hz(name, self.params.get(pname) if pname else 0.0, self.now_us)
+            sched.set_rate_hz(name, self.params.get(pname) if pname else 0.0, self.now_us)
         elif iv < 0:
-            self.interval_override_us[name] = -1
-            self.streams.set_rate_hz(name, 0.0)
+            over[name] = -1
+            sched.set_rate_hz(name, 0.0)
         else:
             iv = max(iv, 1000)  # at most 1 kHz
-            self.interval_override_us[name] = iv
-            self.streams.set_interval_us(name, iv, self.now_us)
+            over[name] = iv
+            sched.set_interval_us(name, iv, self.now_us)
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def _arm_disarm(self, arm: float, force: float) -> int:
+        """COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm; disarming while flying is refused
+        (MAV_RESULT_FAILED) unless param2 is 21196, as ArduPlane does."""
+        M = mavlink
+        if arm == 1.0:
+            if not self.armed:
+                self.statustext(M.MAV_SEVERITY_INFO, "Throttle armed")
+            self.armed = True
+            return M.MAV_RESULT_ACCEPTED
+        if arm != 0.0:
+            return M.MAV_RESULT_DENIED
+        st = self._last_state
+        flying = st is not None and st.airspeed_mps > FLYING_AIRSPEED_MPS \
+            and float(st.position_enu_m[2]) - self.home_enu_m[2] > FLYING_HEIGHT_M
+        if self.armed and flying and force != ARM_FORCE_MAGIC:
+            self.counters["arm_rej"] += 1
+            self.statustext(M.MAV_SEVERITY_WARNING, "Disarm refused: flying (force: param2 21196)")
+            return M.MAV_RESULT_FAILED
+        if self.armed:
+            self.statustext(M.MAV_SEVERITY_INFO, "Throttle disarmed")
+        self.armed = False
+        return M.MAV_RESULT_ACCEPTED
+
+    def _reposition(self, msg, p: list[float]) -> int:
+        """DO_REPOSITION (COMMAND_INT, frame of the message): fly to and loiter at x/y/z; accepted in
+        GUIDED, or from any mode with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (param2 bit 0)."""
+        M = mavlink
+        if msg.get_type() != "COMMAND_INT":
+            return M.MAV_RESULT_UNSUPPORTED  # as ArduPlane: COMMAND_INT only (the frame is needed)
+        target = self._geo_to_enu(p[4], p[5], p[6], int(msg.frame))
+        if target is None:
+            return M.MAV_RESULT_DENIED
+        change = math.isfinite(p[1]) and int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+        if self.mode != MODE_GUIDED:
+            if not change or self.request_mode(MODE_GUIDED) != M.MAV_RESULT_ACCEPTED:
+                return M.MAV_RESULT_DENIED
+        self.set_guided_target(target)
+        return M.MAV_RESULT_ACCEPTED
 
     def _set_home(self, p: list[float]) -> int:
         st = self._last_state
@@ -784,14 +1025,15 @@ class AutopilotSurface:
         if not names:
             self.counters["bad_cmd"] += 1
             return
+        over, sched = self.links.overrides(self._link), self.links.scheduler(self._link)
         for name in names:
             hz = rate if on else 0.0
             if hz > 0:
-                self.interval_override_us[name] = int(1e6 / hz)
-                self.streams.set_rate_hz(name, hz, self.now_us)
+                over[name] = int(1e6 / hz)
+                sched.set_rate_hz(name, hz, self.now_us)
             else:
-                self.interval_override_us[name] = -1
-                self.streams.set_rate_hz(name, 0.0)
+                over[name] = -1
+                sched.set_rate_hz(name, 0.0)
 
     def _on_autopilot_version_request(self, msg) -> None:
         if self._targets_me(msg):
@@ -842,26 +1084,53 @@ class AutopilotSurface:
             self.statustext(mavlink.MAV_SEVERITY_WARNING, str(exc)[:50])
         self._outbox.append(self._param_value(self.params.index_of(name)))
 
-    # missions: none stored; answer the protocol so that GCSs finish their download
+    # missions (sitl.waypoints): upload, download, clear, set current; guided items
     def _on_mission_request_list(self, msg) -> None:
-        if not self._targets_me(msg):
-            return
-        ts, tc = self._reply_target(msg)
-        self._outbox.append(self.mav.mission_count_encode(ts, tc, 0, getattr(msg, "mission_type", 0)))
+        if self._targets_me(msg):
+            self._outbox.extend(self.mission.on_request_list(msg))
 
     def _on_mission_clear_all(self, msg) -> None:
-        if not self._targets_me(msg):
-            return
-        ts, tc = self._reply_target(msg)
-        self._outbox.append(self.mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_ACCEPTED,
-                                                        getattr(msg, "mission_type", 0)))
+        if self._targets_me(msg):
+            self._outbox.extend(self.mission.on_clear_all(msg))
+            if self.mode == MODE_AUTO:
+                self.auto.leg = None  # nothing left to fly: loiter where we are
 
     def _on_mission_count(self, msg) -> None:
+        if self._targets_me(msg):
+            self._outbox.extend(self.mission.on_count(msg, self.now_us))
+
+    def _on_mission_request(self, msg) -> None:
+        if self._targets_me(msg):
+            self._outbox.extend(self.mission.on_request(msg))
+
+    def _on_mission_set_current(self, msg) -> None:
         if not self._targets_me(msg):
             return
+        if self.mission.set_current(int(msg.seq)):
+            if self.mode == MODE_AUTO and self._last_state is not None:
+                self.auto.start(self._last_state.position_enu_m)
+            self._outbox.append(self.mission.current_message())
+        else:
+            self.counters["bad_cmd"] += 1
+
+    def _on_mission_item(self, msg) -> None:
+        """MISSION_ITEM(_INT): an upload item, or (current == 2) a guided point as ArduPlane takes
+        it: accepted in GUIDED only (MISSION_ACK ACCEPTED / ERROR)."""
+        if not self._targets_me(msg):
+            return
+        if int(msg.current) != 2:
+            self._outbox.extend(self.mission.on_item(msg, self.now_us))
+            return
         ts, tc = self._reply_target(msg)
-        self._outbox.append(self.mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_UNSUPPORTED,
-                                                        getattr(msg, "mission_type", 0)))
+        item = waypoints.item_from_message(msg)
+        target = self._geo_to_enu(item.lat_deg, item.lon_deg, item.alt_m, item.frame)
+        ok = target is not None and self.mode == MODE_GUIDED and item.command == waypoints.NAV_WAYPOINT
+        if ok:
+            self.set_guided_target(target)
+        else:
+            self.counters["bad_cmd"] += 1
+        self._outbox.append(self.mav.mission_ack_encode(
+            ts, tc, mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_ERROR, 0))
 
     def _on_ftp(self, msg) -> None:
         """MAVLink FTP is not offered: NAK every request so that GCSs fall back at once
@@ -899,6 +1168,13 @@ class AutopilotSurface:
         "MISSION_REQUEST_LIST": _on_mission_request_list,
         "MISSION_CLEAR_ALL": _on_mission_clear_all,
         "MISSION_COUNT": _on_mission_count,
+        "MISSION_ITEM_INT": _on_mission_item,
+        "MISSION_ITEM": _on_mission_item,
+        "MISSION_REQUEST_INT": _on_mission_request,
+        "MISSION_REQUEST": _on_mission_request,
+        "MISSION_SET_CURRENT": _on_mission_set_current,
+        "MISSION_ACK": _on_ignore,
+        "SET_POSITION_TARGET_GLOBAL_INT": _on_set_position_target_global_int,
         "FILE_TRANSFER_PROTOCOL": _on_ftp,
         "HEARTBEAT": _on_ignore,
         "SYSTEM_TIME": _on_ignore,
@@ -923,16 +1199,18 @@ class AutopilotSurface:
             bm |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
             bm |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if self.mode in (MODE_GUIDED, MODE_RTL, MODE_LOITER):
+        if self.mode in (MODE_GUIDED, MODE_RTL, MODE_LOITER, MODE_AUTO):
             bm |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.mode == MODE_AUTO:
+            bm |= M.MAV_MODE_FLAG_AUTO_ENABLED
         if self.armed:
             bm |= M.MAV_MODE_FLAG_SAFETY_ARMED
         return bm
 
     def _heartbeat(self, st, now_us):
         status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
-        return self.mav.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                         self.base_mode(), self.mode, status, 3)
+        return self.mav.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, self.dialect.autopilot,
+                                         self.base_mode(), self.dialect.encode(self.mode), status, 3)
 
     def _sys_status(self, st, now_us):
         errors = min(65535, self.counters["bad_frames"] + self.counters["trunc"])
@@ -948,8 +1226,20 @@ class AutopilotSurface:
         return self.mav.attitude_quaternion_encode(now_us // 1000, q[0], q[1], q[2], q[3],
                                                    st.rollspeed_rps, st.pitchspeed_rps, st.yawspeed_rps)
 
+    def _ekf_enu(self, p_enu: np.ndarray) -> np.ndarray:
+        """A mission-ENU point (m) in this autopilot's EKF-origin ENU frame (m).
+
+        Via the geodetic position (flat-earth, companion.frames, as ArduPilot's
+        Location::get_distance_NED); the identity when the EKF origin is the mission origin.
+        """
+        p = np.asarray(p_enu, dtype=float)
+        if self._ekf_is_origin:
+            return p
+        lat, lon, alt = self._geodetic(p_enu)
+        return frames.geodetic_to_enu(lat, lon, alt, *self.ekf_origin)
+
     def _local_position(self, st, now_us):
-        p = frames.enu_to_ned(np.asarray(st.position_enu_m, dtype=float))
+        p = frames.enu_to_ned(self._ekf_enu(st.position_enu_m))
         v = frames.enu_to_ned(np.asarray(st.velocity_enu_mps, dtype=float))
         return self.mav.local_position_ned_encode(now_us // 1000, float(p[0]), float(p[1]), float(p[2]),
                                                   float(v[0]), float(v[1]), float(v[2]))
@@ -987,9 +1277,17 @@ class AutopilotSurface:
     def _ext_state(self, st, now_us):
         return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR)
 
+    def _gps_global_origin(self, st, now_us):
+        lat, lon, alt = self.ekf_origin
+        return self.mav.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                                 int(round(alt * 1000)), now_us)
+
+    def _mission_current(self, st, now_us):
+        return self.mission.current_message()
+
     def _home_position(self, st, now_us):
         lat, lon, alt = self.home_geo
-        e, n, u = self.home_enu_m
+        e, n, u = (float(v) for v in self._ekf_enu(np.array(self.home_enu_m, dtype=float)))
         return self.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
                                              n, e, -u, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, now_us)
 

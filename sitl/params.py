@@ -58,6 +58,9 @@ STREAM_RATE_PARAMS: dict[str, str] = {
     "SR_GPS_RAW": "GPS_RAW_INT",
     "SR_EXT_STATE": "EXTENDED_SYS_STATE",
     "SR_STATS": "NAMED_VALUE_INT",
+    "SR_HOME_POS": "HOME_POSITION",
+    "SR_GPS_ORIGIN": "GPS_GLOBAL_ORIGIN",
+    "SR_MISSION_CUR": "MISSION_CURRENT",
 }
 
 
@@ -88,6 +91,11 @@ def default_specs() -> list[ParamSpec]:
         ParamSpec("SR_GPS_RAW", 2.0, **rate),
         ParamSpec("SR_EXT_STATE", 1.0, **rate),
         ParamSpec("SR_STATS", 0.0, **rate),
+        ParamSpec("SR_HOME_POS", 0.5, **rate),
+        ParamSpec("SR_GPS_ORIGIN", 0.5, **rate),
+        ParamSpec("SR_MISSION_CUR", 1.0, **rate),
+        ParamSpec("WP_RADIUS", 90.0, 1.0, 1000.0, "m",
+                  "AUTO: a waypoint is reached within this distance or when its finish line is crossed"),
     ]
 
 
