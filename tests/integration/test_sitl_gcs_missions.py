@@ -8,6 +8,7 @@ path from GLOBAL_POSITION_INT and the MISSION_ITEM_REACHED messages. Realtime cl
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import subprocess
@@ -23,6 +24,7 @@ from sitl.mavlink_surface import MODE_RTL
 from tests.integration.test_sitl_gcs import _Lines, _mavproxy_exe
 
 pytestmark = pytest.mark.sitl
+log = logging.getLogger(__name__)
 
 ORIGIN = (47.397742, 8.545594, 0.0)
 SPEED = 4.0
@@ -106,8 +108,12 @@ def test_mavproxy_guided_and_wp_load_are_flown(tmp_path):
                          90.0), obs.enu[-1:]
         obs.poll(40.0 / SPEED)  # 40 s of loiter: stays about the point, at the commanded height
         tail = [r for r in obs.enu if r[0] >= obs.enu[-1][0] - 20.0]
-        assert max(math.hypot(e - GUIDED_ENU[0], n - GUIDED_ENU[1]) for _, e, n, _ in tail) <= LOITER_RADIUS_M + 30.0
-        assert abs(np.mean([u for *_, u in tail]) - GUIDED_ENU[2]) <= 10.0
+        r_max = max(math.hypot(e - GUIDED_ENU[0], n - GUIDED_ENU[1]) for _, e, n, _ in tail)
+        alt_mean = float(np.mean([u for *_, u in tail]))
+        log.info("guided: last 20 s max distance %.1f m from the point, mean height %.1f m (asked %.0f)",
+                 r_max, alt_mean, GUIDED_ENU[2])
+        assert r_max <= LOITER_RADIUS_M + 30.0
+        assert abs(alt_mean - GUIDED_ENU[2]) <= 10.0
         # --- wp load of a 4-point mission (QGC WPL 110: home + 4 waypoints), then AUTO
         rows = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{ORIGIN[0]:.7f}\t{ORIGIN[1]:.7f}\t{ORIGIN[2]:.2f}\t1"]
         for i, p in enumerate(MISSION_ENU, start=1):
@@ -121,6 +127,8 @@ def test_mavproxy_guided_and_wp_load_are_flown(tmp_path):
         t_auto = obs.enu[-1][0]
         assert obs.until(lambda: obs.reached[-1:] == [4], 200.0), (obs.reached, obs.enu[-1:])
         assert obs.reached == [1, 2, 3, 4]
+        log.info("AUTO: closest approach per waypoint %s m, mission flown in %.1f s (sim)",
+                 [round(obs.closest(p, t_auto), 1) for p in MISSION_ENU], obs.enu[-1][0] - t_auto)
         for p in MISSION_ENU:  # each waypoint passed within the acceptance radius (+10 m: 4 Hz samples)
             assert obs.closest(p, t_auto) <= WP_RADIUS_M + 10.0, (p, obs.closest(p, t_auto))
         assert obs.until(lambda: obs.mode == MODE_RTL, 20.0)  # mission end: RTL, as ArduPlane
