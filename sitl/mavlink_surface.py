@@ -826,6 +826,7 @@ class AutopilotSurface:
         if p is None:
             self.counters["bad_setpt"] += 1
             return
+        self.offboard.setpoint(self.now_us)  # PX4: position setpoints feed the offboard signal too
         if self.mode != MODE_GUIDED:
             self.counters["ign_mode"] += 1
             return

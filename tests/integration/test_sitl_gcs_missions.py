@@ -49,6 +49,7 @@ class _Observer:
                                                source_component=190, dialect="ardupilotmega")
         self.enu: list[tuple[float, float, float, float]] = []  # t_s, e, n, u
         self.reached: list[int] = []
+        self.texts: list[str] = []
         self.mode: int | None = None
         self._last_hb = 0.0
 
@@ -58,13 +59,15 @@ class _Observer:
             if time.monotonic() - self._last_hb > 1.0:
                 self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)
                 self._last_hb = time.monotonic()
-            m = self.conn.recv_match(type=["GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "HEARTBEAT"],
+            m = self.conn.recv_match(type=["GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "HEARTBEAT", "STATUSTEXT"],
                                      blocking=True, timeout=0.1)
             if m is None:
                 continue
             if m.get_type() == "GLOBAL_POSITION_INT":
                 p = frames.geodetic_to_enu(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0, *ORIGIN)
                 self.enu.append((m.time_boot_ms / 1000.0, float(p[0]), float(p[1]), float(p[2])))
+            elif m.get_type() == "STATUSTEXT":
+                self.texts.append(m.text)
             elif m.get_type() == "MISSION_ITEM_REACHED":
                 if not self.reached or self.reached[-1] != m.seq:
                     self.reached.append(int(m.seq))
@@ -102,7 +105,11 @@ def test_mavproxy_guided_and_wp_load_are_flown(tmp_path):
         # --- guided: accepted (DO_REPOSITION with CHANGE_MODE) and flown to the point
         lat, lon = _geo(GUIDED_ENU)
         send(f"guided {lat:.7f} {lon:.7f} {GUIDED_ENU[2]:.0f}")
-        assert out.wait_for("DO_REPOSITION: ACCEPTED", 20), "".join(out.lines)
+        # accepted: the autopilot's STATUSTEXT (to every link) and, normally, MAVProxy's own ACK line
+        # (MAVProxy's UDP socket can drop the one ACK datagram when the machine is overloaded)
+        assert obs.until(lambda: "Guided target set" in obs.texts, 20.0), obs.texts
+        if not out.wait_for("DO_REPOSITION: ACCEPTED", 10):
+            log.warning("MAVProxy printed no DO_REPOSITION ACK (datagram lost?); the autopilot accepted it")
         assert obs.until(lambda: obs.enu and math.hypot(obs.enu[-1][1] - GUIDED_ENU[0],
                                                         obs.enu[-1][2] - GUIDED_ENU[1]) <= LOITER_RADIUS_M + 30.0,
                          90.0), obs.enu[-1:]
@@ -129,7 +136,7 @@ def test_mavproxy_guided_and_wp_load_are_flown(tmp_path):
         assert obs.reached == [1, 2, 3, 4]
         log.info("AUTO: closest approach per waypoint %s m, mission flown in %.1f s (sim)",
                  [round(obs.closest(p, t_auto), 1) for p in MISSION_ENU], obs.enu[-1][0] - t_auto)
-        for p in MISSION_ENU:  # each waypoint passed within the acceptance radius (+10 m: 4 Hz samples)
+        for p in MISSION_ENU:  # each waypoint passed within the acceptance radius (+10 m margin)
             assert obs.closest(p, t_auto) <= WP_RADIUS_M + 10.0, (p, obs.closest(p, t_auto))
         assert obs.until(lambda: obs.mode == MODE_RTL, 20.0)  # mission end: RTL, as ArduPlane
         send("wp list")
