@@ -251,3 +251,42 @@ def test_l1_turns_towards_the_track():
     assert l1_reference_point((0.0, 0.0), (0.0, -1000.0), (0.0, 1000.0), 100.0) == pytest.approx((0.0, 100.0))
     assert l1_reference_point((500.0, 0.0), (0.0, -1000.0), (0.0, 1000.0), 100.0) == pytest.approx((0.0, 0.0))
     assert l1_reference_point((0.0, 950.0), (0.0, -1000.0), (0.0, 1000.0), 100.0) == (0.0, 1000.0)
+
+
+def _run_recorded() -> list[bytes]:
+    """One scripted in-process run (two links, mission upload, AUTO): every message sent, packed."""
+    r = _Rig()
+    other = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    r.ap.handle_datagram(bytes(other.request_data_stream_encode(1, 1, 10, 4, 1).pack(other)), 0, link=("b", 2))
+    _upload(r)
+    r.fly(0.1)
+    r.feed(r.g.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MODE_AUTO, 0, 0, 0, 0, 0))
+    out: list[bytes] = []
+    for _ in range(12 * RATE_HZ):
+        r.k += 1
+        st = r.fl.state()
+        common, per = r.ap.tick_links(r.now_us, st)
+        for m in common + [m for link in sorted(per, key=str) for m in per[link]]:
+            out.append(bytes(m.pack(r.ap.mav)))
+        r.fl.step(r.ap.nav_target(st))
+    return out
+
+
+def test_same_inputs_same_telemetry():
+    a, b = _run_recorded(), _run_recorded()
+    assert len(a) > 1000 and a == b
+
+
+def test_origin_options_parse_and_bad_ones_exit_2(capsys):
+    from sitl.autopilot import main, parse_geodetic
+
+    assert parse_geodetic(["47.1,8.2,400"], "--origin") == (47.1, 8.2, 400.0)
+    assert parse_geodetic(["47.1", "8.2", "400"], "--origin") == (47.1, 8.2, 400.0)
+    for bad in (["47.1,8.2"], ["91,8,0"], ["a,b,c"], ["nan,8,0"]):
+        with pytest.raises(ValueError, match="--origin"):
+            parse_geodetic(bad, "--origin")
+    with pytest.raises(SystemExit) as e:
+        main(["--ekf-origin", "47.1,200,0", "--model", "kinematic"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --ekf-origin: out of range: 47.1, 200.0, 0.0"]
