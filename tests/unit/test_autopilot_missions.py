@@ -126,7 +126,11 @@ def test_auto_flies_each_waypoint_then_rtl():
             d = math.dist(st.position_enu_m[:2], leg.to_enu_m[:2])
             closest[leg.seq] = min(closest.get(leg.seq, 1e9), d)
 
-    out = r.fly(200.0, each)
+    out = []
+    for _ in range(40):  # at most 200 s; the mission takes about 105 s
+        out += r.fly(5.0, each)
+        if r.ap.mode != MODE_AUTO:
+            break
     reached = [m.seq for m in out if m.get_type() == "MISSION_ITEM_REACHED"]
     assert reached == [1, 2, 3, 4]
     wp_radius = r.ap.params.get("WP_RADIUS")
