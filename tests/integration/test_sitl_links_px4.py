@@ -127,3 +127,41 @@ def test_px4_offboard_prestream_and_loss_timeout():
     assert st["counters"]["ofb_rej"] == 1 and st["counters"]["ofb_loss"] == 1
     t_loss = [t for t, name, why in st["mode_changes"] if "offboard loss" in why]
     assert len(t_loss) == 1
+
+
+def test_ekf_origin_option_moves_local_position_only():
+    import numpy as np
+
+    from companion import frames
+
+    origin = (47.397742, 8.545594, 0.0)
+    ekf = frames.enu_to_geodetic(np.array([300.0, -400.0, 0.0]), *origin)  # 500 m from the mission origin
+    proc = SitlProcess(clock="realtime", model="kinematic",
+                       extra_args=["--ekf-origin", f"{ekf[0]:.9f},{ekf[1]:.9f},{ekf[2]:.3f}"]).start()
+    c = _client(proc.port, 255)
+    try:
+        assert _hello(c) is not None, proc.log()
+        o = _wait(c, "GPS_GLOBAL_ORIGIN", 10)
+        assert o is not None and (o.latitude, o.longitude) == (int(round(ekf[0] * 1e7)), int(round(ekf[1] * 1e7)))
+        glob: dict[int, dict] = {}
+        pairs = []
+        deadline = time.monotonic() + 20
+        while len(pairs) < 20 and time.monotonic() < deadline:
+            m = c.recv_match(type=["GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"], blocking=True, timeout=0.2)
+            if m is None:
+                continue
+            seen = glob.setdefault(m.time_boot_ms, {})
+            seen[m.get_type()] = m
+            if len(seen) == 2:  # both messages of one physics step
+                pairs.append((seen["GLOBAL_POSITION_INT"], seen["LOCAL_POSITION_NED"]))
+        assert len(pairs) >= 20
+        for g, loc in pairs:
+            # the global fix seen from the EKF origin = LOCAL_POSITION_NED (tolerance 0.05 m: 1e-7 deg rounding)
+            enu = frames.geodetic_to_enu(g.lat / 1e7, g.lon / 1e7, g.alt / 1000.0, *ekf)
+            assert abs(loc.x - enu[1]) < 0.05 and abs(loc.y - enu[0]) < 0.05 and abs(loc.z + enu[2]) < 0.05
+            # and it is 400 m north / 300 m west of where the mission-origin frame puts it
+            m_enu = frames.geodetic_to_enu(g.lat / 1e7, g.lon / 1e7, g.alt / 1000.0, *origin)
+            assert abs((loc.x - m_enu[1]) - 400.0) < 0.1 and abs((loc.y - m_enu[0]) + 300.0) < 0.1
+    finally:
+        c.close()
+        proc.stop()
