@@ -1090,15 +1090,26 @@ class AutopilotSurface:
         if self._targets_me(msg):
             self._outbox.extend(self.mission.on_request_list(msg))
 
+    def _mission_changed(self, version_before: int) -> None:
+        """A new (or no) mission while in AUTO: fly the new one from item 1, or loiter here."""
+        if self.mission.version == version_before or self.mode != MODE_AUTO or self._last_state is None:
+            return
+        st = self._last_state
+        if not self.auto.start(st.position_enu_m):
+            self.loiter_center = (float(st.position_enu_m[0]), float(st.position_enu_m[1]))
+            self.hold_alt_m = float(st.position_enu_m[2])
+
     def _on_mission_clear_all(self, msg) -> None:
         if self._targets_me(msg):
+            v = self.mission.version
             self._outbox.extend(self.mission.on_clear_all(msg))
-            if self.mode == MODE_AUTO:
-                self.auto.leg = None  # nothing left to fly: loiter where we are
+            self._mission_changed(v)
 
     def _on_mission_count(self, msg) -> None:
         if self._targets_me(msg):
+            v = self.mission.version
             self._outbox.extend(self.mission.on_count(msg, self.now_us))
+            self._mission_changed(v)
 
     def _on_mission_request(self, msg) -> None:
         if self._targets_me(msg):
@@ -1120,7 +1131,9 @@ class AutopilotSurface:
         if not self._targets_me(msg):
             return
         if int(msg.current) != 2:
+            v = self.mission.version
             self._outbox.extend(self.mission.on_item(msg, self.now_us))
+            self._mission_changed(v)
             return
         ts, tc = self._reply_target(msg)
         item = waypoints.item_from_message(msg)

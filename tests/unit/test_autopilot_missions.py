@@ -294,3 +294,22 @@ def test_origin_options_parse_and_bad_ones_exit_2(capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: --ekf-origin: out of range: 47.1, 200.0, 0.0"]
+
+
+def test_new_mission_or_clear_while_in_auto():
+    r = _Rig()
+    _upload(r)
+    r.fly(0.1)
+    r.feed(r.g.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MODE_AUTO, 0, 0, 0, 0, 0))
+    r.fly(5.0)
+    assert r.ap.auto.leg.seq == 1
+    # a new two-waypoint mission: AUTO flies its item 1 at once
+    _upload(r, [POINTS[0], (-800.0, 800.0, 150.0)])
+    leg = r.ap.auto.leg
+    assert leg.seq == 1 and leg.to_enu_m == pytest.approx((-800.0, 800.0, 150.0), abs=0.05)
+    # cleared: loiter where the aircraft is
+    here = r.fl.state().position_enu_m.copy()
+    r.feed(r.g.mission_clear_all_encode(1, 1, 0))
+    assert r.ap.auto.leg is None and r.ap.mode == MODE_AUTO
+    t = r.ap.nav_target(r.fl.state())
+    assert t.kind == "loiter" and math.dist(t.center_enu_m, here[:2]) < 1.0
