@@ -71,13 +71,22 @@ class LinkRates:
         return self._over[link]
 
     def due(self, now_us: int) -> dict[Hashable | None, list[str]]:
-        """Message names due now, per link (``None``: the default link); empty lists left out."""
-        out: dict[Hashable | None, list[str]] = {}
-        names = self.default.due(now_us)
-        if names:
-            out[None] = names
-        for link, s in self._sched.items():
-            names = s.due(now_us)
+        """Message names due now, per link (``None``: the default link); empty lists left out.
+
+        Called every physics step: a scheduler is asked only once its earliest stream is due
+        (``_earliest_us``, the scheduler's own shortcut), and no dict is built when nothing is.
+        """
+        out = None
+        d = self.default
+        if now_us >= d._earliest_us:
+            names = d.due(now_us)
             if names:
-                out[link] = names
-        return out
+                out = {None: names}
+        for link, s in self._sched.items():
+            if now_us >= s._earliest_us:
+                names = s.due(now_us)
+                if names:
+                    if out is None:
+                        out = {}
+                    out[link] = names
+        return out if out is not None else {}

@@ -422,6 +422,7 @@ class AutopilotSurface:
         if cfg.dialect not in dialects.DIALECTS:
             raise ValueError(f"dialect must be one of {sorted(dialects.DIALECTS)}, got {cfg.dialect!r}")
         self.dialect = dialects.DIALECTS[cfg.dialect]
+        self._px4 = self.dialect is dialects.PX4
         if self.dialect is dialects.PX4:
             for spec in PX4_PARAMS:
                 if spec.name not in self.params:
@@ -623,7 +624,7 @@ class AutopilotSurface:
     def tick(self, now_us: int, state: VehicleState) -> list:
         """Advance to ``now_us``: guided timeout, due streams, queued STATUSTEXT."""
         common, per_link = self.tick_links(now_us, state)
-        return common + per_link.get(None, [])
+        return common + per_link[None] if None in per_link else common
 
     def tick_links(self, now_us: int, state: VehicleState) -> tuple[list, dict]:
         """Like :meth:`tick`, with the streams per link: ``(to_everyone, {link: streams})``;
@@ -631,7 +632,7 @@ class AutopilotSurface:
         self.now_us = int(now_us)
         self._last_state = state
         self._link = None
-        if self.mode == MODE_GUIDED and self.dialect is dialects.PX4:
+        if self.mode == MODE_GUIDED and self._px4:
             self._px4_offboard_loss(state)
         elif (self.mode == MODE_GUIDED and self.setpoint is not None
                 and self.now_us - self.setpoint.time_us >= self.guided_timeout_us):
