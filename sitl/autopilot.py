@@ -10,6 +10,9 @@ and the pure :class:`sitl.mavlink_surface.AutopilotSurface`. Port scheme
 
 with ``base_port`` 5760. ``--out HOST:PORT`` also streams to a fixed address
 (e.g. ``--out 127.0.0.1:14550`` for a QGroundControl listening on its default).
+Each peer has its own stream rates (its SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM / SR_*
+changes only its own); answers go to the peer that asked, STATUSTEXT and PARAM_VALUE to all
+(docs/sitl-autopilot.md).
 
 Loop per physics step (dt = 1/rate): ``state -> surface.tick (timeouts, streams)
 -> surface.nav_target -> flight.step``. MAVLink input is read between steps in

@@ -14,6 +14,12 @@ README section "SITL autopilot (MAVLink)". Deviations: after the guided timeout
 the mode becomes LOITER (ArduPlane stays in GUIDED and loiters about the guided
 point) so that the fallback shows in the heartbeat.
 
+Issue 12 (docs/sitl-autopilot.md): stream rates per link (:mod:`sitl.link_rates`; the process
+passes the sender as ``link``), missions and AUTO (:mod:`sitl.waypoints`), guided points
+(DO_REPOSITION, guided mission items, SET_POSITION_TARGET_GLOBAL_INT), the in-flight disarm
+check (force 21196), an EKF origin apart from the mission origin, and the ``px4`` dialect
+(:mod:`sitl.dialects`: PX4's documented offboard rules emulated, not PX4).
+
 Malformed input never raises out of this module: :class:`FrameDecoder` splits a
 UDP datagram into frames and counts bad ones; handlers count and drop wrong
 target systems, NaN / out-of-range setpoints and unknown commands.
