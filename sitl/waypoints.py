@@ -127,7 +127,8 @@ class MissionProtocol:
     """Stored mission, upload/download state, and the AUTO sequencer (see module doc).
 
     ``mav`` is the autopilot's ``pymavlink`` encoder; every handler returns the messages
-    to send. ``counters`` (shared with the surface) gets ``mis_rej`` for refused uploads.
+    to send. ``counters`` (shared with the surface) gets ``mis_rej`` for refused or cancelled
+    uploads and ``unhandled`` for items outside an upload (dropped).
     """
 
     def __init__(self, mav, counters: dict[str, int]) -> None:
@@ -178,10 +179,12 @@ class MissionProtocol:
         up = self.upload
         ts, tc = msg.get_srcSystem(), msg.get_srcComponent()
         if up is None or (ts, tc) != (up.sysid, up.compid) or int(getattr(msg, "mission_type", 0)) != 0:
+            self.counters["unhandled"] += 1  # no upload from this sender: dropped and counted
             return []
         seq = int(msg.seq)
         want = len(up.items)
         if seq != want:  # duplicate or out of order: ask again for the one we need
+            self.counters["unhandled"] += 1
             return [self._request(up, want)] if seq > want else []
         item = item_from_message(msg)
         result = check_item(item)

@@ -313,3 +313,10 @@ def test_new_mission_or_clear_while_in_auto():
     assert r.ap.auto.leg is None and r.ap.mode == MODE_AUTO
     t = r.ap.nav_target(r.fl.state())
     assert t.kind == "loiter" and math.dist(t.center_enu_m, here[:2]) < 1.0
+
+
+def test_items_outside_an_upload_are_dropped_and_counted():
+    r = _Rig()
+    before = r.ap.counters["unhandled"]
+    assert r.feed(_item(r.g, 3, POINTS[1])) == []
+    assert r.ap.counters["unhandled"] == before + 1 and r.ap.mission.items == []
