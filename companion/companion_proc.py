@@ -59,6 +59,7 @@ from companion.pipeline.sense import sense
 from companion.pipeline.types import PlanResult, Track
 from companion.records import UavState
 from companion.signing import load_key
+from companion.usage import UsageParser, guarded
 
 
 def _load_signing_key(path: str | None) -> bytes | None:
@@ -395,7 +396,7 @@ def truth_key(keys, uav_id: int) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = add_common_args(argparse.ArgumentParser(prog="skyweave-companion", description=__doc__.split("\n\n")[0]))
+    ap = add_common_args(UsageParser(prog="skyweave-companion", description=__doc__.split("\n\n")[0]))
     ap.add_argument("--uav-id", type=int, required=True, help="this UAV's id in the scenario")
     ap.add_argument("--mavlink", required=True,
                     help="pymavlink connection string: udpout:127.0.0.1:5760 (SITL), /dev/ttyAMA0,921600 (serial)")
@@ -407,7 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None, step_clock_factory: Callable[[float], StepClock] | None = None) -> int:
     """Run one companion. ``step_clock_factory(timeout_s)``: the simulation's lockstep clock of this
-    UAV's autopilot (only ``sitl.lockstep_companion`` passes one; a real autopilot has none)."""
+    UAV's autopilot (only ``sitl.lockstep_companion`` passes one; a real autopilot has none).
+    A usage error (bad flag, bad scenario) is one line ``error: <field>: <problem>``, exit 2."""
+    return guarded(lambda: _main(argv, step_clock_factory))
+
+
+def _main(argv, step_clock_factory) -> int:
     c = Companion(build_parser().parse_args(argv), step_clock_factory)
     prof = os.environ.get("SKYWEAVE_PROFILE_DIR")
     if prof:                    # diagnostics: cProfile of the companion loop

@@ -31,3 +31,7 @@ FT_TO_M: float = 0.3048
 
 #: Knots to m/s.
 KT_TO_MPS: float = 0.514444
+
+#: Physics (JSBSim) and autopilot step rate of the SITL, Hz: a guidance period ``dt_s`` must be a
+#: whole number of 1/120 s steps (companion.scenario.physics_steps).
+PHYSICS_RATE_HZ: float = 120.0

@@ -29,12 +29,12 @@ obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, realloca
 
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import replace
 
 import numpy as np
 
+from companion import events as ev
 from companion.awpf.env import DEFAULT_LOOKAHEAD_S
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
@@ -53,6 +53,7 @@ from companion.pipeline.track import (
     variances_for,
 )
 from companion.pipeline.types import MissionState, Track
+from companion.usage import UsageParser, guarded
 
 
 class Muav(MeshProcess):
@@ -122,21 +123,20 @@ class Muav(MeshProcess):
             last = self.latest.get(("state", u))
             if u in states:
                 if u in self._silent:
-                    self.events.append({"kind": "reports-restored", "time_s": t, "uav_id": u,
-                                        "silent_s": t - self._silent.pop(u)})
+                    self.events.append(ev.ReportsRestored(t, u, t - self._silent.pop(u)).as_dict())
                 continue
             if last is None:
                 continue
             age = t - last.time_s
             if age > fs.muav_timeout_s + 1e-9 and u not in self._silent:
                 self._silent[u] = last.time_s
-                self.events.append({"kind": "reports-lost", "time_s": t, "uav_id": u, "last_s": last.time_s})
+                self.events.append(ev.ReportsLost(t, u, last.time_s).as_dict())
             if age <= fs.state_timeout_s + 1e-9 or not states:
                 out[u] = replace(last, time_s=t,
                                  position_enu_m=propagate_state(last.position_enu_m, last.velocity_enu_mps, age))
             elif u not in self._dropped:
                 self._dropped.add(u)
-                self.events.append({"kind": "uav-dropped", "time_s": t, "uav_id": u, "silent_s": age})
+                self.events.append(ev.UavDropped(t, u, age).as_dict())
         for u in sorted(self._dropped & set(states)):
             self._dropped.discard(u)
         return out
@@ -149,9 +149,8 @@ class Muav(MeshProcess):
             return
         if ids != self._last_present:
             if self._last_present is not None:
-                self.events.append({"kind": "reallocate", "time_s": t, "uav_ids": list(ids),
-                                    "lost": sorted(set(self._last_present) - set(ids)),
-                                    "joined": sorted(set(ids) - set(self._last_present))})
+                self.events.append(ev.Reallocate(t, tuple(ids), tuple(sorted(set(self._last_present) - set(ids))),
+                                                 tuple(sorted(set(ids) - set(self._last_present)))).as_dict())
             self._last_present = ids
         sub = self.sub_scenario(ids)
         pos = np.array([states[u].position_enu_m for u in ids])
@@ -182,17 +181,14 @@ class Muav(MeshProcess):
                               targets=now, tracks=tracks, range_var_m2=rv if tracks else None, rate_var_m2ps2=vv)
             self.plan = plan_targets(sub, self.leader_path, st, t + scn.sensing.period_s, self.v_max)
             if self.plan.error:
-                self.events.append({"kind": "vfeo-error", "time_s": t, "error": self.plan.error})
+                self.events.append(ev.VfeoError(t, str(self.plan.error)).as_dict())
             pl = self.plan
             if pl.rejected:      # VFEO's optimum no better than the uniform VFTs (vfeo.reject_worse)
-                self.events.append({"kind": "vfeo-rejected", "time_s": t,
-                                    "obstacle": scn.obstacles[pl.obstacle_index].name,
-                                    "predicted_eps_p_m": pl.predicted_eps_p_m, "vfeo_eps_p_m": pl.vfeo_eps_p_m})
+                self.events.append(ev.VfeoRejected(t, scn.obstacles[pl.obstacle_index].name, pl.predicted_eps_p_m,
+                                                   pl.vfeo_eps_p_m).as_dict())
             if self.plan.vfeo_triggered:
-                self.events.append({"kind": "vfeo", "time_s": t,
-                                    "obstacle": scn.obstacles[self.plan.obstacle_index].name,
-                                    "predicted_eps_p_m": self.plan.predicted_eps_p_m,
-                                    "vfeo_eps_p_m": self.plan.vfeo_eps_p_m})
+                self.events.append(ev.Vfeo(t, scn.obstacles[self.plan.obstacle_index].name,
+                                          self.plan.predicted_eps_p_m, self.plan.vfeo_eps_p_m).as_dict())
             pl = self.plan
             self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, pl.targets, pl.vfeo_triggered,
                                                             pl.predicted_eps_p_m, pl.vfeo_eps_p_m, codec.SLOT_PLAN))
@@ -228,8 +224,8 @@ class Muav(MeshProcess):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = add_common_args(argparse.ArgumentParser(prog="skyweave-muav", description=__doc__.split("\n\n")[0]))
-    return Muav(ap.parse_args(argv)).run()
+    ap = add_common_args(UsageParser(prog="skyweave-muav", description=__doc__.split("\n\n")[0]))
+    return guarded(lambda: Muav(ap.parse_args(argv)).run())
 
 
 if __name__ == "__main__":

@@ -40,6 +40,7 @@ radius (the paper's grey spheres are not sized; we state ours in the file).
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -48,12 +49,24 @@ from typing import Any
 import numpy as np
 
 from companion.awpf.paths import LeaderPath
+from companion.constants import PHYSICS_RATE_HZ
 from companion.failsafe import FailsafeSpec
 from companion.faults import parse_link_impairments
 from companion.linkfaults import check_link_names
+from companion.usage import UsageError
 
 #: Shipped scenarios (``companion/scenarios/<name>.toml``).
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+#: Most UAVs in one mission, in a scenario file and for ``--uavs`` (each is two OS processes in the
+#: SITL mission; a larger formation is refused at load).
+MAX_UAVS: int = 64
+#: UAV ids are MAVLink system ids: 1..255 (0 is the broadcast id).
+MIN_UAV_ID: int = 1
+MAX_UAV_ID: int = 255
+#: Longest mission, s (27.8 h: longer than the aircraft's endurance; bounds every array and wait).
+MAX_DURATION_S: float = 1e5
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 
 SNR_MODELS = ("fixed", "radar")
 ESTIMATORS = ("refined", "paper")
@@ -72,46 +85,46 @@ POLICY_BACKENDS = ("numpy", "torch")
 def _num(where: str, v: Any, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
          allow_inf: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"{where} must be a number, got {v!r}")
+        raise ValueError(f"{where}: must be a number, got {v!r}")
     x = float(v)
     if math.isnan(x) or (math.isinf(x) and not allow_inf):
-        raise ValueError(f"{where} must be finite, got {v!r}")
+        raise ValueError(f"{where}: must be finite, got {v!r}")
     if lo is not None and (x < lo or (lo_open and x <= lo)):
-        raise ValueError(f"{where} must be {'>' if lo_open else '>='} {lo}, got {x}")
+        raise ValueError(f"{where}: must be {'>' if lo_open else '>='} {lo}, got {x}")
     if hi is not None and x > hi:
-        raise ValueError(f"{where} must be <= {hi}, got {x}")
+        raise ValueError(f"{where}: must be <= {hi}, got {x}")
     return x
 
 
 def _int(where: str, v: Any, *, lo: int | None = None) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
-        raise ValueError(f"{where} must be an integer, got {v!r}")
+        raise ValueError(f"{where}: must be an integer, got {v!r}")
     if lo is not None and v < lo:
-        raise ValueError(f"{where} must be >= {lo}, got {v}")
+        raise ValueError(f"{where}: must be >= {lo}, got {v}")
     return int(v)
 
 
 def _vec3(where: str, v: Any) -> tuple[float, float, float]:
     if not isinstance(v, (list, tuple)) or len(v) != 3:
-        raise ValueError(f"{where} must be a list of 3 numbers, got {v!r}")
+        raise ValueError(f"{where}: must be a list of 3 numbers, got {v!r}")
     return tuple(_num(f"{where}[{i}]", x) for i, x in enumerate(v))  # type: ignore[return-value]
 
 
 def _choice(where: str, v: Any, options: tuple[str, ...]) -> str:
     if v not in options:
-        raise ValueError(f"{where} must be one of {options}, got {v!r}")
+        raise ValueError(f"{where}: must be one of {options}, got {v!r}")
     return str(v)
 
 
 def _bool(where: str, v: Any) -> bool:
     if not isinstance(v, bool):
-        raise ValueError(f"{where} must be true or false, got {v!r}")
+        raise ValueError(f"{where}: must be true or false, got {v!r}")
     return v
 
 
 def _table(where: str, d: Any, allowed: set[str], required: set[str] = frozenset()) -> dict:
     if not isinstance(d, dict):
-        raise ValueError(f"{where} must be a table, got {type(d).__name__}")
+        raise ValueError(f"{where}: must be a table, got {type(d).__name__}")
     unknown = set(d) - allowed
     if unknown:
         raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
@@ -383,23 +396,52 @@ class Scenario:
         return replace(self, **changes)
 
 
+def check_name(name: Any, where: str = "name") -> str:
+    """A scenario name is used as a folder name (``out/mission/<name>-<time>``): 1 to 64 characters of
+    ``[A-Za-z0-9._-]``, starting with a letter or digit, no ``..`` (no path separators, no escape)."""
+    if not isinstance(name, str) or not _NAME_RE.match(name) or ".." in name:
+        raise ValueError(f"{where}: {name!r} is not a valid scenario name (1-64 characters of A-Z a-z 0-9 . _ -, "
+                         "starting with a letter or digit, no '..' or path separators)")
+    return name
+
+
+def physics_steps(dt_s: float, where: str = "dt_s") -> int:
+    """The whole number of physics steps (1/:data:`PHYSICS_RATE_HZ` s) in ``dt_s`` s; a period that
+    is not a whole number of steps raises naming the nearest valid periods (``--dt 0.04`` would fly
+    4.8 steps per cycle: the autopilot rounds, and mission time and physics time drift apart)."""
+    n = float(dt_s) * PHYSICS_RATE_HZ
+    if abs(n - round(n)) > 1e-6 * max(1.0, n):
+        lo, hi = max(math.floor(n), 1), math.floor(n) + 1
+        near = " or ".join(f"{k / PHYSICS_RATE_HZ:.6g} s ({k} step{'s' if k > 1 else ''})" for k in sorted({lo, hi}))
+        raise ValueError(f"{where}: {float(dt_s):g} s is not a whole number of physics steps "
+                         f"(1/{PHYSICS_RATE_HZ:g} s); nearest valid: {near}")
+    return int(round(n))
+
+
 def validate(s: Scenario) -> None:
-    """Cross-field checks of a :class:`Scenario` (``ValueError`` naming the field)."""
-    _num("duration_s", s.duration_s, lo=0.0, lo_open=True)
+    """Cross-field checks of a :class:`Scenario` (``ValueError`` ``"<field>: <problem>"``)."""
+    check_name(s.name)
+    if not isinstance(s.description, str):
+        raise ValueError("description: must be a string")
+    _num("duration_s", s.duration_s, lo=0.0, lo_open=True, hi=MAX_DURATION_S)
     _num("dt_s", s.dt_s, lo=0.0, lo_open=True)
+    physics_steps(s.dt_s)
+    if len(s.uavs) > MAX_UAVS:
+        raise ValueError(f"uav: {len(s.uavs)} UAVs exceed the cap of {MAX_UAVS} (MAX_UAVS: each is two OS "
+                         "processes in the SITL mission)")
     if s.dt_s > s.duration_s:
-        raise ValueError(f"dt_s ({s.dt_s}) must not exceed duration_s ({s.duration_s})")
+        raise ValueError(f"dt_s: {s.dt_s} s must not exceed duration_s ({s.duration_s} s)")
     if abs(s.duration_s / s.dt_s - round(s.duration_s / s.dt_s)) > 1e-9:
-        raise ValueError(f"duration_s ({s.duration_s}) must be a whole number of dt_s ({s.dt_s})")
+        raise ValueError(f"duration_s: {s.duration_s} s must be a whole number of dt_s ({s.dt_s} s)")
     _int("seed", s.seed, lo=0)
-    _num("radius_m", s.radius_m, lo=0.0, lo_open=True)
-    _num("r_min_m", s.r_min_m, lo=0.0)
-    _num("r_s_m", s.r_s_m, lo=0.0, lo_open=True)
-    _num("zeta_m", s.zeta_m, lo=0.0, lo_open=True)
-    _num("max_speed_mps", s.max_speed_mps, lo=0.0, lo_open=True)
-    _choice("orientation", s.orientation, ORIENTATIONS)
+    _num("formation.radius_m", s.radius_m, lo=0.0, lo_open=True)
+    _num("formation.r_min_m", s.r_min_m, lo=0.0)
+    _num("formation.r_s_m", s.r_s_m, lo=0.0, lo_open=True)
+    _num("formation.zeta_m", s.zeta_m, lo=0.0, lo_open=True)
+    _num("formation.max_speed_mps", s.max_speed_mps, lo=0.0, lo_open=True)
+    _choice("formation.orientation", s.orientation, ORIENTATIONS)
     if s.altitude_offsets_m and len(s.altitude_offsets_m) != len(s.uavs):
-        raise ValueError(f"formation.altitude_offsets_m must have one value per UAV ({len(s.uavs)}), "
+        raise ValueError(f"formation.altitude_offsets_m: must have one value per UAV ({len(s.uavs)}), "
                          f"got {len(s.altitude_offsets_m)}")
     for i, z in enumerate(s.altitude_offsets_m):
         _num(f"formation.altitude_offsets_m[{i}]", z, lo=-s.radius_m, hi=s.radius_m)
@@ -407,25 +449,27 @@ def validate(s: Scenario) -> None:
         raise ValueError("uav: at least one UAV is required")
     ids = [u.uav_id for u in s.uavs]
     if len(set(ids)) != len(ids):
-        raise ValueError(f"uav ids must be unique, got duplicate(s) in {ids}")
+        raise ValueError(f"uav.id: ids must be unique, got duplicate(s) in {ids}")
     if s.muav_id not in ids:
-        raise ValueError(f"muav_id {s.muav_id} is not one of the UAV ids {ids}")
+        raise ValueError(f"formation.muav_id: {s.muav_id} is not one of the UAV ids {ids}")
     if s.r_min_m >= 2.0 * s.radius_m:
-        raise ValueError(f"r_min_m ({s.r_min_m}) must be below the formation diameter 2 radius_m")
+        raise ValueError(f"formation.r_min_m: {s.r_min_m} must be below the formation diameter 2 radius_m")
     if len(ids) > 1 and 2 * s.radius_m * math.sin(math.pi / len(ids)) < s.r_min_m:
-        raise ValueError(f"{len(ids)} UAVs on a circle of radius_m {s.radius_m} cannot keep r_min_m {s.r_min_m}")
+        raise ValueError(f"formation.r_min_m: {len(ids)} UAVs on a circle of radius_m {s.radius_m} cannot keep r_min_m {s.r_min_m}")
     for i, u in enumerate(s.uavs):
-        _int(f"uav[{i}].id", u.uav_id, lo=0)
+        _int(f"uav[{i}].id", u.uav_id, lo=MIN_UAV_ID)
+        if u.uav_id > MAX_UAV_ID:
+            raise ValueError(f"uav[{i}].id: must be <= {MAX_UAV_ID} (a MAVLink system id), got {u.uav_id}")
         _vec3(f"uav[{i}].start_enu_m", list(u.start_enu_m))
         _vec3(f"uav[{i}].start_vel_enu_mps", list(u.start_vel_enu_mps))
         _num(f"uav[{i}].half_span_m", u.half_span_m, lo=0.0, lo_open=True)
         if np.linalg.norm(u.start_vel_enu_mps) > s.max_speed_mps + 1e-9:
-            raise ValueError(f"uav[{i}].start_vel_enu_mps exceeds max_speed_mps {s.max_speed_mps}")
+            raise ValueError(f"uav[{i}].start_vel_enu_mps: exceeds max_speed_mps {s.max_speed_mps}")
     starts = np.array([u.start_enu_m for u in s.uavs])
     for i in range(len(ids)):
         for j in range(i + 1, len(ids)):
             if np.linalg.norm(starts[i] - starts[j]) < 1e-6:
-                raise ValueError(f"uav[{i}] and uav[{j}] start at the same position")
+                raise ValueError(f"uav[{j}].start_enu_m: uav[{i}] and uav[{j}] start at the same position")
     L = s.leader
     _vec3("leader.start_enu_m", list(L.start_enu_m))
     _num("leader.track_deg", L.track_rad)
@@ -439,25 +483,25 @@ def validate(s: Scenario) -> None:
         if g.speed_end_mps is not None:
             _num(f"leader.segment[{i}].speed_end_mps", g.speed_end_mps, lo=0.0, lo_open=True, hi=s.max_speed_mps)
         if abs(g.climb_rate_mps) >= min(g.speed_mps, g.speed_mps if g.speed_end_mps is None else g.speed_end_mps):
-            raise ValueError(f"leader.segment[{i}].climb_rate_mps must be below speed_mps (and speed_end_mps)")
+            raise ValueError(f"leader.segment[{i}].climb_rate_mps: must be below speed_mps (and speed_end_mps)")
     names = [o.name for o in s.obstacles]
     if len(set(names)) != len(names):
-        raise ValueError(f"obstacle names must be unique, got {names}")
+        raise ValueError(f"obstacle.name: names must be unique, got {names}")
     for i, o in enumerate(s.obstacles):
         if not o.name:
-            raise ValueError(f"obstacle[{i}].name must be a non-empty string")
+            raise ValueError(f"obstacle[{i}].name: must be a non-empty string")
         _vec3(f"obstacle[{i}].position_enu_m", list(o.position_enu_m))
         _vec3(f"obstacle[{i}].velocity_enu_mps", list(o.velocity_enu_mps))
         _num(f"obstacle[{i}].appear_s", o.appear_s, lo=0.0)
         _num(f"obstacle[{i}].disappear_s", o.disappear_s, allow_inf=True)
         _num(f"obstacle[{i}].radius_m", o.radius_m, lo=0.0, lo_open=True)
         if o.appear_s >= s.duration_s:
-            raise ValueError(f"obstacle[{i}].appear_s ({o.appear_s}) is not before the end of the mission "
+            raise ValueError(f"obstacle[{i}].appear_s: {o.appear_s} s is not before the end of the mission "
                              f"({s.duration_s} s)")
         if o.disappear_s <= o.appear_s:
-            raise ValueError(f"obstacle[{i}].disappear_s ({o.disappear_s}) must be after appear_s ({o.appear_s})")
+            raise ValueError(f"obstacle[{i}].disappear_s: {o.disappear_s} s must be after appear_s ({o.appear_s})")
         if o.radius_m >= s.r_s_m:
-            raise ValueError(f"obstacle[{i}].radius_m ({o.radius_m}) must be below r_s_m ({s.r_s_m}): "
+            raise ValueError(f"obstacle[{i}].radius_m: {o.radius_m} must be below r_s_m ({s.r_s_m}): "
                              "the safety sphere must contain the obstacle")
     se = s.sensing
     _choice("sensing.snr_model", se.snr_model, SNR_MODELS)
@@ -498,18 +542,18 @@ def validate(s: Scenario) -> None:
     _num("follower.track_frame_deg", fo.track_frame_deg, lo=-360.0, hi=360.0)
     _num("follower.speed_frame_mps", fo.speed_frame_mps, lo=0.0, hi=s.max_speed_mps)
     if fo.speed_frame_mps > 0 and fo.dynamics != "paper":
-        raise ValueError("follower.speed_frame_mps is only valid with follower.dynamics 'paper' (Galilean frame)")
+        raise ValueError("follower.speed_frame_mps: only valid with follower.dynamics 'paper' (Galilean frame)")
     if not isinstance(fo.policy_name, str) or not isinstance(fo.actor_file, str):
-        raise ValueError("follower.policy_name and follower.actor_file must be strings")
+        raise ValueError("follower.policy_name: policy_name and actor_file must be strings")
     if fo.dynamics == "fixedwing" and s.dt_s > se.period_s:
-        raise ValueError("follower.dynamics 'fixedwing': dt_s must not exceed sensing.period_s")
+        raise ValueError("dt_s: must not exceed sensing.period_s with follower.dynamics 'fixedwing'")
     ratio = se.period_s / s.dt_s
     if abs(ratio - round(ratio)) > 1e-9:
-        raise ValueError(f"sensing.period_s ({se.period_s}) must be a whole number of dt_s ({s.dt_s})")
+        raise ValueError(f"sensing.period_s: {se.period_s} s must be a whole number of dt_s ({s.dt_s})")
 
     check_link_names(dict(s.links))
     if not isinstance(s.failsafe, FailsafeSpec):
-        raise ValueError("failsafe must be a FailsafeSpec")
+        raise ValueError("failsafe: must be a FailsafeSpec")
 
 
 # --------------------------------------------------------------------------- loading
@@ -525,11 +569,13 @@ def scenario_from_dict(d: dict) -> Scenario:
     f = _table("formation", d["formation"], _FORMATION, {"radius_m", "r_min_m", "r_s_m", "zeta_m", "muav_id"})
     uavs_raw = d["uav"]
     if not isinstance(uavs_raw, list):
-        raise ValueError("uav must be an array of tables ([[uav]])")
+        raise ValueError("uav: must be an array of tables ([[uav]])")
+    if len(uavs_raw) > MAX_UAVS:
+        raise ValueError(f"uav: {len(uavs_raw)} UAVs exceed the cap of {MAX_UAVS} (MAX_UAVS)")
     uavs = []
     for i, u in enumerate(uavs_raw):
         u = _table(f"uav[{i}]", u, {"id", "start_enu_m", "start_vel_enu_mps", "half_span_m"}, {"id", "start_enu_m"})
-        uavs.append(UavSpec(uav_id=_int(f"uav[{i}].id", u["id"], lo=0),
+        uavs.append(UavSpec(uav_id=_int(f"uav[{i}].id", u["id"]),
                             start_enu_m=_vec3(f"uav[{i}].start_enu_m", u["start_enu_m"]),
                             start_vel_enu_mps=_vec3(f"uav[{i}].start_vel_enu_mps",
                                                     u.get("start_vel_enu_mps", [0.0, 0.0, 0.0])),
@@ -537,7 +583,7 @@ def scenario_from_dict(d: dict) -> Scenario:
     L = _table("leader", d["leader"], {"start_enu_m", "track_deg", "segment", "description"},
                {"start_enu_m", "track_deg", "segment"})
     if not isinstance(L["segment"], list):
-        raise ValueError("leader.segment must be an array of tables ([[leader.segment]])")
+        raise ValueError("leader.segment: must be an array of tables ([[leader.segment]])")
     segs = []
     for i, g in enumerate(L["segment"]):
         g = _table(f"leader.segment[{i}]", g, {"duration_s", "speed_mps", "turn_rate_deg_s", "climb_rate_mps",
@@ -556,13 +602,13 @@ def scenario_from_dict(d: dict) -> Scenario:
     obstacles = []
     obs_raw = d.get("obstacle", [])
     if not isinstance(obs_raw, list):
-        raise ValueError("obstacle must be an array of tables ([[obstacle]])")
+        raise ValueError("obstacle: must be an array of tables ([[obstacle]])")
     for i, o in enumerate(obs_raw):
         o = _table(f"obstacle[{i}]", o, {"name", "position_enu_m", "velocity_enu_mps", "appear_s", "disappear_s",
                                          "radius_m"}, {"name", "position_enu_m", "velocity_enu_mps", "appear_s",
                                                        "radius_m"})
         if not isinstance(o["name"], str):
-            raise ValueError(f"obstacle[{i}].name must be a string")
+            raise ValueError(f"obstacle[{i}].name: must be a string")
         obstacles.append(ObstacleSpec(name=o["name"], position_enu_m=_vec3(f"obstacle[{i}].position_enu_m",
                                                                            o["position_enu_m"]),
                                       velocity_enu_mps=_vec3(f"obstacle[{i}].velocity_enu_mps", o["velocity_enu_mps"]),
@@ -577,7 +623,9 @@ def scenario_from_dict(d: dict) -> Scenario:
         raw = _table(name, raw, allowed)
         return cls(**raw)
 
-    return Scenario(name=str(d["name"]), description=str(d.get("description", "")),
+    if not isinstance(d.get("description", ""), str):
+        raise ValueError("description: must be a string (one line, shown by `skyweave scenarios`)")
+    return Scenario(name=check_name(d["name"]), description=d.get("description", ""),
                     duration_s=_num("duration_s", d["duration_s"]), dt_s=_num("dt_s", d["dt_s"]),
                     seed=_int("seed", d.get("seed", 0), lo=0),
                     radius_m=_num("formation.radius_m", f["radius_m"]), r_min_m=_num("formation.r_min_m", f["r_min_m"]),
@@ -595,43 +643,100 @@ def scenario_from_dict(d: dict) -> Scenario:
 
 def _offsets(v) -> tuple[float, ...]:
     if not isinstance(v, list):
-        raise ValueError(f"formation.altitude_offsets_m must be a list of numbers, got {v!r}")
+        raise ValueError(f"formation.altitude_offsets_m: must be a list of numbers, got {v!r}")
     return tuple(_num(f"formation.altitude_offsets_m[{i}]", x) for i, x in enumerate(v))
 
 
+def shipped_scenarios() -> list[tuple[str, str]]:
+    """``[(name, description), ...]`` of the shipped scenarios (``companion/scenarios/*.toml``), by name."""
+    out = []
+    for p in sorted(SCENARIO_DIR.glob("*.toml")):
+        try:
+            out.append((p.stem, load_scenario(p).description))
+        except ValueError as exc:           # a broken shipped file is listed, not hidden
+            out.append((p.stem, f"(does not load: {exc})"))
+    return out
+
+
+def _as_usage(exc: ValueError, default_field: str = "scenario") -> UsageError:
+    return UsageError.from_value_error(exc, default_field)
+
+
 def load_scenario(path_or_name: str | Path) -> Scenario:
-    """Load a scenario TOML file, or a shipped one by name (``"paper"`` -> ``companion/scenarios/paper.toml``)."""
+    """Load a scenario TOML file, or a shipped one by name (``"paper"`` -> ``companion/scenarios/paper.toml``).
+    Every problem raises :class:`companion.usage.UsageError` (a ``ValueError``) ``"<field>: <problem>"``."""
     p = Path(path_or_name)
     if not p.suffix and not p.exists():
         p = SCENARIO_DIR / f"{path_or_name}.toml"
     if not p.is_file():
-        raise ValueError(f"scenario file {p} not found")
+        shipped = ", ".join(q.stem for q in sorted(SCENARIO_DIR.glob("*.toml")))
+        raise UsageError("scenario", f"{str(path_or_name)!r} not found (shipped: {shipped}; or a TOML file path; "
+                                     "`skyweave scenarios` lists them)")
     try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scenario file {p} is not valid TOML: {exc}") from exc
-    return scenario_from_dict(data)
-
-
-def loads_scenario(text: str) -> Scenario:
-    """Parse a scenario from TOML text."""
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError("scenario", f"cannot read {p}: {exc}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scenario text is not valid TOML: {exc}") from exc
-    return scenario_from_dict(data)
+        raise UsageError("scenario", f"{p} is not valid TOML: {exc}") from None
+    try:
+        return scenario_from_dict(data)
+    except ValueError as exc:
+        raise _as_usage(exc) from None
 
 
-#: Most UAVs in one mission (each is two OS processes in the SITL mission).
-MAX_UAVS: int = 64
+def loads_scenario(text: str) -> Scenario:
+    """Parse a scenario from TOML text (:class:`companion.usage.UsageError` on any problem)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError("scenario", f"text is not valid TOML: {exc}") from None
+    try:
+        return scenario_from_dict(data)
+    except ValueError as exc:
+        raise _as_usage(exc) from None
+
+
+def _check_flags(args) -> None:
+    """The command-line overrides, named by their flag (``--duration: must be > 0 s, got -5``)."""
+    for flag, attr in (("--duration", "duration"), ("--dt", "dt")):
+        v = getattr(args, attr, None)
+        if v is None:
+            continue
+        x = float(v)
+        if not math.isfinite(x) or x <= 0.0:
+            raise UsageError(flag, f"must be a finite number > 0 s, got {v}")
+    if getattr(args, "duration", None) is not None and float(args.duration) > MAX_DURATION_S:
+        raise UsageError("--duration", f"must be <= {MAX_DURATION_S:g} s (MAX_DURATION_S), got {args.duration}")
+    if getattr(args, "dt", None) is not None:
+        try:
+            physics_steps(float(args.dt), "--dt")
+        except ValueError as exc:
+            raise _as_usage(exc) from None
+    if getattr(args, "uavs", None) is not None and not 1 <= args.uavs <= MAX_UAVS:
+        raise UsageError("--uavs", f"must be in [1, {MAX_UAVS}] (MAX_UAVS), got {args.uavs}")
+    if getattr(args, "seed", None) is not None and int(args.seed) < 0:
+        raise UsageError("--seed", f"must be >= 0, got {args.seed}")
 
 
 def prepare_scenario(args) -> Scenario:
     """The scenario of a process's command line: ``args.scenario`` (name or TOML path) with the
     ``--seed``, ``--dt``, ``--follower``, ``--duration`` and ``--uavs`` overrides applied (more UAVs
     than the scenario has: copies in rows further back). Every process of a mission calls this with
-    the same arguments, so they all fly the same scenario."""
+    the same arguments, so they all fly the same scenario. Any problem raises
+    :class:`companion.usage.UsageError` naming the flag or the scenario field."""
+    _check_flags(args)
     scn = load_scenario(args.scenario)
+    try:
+        return _apply_overrides(scn, args)
+    except UsageError:
+        raise
+    except ValueError as exc:
+        raise _as_usage(exc) from None
+
+
+def _apply_overrides(scn: Scenario, args) -> Scenario:
     ch = {}
     if args.seed is not None:
         ch["seed"] = int(args.seed)
@@ -643,8 +748,6 @@ def prepare_scenario(args) -> Scenario:
         ch["duration_s"] = float(args.duration)
         ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
     if args.uavs is not None:
-        if not 1 <= args.uavs <= MAX_UAVS:
-            raise ValueError(f"--uavs {args.uavs} outside [1, {MAX_UAVS}]")
         uavs, offs = list(scn.uavs[:args.uavs]), list(scn.altitude_offsets_m[:args.uavs])
         for n in range(len(uavs), args.uavs):       # more UAVs than the scenario: a grid further back
             base = scn.uavs[n % len(scn.uavs)]

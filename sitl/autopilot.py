@@ -40,9 +40,12 @@ from sitl.mavlink_surface import (  # noqa: E402
 from sitl.fake_vehicle import KinematicFlight
 from sitl.jsbsim_flight import JsbsimFlight
 from companion.signing import load_key, signing_timestamp
+from companion.usage import UsageError, UsageParser, add_log_level_arg, bounded_int, guarded, setup_logging
 
 #: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
 BASE_PORT: int = 5760
+#: Highest instance number: its MAVLink system id 1 + I must be <= 255.
+MAX_INSTANCE: int = 254
 PORTS_PER_INSTANCE: int = 10
 #: Most peers (ground stations, companions) that get the telemetry of one autopilot.
 MAX_PEERS: int = 8
@@ -310,9 +313,10 @@ def _hostport(text: str) -> tuple[str, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="skyweave sitl", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--instance", type=int, default=0, help="instance I: sysid 1+I, ports base+10*I (+1)")
+    ap = UsageParser(prog="skyweave sitl", description=__doc__.split("\n\n")[0],
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--instance", type=bounded_int(0, MAX_INSTANCE), default=0,
+                    help=f"instance I in [0, {MAX_INSTANCE}]: sysid 1+I, ports base+10*I (+1)")
     ap.add_argument("--base-port", type=int, default=BASE_PORT, help="port of instance 0 (default %(default)s)")
     ap.add_argument("--port", type=int, default=None, help="MAVLink UDP port (default base+10*I)")
     ap.add_argument("--lockstep-port", type=int, default=None, help="lockstep UDP port (default MAVLink port+1)")
@@ -348,6 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "accept setpoints/commands only if signed with it (docs/security.md)")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
+    add_log_level_arg(ap)
     return ap
 
 
@@ -359,14 +364,23 @@ def make_flight(model: str, position, heading_rad: float, airspeed_mps: float, d
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``skyweave sitl``: a usage error is one line ``error: <field>: <problem>``, exit 2."""
+    return guarded(lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     import math
 
     args = build_parser().parse_args(argv)
+    setup_logging(args.log_level)
     mav_port, ls_port = instance_ports(args.instance, args.base_port)
     mav_port = args.port if args.port is not None else mav_port
     ls_port = args.lockstep_port if args.lockstep_port is not None else mav_port + 1
-    if not (args.speed > 0 and args.rate_hz > 0):
-        raise ValueError(f"--speed ({args.speed}) and --rate-hz ({args.rate_hz}) must be > 0")
+    for flag, v in (("--speed", args.speed), ("--rate-hz", args.rate_hz)):
+        if not (math.isfinite(v) and v > 0):
+            raise UsageError(flag, f"must be a finite number > 0, got {v}")
+    if not 0 < mav_port <= 65535 or not 0 < ls_port <= 65535:
+        raise UsageError("--port", f"MAVLink port {mav_port} / lockstep port {ls_port} outside [1, 65535]")
     unix = (lambda now_us: int(time.time() * 1e6)) if args.realtime_epoch else None
     signing_key, signing_ts = None, 0
     if args.signing_key is not None:
@@ -380,7 +394,10 @@ def main(argv: list[str] | None = None) -> int:
     surface.params.force("SIM_RATE_HZ", args.rate_hz)
     for item in args.param:
         name, _, value = item.partition("=")
-        surface.params.set(name.strip(), float(value))
+        try:
+            surface.params.set(name.strip(), float(value))
+        except (ValueError, KeyError) as exc:
+            raise UsageError("--param", f"{item!r}: {exc}") from None
     airspeed = args.airspeed if args.airspeed is not None else surface.params.get("AIRSPEED_CRUISE")
     flight = make_flight(args.model, args.position, math.radians(args.heading_deg), airspeed,
                          1.0 / args.rate_hz, args.seed, params=surface.params, origin=tuple(args.origin))

@@ -8,18 +8,22 @@ on an aircraft never imports ``sitl``: the lockstep hook reaches the companion t
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from companion import companion_proc
+from companion.usage import UsageError, UsageParser, bounded_int, report_usage_error
 from sitl.clock import LockstepCoordinator
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="skyweave-lockstep-companion", add_help=False)
-    ap.add_argument("--lockstep-port", type=int, required=True, help="the SITL autopilot's lockstep port")
+    ap = UsageParser(prog="skyweave-lockstep-companion", add_help=False)
+    ap.add_argument("--lockstep-port", type=bounded_int(1, 65535), required=True,
+                    help="the SITL autopilot's lockstep port")
     ap.add_argument("--lockstep-host", default="127.0.0.1")
-    ns, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    try:
+        ns, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    except UsageError as exc:
+        return report_usage_error(exc)
     addr = (ns.lockstep_host, ns.lockstep_port)
     return companion_proc.main(rest, step_clock_factory=lambda timeout_s: LockstepCoordinator([addr],
                                                                                               timeout_s=timeout_s))

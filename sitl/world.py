@@ -13,21 +13,27 @@ whatever the arrival order. Then DONE(k). On the stop tick it writes ``world.npz
 
 Referee: collision if a UAV comes within ``obstacle radius + UAV half span`` of an
 obstacle, checked on the straight-line relative motion between consecutive cycles
-(closest approach within the segment), and inter-UAV minimum distance.
+(closest approach within the segment), inter-UAV minimum distance, and ground impact: a UAV
+below ``GROUND_IMPACT_AGL_M`` above the terrain (a terminal ``ground-impact`` event for it).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 
+from companion import events as ev
 from companion.isac.dmrs import DmrsConfig
 from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
+from companion.usage import UsageParser, guarded
 from sitl.scene import echo_rng, formation_echoes, obstacle_truth
+
+#: Ground impact: a UAV below this altitude above the flat terrain (JSBSim's, at the origin's 0 m)
+#: has hit the ground, m.
+GROUND_IMPACT_AGL_M: float = 1.0
 
 
 def segment_min_distance(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
@@ -36,6 +42,13 @@ def segment_min_distance(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
     ww = np.einsum("...i,...i->...", w, w)
     s = np.where(ww > 0, np.clip(-np.einsum("...i,...i->...", d0, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0), 0.0)
     return np.linalg.norm(d0 + s[..., None] * w, axis=-1)
+
+
+def ground_impacts(pos_enu_m: np.ndarray, limit_agl_m: float) -> np.ndarray:
+    """Rows of ``pos_enu_m`` ``[P, 3]`` (ENU m, NaN rows: not present) whose altitude above the flat
+    terrain (``U``; JSBSim's terrain is at the origin's 0 m) is below ``limit_agl_m``; ``[n]`` int."""
+    with np.errstate(invalid="ignore"):
+        return np.flatnonzero(np.isfinite(pos_enu_m[:, 2]) & (pos_enu_m[:, 2] < limit_agl_m))
 
 
 class World(MeshProcess):
@@ -55,6 +68,8 @@ class World(MeshProcess):
         self.min_obstacle_m = np.full((len(self.scn.obstacles), len(ids)), np.inf)
         self.min_inter_uav_m = np.inf
         self.collision = False
+        #: UAV ids that hit the ground (terminal: no further referee events for them)
+        self.grounded: set[int] = set()
         self._prev = None
         # issue 8: where a UAV's MAVLink telemetry is impaired its STATE is the companion's belief; the
         # referee uses the companion's unimpaired telemetry (key uav/<id>/truth) instead
@@ -109,9 +124,16 @@ class World(MeshProcess):
             radius = np.array([o.radius_m for o in scn.obstacles])[:, None] + self.half_span[None, :]
             hit = np.argwhere(dist_seg < radius)
         for j, i in hit:
+            if int(scn.uav_ids[i]) in self.grounded:
+                continue
             self.collision = True
-            self.events.append({"kind": "collision", "time_s": t, "obstacle": scn.obstacles[j].name,
-                                "uav_id": int(scn.uav_ids[i]), "distance_m": float(dist_seg[j, i])})
+            self.events.append(ev.Collision(t, scn.obstacles[j].name, int(scn.uav_ids[i]),
+                                            float(dist_seg[j, i])).as_dict())
+        for i in ground_impacts(pos, GROUND_IMPACT_AGL_M):
+            uid = int(scn.uav_ids[i])
+            if uid not in self.grounded:            # terminal for that UAV: reported once
+                self.grounded.add(uid)
+                self.events.append(ev.GroundImpact(t, uid, float(pos[i, 2])).as_dict())
         ok = np.all(np.isfinite(pos), axis=1)
         if ok.sum() > 1:
             q = pos[ok]
@@ -147,8 +169,8 @@ class World(MeshProcess):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = add_common_args(argparse.ArgumentParser(prog="skyweave-world", description=__doc__.split("\n\n")[0]))
-    return World(ap.parse_args(argv)).run()
+    ap = add_common_args(UsageParser(prog="skyweave-world", description=__doc__.split("\n\n")[0]))
+    return guarded(lambda: World(ap.parse_args(argv)).run())
 
 
 if __name__ == "__main__":

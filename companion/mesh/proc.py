@@ -26,6 +26,7 @@ from companion.mesh.session import (
     open_session,
 )
 from companion.scenario import prepare_scenario
+from companion.usage import UsageError, add_log_level_arg, setup_logging
 
 #: Lockstep: how long a process waits for a cycle's messages before it gives up (wall s).
 LOCKSTEP_WAIT_S: float = 20.0
@@ -53,6 +54,7 @@ def add_common_args(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
                     help="TLS + user/password settings of this process (companion.mesh.security, "
                          "`skyweave mission run --secure` writes RUN/security/<principal>.json); "
                          "--connect endpoints are then tls/host:port")
+    add_log_level_arg(ap)
     return ap
 
 
@@ -78,10 +80,11 @@ class MeshProcess:
     def __init__(self, role: str, ident: int, args) -> None:
         self.args = args
         self.role, self.ident = role, int(ident)
+        setup_logging(getattr(args, "log_level", "info"))
         self.scn = prepare_scenario(args)
         self.keys = Keys(args.mission)
         if not args.connect:
-            raise ValueError("--connect ENDPOINT is required (the launcher's router)")
+            raise UsageError("--connect", "an ENDPOINT is required (the launcher's router)")
         security = None
         if getattr(args, "mesh_security", None):
 

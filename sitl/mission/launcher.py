@@ -31,6 +31,7 @@ import argparse
 import atexit
 import dataclasses
 import json
+import logging
 import math
 import os
 import signal
@@ -42,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.constants import PHYSICS_RATE_HZ
 from companion.mesh import codec
 from companion.mesh.keys import Keys
 from companion.mesh.security import tls_endpoint, write_mission_security
@@ -56,17 +58,28 @@ from companion.scenario import (  # noqa: F401  (MAX_UAVS: re-exported for tests
     MAX_UAVS,
     prepare_scenario,
 )
+from companion.envelope import load_envelope
+from companion.pipeline.track import MIN_REPORTS
 from companion.signing import key_path, load_key, write_keys
+from companion.usage import UsageError, UsageParser, add_log_level_arg, guarded, setup_logging
 from sitl.client import free_udp_pairs
+from sitl.mission.preflight import preflight
+from sitl.mission.status import exit_code
+
+log = logging.getLogger("skyweave.mission")
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-SITL_RATE_HZ: float = 120.0
+SITL_RATE_HZ: float = PHYSICS_RATE_HZ
 STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0", "SR_GPS_RAW=0", "SR_SYS_STATUS=0",
            "SR_SYSTEM_TIME=0"]
 
 
 class MissionFailed(RuntimeError):
     pass
+
+
+class UavLostStop(MissionFailed):
+    """``--stop-on-uav-loss``: a UAV was lost and the mission stopped (status ``uav-lost``)."""
 
 
 @dataclass
@@ -123,7 +136,9 @@ class Processes:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="skyweave mission run", description=__doc__.split("\n\n")[0])
+    ap = UsageParser(prog="skyweave mission run", description=__doc__.split("\n\n")[0],
+                     epilog="exit status: 0 ok, 1 failed, 2 usage error, 3 collision, 4 uav-lost, 5 ground-impact, "
+                            "130 interrupted (docs/mission.md)")
     ap.add_argument("scenario", nargs="?", default="fixedwing",
                     help="scenario name (companion/scenarios/*.toml) or TOML path (default %(default)s)")
     ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
@@ -150,6 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--kill-companion", default=None, metavar="UID@T",
                     help="test: SIGKILL companion UID at mission time T s (a lost UAV)")
     ap.add_argument("--stop-on-uav-loss", action="store_true", help="stop the mission when a UAV is lost")
+    ap.add_argument("--allow-unobservable", action="store_true",
+                    help=f"fly fewer than {MIN_REPORTS} UAVs although the scenario has obstacles (fusion cannot "
+                         "fix them: they are never tracked or avoided); default: refused")
+    add_log_level_arg(ap)
     ap.add_argument("--signing", action="store_true",
                     help="MAVLink 2 signing between each companion and its autopilot with fresh per-UAV keys "
                          "(written to RUN/keys/uav<I>.key, I = SITL instance); default off")
@@ -172,8 +191,15 @@ def _heading_deg(vel) -> float:
 
 def run(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-
+    setup_logging(args.log_level)
     scn = prepare_scenario(args)
+    for warning in preflight(scn, load_envelope(), allow_unobservable=args.allow_unobservable):
+        log.warning(warning)
+    kill_uid, kill_t = _kill_spec(args.kill_companion, scn)
+    if args.no_router and not args.connect:
+        raise UsageError("--no-router", "needs --connect ENDPOINT")
+    if args.secure and args.no_router:
+        raise UsageError("--secure", "makes the embedded router's credentials: it cannot be used with --no-router")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     run_dir = Path(args.out) if args.out else REPO_ROOT / "out" / "mission" / f"{scn.name}-{stamp}"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -189,13 +215,9 @@ def run(argv: list[str] | None = None) -> dict:
     listen = args.listen or [router_endpoint(port)]
     connect = args.connect or ([router_endpoint(port)] if not args.listen else
                                [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
-    if args.no_router and not args.connect:
-        raise ValueError("--no-router needs --connect")
     msec = None
     if args.secure:
 
-        if args.no_router:
-            raise ValueError("--secure makes the embedded router's credentials: it cannot be used with --no-router")
         listen = args.listen or [tls_endpoint(port)]
         connect = args.connect or ([tls_endpoint(port)] if not args.listen else
                                    [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
@@ -275,8 +297,8 @@ def run(argv: list[str] | None = None) -> dict:
 
     if args.attach:
         procs.children = []
-        print(f"attach: mission {mission!r}, router {listen}, waiting for companions {list(scn.uav_ids)}, world, MUAV",
-              file=sys.stderr)
+        log.info("attach: mission %r, router %s, waiting for companions %s, world, MUAV", mission, listen,
+                 list(scn.uav_ids))
     stopping = {"flag": False}
 
     def _sig(signum, frame):
@@ -284,10 +306,6 @@ def run(argv: list[str] | None = None) -> dict:
 
     old = {s: signal.signal(s, _sig) for s in (signal.SIGINT, signal.SIGTERM)}
     atexit.register(procs.stop_all)
-    kill_uid, kill_t = None, None
-    if args.kill_companion:
-        a, _, b = args.kill_companion.partition("@")
-        kill_uid, kill_t = int(a), float(b)
     t_wall0 = time.perf_counter()
     info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
                   "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
@@ -389,6 +407,9 @@ def run(argv: list[str] | None = None) -> dict:
                     pass
     except KeyboardInterrupt:
         status = "interrupted"
+    except UavLostStop as exc:
+        status = "uav-lost"
+        log.warning("--stop-on-uav-loss: %s", exc)
     except MissionFailed as exc:
         status = f"failed: {exc}"
     finally:
@@ -419,7 +440,7 @@ def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
             continue
         lost.add(c.uav_id)
         if args.stop_on_uav_loss:
-            raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+            raise UavLostStop(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
         for o in procs.children:            # a UAV is its autopilot + companion: take both down
             if o.uav_id == c.uav_id and o.role in ("sitl", "companion"):
                 o.signal(signal.SIGKILL)
@@ -427,14 +448,33 @@ def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
             raise MissionFailed("every UAV is lost")
 
 
+def _kill_spec(text: str | None, scn) -> tuple[int | None, float | None]:
+    """``--kill-companion UID@T`` -> ``(UID, T)`` (a UAV of the scenario, 0 <= T s)."""
+    if not text:
+        return None, None
+    a, _, b = text.partition("@")
+    try:
+        uid, t = int(a), float(b)
+    except ValueError:
+        raise UsageError("--kill-companion", f"expected UID@T (e.g. 3@4.5), got {text!r}") from None
+    if uid not in scn.uav_ids or not (math.isfinite(t) and t >= 0.0):
+        raise UsageError("--kill-companion", f"UID must be one of {list(scn.uav_ids)} and T >= 0 s, got {text!r}")
+    return uid, t
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``skyweave mission run``: prints the summary's headline (JSON) on stdout; the exit status is
+    :func:`sitl.mission.status.exit_code` of its status (a usage error: one line on stderr, 2)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "run":
         argv = argv[1:]
-    summary = run(argv)
-    print(json.dumps({k: summary[k] for k in ("status", "run_dir", "collision", "following_error_mean_m",
-                                              "real_time_factor") if k in summary}, indent=1))
-    return 0 if summary.get("status") == "ok" else 1
+    return guarded(lambda: _report(run(argv)))
+
+
+def _report(summary: dict) -> int:
+    sys.stdout.write(json.dumps({k: summary[k] for k in ("status", "run_dir", "collision", "following_error_mean_m",
+                                                         "real_time_factor") if k in summary}, indent=1) + "\n")
+    return exit_code(summary.get("status"))
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.faults import FaultEvent, FaultKind
+from sitl.mission.status import final_status
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
@@ -223,7 +224,7 @@ def summarize(run: MissionRun, scn) -> dict:
         v = dd[:, iu[0], iu[1]]
         inter = float(np.nanmin(v)) if np.isfinite(v).any() else None
     return {
-        "status": info.get("status"), "run_dir": info.get("run_dir"), "scenario": scn.name, "seed": scn.seed,
+        "status": final_status(info.get("status"), d["events"], info.get("lost_uavs", [])), "run_dir": info.get("run_dir"), "scenario": scn.name, "seed": scn.seed,
         "clock": info.get("clock"), "uavs": len(scn.uav_ids), "cycles": T, "duration_s": scn.duration_s,
         "collision": bool(collisions), "collisions": collisions, "min_obstacle_distance_m": min_obs,
         "min_inter_uav_distance_m": inter,
