@@ -12,6 +12,20 @@ non-finite number or an impossible value (negative radius, duplicate UAV ids,
 an obstacle appearing after the end of the mission, a MUAV that is not in the
 formation, ...) raises ``ValueError`` naming the field (``"obstacle[1].radius_m"``).
 
+Every problem raises ``ValueError`` ``"<field>: <problem>"``; the loaders
+(:func:`load_scenario`, :func:`loads_scenario`, :func:`prepare_scenario`) raise it as
+:class:`companion.usage.UsageError` so that the command line prints it as one line
+``error: <field>: <problem>`` with exit status 2.
+
+Top level and bounds
+--------------------
+``name`` (required; it names the run folder, so 1-64 characters of ``A-Z a-z 0-9 . _ -``, starting
+with a letter or digit, no ``..``), ``description`` (optional, one line: what the scenario is for,
+listed by ``skyweave scenarios``), ``duration_s`` (> 0, at most :data:`MAX_DURATION_S` = 1e5 s, a
+whole number of ``dt_s``), ``dt_s`` (a whole number of 1/:data:`~companion.constants.PHYSICS_RATE_HZ`
+= 1/120 s physics steps), ``seed``; at most :data:`MAX_UAVS` = 64 ``[[uav]]`` tables, ids 1..255
+(MAVLink system ids), unique.
+
 Leader path
 -----------
 The leader flies a sequence of segments, each with constant speed, turn rate
@@ -448,6 +462,10 @@ def validate(s: Scenario) -> None:
     if len(s.uavs) < 1:
         raise ValueError("uav: at least one UAV is required")
     ids = [u.uav_id for u in s.uavs]
+    for i, u in enumerate(s.uavs):
+        _int(f"uav[{i}].id", u.uav_id, lo=MIN_UAV_ID)
+        if u.uav_id > MAX_UAV_ID:
+            raise ValueError(f"uav[{i}].id: must be <= {MAX_UAV_ID} (a MAVLink system id), got {u.uav_id}")
     if len(set(ids)) != len(ids):
         raise ValueError(f"uav.id: ids must be unique, got duplicate(s) in {ids}")
     if s.muav_id not in ids:
@@ -457,9 +475,6 @@ def validate(s: Scenario) -> None:
     if len(ids) > 1 and 2 * s.radius_m * math.sin(math.pi / len(ids)) < s.r_min_m:
         raise ValueError(f"formation.r_min_m: {len(ids)} UAVs on a circle of radius_m {s.radius_m} cannot keep r_min_m {s.r_min_m}")
     for i, u in enumerate(s.uavs):
-        _int(f"uav[{i}].id", u.uav_id, lo=MIN_UAV_ID)
-        if u.uav_id > MAX_UAV_ID:
-            raise ValueError(f"uav[{i}].id: must be <= {MAX_UAV_ID} (a MAVLink system id), got {u.uav_id}")
         _vec3(f"uav[{i}].start_enu_m", list(u.start_enu_m))
         _vec3(f"uav[{i}].start_vel_enu_mps", list(u.start_vel_enu_mps))
         _num(f"uav[{i}].half_span_m", u.half_span_m, lo=0.0, lo_open=True)

@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for n in tqdm(args.uavs, desc="bench_mission", unit="run"):
         s = run([args.scenario, "--uavs", str(n), "--duration", str(args.duration), "--quiet", "--no-plots",
-                 "--out", str(args.out / f"uavs{n}")])
+                 "--allow-unobservable", "--out", str(args.out / f"uavs{n}")])   # timing, not sensing
         ceiling = raw / 120.0 * min(cores, n) / n
         rows.append({"uavs": n, "status": s["status"], "rtf": s["real_time_factor"], "fly_wall_s": s["fly_wall_s"],
                      "startup_s": s["startup_s"], "ceiling_rtf": ceiling, "collision": s["collision"]})

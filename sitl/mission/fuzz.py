@@ -327,7 +327,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     mission = f"fz{seed}"
     out = Path(out) if out is not None else REPO_ROOT / "out" / "fuzz" / f"mission-{time.strftime('%Y%m%dT%H%M%S')}"
     argv = [scenario, "--out", str(out), "--no-plots", "--seed", str(seed), "--uavs", str(uavs), "--duration",
-            str(duration_s), "--mission", mission]
+            str(duration_s), "--mission", mission, "--allow-unobservable"]   # robustness, not sensing
     scn = prepare_scenario(build_parser().parse_args(argv))
     ids = list(scn.uav_ids)
     keys = Keys(mission)

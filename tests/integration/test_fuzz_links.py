@@ -57,7 +57,7 @@ def test_zenoh_and_companion_link_fuzz_into_flying_mission_zero_crashes_every_in
         assert r.detail["rejected"]["bad_fields"] > 0 and r.detail["rejected"]["other_sender"] > 0, r
     # none of it changed the flight: bit-identical to the same mission without any fuzz
     s = run(["fixedwing", "--out", str(tmp_path / "nominal"), "--quiet", "--no-plots", "--seed", "11", "--uavs", "2",
-             "--duration", "60", "--mission", "fz11"])
+             "--allow-unobservable", "--duration", "60", "--mission", "fz11"])
     assert s["status"] == "ok"
     for u in (1, 2):
         a, b = np.load(tmp_path / "nominal" / f"uav{u}.npz"), np.load(tmp_path / "mission" / f"uav{u}.npz")

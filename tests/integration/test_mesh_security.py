@@ -281,7 +281,7 @@ def test_running_secure_mission_ignores_an_insider_and_flies_as_without_security
         att.start()
         try:
             s = run(["fixedwing", "--out", str(out), "--quiet", "--no-plots", "--seed", "3", "--uavs", "2",
-                     "--duration", "4", "--mission", "secm", "--port", str(port)] + (["--secure"] if secure else []))
+                     "--allow-unobservable", "--duration", "4", "--mission", "secm", "--port", str(port)] + (["--secure"] if secure else []))
         finally:
             att.stop.set()
             att.join(30.0)

@@ -13,10 +13,10 @@ from sitl.mission.mesh_record import load_run
 pytestmark = pytest.mark.sitl
 
 
-def _fly(tmp_path, name, *extra):
+def _fly(tmp_path, name, *extra, status="ok"):
     out = tmp_path / name
     summary = run(["fixedwing", "--out", str(out), "--quiet", "--no-plots", "--seed", "3", "--dt", "0.2", *extra])
-    assert summary["status"] == "ok", summary["status"]
+    assert summary["status"] == status, summary["status"]
     return out, summary
 
 
@@ -45,7 +45,7 @@ def test_lockstep_mission_is_deterministic_and_writes_the_run_folder(tmp_path):
 
 
 def test_losing_a_uav_is_seen_within_one_second_and_vfts_are_reallocated(tmp_path):
-    out, s = _fly(tmp_path, "lose", "--duration", "8", "--kill-companion", "3@4")
+    out, s = _fly(tmp_path, "lose", "--duration", "8", "--kill-companion", "3@4", status="uav-lost")
     muav = json.loads((out / "muav.json").read_text())
     t_kill = s["kill"]["wall_monotonic"]
     leave = [e for e in muav["presence"] if e[0] == "leave" and e[1] == "companion" and e[2] == 3]
