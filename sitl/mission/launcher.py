@@ -245,7 +245,8 @@ def run(argv: list[str] | None = None) -> dict:
                MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     py = sys.executable
     common = ["--scenario", str(args.scenario), *overrides, "--mission", mission, "--clock", args.clock, "--run-dir", str(run_dir),
-              "--parent-pid", str(os.getpid())] + sum((["--connect", c] for c in connect), [])
+              "--parent-pid", str(os.getpid()), "--log-level", args.log_level] + \
+        sum((["--connect", c] for c in connect), [])
     procs = Processes()
     key_dir = None
     if args.signing_keys is not None or args.signing:
@@ -265,7 +266,8 @@ def run(argv: list[str] | None = None) -> dict:
                 "--clock", args.clock, "--model", "jsbsim", "--position", *map(str, u.start_enu_m),
                 "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
-                "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
+                "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid()),
+                "--log-level", args.log_level]
         sitl += sum((["--param", s] for s in STREAMS), [])
         if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
             sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
