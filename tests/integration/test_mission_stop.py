@@ -67,7 +67,7 @@ def test_stop_leaves_no_orphans(tmp_path, how):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert rc == 1
+    assert rc == (130 if how == "sigint" else 1)      # docs/mission.md: 130 interrupted, 1 failed
     end = time.monotonic() + 10.0
     while _ours(proc.pid, out) and time.monotonic() < end:
         time.sleep(0.1)
