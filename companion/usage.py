@@ -49,6 +49,9 @@ class UsageError(ValueError):
         m = re.match(r"^([A-Za-z_\-][\w.\[\]\-]*): (.+)$", text)
         if m:
             return cls(m.group(1), m.group(2))
+        m = re.match(r"^([A-Za-z_][\w\-]*(?:\.[\w\-]+|\[\d+\])+) (.+)$", text)    # "a.b[1] must be ..."
+        if m:
+            return cls(m.group(1), m.group(2))
         return cls(default_field, text)
 
 

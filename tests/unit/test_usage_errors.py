@@ -182,6 +182,10 @@ def test_usage_error_format():
     assert str(UsageError.from_value_error(ValueError("uav[1].id: must be >= 1, got 0"))) == \
         "uav[1].id: must be >= 1, got 0"
     assert str(UsageError.from_value_error(ValueError("something odd"), "links")) == "links: something odd"
+    assert str(UsageError.from_value_error(ValueError("failsafe.muav_timeout_s must be > 0, got -1"))) == \
+        "failsafe.muav_timeout_s: must be > 0, got -1"
+    with pytest.raises(UsageError, match=r"^failsafe\.muav_timeout_s: must be finite"):
+        loads_scenario(FIXEDWING + "\n[failsafe]\nmuav_timeout_s = -1\n")
 
 
 def test_bounds():
