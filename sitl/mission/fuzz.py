@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -214,8 +215,6 @@ def udp_sockets_of(pid: int) -> list[tuple[str, int]]:
 def companion_mavlink_ports(mission: str) -> dict[int, int]:
     """UDP port of each running companion's MAVLink link (``udpout``: the socket bound to 0.0.0.0;
     its lockstep socket is on 127.0.0.1), found from ``/proc`` by its ``--mission`` argument."""
-    import os
-
     out = {}
     for name in os.listdir("/proc"):
         if not name.isdigit():
@@ -225,7 +224,8 @@ def companion_mavlink_ports(mission: str) -> dict[int, int]:
                 argv = f.read().split(b"\0")
         except OSError:
             continue
-        if b"companion.companion_proc" not in argv or b"--mission" not in argv:
+        is_companion = b"companion.companion_proc" in argv or b"sitl.lockstep_companion" in argv
+        if not is_companion or b"--mission" not in argv:
             continue
         if argv[argv.index(b"--mission") + 1].decode() != mission:
             continue
