@@ -165,7 +165,8 @@ def _obstacle(rng: np.random.Generator, scn: Scenario, flight, kind: str, name: 
         r0 = rng.uniform(300.0, 520.0)
         pos = lp.position(0.0) - r0 * h + side * rng.uniform(scn.radius_m + 15.0, scn.radius_m + 45.0)
         pos[2] += rng.uniform(-5.0, 5.0)
-        recede = rng.uniform(max(3.0, (650.0 - r0) / max(T - 5.0, 1.0)), 20.0)
+        lo_mps = max(3.0, (650.0 - r0) / max(T - 5.0, 1.0))
+        recede = rng.uniform(lo_mps, max(lo_mps, 20.0))
         # faster until the range at the end exceeds the unambiguous range by RECEDE_MARGIN_M (turns shorten it)
         while True:
             vel = (np.linalg.norm(v0) - recede) * h
@@ -176,8 +177,8 @@ def _obstacle(rng: np.random.Generator, scn: Scenario, flight, kind: str, name: 
         return ObstacleSpec(name, tuple(_r(x) for x in pos), tuple(_r(x) for x in vel), 0.0, math.inf, radius)
     # aimed at a UAV's VFT at t_cpa with a small miss
     i = int(rng.integers(0, len(scn.uavs)))
-    lo = 12.0 if kind != "pop-up" else 6.0
-    t_cpa = _r(rng.uniform(lo, T - 3.0), 1)
+    lo = min(12.0 if kind != "pop-up" else 6.0, T - 3.0)
+    t_cpa = _r(rng.uniform(lo, max(lo, T - 3.0)), 1)
     k = int(round(t_cpa / (path_t[1] - path_t[0])))
     x_hit = flight.vft_enu_m[k, i]
     v_u = flight.vft_vel_enu_mps[k, i]

@@ -15,8 +15,9 @@ the truth is used here because this is the referee's side, never the pipeline's)
   present), at ``t_cpa``.
 * clear: ``m0 >= c + CLEAR_MARGIN_M`` - the UAV need not react at all.
 * ``t_det``: the first sensing instant ``k period_s >= appear_s`` at which at least
-  ``MIN_REPORTS`` = 4 UAVs (TWLS needs 4 range / range-rate reports for a fix; fewer give no
-  track) are inside ``REGION_MARGIN`` of the DM-RS unambiguous range and range-rate region and
+  ``MIN_REPORTS`` = 5 UAVs (a first fix, without a prior, needs 5 range / range-rate reports:
+  ``companion.fusion.twls.fuse_reports`` - "need 5 for TWLS, 4 with a prior for ML"; fewer never
+  start a track) are inside ``REGION_MARGIN`` of the DM-RS unambiguous range and range-rate region and
   have a model SNR at least ``DETECT_MARGIN_DB`` above ``sensing.min_snr_db``.
   ``tau = t_cpa - t_det``: the time left to react after the first possible fix.
 * needed lateral displacement ``delta = c - m0`` (``> 0`` on a collision course), and the shortest
@@ -53,8 +54,9 @@ from companion.scenario import ObstacleSpec, Scenario
 
 #: Miss distance beyond the collision distance at which an obstacle is harmless on the nominal path, m.
 CLEAR_MARGIN_M: float = 3.0
-#: Fewest reports with which the MUAV can fuse a fix (TWLS, companion.fusion.twls).
-MIN_REPORTS: int = 4
+#: Fewest reports with which the MUAV can fuse a FIRST fix, without a prior (TWLS, companion.fusion.twls;
+#: with a track as prior 4 suffice, which does not help to start one).
+MIN_REPORTS: int = 5
 #: Fraction of the unambiguous region the sensing uses (same as companion.mission.runner / sitl.world).
 REGION_MARGIN: float = 0.98
 #: SNR margin above the detection threshold for a report to count as certain, dB.
@@ -198,7 +200,7 @@ def assess_obstacle(scn: Scenario, flight: NominalFlight, index: int) -> Obstacl
             tau = t_cpa - td if np.isfinite(td) else math.nan
             tmin = tau_min_s(scn, c - m0, float(flight.leader_speed_mps[min(int(round(t_cpa / GRID_S)), t.size - 1)]))
             if m0 < c and (not np.isfinite(tau) or tau < tmin):
-                why = ("no fix before the closest approach (fewer than 4 UAVs can report it)" if not np.isfinite(tau)
+                why = (f"no fix before the closest approach (fewer than {MIN_REPORTS} UAVs can report it)" if not np.isfinite(tau)
                        else f"first fix {tau:.2f} s before the closest approach < {tmin:.2f} s needed")
                 r = ObstacleRisk(o.name, "unavoidable", u.uav_id, m0, c, t_cpa, td, tau, tmin, safe, why)
             elif np.isfinite(tau) and tau >= safe:

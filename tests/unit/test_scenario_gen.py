@@ -42,6 +42,17 @@ def test_every_generated_scenario_is_valid_and_within_the_issue_ranges(generated
         assert ("predicted unavoidable" in s.description) and (f"seed {g.seed}" in s.description)
 
 
+@pytest.mark.parametrize("opts", [GenOptions(jsbsim=True, min_uavs=3, max_uavs=5, duration_s=(15.0, 20.0)),
+                                  GenOptions(duration_s=(5.0, 8.0), min_obstacles=3)])
+def test_short_missions_are_generated_too(opts):
+    # found by the mesh tier: short missions made two draws' bounds cross (numpy: high - low < 0)
+    for s in range(60):
+        g = generate(s, opts)
+        validate(g.scenario)
+        assert opts.duration_s[0] <= g.scenario.duration_s <= opts.duration_s[1]
+        assert all(r.verdict != "uncertain" for r in g.risks)
+
+
 def test_same_seed_same_scenario_and_different_seeds_differ(generated):
     for s in (0, 7, 123):
         a, b = generate(s), generate(s)
@@ -142,10 +153,10 @@ def test_rule_static_obstacle_on_track(base):
     assert r.verdict == "uncertain"
 
 
-def test_rule_fewer_than_four_uavs_cannot_fix(base):
-    three = replace(base, uavs=base.uavs[:3], altitude_offsets_m=base.altitude_offsets_m[:3], muav_id=1)
-    assert len(three.uavs) < MIN_REPORTS
-    _, r = _with_static_on_track(three, 20.0)
+def test_rule_fewer_than_five_uavs_cannot_start_a_track(base):
+    four = replace(base, uavs=base.uavs[:4], altitude_offsets_m=base.altitude_offsets_m[:4], muav_id=1)
+    assert len(four.uavs) < MIN_REPORTS == 5
+    _, r = _with_static_on_track(four, 15.0)
     assert r.verdict == "unavoidable" and not np.isfinite(r.detect_time_s)
 
 
