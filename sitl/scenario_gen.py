@@ -42,7 +42,7 @@ left out and counted in ``GeneratedScenario.dropped``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 

@@ -24,14 +24,21 @@ from sitl.scenario_toml import scenario_to_toml
 INPROCESS_OPTIONS = GenOptions()
 INPROCESS_SEEDS = range(200)
 #: Seeds that failed once, kept as regression cases (seed: one-line reason). The options are
-#: INPROCESS_OPTIONS; they run in the same test as the range above when outside it.
-REGRESSION_INPROCESS: dict[int, str] = {}
+#: INPROCESS_OPTIONS; they run in the same test as the range above (and stay if it changes).
+REGRESSION_INPROCESS: dict[int, str] = {
+    32: "4 UAVs, pop-up predicted avoidable but hit: generator rule fixed (a first fix needs 5 reports, not 4)",
+}
 
 #: Mesh tier: JSBSim-flyable scenarios, short (the start-up of 2 processes per UAV dominates).
 MESH_OPTIONS = GenOptions(jsbsim=True, min_uavs=3, max_uavs=5, duration_s=(15.0, 20.0))
 MESH_SEEDS = range(10)
-#: Seeds of MESH_OPTIONS that fail on a known, not yet fixed cause (seed: reason) - xfail.
-REGRESSION_MESH: dict[int, str] = {}
+#: Seeds of MESH_OPTIONS that failed once (seed: one-line reason), kept.
+REGRESSION_MESH: dict[int, str] = {
+    0: "generator raised on a 15-20 s mission (receding: numpy uniform high < low); fixed in sitl.scenario_gen",
+    5: "generator raised on a 15-20 s mission (t_cpa draw bounds crossed); fixed in sitl.scenario_gen",
+}
+#: Seeds of MESH_OPTIONS that fail on a known, not yet fixed cause (seed: reason): xfail.
+XFAIL_MESH: dict[int, str] = {}
 
 
 def _unexpected_collisions(g, rec) -> list[str]:
@@ -56,8 +63,8 @@ def test_generated_scenario_in_process(seed):
 
 def _mesh_params():
     out = []
-    for s in sorted(set(MESH_SEEDS) | set(REGRESSION_MESH)):
-        marks = [pytest.mark.xfail(reason=REGRESSION_MESH[s], strict=False)] if s in REGRESSION_MESH else []
+    for s in sorted(set(MESH_SEEDS) | set(REGRESSION_MESH) | set(XFAIL_MESH)):
+        marks = [pytest.mark.xfail(reason=XFAIL_MESH[s], strict=False)] if s in XFAIL_MESH else []
         out.append(pytest.param(s, marks=marks))
     return out
 

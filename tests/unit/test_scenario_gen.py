@@ -10,9 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from companion.isac.dmrs import DmrsConfig
+from companion.isac.snr import RadarEquationSnr
 from companion.scenario import ObstacleSpec, load_scenario, loads_scenario, validate
 from sitl.scenario_gen import KINDS, GenOptions, generate
-from sitl.scenario_risk import MIN_REPORTS, assess_obstacle, nominal_flight, tau_safe_s
+from sitl.scenario_risk import DETECT_MARGIN_DB, MIN_REPORTS, assess_obstacle, nominal_flight, tau_safe_s
 from sitl.scenario_toml import scenario_to_toml
 
 SEEDS = range(120)
@@ -169,10 +171,6 @@ def test_rule_low_rcs_is_seen_later(base):
     assert r_fixed.detect_time_s == pytest.approx(15.0)         # at appearance (t_cpa 30 s - 15 s)
     # RCS 0.01 m^2: seen once 4 UAVs are within r* (model SNR = threshold + margin), all of them
     # within 2 radius_m of the target UAV 1, on the next 1 s sensing instant
-    from companion.isac.dmrs import DmrsConfig
-    from companion.isac.snr import RadarEquationSnr
-    from sitl.scenario_risk import DETECT_MARGIN_DB
-
     sm = RadarEquationSnr.for_config(DmrsConfig.paper_table1(), rcs_m2=0.01)
     r_star = 10 ** ((sm.snr_db(1.0) - base.sensing.min_snr_db - DETECT_MARGIN_DB) / 40.0)
     assert 250.0 < r_star < 350.0
