@@ -10,7 +10,7 @@ Per obstacle ``o`` and UAV ``i`` (every quantity along the NOMINAL flight: each 
 uniform VFT of eq. 10-12 plus the scenario's altitude offsets, the obstacle on its straight line;
 the truth is used here because this is the referee's side, never the pipeline's):
 
-* ``c = radius_o + half_span_i``: the collision distance (the referee's, ``companion.mission.metrics``);
+* ``c = radius_o + half_span_i``: the collision distance (the referee's, ``sitl.mission.metrics``);
   ``m0``: the nominal miss distance (closest approach of obstacle and VFT while the obstacle is
   present), at ``t_cpa``.
 * clear: ``m0 >= c + CLEAR_MARGIN_M`` - the UAV need not react at all.
@@ -49,16 +49,15 @@ from companion.constants import GRAVITY_MPS2
 from companion.envelope import load_envelope
 from companion.fusion.vft import uniform_angles
 from companion.isac.dmrs import DmrsConfig
-from companion.isac.snr import FixedSnr, RadarEquationSnr
+from companion.isac.snr import snr_model
 from companion.scenario import ObstacleSpec, Scenario
+from sitl.scene import REGION_MARGIN
 
 #: Miss distance beyond the collision distance at which an obstacle is harmless on the nominal path, m.
 CLEAR_MARGIN_M: float = 3.0
 #: Fewest reports with which the MUAV can fuse a FIRST fix, without a prior (TWLS, companion.fusion.twls;
 #: with a track as prior 4 suffice, which does not help to start one).
 MIN_REPORTS: int = 5
-#: Fraction of the unambiguous region the sensing uses (same as companion.mission.runner / sitl.world).
-REGION_MARGIN: float = 0.98
 #: SNR margin above the detection threshold for a report to count as certain, dB.
 DETECT_MARGIN_DB: float = 3.0
 #: Extra reaction time of the fixed-wing dynamics (roll-in, velocity loop), s.
@@ -130,10 +129,8 @@ def _sensing_limits() -> tuple[DmrsConfig, float, float, float]:
 
 
 def _snr_model(scn: Scenario):
-    """The scenario's SNR model (as ``companion.mission.runner.snr_model``)."""
-    if scn.sensing.snr_model == "fixed":
-        return FixedSnr(scn.sensing.snr_db)
-    return RadarEquationSnr.for_config(_sensing_limits()[0], rcs_m2=scn.sensing.rcs_m2)
+    """The scenario's SNR model (:func:`companion.isac.snr.snr_model`)."""
+    return snr_model(scn.sensing, DmrsConfig.paper_table1())
 
 
 def detect_time(scn: Scenario, flight: NominalFlight, obstacle: ObstacleSpec, until_s: float) -> float:

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 # the in-process runner and the launcher (the lead moves them to sitl.mission.*: change here only)
-from companion.mission.launcher import run as run_mesh_mission
-from companion.mission.metrics import collision_distances, obstacle_min_distances
-from companion.mission.runner import run_mission
+from sitl.mission.launcher import run as run_mesh_mission
+from sitl.mission.metrics import collision_distances, obstacle_min_distances
+from sitl.mission.runner import run_mission
 from sitl.scenario_gen import GenOptions, generate
 from sitl.scenario_toml import scenario_to_toml
 
@@ -42,7 +42,7 @@ XFAIL_MESH: dict[int, str] = {}
 
 
 def _unexpected_collisions(g, rec) -> list[str]:
-    """Obstacles a UAV collided with (referee: companion.mission.metrics) that were not predicted unavoidable."""
+    """Obstacles a UAV collided with (referee: sitl.mission.metrics) that were not predicted unavoidable."""
     dmin = obstacle_min_distances(rec)
     cd = collision_distances(rec)
     scn = g.scenario
@@ -76,8 +76,10 @@ def test_generated_scenario_mesh_mission(seed, tmp_path):
     path = tmp_path / f"gen{seed}.toml"
     path.write_text(scenario_to_toml(g.scenario, f"sitl.scenario_gen seed {seed} (MESH_OPTIONS)"))
     out = tmp_path / "run"
-    summary = run_mesh_mission([str(path), "--out", str(out), "--no-plots", "--quiet"])
-    assert summary["status"] == "ok", summary["status"]
+    # --allow-unobservable: formations of 3-4 UAVs cannot start a track (the generator predicts their
+    # collision-course obstacles unavoidable); a collision is then status "collision" (exit 3), allowed below
+    summary = run_mesh_mission([str(path), "--out", str(out), "--no-plots", "--quiet", "--allow-unobservable"])
+    assert summary["status"] in ("ok", "collision"), summary["status"]
     names = {p.name for p in out.iterdir()}
     want = {"mission.npz", "mission.json", "summary.json"} | {f"uav{u}.{x}" for u in g.scenario.uav_ids
                                                              for x in ("npz", "json")}
@@ -89,8 +91,6 @@ def test_generated_scenario_mesh_mission(seed, tmp_path):
 
 @pytest.mark.sitl
 @pytest.mark.slow
-@pytest.mark.xfail(reason="issue 11 lockstep stall at t = 157 s (an OBSTACLES payload the codec rejects; "
-                          "notes/diag_deadlock.md): remove this mark with the codec / lockstep fix", strict=False)
 def test_regress_7uav_receding_completes_with_every_record(tmp_path):
     # issue 11 "What it must show": 7 UAVs, a small obstacle left behind receding past 600 m (~95 s wall)
     out = tmp_path / "run"
