@@ -27,9 +27,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import json
 import os
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -49,6 +47,7 @@ from companion.failsafe import (
 )
 from companion.isac.dmrs import DmrsConfig
 from companion.link import MODE_GUIDED, MODE_LOITER, AutopilotLink, StepClock
+from companion.lifecycle import hard_exit, run_guarded
 from companion.linkfaults import mavlink_channels
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
@@ -87,6 +86,7 @@ class Companion(MeshProcess):
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
         ls = step_clock_factory(20.0) if step_clock_factory is not None else None
+        self.link = None
         self.link = AutopilotLink(args.mavlink, target_system=args.target_system, lockstep=ls,
                                   tlog=(run_dir / f"uav{self.uid}.tlog") if run_dir else None,
                                   wall_clock_log=args.clock == "realtime",
@@ -95,7 +95,6 @@ class Companion(MeshProcess):
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "pos_enu_m", "vel_enu_mps", "v_cmd_enu_mps",
                                                        "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad",
                                                        "thrust_sp", "avoid_active", "airspeed_mps")}
-        self.events: list[dict] = []
         self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
         # issue 8: link impairments of the MAVLink link (set up at the first tick) and the failsafes
@@ -293,6 +292,7 @@ class Companion(MeshProcess):
         self._cpu0 = time.process_time()
         self._thr0 = time.thread_time()
         k = 0
+        self.start_loop()
         try:
             while not self.stop.is_set():
                 tick = self.wait_tick(k)
@@ -341,6 +341,7 @@ class Companion(MeshProcess):
                 else:                       # no VFTs this cycle (real time, MUAV lost): hold the velocity
                     v_cmd, avoid = me.velocity_enu_mps, False
                 self.actuate(k, t, me, v_cmd, avoid)
+                self.checkpoint()
                 c3 = time.perf_counter()
                 if self.link.coord is not None:
                     self.link.grant(int(tick.n_steps))
@@ -354,10 +355,8 @@ class Companion(MeshProcess):
                 self.forget_before(k)
                 k += 1
         finally:
-            self.save()
-            self.link.close()
-            self.close()
-        return 0
+            self.finish()
+        return self.signals.exit_status(0)
 
     def actuate(self, k: int, t: float, me: codec.StateMsg, v_cmd: np.ndarray, avoid: bool) -> None:
         # the aircraft is a fixed wing whatever dynamics the follower was trained for: always the
@@ -373,19 +372,24 @@ class Companion(MeshProcess):
                         ("airspeed_mps", me.airspeed_mps)):
             self.rows[name].append(v)
 
+    def close(self) -> None:
+        """Close the MAVLink link (and its tlog), then the mesh session."""
+        try:
+            if self.link is not None:
+                self.link.close()
+        finally:
+            super().close()
+
     def save(self) -> None:
-        if not self.args.run_dir:
-            return
-        d = Path(self.args.run_dir)
-        np.savez(d / f"uav{self.uid}.npz", **{k: np.asarray(v) for k, v in self.rows.items()})
-        (d / f"uav{self.uid}.json").write_text(json.dumps(
-            {"events": self.events, "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
+        """The final record ``uav<id>.npz`` / ``uav<id>.json`` (atomic, :mod:`companion.recorder`)."""
+        self.record.close(self.rows, {
+            "events": list(self.events), "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
              "mavlink_rejected": dict(self.link.rx_rejected), "mavlink_rx_dgrams": self.link.rx_dgrams,
              "mavlink_rx_dgrams_rejected": self.link.rx_dgrams_rejected,
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),
              "cpu_main_thread_loop_s": time.thread_time() - getattr(self, "_thr0", 0.0),
              "presence": self.presence_log, "faults": self.fault_events() + self._mav_fault_log,
-             "fault_decode_drops": self.fault_decode_drops}, indent=1, default=float))
+             "fault_decode_drops": self.fault_decode_drops, "stop_signal": self.signals.signum})
 
 
 def truth_key(keys, uav_id: int) -> str:
@@ -408,16 +412,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, step_clock_factory: Callable[[float], StepClock] | None = None) -> int:
     """Run one companion. ``step_clock_factory(timeout_s)``: the simulation's lockstep clock of this
     UAV's autopilot (only ``sitl.lockstep_companion`` passes one; a real autopilot has none)."""
-    c = Companion(build_parser().parse_args(argv), step_clock_factory)
-    prof = os.environ.get("SKYWEAVE_PROFILE_DIR")
-    if prof:                    # diagnostics: cProfile of the companion loop
-        pr = cProfile.Profile(time.process_time)
-        try:
-            return pr.runcall(c.run)
-        finally:
-            pr.dump_stats(str(Path(prof) / f"companion{c.uid}.prof"))
-    return c.run()
+    args = build_parser().parse_args(argv)
+
+    def body() -> int:
+        c = Companion(args, step_clock_factory)
+        prof = os.environ.get("SKYWEAVE_PROFILE_DIR")
+        if prof:                    # diagnostics: cProfile of the companion loop
+            pr = cProfile.Profile(time.process_time)
+            try:
+                return pr.runcall(c.run)
+            finally:
+                pr.dump_stats(str(Path(prof) / f"companion{c.uid}.prof"))
+        return c.run()
+
+    return run_guarded(f"companion {args.uav_id}", body)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())

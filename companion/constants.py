@@ -31,3 +31,7 @@ FT_TO_M: float = 0.3048
 
 #: Knots to m/s.
 KT_TO_MPS: float = 0.514444
+
+#: A mission process asked to stop (SIGTERM / SIGINT) while its loop is blocked: after this many
+#: wall seconds the blocking call is interrupted and the process saves its record and exits, s.
+PROCESS_STOP_GRACE_S: float = 3.0

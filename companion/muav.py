@@ -30,7 +30,6 @@ obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, realloca
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -38,6 +37,7 @@ import numpy as np
 from companion.awpf.env import DEFAULT_LOOKAHEAD_S
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
+from companion.lifecycle import hard_exit, run_guarded
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
 from companion.pipeline.plan import (
@@ -67,7 +67,6 @@ class Muav(MeshProcess):
         self.variances: dict[int, tuple[float, float]] = {}   # uav -> latest (range, rate) variance
         self.plan = None
         self._subs: dict[tuple[int, ...], object] = {}
-        self.events: list[dict] = []
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "vft_enu_m", "following_error_m", "present",
                                                        "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports")}
         for key in (self.keys.state("*"), self.keys.report("*"), self.keys.tick):
@@ -229,8 +228,9 @@ class Muav(MeshProcess):
 
 def main(argv: list[str] | None = None) -> int:
     ap = add_common_args(argparse.ArgumentParser(prog="skyweave-muav", description=__doc__.split("\n\n")[0]))
-    return Muav(ap.parse_args(argv)).run()
+    args = ap.parse_args(argv)
+    return run_guarded("muav", lambda: Muav(args).run())
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())

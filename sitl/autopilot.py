@@ -39,6 +39,7 @@ from sitl.mavlink_surface import (  # noqa: E402
 )
 from sitl.fake_vehicle import KinematicFlight
 from sitl.jsbsim_flight import JsbsimFlight
+from companion.lifecycle import set_pdeathsig
 from companion.signing import load_key, signing_timestamp
 
 #: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
@@ -402,6 +403,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    if args.parent_pid is not None and os.getppid() == args.parent_pid:
+        set_pdeathsig(signal.SIGTERM)       # the launcher's death (even SIGKILL) stops us (issue 13.4)
     try:
         stats = proc.run()
     finally:

@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from companion import companion_proc
+from companion.lifecycle import hard_exit
 from sitl.clock import LockstepCoordinator
 
 
@@ -26,4 +27,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())

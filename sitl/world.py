@@ -19,11 +19,11 @@ obstacle, checked on the straight-line relative motion between consecutive cycle
 from __future__ import annotations
 
 import argparse
-import sys
 
 import numpy as np
 
 from companion.isac.dmrs import DmrsConfig
+from companion.lifecycle import hard_exit, run_guarded
 from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
@@ -51,7 +51,6 @@ class World(MeshProcess):
         self.half_span = np.array([u.half_span_m for u in self.scn.uavs])
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "uav_pos_enu_m", "uav_vel_enu_mps",
                                                        "obstacle_pos_enu_m", "obstacle_dist_m", "echo_count")}
-        self.events: list[dict] = []
         self.min_obstacle_m = np.full((len(self.scn.obstacles), len(ids)), np.inf)
         self.min_inter_uav_m = np.inf
         self.collision = False
@@ -148,8 +147,9 @@ class World(MeshProcess):
 
 def main(argv: list[str] | None = None) -> int:
     ap = add_common_args(argparse.ArgumentParser(prog="skyweave-world", description=__doc__.split("\n\n")[0]))
-    return World(ap.parse_args(argv)).run()
+    args = ap.parse_args(argv)
+    return run_guarded("world", lambda: World(args).run())
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())

@@ -5,15 +5,12 @@ presence, liveliness, stop on SIGTERM / SIGINT or when the parent process is gon
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import signal
 import threading
 import time
-from pathlib import Path
 
-import numpy as np
-
+from companion.constants import PROCESS_STOP_GRACE_S
+from companion.lifecycle import StopSignals, die_with_parent, register_cleanup
 from companion.linkfaults import ReceiveFaults
 from companion.mesh import codec
 from companion.mesh.inbox import CycleInbox
@@ -25,6 +22,7 @@ from companion.mesh.session import (
     PresenceTracker,
     open_session,
 )
+from companion.recorder import DEFAULT_CHUNK_ROWS, ChunkedRecord, DiskFull
 from companion.scenario import prepare_scenario
 
 #: Lockstep: how long a process waits for a cycle's messages before it gives up (wall s).
@@ -49,6 +47,8 @@ def add_common_args(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
                     help="override the scenario's path follower (AWPF policy or the analytic law)")
     ap.add_argument("--run-dir", default=None, help="folder for this process's record")
     ap.add_argument("--parent-pid", type=int, default=None, help="exit when this process is gone")
+    ap.add_argument("--record-chunk", type=int, default=DEFAULT_CHUNK_ROWS, metavar="N",
+                    help="crash-consistent record: one chunk file per N cycles (default %(default)s)")
     ap.add_argument("--mesh-security", default=None, metavar="FILE",
                     help="TLS + user/password settings of this process (companion.mesh.security, "
                          "`skyweave mission run --secure` writes RUN/security/<principal>.json); "
@@ -78,7 +78,21 @@ class MeshProcess:
     def __init__(self, role: str, ident: int, args) -> None:
         self.args = args
         self.role, self.ident = role, int(ident)
+        self.stop = threading.Event()
+        self.node = None
+        self.presence = None
+        self.inbox = CycleInbox()
+        self._finished = False
+        self._loop_started = False
+        # stop signals first: a SIGTERM during start-up ends the process at once (lifecycle)
+        self.signals = StopSignals(self._stop_requested, PROCESS_STOP_GRACE_S)
+        register_cleanup(self.finish)
+        die_with_parent(args.parent_pid)
         self.scn = prepare_scenario(args)
+        name = "world" if role == "world" else "muav" if role == "muav" else f"uav{self.ident}"
+        self.record = ChunkedRecord(args.run_dir, name, getattr(args, "record_chunk", DEFAULT_CHUNK_ROWS))
+        self.rows: dict[str, list] = {}
+        self.events = self.record.events        #: event dicts, also appended to <name>.events.jsonl
         self.keys = Keys(args.mission)
         if not args.connect:
             raise ValueError("--connect ENDPOINT is required (the launcher's router)")
@@ -88,13 +102,9 @@ class MeshProcess:
             security = MeshSecurity.from_file(args.mesh_security)
         self.node = MeshNode(self.keys, open_session("client", connect=args.connect, lease_ms=args.lease_ms,
                                                      security=security))
-        self.inbox = CycleInbox()
         self.presence = PresenceTracker(self.keys, self.node.session, on_change=self._presence_changed)
-        self.stop = threading.Event()
         #: (join / leave, role, id, time.monotonic() of this host: comparable between processes on one host)
         self.presence_log: list[tuple[str, str, int, float]] = []
-        signal.signal(signal.SIGTERM, lambda *a: self.stop.set())
-        signal.signal(signal.SIGINT, lambda *a: self.stop.set())
         if args.parent_pid is not None:
             threading.Thread(target=self._watch_parent, args=(args.parent_pid,), daemon=True).start()
         # issue 8: the impaired view of the incoming Zenoh flows (companions and the MUAV; the world
@@ -111,6 +121,10 @@ class MeshProcess:
             rf = ReceiveFaults(self.scn.link_impairments, self.scn.seed, "muav" if role == "muav" else
                                f"uav{self.ident}")
             self.rx_faults = rf if rf.active else None
+
+    def _stop_requested(self) -> None:
+        self.stop.set()
+        self.inbox.wake()
 
     def _presence_changed(self, role: str, ident: int, alive: bool) -> None:
         self.presence_log.append(("join" if alive else "leave", role, ident, time.monotonic()))
@@ -236,6 +250,7 @@ class MeshProcess:
         k = 0
         realtime = self.args.clock == "realtime"
         self.presence.wait_for("companion", self.scn.uav_ids, timeout_s=60.0)
+        self.start_loop()
         try:
             while not self.stop.is_set():
                 tick = self.wait_tick(k)
@@ -244,13 +259,13 @@ class MeshProcess:
                 wait_s = 0.6 * self.scn.dt_s if realtime else None
                 states, _ = self.wait("state", k, self.companions, wait_s)
                 cycle(k, tick.time_s, states, wait_s)
+                self.checkpoint()
                 self.done(k, tick.time_s)
                 self.forget_before(k)
                 k += 1
         finally:
-            self.save()
-            self.close()
-        return 0
+            self.finish()
+        return self.signals.exit_status(0)
 
     def forget_before(self, cycle: int) -> None:
         """Drop the messages of cycles before ``cycle`` (raw and delivered; last known values stay)."""
@@ -259,23 +274,47 @@ class MeshProcess:
             for key in [key for key in store if key[1] < cycle]:
                 del store[key]
 
+    def start_loop(self) -> None:
+        """Start-up is over: from now on a stop signal lets the loop end and save."""
+        self._loop_started = True
+        self.signals.running = True
+
+    def checkpoint(self) -> None:
+        """After a cycle: write every whole chunk of the rows not yet on disk (crash-consistent
+        record, :mod:`companion.recorder`). A full disk raises :class:`~companion.recorder.DiskFull`
+        (the process then stops: what is on disk stays valid)."""
+        self.record.flush(self.rows)
+
     def save(self) -> None:  # overridden by processes that keep a record
         pass
 
-    def write_record(self, name: str, arrays: dict, summary: dict) -> None:
-        """Write ``<run_dir>/<name>.npz`` (the per-cycle rows plus ``arrays``) and
-        ``<name>.json`` (``summary`` plus the mesh counters, presence log and CPU
-        time). No-op without ``--run-dir``."""
-        if not self.args.run_dir:
+    def finish(self) -> None:
+        """Save the record and close the session, once, whatever ended the process (the loop's
+        ``finally``, an exception at start-up through :func:`companion.lifecycle.run_guarded`)."""
+        if self._finished:
             return
-        d = Path(self.args.run_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        np.savez(d / f"{name}.npz", **{k: np.asarray(v) for k, v in self.rows.items()}, **arrays)
+        self._finished = True
+        self.signals.saving = True
+        try:
+            if self.node is not None and self._loop_started:    # a start-up failure has no record
+                self.save()
+        except DiskFull as exc:
+            print(f"error: {self.record.name}: {exc}", flush=True)
+            raise
+        finally:
+            self.close()
+
+    def write_record(self, name: str, arrays: dict, summary: dict) -> None:
+        """The final record (:meth:`companion.recorder.ChunkedRecord.close`): ``<run_dir>/<name>.npz``
+        (the per-cycle rows plus ``arrays``) and ``<name>.json`` (``summary`` plus the mesh
+        counters, presence log and CPU time), atomically. No-op without ``--run-dir``."""
         summary = {**summary, "mesh": self.node.counter.as_dict(), "presence": self.presence_log,
                    "cpu_s": time.process_time(), "faults": self.fault_events(),
-                   "fault_decode_drops": self.fault_decode_drops}
-        (d / f"{name}.json").write_text(json.dumps(summary, indent=1, default=float))
+                   "fault_decode_drops": self.fault_decode_drops, "stop_signal": self.signals.signum}
+        self.record.close(self.rows, summary, arrays)
 
     def close(self) -> None:
-        self.presence.close()
-        self.node.close()
+        if self.presence is not None:
+            self.presence.close()
+        if self.node is not None:
+            self.node.close()

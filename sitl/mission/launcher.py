@@ -56,17 +56,27 @@ from companion.scenario import (  # noqa: F401  (MAX_UAVS: re-exported for tests
     MAX_UAVS,
     prepare_scenario,
 )
+from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull
 from companion.signing import key_path, load_key, write_keys
 from sitl.client import free_udp_pairs
+from sitl.mission.mesh_record import write_run
+from sitl.mission.run_folder import RunFolderError, merge_main, prepare_run_dir, write_launch
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SITL_RATE_HZ: float = 120.0
+#: Stop: wall seconds each child has, after SIGTERM, to save its record, log and tlog before SIGKILL
+#: (a child's own loop is interrupted after companion.constants.PROCESS_STOP_GRACE_S).
+STOP_GRACE_S: float = 15.0
 STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0", "SR_GPS_RAW=0", "SR_SYS_STATUS=0",
            "SR_SYSTEM_TIME=0"]
 
 
 class MissionFailed(RuntimeError):
-    pass
+    """The mission stopped; ``child``: ``{name, returncode, reason, when}`` when a child failed."""
+
+    def __init__(self, msg: str, child: dict | None = None) -> None:
+        super().__init__(msg)
+        self.child = child
 
 
 @dataclass
@@ -100,15 +110,23 @@ class Child:
         except OSError:
             return ""
 
+    def reason(self) -> str:
+        """The last non-empty line of the child's output (its one-line ``error: ...`` cause)."""
+        lines = [ln.strip() for ln in self.tail(4000).splitlines() if ln.strip()]
+        return lines[-1] if lines else "(no output)"
+
 
 @dataclass
 class Processes:
     children: list[Child] = field(default_factory=list)
 
-    def stop_all(self, grace_s: float = 5.0) -> None:
+    def stop_all(self, grace_s: float = STOP_GRACE_S) -> dict:
+        """SIGTERM every child, give them ``grace_s`` together to save, SIGKILL the rest. Returns
+        ``{"grace_s", "killed": [names that had to be killed], "exit_codes": {name: code}}``."""
         for c in self.children:
             c.signal(signal.SIGTERM)
         end = time.monotonic() + grace_s
+        killed = []
         for c in self.children:
             if c.proc is None:
                 continue
@@ -116,10 +134,16 @@ class Processes:
                 c.proc.wait(max(end - time.monotonic(), 0.05))
             except subprocess.TimeoutExpired:
                 c.signal(signal.SIGKILL)
-                c.proc.wait(5.0)
+                killed.append(c.name)
+                try:
+                    c.proc.wait(5.0)
+                except subprocess.TimeoutExpired:
+                    pass
             if c._fh is not None:
                 c._fh.close()
                 c._fh = None
+        return {"grace_s": grace_s, "killed": killed,
+                "exit_codes": {c.name: c.proc.returncode for c in self.children if c.proc is not None}}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -127,6 +151,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("scenario", nargs="?", default="fixedwing",
                     help="scenario name (companion/scenarios/*.toml) or TOML path (default %(default)s)")
     ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="reuse an existing --out folder: remove the previous run's files first")
+    ap.add_argument("--model", choices=("jsbsim", "kinematic"), default="jsbsim",
+                    help="the SITL flight model: JSBSim (default) or the kinematic test stand-in")
+    ap.add_argument("--record-chunk", type=int, default=DEFAULT_CHUNK_ROWS, metavar="N",
+                    help="each process writes its record in chunks of N cycles (default %(default)s)")
+    ap.add_argument("--kill", action="append", default=[], metavar="NAME@T",
+                    help="test: SIGKILL the child NAME (world, muav, sitl<id>, companion<id>) at mission time T s")
     ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds of the scenario")
     ap.add_argument("--dt", type=float, default=None, help="override the guidance period dt_s (s)")
@@ -176,7 +208,9 @@ def run(argv: list[str] | None = None) -> dict:
     scn = prepare_scenario(args)
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     run_dir = Path(args.out) if args.out else REPO_ROOT / "out" / "mission" / f"{scn.name}-{stamp}"
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if args.record_chunk < 1:
+        raise RunFolderError("--record-chunk", f"{args.record_chunk} must be >= 1")
+    prepare_run_dir(run_dir, args.overwrite)
     (run_dir / "logs").mkdir(exist_ok=True)
     overrides = []
     for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs), ("--dt", args.dt),
@@ -184,6 +218,8 @@ def run(argv: list[str] | None = None) -> dict:
         if v is not None:
             overrides += [flag, str(v)]
     mission = args.mission or f"r{os.getpid()}"
+    write_launch(run_dir, args, {"clock": args.clock, "mission": mission, "launcher_pid": os.getpid(),
+                                 "model": args.model, "record_chunk": args.record_chunk})
     keys = Keys(mission)
     port = args.port or free_tcp_port()
     listen = args.listen or [router_endpoint(port)]
@@ -223,7 +259,7 @@ def run(argv: list[str] | None = None) -> dict:
                MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     py = sys.executable
     common = ["--scenario", str(args.scenario), *overrides, "--mission", mission, "--clock", args.clock, "--run-dir", str(run_dir),
-              "--parent-pid", str(os.getpid())] + sum((["--connect", c] for c in connect), [])
+              "--parent-pid", str(os.getpid()), "--record-chunk", str(args.record_chunk)] + sum((["--connect", c] for c in connect), [])
     procs = Processes()
     key_dir = None
     if args.signing_keys is not None or args.signing:
@@ -240,7 +276,7 @@ def run(argv: list[str] | None = None) -> dict:
     for i, u in enumerate(scn.uavs):
         p = pairs[i]
         sitl = [py, "-m", "sitl.autopilot", "--instance", str(i), "--port", str(p), "--lockstep-port", str(p + 1),
-                "--clock", args.clock, "--model", "jsbsim", "--position", *map(str, u.start_enu_m),
+                "--clock", args.clock, "--model", args.model, "--position", *map(str, u.start_enu_m),
                 "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
                 "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
@@ -288,6 +324,14 @@ def run(argv: list[str] | None = None) -> dict:
     if args.kill_companion:
         a, _, b = args.kill_companion.partition("@")
         kill_uid, kill_t = int(a), float(b)
+    kills = []                          # --kill NAME@T: [(T, child)]
+    for item in args.kill:
+        nm, _, tt = item.partition("@")
+        ch = next((c for c in procs.children if c.name == nm), None)
+        if ch is None or not tt:
+            raise RunFolderError("--kill", f"{item!r}: NAME@T with NAME one of {[c.name for c in procs.children]}")
+        kills.append((float(tt), ch))
+    kill_log: list[dict] = []
     t_wall0 = time.perf_counter()
     info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
                   "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
@@ -337,6 +381,11 @@ def run(argv: list[str] | None = None) -> dict:
                 ch = next(c for c in procs.children if c.role == "companion" and c.uav_id == kill_uid)
                 ch.signal(signal.SIGKILL)
                 kill_info = {"uav_id": kill_uid, "time_s": t, "wall_monotonic": time.monotonic()}
+            for kt, ch in kills:
+                if t >= kt and not any(e["name"] == ch.name for e in kill_log):
+                    ch.signal(signal.SIGKILL)
+                    kill_log.append({"name": ch.name, "time_s": t, "cycle": k})
+                    info["kills"] = kill_log
             if args.clock == "realtime":
                 delay = t_fly0 + t - time.perf_counter()
                 if delay > 0:
@@ -391,8 +440,10 @@ def run(argv: list[str] | None = None) -> dict:
         status = "interrupted"
     except MissionFailed as exc:
         status = f"failed: {exc}"
+        if exc.child is not None:
+            info["failed_child"] = exc.child
     finally:
-        procs.stop_all()
+        info["stop"] = procs.stop_all()
         for s, h in old.items():
             signal.signal(s, h)
         presence_events = [(e[1], e[2], e[3], e[0]) for e in presence.events]
@@ -403,10 +454,15 @@ def run(argv: list[str] | None = None) -> dict:
     info["lost_uavs"] = sorted(lost)
     info["presence_events"] = presence_events
     info["wall_s"] = time.perf_counter() - t_wall0
-    from sitl.mission.mesh_record import write_run
-
     summary = write_run(run_dir, scn, info, plots=not args.no_plots)
     return summary
+
+
+def _child_failed(c: Child, when: str) -> MissionFailed:
+    """The failure of child ``c``: its name, exit status and the last line of its output (reported at
+    once: the launcher polls its children every 0.05 s at start-up and 0.2 s in flight)."""
+    info = {"name": c.name, "returncode": c.proc.returncode, "reason": c.reason(), "when": when}
+    return MissionFailed(f"{c.name} exited with {c.proc.returncode} {when}: {info['reason']}", child=info)
 
 
 def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
@@ -414,12 +470,12 @@ def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
         if c.proc is None or c.proc.poll() is None:
             continue
         if c.role in ("world", "muav") or presence is None:     # presence None: start-up, every exit fails
-            raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+            raise _child_failed(c, "at start-up" if presence is None else "in flight")
         if c.uav_id in lost:
             continue
         lost.add(c.uav_id)
         if args.stop_on_uav_loss:
-            raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+            raise _child_failed(c, "in flight")
         for o in procs.children:            # a UAV is its autopilot + companion: take both down
             if o.uav_id == c.uav_id and o.role in ("sitl", "companion"):
                 o.signal(signal.SIGKILL)
@@ -429,9 +485,18 @@ def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "merge":
+        return merge_main(argv[1:])
     if argv and argv[0] == "run":
         argv = argv[1:]
-    summary = run(argv)
+    try:
+        summary = run(argv)
+    except RunFolderError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except DiskFull as exc:     # the summary could not be written: the folder keeps the last valid one
+        print(f"error: --out: {exc}", file=sys.stderr)
+        return 2
     print(json.dumps({k: summary[k] for k in ("status", "run_dir", "collision", "following_error_mean_m",
                                               "real_time_factor") if k in summary}, indent=1))
     return 0 if summary.get("status") == "ok" else 1

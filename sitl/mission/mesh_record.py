@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.faults import FaultEvent, FaultKind
+from companion.recorder import COMPLETE, MISSING, atomic_savez, atomic_write_text, load_part
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
@@ -91,20 +92,25 @@ def fault_counts(faults: list[dict]) -> dict[str, int]:
     return dict(sorted(out.items()))
 
 
-def _load(p: Path) -> dict:
-    if not p.exists():
-        return {}
-    with np.load(p, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
 def _json(p: Path) -> dict:
-    return json.loads(p.read_text()) if p.exists() else {}
+    try:
+        return json.loads(p.read_text()) if p.exists() else {}
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def part_names(scn) -> list[str]:
+    """The process records a run of ``scn`` has: ``world``, ``muav``, ``uav<id>`` per UAV."""
+    return ["world", "muav"] + [f"uav{u}" for u in scn.uav_ids]
 
 
 def merge(run_dir: Path, scn, info: dict) -> MissionRun:
+    """Merge the process records of a run folder (complete, or the chunks a killed process left:
+    :func:`companion.recorder.load_part`) into ``mission.npz`` / ``mission.json`` (atomic).
+    ``meta["parts"]``: ``{name: complete | partial | missing}``; ``meta["part_rows"]``: rows each had."""
     d = Path(run_dir)
-    world, muav = _load(d / "world.npz"), _load(d / "muav.npz")
+    loaded = {name: load_part(d, name) for name in part_names(scn)}
+    world, muav = loaded["world"].arrays, loaded["muav"].arrays
     T = len(world.get("time_s", []))
     P, O = len(scn.uav_ids), len(scn.obstacles)
     a: dict[str, np.ndarray] = {"time_s": np.asarray(world.get("time_s", np.zeros(0)), dtype=np.float64),
@@ -130,14 +136,14 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
         a["following_error_m"] = np.linalg.norm(a["vft_enu_m"] - a["uav_pos_enu_m"], axis=2)
     events, mesh, faults, autopilots = [], {}, [], {}
     for name in ("world", "muav"):
-        j = _json(d / f"{name}.json")
+        j = loaded[name].meta
         events += j.get("events", [])
         mesh[name] = j.get("mesh", {})
         faults += j.get("faults", [])
     for f in COMPANION_FIELDS:
         sample = None
         for u in scn.uav_ids:
-            c = _load(d / f"uav{u}.npz")
+            c = loaded[f"uav{u}"].arrays
             if f in c and len(c[f]):
                 sample = c[f]
                 break
@@ -145,8 +151,8 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
         dtype = bool if f == "avoid_active" else np.float64
         a[f] = np.full((T, P) + shape, False if dtype is bool else np.nan, dtype=dtype)
     for i, u in enumerate(scn.uav_ids):
-        c = _load(d / f"uav{u}.npz")
-        j = _json(d / f"uav{u}.json")
+        c = loaded[f"uav{u}"].arrays
+        j = loaded[f"uav{u}"].meta
         events += j.get("events", [])
         mesh[f"uav{u}"] = j.get("mesh", {})
         faults += j.get("faults", [])
@@ -160,10 +166,12 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
             a[f][:n, i] = c[f][:n]
     events.sort(key=lambda e: (e.get("time_s", 0.0), e.get("kind", "")))
     faults.sort(key=lambda e: (e["time_s"], e["link"], e["seq"], e["kind"]))
+    parts = {name: p.state for name, p in loaded.items()}
     meta = {"info": info, "events": events, "mesh": mesh, "scenario": scn.name, "seed": scn.seed,
-            "faults": faults, "autopilots": autopilots}
-    np.savez_compressed(d / "mission.npz", **a)
-    (d / "mission.json").write_text(json.dumps(meta, indent=1, default=_jsonable))
+            "faults": faults, "autopilots": autopilots, "parts": parts,
+            "part_rows": {name: p.rows for name, p in loaded.items()}}
+    atomic_savez(d / "mission.npz", a, compressed=True)
+    atomic_write_text(d / "mission.json", json.dumps(meta, indent=1, default=_jsonable))
     return MissionRun(a, meta)
 
 
@@ -238,6 +246,11 @@ def summarize(run: MissionRun, scn) -> dict:
         "mesh_dropped": {k: v.get("dropped", 0) for k, v in d["mesh"].items()},
         "faults": fault_counts(d.get("faults", [])),
         "failsafe_events": [e for e in d["events"] if e["kind"] in FAILSAFE_EVENT_KINDS],
+        # issue 11.4: which process records exist; metrics from incomplete ones are marked partial
+        "parts": d.get("parts", {}), "part_rows": d.get("part_rows", {}),
+        "partial": any(v != COMPLETE for v in d.get("parts", {}).values()),
+        "missing_parts": sorted(k for k, v in d.get("parts", {}).items() if v == MISSING),
+        "stop": info.get("stop"), "failed_child": info.get("failed_child"),
     }
 
 
@@ -307,5 +320,5 @@ def write_run(run_dir: Path, scn, info: dict, *, plots: bool = True) -> dict:
                 make_plots(run, Path(run_dir) / "plots")
             except Exception as exc:            # plots never fail a mission
                 summary["plot_error"] = str(exc)
-    (Path(run_dir) / "summary.json").write_text(json.dumps(summary, indent=1, default=_jsonable))
+    atomic_write_text(Path(run_dir) / "summary.json", json.dumps(summary, indent=1, default=_jsonable))
     return summary
