@@ -461,7 +461,12 @@ def run(argv: list[str] | None = None) -> dict:
 def _child_failed(c: Child, when: str) -> MissionFailed:
     """The failure of child ``c``: its name, exit status and the last line of its output (reported at
     once: the launcher polls its children every 0.05 s at start-up and 0.2 s in flight)."""
-    info = {"name": c.name, "returncode": c.proc.returncode, "reason": c.reason(), "when": when}
+    try:
+        latency = time.time() - c.log.stat().st_mtime    # since the child's last output (its error line)
+    except OSError:
+        latency = None
+    info = {"name": c.name, "returncode": c.proc.returncode, "reason": c.reason(), "when": when,
+            "detect_latency_s": latency}
     return MissionFailed(f"{c.name} exited with {c.proc.returncode} {when}: {info['reason']}", child=info)
 
 
