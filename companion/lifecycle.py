@@ -149,11 +149,13 @@ def run_guarded(who: str, body: Callable[[], int]) -> int:
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else EXIT_FAILED
     except Exception as exc:  # noqa: BLE001  (every start-up / loop failure ends the process)
-        log.debug("%s failed", who, exc_info=True)
-        print(f"error: {who}: {one_line(exc)}", file=sys.stderr, flush=True)
+        try:
+            print(f"error: {who}: {one_line(exc)}", file=sys.stderr, flush=True)
+        except (OSError, ValueError):       # stderr on a full disk: the exit status still says it
+            pass
         code = EXIT_FAILED
     finally:
-        run_cleanups()
+        run_cleanups()      # each cleanup's own failure is logged, never raised
     return code
 
 

@@ -49,6 +49,7 @@ from typing import Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.recorder import FrameLog
 from companion.signing import SignatureGate, signing_timestamp
 from companion.dialect import AutopilotDialect
 from companion.link_hygiene import (AUTOPILOT_COMPID, COMPANION_COMPID, ENGAGE_PARAM,  # noqa: F401 (re-exported)
@@ -129,7 +130,8 @@ class AutopilotLink(LinkHygiene):
         #: UDP: datagrams read / of those, the ones from which no message was admitted
         self.rx_dgrams = 0
         self.rx_dgrams_rejected = 0
-        self._tlog = open(tlog, "wb") if tlog is not None else None
+        #: whole frames only, even on a full disk (companion.recorder.FrameLog)
+        self._tlog = FrameLog(tlog) if tlog is not None else None
         self._wall = wall_clock_log
         #: SITL only: the simulator's step clock, supplied by the simulation (``sitl.lockstep_companion``)
         self.coord = lockstep

@@ -302,3 +302,61 @@ def load_part(directory: str | Path, name: str) -> LoadedPart:
     keys = set(chunks[0])
     arrays = {k: np.concatenate([c[k] for c in chunks if k in c]) for k in keys}
     return LoadedPart(PARTIAL, arrays, {"events": events})
+
+
+class FrameLog:
+    """An append-only log of whole records (the ``.tlog``: 8-byte time stamp + one MAVLink frame):
+    records are buffered in memory and written in whole-record batches; a failed write (a full
+    disk) truncates the file back to the last whole batch, logs one error and stops logging, so
+    the file never ends in a cut frame. It never raises after opening (a log must not stop a
+    flight): ``error`` says why it stopped."""
+
+    def __init__(self, path: str | Path, flush_bytes: int = 8192) -> None:
+        self.path = Path(path)
+        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._buf = bytearray()
+        self.flush_bytes = int(flush_bytes)
+        self.good_bytes = 0             #: bytes on disk, all whole records
+        self.error: str | None = None
+
+    def write(self, record: bytes) -> None:
+        if self._fd is None:
+            return
+        self._buf += record
+        if len(self._buf) >= self.flush_bytes:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._fd is None or not self._buf:
+            return
+        data, view = bytes(self._buf), 0
+        try:
+            while view < len(data):
+                n = os.write(self._fd, data[view:])
+                if n <= 0:
+                    raise OSError(errno.ENOSPC, "short write")
+                view += n
+        except OSError as exc:
+            self.error = f"{self.path}: {exc.strerror or exc}"
+            log.error("tlog stopped: %s (the file keeps its %d bytes of whole frames)", self.error, self.good_bytes)
+            try:
+                os.ftruncate(self._fd, self.good_bytes)
+            except OSError:
+                pass
+            self._buf.clear()
+            self._close_fd()
+            return
+        self.good_bytes += len(data)
+        self._buf.clear()
+
+    def _close_fd(self) -> None:
+        if self._fd is not None:
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+            self._fd = None
+
+    def close(self) -> None:
+        self.flush()
+        self._close_fd()

@@ -22,7 +22,7 @@ from companion.mesh.session import (
     PresenceTracker,
     open_session,
 )
-from companion.recorder import DEFAULT_CHUNK_ROWS, ChunkedRecord, DiskFull
+from companion.recorder import DEFAULT_CHUNK_ROWS, ChunkedRecord
 from companion.scenario import prepare_scenario
 
 #: Lockstep: how long a process waits for a cycle's messages before it gives up (wall s).
@@ -298,9 +298,6 @@ class MeshProcess:
         try:
             if self.node is not None and self._loop_started:    # a start-up failure has no record
                 self.save()
-        except DiskFull as exc:
-            print(f"error: {self.record.name}: {exc}", flush=True)
-            raise
         finally:
             self.close()
 

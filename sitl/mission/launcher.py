@@ -60,13 +60,22 @@ from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull
 from companion.signing import key_path, load_key, write_keys
 from sitl.client import free_udp_pairs
 from sitl.mission.mesh_record import write_run
-from sitl.mission.run_folder import RunFolderError, merge_main, prepare_run_dir, write_launch
+from sitl.mission.run_folder import (
+    RunFolderError,
+    merge_main,
+    prepare_run_dir,
+    release_space,
+    reserve_space,
+    write_launch,
+)
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SITL_RATE_HZ: float = 120.0
 #: Stop: wall seconds each child has, after SIGTERM, to save its record, log and tlog before SIGKILL
 #: (a child's own loop is interrupted after companion.constants.PROCESS_STOP_GRACE_S).
 STOP_GRACE_S: float = 15.0
+#: A child's failure is blamed on a full disk when less than this is free in the run folder, bytes.
+LOW_DISK_BYTES: int = 1 << 20
 STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0", "SR_GPS_RAW=0", "SR_SYS_STATUS=0",
            "SR_SYSTEM_TIME=0"]
 
@@ -220,6 +229,7 @@ def run(argv: list[str] | None = None) -> dict:
     mission = args.mission or f"r{os.getpid()}"
     write_launch(run_dir, args, {"clock": args.clock, "mission": mission, "launcher_pid": os.getpid(),
                                  "model": args.model, "record_chunk": args.record_chunk})
+    reserve = reserve_space(run_dir)        # freed before the summary: a full disk still gets one
     keys = Keys(mission)
     port = args.port or free_tcp_port()
     listen = args.listen or [router_endpoint(port)]
@@ -454,6 +464,7 @@ def run(argv: list[str] | None = None) -> dict:
     info["lost_uavs"] = sorted(lost)
     info["presence_events"] = presence_events
     info["wall_s"] = time.perf_counter() - t_wall0
+    release_space(reserve)
     summary = write_run(run_dir, scn, info, plots=not args.no_plots)
     return summary
 
@@ -465,9 +476,22 @@ def _child_failed(c: Child, when: str) -> MissionFailed:
         latency = time.time() - c.log.stat().st_mtime    # since the child's last output (its error line)
     except OSError:
         latency = None
-    info = {"name": c.name, "returncode": c.proc.returncode, "reason": c.reason(), "when": when,
+    reason = c.reason()
+    free = free_bytes(c.log.parent)
+    if free is not None and free < LOW_DISK_BYTES:      # row 6: the child could not even log why
+        reason = f"{reason} (the run folder's file system is full: {free} bytes free)"
+    info = {"name": c.name, "returncode": c.proc.returncode, "reason": reason, "when": when,
             "detect_latency_s": latency}
-    return MissionFailed(f"{c.name} exited with {c.proc.returncode} {when}: {info['reason']}", child=info)
+    return MissionFailed(f"{c.name} exited with {c.proc.returncode} {when}: {reason}", child=info)
+
+
+def free_bytes(path: Path) -> int | None:
+    """Bytes free to an unprivileged writer on ``path``'s file system (None: unknown)."""
+    try:
+        st = os.statvfs(path)
+    except OSError:
+        return None
+    return st.f_bavail * st.f_frsize
 
 
 def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
@@ -485,7 +509,8 @@ def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
             if o.uav_id == c.uav_id and o.role in ("sitl", "companion"):
                 o.signal(signal.SIGKILL)
         if len(lost) >= len(scn.uavs):
-            raise MissionFailed("every UAV is lost")
+            last = _child_failed(c, "in flight")
+            raise MissionFailed(f"every UAV is lost (last: {last})", child=last.child)
 
 
 def main(argv: list[str] | None = None) -> int:

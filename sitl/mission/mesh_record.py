@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.faults import FaultEvent, FaultKind
-from companion.recorder import COMPLETE, MISSING, atomic_savez, atomic_write_text, load_part
+from companion.recorder import COMPLETE, MISSING, DiskFull, atomic_savez, atomic_write_text, load_part
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
@@ -170,8 +170,11 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
     meta = {"info": info, "events": events, "mesh": mesh, "scenario": scn.name, "seed": scn.seed,
             "faults": faults, "autopilots": autopilots, "parts": parts,
             "part_rows": {name: p.rows for name, p in loaded.items()}}
-    atomic_savez(d / "mission.npz", a, compressed=True)
-    atomic_write_text(d / "mission.json", json.dumps(meta, indent=1, default=_jsonable))
+    try:
+        atomic_savez(d / "mission.npz", a, compressed=True)
+        atomic_write_text(d / "mission.json", json.dumps(meta, indent=1, default=_jsonable))
+    except DiskFull as exc:     # row 6: the summary (small) still gets its chance; the status says why
+        meta["write_error"] = str(exc)
     return MissionRun(a, meta)
 
 
@@ -315,6 +318,10 @@ def write_run(run_dir: Path, scn, info: dict, *, plots: bool = True) -> dict:
         warnings.simplefilter("ignore", RuntimeWarning)
         run = merge(run_dir, scn, info)
         summary = summarize(run, scn)
+        if run.meta.get("write_error"):
+            summary["status"] = f"failed: {run.meta['write_error']}"
+            summary["write_error"] = run.meta["write_error"]
+            plots = False
         if plots and len(run.arrays["time_s"]):
             try:
                 make_plots(run, Path(run_dir) / "plots")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -24,7 +25,7 @@ from companion.scenario import prepare_scenario
 from sitl.mission.mesh_record import write_run
 
 #: what a run writes into its folder (``--overwrite`` removes exactly these)
-RUN_FILE_PATTERNS: tuple[str, ...] = ("*.npz", "*.json", "*.jsonl", "*.tlog", ".*.tmp")
+RUN_FILE_PATTERNS: tuple[str, ...] = ("*.npz", "*.json", "*.jsonl", "*.tlog", ".*.tmp", ".reserve")
 RUN_SUBDIRS: tuple[str, ...] = ("logs", "plots", "keys", "security")
 #: the overrides of a run that define its scenario (``prepare_scenario`` arguments)
 SCENARIO_ARGS: tuple[str, ...] = ("scenario", "seed", "duration", "uavs", "dt", "follower")
@@ -56,6 +57,35 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> Path:
                 shutil.rmtree(d / sub)
     d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+#: Space the launcher holds back in the run folder (``.reserve``) and frees before it writes the merged
+#: record and summary: a run that filled its disk still ends with a valid summary, bytes.
+RESERVE_BYTES: int = 256 * 1024
+
+
+def reserve_space(run_dir: Path, nbytes: int = RESERVE_BYTES) -> Path | None:
+    """Hold ``nbytes`` in ``<run_dir>/.reserve`` (None when even that does not fit)."""
+    p = Path(run_dir) / ".reserve"
+    try:
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            os.write(fd, bytes(nbytes))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:
+        release_space(p)
+        return None
+    return p
+
+
+def release_space(p: Path | None) -> None:
+    if p is not None:
+        try:
+            os.unlink(p)
+        except OSError:
+            pass
 
 
 def write_launch(run_dir: Path, args, extra: dict) -> Path:

@@ -166,3 +166,46 @@ def test_existing_out_is_refused(tmp_path):
     assert rc == 2
     assert e.strip().splitlines()[-1].startswith(f"error: --out: {out} is not empty")
     assert (out / "summary.json").read_text() == "{}" and sorted(p.name for p in out.iterdir()) == ["summary.json"]
+
+
+def _tlog_whole_frames(p: Path) -> int:
+    """Frames of a .tlog (8-byte stamp + MAVLink 2 frame); fails on a cut frame."""
+    b, i, n = p.read_bytes(), 0, 0
+    while i < len(b):
+        assert i + 8 + 10 <= len(b) and b[i + 8] in (0xFD, 0xFE), f"{p.name}: bad frame at byte {i}"
+        if b[i + 8] == 0xFD:
+            size = 12 + b[i + 9] + (13 if b[i + 10] & 1 else 0)
+        else:
+            size = 8 + b[i + 9]
+        i += 8 + size
+        n += 1
+    assert i == len(b), f"{p.name}: cut frame at the end"
+    return n
+
+
+def test_full_disk_fails_the_mission_with_a_valid_summary_and_no_half_file(tmp_path):
+    """Row 6: the run folder on a small tmpfs (root only) fills in flight."""
+    fs = tmp_path / "fs"
+    fs.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=384k", "tmpfs", str(fs)],
+                                           capture_output=True).returncode != 0:
+        pytest.skip("needs root to mount a small tmpfs")
+    try:
+        out = fs / "run"
+        proc = _launch(out)
+        rc, o, e = _finish(proc, 300.0)
+        assert rc == 1, e[-3000:]
+        s = json.loads((out / "summary.json").read_text())
+        print("status:", s["status"])
+        assert s["status"].startswith("failed: ")
+        assert "disk full" in s["status"] or "file system is full" in s["status"], s["status"]
+        npz = list(out.glob("*.npz"))
+        for p in npz:
+            assert p.stat().st_size > 0, p
+            with np.load(p) as z:
+                [z[k] for k in z.files]
+        for p in out.glob("*.tlog"):
+            _tlog_whole_frames(p)
+        assert not list(out.glob(".*.tmp")) and not (out / ".reserve").exists()
+    finally:
+        subprocess.run(["umount", "-l", str(fs)], capture_output=True)
