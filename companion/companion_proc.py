@@ -375,7 +375,7 @@ class Companion(MeshProcess):
     def close(self) -> None:
         """Close the MAVLink link (and its tlog), then the mesh session."""
         try:
-            if self.link is not None:
+            if getattr(self, "link", None) is not None:    # None / unset: failed before the link
                 self.link.close()
         finally:
             super().close()

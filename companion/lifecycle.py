@@ -142,6 +142,7 @@ def run_guarded(who: str, body: Callable[[], int]) -> int:
     """``body()``'s exit status; an exception prints ``error: <who>: <Type>: <message>`` on stderr
     (one line, no traceback) and gives :data:`EXIT_FAILED`; a stop signal gives ``128 + signal``.
     The registered cleanups always run."""
+    error = None
     try:
         code = int(body() or 0)
     except StopRequested as exc:
@@ -149,13 +150,14 @@ def run_guarded(who: str, body: Callable[[], int]) -> int:
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else EXIT_FAILED
     except Exception as exc:  # noqa: BLE001  (every start-up / loop failure ends the process)
-        try:
-            print(f"error: {who}: {one_line(exc)}", file=sys.stderr, flush=True)
-        except (OSError, ValueError):       # stderr on a full disk: the exit status still says it
-            pass
-        code = EXIT_FAILED
+        error, code = f"error: {who}: {one_line(exc)}", EXIT_FAILED
     finally:
         run_cleanups()      # each cleanup's own failure is logged, never raised
+    if error is not None:   # last, after anything the cleanups logged: the launcher reads the last line
+        try:
+            print(error, file=sys.stderr, flush=True)
+        except (OSError, ValueError):       # stderr on a full disk: the exit status still says it
+            pass
     return code
 
 
