@@ -16,7 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-sensing": ("sitl.bench_sensing:main", "Monte Carlo of the ISAC range/Doppler estimators vs the CRLB"),
     "bench-fusion": ("sitl.bench_fusion_docs:main", "TWLS fusion vs the formation CRLB, VFEO paper vs fast, latency"),
     "reproduce": ("sitl.mission.reproduce:main", "reproduce the paper's Section VI: missions, figures, table"),
-    "mission": ("sitl.mission.launcher:main", "mission run [SCENARIO]: the multi-process SITL mission over Zenoh"),
+    "mission": ("sitl.mission.launcher:main", "mission run [SCENARIO] | mission merge RUN: the multi-process SITL mission over Zenoh"),
     "sitl": ("sitl.autopilot:main", "one SITL UAV: JSBSim behind an ArduPlane-like MAVLink autopilot (UDP)"),
     "envelope": ("sitl.envelope_measure:main", "measure the UAV flight envelope from the JSBSim model, write envelope.json"),
     "keygen": ("companion.signing:main", "keygen --uavs N --out DIR: one MAVLink 2 signing key file per UAV"),

@@ -11,18 +11,24 @@ Starts, as OS processes: one SITL autopilot (``sitl.autopilot``, JSBSim) and one
   same mission, whatever the machine's load.
 * realtime: TICK(k) at wall time ``k * dt``; the autopilots run on the wall clock.
 
-Stops cleanly on Ctrl-C / SIGTERM or when the world, the MUAV or the launcher's clock fails
-(every child runs in its own process group and is terminated, then killed; children also
-exit when the launcher's pid disappears). A lost companion or autopilot is a lost UAV: the
-MUAV reallocates the VFTs and the mission goes on (``--stop-on-uav-loss`` to stop instead).
+Stops cleanly on Ctrl-C / SIGTERM or when the world, the MUAV or the launcher's clock fails:
+every child runs in its own process group and gets SIGTERM, then :data:`STOP_GRACE_S` to save
+its record, log and tlog, then SIGKILL; children also die with the launcher
+(``PR_SET_PDEATHSIG`` + the ``--parent-pid`` watchdog). A child that fails is reported at once
+with the last line of its output. A lost companion or autopilot is a lost UAV: the MUAV
+reallocates the VFTs and the mission goes on (``--stop-on-uav-loss`` to stop instead).
+``skyweave mission merge RUN`` re-merges a run folder afterwards (:mod:`sitl.mission.run_folder`).
 
-Run folder (``--out``, default ``out/mission/<scenario>-<UTC time>``)::
+Run folder (``--out``, default ``out/mission/<scenario>-<UTC time>``; an existing non-empty one
+is refused unless ``--overwrite``)::
 
     mission.npz / mission.json   the mission record (see :func:`load_run`)
-    summary.json                 collision, following error, events, eps_P, timings
+    summary.json                 status, parts (complete / partial / missing), collision, following error, ...
+    launch.json                  the scenario arguments of the run (for ``mission merge``)
+    world/muav/uav<id>.*         the process records (:mod:`companion.recorder`: chunks while flying)
     uav<id>.tlog                 per-UAV MAVLink telemetry (mavlogdump.py readable)
     plots/*.png                  3-D trajectories, following error, obstacle error / eps_P, distances
-    logs/*.log                   every process's output; world/muav/uav<id>.{npz,json} raw parts
+    logs/*.log                   every process's output
 """
 
 from __future__ import annotations

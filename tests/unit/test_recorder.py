@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from companion import recorder as R
-from sitl.mission.run_folder import RunFolderError, prepare_run_dir
+from sitl.mission.run_folder import RunFolderError, merge_main, prepare_run_dir
 
 
 def _rows(n: int, start: int = 0) -> dict[str, list]:
@@ -119,3 +119,9 @@ def test_out_folder_refused_unless_overwrite(tmp_path):
         prepare_run_dir(d, overwrite=False)
     prepare_run_dir(d, overwrite=True)
     assert sorted(p.name for p in d.iterdir()) == ["notes.txt"]     # only a run's files are removed
+
+
+def test_merge_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
+    assert merge_main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: RUN: {tmp_path} has no launch.json (not a mission run folder)"]
