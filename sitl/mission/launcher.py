@@ -482,7 +482,8 @@ def _child_failed(c: Child, when: str) -> MissionFailed:
         latency = time.time() - c.log.stat().st_mtime    # since the child's last output (its error line)
     except OSError:
         latency = None
-    reason = c.reason()
+    rc = c.proc.returncode
+    reason = f"killed by {signal.Signals(-rc).name}" if rc < 0 and -rc in signal.valid_signals() else c.reason()
     free = free_bytes(c.log.parent)
     if free is not None and free < LOW_DISK_BYTES:      # row 6: the child could not even log why
         reason = f"{reason} (the run folder's file system is full: {free} bytes free)"

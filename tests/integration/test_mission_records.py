@@ -94,7 +94,7 @@ def test_sigkill_of_a_sitl_a_companion_and_the_world_at_half(tmp_path):
     rc, o, e = _finish(proc, 400.0)
     assert rc == 1, e[-3000:]
     s = json.loads((out / "summary.json").read_text())
-    assert s["status"].startswith("failed: world exited with -9 in flight"), s["status"]
+    assert s["status"] == "failed: world exited with -9 in flight: killed by SIGKILL", s["status"]
     kills = {k["name"]: k["cycle"] for k in json.loads((out / "mission.json").read_text())["info"]["kills"]}
     assert kills == {"sitl1": 40, "companion2": 40, "world": 48}
     # every other part complete; each killed part keeps everything up to its last chunk before the kill
