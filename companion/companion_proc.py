@@ -383,7 +383,7 @@ class Companion(MeshProcess):
     def save(self) -> None:
         """The final record ``uav<id>.npz`` / ``uav<id>.json`` (atomic, :mod:`companion.recorder`)."""
         self.record.close(self.rows, {
-            "events": list(self.events), "mesh": self.node.counter.as_dict(), "mavlink_received": self.link.received,
+            "events": list(self.events), "mesh": self.mesh_counters(), "mavlink_received": self.link.received,
              "mavlink_rejected": dict(self.link.rx_rejected), "mavlink_rx_dgrams": self.link.rx_dgrams,
              "mavlink_rx_dgrams_rejected": self.link.rx_dgrams_rejected,
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),

@@ -24,7 +24,9 @@ Per cycle ``k`` (after TICK(k)) it waits for the STATE(k) of every present compa
    (tracks with their 6x6 covariance), then DONE(k).
 
 Record (``muav.npz`` / ``muav.json`` in ``--run-dir``): VFTs, following error per UAV,
-obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, reallocation).
+obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, reallocation), and what
+VFTS / OBSTACLES carried (:data:`IDENTITY_ROWS`: AHEAD and PLAN VFTs, track states, covariances
+and last-fix times).
 """
 
 from __future__ import annotations
@@ -34,12 +36,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
 from companion.lifecycle import hard_exit, run_guarded
-from companion.mesh import codec
+from companion.mesh import bounds, codec
 from companion.mesh.proc import MeshProcess, add_common_args
+from companion.pipeline.followers import follower_lookahead_s, make_follower
 from companion.pipeline.plan import (
     formation_max_speed_mps,
     nominal_targets,
@@ -55,12 +57,18 @@ from companion.pipeline.track import (
 from companion.pipeline.types import MissionState, Track
 
 
+#: Per-cycle rows of what the MUAV published, for the identity check (see :meth:`Muav._record_published`).
+IDENTITY_ROWS: tuple[str, ...] = ("vft_ahead_enu_m", "vft_plan_enu_m", "vfeo_triggered", "track_state_enu",
+                                  "track_cov", "track_last_fix_s")
+
+
 class Muav(MeshProcess):
     def __init__(self, args) -> None:
         super().__init__("muav", 1, args)
         scn = self.scn
         self.leader_path = scn.leader.path(scn.duration_s + 10.0)
-        self.look_s = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
+        # VFTS AHEAD at the companions' follower's own look-ahead (the in-process runner's value)
+        self.look_s = follower_lookahead_s(make_follower(scn), scn)
         self.v_max = formation_max_speed_mps(scn)
         self.sense_every = int(round(scn.sensing.period_s / scn.dt_s))
         self.tracks: dict[int, Track] = {}           # association label -> track
@@ -68,7 +76,8 @@ class Muav(MeshProcess):
         self.plan = None
         self._subs: dict[tuple[int, ...], object] = {}
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "vft_enu_m", "following_error_m", "present",
-                                                       "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports")}
+                                                       "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports",
+                                                       *IDENTITY_ROWS)}
         for key in (self.keys.state("*"), self.keys.report("*"), self.keys.tick):
             self.subscribe(key)
         self.alive()
@@ -201,8 +210,8 @@ class Muav(MeshProcess):
             ahead = self.plan.targets
         self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, now, slot=codec.SLOT_NOW))
         self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, ahead, slot=codec.SLOT_AHEAD))
-        self.node.publish(self.keys.obstacle, codec.ObstaclesMsg(
-            1, k, t, tuple(codec.TrackMsg(tr.index, tr.estimate, tr.last_fix_s) for tr in tracks)))
+        sent = self.publishable(t, tracks)
+        self.node.publish(self.keys.obstacle, codec.ObstaclesMsg(1, k, t, sent))
         # record
         P, O = len(scn.uav_ids), len(scn.obstacles)
         col = {u: i for i, u in enumerate(scn.uav_ids)}
@@ -221,6 +230,51 @@ class Muav(MeshProcess):
         for name, v in (("time_s", t), ("vft_enu_m", vft), ("following_error_m", fe), ("present", present),
                         ("obstacle_est_enu_m", oe), ("obstacle_eps_p_m", ee), ("n_reports", n_rep)):
             self.rows[name].append(v)
+        self._record_published(k, ids, ahead, sent)
+
+    def _record_published(self, k: int, ids: tuple[int, ...], ahead,
+                          tracks: tuple[codec.TrackMsg, ...]) -> None:
+        """Rows :data:`IDENTITY_ROWS`: exactly what VFTS(k) AHEAD / PLAN and OBSTACLES(k) carried
+        (float64, as the codec does), for the in-process versus mesh identity check
+        (``sitl.mission.replay``). NaN where a UAV was absent, a slot not sent or a label untracked."""
+        scn = self.scn
+        P, O = len(scn.uav_ids), len(scn.obstacles)
+        col = {u: i for i, u in enumerate(scn.uav_ids)}
+        va = np.full((P, 3), np.nan)
+        vp = np.full((P, 3), np.nan)
+        sensing = k % self.sense_every == 0
+        for i, u in enumerate(ids):
+            va[col[u]] = ahead.targets_enu_m[ahead.uav_ids.index(u)]
+            if sensing and u in self.plan.targets.uav_ids:
+                vp[col[u]] = self.plan.targets.targets_enu_m[self.plan.targets.uav_ids.index(u)]
+        xs = np.full((O, 6), np.nan)
+        cov = np.full((O, 6, 6), np.nan)
+        lf = np.full(O, np.nan)
+        for tr in tracks:
+            if 0 <= tr.index < O:
+                xs[tr.index, :3] = tr.estimate.position_enu_m
+                xs[tr.index, 3:] = tr.estimate.velocity_enu_mps
+                cov[tr.index] = tr.estimate.covariance
+                lf[tr.index] = tr.last_fix_s
+        for name, v in (("vft_ahead_enu_m", va), ("vft_plan_enu_m", vp),
+                        ("vfeo_triggered", bool(sensing and self.plan.vfeo_triggered)),
+                        ("track_state_enu", xs), ("track_cov", cov), ("track_last_fix_s", lf)):
+            self.rows[name].append(v)
+
+    def publishable(self, t: float, tracks) -> tuple:
+        """The tracks as TrackMsg, each checked against the codec's bounds before it is sent (a
+        sender never publishes what its receivers reject): the track stage's limits keep every
+        track inside them, so a failure here is a bug, logged as event ``track-unpublishable``."""
+        out = []
+        for tr in tracks:
+            m = codec.TrackMsg(tr.index, tr.estimate, tr.last_fix_s)
+            try:
+                bounds.check_track("track", m)
+            except codec.CodecError as exc:
+                self.events.append({"kind": "track-unpublishable", "time_s": t, "label": tr.index, "error": str(exc)})
+                continue
+            out.append(m)
+        return tuple(out)
 
     def save(self) -> None:
         self.write_record("muav", {}, {"events": self.events})

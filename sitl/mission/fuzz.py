@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion import seeds
 from companion.mesh import codec
 from companion.mesh.fuzz import expected_drops, mesh_payloads, subscriptions
 from companion.mesh.keys import Keys
@@ -51,11 +52,12 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 def nominal_received(proc: str, n_cycles: int, n_uavs: int, sense_every: int) -> int:
     """Valid messages a process receives in a lockstep mission that ran ``n_cycles`` and ended
     normally (TICKs incl. the stop tick, every STATE, the MUAV's VFTS now/ahead (+ plan on sensing
-    cycles) and OBSTACLES, the own ECHO / everyone's REPORTS on sensing cycles, DONEs)."""
+    cycles) and OBSTACLES, the own ECHO / everyone's REPORTS on sensing cycles, DONEs: a companion
+    receives the world's and the MUAV's, which end its waits, companion.mesh.lockstep)."""
     n_sense = len(range(0, n_cycles, sense_every))
     ticks, states = n_cycles + 1, n_uavs * n_cycles
     if proc.startswith("companion"):
-        return ticks + states + 2 * n_cycles + n_sense + n_cycles + n_sense
+        return ticks + states + 2 * n_cycles + n_sense + n_cycles + n_sense + 2 * n_cycles
     if proc == "muav":
         return ticks + states + n_uavs * n_sense
     if proc == "world":
@@ -331,7 +333,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     scn = prepare_scenario(build_parser().parse_args(argv))
     ids = list(scn.uav_ids)
     keys = Keys(mission)
-    rng = np.random.default_rng([seed, 1])
+    rng = seeds.stream(seed, "fuzz", 1)
     made = mesh_payloads(rng, n, keys, ids)
     subs = subscriptions(keys, ids)
     expect = expected_drops(made.cases, subs)
@@ -340,7 +342,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     fz.start()
     cl = None
     if link_frames:
-        lrng = np.random.default_rng([seed, 2])
+        lrng = seeds.stream(seed, "fuzz", 2)
         # spread over about half of the mission's cycles (the companion reads once per cycle)
         burst = max(50, int(np.ceil(link_frames / (0.5 * max(scn.n_steps, 1)))))
         cl = CompanionLinkFuzzer(mission, router_endpoint(port), ids,

@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion import seeds
 from companion.mesh import codec
 from companion.mesh.keys import Keys
 from companion.mesh.security import tls_endpoint, write_mission_security
@@ -62,6 +63,7 @@ from companion.scenario import (  # noqa: F401  (MAX_UAVS: re-exported for tests
     MAX_UAVS,
     prepare_scenario,
 )
+from companion.mesh.lockstep import LAUNCHER_DONE_WAIT_S, missing_dones
 from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull
 from companion.signing import key_path, load_key, write_keys
 from sitl.client import free_udp_pairs
@@ -168,13 +170,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
     ap.add_argument("--overwrite", action="store_true",
                     help="reuse an existing --out folder: remove the previous run's files first")
-    ap.add_argument("--model", choices=("jsbsim", "kinematic"), default="jsbsim",
-                    help="the SITL flight model: JSBSim (default) or the kinematic test stand-in")
     ap.add_argument("--record-chunk", type=int, default=DEFAULT_CHUNK_ROWS, metavar="N",
                     help="each process writes its record in chunks of N cycles (default %(default)s)")
     ap.add_argument("--kill", action="append", default=[], metavar="NAME@T",
                     help="test: SIGKILL the child NAME (world, muav, sitl<id>, companion<id>) at mission time T s")
     ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--model", choices=("jsbsim", "kinematic"), default="jsbsim",
+                    help="the autopilots' flight model: JSBSim (default) or the kinematic test stand-in "
+                         "(sitl.fake_vehicle: fast, deterministic; not the aircraft)")
     ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds of the scenario")
     ap.add_argument("--dt", type=float, default=None, help="override the guidance period dt_s (s)")
     ap.add_argument("--uavs", type=int, default=None, help="fly the first N UAVs of the scenario (more: copies further back)")
@@ -295,7 +298,8 @@ def run(argv: list[str] | None = None) -> dict:
                 "--clock", args.clock, "--model", args.model, "--position", *map(str, u.start_enu_m),
                 "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
-                "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
+                "--seed", str(seeds.child_seed(scn.seed, "sitl", u.uav_id)), "--idle-timeout", "120",
+                "--parent-pid", str(os.getpid())]
         sitl += sum((["--param", s] for s in STREAMS), [])
         if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
             sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
@@ -349,8 +353,8 @@ def run(argv: list[str] | None = None) -> dict:
         kills.append((float(tt), ch))
     kill_log: list[dict] = []
     t_wall0 = time.perf_counter()
-    info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
-                  "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
+    info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "model": args.model,
+                  "uavs": len(scn.uavs), "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
                   "secure": msec is not None}
     lost: set[int] = set()
     status = "ok"
@@ -409,7 +413,7 @@ def run(argv: list[str] | None = None) -> dict:
                 elif delay < -scn.dt_s:
                     late += 1
             node.publish(keys.tick, codec.TickMsg(k, t, steps_per_cycle))
-            deadline = time.monotonic() + (20.0 if args.clock == "lockstep" else 0.9 * scn.dt_s)
+            deadline = time.monotonic() + (LAUNCHER_DONE_WAIT_S if args.clock == "lockstep" else 0.9 * scn.dt_s)
             while True:
                 if stopping["flag"]:
                     raise KeyboardInterrupt
@@ -427,7 +431,8 @@ def run(argv: list[str] | None = None) -> dict:
                             late += 1
                             break
                         missing = sorted(expected - done_box.get(k, set()))
-                        raise MissionFailed(f"cycle {k} (t={t:.2f} s): no DONE from {missing} within 20 s")
+                        raise MissionFailed(f"cycle {k} (t={t:.2f} s): no DONE from {missing_dones(keys, missing)} "
+                                            f"within {LAUNCHER_DONE_WAIT_S:g} s")
                     done_cond.wait(0.05)
             done_box.pop(k - 2, None)
             if bar is not None:

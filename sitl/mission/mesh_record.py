@@ -16,6 +16,13 @@ NaN where a UAV was absent (lost) or an obstacle inactive / untracked:
 ``obstacle_eps_p_m``       [T, O]           eq. (56) of the track's covariance, m
 ``obstacle_error_m``       [T, O]           ``|estimate - truth|``, m
 ``obstacle_dist_m``        [T, O, P]        UAV-obstacle distance at the cycle (world), m
+``vft_ahead_enu_m``        [T, P, 3]        VFTS AHEAD the MUAV sent (the follower's look-ahead target)
+``vft_plan_enu_m``         [T, P, 3]        VFTS PLAN the MUAV sent (for ``t + sensing period``; NaN
+                                            on cycles without sensing)
+``vfeo_triggered``         [T] bool         the PLAN of this cycle is VFEO's (not the nominal VFTs)
+``track_state_enu``        [T, O, 6]        OBSTACLES: each track's state (ENU m, m/s) as sent
+``track_cov``              [T, O, 6, 6]     its covariance (m^2, m^2/s, m^2/s^2) as sent
+``track_last_fix_s``       [T, O]           its last fix time, s
 ``v_cmd_enu_mps``          [T, P, 3]        each companion's velocity command (after N-HSF)
 ``accel_cmd_enu_mps2``     [T, P, 3]        its acceleration command (eq. 7-9 input)
 ``roll_sp_rad`` ...        [T, P]           SET_ATTITUDE_TARGET roll / pitch / thrust sent
@@ -43,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.faults import FaultEvent, FaultKind
+from companion.mesh.lockstep import absence_summary
 from companion.recorder import COMPLETE, MISSING, DiskFull, atomic_savez, atomic_write_text, load_part
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
@@ -104,6 +112,16 @@ def part_names(scn) -> list[str]:
     return ["world", "muav"] + [f"uav{u}" for u in scn.uav_ids]
 
 
+def _rows_at(time_s: np.ndarray, part_time_s: np.ndarray, tol_s: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """``(row, keep)``: the row of ``time_s`` ``[T]`` (s) that each row of a part (times
+    ``part_time_s`` ``[N]``) belongs to, and whether it has one (within ``tol_s``)."""
+    t, pt = np.asarray(time_s, dtype=np.float64), np.asarray(part_time_s, dtype=np.float64)
+    if not len(t) or not len(pt):
+        return np.zeros(len(pt), dtype=int), np.zeros(len(pt), dtype=bool)
+    i = np.clip(np.searchsorted(t, pt - tol_s), 0, len(t) - 1)
+    return i, np.abs(t[i] - pt) <= tol_s
+
+
 def merge(run_dir: Path, scn, info: dict) -> MissionRun:
     """Merge the process records of a run folder (complete, or the chunks a killed process left:
     :func:`companion.recorder.load_part`) into ``mission.npz`` / ``mission.json`` (atomic).
@@ -118,16 +136,23 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
                                 "obstacle_names": np.asarray([o.name for o in scn.obstacles])}
     for k in ("uav_pos_enu_m", "uav_vel_enu_mps", "obstacle_pos_enu_m", "obstacle_dist_m"):
         a[k] = world.get(k, np.zeros((0,)))
-    tm = len(muav.get("time_s", []))
+    # the MUAV keeps no row for a cycle in which no STATE reached it (a delayed or lost link):
+    # its rows are placed by their time, not by their index
+    rows, keep = _rows_at(a["time_s"], muav.get("time_s", np.zeros(0)))
     for k, shape in (("vft_enu_m", (P, 3)), ("following_error_m", (P,)), ("obstacle_est_enu_m", (O, 3)),
-                     ("obstacle_eps_p_m", (O,))):
+                     ("obstacle_eps_p_m", (O,)), ("vft_ahead_enu_m", (P, 3)), ("vft_plan_enu_m", (P, 3)),
+                     ("track_state_enu", (O, 6)), ("track_cov", (O, 6, 6)), ("track_last_fix_s", (O,))):
         x = np.full((T,) + shape, np.nan)
-        if tm:
-            x[:min(T, tm)] = muav[k][:T]
+        if keep.any() and k in muav:
+            x[rows[keep]] = muav[k][keep]
         a[k] = x
+    vt = np.zeros(T, dtype=bool)
+    if keep.any() and "vfeo_triggered" in muav:
+        vt[rows[keep]] = muav["vfeo_triggered"][keep]
+    a["vfeo_triggered"] = vt
     pres = np.zeros((T, P), dtype=bool)
-    if tm:
-        pres[:min(T, tm)] = muav["present"][:T]
+    if keep.any():
+        pres[rows[keep]] = muav["present"][keep]
     a["present"] = pres
     a["obstacle_error_m"] = np.linalg.norm(a["obstacle_est_enu_m"] - a["obstacle_pos_enu_m"], axis=2) if T else \
         np.zeros((0, O))
@@ -247,6 +272,7 @@ def summarize(run: MissionRun, scn) -> dict:
         "real_time_factor": info.get("real_time_factor"), "late_cycles": info.get("late_cycles"),
         "wall_s": info.get("wall_s"), "kill": info.get("kill"),
         "mesh_dropped": {k: v.get("dropped", 0) for k, v in d["mesh"].items()},
+        "mesh_absent": {k: absence_summary(v) for k, v in d["mesh"].items()},     # issue 11 item 3
         "faults": fault_counts(d.get("faults", [])),
         "failsafe_events": [e for e in d["events"] if e["kind"] in FAILSAFE_EVENT_KINDS],
         # issue 11.4: which process records exist; metrics from incomplete ones are marked partial
