@@ -95,7 +95,17 @@ def test_pdeathsig_child_gets_sigterm_when_its_parent_is_killed(tmp_path):
                 break
             subprocess.run(["sleep", "0.1"])
         assert flag.exists()
-        assert not Path(f"/proc/{cpid}").exists() or "Z" in Path(f"/proc/{cpid}/stat").read_text().split()[2]
+
+        def gone() -> bool:
+            try:
+                return Path(f"/proc/{cpid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+            except OSError:
+                return True
+        for _ in range(100):                # the handler wrote the flag; its os._exit follows
+            if gone():
+                break
+            subprocess.run(["sleep", "0.1"])
+        assert gone()
     finally:
         if par.poll() is None:
             par.kill()
