@@ -31,7 +31,6 @@ and last-fix times).
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -39,6 +38,7 @@ import numpy as np
 from companion import events as ev
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
+from companion.lifecycle import hard_exit, run_guarded
 from companion.mesh import bounds, codec
 from companion.mesh.proc import MeshProcess, add_common_args
 from companion.pipeline.followers import follower_lookahead_s, make_follower
@@ -76,7 +76,6 @@ class Muav(MeshProcess):
         self.variances: dict[int, tuple[float, float]] = {}   # uav -> latest (range, rate) variance
         self.plan = None
         self._subs: dict[tuple[int, ...], object] = {}
-        self.events: list[dict] = []
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "vft_enu_m", "following_error_m", "present",
                                                        "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports",
                                                        *IDENTITY_ROWS)}
@@ -279,8 +278,13 @@ class Muav(MeshProcess):
 
 def main(argv: list[str] | None = None) -> int:
     ap = add_common_args(UsageParser(prog="skyweave-muav", description=__doc__.split("\n\n")[0]))
-    return guarded(lambda: Muav(ap.parse_args(argv)).run())
+    return guarded(lambda: _main(ap, argv))
+
+
+def _main(ap, argv) -> int:
+    args = ap.parse_args(argv)
+    return run_guarded("muav", lambda: Muav(args).run())
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())

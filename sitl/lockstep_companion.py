@@ -12,6 +12,7 @@ import sys
 
 from companion import companion_proc
 from companion.usage import UsageError, UsageParser, bounded_int, report_usage_error
+from companion.lifecycle import hard_exit
 from sitl.clock import LockstepCoordinator
 
 
@@ -30,4 +31,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())

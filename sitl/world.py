@@ -19,12 +19,12 @@ below ``GROUND_IMPACT_AGL_M`` above the terrain (a terminal ``ground-impact`` ev
 
 from __future__ import annotations
 
-import sys
 
 import numpy as np
 
 from companion import events as ev
 from companion.isac.dmrs import DmrsConfig
+from companion.lifecycle import hard_exit, run_guarded
 from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
@@ -64,7 +64,6 @@ class World(MeshProcess):
         self.half_span = np.array([u.half_span_m for u in self.scn.uavs])
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "uav_pos_enu_m", "uav_vel_enu_mps",
                                                        "obstacle_pos_enu_m", "obstacle_dist_m", "echo_count")}
-        self.events: list[dict] = []
         self.min_obstacle_m = np.full((len(self.scn.obstacles), len(ids)), np.inf)
         self.min_inter_uav_m = np.inf
         self.collision = False
@@ -170,8 +169,13 @@ class World(MeshProcess):
 
 def main(argv: list[str] | None = None) -> int:
     ap = add_common_args(UsageParser(prog="skyweave-world", description=__doc__.split("\n\n")[0]))
-    return guarded(lambda: World(ap.parse_args(argv)).run())
+    return guarded(lambda: _main(ap, argv))
+
+
+def _main(ap, argv) -> int:
+    args = ap.parse_args(argv)
+    return run_guarded("world", lambda: World(args).run())
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())
