@@ -289,9 +289,7 @@ def test_origin_options_parse_and_bad_ones_exit_2(capsys):
     for bad in (["47.1,8.2"], ["91,8,0"], ["a,b,c"], ["nan,8,0"]):
         with pytest.raises(ValueError, match="--origin"):
             parse_geodetic(bad, "--origin")
-    with pytest.raises(SystemExit) as e:
-        main(["--ekf-origin", "47.1,200,0", "--model", "kinematic"])
-    assert e.value.code == 2
+    assert main(["--ekf-origin", "47.1,200,0", "--model", "kinematic"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: --ekf-origin: out of range: 47.1, 200.0, 0.0"]
 
