@@ -39,7 +39,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from companion import frames
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S
+from companion.constants import DEFAULT_LOOKAHEAD_S
 from companion.failsafe import (
     leader_turn_rate,
     predict_tracks,

@@ -11,6 +11,11 @@ SPEED_OF_LIGHT_MPS: float = 299_792_458.0
 #: Standard gravity, m/s^2.
 GRAVITY_MPS2: float = 9.80665
 
+#: Look-ahead of the VFT in the AWPF observation by follower dynamics ("paper" | "fixedwing"), s
+#: (``companion.awpf.env`` module doc, "VFT look-ahead"). Here, not in the gymnasium env, so that
+#: the companion's runtime never imports gymnasium / torch (issue 12 item 7).
+DEFAULT_LOOKAHEAD_S: dict[str, float] = {"paper": 1.0, "fixedwing": 2.0}
+
 #: Boltzmann constant, J/K.
 BOLTZMANN_J_PER_K: float = 1.380649e-23
 

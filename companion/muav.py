@@ -35,7 +35,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S
+from companion.constants import DEFAULT_LOOKAHEAD_S
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
 from companion.mesh import codec

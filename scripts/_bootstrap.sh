@@ -12,9 +12,9 @@ SKYWEAVE_PY="$SKYWEAVE_VENV/bin/python"
 _stamp="$SKYWEAVE_VENV/.skyweave-install-stamp"
 _want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [[ ! -f "$_stamp" || "$(cat "$_stamp")" != "$_want" ]]; then
-    echo "skyweave: installing the project and its test extras into $SKYWEAVE_VENV" >&2
+    echo "skyweave: installing the project and its test + train extras into $SKYWEAVE_VENV" >&2
     "$SKYWEAVE_PY" -m pip install -q --disable-pip-version-check --upgrade pip
-    "$SKYWEAVE_PY" -m pip install -q --disable-pip-version-check -e ".[test]"
+    "$SKYWEAVE_PY" -m pip install -q --disable-pip-version-check -e ".[test,train]"
     echo "$_want" > "$_stamp"
 fi
 export SKYWEAVE_PY

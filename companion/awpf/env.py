@@ -51,6 +51,7 @@ from gymnasium import spaces
 from companion.awpf import paths as P
 from companion.awpf import rewards as R
 from companion.awpf.fixedwing import FixedWingDynamics
+from companion.constants import DEFAULT_LOOKAHEAD_S as _DEFAULT_LOOKAHEAD_S
 from companion.awpf.observation import (  # noqa: F401 (OBS_BOUND re-exported)
     ED_SCALE_M,
     OBS_BOUND,
@@ -94,8 +95,8 @@ class _AlternatingStarts:
 
     def _near_start_next(self) -> bool:
         return self._resets_since_seed % 2 == 1
-#: Look-ahead of the VFT in the observation (see module doc "VFT look-ahead"), s.
-DEFAULT_LOOKAHEAD_S = {"paper": 1.0, "fixedwing": 2.0}
+#: Look-ahead of the VFT in the observation (see module doc "VFT look-ahead"), s (in companion.constants).
+DEFAULT_LOOKAHEAD_S = _DEFAULT_LOOKAHEAD_S
 #: Velocity reference of the reward's e_v: ``leader`` (eq. (14) as printed: the virtual leader's velocity;
 #: the default, and always the observation's e_v slot) or ``vft`` (the velocity of the UAV's own VFT slot,
 #: which differs from the leader's in turns and while the eq. (10)-(11) bearing turns; with the 0.95 weight

@@ -10,7 +10,7 @@ from typing import Protocol
 
 import numpy as np
 
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S
+from companion.constants import DEFAULT_LOOKAHEAD_S
 from companion.awpf.numpy_actor import load_numpy_policy
 from companion.awpf.observation import training_observation
 from companion.pipeline.plan import nominal_targets
