@@ -20,6 +20,14 @@ Per cycle ``k`` (TICK(k) from the launcher; in lockstep the autopilot is then at
 
 Real time (``--clock realtime``, also next to a real autopilot): no grants, the latest
 telemetry is used, and waits for the others are bounded by a fraction of the cycle.
+
+Authority (issue 12, ``companion.authority``, docs/authority.md): the companion commands only
+while engaged and the autopilot is in its mode (GUIDED / OFFBOARD, ``--autopilot``) and armed;
+any mode change it did not ask for releases it. Its state travels in STATE (``authority``): the
+MUAV reallocates the VFTs of a released UAV, the others deconflict against its telemetry.
+Profiles ``--profile hardware|sitl`` and the start-up checks: ``companion.companion_setup``.
+Position: GLOBAL_POSITION_INT about the scenario's geodetic origin, LOCAL_POSITION_NED only when
+the autopilot's EKF origin is the mission origin.
 Record: ``uav<id>.npz`` (commands, setpoints, avoidance flags) and ``uav<id>.tlog``.
 """
 
@@ -28,6 +36,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import logging
 import os
 import sys
 import time
@@ -38,7 +47,19 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from companion import frames
+from companion.authority import AuthorityState
+from companion.authority_link import apply_output, observe_link
+from companion.companion_setup import (
+    STATUSTEXT_FALLBACK,
+    SetpointRepeater,
+    add_authority_args,
+    make_authority,
+    make_dialect,
+    nav_fix,
+    resolve_profile,
+    startup_checks,
+    stream_rates_hz,
+)
 from companion.constants import DEFAULT_LOOKAHEAD_S
 from companion.failsafe import (
     leader_turn_rate,
@@ -48,7 +69,7 @@ from companion.failsafe import (
     retarget_to_leader,
 )
 from companion.isac.dmrs import DmrsConfig
-from companion.link import MODE_GUIDED, MODE_LOITER, AutopilotLink, StepClock
+from companion.link import AutopilotLink, StepClock
 from companion.linkfaults import mavlink_channels
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
@@ -57,7 +78,7 @@ from companion.pipeline.followers import make_follower
 from companion.pipeline.guide import guide
 from companion.pipeline.sense import sense
 from companion.pipeline.types import PlanResult, Track
-from companion.records import UavState
+from companion.records import ObstacleEstimate, UavState
 from companion.signing import load_key
 
 
@@ -69,9 +90,20 @@ def _load_signing_key(path: str | None) -> bytes | None:
 #: ArduPlane mode names by custom_mode (pymavlink's table), for the event log.
 MODE_NAMES: dict[int, str] = {v: k for k, v in mavutil.mode_mapping_apm.items()}
 
+log = logging.getLogger("companion")
+
+#: verify the requested stream rates this long after the start (s of link time)
+STREAM_CHECK_AFTER_S: float = 5.0
+#: --engage mission-start: the start counts as an engage request for this long while the first
+#: telemetry arrives (each refusal is logged; the first accepted one engages) (s)
+MISSION_START_WINDOW_S: float = 2.0
+#: PX4 needs > 2 Hz setpoints: repeat the last one this often when the scenario sets no repeat (s)
+PX4_SETPOINT_REPEAT_S: float = 0.2
+
 
 class Companion(MeshProcess):
     def __init__(self, args, step_clock_factory: Callable[[float], StepClock] | None = None) -> None:
+        resolve_profile(args)
         super().__init__("companion", args.uav_id, args)
 
         scn = self.scn
@@ -86,15 +118,29 @@ class Companion(MeshProcess):
         run_dir = Path(args.run_dir) if args.run_dir else None
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
-        ls = step_clock_factory(20.0) if step_clock_factory is not None else None
+        if args.clock == "lockstep" and step_clock_factory is None:
+            raise ValueError("--clock: lockstep needs the simulation's step clock (sitl.lockstep_companion)")
+        ls = step_clock_factory(20.0) if step_clock_factory is not None and args.clock == "lockstep" else None
+        # issue 12: dialect, authority, mission origin
+        self.dialect = make_dialect(args, scn.failsafe.guided_timeout_s)
+        self.auth = make_authority(args, scn.failsafe, self.dialect)
+        self.origin = scn.origin
         self.link = AutopilotLink(args.mavlink, target_system=args.target_system, lockstep=ls,
                                   tlog=(run_dir / f"uav{self.uid}.tlog") if run_dir else None,
                                   wall_clock_log=args.clock == "realtime",
-                                  signing_key=_load_signing_key(args.signing_key))
+                                  signing_key=_load_signing_key(args.signing_key), dialect=self.dialect)
+        self._auth_out = None                   # last AuthorityOutput
+        self._last_sp_t = -1e9                  # link time of our last setpoint
+        self._stx_seen = None                   # last STATUSTEXT looked at (fallback_reported)
+        self._pos_source: str | None = None
+        self._t0 = 0.0                          # mission time of cycle 0
+        self._repeater: SetpointRepeater | None = None
         self.plan = None
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "pos_enu_m", "vel_enu_mps", "v_cmd_enu_mps",
                                                        "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad",
-                                                       "thrust_sp", "avoid_active", "airspeed_mps")}
+                                                       "thrust_sp", "avoid_active", "airspeed_mps",
+                                                       "setpoint_sent")}
+        self.n_setpoints = 0
         self.events: list[dict] = []
         self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
@@ -109,8 +155,6 @@ class Companion(MeshProcess):
         self._obs_last = None
         self._link_lost: float | None = None    # time the autopilot link was declared lost
         self._mode_seen: int | None = None
-        self._guided_lost: float | None = None  # time the autopilot was seen out of GUIDED (unasked)
-        self._mode_req_t = -1e9
         self._truth_pub = self._mav_faults[1] is not None
         self._mav_fault_log: list[dict] = []
         for key in (self.keys.state("*"), self.keys.echo(self.uid), self.keys.vfts, self.keys.obstacle,
@@ -120,9 +164,8 @@ class Companion(MeshProcess):
     # ------------------------------------------------------------------ failsafes (issue 8)
     def autopilot_failsafe(self, t: float) -> None:
         """Autopilot link lost (no message for ``failsafe.autopilot_timeout_s``: every autopilot
-        message counts as a heartbeat, it streams at 10 Hz) / restored, its mode as seen in its
-        HEARTBEAT, and taking GUIDED back (DO_SET_MODE every ``retake_interval_s`` at most) when it
-        left GUIDED on its own (the guided timeout's LOITER); LOITER while the VFT hold expired."""
+        message counts as a heartbeat, it streams at 10 Hz) / restored, and the mode as seen in the
+        autopilot component's HEARTBEAT (events). Who may command: :meth:`authority_step`."""
         fs, link = self.fs, self.link
         age = t - link.last_rx_s
         if self._link_lost is None and age > fs.autopilot_timeout_s + 1e-9:
@@ -136,23 +179,33 @@ class Companion(MeshProcess):
         mode = link.autopilot_mode
         if mode is not None and mode != self._mode_seen:
             self.events.append({"kind": "autopilot-mode", "time_s": t, "uav_id": self.uid,
-                                "mode": MODE_NAMES.get(mode, str(mode))})
+                                "mode": link.autopilot_mode_name, "armed": bool(link.armed)})
             self._mode_seen = mode
-        want = MODE_LOITER if self._muav_loiter else MODE_GUIDED
-        if mode is None:
-            return
-        if mode != MODE_GUIDED and want == MODE_GUIDED and self._guided_lost is None:
-            self._guided_lost = t
-            self.events.append({"kind": "guided-lost", "time_s": t, "uav_id": self.uid, "mode": mode})
-        if mode == MODE_GUIDED and self._guided_lost is not None:
-            self.events.append({"kind": "guided-restored", "time_s": t, "uav_id": self.uid,
-                                "out_of_guided_s": t - self._guided_lost})
-            self._guided_lost = None
-        if mode != want and t - self._mode_req_t >= fs.retake_interval_s - 1e-9:
-            link.request_mode(want)
-            self._mode_req_t = t
-            self.events.append({"kind": "mode-request", "time_s": t, "uav_id": self.uid,
-                                "mode": "GUIDED" if want == MODE_GUIDED else "LOITER"})
+
+    def authority_step(self, k: int, t: float):
+        """This cycle's :class:`companion.authority.AuthorityOutput` (issue 12): observation from the
+        link, the mode request / STATUSTEXT applied, transitions and refusals into the events."""
+        link = self.link
+        starved = (self._auth_out is not None and self._auth_out.state == AuthorityState.ENGAGED
+                   and t - self._last_sp_t > self.dialect.setpoint_timeout_s + 1e-9 and k > 0)
+        stx = link.last.get("STATUSTEXT")
+        reported = False
+        if stx is not None and stx is not self._stx_seen:
+            self._stx_seen = stx
+            text = stx.text if isinstance(stx.text, str) else bytes(stx.text).decode("ascii", "replace")
+            reported = any(f in text for f in STATUSTEXT_FALLBACK)
+        obs = observe_link(link, t, link_lost=self._link_lost is not None, setpoints_starved=starved,
+                           hold_mode="LOITER" if self._muav_loiter else None,
+                           mission_start=(self.args.engage == "mission-start" and self.auth.state ==
+                                          AuthorityState.STANDBY and not self.auth.history
+                                          and t <= self._t0 + MISSION_START_WINDOW_S + 1e-9),
+                           fallback_reported=reported)
+        out = self.auth.step(obs)
+        if out.request_mode is not None:
+            self.events.append({"kind": "mode-request", "time_s": t, "uav_id": self.uid, "mode": out.request_mode})
+        self.events += apply_output(link, out, self.uid)
+        self._auth_out = out
+        return out
 
     def states_failsafe(self, t: float, states: dict) -> dict:
         """The other UAVs' states where their STATE was lost: the last known one propagated with
@@ -234,17 +287,25 @@ class Companion(MeshProcess):
 
     # ------------------------------------------------------------------ pieces
     def nav_state(self, k: int, t: float, last: dict | None = None) -> codec.StateMsg:
+        """STATE(k) in the mission ENU frame (``companion_setup.nav_fix``: GLOBAL_POSITION_INT about
+        the scenario origin, or LOCAL_POSITION_NED when the EKF origin is the mission origin),
+        extrapolated to t_k in lockstep; carries this companion's authority state."""
         last = self.link.last if last is None else last
-        lp = last.get("LOCAL_POSITION_NED")
+        fix = nav_fix(last, self.origin, self.link.gps_origin)
         att = last.get("ATTITUDE")
         hud = last.get("VFR_HUD")
-        if lp is None or att is None:
-            raise RuntimeError(f"UAV {self.uid}: no LOCAL_POSITION_NED / ATTITUDE from the autopilot yet")
-        pos = np.asarray(frames.ned_to_enu([lp.x, lp.y, lp.z]), dtype=np.float64)
-        vel = np.asarray(frames.ned_to_enu([lp.vx, lp.vy, lp.vz]), dtype=np.float64)
-        pos = pos + vel * (t - lp.time_boot_ms / 1000.0) if self.args.clock == "lockstep" else pos
+        if fix is None or att is None:
+            raise RuntimeError(f"UAV {self.uid}: no position ({nav_fix.__name__}) / ATTITUDE from the autopilot yet")
+        pos, vel, boot_s, src = fix
+        if src != self._pos_source:
+            self.events.append({"kind": "position-source", "time_s": t, "uav_id": self.uid, "message": src})
+            log.info("uav %d: position from %s", self.uid, src)
+            self._pos_source = src
+        pos = pos + vel * (t - boot_s) if self.args.clock == "lockstep" else pos
+        auth = self._auth_out.state.value if self._auth_out is not None else "standby"
         return codec.StateMsg(self.uid, k, t, pos, vel, float(att.roll), float(att.pitch), float(att.yaw),
-                              float(hud.airspeed) if hud is not None else float(np.linalg.norm(vel)))
+                              float(hud.airspeed) if hud is not None else float(np.linalg.norm(vel)),
+                              authority=auth)
 
     def sense(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None) -> codec.ReportsMsg:
         """Stage 1 of the pipeline on this UAV's echo (:func:`companion.pipeline.sense.sense`)."""
@@ -272,6 +333,7 @@ class Companion(MeshProcess):
         if p is not None and fresh and p.vfeo_triggered and tuple(p.targets.uav_ids) == tuple(ids):
             plan = PlanResult(p.targets, p.targets, p.predicted_eps_p_m, True, p.vfeo_eps_p_m, -1)
         tracks = tuple(Track(tr.index, tr.estimate, tr.last_fix_s) for tr in (obstacles.tracks if obstacles else ()))
+        tracks += released_tracks(t, states, ids)
         g = guide(self.scn, pos, vel, v3, plan, tracks, self.scn.dt_s, t)
         i = ids.index(self.uid)
         return g.v_cmd_enu_mps[i], bool(g.avoid_active[i])
@@ -280,12 +342,25 @@ class Companion(MeshProcess):
     def run(self) -> int:
         scn = self.scn
         realtime = self.args.clock == "realtime"
-        self.link.handshake()
-        if self.link.coord is not None:
-            self.link.grant(1)          # first telemetry
+        link = self.link
+        link.handshake(set_mode=False)          # issue 12: the mode is requested only once engaged
+        link.request_streams(stream_rates_hz(self.args.profile, self.args.engage))
+        link.request_origins()
+        if link.coord is not None:
+            link.grant(1)          # first telemetry
         else:
-            self.link.wait("LOCAL_POSITION_NED", 5.0)
-            self.link.drain()
+            for name in ("GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD"):
+                link.wait(name, 5.0)
+            link.drain()
+        sp_hz = 1.0 / (self.fs.setpoint_repeat_s or (PX4_SETPOINT_REPEAT_S if self.dialect.prestream_required
+                                                     else scn.dt_s))
+        try:
+            self.events.append({**startup_checks(link, self.origin, self.dialect, sp_hz, self.uid), "time_s": 0.0,
+                                "profile": self.args.profile, "dialect": self.dialect.name,
+                                "engage": self.args.engage})
+        except ValueError:
+            self.save()
+            raise
         self.alive()
         self.presence.wait_for("companion", scn.uav_ids, timeout_s=60.0)
         self.presence.wait_for("muav", [1], timeout_s=60.0)
@@ -300,8 +375,12 @@ class Companion(MeshProcess):
                     break
                 t = tick.time_s
                 if k == 0:
+                    self._t0 = t
                     self.link.step_s = scn.dt_s / max(int(tick.n_steps), 1)
-                    self.link.repeat_s = self.fs.setpoint_repeat_s
+                    self.link.repeat_s = self.fs.setpoint_repeat_s or (
+                        PX4_SETPOINT_REPEAT_S if self.dialect.prestream_required else None)
+                    if realtime and self.link.repeat_s:
+                        self._repeater = SetpointRepeater(self.link, self.link.repeat_s)
                     if any(ch is not None for ch in self._mav_faults):
                         self.link.impair(*self._mav_faults, step_s=self.link.step_s)
                 self.link.set_time(t)
@@ -309,6 +388,11 @@ class Companion(MeshProcess):
                 c0 = time.perf_counter()
                 self.link.drain()
                 self.autopilot_failsafe(t)
+                auth = self.authority_step(k, t)
+                if abs(t - self._t0 - STREAM_CHECK_AFTER_S) < 0.5 * scn.dt_s:
+                    for s in self.link.verify_streams():
+                        self.events.append({"kind": "stream-shortfall", "time_s": t, "uav_id": self.uid,
+                                            "what": str(s)})
                 me = self.nav_state(k, t)
                 self.node.publish(self.keys.state(self.uid), me)
                 if self._truth_pub:      # SITL referee: the telemetry before impairment (issue 8)
@@ -340,7 +424,7 @@ class Companion(MeshProcess):
                     v_cmd, avoid = cmd
                 else:                       # no VFTs this cycle (real time, MUAV lost): hold the velocity
                     v_cmd, avoid = me.velocity_enu_mps, False
-                self.actuate(k, t, me, v_cmd, avoid)
+                self.actuate(k, t, me, v_cmd, avoid, send=auth.may_command or auth.prestream)
                 c3 = time.perf_counter()
                 if self.link.coord is not None:
                     self.link.grant(int(tick.n_steps))
@@ -354,16 +438,32 @@ class Companion(MeshProcess):
                 self.forget_before(k)
                 k += 1
         finally:
+            if self._repeater is not None:
+                self._repeater.close()
             self.save()
             self.link.close()
             self.close()
         return 0
 
-    def actuate(self, k: int, t: float, me: codec.StateMsg, v_cmd: np.ndarray, avoid: bool) -> None:
+    def actuate(self, k: int, t: float, me: codec.StateMsg, v_cmd: np.ndarray, avoid: bool,
+                send: bool = True) -> None:
+        """Eq. (7)-(9) velocity loop -> setpoint; sent only if ``send`` (the authority's may_command /
+        PX4 pre-stream), else the link stops repeating the last one (issue 12). Recorded either way
+        (``sent``)."""
         # the aircraft is a fixed wing whatever dynamics the follower was trained for: always the
         # fixed-wing velocity loop (a kinematic (v_cmd - v)/dt would saturate every setpoint)
         accel, sp = self.actuator.update(t, me.position_enu_m, me.velocity_enu_mps, me.yaw_rad, v_cmd)
-        self.link.send_setpoint(sp, t)
+        if send:
+            if self._repeater is not None:
+                with self._repeater.lock:
+                    self.link.send_setpoint(sp, t)
+            else:
+                self.link.send_setpoint(sp, t)
+            self._last_sp_t = t
+            self.n_setpoints += 1
+        else:
+            self.link.stop_setpoints()
+        self.rows["setpoint_sent"].append(bool(send))
         if avoid != self._avoid:
             self.events.append({"kind": "avoid-start" if avoid else "avoid-end", "time_s": t, "uav_id": self.uid})
             self._avoid = avoid
@@ -385,7 +485,36 @@ class Companion(MeshProcess):
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),
              "cpu_main_thread_loop_s": time.thread_time() - getattr(self, "_thr0", 0.0),
              "presence": self.presence_log, "faults": self.fault_events() + self._mav_fault_log,
-             "fault_decode_drops": self.fault_decode_drops}, indent=1, default=float))
+             "fault_decode_drops": self.fault_decode_drops,
+             "authority": {"state": self.auth.state.value, "profile": self.args.profile,
+                           "dialect": self.dialect.name, "engage": self.args.engage,
+                           "setpoints_sent": self.n_setpoints,
+                           "setpoints_repeated": self._repeater.sent if self._repeater is not None else 0,
+                           "heartbeats_ignored": getattr(self.link, "hb_ignored", None)}},
+            indent=1, default=float))
+
+
+#: obstacle-track labels of released UAVs: RELEASED_TRACK_BASE + uav id
+RELEASED_TRACK_BASE: int = 100_000
+#: telemetry position / velocity variance of a released UAV seen as an obstacle (m^2, m^2/s^2)
+RELEASED_POS_VAR_M2: float = 1.0
+RELEASED_VEL_VAR_M2PS2: float = 1.0
+
+
+def released_tracks(t: float, states: dict, formation_ids) -> tuple[Track, ...]:
+    """Issue 12: every UAV whose STATE says it is out of the formation (released / standby) as an
+    obstacle track from its own telemetry (position, velocity; a small diagonal covariance), so the
+    formation keeps its separation from it through the avoidance stage (N-HSF, safety radius r_s)."""
+    cov = np.diag([RELEASED_POS_VAR_M2] * 3 + [RELEASED_VEL_VAR_M2PS2] * 3)
+    out = []
+    for u in sorted(states):
+        s = states[u]
+        if u in formation_ids or getattr(s, "in_formation", True):
+            continue
+        est = ObstacleEstimate(time_s=t, position_enu_m=s.position_enu_m, velocity_enu_mps=s.velocity_enu_mps,
+                               covariance=cov, status="ok", method="telemetry", n_sensors=1)
+        out.append(Track(RELEASED_TRACK_BASE + int(u), est, t))
+    return tuple(out)
 
 
 def truth_key(keys, uav_id: int) -> str:
@@ -402,13 +531,19 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--target-system", type=int, default=1, help="autopilot's MAVLink system id")
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="MAVLink 2 signing key file shared with the autopilot (default: no signing)")
-    return ap
+    return add_authority_args(ap)
 
 
 def main(argv: list[str] | None = None, step_clock_factory: Callable[[float], StepClock] | None = None) -> int:
     """Run one companion. ``step_clock_factory(timeout_s)``: the simulation's lockstep clock of this
     UAV's autopilot (only ``sitl.lockstep_companion`` passes one; a real autopilot has none)."""
-    c = Companion(build_parser().parse_args(argv), step_clock_factory)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        resolve_profile(args)
+    except ValueError as exc:
+        ap.exit(2, f"error: {exc}\n")
+    c = Companion(args, step_clock_factory)
     prof = os.environ.get("SKYWEAVE_PROFILE_DIR")
     if prof:                    # diagnostics: cProfile of the companion loop
         pr = cProfile.Profile(time.process_time)

@@ -77,6 +77,9 @@ class FailsafeSpec:
     #: leader's last known speed, turn rate and climb) or ``"planned"`` (the virtual leader's planned
     #: path of the scenario, which every node loads: exact through turns that start during the outage)
     vft_hold_reference: str = "last_motion"
+    #: issue 12: retake the autopilot's own guided-timeout fallback after a companion link loss
+    #: (``companion.authority``); None: the companion profile's default (sitl true, hardware false)
+    retake_after_timeout: bool | None = None
 
     def __post_init__(self) -> None:
         if self.vft_hold_reference not in HOLD_REFERENCES:
@@ -84,6 +87,11 @@ class FailsafeSpec:
                              f"got {self.vft_hold_reference!r}")
         for f in fields(self):
             if f.name == "vft_hold_reference":
+                continue
+            if f.name == "retake_after_timeout":
+                if self.retake_after_timeout is not None and not isinstance(self.retake_after_timeout, bool):
+                    raise ValueError(f"failsafe.retake_after_timeout must be true or false, "
+                                     f"got {self.retake_after_timeout!r}")
                 continue
             v = _pos_time(f"failsafe.{f.name}", getattr(self, f.name),
                           allow_none=f.name in ("guided_timeout_s", "setpoint_repeat_s"))

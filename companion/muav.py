@@ -74,6 +74,7 @@ class Muav(MeshProcess):
             self.subscribe(key)
         self.alive()
         self._last_present: tuple[int, ...] | None = None
+        self._out_of_formation: set[int] = set()
         # issue 8 failsafes (only with link impairments)
         self._silent: dict[int, float] = {}      # uav -> time of its last STATE
         self._dropped: set[int] = set()
@@ -144,7 +145,15 @@ class Muav(MeshProcess):
     # ------------------------------------------------------------------ the cycle (pure calls)
     def step(self, k: int, t: float, states: dict, reports: dict) -> None:
         scn = self.scn
-        ids = tuple(u for u in scn.uav_ids if u in states)
+        # issue 12: a UAV whose companion gave up authority (released / standby) is out of the
+        # formation like a lost one: its VFT is reallocated over the others
+        out = {u for u in states if not getattr(states[u], "in_formation", True)}
+        if out != self._out_of_formation:
+            for u in sorted(out ^ self._out_of_formation):
+                self.events.append({"kind": "uav-released" if u in out else "uav-engaged", "time_s": t,
+                                    "uav_id": u, "authority": states[u].authority})
+            self._out_of_formation = out
+        ids = tuple(u for u in scn.uav_ids if u in states and u not in out)
         if not ids:
             return
         if ids != self._last_present:

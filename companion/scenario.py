@@ -35,6 +35,13 @@ Constant-velocity points (eq. 17 without process noise): ``position_enu_m`` is
 the position at ``appear_s``; the obstacle exists for ``appear_s <= t <
 disappear_s`` (``disappear_s = inf`` allowed). ``radius_m`` is its physical
 radius (the paper's grey spheres are not sized; we state ours in the file).
+
+Geodetic origin (issue 12)
+--------------------------
+``[origin] lat_deg, lon_deg, alt_m`` (WGS-84 deg, m AMSL; default ``MISSION_ORIGIN``
+= 47.397742, 8.545594, 0 m, the SITL autopilot's default): where ENU (0, 0, 0) is for
+the whole mission. Each companion converts its autopilot's GLOBAL_POSITION_INT to ENU
+about it (``companion.geodetic``), whatever that autopilot's own EKF origin is.
 """
 
 from __future__ import annotations
@@ -50,6 +57,7 @@ import numpy as np
 from companion.awpf.paths import LeaderPath
 from companion.failsafe import FailsafeSpec
 from companion.faults import parse_link_impairments
+from companion.geodetic import GeodeticOrigin
 from companion.linkfaults import check_link_names
 
 #: Shipped scenarios (``companion/scenarios/<name>.toml``).
@@ -333,6 +341,17 @@ class FollowerSpec:
     speed_frame_mps: float = 0.0
 
 
+#: default mission origin (issue 12): PX4 / ArduPilot SITL's Zurich field, 0 m AMSL (= sitl.autopilot --origin)
+MISSION_ORIGIN = GeodeticOrigin(47.397742, 8.545594, 0.0)
+
+
+def _origin(d: Any) -> GeodeticOrigin:
+    o = _table("origin", d, {"lat_deg", "lon_deg", "alt_m"}, {"lat_deg", "lon_deg"})
+    return GeodeticOrigin(_num("origin.lat_deg", o["lat_deg"], lo=-90.0, hi=90.0),
+                          _num("origin.lon_deg", o["lon_deg"], lo=-180.0, hi=180.0),
+                          _num("origin.alt_m", o.get("alt_m", 0.0), lo=-1000.0, hi=10000.0))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A whole mission (module docstring)."""
@@ -361,6 +380,10 @@ class Scenario:
     links: tuple = ()
     #: issue 8: failsafe timeouts (``[failsafe]``, companion.failsafe.FailsafeSpec)
     failsafe: FailsafeSpec = field(default_factory=FailsafeSpec)
+    #: issue 12: the mission-wide geodetic origin (``[origin] lat_deg, lon_deg, alt_m``: WGS-84 deg,
+    #: m AMSL), where ENU (0, 0, 0) is; every companion builds its ENU state from GLOBAL_POSITION_INT
+    #: relative to it. Default: MISSION_ORIGIN (the SITL autopilot's default origin).
+    origin: GeodeticOrigin = field(default_factory=lambda: MISSION_ORIGIN)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -514,7 +537,7 @@ def validate(s: Scenario) -> None:
 
 # --------------------------------------------------------------------------- loading
 _TOP = {"name", "description", "duration_s", "dt_s", "seed", "formation", "uav", "leader", "obstacle",
-        "sensing", "avoidance", "vfeo", "follower", "links", "failsafe"}
+        "sensing", "avoidance", "vfeo", "follower", "links", "failsafe", "origin"}
 _FORMATION = {"radius_m", "r_min_m", "r_s_m", "zeta_m", "max_speed_mps", "muav_id", "orientation",
               "altitude_offsets_m"}
 
@@ -590,7 +613,8 @@ def scenario_from_dict(d: dict) -> Scenario:
                     avoidance=sub("avoidance", AvoidanceSpec), vfeo=sub("vfeo", VfeoSpec),
                     follower=sub("follower", FollowerSpec),
                     links=tuple(sorted(parse_link_impairments(d.get("links", {})).items())),
-                    failsafe=FailsafeSpec.from_dict(d.get("failsafe", {})))
+                    failsafe=FailsafeSpec.from_dict(d.get("failsafe", {})),
+                    origin=_origin(d["origin"]) if "origin" in d else MISSION_ORIGIN)
 
 
 def _offsets(v) -> tuple[float, ...]:

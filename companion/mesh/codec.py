@@ -51,6 +51,9 @@ MAX_TICK_STEPS: int = 1_000_000
 MAX_ABS_VALUE: float = 1e7
 
 _STATE = struct.Struct("<10d")                    # pos3 vel3 roll pitch yaw airspeed
+_STATE_AUTH = struct.Struct("<B")                 # authority code (issue 12), after _STATE
+#: companion authority states in STATE (``companion.authority.AuthorityState`` values), by code
+AUTHORITY_CODES: tuple[str, ...] = ("engaged", "standby", "suspended", "released")
 _REPORT = struct.Struct("<H6d6d16s")              # obstacle index, r, rdot, var r, var rdot, snr, t, pos3 vel3, estimator
 _ECHO_HEAD = struct.Struct("<HHH")                # K, M, N
 _VFTS_HEAD = struct.Struct("<HBBd3d3dddd16s")     # P, slot, vfeo, radius, leader pos3, leader vel3, pred eps, vfeo eps, t, reason
@@ -80,6 +83,18 @@ class StateMsg:
     pitch_rad: float = 0.0
     yaw_rad: float = 0.0
     airspeed_mps: float = 0.0
+    #: issue 12: the companion's authority over its autopilot (AUTHORITY_CODES); the MUAV treats a
+    #: ``released`` / ``standby`` UAV as out of the formation, the others deconflict against it
+    authority: str = "engaged"
+
+    def __post_init__(self) -> None:
+        if self.authority not in AUTHORITY_CODES:
+            raise CodecError(f"state: authority {self.authority!r} not in {AUTHORITY_CODES}")
+
+    @property
+    def in_formation(self) -> bool:
+        """Flies the formation: engaged, or suspended (retaking its mode after a timeout fallback)."""
+        return self.authority in ("engaged", "suspended")
 
 
 @dataclass(frozen=True)
@@ -211,6 +226,7 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, StateMsg):
         body = _STATE.pack(*_vec(msg.position_enu_m), *_vec(msg.velocity_enu_mps), float(msg.roll_rad),
                            float(msg.pitch_rad), float(msg.yaw_rad), float(msg.airspeed_mps))
+        body += _STATE_AUTH.pack(AUTHORITY_CODES.index(msg.authority))
         return _head(KIND_STATE, msg.uav_id, msg.cycle, msg.time_s) + body
     if isinstance(msg, ReportsMsg):
         if len(msg.reports) > MAX_REPORTS or len(msg.reports) != len(msg.obstacle_indices):
@@ -300,10 +316,15 @@ def decode(payload: bytes) -> Message:
     o = HEADER.size
     try:
         if kind == KIND_STATE:
-            _size(payload, o + _STATE.size, "state")
+            _size(payload, o + _STATE.size + _STATE_AUTH.size, "state")
             v = _STATE.unpack_from(payload, o)
             _finite("state", v)
-            return StateMsg(check_uav_id(sender), cycle, t, np.array(v[0:3]), np.array(v[3:6]), *v[6:10])
+            (code,) = _STATE_AUTH.unpack_from(payload, o + _STATE.size)
+            if code >= len(AUTHORITY_CODES):
+                raise CodecError(f"state: authority code {code} unknown")
+            auth = AUTHORITY_CODES[code]
+            return StateMsg(check_uav_id(sender), cycle, t, np.array(v[0:3]), np.array(v[3:6]), *v[6:10],
+                            authority=auth)
         if kind == KIND_REPORTS:
             n = _counted(payload, o, MAX_REPORTS, _REPORT.size, "reports")
             idx, reps = [], []

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.geodetic import enu_to_geodetic
 from companion.mesh import codec
 from companion.mesh.keys import Keys
 from companion.mesh.security import tls_endpoint, write_mission_security
@@ -63,6 +64,35 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 SITL_RATE_HZ: float = 120.0
 STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0", "SR_GPS_RAW=0", "SR_SYS_STATUS=0",
            "SR_SYSTEM_TIME=0"]
+
+
+#: default radius of the per-autopilot EKF origins about the mission origin (m; issue 12: each
+#: aircraft has its own EKF origin, the formation is flown in the mission's geodetic frame)
+EKF_ORIGIN_SPREAD_M: float = 250.0
+
+
+def ekf_origins(scn, spread_m: float) -> list[tuple[float, float, float]]:
+    """Each UAV's EKF origin (lat deg, lon deg, alt m AMSL): uniform in a disc of ``spread_m`` (m)
+    about the scenario origin, +-10 m in altitude, deterministic from the scenario seed (so up to
+    ``2 * spread_m`` apart)."""
+    o = scn.origin
+    rng = np.random.default_rng([int(scn.seed), 12])
+    out = []
+    for _ in scn.uavs:
+        r, a = spread_m * math.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * math.pi)
+        dz = rng.uniform(-10.0, 10.0) if spread_m > 0 else 0.0
+        lat, lon, alt = enu_to_geodetic(np.array([r * math.sin(a), r * math.cos(a), dz]), o)
+        out.append((float(lat), float(lon), float(alt)))
+    return out
+
+
+def gcs_address(spec: str, i: int) -> str:
+    """``udpout:HOST:PORT`` -> ``HOST:PORT+10*i`` for UAV i (ValueError ``--gcs: ...``)."""
+    head, _, rest = spec.partition(":")
+    host, _, port = rest.rpartition(":")
+    if head != "udpout" or not host or not port.isdigit() or not 0 < int(port) + 10 * i < 65536:
+        raise ValueError(f"--gcs: expected udpout:HOST:PORT, got {spec!r}")
+    return f"{host}:{int(port) + 10 * i}"
 
 
 class MissionFailed(RuntimeError):
@@ -160,6 +190,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "router on TLS (mTLS) with user/password authentication and the access control of "
                          "companion.mesh.security (each UAV publishes only under its own keys, only the MUAV "
                          "publishes VFTs / obstacles); default off")
+    ap.add_argument("--dialect", choices=("ardupilot", "px4"), default="ardupilot",
+                    help="autopilot dialect: px4 runs the SITL with PX4's documented offboard rules EMULATED "
+                         "(not PX4) and the companions with --autopilot px4")
+    ap.add_argument("--ekf-origin-spread", type=float, default=EKF_ORIGIN_SPREAD_M, metavar="M",
+                    help="each SITL autopilot's EKF origin within this radius (m) of the mission origin, "
+                         "deterministic from the seed; 0: all at the mission origin (default %(default)s)")
+    ap.add_argument("--gcs", default=None, metavar="udpout:HOST:PORT",
+                    help="also stream UAV i to a ground station at HOST:PORT+10*i (e.g. udpout:127.0.0.1:14550)")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -174,6 +212,10 @@ def run(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
 
     scn = prepare_scenario(args)
+    if args.gcs:
+        gcs_address(args.gcs, len(scn.uavs) - 1)            # ValueError "--gcs: ..." before anything starts
+    if not (math.isfinite(args.ekf_origin_spread) and 0.0 <= args.ekf_origin_spread <= 5000.0):
+        raise ValueError(f"--ekf-origin-spread: must be 0..5000 m, got {args.ekf_origin_spread}")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     run_dir = Path(args.out) if args.out else REPO_ROOT / "out" / "mission" / f"{scn.name}-{stamp}"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -237,6 +279,9 @@ def run(argv: list[str] | None = None) -> dict:
     steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
 
     pairs = free_udp_pairs(len(scn.uavs))
+    origins = ekf_origins(scn, args.ekf_origin_spread)
+    geo = lambda g: ",".join(f"{v:.9f}" if j < 2 else f"{v:.3f}" for j, v in enumerate(g))  # noqa: E731
+    endpoints = []
     for i, u in enumerate(scn.uavs):
         p = pairs[i]
         sitl = [py, "-m", "sitl.autopilot", "--instance", str(i), "--port", str(p), "--lockstep-port", str(p + 1),
@@ -248,6 +293,16 @@ def run(argv: list[str] | None = None) -> dict:
         if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
             sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
         sitl += ["--stats-file", str(run_dir / "logs" / f"sitl{u.uav_id}.json")]
+        o = scn.origin
+        sitl += ["--origin", geo((o.lat_deg, o.lon_deg, o.alt_m)), "--dialect", args.dialect]
+        if args.ekf_origin_spread > 0:
+            sitl += ["--ekf-origin", geo(origins[i])]
+        ep = {"uav_id": u.uav_id, "sysid": 1 + i, "gcs_connect": f"udpout:127.0.0.1:{p}",
+              "ekf_origin": list(origins[i]) if args.ekf_origin_spread > 0 else None}
+        if args.gcs:
+            sitl += ["--out", gcs_address(args.gcs, i)]
+            ep["gcs_stream"] = gcs_address(args.gcs, i)
+        endpoints.append(ep)
         if key_dir is not None:
             sitl += ["--signing-key", str(key_path(key_dir, i))]
         procs.children.append(Child(f"sitl{u.uav_id}", sitl, run_dir / "logs" / f"sitl{u.uav_id}.log", "sitl",
@@ -256,13 +311,19 @@ def run(argv: list[str] | None = None) -> dict:
         shell = ["sitl.lockstep_companion", "--lockstep-port", str(p + 1)] if args.clock == "lockstep" else \
             ["companion.companion_proc"]
         comp = [py, "-m", *shell, "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
-                "--target-system", str(1 + i)] + common
+                "--target-system", str(1 + i), "--profile", "sitl", "--autopilot", args.dialect,
+                "--engage", "mission-start"] + common
         if key_dir is not None:
             comp += ["--signing-key", str(key_path(key_dir, i))]
         if msec is not None:
             comp += ["--mesh-security", str(msec.files[f"uav{u.uav_id}"])]
         procs.children.append(Child(f"companion{u.uav_id}", comp, run_dir / "logs" / f"companion{u.uav_id}.log",
                                     "companion", u.uav_id))
+    (run_dir / "gcs.json").write_text(json.dumps(endpoints, indent=1))
+    for ep in endpoints:        # what a MAVProxy / QGC user connects to (issue 12 item 6)
+        if not args.quiet:
+            print(f"UAV {ep['uav_id']} (sysid {ep['sysid']}): GCS endpoint {ep['gcs_connect']}"
+                  + (f", streamed to {ep['gcs_stream']}" if "gcs_stream" in ep else ""), file=sys.stderr)
     sec_arg = (lambda name: ["--mesh-security", str(msec.files[name])]) if msec is not None else (lambda name: [])
     procs.children.append(Child("world", [py, "-m", "sitl.world"] + common + sec_arg("world"),
                                 run_dir / "logs" / "world.log", "world"))
