@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.faults import FaultEvent, FaultKind
+from sitl.mission.authority_record import authority_timeline, plot_authority
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
@@ -238,6 +239,7 @@ def summarize(run: MissionRun, scn) -> dict:
         "mesh_dropped": {k: v.get("dropped", 0) for k, v in d["mesh"].items()},
         "faults": fault_counts(d.get("faults", [])),
         "failsafe_events": [e for e in d["events"] if e["kind"] in FAILSAFE_EVENT_KINDS],
+        "authority": authority_timeline(d["events"], scn.uav_ids, float(t[-1]) if T else None),
     }
 
 
@@ -292,6 +294,8 @@ def make_plots(run: MissionRun, out: Path) -> list[Path]:
     files.append(out / "distances.png")
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
+    end = float(t[-1]) if len(t) else 0.0
+    files.append(plot_authority(authority_timeline(run.events, list(a["uav_ids"]), end), out, end))
     return files
 
 
