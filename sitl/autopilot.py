@@ -123,6 +123,7 @@ class AutopilotProcess:
         self.parent_pid: int | None = None
         self.send_errors = 0
         self.sent = 0
+        self.routed = 0          #: frames forwarded between links (issue 12 routing)
         #: MAVLink datagrams received / of those, the ones that yielded no decoded message (input
         #: validation accounting, scripts/fuzz_links.py: rx_dgrams == datagrams sent to us)
         self.rx_dgrams = 0
@@ -211,6 +212,21 @@ class AutopilotProcess:
                     self.signed_peers.discard(oldest)
                     self.surface.links.forget(oldest)
             self._send_replies(replies, addr)
+            self._route(self.surface.take_routed(), addr)
+
+    def _route(self, frames: list[bytes], src) -> None:
+        """Issue 12: forward routed frames (``MavlinkSurface._routed_elsewhere``) to every other
+        peer and --out address, as ArduPilot routes between its links."""
+        if not frames:
+            return
+        targets = [a for a in self.peers if a != src] + [a for a in self.outs if a not in self.peers and a != src]
+        for buf in frames:
+            for a in targets:
+                try:
+                    self.mav_sock.sendto(buf, a)
+                    self.routed += 1
+                except OSError:
+                    self.send_errors += 1
 
     def _send_replies(self, replies: list, addr: tuple[str, int]) -> None:
         """Answers go to the link that asked (as ArduPilot answers on the requesting channel);
@@ -321,6 +337,8 @@ class AutopilotProcess:
             "signing": self.surface.signing_gate is not None,
             "mode": self.surface.mode,
             "mode_changes": list(self.surface.mode_log),
+            "mode_requests": list(self.surface.mode_requests),
+            "routed": self.routed,
             "armed": self.surface.armed,
             "exit_reason": self.exit_reason,
             "counters": self.surface.stats(),

@@ -451,6 +451,10 @@ class AutopilotSurface:
         self.mode = cfg.initial_mode
         self.setpoint: GuidedSetpoint | None = None
         self.mode_log: list[tuple[float, str, str]] = []
+        #: issue 12: every mode request received, (sim time s, "sysid/compid" of the sender)
+        self.mode_requests: list[tuple[float, str]] = []
+        #: issue 12: frames to forward to the other links (MAVLink routing; autopilot.py sends them)
+        self.routed: list[bytes] = []
         self.loiter_center: tuple[float, float] | None = None
         self.hold_alt_m: float | None = None
         #: (x, y, z) ENU of home in the local frame (the origin unless DO_SET_HOME)
@@ -699,8 +703,26 @@ class AutopilotSurface:
                 out.extend(self.handle(msg, now_us))
             finally:
                 self._link = None
+            if self._routed_elsewhere(msg):
+                self.routed.append(bytes(msg.get_msgbuf()))
         if self.signing_gate is not None:  # we send with at least the newest timestamp accepted
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, self.signing_gate.timestamp)
+        return out
+
+    def _routed_elsewhere(self, msg) -> bool:
+        """Issue 12, ArduPilot's MAVLink routing (minimal): a message for another system or another
+        component (a GCS's MAV_CMD_USER_1 to the companion, the companion's COMMAND_ACK to the GCS),
+        and HEARTBEAT / STATUSTEXT of the other components (companion, gimbal), go to the other
+        links too. Messages for this autopilot alone are not forwarded."""
+        ts = getattr(msg, "target_system", None)
+        tc = getattr(msg, "target_component", None)
+        if ts is not None:
+            return int(ts) not in (0, self.sysid) or (tc is not None and int(tc) not in (0, AUTOPILOT_COMPID))
+        return msg.get_type() in ("HEARTBEAT", "STATUSTEXT") and msg.get_srcComponent() != AUTOPILOT_COMPID
+
+    def take_routed(self) -> list[bytes]:
+        """The frames to forward to the other links since the last call (see :meth:`_routed_elsewhere`)."""
+        out, self.routed = self.routed, []
         return out
 
     def handle(self, msg, now_us: int) -> list:
@@ -833,9 +855,15 @@ class AutopilotSurface:
         self.setpoint = None
 
     # modes / commands --------------------------------------------------------
+    def _note_mode_request(self, msg) -> None:
+        """Issue 12: who asked for a mode (SET_MODE / DO_SET_MODE), for the stats: (sim time s,
+        "sysid/compid") in :attr:`mode_requests`."""
+        self.mode_requests.append((self.now_us / 1e6, f"{msg.get_srcSystem()}/{msg.get_srcComponent()}"))
+
     def _on_set_mode(self, msg) -> None:
         if not self._targets_me(msg):
             return
+        self._note_mode_request(msg)
         result = mavlink.MAV_RESULT_FAILED
         if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             result = self.request_mode(self.dialect.decode(msg.custom_mode))
@@ -867,6 +895,7 @@ class AutopilotSurface:
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             result = self._arm_disarm(p[0], p[1])
         elif cmd == M.MAV_CMD_DO_SET_MODE:
+            self._note_mode_request(msg)
             # NaN / inf parameters are refused (int() of them raised: found by scripts/fuzz_links.py)
             result = M.MAV_RESULT_FAILED
             if all(math.isfinite(v) for v in p[:3]) and int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

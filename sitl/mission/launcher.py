@@ -196,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--ekf-origin-spread", type=float, default=EKF_ORIGIN_SPREAD_M, metavar="M",
                     help="each SITL autopilot's EKF origin within this radius (m) of the mission origin, "
                          "deterministic from the seed; 0: all at the mission origin (default %(default)s)")
+    ap.add_argument("--model", choices=("jsbsim", "kinematic"), default="jsbsim",
+                    help="SITL flight model (kinematic: cheap, for short tests)")
     ap.add_argument("--gcs", default=None, metavar="udpout:HOST:PORT",
                     help="also stream UAV i to a ground station at HOST:PORT+10*i (e.g. udpout:127.0.0.1:14550)")
     ap.add_argument("--no-plots", action="store_true")
@@ -285,7 +287,7 @@ def run(argv: list[str] | None = None) -> dict:
     for i, u in enumerate(scn.uavs):
         p = pairs[i]
         sitl = [py, "-m", "sitl.autopilot", "--instance", str(i), "--port", str(p), "--lockstep-port", str(p + 1),
-                "--clock", args.clock, "--model", "jsbsim", "--position", *map(str, u.start_enu_m),
+                "--clock", args.clock, "--model", args.model, "--position", *map(str, u.start_enu_m),
                 "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
                 "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
