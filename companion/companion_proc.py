@@ -92,6 +92,12 @@ MODE_NAMES: dict[int, str] = {v: k for k, v in mavutil.mode_mapping_apm.items()}
 
 log = logging.getLogger("companion")
 
+#: our HEARTBEAT.system_status by authority state (what a GCS shows for the companion)
+HB_STATUS: dict[AuthorityState, int] = {
+    AuthorityState.STANDBY: mavutil.mavlink.MAV_STATE_STANDBY, AuthorityState.ENGAGED: mavutil.mavlink.MAV_STATE_ACTIVE,
+    AuthorityState.SUSPENDED: mavutil.mavlink.MAV_STATE_CRITICAL,
+    AuthorityState.RELEASED: mavutil.mavlink.MAV_STATE_STANDBY}
+
 #: verify the requested stream rates this long after the start (s of link time)
 STREAM_CHECK_AFTER_S: float = 5.0
 #: --engage mission-start: the start counts as an engage request for this long while the first
@@ -130,10 +136,12 @@ class Companion(MeshProcess):
                                   wall_clock_log=args.clock == "realtime",
                                   signing_key=_load_signing_key(args.signing_key), dialect=self.dialect)
         self._auth_out = None                   # last AuthorityOutput
+        self.link.hb_system_status = HB_STATUS[AuthorityState.STANDBY]
         self._last_sp_t = -1e9                  # link time of our last setpoint
         self._stx_seen = None                   # last STATUSTEXT looked at (fallback_reported)
         self._pos_source: str | None = None
         self._t0 = 0.0                          # mission time of cycle 0
+        self._armed_seen: bool | None = None
         self._repeater: SetpointRepeater | None = None
         self.plan = None
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "pos_enu_m", "vel_enu_mps", "v_cmd_enu_mps",
@@ -181,13 +189,19 @@ class Companion(MeshProcess):
             self.events.append({"kind": "autopilot-mode", "time_s": t, "uav_id": self.uid,
                                 "mode": link.autopilot_mode_name, "armed": bool(link.armed)})
             self._mode_seen = mode
+        if link.autopilot_mode is not None and bool(link.armed) != self._armed_seen:
+            self.events.append({"kind": "autopilot-armed", "time_s": t, "uav_id": self.uid, "armed": bool(link.armed)})
+            self._armed_seen = bool(link.armed)
 
     def authority_step(self, k: int, t: float):
         """This cycle's :class:`companion.authority.AuthorityOutput` (issue 12): observation from the
         link, the mode request / STATUSTEXT applied, transitions and refusals into the events."""
         link = self.link
-        starved = (self._auth_out is not None and self._auth_out.state == AuthorityState.ENGAGED
-                   and t - self._last_sp_t > self.dialect.setpoint_timeout_s + 1e-9 and k > 0)
+        # our own setpoints starved: we were commanding, yet the last setpoint is older than the
+        # autopilot's setpoint timeout (a stalled loop); a lost uplink shows as the SITL's STATUSTEXT
+        prev = self._auth_out
+        starved = (prev is not None and (prev.may_command or prev.prestream)
+                   and t - self._last_sp_t > self.dialect.setpoint_timeout_s + 1e-9)
         stx = link.last.get("STATUSTEXT")
         reported = False
         if stx is not None and stx is not self._stx_seen:
@@ -205,6 +219,7 @@ class Companion(MeshProcess):
             self.events.append({"kind": "mode-request", "time_s": t, "uav_id": self.uid, "mode": out.request_mode})
         self.events += apply_output(link, out, self.uid)
         self._auth_out = out
+        link.hb_system_status = HB_STATUS[out.state]
         return out
 
     def states_failsafe(self, t: float, states: dict) -> dict:
@@ -429,6 +444,10 @@ class Companion(MeshProcess):
                 if self.link.coord is not None:
                     self.link.grant(int(tick.n_steps))
                 c4 = time.perf_counter()
+                if realtime and c4 - c0 > scn.dt_s:     # diagnostics: a cycle longer than its period
+                    self.events.append({"kind": "late-cycle", "time_s": t, "uav_id": self.uid,
+                                        "state_sense_s": c1 - c0, "wait_mesh_s": c2 - c1, "guidance_s": c3 - c2,
+                                        "tick_age_s": time.time() - getattr(tick, "wall_s", time.time())})
                 for name, dt in (("state_sense", c1 - c0), ("wait_mesh", c2 - c1), ("guidance", c3 - c2),
                                  ("grant", c4 - c3)):
                     self.timing[name] = self.timing.get(name, 0.0) + dt
@@ -502,7 +521,7 @@ RELEASED_VEL_VAR_M2PS2: float = 1.0
 
 
 def released_tracks(t: float, states: dict, formation_ids) -> tuple[Track, ...]:
-    """Issue 12: every UAV whose STATE says it is out of the formation (released / standby) as an
+    """Issue 12: every UAV whose STATE says it is out of the formation (released) as an
     obstacle track from its own telemetry (position, velocity; a small diagonal covariance), so the
     formation keeps its separation from it through the avoidance stage (N-HSF, safety radius r_s)."""
     cov = np.diag([RELEASED_POS_VAR_M2] * 3 + [RELEASED_VEL_VAR_M2PS2] * 3)

@@ -374,10 +374,11 @@ class AutopilotLink(LinkHygiene):
         self._log(buf)
 
     def heartbeat(self) -> None:
-        """Our HEARTBEAT: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, state active."""
+        """Our HEARTBEAT: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, system_status
+        :attr:`hb_system_status` (the companion sets it from its authority: ACTIVE while engaged)."""
         self._hb_next_s = self._rate_clock() + HEARTBEAT_PERIOD_S
         self._send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
-                                             0, 0, mavlink.MAV_STATE_ACTIVE))
+                                             0, 0, int(getattr(self, "hb_system_status", mavlink.MAV_STATE_ACTIVE))))
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT from the companion (<= 50 characters kept): what a pilot's GCS shows (refusals, releases)."""

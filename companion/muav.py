@@ -145,7 +145,7 @@ class Muav(MeshProcess):
     # ------------------------------------------------------------------ the cycle (pure calls)
     def step(self, k: int, t: float, states: dict, reports: dict) -> None:
         scn = self.scn
-        # issue 12: a UAV whose companion gave up authority (released / standby) is out of the
+        # issue 12: a UAV whose companion gave up authority (released) is out of the
         # formation like a lost one: its VFT is reallocated over the others
         out = {u for u in states if not getattr(states[u], "in_formation", True)}
         if out != self._out_of_formation:

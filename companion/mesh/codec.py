@@ -93,8 +93,9 @@ class StateMsg:
 
     @property
     def in_formation(self) -> bool:
-        """Flies the formation: engaged, or suspended (retaking its mode after a timeout fallback)."""
-        return self.authority in ("engaged", "suspended")
+        """Keeps its VFT: not released (standby: about to engage, e.g. the first cycles of a SITL
+        mission; suspended: retaking its mode after the autopilot's timeout fallback)."""
+        return self.authority != "released"
 
 
 @dataclass(frozen=True)
