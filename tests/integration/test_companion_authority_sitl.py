@@ -105,10 +105,14 @@ def _mode_number(name: str) -> int:
     return {v: k for k, v in mavutil.mode_mapping_apm.items()}[name]
 
 
-def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path):
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path, clock):
+    """realtime: what the issue asks (the companion and the autopilot's log). lockstep: the same GCS
+    sequence, plus the MUAV's reallocation (on a loaded machine a realtime mission's MUAV can fall
+    out of step with the companions, see the report; lockstep cannot)."""
     run = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MAVLINK20": "1"}
-    cmd = [sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--clock", "realtime", "--uavs", "3",
+    cmd = [sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--clock", clock, "--uavs", "3",
            "--duration", str(DURATION_S), "--model", "kinematic", "--out", str(run), "--no-plots", "--quiet"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
@@ -194,6 +198,8 @@ def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path):
     assert not [t for t in comp if t >= sent[-2][1] - 0.3]   # none after the disarm
     # the gimbal's heartbeats were seen and ignored
     assert u1["authority"]["heartbeats_ignored"] > 0
+    if clock == "realtime":
+        return
     # the MUAV reallocated UAV 1 out of and back into the formation
     muav = json.loads((run / "muav.json").read_text())["events"]
     assert sum(e["kind"] == "uav-released" and e["uav_id"] == 1 for e in muav) == len(MODES) + 1
