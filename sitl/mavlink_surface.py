@@ -14,6 +14,12 @@ docs/autopilot.md. Deviations: after the guided timeout
 the mode becomes LOITER (ArduPlane stays in GUIDED and loiters about the guided
 point) so that the fallback shows in the heartbeat.
 
+Issue 12 (docs/sitl-autopilot.md): stream rates per link (:mod:`sitl.link_rates`; the process
+passes the sender as ``link``), missions and AUTO (:mod:`sitl.waypoints`), guided points
+(DO_REPOSITION, guided mission items, SET_POSITION_TARGET_GLOBAL_INT), the in-flight disarm
+check (force 21196), an EKF origin apart from the mission origin, and the ``px4`` dialect
+(:mod:`sitl.dialects`: PX4's documented offboard rules emulated, not PX4).
+
 Malformed input never raises out of this module: :class:`FrameDecoder` splits a
 UDP datagram into frames and counts bad ones; handlers count and drop wrong
 target systems, NaN / out-of-range setpoints and unknown commands.
@@ -423,6 +429,7 @@ class AutopilotSurface:
         if cfg.dialect not in dialects.DIALECTS:
             raise ValueError(f"dialect must be one of {sorted(dialects.DIALECTS)}, got {cfg.dialect!r}")
         self.dialect = dialects.DIALECTS[cfg.dialect]
+        self._px4 = self.dialect is dialects.PX4
         if self.dialect is dialects.PX4:
             for spec in PX4_PARAMS:
                 if spec.name not in self.params:
@@ -626,7 +633,7 @@ class AutopilotSurface:
     def tick(self, now_us: int, state: VehicleState) -> list:
         """Advance to ``now_us``: guided timeout, due streams, queued STATUSTEXT."""
         common, per_link = self.tick_links(now_us, state)
-        return common + per_link.get(None, [])
+        return common + per_link[None] if None in per_link else common
 
     def tick_links(self, now_us: int, state: VehicleState) -> tuple[list, dict]:
         """Like :meth:`tick`, with the streams per link: ``(to_everyone, {link: streams})``;
@@ -634,7 +641,7 @@ class AutopilotSurface:
         self.now_us = int(now_us)
         self._last_state = state
         self._link = None
-        if self.mode == MODE_GUIDED and self.dialect is dialects.PX4:
+        if self.mode == MODE_GUIDED and self._px4:
             self._px4_offboard_loss(state)
         elif (self.mode == MODE_GUIDED and self.setpoint is not None
                 and self.now_us - self.setpoint.time_us >= self.guided_timeout_us):
@@ -847,6 +854,7 @@ class AutopilotSurface:
         if p is None:
             self.counters["bad_setpt"] += 1
             return
+        self.offboard.setpoint(self.now_us)  # PX4: position setpoints feed the offboard signal too
         if self.mode != MODE_GUIDED:
             self.counters["ign_mode"] += 1
             return
@@ -1117,15 +1125,26 @@ class AutopilotSurface:
         if self._targets_me(msg):
             self._outbox.extend(self.mission.on_request_list(msg))
 
+    def _mission_changed(self, version_before: int) -> None:
+        """A new (or no) mission while in AUTO: fly the new one from item 1, or loiter here."""
+        if self.mission.version == version_before or self.mode != MODE_AUTO or self._last_state is None:
+            return
+        st = self._last_state
+        if not self.auto.start(st.position_enu_m):
+            self.loiter_center = (float(st.position_enu_m[0]), float(st.position_enu_m[1]))
+            self.hold_alt_m = float(st.position_enu_m[2])
+
     def _on_mission_clear_all(self, msg) -> None:
         if self._targets_me(msg):
+            v = self.mission.version
             self._outbox.extend(self.mission.on_clear_all(msg))
-            if self.mode == MODE_AUTO:
-                self.auto.leg = None  # nothing left to fly: loiter where we are
+            self._mission_changed(v)
 
     def _on_mission_count(self, msg) -> None:
         if self._targets_me(msg):
+            v = self.mission.version
             self._outbox.extend(self.mission.on_count(msg, self.now_us))
+            self._mission_changed(v)
 
     def _on_mission_request(self, msg) -> None:
         if self._targets_me(msg):
@@ -1147,7 +1166,9 @@ class AutopilotSurface:
         if not self._targets_me(msg):
             return
         if int(msg.current) != 2:
+            v = self.mission.version
             self._outbox.extend(self.mission.on_item(msg, self.now_us))
+            self._mission_changed(v)
             return
         ts, tc = self._reply_target(msg)
         item = waypoints.item_from_message(msg)

@@ -126,7 +126,11 @@ def test_auto_flies_each_waypoint_then_rtl():
             d = math.dist(st.position_enu_m[:2], leg.to_enu_m[:2])
             closest[leg.seq] = min(closest.get(leg.seq, 1e9), d)
 
-    out = r.fly(200.0, each)
+    out = []
+    for _ in range(40):  # at most 200 s; the mission takes about 105 s
+        out += r.fly(5.0, each)
+        if r.ap.mode != MODE_AUTO:
+            break
     reached = [m.seq for m in out if m.get_type() == "MISSION_ITEM_REACHED"]
     assert reached == [1, 2, 3, 4]
     wp_radius = r.ap.params.get("WP_RADIUS")
@@ -251,3 +255,68 @@ def test_l1_turns_towards_the_track():
     assert l1_reference_point((0.0, 0.0), (0.0, -1000.0), (0.0, 1000.0), 100.0) == pytest.approx((0.0, 100.0))
     assert l1_reference_point((500.0, 0.0), (0.0, -1000.0), (0.0, 1000.0), 100.0) == pytest.approx((0.0, 0.0))
     assert l1_reference_point((0.0, 950.0), (0.0, -1000.0), (0.0, 1000.0), 100.0) == (0.0, 1000.0)
+
+
+def _run_recorded() -> list[bytes]:
+    """One scripted in-process run (two links, mission upload, AUTO): every message sent, packed."""
+    r = _Rig()
+    other = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    r.ap.handle_datagram(bytes(other.request_data_stream_encode(1, 1, 10, 4, 1).pack(other)), 0, link=("b", 2))
+    _upload(r)
+    r.fly(0.1)
+    r.feed(r.g.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MODE_AUTO, 0, 0, 0, 0, 0))
+    out: list[bytes] = []
+    for _ in range(12 * RATE_HZ):
+        r.k += 1
+        st = r.fl.state()
+        common, per = r.ap.tick_links(r.now_us, st)
+        for m in common + [m for link in sorted(per, key=str) for m in per[link]]:
+            out.append(bytes(m.pack(r.ap.mav)))
+        r.fl.step(r.ap.nav_target(st))
+    return out
+
+
+def test_same_inputs_same_telemetry():
+    a, b = _run_recorded(), _run_recorded()
+    assert len(a) > 1000 and a == b
+
+
+def test_origin_options_parse_and_bad_ones_exit_2(capsys):
+    from sitl.autopilot import main, parse_geodetic
+
+    assert parse_geodetic(["47.1,8.2,400"], "--origin") == (47.1, 8.2, 400.0)
+    assert parse_geodetic(["47.1", "8.2", "400"], "--origin") == (47.1, 8.2, 400.0)
+    for bad in (["47.1,8.2"], ["91,8,0"], ["a,b,c"], ["nan,8,0"]):
+        with pytest.raises(ValueError, match="--origin"):
+            parse_geodetic(bad, "--origin")
+    with pytest.raises(SystemExit) as e:
+        main(["--ekf-origin", "47.1,200,0", "--model", "kinematic"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --ekf-origin: out of range: 47.1, 200.0, 0.0"]
+
+
+def test_new_mission_or_clear_while_in_auto():
+    r = _Rig()
+    _upload(r)
+    r.fly(0.1)
+    r.feed(r.g.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MODE_AUTO, 0, 0, 0, 0, 0))
+    r.fly(5.0)
+    assert r.ap.auto.leg.seq == 1
+    # a new two-waypoint mission: AUTO flies its item 1 at once
+    _upload(r, [POINTS[0], (-800.0, 800.0, 150.0)])
+    leg = r.ap.auto.leg
+    assert leg.seq == 1 and leg.to_enu_m == pytest.approx((-800.0, 800.0, 150.0), abs=0.05)
+    # cleared: loiter where the aircraft is
+    here = r.fl.state().position_enu_m.copy()
+    r.feed(r.g.mission_clear_all_encode(1, 1, 0))
+    assert r.ap.auto.leg is None and r.ap.mode == MODE_AUTO
+    t = r.ap.nav_target(r.fl.state())
+    assert t.kind == "loiter" and math.dist(t.center_enu_m, here[:2]) < 1.0
+
+
+def test_items_outside_an_upload_are_dropped_and_counted():
+    r = _Rig()
+    before = r.ap.counters["unhandled"]
+    assert r.feed(_item(r.g, 3, POINTS[1])) == []
+    assert r.ap.counters["unhandled"] == before + 1 and r.ap.mission.items == []
