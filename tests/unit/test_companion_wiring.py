@@ -93,7 +93,7 @@ def test_nav_fix_prefers_local_ned_only_at_the_mission_origin():
     pos, vel, boot, src = nav_fix(last, o, GeodeticOrigin(o.lat_deg + 0.003, o.lon_deg, 0.0))
     assert src == "GLOBAL_POSITION_INT"
     assert np.allclose(pos, [2.0, 1.0, 100.0], atol=0.02)          # 1e-7 deg = 1.1 cm quantization
-    assert np.allclose(vel, [4.0, 3.0, 0.0], atol=1e-6)
+    assert np.allclose(vel, [4.0, 3.0, 0.0], atol=1e-5)          # axes rotated by the 2 m offset
 
 
 def test_authority_timeline_segments_and_refusals():
