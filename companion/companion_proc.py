@@ -142,6 +142,7 @@ class Companion(MeshProcess):
         self._pos_source: str | None = None
         self._t0 = 0.0                          # mission time of cycle 0
         self._armed_seen: bool | None = None
+        self._guided_lost: float | None = None  # time the authority went suspended (timeout fallback)
         self._repeater: SetpointRepeater | None = None
         self.plan = None
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "pos_enu_m", "vel_enu_mps", "v_cmd_enu_mps",
@@ -218,6 +219,15 @@ class Companion(MeshProcess):
         if out.request_mode is not None:
             self.events.append({"kind": "mode-request", "time_s": t, "uav_id": self.uid, "mode": out.request_mode})
         self.events += apply_output(link, out, self.uid)
+        for tr in out.transitions:      # issue 8's failsafe events: the timeout fallback and its retake
+            if tr.to_state == AuthorityState.SUSPENDED:
+                self._guided_lost = t
+                self.events.append({"kind": "guided-lost", "time_s": t, "uav_id": self.uid,
+                                    "mode": link.autopilot_mode_name})
+            elif tr.from_state == AuthorityState.SUSPENDED and tr.to_state == AuthorityState.ENGAGED:
+                self.events.append({"kind": "guided-restored", "time_s": t, "uav_id": self.uid,
+                                    "out_of_guided_s": t - (self._guided_lost if self._guided_lost is not None else t)})
+                self._guided_lost = None
         self._auth_out = out
         link.hb_system_status = HB_STATUS[out.state]
         return out
