@@ -28,10 +28,13 @@ log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]
 DURATION_S = 30.0
 SETTLE_S = 10.0
+#: PX4: OFFBOARD is entered only after 1 s of pre-streamed setpoints (the autopilot flies POSCTL
+#: until then), so its formation converges ~1 s later: compared once both have converged
+PX4_SETTLE_S = 25.0
 TOL = 0.10
 
 
-def _fly(out: Path, *extra: str) -> tuple[dict, float, dict]:
+def _fly(out: Path, *extra: str, settle_s: float = SETTLE_S) -> tuple[dict, float, dict]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--duration", str(DURATION_S),
                         "--out", str(out), "--no-plots", "--quiet", *extra], cwd=ROOT, env=env, capture_output=True,
@@ -39,7 +42,7 @@ def _fly(out: Path, *extra: str) -> tuple[dict, float, dict]:
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
     summary = json.loads((out / "summary.json").read_text())
     a = np.load(out / "mission.npz")
-    fe = a["following_error_m"][a["time_s"] >= SETTLE_S]
+    fe = a["following_error_m"][a["time_s"] >= settle_s]
     u1 = json.loads((out / "uav1.json").read_text())
     return summary, float(np.nanmean(fe)), u1
 
@@ -61,9 +64,11 @@ def test_six_uavs_with_their_own_ekf_origins_follow_as_with_one_origin(tmp_path)
 
 
 def test_px4_dialect_mission_flies_like_the_ardupilot_one(tmp_path):
-    sa, fea, _ = _fly(tmp_path / "ardupilot", "--uavs", "3")
-    sp, fep, up = _fly(tmp_path / "px4", "--uavs", "3", "--dialect", "px4")
-    log.info("following error after %g s: ArduPlane %.3f m, PX4 dialect %.3f m", SETTLE_S, fea, fep)
+    sa, fea, _ = _fly(tmp_path / "ardupilot", "--uavs", "3", settle_s=PX4_SETTLE_S)
+    sp, fep, up = _fly(tmp_path / "px4", "--uavs", "3", "--dialect", "px4", settle_s=PX4_SETTLE_S)
+    log.info("following error after %g s: ArduPlane %.3f m, PX4 dialect %.3f m", PX4_SETTLE_S, fea, fep)
+    modes = [e["mode"] for e in up["events"] if e["kind"] == "autopilot-mode"]
+    assert modes[-1] == "OFFBOARD" and "OFFBOARD" not in modes[:1]     # entered after the pre-stream
     assert not sp["collision"]
     assert up["authority"]["dialect"] == "px4" and up["authority"]["state"] == "engaged"
     assert abs(fep - fea) <= TOL * fea, (fea, fep)
