@@ -572,6 +572,10 @@ def main(argv: list[str] | None = None, step_clock_factory: Callable[[float], St
         resolve_profile(args)
     except ValueError as exc:
         ap.exit(2, f"error: {exc}\n")
+    # hardware: the start-up checks and every authority transition on the console (INFO); the SITL
+    # launcher's companions log warnings only (the checks are in the record)
+    logging.basicConfig(level=logging.INFO if args.profile == "hardware" else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     c = Companion(args, step_clock_factory)
     prof = os.environ.get("SKYWEAVE_PROFILE_DIR")
     if prof:                    # diagnostics: cProfile of the companion loop

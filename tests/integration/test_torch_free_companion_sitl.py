@@ -53,3 +53,8 @@ def test_a_companion_flies_a_sitl_mission_without_torch_or_gymnasium(tmp_path):
         rows = np.load(run / f"uav{u}.npz")
         assert len(rows["time_s"]) == 12 and rows["setpoint_sent"].all()
     assert not blocked.exists(), blocked.read_text()
+    # the start-up checks of each companion (sitl profile: in the record)
+    chk = [e for e in json.loads((run / "uav1.json").read_text())["events"] if e["kind"] == "startup-checks"][0]
+    assert chk["autopilot_found"] and chk["armed"] and chk["mode"] == "GUIDED" and chk["gps_fix_type"] >= 3
+    assert chk["ekf_origin"] is not None and chk["position_source"] == "GLOBAL_POSITION_INT"
+    assert set(chk["stream_method"].values()) == {"interval"}
