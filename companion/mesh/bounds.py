@@ -19,6 +19,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from companion.mesh.messages import AUTHORITY_CODES
+
 #: Bounds (a sender cannot make a receiver allocate more than this; a receiver rejects beyond).
 MAX_REPORTS: int = 8
 MAX_ECHO_CHANNELS: int = 8
@@ -122,6 +124,8 @@ def check_state(m) -> None:
     real("state.velocity_enu_mps", m.velocity_enu_mps, shape=(3,))
     for f in ("roll_rad", "pitch_rad", "yaw_rad", "airspeed_mps"):
         real(f"state.{f}", getattr(m, f), shape=())
+    if m.authority not in AUTHORITY_CODES:
+        raise CodecError(f"state.authority: {m.authority!r} not one of {AUTHORITY_CODES}")
 
 
 def check_report(where: str, r, sender: int) -> None:

@@ -40,7 +40,7 @@ from companion.mesh.bounds import (MAX_ABS_VALUE, MAX_ECHO_CHANNELS, MAX_ECHO_SU
                                    MAX_ECHO_SYMBOLS, MAX_OBSTACLE_INDEX, MAX_REPORTS, MAX_TICK_STEPS, MAX_TRACKS,
                                    MAX_VFTS, ROLE_CODES, CodecError)
 from companion.mesh.keys import Keys
-from companion.mesh.messages import (SLOT_AHEAD, SLOT_NOW, SLOT_PLAN, DoneMsg, EchoMsg,  # noqa: F401 (API)
+from companion.mesh.messages import (AUTHORITY_CODES, SLOT_AHEAD, SLOT_NOW, SLOT_PLAN, DoneMsg, EchoMsg,  # noqa: F401 (API)
                                      Message, ObstaclesMsg, ReportsMsg, StateMsg, TickMsg, TrackMsg, VftsMsg)
 from companion.records import FormationTargets, ObstacleEstimate, RangeDopplerReport
 
@@ -55,6 +55,7 @@ KIND_NAMES = {KIND_STATE: "state", KIND_REPORTS: "report", KIND_ECHO: "echo", KI
               KIND_OBSTACLES: "obstacle", KIND_TICK: "tick", KIND_DONE: "done"}
 
 _STATE = struct.Struct("<10d")                    # pos3 vel3 roll pitch yaw airspeed
+_STATE_AUTH = struct.Struct("<B")                 # authority code (issue 12), after _STATE
 _REPORT = struct.Struct("<H6d6d16s")              # obstacle index, r, rdot, var r, var rdot, snr, t, pos3 vel3, estimator
 _ECHO_HEAD = struct.Struct("<HHH")                # K, M, N
 _VFTS_HEAD = struct.Struct("<HBd3d3dddd16s")      # P, vfeo, radius, leader pos3, leader vel3, pred eps, vfeo eps, t, reason
@@ -140,6 +141,7 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, StateMsg):
         body = _STATE.pack(*_vec(msg.position_enu_m), *_vec(msg.velocity_enu_mps), float(msg.roll_rad),
                            float(msg.pitch_rad), float(msg.yaw_rad), float(msg.airspeed_mps))
+        body += _STATE_AUTH.pack(AUTHORITY_CODES.index(msg.authority))
         return _head(KIND_STATE, 0, msg.uav_id, msg.cycle, msg.time_s) + body
     if isinstance(msg, ReportsMsg):
         out = [_head(KIND_REPORTS, 0, msg.uav_id, msg.cycle, msg.time_s), struct.pack("<B", len(msg.reports))]
@@ -234,9 +236,13 @@ def _unpack(payload: bytes, h: Header) -> Message:
     kind, sender, cycle, t = h.kind, h.sender_id, h.cycle, h.time_s
     o = HEADER.size
     if kind == KIND_STATE:
-        _size(payload, o + _STATE.size, "state")
+        _size(payload, o + _STATE.size + _STATE_AUTH.size, "state")
         v = _STATE.unpack_from(payload, o)
-        return StateMsg(sender, cycle, t, np.array(v[0:3]), np.array(v[3:6]), *v[6:10])
+        (code,) = _STATE_AUTH.unpack_from(payload, o + _STATE.size)
+        if code >= len(AUTHORITY_CODES):
+            raise CodecError(f"state.authority: code {code} unknown")
+        return StateMsg(sender, cycle, t, np.array(v[0:3]), np.array(v[3:6]), *v[6:10],
+                        authority=AUTHORITY_CODES[code])
     if kind == KIND_REPORTS:
         n = _counted(payload, o, MAX_REPORTS, _REPORT.size, "reports")
         idx, reps = [], []

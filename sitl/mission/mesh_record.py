@@ -53,6 +53,7 @@ from companion.faults import FaultEvent, FaultKind
 from companion.mesh.lockstep import absence_summary
 from sitl.mission.status import final_status
 from companion.recorder import COMPLETE, MISSING, DiskFull, atomic_savez, atomic_write_text, load_part
+from sitl.mission.authority_record import authority_timeline, plot_authority
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
@@ -281,6 +282,7 @@ def summarize(run: MissionRun, scn) -> dict:
         "partial": any(v != COMPLETE for v in d.get("parts", {}).values()),
         "missing_parts": sorted(k for k, v in d.get("parts", {}).items() if v == MISSING),
         "stop": info.get("stop"), "failed_child": info.get("failed_child"),
+        "authority": authority_timeline(d["events"], scn.uav_ids, float(t[-1]) if T else None),
     }
 
 
@@ -335,6 +337,8 @@ def make_plots(run: MissionRun, out: Path) -> list[Path]:
     files.append(out / "distances.png")
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
+    end = float(t[-1]) if len(t) else 0.0
+    files.append(plot_authority(authority_timeline(run.events, list(a["uav_ids"]), end), out, end))
     return files
 
 

@@ -52,7 +52,7 @@ BAD = [
     ("state", "uav_id", 0), ("state", "cycle", 2**32), ("state", "time_s", np.nan),
     ("state", "position_enu_m", np.array([1e8, 0.0, 0.0])), ("state", "velocity_enu_mps", np.array([np.nan, 0, 0])),
     ("state", "roll_rad", np.inf), ("state", "pitch_rad", 1e8), ("state", "yaw_rad", np.nan),
-    ("state", "airspeed_mps", -1e8),
+    ("state", "airspeed_mps", -1e8), ("state", "authority", "rogue"),
     ("reports", "uav_id", 70000), ("reports", "cycle", -1), ("reports", "time_s", 1e10),
     ("reports", "obstacle_indices", (70000, 1)), ("reports", "reports", tuple(_report() for _ in range(9))),
     ("reports", "reports[0].uav_id", 5), ("reports", "reports[0].time_s", 1e8),
