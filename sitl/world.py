@@ -11,9 +11,9 @@ publish it as ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothin
 whatever the arrival order. Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
 ``world.json`` (referee events) into ``--run-dir``.
 
-Referee: collision if a UAV comes within ``obstacle radius + UAV half span`` of an
-obstacle, checked on the straight-line relative motion between consecutive cycles
-(closest approach within the segment), and inter-UAV minimum distance.
+Referee (:mod:`sitl.referee`, the one referee): collision if a UAV comes within ``obstacle radius +
+UAV half span`` of an obstacle, checked on the straight-line relative motion between consecutive
+cycles (closest approach within the segment), and inter-UAV minimum distance.
 """
 
 from __future__ import annotations
@@ -27,15 +27,8 @@ from companion.isac.dmrs import DmrsConfig
 from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
+from sitl.referee import collision_distance_m, step_obstacle_distances
 from sitl.scene import echo_rng, formation_echoes, obstacle_truth
-
-
-def segment_min_distance(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
-    """Closest approach ``[...]`` (m) of relative positions moving straight from ``d0`` to ``d1`` ``[..., 3]``."""
-    w = d1 - d0
-    ww = np.einsum("...i,...i->...", w, w)
-    s = np.where(ww > 0, np.clip(-np.einsum("...i,...i->...", d0, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0), 0.0)
-    return np.linalg.norm(d0 + s[..., None] * w, axis=-1)
 
 
 class World(MeshProcess):
@@ -49,6 +42,7 @@ class World(MeshProcess):
         ids = self.scn.uav_ids
         self.col = {u: i for i, u in enumerate(ids)}
         self.half_span = np.array([u.half_span_m for u in self.scn.uavs])
+        self.collision_m = collision_distance_m([o.radius_m for o in self.scn.obstacles], self.half_span)
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "uav_pos_enu_m", "uav_vel_enu_mps",
                                                        "obstacle_pos_enu_m", "obstacle_dist_m", "echo_count")}
         self.events: list[dict] = []
@@ -95,19 +89,13 @@ class World(MeshProcess):
         opos = np.full((len(scn.obstacles), 3), np.nan)
         for tr in obs:
             opos[tr.index] = tr.position_enu_m
-        # referee
+        # referee (sitl.referee: the same function the metrics of every record use)
         dist = np.linalg.norm(opos[:, None, :] - pos[None, :, :], axis=2)
-        if self._prev is not None:
-            d0 = self._prev[1][:, None, :] - self._prev[0][None, :, :]
-            d1 = opos[:, None, :] - pos[None, :, :]
-            seg = segment_min_distance(d0, d1)
-            dist_seg = np.where(np.isfinite(seg), seg, dist)
-        else:
-            dist_seg = dist
+        prev_pos, prev_opos = self._prev if self._prev is not None else (None, None)
+        dist_seg = step_obstacle_distances(prev_pos, prev_opos, pos, opos)
         with np.errstate(invalid="ignore"):
             self.min_obstacle_m = np.fmin(self.min_obstacle_m, dist_seg)
-            radius = np.array([o.radius_m for o in scn.obstacles])[:, None] + self.half_span[None, :]
-            hit = np.argwhere(dist_seg < radius)
+            hit = np.argwhere(dist_seg < self.collision_m)
         for j, i in hit:
             self.collision = True
             self.events.append({"kind": "collision", "time_s": t, "obstacle": scn.obstacles[j].name,

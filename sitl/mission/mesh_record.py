@@ -1,5 +1,8 @@
 """Record of a multi-process mission run (``skyweave mission run``): merge, summary, plots, loader.
 
+The schema (every field, both producers), the loader and the summary are the one
+:mod:`sitl.mission.schema` / :mod:`sitl.mission.summary`; this module merges the parts into it.
+
 Format (``<run>/mission.npz`` + ``<run>/mission.json``); arrays over cycles ``T``, UAVs ``P``
 (scenario order, ``uav_ids``) and obstacles ``O`` (scenario order, ``obstacle_names``);
 NaN where a UAV was absent (lost) or an obstacle inactive / untracked:
@@ -37,42 +40,20 @@ the MUAV's own view (its received or, with lost STATEs, propagated positions).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from companion.faults import FaultEvent, FaultKind
-from companion.mesh.lockstep import absence_summary
+from sitl.mission.schema import Run, load_run  # noqa: F401  (the one loader)
+from sitl.mission.summary import FAILSAFE_EVENT_KINDS, FOLLOWING_THRESHOLD_M, fault_counts  # noqa: F401
+from sitl.mission.summary import summarize as summarize_run
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
-#: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
-FOLLOWING_THRESHOLD_M: float = 3.0
-#: issue 8: failsafe event kinds (summary.json ``failsafe_events``).
-FAILSAFE_EVENT_KINDS = frozenset({"autopilot-link-lost", "autopilot-link-restored", "guided-lost", "guided-restored",
-                                  "muav-lost", "muav-restored", "vft-hold-expired", "reports-lost",
-                                  "reports-restored", "uav-dropped"})
 
 
-@dataclass(frozen=True)
-class MissionRun:
-    arrays: dict
-    meta: dict
-
-    def __getitem__(self, k):
-        return self.arrays[k]
-
-    @property
-    def events(self) -> list[dict]:
-        return self.meta["events"]
-
-
-def load_run(run_dir: str | Path) -> MissionRun:
-    """The mission record of a run folder."""
-    d = Path(run_dir)
-    with np.load(d / "mission.npz", allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    return MissionRun(arrays, json.loads((d / "mission.json").read_text()))
+#: a mesh run is a :class:`sitl.mission.schema.Run` (``kind="mesh"``); :func:`load_run` is the one loader
+MissionRun = Run
 
 
 def load_faults(run_dir: str | Path) -> list:
@@ -81,15 +62,6 @@ def load_faults(run_dir: str | Path) -> list:
     meta = json.loads((Path(run_dir) / "mission.json").read_text())
     return [FaultEvent(float(e["time_s"]), str(e["link"]), FaultKind(e["kind"]), int(e["seq"]), str(e.get("detail", "")))
             for e in meta.get("faults", [])]
-
-
-def fault_counts(faults: list[dict]) -> dict[str, int]:
-    """``{"<link table> <kind>": count}`` (e.g. ``"zenoh.states loss"``) of fault dicts."""
-    out: dict[str, int] = {}
-    for e in faults:
-        k = f"{str(e['link']).split(' ')[0]} {e['kind']}"
-        out[k] = out.get(k, 0) + 1
-    return dict(sorted(out.items()))
 
 
 def _load(p: Path) -> dict:
@@ -189,70 +161,8 @@ def _jsonable(o):
 
 
 def summarize(run: MissionRun, scn) -> dict:
-    a, info = run.arrays, run.meta["info"]
-    d = run.meta
-    world = {}
-    T = len(a["time_s"])
-    fe = a["following_error_m"]
-    pres = a["present"]
-    with np.errstate(invalid="ignore"):
-        ok = np.where(pres, fe < FOLLOWING_THRESHOLD_M, True).all(axis=1) & pres.any(axis=1)
-    start = int(np.argmax(ok)) if ok.any() else T
-    quiet = ~a["avoid_active"].any(axis=1)
-    vfeo_times = {round(e["time_s"], 6) for e in d["events"] if e["kind"] == "vfeo"}
-    sense = np.array([round(t, 6) in vfeo_times for t in a["time_s"]]) if T else np.zeros(0, bool)
-    sel = np.zeros(T, dtype=bool)
-    sel[start:] = True
-    sel &= quiet & ~sense
-    vals = fe[sel][pres[sel]] if sel.any() else np.zeros(0)
-    collisions = [e for e in d["events"] if e["kind"] == "collision"]
-    dist = a["obstacle_dist_m"]
-    min_obs = {}
-    for j, nm in enumerate(a["obstacle_names"]):
-        col = dist[:, j, :] if T else np.zeros((0, 0))
-        min_obs[str(nm)] = float(np.nanmin(col)) if np.isfinite(col).any() else None
-    # VFEO / avoidance events with eps_P before and after
-    ev = []
-    t = a["time_s"]
-    for e in d["events"]:
-        if e["kind"] not in ("vfeo", "vfeo-rejected", "avoid-start", "avoid-end"):
-            continue
-        x = dict(e)
-        k = int(np.argmin(np.abs(t - e["time_s"]))) if T else 0
-        k1 = min(k + int(round(scn.sensing.period_s / scn.dt_s)), T - 1)
-        eps = a["obstacle_eps_p_m"]
-        if T and np.isfinite(eps[k]).any():
-            j = int(np.nanargmin(np.where(np.isfinite(eps[k]), eps[k], np.inf)))
-            x["eps_p_before_m"] = float(eps[k, j])
-            x["eps_p_after_m"] = float(eps[k1, j]) if np.isfinite(eps[k1, j]) else None
-            x["error_after_m"] = float(a["obstacle_error_m"][k1, j]) if np.isfinite(a["obstacle_error_m"][k1, j]) \
-                else None
-        ev.append(x)
-    pos = a["uav_pos_enu_m"]
-    inter = None
-    if T and pos.shape[1] > 1:
-        dd = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=3)
-        iu = np.triu_indices(pos.shape[1], 1)
-        v = dd[:, iu[0], iu[1]]
-        inter = float(np.nanmin(v)) if np.isfinite(v).any() else None
-    return {
-        "status": info.get("status"), "run_dir": info.get("run_dir"), "scenario": scn.name, "seed": scn.seed,
-        "clock": info.get("clock"), "uavs": len(scn.uav_ids), "cycles": T, "duration_s": scn.duration_s,
-        "collision": bool(collisions), "collisions": collisions, "min_obstacle_distance_m": min_obs,
-        "min_inter_uav_distance_m": inter,
-        "following_start_s": float(t[start]) if start < T else None,
-        "following_error_mean_m": float(np.mean(vals)) if vals.size else None,
-        "following_error_p95_m": float(np.percentile(vals, 95)) if vals.size else None,
-        "following_error_max_all_m": float(np.nanmax(fe)) if np.isfinite(fe).any() else None,
-        "events": ev, "lost_uavs": info.get("lost_uavs", []), "presence_events": info.get("presence_events", []),
-        "startup_s": info.get("startup_s"), "fly_wall_s": info.get("fly_wall_s"),
-        "real_time_factor": info.get("real_time_factor"), "late_cycles": info.get("late_cycles"),
-        "wall_s": info.get("wall_s"), "kill": info.get("kill"),
-        "mesh_dropped": {k: v.get("dropped", 0) for k, v in d["mesh"].items()},
-        "mesh_absent": {k: absence_summary(v) for k, v in d["mesh"].items()},     # issue 11 item 3
-        "faults": fault_counts(d.get("faults", [])),
-        "failsafe_events": [e for e in d["events"] if e["kind"] in FAILSAFE_EVENT_KINDS],
-    }
+    """``summary.json`` of a mesh run: the one :func:`sitl.mission.summary.summarize`, as a dict."""
+    return summarize_run(run, scn).as_dict()
 
 
 def make_plots(run: MissionRun, out: Path) -> list[Path]:

@@ -1,11 +1,11 @@
 """Referee and metrics of a flown mission (:class:`sitl.mission.record.MissionRecord`).
 
-Collision: UAV ``i`` collides with obstacle ``o`` when their distance falls below
-``collision_distance = obstacle radius + UAV half span`` (paper scenario: 1.0 m +
-1.4478 m = 2.4478 m). Distances are checked BETWEEN control samples too: within
-each cycle both bodies move on straight lines (exact for the ``paper``
-kinematics, whose position update is ``u + v dt``; the obstacles are
-constant-velocity), and the closest approach of that relative motion is used.
+Collision: the one referee, :mod:`sitl.referee` (also the world process's): UAV ``i`` collides
+with obstacle ``o`` when their distance falls below ``collision_distance = obstacle radius + UAV
+half span`` (paper scenario: 1.0 m + 1.4478 m = 2.4478 m). Distances are checked BETWEEN control
+samples too: within each cycle both bodies move on straight lines (exact for the ``paper``
+kinematics, whose position update is ``u + v dt``; the obstacles are constant-velocity), and the
+closest approach of that relative motion is used.
 Inter-UAV distances (eq. 15, ``>= r_min``) are checked the same way, in the
 following phase (from the first sample at which every UAV's following error is
 below 3 m, Section VI-A).
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.guidance.nhsf import closest_approach
+from sitl import referee
 
 FOLLOWING_THRESHOLD_M = 3.0
 #: Pre-avoidance level: max formation error over this many seconds before an avoidance episode.
@@ -46,61 +46,23 @@ def following_phase_start(rec, threshold_m: float = FOLLOWING_THRESHOLD_M) -> in
 
 def obstacle_min_distances(rec) -> np.ndarray:
     """Minimum distance of every UAV to every obstacle over the mission, ``[O, P]`` m (inf if never
-    present), including the closest approach between samples (module docstring)."""
-    t = rec["time_s"]
-    u = rec["uav_pos_enu_m"]
-    dt = float(t[1] - t[0])
-    obs = rec.meta["obstacles"]
-    out = np.full((len(obs), u.shape[1]), np.inf)
-    for o, ob in enumerate(obs):
-        vel = np.asarray(ob["velocity_enu_mps"], dtype=np.float64)
-        t0 = float(ob["appear_s"])
-        t1 = float("inf") if ob["disappear_s"] is None else float(ob["disappear_s"])
-        act = rec["obstacle_active"][:, o]
-        idx = np.flatnonzero(act)
-        if idx.size == 0:
-            continue
-        # straight-line obstacle through its recorded positions
-        s_ref = rec["obstacle_pos_enu_m"][idx[0], o] - vel * (t[idx[0]] - t0)
-        for k in range(len(t) - 1):
-            a, b = max(t[k], t0), min(t[k + 1], t1)
-            if b < a:
-                continue
-            w_u = (u[k + 1] - u[k]) / dt
-            ua = u[k] + w_u * (a - t[k])
-            sa = s_ref + vel * (a - t0)
-            d, _ = closest_approach(ua - sa, w_u - vel, b - a)
-            out[o] = np.minimum(out[o], d)
-    return out
+    present), including the closest approach between samples (:func:`sitl.referee.obstacle_min_distances`)."""
+    return referee.obstacle_min_distances(rec["uav_pos_enu_m"], rec["obstacle_pos_enu_m"])
 
 
 def collision_distances(rec) -> np.ndarray:
     """``[O, P]`` collision distance = obstacle radius + UAV half span, m."""
-    r = np.array([o["radius_m"] for o in rec.meta["obstacles"]])
-    h = np.array(rec.meta["half_span_m"])
-    return r[:, None] + h[None, :]
+    return referee.collision_distance_m([o["radius_m"] for o in rec.meta["obstacles"]], rec.meta["half_span_m"])
 
 
 def inter_uav_min_distance(rec, start: int | None = None) -> tuple[float, tuple[int, int]]:
     """Minimum pairwise UAV distance from sample ``start`` (default: following-phase start) with
-    the between-sample closest approach; returns ``(m, (i, j))`` (UAV indices)."""
+    the between-sample closest approach (:func:`sitl.referee.inter_uav_min_distance`); returns
+    ``(m, (i, j))`` (UAV indices)."""
     start = following_phase_start(rec) if start is None else start
-    u = rec["uav_pos_enu_m"]
-    t = rec["time_s"]
-    dt = float(t[1] - t[0])
-    P = u.shape[1]
-    best, pair = np.inf, (-1, -1)
     if start is None:
-        return best, pair
-    for i in range(P):
-        for j in range(i + 1, P):
-            d0 = u[start:-1, i] - u[start:-1, j]
-            w = (u[start + 1:, i] - u[start:-1, i] - u[start + 1:, j] + u[start:-1, j]) / dt
-            d, _ = closest_approach(d0, w, dt)
-            m = float(d.min()) if d.size else np.inf
-            if m < best:
-                best, pair = m, (i, j)
-    return best, pair
+        return float("inf"), (-1, -1)
+    return referee.inter_uav_min_distance(rec["uav_pos_enu_m"], start)
 
 
 @dataclass(frozen=True)

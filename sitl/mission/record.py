@@ -14,6 +14,10 @@ Array fields (``MissionRecord.arrays``)
   n_reports [T+1,O]; predicted_eps_p_m, vfeo_eps_p_m [T+1]; vfeo_triggered [T+1];
   v_path_enu_mps, v_sense_enu_mps, v_cmd_enu_mps, accel_cmd_enu_mps2 [T,P,3];
   avoid_active, saturated [T,P]; predicted_min_distance_m [T,P]; bank_rad, load_factor, thrust_n [T,P].
+
+This is the runner's working layout; the one schema of a run (both producers, one loader, one
+summarize) is :mod:`sitl.mission.schema` (:func:`~sitl.mission.schema.run_from_record` converts,
+:func:`sitl.mission.summary.save_run` writes a run folder).
 """
 
 from __future__ import annotations
@@ -59,6 +63,9 @@ class MissionRecord:
 def load_record(path_prefix: str | Path) -> MissionRecord:
     """Load a record written by :meth:`MissionRecord.save` (``ValueError`` if missing / wrong format)."""
     p = Path(path_prefix)
+    if p.is_dir():
+        raise ValueError(f"mission record {p}: a run folder; read it with sitl.mission.schema.load_run "
+                         "(and schema.record_from_run for the MissionRecord)")
     npz, js = p.with_suffix(".npz"), p.with_suffix(".json")
     if not npz.is_file() or not js.is_file():
         raise ValueError(f"mission record {p}: need both {npz.name} and {js.name}")

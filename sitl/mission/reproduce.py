@@ -27,6 +27,7 @@ import numpy as np
 from companion.scenario import FollowerSpec, load_scenario
 from sitl.mission import metrics as M
 from sitl.mission.runner import DeadbeatFollower, make_follower, run_mission
+from sitl.mission.summary import save_run
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 
 DEFAULT_OUT = Path("out") / "reproduce"
@@ -458,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     runs = _runs(scn, follower, sensing_scn=sens)
     for k, r in runs.items():
-        r.save(out / f"mission_{k}")
+        save_run(r, out / f"mission_{k}")
     mc = monte_carlo(sens if sens is not None else scn, follower, range(a.seeds)) if a.seeds > 0 else None
     figs = figures(runs, out)
     f89, awpf_rows = awpf_evaluation(Path(a.awpf_dir), out)

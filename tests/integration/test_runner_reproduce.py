@@ -2,7 +2,7 @@
 
 import pytest
 
-from sitl.mission.record import load_record
+from sitl.mission.schema import load_run, record_from_run
 from sitl.mission.reproduce import main
 
 
@@ -20,5 +20,7 @@ def test_reproduce_writes_table_figures_and_records(tmp_path):
                 "fig15_error_chasing.png", "fig16_avoid_following.png", "fig16_avoid_following_distance.png",
                 "fig17_error_following.png"):
         assert (tmp_path / fig).stat().st_size > 5000, fig
-    rec = load_record(tmp_path / "mission_VF")
+    run = load_run(tmp_path / "mission_VF")
+    assert run.kind == "runner" and (tmp_path / "mission_VF" / "summary.json").is_file()
+    rec = record_from_run(run)
     assert rec.meta["scenario"] == "paper" and rec["uav_pos_enu_m"].shape == (401, 5, 3)

@@ -12,7 +12,7 @@ from companion.isac.dmrs import DmrsConfig
 from companion.mesh.inbox import CycleInbox
 from companion.scenario import load_scenario, prepare_scenario
 from sitl.scene import ObstacleTruth, formation_echoes
-from sitl.world import segment_min_distance
+from sitl.referee import segment_min_distance
 
 
 def test_inbox_completes_when_expected_senders_delivered_and_when_one_leaves():

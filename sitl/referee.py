@@ -1,0 +1,108 @@
+"""The one referee (ground truth only): collisions and minimum distances of a flown mission.
+
+Used by the world process (cycle by cycle, :func:`step_obstacle_distances`) and by the metrics of
+every record (whole arrays, :func:`obstacle_min_distances`, :func:`collision_hits`,
+:func:`inter_uav_min_distance`), so a runner record and a mesh run get the same verdicts from the
+same truth.
+
+Between two consecutive samples ``k-1``, ``k`` both bodies are taken to move on straight lines
+(exact for the ``paper`` kinematics ``u + v dt`` and the constant-velocity obstacles, eq. 17;
+a chord of the JSBSim trajectory otherwise), so the relative position moves straight from
+``d(k-1)`` to ``d(k)`` and the referee uses its closest approach within the segment. Where either
+end is NaN (an inactive obstacle, a lost UAV) the segment is not used and the sample distance at
+``k`` stands (NaN if that is NaN too).
+
+Collision: UAV ``p`` collides with obstacle ``o`` when that distance is below
+``collision distance = obstacle radius + UAV half span`` (paper scenario 1.0 + 1.4478 = 2.4478 m).
+
+Shapes: ``T`` samples, ``P`` UAVs, ``O`` obstacles; positions ENU, m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def segment_min_distance(d0, d1) -> np.ndarray:
+    """Closest approach ``|d0 + s (d1 - d0)|``, ``s in [0, 1]``, of a relative position moving
+    straight from ``d0`` to ``d1`` (``[..., 3]``, m) -> ``[...]`` m (NaN where an end is NaN)."""
+    d0 = np.asarray(d0, dtype=np.float64)
+    w = np.asarray(d1, dtype=np.float64) - d0
+    ww = np.einsum("...i,...i->...", w, w)
+    with np.errstate(invalid="ignore"):
+        s = np.where(ww > 0, np.clip(-np.einsum("...i,...i->...", d0, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0), 0.0)
+    return np.linalg.norm(d0 + s[..., None] * w, axis=-1)
+
+
+def collision_distance_m(obstacle_radius_m, half_span_m) -> np.ndarray:
+    """``[O, P]`` collision distance = obstacle radius ``[O]`` + UAV half span ``[P]``, m."""
+    r = np.asarray(obstacle_radius_m, dtype=np.float64).reshape(-1)
+    h = np.asarray(half_span_m, dtype=np.float64).reshape(-1)
+    return r[:, None] + h[None, :]
+
+
+def step_obstacle_distances(uav_prev, obstacle_prev, uav_now, obstacle_now) -> np.ndarray:
+    """``[O, P]`` minimum UAV-obstacle distance over the segment from the previous sample to this one
+    (UAV positions ``[P, 3]``, obstacle positions ``[O, 3]``; ``None`` previous = first sample: the
+    sample distance). Where the segment has a NaN end, the sample distance now (module docstring)."""
+    un = np.asarray(uav_now, dtype=np.float64)
+    on = np.asarray(obstacle_now, dtype=np.float64)
+    d1 = on[:, None, :] - un[None, :, :]
+    now = np.linalg.norm(d1, axis=-1)
+    if uav_prev is None or obstacle_prev is None:
+        return now
+    d0 = np.asarray(obstacle_prev, dtype=np.float64)[:, None, :] - np.asarray(uav_prev, dtype=np.float64)[None, :, :]
+    seg = segment_min_distance(d0, d1)
+    return np.where(np.isfinite(seg), seg, now)
+
+
+def obstacle_distances(uav_pos_enu_m, obstacle_pos_enu_m) -> np.ndarray:
+    """``[T, O, P]``: row 0 the sample distance, row ``k >= 1`` :func:`step_obstacle_distances` of
+    the segment ``(k-1, k]`` (UAVs ``[T, P, 3]``, obstacles ``[T, O, 3]``, m)."""
+    u = np.asarray(uav_pos_enu_m, dtype=np.float64)
+    o = np.asarray(obstacle_pos_enu_m, dtype=np.float64)
+    T, O, P = len(u), o.shape[1] if o.ndim == 3 else 0, u.shape[1] if u.ndim == 3 else 0
+    out = np.full((T, O, P), np.nan)
+    for k in range(T):
+        out[k] = step_obstacle_distances(u[k - 1] if k else None, o[k - 1] if k else None, u[k], o[k])
+    return out
+
+
+def obstacle_min_distances(uav_pos_enu_m, obstacle_pos_enu_m) -> np.ndarray:
+    """``[O, P]`` minimum distance of every UAV to every obstacle over the mission, between samples
+    included, m (``inf`` where never both present)."""
+    d = obstacle_distances(uav_pos_enu_m, obstacle_pos_enu_m)
+    if not len(d):
+        return np.full(d.shape[1:], np.inf)
+    return np.min(np.where(np.isfinite(d), d, np.inf), axis=0)
+
+
+def collision_hits(uav_pos_enu_m, obstacle_pos_enu_m, collision_distance) -> np.ndarray:
+    """``[N, 3]`` int rows ``(k, o, p)``: every segment ``(k-1, k]`` (``k = 0``: the sample) in which
+    UAV ``p`` comes closer to obstacle ``o`` than ``collision_distance`` ``[O, P]`` m (time order)."""
+    d = obstacle_distances(uav_pos_enu_m, obstacle_pos_enu_m)
+    with np.errstate(invalid="ignore"):
+        return np.argwhere(d < np.asarray(collision_distance, dtype=np.float64)[None])
+
+
+def inter_uav_min_distance(uav_pos_enu_m, start: int = 0) -> tuple[float, tuple[int, int]]:
+    """Minimum pairwise UAV distance from sample ``start`` on (the sample ``start`` and every segment
+    after it, closest approach included; a segment with a NaN end falls back to the sample distance
+    at its end). ``uav_pos_enu_m`` ``[T, P, 3]`` m. Returns ``(m, (i, j))`` with UAV indices
+    ``i < j``; ``(inf, (-1, -1))`` with fewer than two UAVs or no sample."""
+    u = np.asarray(uav_pos_enu_m, dtype=np.float64)
+    if u.ndim != 3 or u.shape[1] < 2 or start >= len(u):
+        return float("inf"), (-1, -1)
+    iu, ju = np.triu_indices(u.shape[1], 1)
+    rel = u[start:, iu] - u[start:, ju]                          # [T', pairs, 3]
+    now = np.linalg.norm(rel, axis=-1)
+    rows = [now[:1]]
+    if len(rel) > 1:
+        seg = segment_min_distance(rel[:-1], rel[1:])
+        rows.append(np.where(np.isfinite(seg), seg, now[1:]))
+    d = np.concatenate(rows, axis=0)
+    d = np.where(np.isfinite(d), d, np.inf).min(axis=0)          # [pairs]
+    best = int(np.argmin(d))
+    if not np.isfinite(d[best]):
+        return float("inf"), (-1, -1)
+    return float(d[best]), (int(iu[best]), int(ju[best]))
