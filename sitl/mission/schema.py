@@ -212,3 +212,11 @@ def load_run(path: str | Path) -> Run:
         if doc.get("format") == RECORD_FORMAT:
             return run_from_record(load_record(p))
     raise ValueError(f"mission run {p}: not a run folder (mission.npz + mission.json) nor a runner record prefix")
+
+
+def markdown_table() -> str:
+    """The schema as the markdown table of ``docs/records.md`` (kept equal by a unit test)."""
+    rows = ["| field | shape | units | frame | producer | required | meaning |", "|---|---|---|---|---|---|---|"]
+    rows += [f"| `{f.name}` | {f.shape} | {f.units} | {f.frame} | {f.producer} | {'yes' if f.required else 'no'} "
+             f"| {f.meaning} |" for f in FIELDS]
+    return "\n".join(rows)

@@ -3,6 +3,7 @@ schema, round-trips through a run folder, and summarizes with the same function 
 run; the referee gives the same collision verdict from either producer's record."""
 
 import json
+from pathlib import Path
 from dataclasses import fields, replace
 
 import numpy as np
@@ -110,3 +111,8 @@ def test_referee_same_collision_verdict_from_either_record():
     mesh_ev = S.Run(dict(run.arrays), {"events": one.collisions, "info": {}, "mesh": {}}, "mesh")
     assert summarize(mesh_ev).collision and summarize(mesh_ev).collisions == one.collisions
     assert np.min(paper.min_obstacle_distance_m) == pytest.approx(one.min_obstacle_distance_m["head-on"], abs=1e-12)
+
+
+def test_docs_records_page_lists_the_schema():
+    page = (Path(__file__).resolve().parents[2] / "docs" / "records.md").read_text()
+    assert S.markdown_table() in page
