@@ -184,7 +184,7 @@ def _event_key(e: dict):
     return (e.get("time_s", 0.0), e.get("kind", ""))
 
 
-def _jsonable(o):
+def jsonable(o):
     if isinstance(o, (np.floating, np.integer, np.bool_)):
         return o.item()
     if isinstance(o, np.ndarray):

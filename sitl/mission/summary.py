@@ -20,7 +20,8 @@ import numpy as np
 
 from companion.mesh.lockstep import absence_summary
 from sitl import referee
-from sitl.mission.schema import RUN_FORMAT, Run, _jsonable, run_from_record
+from sitl.mission.record import MissionRecord
+from sitl.mission.schema import RUN_FORMAT, Run, jsonable, run_from_record
 
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
 FOLLOWING_THRESHOLD_M: float = 3.0
@@ -133,7 +134,7 @@ def summarize(run, scn=None) -> MissionSummary:
     sensing period; without it a runner run uses its record's meta and a mesh run its world's
     collision events."""
     if not isinstance(run, Run):
-        run = run_from_record(run) if hasattr(run, "save") else Run(run.arrays, run.meta, "mesh")
+        run = run_from_record(run) if isinstance(run, MissionRecord) else Run(run.arrays, run.meta, "mesh")
     a, info, meta = run.arrays, run.meta.get("info", {}), run.meta
     t = a["time_s"]
     T = len(t)
@@ -185,8 +186,8 @@ def save_run(rec_or_run, run_dir: str | Path, scn=None) -> Path:
     d.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(d / "mission.npz", **run.arrays)
     (d / "mission.json").write_text(json.dumps({"format": RUN_FORMAT, "kind": run.kind, **run.meta}, indent=1,
-                                               default=_jsonable))
+                                               default=jsonable))
     summary = summarize(run, scn).as_dict()
     summary["run_dir"] = str(d)
-    (d / "summary.json").write_text(json.dumps(summary, indent=1, default=_jsonable))
+    (d / "summary.json").write_text(json.dumps(summary, indent=1, default=jsonable))
     return d
