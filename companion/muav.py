@@ -24,22 +24,24 @@ Per cycle ``k`` (after TICK(k)) it waits for the STATE(k) of every present compa
    (tracks with their 6x6 covariance), then DONE(k).
 
 Record (``muav.npz`` / ``muav.json`` in ``--run-dir``): VFTs, following error per UAV,
-obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, reallocation).
+obstacle estimates and eps_P, events (vfeo, track-new/lost, join/leave, reallocation), and what
+VFTS / OBSTACLES carried (:data:`IDENTITY_ROWS`: AHEAD and PLAN VFTs, track states, covariances
+and last-fix times).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import replace
 
 import numpy as np
 
-from companion.awpf.env import DEFAULT_LOOKAHEAD_S
+from companion import events as ev
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
 from companion.mesh import bounds, codec
 from companion.mesh.proc import MeshProcess, add_common_args
+from companion.pipeline.followers import follower_lookahead_s, make_follower
 from companion.pipeline.plan import (
     formation_max_speed_mps,
     nominal_targets,
@@ -53,6 +55,12 @@ from companion.pipeline.track import (
     variances_for,
 )
 from companion.pipeline.types import MissionState, Track
+from companion.usage import UsageParser, guarded
+
+
+#: Per-cycle rows of what the MUAV published, for the identity check (see :meth:`Muav._record_published`).
+IDENTITY_ROWS: tuple[str, ...] = ("vft_ahead_enu_m", "vft_plan_enu_m", "vfeo_triggered", "track_state_enu",
+                                  "track_cov", "track_last_fix_s")
 
 
 class Muav(MeshProcess):
@@ -60,7 +68,8 @@ class Muav(MeshProcess):
         super().__init__("muav", 1, args)
         scn = self.scn
         self.leader_path = scn.leader.path(scn.duration_s + 10.0)
-        self.look_s = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
+        # VFTS AHEAD at the companions' follower's own look-ahead (the in-process runner's value)
+        self.look_s = follower_lookahead_s(make_follower(scn), scn)
         self.v_max = formation_max_speed_mps(scn)
         self.sense_every = int(round(scn.sensing.period_s / scn.dt_s))
         self.tracks: dict[int, Track] = {}           # association label -> track
@@ -69,7 +78,8 @@ class Muav(MeshProcess):
         self._subs: dict[tuple[int, ...], object] = {}
         self.events: list[dict] = []
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "vft_enu_m", "following_error_m", "present",
-                                                       "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports")}
+                                                       "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports",
+                                                       *IDENTITY_ROWS)}
         for key in (self.keys.state("*"), self.keys.report("*"), self.keys.tick):
             self.subscribe(key)
         self.alive()
@@ -122,21 +132,20 @@ class Muav(MeshProcess):
             last = self.latest.get(("state", u))
             if u in states:
                 if u in self._silent:
-                    self.events.append({"kind": "reports-restored", "time_s": t, "uav_id": u,
-                                        "silent_s": t - self._silent.pop(u)})
+                    self.events.append(ev.ReportsRestored(t, u, t - self._silent.pop(u)).as_dict())
                 continue
             if last is None:
                 continue
             age = t - last.time_s
             if age > fs.muav_timeout_s + 1e-9 and u not in self._silent:
                 self._silent[u] = last.time_s
-                self.events.append({"kind": "reports-lost", "time_s": t, "uav_id": u, "last_s": last.time_s})
+                self.events.append(ev.ReportsLost(t, u, last.time_s).as_dict())
             if age <= fs.state_timeout_s + 1e-9 or not states:
                 out[u] = replace(last, time_s=t,
                                  position_enu_m=propagate_state(last.position_enu_m, last.velocity_enu_mps, age))
             elif u not in self._dropped:
                 self._dropped.add(u)
-                self.events.append({"kind": "uav-dropped", "time_s": t, "uav_id": u, "silent_s": age})
+                self.events.append(ev.UavDropped(t, u, age).as_dict())
         for u in sorted(self._dropped & set(states)):
             self._dropped.discard(u)
         return out
@@ -149,9 +158,8 @@ class Muav(MeshProcess):
             return
         if ids != self._last_present:
             if self._last_present is not None:
-                self.events.append({"kind": "reallocate", "time_s": t, "uav_ids": list(ids),
-                                    "lost": sorted(set(self._last_present) - set(ids)),
-                                    "joined": sorted(set(ids) - set(self._last_present))})
+                self.events.append(ev.Reallocate(t, tuple(ids), tuple(sorted(set(self._last_present) - set(ids))),
+                                                 tuple(sorted(set(ids) - set(self._last_present)))).as_dict())
             self._last_present = ids
         sub = self.sub_scenario(ids)
         pos = np.array([states[u].position_enu_m for u in ids])
@@ -182,17 +190,14 @@ class Muav(MeshProcess):
                               targets=now, tracks=tracks, range_var_m2=rv if tracks else None, rate_var_m2ps2=vv)
             self.plan = plan_targets(sub, self.leader_path, st, t + scn.sensing.period_s, self.v_max)
             if self.plan.error:
-                self.events.append({"kind": "vfeo-error", "time_s": t, "error": self.plan.error})
+                self.events.append(ev.VfeoError(t, str(self.plan.error)).as_dict())
             pl = self.plan
             if pl.rejected:      # VFEO's optimum no better than the uniform VFTs (vfeo.reject_worse)
-                self.events.append({"kind": "vfeo-rejected", "time_s": t,
-                                    "obstacle": scn.obstacles[pl.obstacle_index].name,
-                                    "predicted_eps_p_m": pl.predicted_eps_p_m, "vfeo_eps_p_m": pl.vfeo_eps_p_m})
+                self.events.append(ev.VfeoRejected(t, scn.obstacles[pl.obstacle_index].name, pl.predicted_eps_p_m,
+                                                   pl.vfeo_eps_p_m).as_dict())
             if self.plan.vfeo_triggered:
-                self.events.append({"kind": "vfeo", "time_s": t,
-                                    "obstacle": scn.obstacles[self.plan.obstacle_index].name,
-                                    "predicted_eps_p_m": self.plan.predicted_eps_p_m,
-                                    "vfeo_eps_p_m": self.plan.vfeo_eps_p_m})
+                self.events.append(ev.Vfeo(t, scn.obstacles[self.plan.obstacle_index].name,
+                                          self.plan.predicted_eps_p_m, self.plan.vfeo_eps_p_m).as_dict())
             pl = self.plan
             self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, pl.targets, pl.vfeo_triggered,
                                                             pl.predicted_eps_p_m, pl.vfeo_eps_p_m, codec.SLOT_PLAN))
@@ -202,7 +207,8 @@ class Muav(MeshProcess):
             ahead = self.plan.targets
         self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, now, slot=codec.SLOT_NOW))
         self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, ahead, slot=codec.SLOT_AHEAD))
-        self.node.publish(self.keys.obstacle, codec.ObstaclesMsg(1, k, t, self.publishable(t, tracks)))
+        sent = self.publishable(t, tracks)
+        self.node.publish(self.keys.obstacle, codec.ObstaclesMsg(1, k, t, sent))
         # record
         P, O = len(scn.uav_ids), len(scn.obstacles)
         col = {u: i for i, u in enumerate(scn.uav_ids)}
@@ -220,6 +226,36 @@ class Muav(MeshProcess):
             ee[tr.index] = float(fc.eps_p(tr.estimate.covariance))
         for name, v in (("time_s", t), ("vft_enu_m", vft), ("following_error_m", fe), ("present", present),
                         ("obstacle_est_enu_m", oe), ("obstacle_eps_p_m", ee), ("n_reports", n_rep)):
+            self.rows[name].append(v)
+        self._record_published(k, ids, ahead, sent)
+
+    def _record_published(self, k: int, ids: tuple[int, ...], ahead,
+                          tracks: tuple[codec.TrackMsg, ...]) -> None:
+        """Rows :data:`IDENTITY_ROWS`: exactly what VFTS(k) AHEAD / PLAN and OBSTACLES(k) carried
+        (float64, as the codec does), for the in-process versus mesh identity check
+        (``sitl.mission.replay``). NaN where a UAV was absent, a slot not sent or a label untracked."""
+        scn = self.scn
+        P, O = len(scn.uav_ids), len(scn.obstacles)
+        col = {u: i for i, u in enumerate(scn.uav_ids)}
+        va = np.full((P, 3), np.nan)
+        vp = np.full((P, 3), np.nan)
+        sensing = k % self.sense_every == 0
+        for i, u in enumerate(ids):
+            va[col[u]] = ahead.targets_enu_m[ahead.uav_ids.index(u)]
+            if sensing and u in self.plan.targets.uav_ids:
+                vp[col[u]] = self.plan.targets.targets_enu_m[self.plan.targets.uav_ids.index(u)]
+        xs = np.full((O, 6), np.nan)
+        cov = np.full((O, 6, 6), np.nan)
+        lf = np.full(O, np.nan)
+        for tr in tracks:
+            if 0 <= tr.index < O:
+                xs[tr.index, :3] = tr.estimate.position_enu_m
+                xs[tr.index, 3:] = tr.estimate.velocity_enu_mps
+                cov[tr.index] = tr.estimate.covariance
+                lf[tr.index] = tr.last_fix_s
+        for name, v in (("vft_ahead_enu_m", va), ("vft_plan_enu_m", vp),
+                        ("vfeo_triggered", bool(sensing and self.plan.vfeo_triggered)),
+                        ("track_state_enu", xs), ("track_cov", cov), ("track_last_fix_s", lf)):
             self.rows[name].append(v)
 
     def publishable(self, t: float, tracks) -> tuple:
@@ -242,8 +278,8 @@ class Muav(MeshProcess):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = add_common_args(argparse.ArgumentParser(prog="skyweave-muav", description=__doc__.split("\n\n")[0]))
-    return Muav(ap.parse_args(argv)).run()
+    ap = add_common_args(UsageParser(prog="skyweave-muav", description=__doc__.split("\n\n")[0]))
+    return guarded(lambda: Muav(ap.parse_args(argv)).run())
 
 
 if __name__ == "__main__":

@@ -15,12 +15,19 @@ end is NaN (an inactive obstacle, a lost UAV) the segment is not used and the sa
 Collision: UAV ``p`` collides with obstacle ``o`` when that distance is below
 ``collision distance = obstacle radius + UAV half span`` (paper scenario 1.0 + 1.4478 = 2.4478 m).
 
+Ground impact: a UAV below :data:`GROUND_IMPACT_AGL_M` above the flat terrain (JSBSim's, at the
+origin's 0 m); terminal for that UAV: no referee event for it after that sample.
+
 Shapes: ``T`` samples, ``P`` UAVs, ``O`` obstacles; positions ENU, m.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+#: Ground impact: a UAV below this altitude above the flat terrain (JSBSim's, at the origin's 0 m)
+#: has hit the ground, m.
+GROUND_IMPACT_AGL_M: float = 1.0
 
 
 def segment_min_distance(d0, d1) -> np.ndarray:
@@ -106,3 +113,20 @@ def inter_uav_min_distance(uav_pos_enu_m, start: int = 0) -> tuple[float, tuple[
     if not np.isfinite(d[best]):
         return float("inf"), (-1, -1)
     return float(d[best]), (int(iu[best]), int(ju[best]))
+
+
+def ground_impacts(pos_enu_m, limit_agl_m: float = GROUND_IMPACT_AGL_M) -> np.ndarray:
+    """Rows of ``pos_enu_m`` ``[P, 3]`` (ENU m, NaN rows: not present) whose altitude above the flat
+    terrain (``U``; JSBSim's terrain is at the origin's 0 m) is below ``limit_agl_m``; ``[n]`` int."""
+    p = np.asarray(pos_enu_m, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.flatnonzero(np.isfinite(p[:, 2]) & (p[:, 2] < limit_agl_m))
+
+
+def first_ground_impact(uav_pos_enu_m, limit_agl_m: float = GROUND_IMPACT_AGL_M) -> np.ndarray:
+    """``[P]`` int: the first sample of each UAV's ground impact (:func:`ground_impacts`), ``T`` if none
+    (``uav_pos_enu_m`` ``[T, P, 3]`` m)."""
+    u = np.asarray(uav_pos_enu_m, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        low = np.isfinite(u[..., 2]) & (u[..., 2] < limit_agl_m)             # [T, P]
+    return np.where(low.any(axis=0), np.argmax(low, axis=0), len(u))

@@ -11,23 +11,26 @@ publish it as ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothin
 whatever the arrival order. Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
 ``world.json`` (referee events) into ``--run-dir``.
 
-Referee (:mod:`sitl.referee`, the one referee): collision if a UAV comes within ``obstacle radius +
-UAV half span`` of an obstacle, checked on the straight-line relative motion between consecutive
-cycles (closest approach within the segment), and inter-UAV minimum distance.
+Referee (:mod:`sitl.referee`, the one referee, also used by the metrics of every record): collision
+if a UAV comes within ``obstacle radius + UAV half span`` of an obstacle, checked on the
+straight-line relative motion between consecutive cycles (closest approach within the segment),
+inter-UAV minimum distance, and ground impact: a UAV below ``GROUND_IMPACT_AGL_M`` above the
+terrain (a terminal ``ground-impact`` event for it).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 
+from companion import events as ev
 from companion.isac.dmrs import DmrsConfig
 from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
-from sitl.referee import collision_distance_m, step_obstacle_distances
+from companion.usage import UsageParser, guarded
+from sitl.referee import GROUND_IMPACT_AGL_M, collision_distance_m, ground_impacts, step_obstacle_distances
 from sitl.scene import echo_rng, formation_echoes, obstacle_truth
 
 
@@ -49,6 +52,8 @@ class World(MeshProcess):
         self.min_obstacle_m = np.full((len(self.scn.obstacles), len(ids)), np.inf)
         self.min_inter_uav_m = np.inf
         self.collision = False
+        #: UAV ids that hit the ground (terminal: no further referee events for them)
+        self.grounded: set[int] = set()
         self._prev = None
         # issue 8: where a UAV's MAVLink telemetry is impaired its STATE is the companion's belief; the
         # referee uses the companion's unimpaired telemetry (key uav/<id>/truth) instead
@@ -89,7 +94,7 @@ class World(MeshProcess):
         opos = np.full((len(scn.obstacles), 3), np.nan)
         for tr in obs:
             opos[tr.index] = tr.position_enu_m
-        # referee (sitl.referee: the same function the metrics of every record use)
+        # referee (sitl.referee: the same functions the metrics of every record use)
         dist = np.linalg.norm(opos[:, None, :] - pos[None, :, :], axis=2)
         prev_pos, prev_opos = self._prev if self._prev is not None else (None, None)
         dist_seg = step_obstacle_distances(prev_pos, prev_opos, pos, opos)
@@ -97,9 +102,16 @@ class World(MeshProcess):
             self.min_obstacle_m = np.fmin(self.min_obstacle_m, dist_seg)
             hit = np.argwhere(dist_seg < self.collision_m)
         for j, i in hit:
+            if int(scn.uav_ids[i]) in self.grounded:
+                continue
             self.collision = True
-            self.events.append({"kind": "collision", "time_s": t, "obstacle": scn.obstacles[j].name,
-                                "uav_id": int(scn.uav_ids[i]), "distance_m": float(dist_seg[j, i])})
+            self.events.append(ev.Collision(t, scn.obstacles[j].name, int(scn.uav_ids[i]),
+                                            float(dist_seg[j, i])).as_dict())
+        for i in ground_impacts(pos, GROUND_IMPACT_AGL_M):
+            uid = int(scn.uav_ids[i])
+            if uid not in self.grounded:            # terminal for that UAV: reported once
+                self.grounded.add(uid)
+                self.events.append(ev.GroundImpact(t, uid, float(pos[i, 2])).as_dict())
         ok = np.all(np.isfinite(pos), axis=1)
         if ok.sum() > 1:
             q = pos[ok]
@@ -135,8 +147,8 @@ class World(MeshProcess):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = add_common_args(argparse.ArgumentParser(prog="skyweave-world", description=__doc__.split("\n\n")[0]))
-    return World(ap.parse_args(argv)).run()
+    ap = add_common_args(UsageParser(prog="skyweave-world", description=__doc__.split("\n\n")[0]))
+    return guarded(lambda: World(ap.parse_args(argv)).run())
 
 
 if __name__ == "__main__":

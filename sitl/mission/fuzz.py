@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion import seeds
 from companion.mesh import codec
 from companion.mesh.fuzz import expected_drops, mesh_payloads, subscriptions
 from companion.mesh.keys import Keys
@@ -213,8 +215,6 @@ def udp_sockets_of(pid: int) -> list[tuple[str, int]]:
 def companion_mavlink_ports(mission: str) -> dict[int, int]:
     """UDP port of each running companion's MAVLink link (``udpout``: the socket bound to 0.0.0.0;
     its lockstep socket is on 127.0.0.1), found from ``/proc`` by its ``--mission`` argument."""
-    import os
-
     out = {}
     for name in os.listdir("/proc"):
         if not name.isdigit():
@@ -224,7 +224,8 @@ def companion_mavlink_ports(mission: str) -> dict[int, int]:
                 argv = f.read().split(b"\0")
         except OSError:
             continue
-        if b"companion.companion_proc" not in argv or b"--mission" not in argv:
+        is_companion = b"companion.companion_proc" in argv or b"sitl.lockstep_companion" in argv
+        if not is_companion or b"--mission" not in argv:
             continue
         if argv[argv.index(b"--mission") + 1].decode() != mission:
             continue
@@ -328,11 +329,11 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     mission = f"fz{seed}"
     out = Path(out) if out is not None else REPO_ROOT / "out" / "fuzz" / f"mission-{time.strftime('%Y%m%dT%H%M%S')}"
     argv = [scenario, "--out", str(out), "--no-plots", "--seed", str(seed), "--uavs", str(uavs), "--duration",
-            str(duration_s), "--mission", mission]
+            str(duration_s), "--mission", mission, "--allow-unobservable"]   # robustness, not sensing
     scn = prepare_scenario(build_parser().parse_args(argv))
     ids = list(scn.uav_ids)
     keys = Keys(mission)
-    rng = np.random.default_rng([seed, 1])
+    rng = seeds.stream(seed, "fuzz", 1)
     made = mesh_payloads(rng, n, keys, ids)
     subs = subscriptions(keys, ids)
     expect = expected_drops(made.cases, subs)
@@ -341,7 +342,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     fz.start()
     cl = None
     if link_frames:
-        lrng = np.random.default_rng([seed, 2])
+        lrng = seeds.stream(seed, "fuzz", 2)
         # spread over about half of the mission's cycles (the companion reads once per cycle)
         burst = max(50, int(np.ceil(link_frames / (0.5 * max(scn.n_steps, 1)))))
         cl = CompanionLinkFuzzer(mission, router_endpoint(port), ids,

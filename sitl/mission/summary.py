@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from companion import events as ev
 from companion.mesh.lockstep import absence_summary
 from sitl import referee
 from sitl.mission.record import MissionRecord
 from sitl.mission.schema import RUN_FORMAT, Run, jsonable, run_from_record
+from sitl.mission.status import final_status
 
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
 FOLLOWING_THRESHOLD_M: float = 3.0
@@ -38,7 +40,7 @@ class MissionSummary:
     """What every run reports, runner or mesh (``summary.json``: :meth:`as_dict`). Distances m, times s;
     ``None`` where undefined (no sample, never following, no obstacle ever present)."""
 
-    status: str | None
+    status: str | None                        #: sitl.mission.status.final_status (ok, collision, uav-lost, ...)
     run_dir: str | None
     kind: str                                 #: "runner" or "mesh"
     scenario: str | None
@@ -96,14 +98,16 @@ def _geometry(run: Run, scn):
 
 
 def _collisions(run: Run, cd) -> list[dict]:
+    """The referee's collision events (:class:`companion.events.Collision` dicts, as the world writes
+    them): none for a UAV after the sample of its ground impact (terminal, as in the world)."""
     a = run.arrays
     if cd is None:              # no geometry: the world process's verdict (the same referee)
         return [e for e in run.events if e.get("kind") == "collision"]
-    names, ids = a["obstacle_names"], a["uav_ids"]
-    d = referee.obstacle_distances(a["uav_pos_enu_m"], a["obstacle_pos_enu_m"])
-    return [{"kind": "collision", "time_s": float(a["time_s"][k]), "obstacle": str(names[o]), "uav_id": int(ids[p]),
-             "distance_m": float(d[k, o, p])} for k, o, p in referee.collision_hits(a["uav_pos_enu_m"],
-                                                                                    a["obstacle_pos_enu_m"], cd)]
+    names, ids, u, o = a["obstacle_names"], a["uav_ids"], a["uav_pos_enu_m"], a["obstacle_pos_enu_m"]
+    d = referee.obstacle_distances(u, o)
+    ground = referee.first_ground_impact(u) if run.kind == "mesh" else np.full(len(ids), len(u))
+    return [ev.Collision(float(a["time_s"][k]), str(names[j]), int(ids[p]), float(d[k, j, p])).as_dict()
+            for k, j, p in referee.collision_hits(u, o, cd) if k <= ground[p]]
 
 
 def _plan_events(run: Run, sense_period_s: float | None) -> list[dict]:
@@ -157,7 +161,8 @@ def summarize(run, scn=None) -> MissionSummary:
     collisions = _collisions(run, cd)
     mesh = meta.get("mesh", {})
     return MissionSummary(
-        status=info.get("status"), run_dir=info.get("run_dir"), kind=run.kind,
+        status=final_status(info.get("status"), [*run.events, *collisions], info.get("lost_uavs", [])),
+        run_dir=info.get("run_dir"), kind=run.kind,
         scenario=meta.get("scenario") if scn is None else scn.name,
         seed=meta.get("seed") if scn is None else scn.seed, clock=info.get("clock"),
         uavs=int(len(a["uav_ids"])), cycles=T, duration_s=duration,
