@@ -20,7 +20,9 @@ ARGS = ["fixedwing", "--seed", "3", "--dt", "0.2", "--duration", "6", "--uavs", 
 
 
 def test_runner_and_mesh_runs_share_loader_schema_and_summary(tmp_path):
-    mesh_summary = run([*ARGS, "--out", str(tmp_path / "mesh"), "--quiet", "--no-plots"])
+    # 3 UAVs cannot fuse a fix (4 reports): the obstacle is flown past untracked; its truth, the
+    # referee and the summary are what this test compares
+    mesh_summary = run([*ARGS, "--out", str(tmp_path / "mesh"), "--quiet", "--no-plots", "--allow-unobservable"])
     assert mesh_summary["status"] == "ok", mesh_summary["status"]
     scn = prepare_scenario(Namespace(scenario="fixedwing", seed=3, dt=0.2, duration=6.0, uavs=3,
                                      follower="deadbeat"))
