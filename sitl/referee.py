@@ -88,6 +88,8 @@ def collision_hits(uav_pos_enu_m, obstacle_pos_enu_m, collision_distance) -> np.
     """``[N, 3]`` int rows ``(k, o, p)``: every segment ``(k-1, k]`` (``k = 0``: the sample) in which
     UAV ``p`` comes closer to obstacle ``o`` than ``collision_distance`` ``[O, P]`` m (time order)."""
     d = obstacle_distances(uav_pos_enu_m, obstacle_pos_enu_m)
+    if d.size == 0:
+        return np.zeros((0, 3), dtype=np.int64)
     with np.errstate(invalid="ignore"):
         return np.argwhere(d < np.asarray(collision_distance, dtype=np.float64)[None])
 
@@ -127,6 +129,8 @@ def first_ground_impact(uav_pos_enu_m, limit_agl_m: float = GROUND_IMPACT_AGL_M)
     """``[P]`` int: the first sample of each UAV's ground impact (:func:`ground_impacts`), ``T`` if none
     (``uav_pos_enu_m`` ``[T, P, 3]`` m)."""
     u = np.asarray(uav_pos_enu_m, dtype=np.float64)
+    if u.ndim != 3:
+        return np.zeros(0, dtype=np.int64)
     with np.errstate(invalid="ignore"):
         low = np.isfinite(u[..., 2]) & (u[..., 2] < limit_agl_m)             # [T, P]
     return np.where(low.any(axis=0), np.argmax(low, axis=0), len(u))

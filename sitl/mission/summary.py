@@ -103,6 +103,8 @@ def _collisions(run: Run, cd) -> list[dict]:
     a = run.arrays
     if cd is None:              # no geometry: the world process's verdict (the same referee)
         return [e for e in run.events if e.get("kind") == "collision"]
+    if np.ndim(a["uav_pos_enu_m"]) != 3 or not len(a["time_s"]):       # an empty (failed) run
+        return []
     names, ids, u, o = a["obstacle_names"], a["uav_ids"], a["uav_pos_enu_m"], a["obstacle_pos_enu_m"]
     d = referee.obstacle_distances(u, o)
     ground = referee.first_ground_impact(u) if run.kind == "mesh" else np.full(len(ids), len(u))

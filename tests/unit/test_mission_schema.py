@@ -116,3 +116,19 @@ def test_referee_same_collision_verdict_from_either_record():
 def test_docs_records_page_lists_the_schema():
     page = (Path(__file__).resolve().parents[2] / "docs" / "records.md").read_text()
     assert S.markdown_table() in page
+
+
+def test_summarize_an_empty_failed_mesh_run():
+    # what merge makes of a run whose world wrote nothing: T = 0, truth arrays shape (0,)
+    P, O = 3, 1
+    a = {"time_s": np.zeros(0), "uav_ids": np.array([1, 2, 3]), "obstacle_names": np.array(["s2"]),
+         "uav_pos_enu_m": np.zeros((0,)), "uav_vel_enu_mps": np.zeros((0,)), "obstacle_pos_enu_m": np.zeros((0,)),
+         "obstacle_dist_m": np.zeros((0,)), "vft_enu_m": np.full((0, P, 3), np.nan),
+         "following_error_m": np.full((0, P), np.nan), "obstacle_est_enu_m": np.full((0, O, 3), np.nan),
+         "obstacle_eps_p_m": np.full((0, O), np.nan), "present": np.zeros((0, P), bool),
+         "obstacle_error_m": np.zeros((0, O)), "avoid_active": np.zeros((0, P), bool)}
+    run = S.Run(a, {"events": [], "info": {"status": "failed: world exited with 1"}, "mesh": {}}, "mesh")
+    s = summarize(run, _short(uavs=_short().uavs[:3]))
+    assert s.cycles == 0 and not s.collision and s.status.startswith("failed")
+    assert s.min_obstacle_distance_m == {"s2": None} and s.min_inter_uav_distance_m is None
+    assert s.following_error_mean_m is None and s.following_start_s is None
