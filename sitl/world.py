@@ -30,7 +30,8 @@ from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
 from companion.usage import UsageParser, guarded
-from sitl.referee import GROUND_IMPACT_AGL_M, collision_distance_m, ground_impacts, step_obstacle_distances
+from sitl.referee import (GROUND_IMPACT_AGL_M, ObstacleMotion, collision_distance_m, ground_impacts,
+                          step_obstacle_distances)
 from sitl.scene import echo_rng, formation_echoes, obstacle_truth
 
 
@@ -45,7 +46,10 @@ class World(MeshProcess):
         ids = self.scn.uav_ids
         self.col = {u: i for i, u in enumerate(ids)}
         self.half_span = np.array([u.half_span_m for u in self.scn.uavs])
-        self.collision_m = collision_distance_m([o.radius_m for o in self.scn.obstacles], self.half_span)
+        obs = self.scn.obstacles
+        self.collision_m = collision_distance_m([o.radius_m for o in obs], self.half_span)
+        self.motion = ObstacleMotion.of([o.velocity_enu_mps for o in obs] or np.zeros((0, 3)),
+                                        [o.appear_s for o in obs], [o.disappear_s for o in obs])
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "uav_pos_enu_m", "uav_vel_enu_mps",
                                                        "obstacle_pos_enu_m", "obstacle_dist_m", "echo_count")}
         self.events: list[dict] = []
@@ -96,8 +100,8 @@ class World(MeshProcess):
             opos[tr.index] = tr.position_enu_m
         # referee (sitl.referee: the same functions the metrics of every record use)
         dist = np.linalg.norm(opos[:, None, :] - pos[None, :, :], axis=2)
-        prev_pos, prev_opos = self._prev if self._prev is not None else (None, None)
-        dist_seg = step_obstacle_distances(prev_pos, prev_opos, pos, opos)
+        prev_pos, prev_opos, prev_t = self._prev if self._prev is not None else (None, None, None)
+        dist_seg = step_obstacle_distances(prev_pos, prev_opos, pos, opos, prev_t, t, self.motion)
         with np.errstate(invalid="ignore"):
             self.min_obstacle_m = np.fmin(self.min_obstacle_m, dist_seg)
             hit = np.argwhere(dist_seg < self.collision_m)
@@ -118,7 +122,7 @@ class World(MeshProcess):
             dd = np.linalg.norm(q[:, None] - q[None], axis=2)
             dd[np.diag_indices_from(dd)] = np.inf
             self.min_inter_uav_m = min(self.min_inter_uav_m, float(dd.min()))
-        self._prev = (pos, opos)
+        self._prev = (pos, opos, t)
         # echoes
         n_echo = np.zeros(P, dtype=np.int64)
         if k % self.sense_every == 0:

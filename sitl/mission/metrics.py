@@ -47,7 +47,15 @@ def following_phase_start(rec, threshold_m: float = FOLLOWING_THRESHOLD_M) -> in
 def obstacle_min_distances(rec) -> np.ndarray:
     """Minimum distance of every UAV to every obstacle over the mission, ``[O, P]`` m (inf if never
     present), including the closest approach between samples (:func:`sitl.referee.obstacle_min_distances`)."""
-    return referee.obstacle_min_distances(rec["uav_pos_enu_m"], rec["obstacle_pos_enu_m"])
+    return referee.obstacle_min_distances(rec["uav_pos_enu_m"], rec["obstacle_pos_enu_m"], rec["time_s"],
+                                          record_motion(rec.meta))
+
+
+def record_motion(meta: dict) -> referee.ObstacleMotion:
+    """The obstacles' constant-velocity motion of a runner record's ``meta`` (for the referee)."""
+    obs = meta["obstacles"]
+    return referee.ObstacleMotion.of([o["velocity_enu_mps"] for o in obs] or np.zeros((0, 3)),
+                                     [o["appear_s"] for o in obs], [o["disappear_s"] for o in obs])
 
 
 def collision_distances(rec) -> np.ndarray:

@@ -21,6 +21,7 @@ import numpy as np
 from companion import events as ev
 from companion.mesh.lockstep import absence_summary
 from sitl import referee
+from sitl.mission.metrics import record_motion
 from sitl.mission.record import MissionRecord
 from sitl.mission.schema import RUN_FORMAT, Run, jsonable, run_from_record
 from sitl.mission.status import final_status
@@ -85,19 +86,22 @@ def fault_counts(faults: list[dict]) -> dict[str, int]:
 
 
 def _geometry(run: Run, scn):
-    """``(collision distance [O, P] m, sensing period s, duration s)`` from the scenario, else the
-    runner record's meta; ``None`` entries where unknown."""
+    """``(collision distance [O, P] m, obstacle motion, sensing period s, duration s)`` from the
+    scenario, else the runner record's meta; ``None`` entries where unknown."""
     if scn is not None:
-        cd = referee.collision_distance_m([o.radius_m for o in scn.obstacles], [u.half_span_m for u in scn.uavs])
-        return cd, float(scn.sensing.period_s), float(scn.duration_s)
+        obs = scn.obstacles
+        cd = referee.collision_distance_m([o.radius_m for o in obs], [u.half_span_m for u in scn.uavs])
+        motion = referee.ObstacleMotion.of([o.velocity_enu_mps for o in obs] or np.zeros((0, 3)),
+                                           [o.appear_s for o in obs], [o.disappear_s for o in obs])
+        return cd, motion, float(scn.sensing.period_s), float(scn.duration_s)
     m = run.meta.get("record")
     if m:
         cd = referee.collision_distance_m([o["radius_m"] for o in m["obstacles"]], m["half_span_m"])
-        return cd, None, float(m["duration_s"])
-    return None, None, None
+        return cd, record_motion(m), None, float(m["duration_s"])
+    return None, None, None, None
 
 
-def _collisions(run: Run, cd) -> list[dict]:
+def _collisions(run: Run, cd, motion) -> list[dict]:
     """The referee's collision events (:class:`companion.events.Collision` dicts, as the world writes
     them): none for a UAV after the sample of its ground impact (terminal, as in the world)."""
     a = run.arrays
@@ -106,10 +110,10 @@ def _collisions(run: Run, cd) -> list[dict]:
     if np.ndim(a["uav_pos_enu_m"]) != 3 or not len(a["time_s"]):       # an empty (failed) run
         return []
     names, ids, u, o = a["obstacle_names"], a["uav_ids"], a["uav_pos_enu_m"], a["obstacle_pos_enu_m"]
-    d = referee.obstacle_distances(u, o)
+    d = referee.obstacle_distances(u, o, a["time_s"], motion)
     ground = referee.first_ground_impact(u) if run.kind == "mesh" else np.full(len(ids), len(u))
     return [ev.Collision(float(a["time_s"][k]), str(names[j]), int(ids[p]), float(d[k, j, p])).as_dict()
-            for k, j, p in referee.collision_hits(u, o, cd) if k <= ground[p]]
+            for k, j, p in referee.collision_hits(u, o, cd, a["time_s"], motion) if k <= ground[p]]
 
 
 def _plan_events(run: Run, sense_period_s: float | None) -> list[dict]:
@@ -155,12 +159,13 @@ def summarize(run, scn=None) -> MissionSummary:
     sel &= ~a["avoid_active"].any(axis=1) & ~sense
     vals = fe[sel][pres[sel]] if sel.any() else np.zeros(0)
     vals = vals[np.isfinite(vals)]
-    cd, period, duration = _geometry(run, scn)
-    dmin = referee.obstacle_min_distances(a["uav_pos_enu_m"], a["obstacle_pos_enu_m"])
+    cd, motion, period, duration = _geometry(run, scn)
+    dmin = referee.obstacle_min_distances(a["uav_pos_enu_m"], a["obstacle_pos_enu_m"], t, motion) \
+        if np.ndim(a["uav_pos_enu_m"]) == 3 else np.zeros((len(a["obstacle_names"]), 0))
     min_obs = {str(nm): (float(dmin[j].min()) if dmin.shape[1] and np.isfinite(dmin[j]).any() else None)
                for j, nm in enumerate(a["obstacle_names"])}
     inter, _ = referee.inter_uav_min_distance(a["uav_pos_enu_m"], 0)
-    collisions = _collisions(run, cd)
+    collisions = _collisions(run, cd, motion)
     mesh = meta.get("mesh", {})
     return MissionSummary(
         status=final_status(info.get("status"), [*run.events, *collisions], info.get("lost_uavs", [])),

@@ -73,3 +73,20 @@ def test_inter_uav_minimum_between_samples_and_from_start():
     u[:, 1] = np.nan                                     # a lost UAV never counts
     m, pair = R.inter_uav_min_distance(u)
     assert pair == (0, 2) and m == pytest.approx(1000.0, abs=1e-9)   # UAV 0 passes x = 0 between samples
+
+
+def test_an_obstacle_that_appears_or_disappears_between_samples_is_checked_while_it_exists():
+    t, u, o = _crossing(2.0)                    # UAV 0 passes x = 0 at t = 5.5 s
+    motion = R.ObstacleMotion.of([[0.0, 0.0, 0.0]], [5.25], [None])
+    o[:6] = np.nan                              # sampled truth: absent at t = 5, present at 6
+    d = R.obstacle_distances(u, o, t, motion)
+    assert d[6, 0, 0] == pytest.approx(2.0, abs=1e-12)          # it exists from 5.25 s: the pass counts
+    assert R.obstacle_distances(u, o)[6, 0, 0] == pytest.approx(np.hypot(10.0, 2.0))   # samples only
+    late = R.ObstacleMotion.of([[0.0, 0.0, 0.0]], [5.75], [None])
+    # appears at 5.75 s, UAV at x = +5 then: |(5, 2)|
+    assert R.obstacle_distances(u, o, t, late)[6, 0, 0] == pytest.approx(np.hypot(5.0, 2.0))
+    t, u, o = _crossing(2.0)
+    o[6:] = np.nan                              # gone at 6: disappears at 5.4 s (before the pass)
+    gone = R.ObstacleMotion.of([[0.0, 0.0, 0.0]], [0.0], [5.4])
+    assert R.obstacle_distances(u, o, t, gone)[6, 0, 0] == pytest.approx(np.hypot(2.0, 2.0))
+    assert R.obstacle_min_distances(u, o, t, gone)[0, 0] == pytest.approx(np.hypot(2.0, 2.0))
