@@ -11,10 +11,11 @@ publish it as ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothin
 whatever the arrival order. Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
 ``world.json`` (referee events) into ``--run-dir``.
 
-Referee: collision if a UAV comes within ``obstacle radius + UAV half span`` of an
-obstacle, checked on the straight-line relative motion between consecutive cycles
-(closest approach within the segment), inter-UAV minimum distance, and ground impact: a UAV
-below ``GROUND_IMPACT_AGL_M`` above the terrain (a terminal ``ground-impact`` event for it).
+Referee (:mod:`sitl.referee`, the one referee, also used by the metrics of every record): collision
+if a UAV comes within ``obstacle radius + UAV half span`` of an obstacle, checked on the
+straight-line relative motion between consecutive cycles (closest approach within the segment),
+inter-UAV minimum distance, and ground impact: a UAV below ``GROUND_IMPACT_AGL_M`` above the
+terrain (a terminal ``ground-impact`` event for it).
 """
 
 from __future__ import annotations
@@ -29,26 +30,9 @@ from companion.linkfaults import mavlink_impairment
 from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
 from companion.usage import UsageParser, guarded
+from sitl.referee import (GROUND_IMPACT_AGL_M, ObstacleMotion, collision_distance_m, ground_impacts,
+                          step_obstacle_distances)
 from sitl.scene import echo_rng, formation_echoes, obstacle_truth
-
-#: Ground impact: a UAV below this altitude above the flat terrain (JSBSim's, at the origin's 0 m)
-#: has hit the ground, m.
-GROUND_IMPACT_AGL_M: float = 1.0
-
-
-def segment_min_distance(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
-    """Closest approach ``[...]`` (m) of relative positions moving straight from ``d0`` to ``d1`` ``[..., 3]``."""
-    w = d1 - d0
-    ww = np.einsum("...i,...i->...", w, w)
-    s = np.where(ww > 0, np.clip(-np.einsum("...i,...i->...", d0, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0), 0.0)
-    return np.linalg.norm(d0 + s[..., None] * w, axis=-1)
-
-
-def ground_impacts(pos_enu_m: np.ndarray, limit_agl_m: float) -> np.ndarray:
-    """Rows of ``pos_enu_m`` ``[P, 3]`` (ENU m, NaN rows: not present) whose altitude above the flat
-    terrain (``U``; JSBSim's terrain is at the origin's 0 m) is below ``limit_agl_m``; ``[n]`` int."""
-    with np.errstate(invalid="ignore"):
-        return np.flatnonzero(np.isfinite(pos_enu_m[:, 2]) & (pos_enu_m[:, 2] < limit_agl_m))
 
 
 class World(MeshProcess):
@@ -62,6 +46,10 @@ class World(MeshProcess):
         ids = self.scn.uav_ids
         self.col = {u: i for i, u in enumerate(ids)}
         self.half_span = np.array([u.half_span_m for u in self.scn.uavs])
+        obs = self.scn.obstacles
+        self.collision_m = collision_distance_m([o.radius_m for o in obs], self.half_span)
+        self.motion = ObstacleMotion.of([o.velocity_enu_mps for o in obs] or np.zeros((0, 3)),
+                                        [o.appear_s for o in obs], [o.disappear_s for o in obs])
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "uav_pos_enu_m", "uav_vel_enu_mps",
                                                        "obstacle_pos_enu_m", "obstacle_dist_m", "echo_count")}
         self.min_obstacle_m = np.full((len(self.scn.obstacles), len(ids)), np.inf)
@@ -109,19 +97,13 @@ class World(MeshProcess):
         opos = np.full((len(scn.obstacles), 3), np.nan)
         for tr in obs:
             opos[tr.index] = tr.position_enu_m
-        # referee
+        # referee (sitl.referee: the same functions the metrics of every record use)
         dist = np.linalg.norm(opos[:, None, :] - pos[None, :, :], axis=2)
-        if self._prev is not None:
-            d0 = self._prev[1][:, None, :] - self._prev[0][None, :, :]
-            d1 = opos[:, None, :] - pos[None, :, :]
-            seg = segment_min_distance(d0, d1)
-            dist_seg = np.where(np.isfinite(seg), seg, dist)
-        else:
-            dist_seg = dist
+        prev_pos, prev_opos, prev_t = self._prev if self._prev is not None else (None, None, None)
+        dist_seg = step_obstacle_distances(prev_pos, prev_opos, pos, opos, prev_t, t, self.motion)
         with np.errstate(invalid="ignore"):
             self.min_obstacle_m = np.fmin(self.min_obstacle_m, dist_seg)
-            radius = np.array([o.radius_m for o in scn.obstacles])[:, None] + self.half_span[None, :]
-            hit = np.argwhere(dist_seg < radius)
+            hit = np.argwhere(dist_seg < self.collision_m)
         for j, i in hit:
             if int(scn.uav_ids[i]) in self.grounded:
                 continue
@@ -139,7 +121,7 @@ class World(MeshProcess):
             dd = np.linalg.norm(q[:, None] - q[None], axis=2)
             dd[np.diag_indices_from(dd)] = np.inf
             self.min_inter_uav_m = min(self.min_inter_uav_m, float(dd.min()))
-        self._prev = (pos, opos)
+        self._prev = (pos, opos, t)
         # echoes
         n_echo = np.zeros(P, dtype=np.int64)
         if k % self.sense_every == 0:
