@@ -25,7 +25,7 @@ def _fly(tmp_path, links_toml: str):
     scn.write_text((REPO_ROOT / "companion" / "scenarios" / "fixedwing.toml").read_text() + "\n" + links_toml)
     out = tmp_path / "run"
     summary = run([str(scn), "--out", str(out), "--quiet", "--no-plots", "--seed", "3", "--dt", str(DT_S),
-                   "--duration", str(DURATION_S), "--uavs", "2"])
+                   "--duration", str(DURATION_S), "--uavs", "2", "--allow-unobservable"])
     parts = {n: json.loads((out / f"{n}.json").read_text()) for n in ("world", "muav", "uav1", "uav2")}
     with np.load(out / "muav.npz") as z:
         muav_t = z["time_s"].copy()

@@ -36,7 +36,7 @@ TOL = 0.10
 
 def _fly(out: Path, *extra: str, settle_s: float = SETTLE_S) -> tuple[dict, float, dict]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--duration", str(DURATION_S),
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--allow-unobservable", "--duration", str(DURATION_S),
                         "--out", str(out), "--no-plots", "--quiet", *extra], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=400)
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]

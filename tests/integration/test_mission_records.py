@@ -28,7 +28,7 @@ DT_S = 0.5          # the fixedwing scenario's guidance period
 def _launch(out: Path, *extra: str, uavs: int = 2, duration: float = 40.0) -> subprocess.Popen:
     env = dict(os.environ, JSBSIM_DEBUG="0", MAVLINK20="1", PYTHONPATH=str(REPO))
     return subprocess.Popen([sys.executable, "-m", "sitl.mission.launcher", "run", "fixedwing", "--out", str(out),
-                             "--quiet", "--no-plots", "--model", "kinematic", "--uavs", str(uavs), "--duration",
+                             "--quiet", "--no-plots", "--model", "kinematic", "--uavs", str(uavs), "--allow-unobservable", "--duration",
                              str(duration), "--record-chunk", str(CHUNK), *extra], cwd=str(REPO), env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -44,7 +44,7 @@ def test_a_companion_flies_a_sitl_mission_without_torch_or_gymnasium(tmp_path):
     assert probe.returncode != 0 and "blocked" in probe.stderr       # the blocker is active
     blocked.unlink()
     run = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--uavs", "2",
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--uavs", "2", "--allow-unobservable",
                         "--duration", "6", "--model", "kinematic", "--out", str(run), "--no-plots", "--quiet"],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
