@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import logging
 import os
 import sys
 import time
@@ -59,6 +60,9 @@ from companion.pipeline.sense import sense
 from companion.pipeline.types import PlanResult, Track
 from companion.records import UavState
 from companion.signing import load_key
+
+
+_LOG = logging.getLogger("skyweave.companion")
 
 
 def _load_signing_key(path: str | None) -> bytes | None:
@@ -96,6 +100,11 @@ class Companion(MeshProcess):
                                                        "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad",
                                                        "thrust_sp", "avoid_active", "airspeed_mps")}
         self.events: list[dict] = []
+        if args.signing_key is None:            # issue 13 item 1: an unsigned link is never silent
+            _LOG.warning("UAV %d: the autopilot link %s is UNSIGNED (no --signing-key): any process that "
+                         "can reach it can arm, disarm or command the autopilot", self.uid, args.mavlink)
+            self.events.append({"kind": "autopilot-link-unsigned", "time_s": 0.0, "uav_id": self.uid,
+                                "link": str(args.mavlink)})
         self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
         # issue 8: link impairments of the MAVLink link (set up at the first tick) and the failsafes

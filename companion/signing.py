@@ -129,6 +129,8 @@ class SignatureGate:
         self.key = key
         self.timestamp = int(timestamp)
         self.stream_timestamps: dict[tuple[int, int, int], int] = {}
+        #: after a restart (companion.signing_state): a new stream must be newer than this, ticks
+        self.restart_floor: int = 0
 
     def reset(self) -> None:
         self.stream_timestamps.clear()
@@ -146,7 +148,7 @@ class SignatureGate:
         if last is not None:
             if ts <= last:
                 return "replay"
-        elif ts + NEW_STREAM_WINDOW_TICKS < self.timestamp:
+        elif ts + NEW_STREAM_WINDOW_TICKS < self.timestamp or ts <= self.restart_floor:
             return "replay"
         self.stream_timestamps[stream] = ts
         self.timestamp = max(self.timestamp, ts)

@@ -44,6 +44,7 @@ from sitl.mavlink_surface import (  # noqa: E402
 from sitl.fake_vehicle import KinematicFlight
 from sitl.jsbsim_flight import JsbsimFlight
 from companion.signing import load_key, signing_timestamp
+from companion.signing_state import SigningStateFile, state_path_for
 
 #: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
 BASE_PORT: int = 5760
@@ -54,10 +55,21 @@ MAX_PEERS: int = 8
 MAX_BATCH_BYTES: int = 1400
 #: Generation-0 threshold of the garbage collector in the process (default 700).
 GC_THRESHOLD_GEN0: int = 100_000
-#: Receive buffer asked for on the MAVLink socket.
-RCVBUF_BYTES: int = 1 << 20
+#: Receive buffer asked for on the MAVLink socket (issue 13 item 7: a 5000-datagram burst of
+#: small frames fits; the kernel caps it at net.core.rmem_max, stats() reports what it granted).
+RCVBUF_BYTES: int = 4 << 20
 #: Most datagrams handled per socket drain.
 MAX_DRAIN: int = 5000
+#: Wall-time budget of one drain of the MAVLink socket, s: the rest of a burst waits for the
+#: next drain, so physics and telemetry keep their rate (realtime) under a flood.
+DRAIN_BUDGET_S: float = 0.005
+#: Per-source rate limit on the MAVLink socket: token bucket of RATE_LIMIT_BURST datagrams refilled
+#: at RATE_LIMIT_DGRAMS_PER_S (wall time); datagrams over it are read and dropped undecoded (counted
+#: in ``rx_rate_dropped``). A companion sends a few datagrams per guidance cycle, far below.
+RATE_LIMIT_DGRAMS_PER_S: float = 500.0
+RATE_LIMIT_BURST: float = 200.0
+#: Most sources tracked by the rate limiter (oldest forgotten first).
+RATE_LIMIT_MAX_SOURCES: int = 64
 #: Largest UDP datagram read.
 MAX_DATAGRAM: int = 65535
 #: Replies sent to every peer, not only to the one that asked.
@@ -90,8 +102,10 @@ class AutopilotProcess:
     def __init__(self, flight: FlightModel, surface: AutopilotSurface, *, mav_port: int,
                  lockstep_port: int | None = None, speed: float = 1.0, host: str = "127.0.0.1",
                  outs: list[tuple[str, int]] | None = None, idle_timeout_s: float = 600.0,
-                 duration_s: float | None = None, batch: bool = True) -> None:
+                 duration_s: float | None = None, batch: bool = True,
+                 lockstep_key: bytes | None = None) -> None:
         self.batch = bool(batch)
+        self.lockstep_key = lockstep_key
         self.flight = flight
         self.surface = surface
         surface.observe(flight.state())
@@ -104,10 +118,23 @@ class AutopilotProcess:
             self.mav_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         except OSError:
             pass
+        #: receive buffer the kernel granted (Linux reports twice the usable size), bytes
+        self.rcvbuf_bytes = self.mav_sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
         self.mav_sock.bind((host, mav_port))
         self.mav_sock.setblocking(False)
         self.ls_sock = None
-        self.tracker = lsclock.GrantTracker()
+        self.tracker = lsclock.GrantTracker(monotonic=lockstep_key is not None)
+        #: lockstep datagrams refused: tag missing/wrong (authenticated lockstep only)
+        self.ls_unauth = 0
+        #: per-source token buckets (tokens, last wall time) and what they dropped
+        self._buckets: dict[tuple[str, int], list[float]] = {}
+        self.rx_rate_dropped = 0
+        #: drains that stopped at DRAIN_BUDGET_S / MAX_DRAIN with datagrams possibly left
+        self.drain_budget_hits = 0
+        #: most physics steps run in one go (realtime: a pause in steps = this - 1)
+        self.max_steps_at_once = 0
+        #: signing state file (timestamps persisted across restarts), set by main()
+        self.signing_state: SigningStateFile | None = None
         if lockstep_port is not None:
             self.ls_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.ls_sock.bind((host, lockstep_port))
@@ -183,16 +210,38 @@ class AutopilotProcess:
                 except OSError:
                     self.send_errors += 1
 
+    def _admit_rate(self, addr: tuple[str, int], now: float) -> bool:
+        """Token bucket of source ``addr`` (wall time ``now``, s): True if a datagram may pass."""
+        b = self._buckets.get(addr)
+        if b is None:
+            if len(self._buckets) >= RATE_LIMIT_MAX_SOURCES:
+                del self._buckets[min(self._buckets, key=lambda a: self._buckets[a][1])]
+            b = self._buckets[addr] = [RATE_LIMIT_BURST, now]
+        b[0] = min(RATE_LIMIT_BURST, b[0] + (now - b[1]) * RATE_LIMIT_DGRAMS_PER_S)
+        b[1] = now
+        if b[0] < 1.0:
+            return False
+        b[0] -= 1.0
+        return True
+
     def _drain_mavlink(self) -> None:
-        """Handle the datagrams waiting on the MAVLink socket (at most MAX_DRAIN per call, so a
-        flood cannot starve the physics loop; the rest waits for the next call)."""
-        for _ in range(MAX_DRAIN):
+        """Handle the datagrams waiting on the MAVLink socket: at most MAX_DRAIN and DRAIN_BUDGET_S
+        per call, so a flood cannot starve the physics loop (the rest waits for the next call);
+        a source over its rate limit is read and dropped undecoded (``rx_rate_dropped``)."""
+        t_end = time.monotonic() + DRAIN_BUDGET_S
+        for i in range(MAX_DRAIN):
+            if i and (i & 15) == 0 and time.monotonic() > t_end:
+                self.drain_budget_hits += 1
+                return
             try:
                 data, addr = self.mav_sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
                 self.send_errors += 1
+                continue
+            if not self._admit_rate(addr, time.monotonic()):
+                self.rx_rate_dropped += 1
                 continue
             before = self.surface.counters["rx_msgs"]
             sig = self.surface.decoder.sig_counters
@@ -214,6 +263,7 @@ class AutopilotProcess:
                     self.signed_peers.discard(oldest)
                     self.surface.links.forget(oldest)
             self._send_replies(replies, addr)
+        self.drain_budget_hits += 1
 
     def _send_replies(self, replies: list, addr: tuple[str, int]) -> None:
         """Answers go to the link that asked (as ArduPilot answers on the requesting channel);
@@ -246,6 +296,9 @@ class AutopilotProcess:
             self._send_tick(*surface.tick_links(self.now_us, st))
             flight.step(surface.nav_target(st))
             self.step_count += 1
+        self.max_steps_at_once = max(self.max_steps_at_once, n)
+        if self.signing_state is not None:
+            self.signing_state.maybe_save(self.surface.signing_gate)
         self.physics_wall_s += time.perf_counter() - t0
 
     def _drain_lockstep(self) -> None:
@@ -256,17 +309,23 @@ class AutopilotProcess:
                 return
             except OSError:
                 continue
-            msg = lsclock.decode(data)
+            key = self.lockstep_key
+            if key is not None and lsclock.verify(data, key) is None:
+                self.ls_unauth += 1     # forged, unauthenticated (v1) or corrupted: never acted on
+                continue
+            msg = lsclock.decode(data, key)
             if not isinstance(msg, lsclock.Grant):
                 self.surface.counters["ls_bad"] += 1
                 continue
             n = self.tracker.accept(msg)
+            if n is None:               # replayed old grant (authenticated lockstep): no step, no DONE
+                continue
             if n:
                 self._drain_mavlink()  # inputs sent before the grant apply to it
                 self.run_steps(n)
             self.last_grant_wall = time.monotonic()
             try:
-                self.ls_sock.sendto(lsclock.encode_done(msg.seq, self.step_count, self.now_us), addr)
+                self.ls_sock.sendto(lsclock.encode_done(msg.seq, self.step_count, self.now_us, key), addr)
             except OSError:
                 pass
 
@@ -321,6 +380,13 @@ class AutopilotProcess:
             "realtime_lagged_steps": self.clock.lagged_steps if self.clock is not None else 0,
             "lockstep_grants": self.tracker.grants,
             "lockstep_duplicates": self.tracker.duplicates,
+            "lockstep_auth": self.lockstep_key is not None,
+            "lockstep_unauth": self.ls_unauth,
+            "lockstep_replays": self.tracker.replays,
+            "rcvbuf_bytes": self.rcvbuf_bytes,
+            "rx_rate_dropped": self.rx_rate_dropped,
+            "drain_budget_hits": self.drain_budget_hits,
+            "max_steps_at_once": self.max_steps_at_once,
             "signing": self.surface.signing_gate is not None,
             "mode": self.surface.mode,
             "mode_changes": list(self.surface.mode_log),
@@ -386,6 +452,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                     help="MAVLink 2 signing key file (64 hex digits, `skyweave keygen`): sign our stream and "
                          "accept setpoints/commands only if signed with it (docs/security.md)")
+    ap.add_argument("--signing-state", type=Path, default=None, metavar="FILE",
+                    help="signing timestamps persisted across restarts (default: <signing key>.state next to "
+                         "the key; MAVLink signing spec)")
+    ap.add_argument("--lockstep-key", type=Path, default=None, metavar="FILE",
+                    help="authenticate the lockstep protocol with this 32-byte key (64 hex digits, 0600; "
+                         "HMAC-SHA256/128 on GRANT/DONE, replays refused; sitl/clock.py)")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
     return ap
@@ -427,16 +499,21 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.speed > 0 and args.rate_hz > 0):
         raise ValueError(f"--speed ({args.speed}) and --rate-hz ({args.rate_hz}) must be > 0")
     unix = (lambda now_us: int(time.time() * 1e6)) if args.realtime_epoch else None
-    signing_key, signing_ts = None, 0
+    signing_key, signing_ts, sig_state = None, 0, None
     if args.signing_key is not None:
-
         signing_key = load_key(args.signing_key)
-        signing_ts = signing_timestamp(time.time())  # signing time is wall time, even in lockstep
+        # signing time is wall time, even in lockstep; never below the persisted one (restart)
+        sig_state = SigningStateFile(args.signing_state or state_path_for(args.signing_key))
+        stored = sig_state.load()
+        signing_ts = max(signing_timestamp(time.time()), stored.timestamp)
+    lockstep_key = load_key(args.lockstep_key) if args.lockstep_key is not None else None
     cfg = SurfaceConfig(sysid=1 + args.instance, origin_lat_deg=args.origin[0], origin_lon_deg=args.origin[1],
                         origin_alt_m=args.origin[2], armed=args.armed, initial_mode=MODE_BY_NAME[args.mode],
                         unix_time_us=unix, signing_key=signing_key, signing_timestamp=signing_ts,
                         ekf_origin=ekf_origin, dialect=args.dialect)
     surface = AutopilotSurface(cfg)
+    if sig_state is not None:
+        sig_state.restore(surface.signing_gate, stored)
     surface.params.force("SIM_RATE_HZ", args.rate_hz)
     for item in args.param:
         name, _, value = item.partition("=")
@@ -448,7 +525,8 @@ def main(argv: list[str] | None = None) -> int:
                             lockstep_port=ls_port if args.clock == "lockstep" else None,
                             speed=args.speed, host=args.host, outs=args.out,
                             idle_timeout_s=args.idle_timeout, duration_s=args.duration,
-                            batch=not args.no_batch)
+                            batch=not args.no_batch, lockstep_key=lockstep_key)
+    proc.signing_state = sig_state
 
     if args.parent_pid is not None:
         proc.parent_pid = args.parent_pid
@@ -466,6 +544,8 @@ def main(argv: list[str] | None = None) -> int:
         stats = proc.run()
     finally:
         proc.close()
+        if sig_state is not None:
+            sig_state.save(surface.signing_gate)
     stats["exit_reason"] = proc.exit_reason
     if args.stats_file is not None:
         args.stats_file.write_text(json.dumps(stats, indent=1))

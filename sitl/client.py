@@ -166,7 +166,8 @@ class SitlClient:
 
     def __init__(self, port: int, lockstep_port: int | None = None, *, sysid: int = 1,
                  host: str = "127.0.0.1", timeout_s: float = 10.0, wanted: set[str] | None = None,
-                 signing_key: bytes | None = None, signing_link_id: int = 1) -> None:
+                 signing_key: bytes | None = None, signing_link_id: int = 1,
+                 lockstep_key: bytes | None = None) -> None:
         self.sysid = sysid
         #: message names :meth:`drain` decodes (None: all); others are skipped undecoded
         self.wanted_ids = None if wanted is None else {getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in wanted}
@@ -179,7 +180,7 @@ class SitlClient:
 
             self.conn.setup_signing(bytes(signing_key), sign_outgoing=True, allow_unsigned_callback=_reject_unsigned,
                                     initial_timestamp=signing_timestamp(time.time()), link_id=signing_link_id)
-        self.coord = LockstepCoordinator([(host, lockstep_port)], timeout_s=timeout_s) \
+        self.coord = LockstepCoordinator([(host, lockstep_port)], timeout_s=timeout_s, key=lockstep_key) \
             if lockstep_port is not None else None
         self.tel = Telemetry()
         self.last: dict[str, object] = {}
@@ -363,10 +364,10 @@ class SitlClient:
 
 
 def connect_lockstep(proc: SitlProcess, timeout_s: float = 30.0, wanted: set[str] | None = None,
-                     signing_key: bytes | None = None) -> SitlClient:
+                     signing_key: bytes | None = None, lockstep_key: bytes | None = None) -> SitlClient:
     """Client for a lockstep process: waits (bounded) until it answers, grants one step."""
     c = SitlClient(proc.port, proc.lockstep_port, sysid=proc.sysid, timeout_s=timeout_s, wanted=wanted,
-                   signing_key=signing_key)
+                   signing_key=signing_key, lockstep_key=lockstep_key)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if not proc.alive():

@@ -23,11 +23,21 @@ Lockstep protocol (version 1), one small UDP datagram each way, little endian::
 * Many participants (N SITL processes, companions, world, MUAV) share one
   coordinator: each step waits for all of them, so nobody runs ahead.
 
+Authenticated protocol (version 2, issue 13 row 8; on whenever MAVLink signing is on): the same
+fields with ``version=2`` followed by a 16-byte tag ``HMAC-SHA256(key, datagram[:-16])[:16]``
+(truncated to 128 bits, NIST SP 800-107 allows >= 64), with one 32-byte key per run
+(``RUN/keys/lockstep.key``, 0600). A participant with a key drops (and counts) every datagram
+whose tag does not verify, and a GRANT whose seq is older than the last one it ran (a replay);
+the seq of one coordinator increases monotonically, so a captured GRANT can only be re-acknowledged
+(same seq, no steps), never run again. The coordinator drops DONEs that do not verify.
+
 Pure parts (encode/decode, :class:`GrantTracker`) are socket-free for unit tests.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import select
 import socket
 import struct
@@ -38,6 +48,12 @@ from dataclasses import dataclass
 LOCKSTEP_MAGIC: bytes = b"SWLS"
 #: Protocol version carried in every datagram.
 LOCKSTEP_VERSION: int = 1
+#: Version of the authenticated protocol (HMAC tag appended).
+LOCKSTEP_VERSION_AUTH: int = 2
+#: Truncated HMAC-SHA256 tag length, bytes (128 bits).
+TAG_LEN_BYTES: int = 16
+#: Lockstep key length, bytes.
+LOCKSTEP_KEY_LEN_BYTES: int = 32
 KIND_GRANT: int = 1
 KIND_DONE: int = 2
 
@@ -66,24 +82,64 @@ class Done:
     sim_time_us: int
 
 
-def encode_grant(seq: int, n_steps: int) -> bytes:
+def _check_key(key: bytes | None) -> bytes | None:
+    if key is not None and len(key) != LOCKSTEP_KEY_LEN_BYTES:
+        raise ValueError(f"lockstep key must be {LOCKSTEP_KEY_LEN_BYTES} bytes, got {len(key)}")
+    return None if key is None else bytes(key)
+
+
+def tag(key: bytes, body: bytes) -> bytes:
+    """``HMAC-SHA256(key, body)[:TAG_LEN_BYTES]``: the authentication tag of one datagram body."""
+    return hmac.new(bytes(key), bytes(body), hashlib.sha256).digest()[:TAG_LEN_BYTES]
+
+
+def verify(datagram: bytes, key: bytes) -> bytes | None:
+    """The body of an authenticated datagram whose tag verifies (constant-time), else ``None``."""
+    if len(datagram) < _HEADER.size + TAG_LEN_BYTES:
+        return None
+    body, got = bytes(datagram[:-TAG_LEN_BYTES]), bytes(datagram[-TAG_LEN_BYTES:])
+    if body[4] != LOCKSTEP_VERSION_AUTH or not hmac.compare_digest(tag(key, body), got):
+        return None
+    return body
+
+
+def encode_grant(seq: int, n_steps: int, key: bytes | None = None) -> bytes:
+    """GRANT(seq, n_steps); with ``key`` the authenticated form (version 2 + tag)."""
     if not 0 <= seq < 2**32:
         raise ValueError(f"seq {seq} outside u32")
     if not 1 <= n_steps <= MAX_STEPS_PER_GRANT:
         raise ValueError(f"n_steps {n_steps} outside [1, {MAX_STEPS_PER_GRANT}]")
-    return _GRANT.pack(LOCKSTEP_MAGIC, LOCKSTEP_VERSION, KIND_GRANT, 0, seq, n_steps)
+    key = _check_key(key)
+    if key is None:
+        return _GRANT.pack(LOCKSTEP_MAGIC, LOCKSTEP_VERSION, KIND_GRANT, 0, seq, n_steps)
+    body = _GRANT.pack(LOCKSTEP_MAGIC, LOCKSTEP_VERSION_AUTH, KIND_GRANT, 0, seq, n_steps)
+    return body + tag(key, body)
 
 
-def encode_done(seq: int, step_count: int, sim_time_us: int) -> bytes:
-    return _DONE.pack(LOCKSTEP_MAGIC, LOCKSTEP_VERSION, KIND_DONE, 0, seq, step_count, sim_time_us)
+def encode_done(seq: int, step_count: int, sim_time_us: int, key: bytes | None = None) -> bytes:
+    """DONE(seq, step_count, sim_time_us); with ``key`` the authenticated form."""
+    key = _check_key(key)
+    if key is None:
+        return _DONE.pack(LOCKSTEP_MAGIC, LOCKSTEP_VERSION, KIND_DONE, 0, seq, step_count, sim_time_us)
+    body = _DONE.pack(LOCKSTEP_MAGIC, LOCKSTEP_VERSION_AUTH, KIND_DONE, 0, seq, step_count, sim_time_us)
+    return body + tag(key, body)
 
 
-def decode(datagram: bytes) -> Grant | Done | None:
-    """Decode one lockstep datagram; ``None`` for anything malformed (never raises)."""
+def decode(datagram: bytes, key: bytes | None = None) -> Grant | Done | None:
+    """Decode one lockstep datagram; ``None`` for anything malformed (never raises).
+
+    With ``key`` only authenticated datagrams whose tag verifies decode; without, only version 1.
+    """
+    if key is not None:
+        body = verify(datagram, key)
+        if body is None:
+            return None
+        datagram = body
     if len(datagram) < _HEADER.size:
         return None
     magic, version, kind, _ = _HEADER.unpack_from(datagram)
-    if magic != LOCKSTEP_MAGIC or version != LOCKSTEP_VERSION:
+    want = LOCKSTEP_VERSION if key is None else LOCKSTEP_VERSION_AUTH
+    if magic != LOCKSTEP_MAGIC or version != want:
         return None
     if kind == KIND_GRANT and len(datagram) == _GRANT.size:
         _, _, _, _, seq, n = _GRANT.unpack(datagram)
@@ -101,19 +157,26 @@ class GrantTracker:
 
     ``accept(grant)`` returns the number of steps to run now: ``grant.n_steps`` for
     a new seq, 0 for a repeat of the last seq (the coordinator's resend after a
-    lost DONE). Any seq different from the last one counts as new, so a restarted
-    coordinator may begin again at 1.
+    lost DONE). Unauthenticated (``monotonic=False``): any seq different from the last one
+    counts as new, so a restarted coordinator may begin again at 1. Authenticated
+    (``monotonic=True``): a seq below the last one is a replay: ``accept`` returns ``None``
+    (answer nothing, step nothing) and counts it in ``replays``.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, monotonic: bool = False) -> None:
+        self.monotonic = bool(monotonic)
         self.last_seq: int | None = None
         self.duplicates = 0
         self.grants = 0
+        self.replays = 0
 
-    def accept(self, grant: Grant) -> int:
+    def accept(self, grant: Grant) -> int | None:
         if grant.seq == self.last_seq:
             self.duplicates += 1
             return 0
+        if self.monotonic and self.last_seq is not None and grant.seq < self.last_seq:
+            self.replays += 1
+            return None
         self.last_seq = grant.seq
         self.grants += 1
         return grant.n_steps
@@ -124,11 +187,13 @@ class LockstepCoordinator:
 
     ``participants`` are ``(host, port)`` lockstep addresses (the SITL process's
     ``--lockstep-port``). Blocking, single-threaded; every wait bounded by
-    ``timeout_s`` wall-clock seconds (re-sending every ``resend_s``).
+    ``timeout_s`` wall-clock seconds (re-sending every ``resend_s``). With ``key`` (32 bytes)
+    GRANTs are authenticated and DONEs that do not verify are dropped (counted in ``stray``).
     """
 
     def __init__(self, participants: list[tuple[str, int]], *, timeout_s: float = 10.0,
-                 resend_s: float = 0.2, bind_host: str = "127.0.0.1") -> None:
+                 resend_s: float = 0.2, bind_host: str = "127.0.0.1", key: bytes | None = None) -> None:
+        self.key = _check_key(key)
         if not participants:
             raise ValueError("LockstepCoordinator needs at least one participant")
         if not (timeout_s > 0 and resend_s > 0):
@@ -162,7 +227,7 @@ class LockstepCoordinator:
         """
         self.seq = (self.seq + 1) % 2**32
         seq = self.seq
-        grant = encode_grant(seq, n_steps)
+        grant = encode_grant(seq, n_steps, self.key)
         pending = set(self.participants)
         for addr in pending:
             self.sock.sendto(grant, addr)
@@ -187,7 +252,7 @@ class LockstepCoordinator:
                     data, addr = self.sock.recvfrom(2048)
                 except BlockingIOError:
                     break
-                msg = decode(data)
+                msg = decode(data, self.key)
                 if isinstance(msg, Done) and msg.seq == seq and addr in pending:
                     pending.discard(addr)
                     self.last_done[addr] = msg

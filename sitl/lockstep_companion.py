@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from companion import companion_proc
+from companion.signing import load_key
 from sitl.clock import LockstepCoordinator
 
 
@@ -19,10 +21,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="skyweave-lockstep-companion", add_help=False)
     ap.add_argument("--lockstep-port", type=int, required=True, help="the SITL autopilot's lockstep port")
     ap.add_argument("--lockstep-host", default="127.0.0.1")
+    ap.add_argument("--lockstep-key", type=Path, default=None,
+                    help="authenticate GRANT/DONE with this run key (sitl/clock.py, version 2)")
     ns, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
     addr = (ns.lockstep_host, ns.lockstep_port)
-    return companion_proc.main(rest, step_clock_factory=lambda timeout_s: LockstepCoordinator([addr],
-                                                                                              timeout_s=timeout_s))
+    key = load_key(ns.lockstep_key) if ns.lockstep_key is not None else None
+    return companion_proc.main(rest, step_clock_factory=lambda timeout_s: LockstepCoordinator(
+        [addr], timeout_s=timeout_s, key=key))
 
 
 if __name__ == "__main__":

@@ -57,6 +57,7 @@ from companion.scenario import (  # noqa: F401  (MAX_UAVS: re-exported for tests
     prepare_scenario,
 )
 from companion.signing import key_path, load_key, write_keys
+from sitl.mission.security_defaults import decide, log_warnings, to_tls, write_lockstep_key
 from sitl.client import free_udp_pairs
 from companion.mesh.lockstep import LAUNCHER_DONE_WAIT_S, missing_dones
 
@@ -153,14 +154,19 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stop-on-uav-loss", action="store_true", help="stop the mission when a UAV is lost")
     ap.add_argument("--signing", action="store_true",
                     help="MAVLink 2 signing between each companion and its autopilot with fresh per-UAV keys "
-                         "(written to RUN/keys/uav<I>.key, I = SITL instance); default off")
+                         "(written to RUN/keys/uav<I>.key, I = SITL instance) and the lockstep protocol "
+                         "authenticated (RUN/keys/lockstep.key); the DEFAULT (kept for old command lines)")
+    ap.add_argument("--no-signing", action="store_true",
+                    help="INSECURE: unsigned MAVLink and unauthenticated lockstep (logged warning)")
     ap.add_argument("--signing-keys", type=Path, default=None, metavar="DIR",
                     help="MAVLink 2 signing with the keys DIR/uav<I>.key of `skyweave keygen` (implies --signing)")
     ap.add_argument("--secure", action="store_true",
                     help="mesh security: fresh test CA, certificates and passwords in RUN/security/, the embedded "
                          "router on TLS (mTLS) with user/password authentication and the access control of "
                          "companion.mesh.security (each UAV publishes only under its own keys, only the MUAV "
-                         "publishes VFTs / obstacles); default off")
+                         "publishes VFTs / obstacles); default: on whenever an endpoint is not loopback")
+    ap.add_argument("--no-secure", action="store_true",
+                    help="INSECURE: keep a non-loopback mesh open (logged warning)")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -192,11 +198,18 @@ def run(argv: list[str] | None = None) -> dict:
                                [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
     if args.no_router and not args.connect:
         raise ValueError("--no-router needs --connect")
+    if args.no_signing and (args.signing or args.signing_keys is not None):
+        raise ValueError("--no-signing contradicts --signing / --signing-keys")
+    plan = decide(no_signing=args.no_signing, secure=args.secure, no_secure=args.no_secure,
+                  endpoints=list(listen) + list(connect))
+    log_warnings(plan)
     msec = None
-    if args.secure:
+    if plan.mesh_secure:
+        args.listen, args.connect = [to_tls(e) for e in args.listen], [to_tls(e) for e in args.connect]
 
         if args.no_router:
-            raise ValueError("--secure makes the embedded router's credentials: it cannot be used with --no-router")
+            raise ValueError("--secure (the default for a non-loopback mesh; --no-secure keeps it open) makes the "
+                             "embedded router's credentials: it cannot be used with --no-router")
         listen = args.listen or [tls_endpoint(port)]
         connect = args.connect or ([tls_endpoint(port)] if not args.listen else
                                    [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
@@ -227,7 +240,8 @@ def run(argv: list[str] | None = None) -> dict:
               "--parent-pid", str(os.getpid())] + sum((["--connect", c] for c in connect), [])
     procs = Processes()
     key_dir = None
-    if args.signing_keys is not None or args.signing:
+    lockstep_key = None
+    if plan.signing:
 
         key_dir = args.signing_keys
         if key_dir is None:
@@ -235,6 +249,8 @@ def run(argv: list[str] | None = None) -> dict:
             write_keys(key_dir, len(scn.uavs), overwrite=True)
         for i in range(len(scn.uavs)):   # fail before starting anything on a missing/bad key
             load_key(key_path(key_dir, i))
+        if plan.lockstep_auth and args.clock == "lockstep":
+            lockstep_key = write_lockstep_key(run_dir / "keys")
     steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
 
     pairs = free_udp_pairs(len(scn.uavs))
@@ -251,11 +267,15 @@ def run(argv: list[str] | None = None) -> dict:
         sitl += ["--stats-file", str(run_dir / "logs" / f"sitl{u.uav_id}.json")]
         if key_dir is not None:
             sitl += ["--signing-key", str(key_path(key_dir, i))]
+        if lockstep_key is not None:
+            sitl += ["--lockstep-key", str(lockstep_key)]
         procs.children.append(Child(f"sitl{u.uav_id}", sitl, run_dir / "logs" / f"sitl{u.uav_id}.log", "sitl",
                                     u.uav_id))
         # lockstep: the companion with the SITL's step clock plugged in (sitl.lockstep_companion)
         shell = ["sitl.lockstep_companion", "--lockstep-port", str(p + 1)] if args.clock == "lockstep" else \
             ["companion.companion_proc"]
+        if lockstep_key is not None:
+            shell += ["--lockstep-key", str(lockstep_key)]
         comp = [py, "-m", *shell, "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
                 "--target-system", str(1 + i)] + common
         if key_dir is not None:
@@ -292,7 +312,8 @@ def run(argv: list[str] | None = None) -> dict:
     t_wall0 = time.perf_counter()
     info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
                   "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
-                  "secure": msec is not None}
+                  "secure": msec is not None, "signing": key_dir is not None,
+                  "lockstep_auth": lockstep_key is not None}
     lost: set[int] = set()
     status = "ok"
     try:
