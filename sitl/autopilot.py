@@ -131,6 +131,8 @@ class AutopilotProcess:
         self.rx_rate_dropped = 0
         #: drains that stopped at DRAIN_BUDGET_S / MAX_DRAIN with datagrams possibly left
         self.drain_budget_hits = 0
+        #: most datagrams decoded in one drain (the work between two physics steps)
+        self.max_decoded_per_drain = 0
         #: most physics steps run in one go (realtime: a pause in steps = this - 1)
         self.max_steps_at_once = 0
         #: signing state file (timestamps persisted across restarts), set by main()
@@ -229,6 +231,7 @@ class AutopilotProcess:
         per call, so a flood cannot starve the physics loop (the rest waits for the next call);
         a source over its rate limit is read and dropped undecoded (``rx_rate_dropped``)."""
         t_end = time.monotonic() + DRAIN_BUDGET_S
+        decoded = 0
         for i in range(MAX_DRAIN):
             if i and (i & 15) == 0 and time.monotonic() > t_end:
                 self.drain_budget_hits += 1
@@ -243,6 +246,9 @@ class AutopilotProcess:
             if not self._admit_rate(addr, time.monotonic()):
                 self.rx_rate_dropped += 1
                 continue
+            decoded += 1
+            if decoded > self.max_decoded_per_drain:
+                self.max_decoded_per_drain = decoded
             before = self.surface.counters["rx_msgs"]
             sig = self.surface.decoder.sig_counters
             signed_before = sig["sig_ok"]
@@ -387,6 +393,7 @@ class AutopilotProcess:
             "rx_rate_dropped": self.rx_rate_dropped,
             "drain_budget_hits": self.drain_budget_hits,
             "max_steps_at_once": self.max_steps_at_once,
+            "max_decoded_per_drain": self.max_decoded_per_drain,
             "signing": self.surface.signing_gate is not None,
             "mode": self.surface.mode,
             "mode_changes": list(self.surface.mode_log),

@@ -35,5 +35,8 @@ def test_mission_across_network_namespaces(tmp_path):
     assert s["status"] == "ok" and s["cycles"] == 30 and not s["collision"]
     assert all(v == 0 for v in s["mesh_dropped"].values())
     # every process really ran in its own namespace: the router saw them over the bridge
-    assert "10.199.0.1" in json.loads((out / "mission.json").read_text())["info"]["router"][0]
+    info = json.loads((out / "mission.json").read_text())["info"]
+    assert "10.199.0.1" in info["router"][0]
+    # issue 13: secure by default across hosts: TLS mesh with auth + ACL, signing, lockstep auth
+    assert info["router"][0].startswith("tls/") and info["secure"] and info["signing"] and info["lockstep_auth"]
     assert not list(Path("/var/run/netns").glob("swns*")) if Path("/var/run/netns").exists() else True

@@ -17,6 +17,7 @@ import pytest
 
 from companion.signing import generate_key, signing_timestamp, write_key
 from sitl import clock
+from sitl.autopilot import RATE_LIMIT_BURST
 from sitl.client import GCS_COMPID, GCS_SYSID, SitlProcess, connect_lockstep
 from sitl.mavlink_surface import mavlink
 
@@ -140,7 +141,10 @@ def test_burst_is_rate_limited_and_heartbeat_after_it_is_processed():
     st = proc.stats()
     proc.cleanup()
     print({k: st[k] for k in ("rcvbuf_bytes", "rx_dgrams", "rx_rate_dropped", "drain_budget_hits",
-                              "max_steps_at_once", "realtime_lagged_steps", "steps")})
+                              "max_decoded_per_drain", "max_steps_at_once", "realtime_lagged_steps", "steps")})
     # every datagram reached the process (none lost in the kernel buffer) and is accounted for
     assert st["rx_dgrams"] + st["rx_rate_dropped"] >= BURST + 1
     assert st["rx_rate_dropped"] > 0
+    # the work between two physics steps stays bounded: one source's bucket (200) plus the other
+    # sources' few datagrams and the refill during one 5 ms drain (before: all 5000 in one drain)
+    assert st["max_decoded_per_drain"] <= RATE_LIMIT_BURST + 16

@@ -173,9 +173,10 @@ class _Setpoint:
 
 
 def test_mission_with_signing_flies_the_same_as_without(tmp_path):
-    """``skyweave mission run --signing``: per-UAV keys, every MAVLink frame in the companions'
-    tlogs signed, and (lockstep, same seed) the same trajectories as the unsigned run, so no
-    setpoint of the companion was rejected."""
+    """``skyweave mission run`` (signing and lockstep authentication are the default; ``--signing``
+    kept for old command lines): per-UAV keys, every MAVLink frame in the companions' tlogs signed,
+    and (lockstep, same seed) the same trajectories as the ``--no-signing`` run, so no setpoint
+    of the companion and no authenticated GRANT was rejected."""
     import numpy as np
 
     from companion.signing import load_key
@@ -183,8 +184,10 @@ def test_mission_with_signing_flies_the_same_as_without(tmp_path):
 
     common = ["fixedwing", "--quiet", "--no-plots", "--seed", "3", "--duration", "4"]
     a = run(common + ["--out", str(tmp_path / "signed"), "--signing"])
-    b = run(common + ["--out", str(tmp_path / "plain")])
+    b = run(common + ["--out", str(tmp_path / "plain"), "--no-signing"])
     assert a["status"] == b["status"] == "ok"
+    assert (tmp_path / "signed" / "keys" / "lockstep.key").is_file()
+    assert not (tmp_path / "plain" / "keys").exists()
     keys = sorted((tmp_path / "signed" / "keys").glob("uav*.key"))
     assert len(keys) >= 2 and len({load_key(k) for k in keys}) == len(keys)
     tlogs = sorted((tmp_path / "signed").glob("uav*.tlog"))
