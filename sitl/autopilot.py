@@ -61,11 +61,11 @@ RCVBUF_BYTES: int = 4 << 20
 #: Most datagrams handled per socket drain.
 MAX_DRAIN: int = 5000
 #: Wall-time budget of one drain of the MAVLink socket, s: the rest of a burst waits for the
-#: next drain, so physics and telemetry keep their rate (realtime) under a flood.
+#: next drain, so physics and telemetry keep their rate under a flood (realtime clock only).
 DRAIN_BUDGET_S: float = 0.005
 #: Per-source rate limit on the MAVLink socket: token bucket of RATE_LIMIT_BURST datagrams refilled
 #: at RATE_LIMIT_DGRAMS_PER_S (wall time); datagrams over it are read and dropped undecoded (counted
-#: in ``rx_rate_dropped``). A companion sends a few datagrams per guidance cycle, far below.
+#: in ``rx_rate_dropped``; realtime clock only). A companion sends a few datagrams per cycle, far below.
 RATE_LIMIT_DGRAMS_PER_S: float = 500.0
 RATE_LIMIT_BURST: float = 200.0
 #: Most sources tracked by the rate limiter (oldest forgotten first).
@@ -227,13 +227,17 @@ class AutopilotProcess:
         return True
 
     def _drain_mavlink(self) -> None:
-        """Handle the datagrams waiting on the MAVLink socket: at most MAX_DRAIN and DRAIN_BUDGET_S
-        per call, so a flood cannot starve the physics loop (the rest waits for the next call);
-        a source over its rate limit is read and dropped undecoded (``rx_rate_dropped``)."""
-        t_end = time.monotonic() + DRAIN_BUDGET_S
+        """Handle the datagrams waiting on the MAVLink socket, at most MAX_DRAIN per call. Realtime
+        clock: also at most DRAIN_BUDGET_S per call, so a flood cannot starve the physics loop (the
+        rest waits for the next call), and a source over its rate limit is read and dropped undecoded
+        (``rx_rate_dropped``). Lockstep: neither (physics waits for grants, so a flood slows the
+        mission in wall time only, and every input sent before a grant applies to it, as
+        sitl/clock.py promises; the 4 MiB buffer keeps what one drain leaves)."""
+        limited = self.clock is not None      # realtime only: in lockstep every input before a grant
+        t_end = time.monotonic() + DRAIN_BUDGET_S if limited else math.inf  # applies (deterministic)
         decoded = 0
         for i in range(MAX_DRAIN):
-            if i and (i & 15) == 0 and time.monotonic() > t_end:
+            if limited and i and (i & 15) == 0 and time.monotonic() > t_end:
                 self.drain_budget_hits += 1
                 return
             try:
@@ -243,7 +247,7 @@ class AutopilotProcess:
             except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
                 self.send_errors += 1
                 continue
-            if not self._admit_rate(addr, time.monotonic()):
+            if limited and not self._admit_rate(addr, time.monotonic()):
                 self.rx_rate_dropped += 1
                 continue
             decoded += 1
