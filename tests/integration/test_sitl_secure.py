@@ -148,3 +148,44 @@ def test_burst_is_rate_limited_and_heartbeat_after_it_is_processed():
     # the work between two physics steps stays bounded: one source's bucket (200) plus the other
     # sources' few datagrams and the refill during one 5 ms drain (before: all 5000 in one drain)
     assert st["max_decoded_per_drain"] <= RATE_LIMIT_BURST + 16
+
+
+def test_lockstep_port_fuzz_no_unauthenticated_datagram_acted_on(tmp_path):
+    """2000 random, mutated-valid and unauthenticated datagrams at an authenticated lockstep port:
+    none answered, every one counted, the physics does not move, the real coordinator still steps."""
+    import numpy as np
+
+    rng = np.random.default_rng(8)
+    key = generate_key()
+    kf = write_key(tmp_path / "lockstep.key", key)
+    proc = SitlProcess(model="kinematic", extra_args=["--lockstep-key", str(kf)]).start()
+    sock = _udp(0.5)
+    n = 2000
+    try:
+        c = connect_lockstep(proc, lockstep_key=key)
+        before = next(iter(c.coord.step(1).values())).step_count
+        good = clock.encode_grant(10**6, 12_000, key)
+        addr = ("127.0.0.1", proc.lockstep_port)
+        for i in range(n):
+            if i % 3 == 0:
+                d = rng.bytes(int(rng.integers(1, 64)))
+            elif i % 3 == 1:
+                b = bytearray(good)
+                b[int(rng.integers(0, len(b)))] ^= 1 << int(rng.integers(0, 8))
+                d = bytes(b)
+            else:
+                d = clock.encode_grant(int(rng.integers(0, 2**32)), int(rng.integers(1, 12_001)))
+            sock.sendto(d, addr)
+            if i % 200 == 199:
+                time.sleep(0.01)      # stay within the socket buffer (nothing lost, all counted)
+        with pytest.raises(socket.timeout):
+            sock.recv(100)
+        after = next(iter(c.coord.step(1).values())).step_count
+        assert after == before + 1
+        c.close()
+    finally:
+        sock.close()
+        proc.stop()
+    st = proc.stats()
+    proc.cleanup()
+    assert st["lockstep_unauth"] == n and st["lockstep_replays"] == 0
