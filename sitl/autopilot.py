@@ -45,6 +45,7 @@ from sitl.fake_vehicle import KinematicFlight
 from sitl.jsbsim_flight import JsbsimFlight
 from companion.signing import load_key, signing_timestamp
 from companion.signing_state import SigningStateFile, state_path_for
+from sitl.rate_limit import SourceRateLimiter
 
 #: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
 BASE_PORT: int = 5760
@@ -126,9 +127,8 @@ class AutopilotProcess:
         self.tracker = lsclock.GrantTracker(monotonic=lockstep_key is not None)
         #: lockstep datagrams refused: tag missing/wrong (authenticated lockstep only)
         self.ls_unauth = 0
-        #: per-source token buckets (tokens, last wall time) and what they dropped
-        self._buckets: dict[tuple[str, int], list[float]] = {}
-        self.rx_rate_dropped = 0
+        #: per-source token buckets on the MAVLink socket (realtime clock only)
+        self.rate_limiter = SourceRateLimiter(RATE_LIMIT_DGRAMS_PER_S, RATE_LIMIT_BURST, RATE_LIMIT_MAX_SOURCES)
         #: drains that stopped at DRAIN_BUDGET_S / MAX_DRAIN with datagrams possibly left
         self.drain_budget_hits = 0
         #: most datagrams decoded in one drain (the work between two physics steps)
@@ -212,20 +212,6 @@ class AutopilotProcess:
                 except OSError:
                     self.send_errors += 1
 
-    def _admit_rate(self, addr: tuple[str, int], now: float) -> bool:
-        """Token bucket of source ``addr`` (wall time ``now``, s): True if a datagram may pass."""
-        b = self._buckets.get(addr)
-        if b is None:
-            if len(self._buckets) >= RATE_LIMIT_MAX_SOURCES:
-                del self._buckets[min(self._buckets, key=lambda a: self._buckets[a][1])]
-            b = self._buckets[addr] = [RATE_LIMIT_BURST, now]
-        b[0] = min(RATE_LIMIT_BURST, b[0] + (now - b[1]) * RATE_LIMIT_DGRAMS_PER_S)
-        b[1] = now
-        if b[0] < 1.0:
-            return False
-        b[0] -= 1.0
-        return True
-
     def _drain_mavlink(self) -> None:
         """Handle the datagrams waiting on the MAVLink socket, at most MAX_DRAIN per call. Realtime
         clock: also at most DRAIN_BUDGET_S per call, so a flood cannot starve the physics loop (the
@@ -247,8 +233,7 @@ class AutopilotProcess:
             except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
                 self.send_errors += 1
                 continue
-            if limited and not self._admit_rate(addr, time.monotonic()):
-                self.rx_rate_dropped += 1
+            if limited and not self.rate_limiter.admit(addr, time.monotonic()):
                 continue
             decoded += 1
             if decoded > self.max_decoded_per_drain:
@@ -394,7 +379,7 @@ class AutopilotProcess:
             "lockstep_unauth": self.ls_unauth,
             "lockstep_replays": self.tracker.replays,
             "rcvbuf_bytes": self.rcvbuf_bytes,
-            "rx_rate_dropped": self.rx_rate_dropped,
+            "rx_rate_dropped": self.rate_limiter.dropped,
             "drain_budget_hits": self.drain_budget_hits,
             "max_steps_at_once": self.max_steps_at_once,
             "max_decoded_per_drain": self.max_decoded_per_drain,

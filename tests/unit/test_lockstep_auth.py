@@ -44,3 +44,14 @@ def test_monotonic_tracker_refuses_replays_and_reacks_repeats():
     assert t.accept(clock.Grant(1, 12000)) is None and t.replays == 1   # replay of an old grant
     assert t.accept(clock.Grant(3, 4)) == 4 and t.grants == 3
     assert clock.GrantTracker().accept(clock.Grant(1, 4)) == 4           # unauthenticated: unchanged
+
+
+def test_source_rate_limiter_bucket():
+    from sitl.rate_limit import SourceRateLimiter
+
+    r = SourceRateLimiter(rate_per_s=100.0, burst=10.0, max_sources=2)
+    assert sum(r.admit("a", 0.0) for _ in range(50)) == 10 and r.dropped == 40
+    assert r.admit("b", 0.0)                                    # other sources are not affected
+    assert sum(r.admit("a", 0.05) for _ in range(50)) == 5      # 0.05 s x 100/s refill
+    r.admit("c", 1.0)                                            # a third source evicts the oldest
+    assert len(r._buckets) == 2
