@@ -8,22 +8,27 @@ on an aircraft never imports ``sitl``: the lockstep hook reaches the companion t
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from companion import companion_proc
 from companion.signing import load_key
+from companion.usage import UsageError, UsageParser, bounded_int, report_usage_error
+from companion.lifecycle import hard_exit
 from sitl.clock import LockstepCoordinator
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="skyweave-lockstep-companion", add_help=False)
-    ap.add_argument("--lockstep-port", type=int, required=True, help="the SITL autopilot's lockstep port")
+    ap = UsageParser(prog="skyweave-lockstep-companion", add_help=False)
+    ap.add_argument("--lockstep-port", type=bounded_int(1, 65535), required=True,
+                    help="the SITL autopilot's lockstep port")
     ap.add_argument("--lockstep-host", default="127.0.0.1")
     ap.add_argument("--lockstep-key", type=Path, default=None,
                     help="authenticate GRANT/DONE with this run key (sitl/clock.py, version 2)")
-    ns, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    try:
+        ns, rest = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    except UsageError as exc:
+        return report_usage_error(exc)
     addr = (ns.lockstep_host, ns.lockstep_port)
     key = load_key(ns.lockstep_key) if ns.lockstep_key is not None else None
     return companion_proc.main(rest, step_clock_factory=lambda timeout_s: LockstepCoordinator(
@@ -31,4 +36,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    hard_exit(main())

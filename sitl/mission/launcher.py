@@ -11,26 +11,32 @@ Starts, as OS processes: one SITL autopilot (``sitl.autopilot``, JSBSim) and one
   same mission, whatever the machine's load.
 * realtime: TICK(k) at wall time ``k * dt``; the autopilots run on the wall clock.
 
-Stops cleanly on Ctrl-C / SIGTERM or when the world, the MUAV or the launcher's clock fails
-(every child runs in its own process group and is terminated, then killed; children also
-exit when the launcher's pid disappears). A lost companion or autopilot is a lost UAV: the
-MUAV reallocates the VFTs and the mission goes on (``--stop-on-uav-loss`` to stop instead).
+Stops cleanly on Ctrl-C / SIGTERM or when the world, the MUAV or the launcher's clock fails:
+every child runs in its own process group and gets SIGTERM, then :data:`STOP_GRACE_S` to save
+its record, log and tlog, then SIGKILL; children also die with the launcher
+(``PR_SET_PDEATHSIG`` + the ``--parent-pid`` watchdog). A child that fails is reported at once
+with the last line of its output. A lost companion or autopilot is a lost UAV: the MUAV
+reallocates the VFTs and the mission goes on (``--stop-on-uav-loss`` to stop instead).
+``skyweave mission merge RUN`` re-merges a run folder afterwards (:mod:`sitl.mission.run_folder`).
 
-Run folder (``--out``, default ``out/mission/<scenario>-<UTC time>``)::
+Run folder (``--out``, default ``out/mission/<scenario>-<UTC time>``; an existing non-empty one
+is refused unless ``--overwrite``)::
 
     mission.npz / mission.json   the mission record (see :func:`load_run`)
-    summary.json                 collision, following error, events, eps_P, timings
+    summary.json                 status, parts (complete / partial / missing), collision, following error, ...
+    launch.json                  the scenario arguments of the run (for ``mission merge``)
+    world/muav/uav<id>.*         the process records (:mod:`companion.recorder`: chunks while flying)
     uav<id>.tlog                 per-UAV MAVLink telemetry (mavlogdump.py readable)
     plots/*.png                  3-D trajectories, following error, obstacle error / eps_P, distances
-    logs/*.log                   every process's output; world/muav/uav<id>.{npz,json} raw parts
+    logs/*.log                   every process's output
 """
 
 from __future__ import annotations
 
 import argparse
 import atexit
-import dataclasses
 import json
+import logging
 import math
 import os
 import signal
@@ -42,6 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion import seeds
+from companion.constants import PHYSICS_RATE_HZ
 from companion.mesh import codec
 from companion.mesh.keys import Keys
 from companion.mesh.security import tls_endpoint, write_mission_security
@@ -56,19 +64,49 @@ from companion.scenario import (  # noqa: F401  (MAX_UAVS: re-exported for tests
     MAX_UAVS,
     prepare_scenario,
 )
-from companion.signing import key_path, load_key, write_keys
-from sitl.mission.security_defaults import decide, log_warnings, to_tls, write_lockstep_key
-from sitl.client import free_udp_pairs
+from companion.envelope import load_envelope
+from companion.pipeline.track import MIN_REPORTS
 from companion.mesh.lockstep import LAUNCHER_DONE_WAIT_S, missing_dones
+from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull
+from companion.signing import key_path, load_key, write_keys
+from companion.usage import UsageError, UsageParser, add_log_level_arg, guarded, setup_logging
+from sitl.client import free_udp_pairs
+from sitl.mission.security_defaults import decide, log_warnings, to_tls, write_lockstep_key
+from sitl.mission.mesh_record import write_run
+from sitl.mission.preflight import preflight
+from sitl.mission.run_folder import (
+    RunFolderError,
+    merge_main,
+    prepare_run_dir,
+    release_space,
+    reserve_space,
+    write_launch,
+)
+from sitl.mission.status import exit_code
+
+log = logging.getLogger("skyweave.mission")
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-SITL_RATE_HZ: float = 120.0
+SITL_RATE_HZ: float = PHYSICS_RATE_HZ
+#: Stop: wall seconds each child has, after SIGTERM, to save its record, log and tlog before SIGKILL
+#: (a child's own loop is interrupted after companion.constants.PROCESS_STOP_GRACE_S).
+STOP_GRACE_S: float = 15.0
+#: A child's failure is blamed on a full disk when less than this is free in the run folder, bytes.
+LOW_DISK_BYTES: int = 1 << 20
 STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0", "SR_GPS_RAW=0", "SR_SYS_STATUS=0",
            "SR_SYSTEM_TIME=0"]
 
 
 class MissionFailed(RuntimeError):
-    pass
+    """The mission stopped; ``child``: ``{name, returncode, reason, when}`` when a child failed."""
+
+    def __init__(self, msg: str, child: dict | None = None) -> None:
+        super().__init__(msg)
+        self.child = child
+
+
+class UavLostStop(MissionFailed):
+    """``--stop-on-uav-loss``: a UAV was lost and the mission stopped (status ``uav-lost``)."""
 
 
 @dataclass
@@ -102,15 +140,23 @@ class Child:
         except OSError:
             return ""
 
+    def reason(self) -> str:
+        """The last non-empty line of the child's output (its one-line ``error: ...`` cause)."""
+        lines = [ln.strip() for ln in self.tail(4000).splitlines() if ln.strip()]
+        return lines[-1] if lines else "(no output)"
+
 
 @dataclass
 class Processes:
     children: list[Child] = field(default_factory=list)
 
-    def stop_all(self, grace_s: float = 5.0) -> None:
+    def stop_all(self, grace_s: float = STOP_GRACE_S) -> dict:
+        """SIGTERM every child, give them ``grace_s`` together to save, SIGKILL the rest. Returns
+        ``{"grace_s", "killed": [names that had to be killed], "exit_codes": {name: code}}``."""
         for c in self.children:
             c.signal(signal.SIGTERM)
         end = time.monotonic() + grace_s
+        killed = []
         for c in self.children:
             if c.proc is None:
                 continue
@@ -118,18 +164,35 @@ class Processes:
                 c.proc.wait(max(end - time.monotonic(), 0.05))
             except subprocess.TimeoutExpired:
                 c.signal(signal.SIGKILL)
-                c.proc.wait(5.0)
+                killed.append(c.name)
+                try:
+                    c.proc.wait(5.0)
+                except subprocess.TimeoutExpired:
+                    pass
             if c._fh is not None:
                 c._fh.close()
                 c._fh = None
+        return {"grace_s": grace_s, "killed": killed,
+                "exit_codes": {c.name: c.proc.returncode for c in self.children if c.proc is not None}}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="skyweave mission run", description=__doc__.split("\n\n")[0])
+    ap = UsageParser(prog="skyweave mission run", description=__doc__.split("\n\n")[0],
+                     epilog="exit status: 0 ok, 1 failed, 2 usage error, 3 collision, 4 uav-lost, 5 ground-impact, "
+                            "130 interrupted (docs/mission.md)")
     ap.add_argument("scenario", nargs="?", default="fixedwing",
                     help="scenario name (companion/scenarios/*.toml) or TOML path (default %(default)s)")
     ap.add_argument("--out", type=Path, default=None, help="run folder (default out/mission/<scenario>-<time>)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="reuse an existing --out folder: remove the previous run's files first")
+    ap.add_argument("--record-chunk", type=int, default=DEFAULT_CHUNK_ROWS, metavar="N",
+                    help="each process writes its record in chunks of N cycles (default %(default)s)")
+    ap.add_argument("--kill", action="append", default=[], metavar="NAME@T",
+                    help="test: SIGKILL the child NAME (world, muav, sitl<id>, companion<id>) at mission time T s")
     ap.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--model", choices=("jsbsim", "kinematic"), default="jsbsim",
+                    help="the autopilots' flight model: JSBSim (default) or the kinematic test stand-in "
+                         "(sitl.fake_vehicle: fast, deterministic; not the aircraft)")
     ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds of the scenario")
     ap.add_argument("--dt", type=float, default=None, help="override the guidance period dt_s (s)")
     ap.add_argument("--uavs", type=int, default=None, help="fly the first N UAVs of the scenario (more: copies further back)")
@@ -152,6 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--kill-companion", default=None, metavar="UID@T",
                     help="test: SIGKILL companion UID at mission time T s (a lost UAV)")
     ap.add_argument("--stop-on-uav-loss", action="store_true", help="stop the mission when a UAV is lost")
+    ap.add_argument("--allow-unobservable", action="store_true",
+                    help=f"fly fewer than {MIN_REPORTS} UAVs although the scenario has obstacles (fusion cannot "
+                         "fix them: they are never tracked or avoided); default: refused")
+    add_log_level_arg(ap)
     ap.add_argument("--signing", action="store_true",
                     help="MAVLink 2 signing between each companion and its autopilot with fresh per-UAV keys "
                          "(written to RUN/keys/uav<I>.key, I = SITL instance) and the lockstep protocol "
@@ -179,11 +246,24 @@ def _heading_deg(vel) -> float:
 
 def run(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-
+    setup_logging(args.log_level)
     scn = prepare_scenario(args)
+    for warning in preflight(scn, load_envelope(), allow_unobservable=args.allow_unobservable):
+        log.warning(warning)
+    kill_uid, kill_t = _kill_spec(args.kill_companion, scn)
+    if args.no_router and not args.connect:
+        raise UsageError("--no-router", "needs --connect ENDPOINT")
+    if args.secure and args.no_router:
+        raise UsageError("--secure", "makes the embedded router's credentials: it cannot be used with --no-router")
+    if args.no_signing and (args.signing or args.signing_keys is not None):
+        raise UsageError("--no-signing", "contradicts --signing / --signing-keys")
+    if args.secure and args.no_secure:
+        raise UsageError("--no-secure", "contradicts --secure")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     run_dir = Path(args.out) if args.out else REPO_ROOT / "out" / "mission" / f"{scn.name}-{stamp}"
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if args.record_chunk < 1:
+        raise RunFolderError("--record-chunk", f"{args.record_chunk} must be >= 1")
+    prepare_run_dir(run_dir, args.overwrite)
     (run_dir / "logs").mkdir(exist_ok=True)
     overrides = []
     for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs), ("--dt", args.dt),
@@ -191,15 +271,14 @@ def run(argv: list[str] | None = None) -> dict:
         if v is not None:
             overrides += [flag, str(v)]
     mission = args.mission or f"r{os.getpid()}"
+    write_launch(run_dir, args, {"clock": args.clock, "mission": mission, "launcher_pid": os.getpid(),
+                                 "model": args.model, "record_chunk": args.record_chunk})
+    reserve = reserve_space(run_dir)        # freed before the summary: a full disk still gets one
     keys = Keys(mission)
     port = args.port or free_tcp_port()
     listen = args.listen or [router_endpoint(port)]
     connect = args.connect or ([router_endpoint(port)] if not args.listen else
                                [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
-    if args.no_router and not args.connect:
-        raise ValueError("--no-router needs --connect")
-    if args.no_signing and (args.signing or args.signing_keys is not None):
-        raise ValueError("--no-signing contradicts --signing / --signing-keys")
     plan = decide(no_signing=args.no_signing, secure=args.secure, no_secure=args.no_secure,
                   endpoints=list(listen) + list(connect))
     log_warnings(plan)
@@ -208,8 +287,8 @@ def run(argv: list[str] | None = None) -> dict:
         args.listen, args.connect = [to_tls(e) for e in args.listen], [to_tls(e) for e in args.connect]
 
         if args.no_router:
-            raise ValueError("--secure (the default for a non-loopback mesh; --no-secure keeps it open) makes the "
-                             "embedded router's credentials: it cannot be used with --no-router")
+            raise UsageError("--connect", "not loopback, so --secure is on (--no-secure keeps it open), and "
+                             "--secure cannot be used with --no-router")
         listen = args.listen or [tls_endpoint(port)]
         connect = args.connect or ([tls_endpoint(port)] if not args.listen else
                                    [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
@@ -237,7 +316,8 @@ def run(argv: list[str] | None = None) -> dict:
                MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     py = sys.executable
     common = ["--scenario", str(args.scenario), *overrides, "--mission", mission, "--clock", args.clock, "--run-dir", str(run_dir),
-              "--parent-pid", str(os.getpid())] + sum((["--connect", c] for c in connect), [])
+              "--parent-pid", str(os.getpid()), "--log-level", args.log_level,
+              "--record-chunk", str(args.record_chunk)] + sum((["--connect", c] for c in connect), [])
     procs = Processes()
     key_dir = None
     lockstep_key = None
@@ -257,10 +337,11 @@ def run(argv: list[str] | None = None) -> dict:
     for i, u in enumerate(scn.uavs):
         p = pairs[i]
         sitl = [py, "-m", "sitl.autopilot", "--instance", str(i), "--port", str(p), "--lockstep-port", str(p + 1),
-                "--clock", args.clock, "--model", "jsbsim", "--position", *map(str, u.start_enu_m),
+                "--clock", args.clock, "--model", args.model, "--position", *map(str, u.start_enu_m),
                 "--heading-deg", str(_heading_deg(u.start_vel_enu_mps)),
                 "--airspeed", str(float(np.linalg.norm(u.start_vel_enu_mps))), "--armed", "--mode", "GUIDED",
-                "--seed", str(scn.seed + i), "--idle-timeout", "120", "--parent-pid", str(os.getpid())]
+                "--seed", str(seeds.child_seed(scn.seed, "sitl", u.uav_id)), "--idle-timeout", "120",
+                "--parent-pid", str(os.getpid()), "--log-level", args.log_level]
         sitl += sum((["--param", s] for s in STREAMS), [])
         if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
             sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
@@ -296,8 +377,8 @@ def run(argv: list[str] | None = None) -> dict:
 
     if args.attach:
         procs.children = []
-        print(f"attach: mission {mission!r}, router {listen}, waiting for companions {list(scn.uav_ids)}, world, MUAV",
-              file=sys.stderr)
+        log.info("attach: mission %r, router %s, waiting for companions %s, world, MUAV", mission, listen,
+                 list(scn.uav_ids))
     stopping = {"flag": False}
 
     def _sig(signum, frame):
@@ -305,13 +386,17 @@ def run(argv: list[str] | None = None) -> dict:
 
     old = {s: signal.signal(s, _sig) for s in (signal.SIGINT, signal.SIGTERM)}
     atexit.register(procs.stop_all)
-    kill_uid, kill_t = None, None
-    if args.kill_companion:
-        a, _, b = args.kill_companion.partition("@")
-        kill_uid, kill_t = int(a), float(b)
+    kills = []                          # --kill NAME@T: [(T, child)]
+    for item in args.kill:
+        nm, _, tt = item.partition("@")
+        ch = next((c for c in procs.children if c.name == nm), None)
+        if ch is None or not tt:
+            raise RunFolderError("--kill", f"{item!r}: NAME@T with NAME one of {[c.name for c in procs.children]}")
+        kills.append((float(tt), ch))
+    kill_log: list[dict] = []
     t_wall0 = time.perf_counter()
-    info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "uavs": len(scn.uavs),
-                  "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
+    info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "model": args.model,
+                  "uavs": len(scn.uavs), "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
                   "secure": msec is not None, "signing": key_dir is not None,
                   "lockstep_auth": lockstep_key is not None}
     lost: set[int] = set()
@@ -359,6 +444,11 @@ def run(argv: list[str] | None = None) -> dict:
                 ch = next(c for c in procs.children if c.role == "companion" and c.uav_id == kill_uid)
                 ch.signal(signal.SIGKILL)
                 kill_info = {"uav_id": kill_uid, "time_s": t, "wall_monotonic": time.monotonic()}
+            for kt, ch in kills:
+                if t >= kt and not any(e["name"] == ch.name for e in kill_log):
+                    ch.signal(signal.SIGKILL)
+                    kill_log.append({"name": ch.name, "time_s": t, "cycle": k})
+                    info["kills"] = kill_log
             if args.clock == "realtime":
                 delay = t_fly0 + t - time.perf_counter()
                 if delay > 0:
@@ -412,10 +502,15 @@ def run(argv: list[str] | None = None) -> dict:
                     pass
     except KeyboardInterrupt:
         status = "interrupted"
+    except UavLostStop as exc:
+        status = "uav-lost"
+        log.warning("--stop-on-uav-loss: %s", exc)
     except MissionFailed as exc:
         status = f"failed: {exc}"
+        if exc.child is not None:
+            info["failed_child"] = exc.child
     finally:
-        procs.stop_all()
+        info["stop"] = procs.stop_all()
         for s, h in old.items():
             signal.signal(s, h)
         presence_events = [(e[1], e[2], e[3], e[0]) for e in presence.events]
@@ -426,10 +521,35 @@ def run(argv: list[str] | None = None) -> dict:
     info["lost_uavs"] = sorted(lost)
     info["presence_events"] = presence_events
     info["wall_s"] = time.perf_counter() - t_wall0
-    from sitl.mission.mesh_record import write_run
-
+    release_space(reserve)
     summary = write_run(run_dir, scn, info, plots=not args.no_plots)
     return summary
+
+
+def _child_failed(c: Child, when: str) -> MissionFailed:
+    """The failure of child ``c``: its name, exit status and the last line of its output (reported at
+    once: the launcher polls its children every 0.05 s at start-up and 0.2 s in flight)."""
+    try:
+        latency = time.time() - c.log.stat().st_mtime    # since the child's last output (its error line)
+    except OSError:
+        latency = None
+    rc = c.proc.returncode
+    reason = f"killed by {signal.Signals(-rc).name}" if rc < 0 and -rc in signal.valid_signals() else c.reason()
+    free = free_bytes(c.log.parent)
+    if free is not None and free < LOW_DISK_BYTES:      # row 6: the child could not even log why
+        reason = f"{reason} (the run folder's file system is full: {free} bytes free)"
+    info = {"name": c.name, "returncode": c.proc.returncode, "reason": reason, "when": when,
+            "detect_latency_s": latency}
+    return MissionFailed(f"{c.name} exited with {c.proc.returncode} {when}: {reason}", child=info)
+
+
+def free_bytes(path: Path) -> int | None:
+    """Bytes free to an unprivileged writer on ``path``'s file system (None: unknown)."""
+    try:
+        st = os.statvfs(path)
+    except OSError:
+        return None
+    return st.f_bavail * st.f_frsize
 
 
 def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
@@ -437,27 +557,60 @@ def _check_children(procs: Processes, lost: set, args, scn, presence) -> None:
         if c.proc is None or c.proc.poll() is None:
             continue
         if c.role in ("world", "muav") or presence is None:     # presence None: start-up, every exit fails
-            raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+            raise _child_failed(c, "at start-up" if presence is None else "in flight")
         if c.uav_id in lost:
             continue
         lost.add(c.uav_id)
         if args.stop_on_uav_loss:
-            raise MissionFailed(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+            f = _child_failed(c, "in flight")
+            raise UavLostStop(str(f), child=f.child)
         for o in procs.children:            # a UAV is its autopilot + companion: take both down
             if o.uav_id == c.uav_id and o.role in ("sitl", "companion"):
                 o.signal(signal.SIGKILL)
         if len(lost) >= len(scn.uavs):
-            raise MissionFailed("every UAV is lost")
+            last = _child_failed(c, "in flight")
+            raise MissionFailed(f"every UAV is lost (last: {last})", child=last.child)
+
+
+def _kill_spec(text: str | None, scn) -> tuple[int | None, float | None]:
+    """``--kill-companion UID@T`` -> ``(UID, T)`` (a UAV of the scenario, 0 <= T s)."""
+    if not text:
+        return None, None
+    a, _, b = text.partition("@")
+    try:
+        uid, t = int(a), float(b)
+    except ValueError:
+        raise UsageError("--kill-companion", f"expected UID@T (e.g. 3@4.5), got {text!r}") from None
+    if uid not in scn.uav_ids or not (math.isfinite(t) and t >= 0.0):
+        raise UsageError("--kill-companion", f"UID must be one of {list(scn.uav_ids)} and T >= 0 s, got {text!r}")
+    return uid, t
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``skyweave mission run``: prints the summary's headline (JSON) on stdout; the exit status is
+    :func:`sitl.mission.status.exit_code` of its status (a usage error: one line on stderr, 2)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "merge":
+        return merge_main(argv[1:])
     if argv and argv[0] == "run":
         argv = argv[1:]
-    summary = run(argv)
-    print(json.dumps({k: summary[k] for k in ("status", "run_dir", "collision", "following_error_mean_m",
-                                              "real_time_factor") if k in summary}, indent=1))
-    return 0 if summary.get("status") == "ok" else 1
+
+    def body() -> int:
+        try:
+            summary = run(argv)
+        except RunFolderError as exc:
+            raise UsageError(exc.field, exc.problem) from None
+        except DiskFull as exc:     # the summary could not be written: the folder keeps the last valid one
+            raise UsageError("--out", str(exc)) from None
+        return _report(summary)
+
+    return guarded(body)
+
+
+def _report(summary: dict) -> int:
+    sys.stdout.write(json.dumps({k: summary[k] for k in ("status", "run_dir", "collision", "following_error_mean_m",
+                                                         "real_time_factor") if k in summary}, indent=1) + "\n")
+    return exit_code(summary.get("status"))
 
 
 if __name__ == "__main__":

@@ -16,6 +16,13 @@ NaN where a UAV was absent (lost) or an obstacle inactive / untracked:
 ``obstacle_eps_p_m``       [T, O]           eq. (56) of the track's covariance, m
 ``obstacle_error_m``       [T, O]           ``|estimate - truth|``, m
 ``obstacle_dist_m``        [T, O, P]        UAV-obstacle distance at the cycle (world), m
+``vft_ahead_enu_m``        [T, P, 3]        VFTS AHEAD the MUAV sent (the follower's look-ahead target)
+``vft_plan_enu_m``         [T, P, 3]        VFTS PLAN the MUAV sent (for ``t + sensing period``; NaN
+                                            on cycles without sensing)
+``vfeo_triggered``         [T] bool         the PLAN of this cycle is VFEO's (not the nominal VFTs)
+``track_state_enu``        [T, O, 6]        OBSTACLES: each track's state (ENU m, m/s) as sent
+``track_cov``              [T, O, 6, 6]     its covariance (m^2, m^2/s, m^2/s^2) as sent
+``track_last_fix_s``       [T, O]           its last fix time, s
 ``v_cmd_enu_mps``          [T, P, 3]        each companion's velocity command (after N-HSF)
 ``accel_cmd_enu_mps2``     [T, P, 3]        its acceleration command (eq. 7-9 input)
 ``roll_sp_rad`` ...        [T, P]           SET_ATTITUDE_TARGET roll / pitch / thrust sent
@@ -44,6 +51,8 @@ import numpy as np
 
 from companion.faults import FaultEvent, FaultKind
 from companion.mesh.lockstep import absence_summary
+from sitl.mission.status import final_status
+from companion.recorder import COMPLETE, MISSING, DiskFull, atomic_savez, atomic_write_text, load_part
 
 COMPANION_FIELDS = ("v_cmd_enu_mps", "accel_cmd_enu_mps2", "roll_sp_rad", "pitch_sp_rad", "thrust_sp", "avoid_active")
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
@@ -92,15 +101,16 @@ def fault_counts(faults: list[dict]) -> dict[str, int]:
     return dict(sorted(out.items()))
 
 
-def _load(p: Path) -> dict:
-    if not p.exists():
-        return {}
-    with np.load(p, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
 def _json(p: Path) -> dict:
-    return json.loads(p.read_text()) if p.exists() else {}
+    try:
+        return json.loads(p.read_text()) if p.exists() else {}
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def part_names(scn) -> list[str]:
+    """The process records a run of ``scn`` has: ``world``, ``muav``, ``uav<id>`` per UAV."""
+    return ["world", "muav"] + [f"uav{u}" for u in scn.uav_ids]
 
 
 def _rows_at(time_s: np.ndarray, part_time_s: np.ndarray, tol_s: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -114,8 +124,12 @@ def _rows_at(time_s: np.ndarray, part_time_s: np.ndarray, tol_s: float = 1e-6) -
 
 
 def merge(run_dir: Path, scn, info: dict) -> MissionRun:
+    """Merge the process records of a run folder (complete, or the chunks a killed process left:
+    :func:`companion.recorder.load_part`) into ``mission.npz`` / ``mission.json`` (atomic).
+    ``meta["parts"]``: ``{name: complete | partial | missing}``; ``meta["part_rows"]``: rows each had."""
     d = Path(run_dir)
-    world, muav = _load(d / "world.npz"), _load(d / "muav.npz")
+    loaded = {name: load_part(d, name) for name in part_names(scn)}
+    world, muav = loaded["world"].arrays, loaded["muav"].arrays
     T = len(world.get("time_s", []))
     P, O = len(scn.uav_ids), len(scn.obstacles)
     a: dict[str, np.ndarray] = {"time_s": np.asarray(world.get("time_s", np.zeros(0)), dtype=np.float64),
@@ -127,11 +141,16 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
     # its rows are placed by their time, not by their index
     rows, keep = _rows_at(a["time_s"], muav.get("time_s", np.zeros(0)))
     for k, shape in (("vft_enu_m", (P, 3)), ("following_error_m", (P,)), ("obstacle_est_enu_m", (O, 3)),
-                     ("obstacle_eps_p_m", (O,))):
+                     ("obstacle_eps_p_m", (O,)), ("vft_ahead_enu_m", (P, 3)), ("vft_plan_enu_m", (P, 3)),
+                     ("track_state_enu", (O, 6)), ("track_cov", (O, 6, 6)), ("track_last_fix_s", (O,))):
         x = np.full((T,) + shape, np.nan)
-        if keep.any():
+        if keep.any() and k in muav:
             x[rows[keep]] = muav[k][keep]
         a[k] = x
+    vt = np.zeros(T, dtype=bool)
+    if keep.any() and "vfeo_triggered" in muav:
+        vt[rows[keep]] = muav["vfeo_triggered"][keep]
+    a["vfeo_triggered"] = vt
     pres = np.zeros((T, P), dtype=bool)
     if keep.any():
         pres[rows[keep]] = muav["present"][keep]
@@ -143,14 +162,14 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
         a["following_error_m"] = np.linalg.norm(a["vft_enu_m"] - a["uav_pos_enu_m"], axis=2)
     events, mesh, faults, autopilots = [], {}, [], {}
     for name in ("world", "muav"):
-        j = _json(d / f"{name}.json")
+        j = loaded[name].meta
         events += j.get("events", [])
         mesh[name] = j.get("mesh", {})
         faults += j.get("faults", [])
     for f in COMPANION_FIELDS:
         sample = None
         for u in scn.uav_ids:
-            c = _load(d / f"uav{u}.npz")
+            c = loaded[f"uav{u}"].arrays
             if f in c and len(c[f]):
                 sample = c[f]
                 break
@@ -158,8 +177,8 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
         dtype = bool if f == "avoid_active" else np.float64
         a[f] = np.full((T, P) + shape, False if dtype is bool else np.nan, dtype=dtype)
     for i, u in enumerate(scn.uav_ids):
-        c = _load(d / f"uav{u}.npz")
-        j = _json(d / f"uav{u}.json")
+        c = loaded[f"uav{u}"].arrays
+        j = loaded[f"uav{u}"].meta
         events += j.get("events", [])
         mesh[f"uav{u}"] = j.get("mesh", {})
         faults += j.get("faults", [])
@@ -173,10 +192,15 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
             a[f][:n, i] = c[f][:n]
     events.sort(key=lambda e: (e.get("time_s", 0.0), e.get("kind", "")))
     faults.sort(key=lambda e: (e["time_s"], e["link"], e["seq"], e["kind"]))
+    parts = {name: p.state for name, p in loaded.items()}
     meta = {"info": info, "events": events, "mesh": mesh, "scenario": scn.name, "seed": scn.seed,
-            "faults": faults, "autopilots": autopilots}
-    np.savez_compressed(d / "mission.npz", **a)
-    (d / "mission.json").write_text(json.dumps(meta, indent=1, default=_jsonable))
+            "faults": faults, "autopilots": autopilots, "parts": parts,
+            "part_rows": {name: p.rows for name, p in loaded.items()}}
+    try:
+        atomic_savez(d / "mission.npz", a, compressed=True)
+        atomic_write_text(d / "mission.json", json.dumps(meta, indent=1, default=_jsonable))
+    except DiskFull as exc:     # row 6: the summary (small) still gets its chance; the status says why
+        meta["write_error"] = str(exc)
     return MissionRun(a, meta)
 
 
@@ -236,7 +260,7 @@ def summarize(run: MissionRun, scn) -> dict:
         v = dd[:, iu[0], iu[1]]
         inter = float(np.nanmin(v)) if np.isfinite(v).any() else None
     return {
-        "status": info.get("status"), "run_dir": info.get("run_dir"), "scenario": scn.name, "seed": scn.seed,
+        "status": final_status(info.get("status"), d["events"], info.get("lost_uavs", [])), "run_dir": info.get("run_dir"), "scenario": scn.name, "seed": scn.seed,
         "clock": info.get("clock"), "uavs": len(scn.uav_ids), "cycles": T, "duration_s": scn.duration_s,
         "collision": bool(collisions), "collisions": collisions, "min_obstacle_distance_m": min_obs,
         "min_inter_uav_distance_m": inter,
@@ -252,6 +276,11 @@ def summarize(run: MissionRun, scn) -> dict:
         "mesh_absent": {k: absence_summary(v) for k, v in d["mesh"].items()},     # issue 11 item 3
         "faults": fault_counts(d.get("faults", [])),
         "failsafe_events": [e for e in d["events"] if e["kind"] in FAILSAFE_EVENT_KINDS],
+        # issue 11.4: which process records exist; metrics from incomplete ones are marked partial
+        "parts": d.get("parts", {}), "part_rows": d.get("part_rows", {}),
+        "partial": any(v != COMPLETE for v in d.get("parts", {}).values()),
+        "missing_parts": sorted(k for k, v in d.get("parts", {}).items() if v == MISSING),
+        "stop": info.get("stop"), "failed_child": info.get("failed_child"),
     }
 
 
@@ -316,10 +345,14 @@ def write_run(run_dir: Path, scn, info: dict, *, plots: bool = True) -> dict:
         warnings.simplefilter("ignore", RuntimeWarning)
         run = merge(run_dir, scn, info)
         summary = summarize(run, scn)
+        if run.meta.get("write_error"):
+            summary["status"] = f"failed: {run.meta['write_error']}"
+            summary["write_error"] = run.meta["write_error"]
+            plots = False
         if plots and len(run.arrays["time_s"]):
             try:
                 make_plots(run, Path(run_dir) / "plots")
             except Exception as exc:            # plots never fail a mission
                 summary["plot_error"] = str(exc)
-    (Path(run_dir) / "summary.json").write_text(json.dumps(summary, indent=1, default=_jsonable))
+    atomic_write_text(Path(run_dir) / "summary.json", json.dumps(summary, indent=1, default=_jsonable))
     return summary
