@@ -9,6 +9,9 @@ import numpy as np
 
 from companion.records import FormationTargets, ObstacleEstimate, RangeDopplerReport
 
+#: Authority states a STATE message carries (companion.authority), wire codes = index.
+AUTHORITY_CODES: tuple[str, ...] = ("engaged", "standby", "suspended", "released")
+
 @dataclass(frozen=True)
 class StateMsg:
     """A UAV's navigation state (ENU m, m/s; attitude rad, NED heading; airspeed m/s)."""
@@ -22,6 +25,15 @@ class StateMsg:
     pitch_rad: float = 0.0
     yaw_rad: float = 0.0
     airspeed_mps: float = 0.0
+    #: issue 12: the companion's authority over its autopilot (AUTHORITY_CODES); the MUAV takes a
+    #: ``released`` UAV out of the formation, the others deconflict against it
+    authority: str = "engaged"
+
+    @property
+    def in_formation(self) -> bool:
+        """Keeps its VFT: not released (standby: about to engage, e.g. the first cycles of a SITL
+        mission; suspended: retaking its mode after the autopilot's timeout fallback)."""
+        return self.authority != "released"
 
 
 @dataclass(frozen=True)
