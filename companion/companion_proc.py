@@ -82,6 +82,9 @@ from companion.signing import load_key
 from companion.usage import UsageError, UsageParser, guarded
 
 
+_LOG = logging.getLogger("skyweave.companion")
+
+
 def _load_signing_key(path: str | None) -> bytes | None:
     """The MAVLink signing key of ``--signing-key`` (None: signing off)."""
     return None if path is None else load_key(path)
@@ -151,6 +154,11 @@ class Companion(MeshProcess):
                                                        "thrust_sp", "avoid_active", "airspeed_mps",
                                                        "setpoint_sent")}
         self.n_setpoints = 0
+        if args.signing_key is None:            # issue 13 item 1: an unsigned link is never silent
+            _LOG.warning("UAV %d: the autopilot link %s is UNSIGNED (no --signing-key): any process that "
+                         "can reach it can arm, disarm or command the autopilot", self.uid, args.mavlink)
+            self.events.append({"kind": "autopilot-link-unsigned", "time_s": 0.0, "uav_id": self.uid,
+                                "link": str(args.mavlink)})
         self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
         # issue 8: link impairments of the MAVLink link (set up at the first tick) and the failsafes

@@ -45,7 +45,9 @@ from sitl.fake_vehicle import KinematicFlight
 from sitl.jsbsim_flight import JsbsimFlight
 from companion.lifecycle import set_pdeathsig
 from companion.signing import load_key, signing_timestamp
+from companion.signing_state import SigningStateFile, state_path_for
 from companion.usage import UsageError, UsageParser, add_log_level_arg, bounded_int, guarded, setup_logging
+from sitl.rate_limit import SourceRateLimiter
 
 #: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
 BASE_PORT: int = 5760
@@ -58,10 +60,21 @@ MAX_PEERS: int = 8
 MAX_BATCH_BYTES: int = 1400
 #: Generation-0 threshold of the garbage collector in the process (default 700).
 GC_THRESHOLD_GEN0: int = 100_000
-#: Receive buffer asked for on the MAVLink socket.
-RCVBUF_BYTES: int = 1 << 20
+#: Receive buffer asked for on the MAVLink socket (issue 13 item 7: a 5000-datagram burst of
+#: small frames fits; the kernel caps it at net.core.rmem_max, stats() reports what it granted).
+RCVBUF_BYTES: int = 4 << 20
 #: Most datagrams handled per socket drain.
 MAX_DRAIN: int = 5000
+#: Wall-time budget of one drain of the MAVLink socket, s: the rest of a burst waits for the
+#: next drain, so physics and telemetry keep their rate under a flood (realtime clock only).
+DRAIN_BUDGET_S: float = 0.005
+#: Per-source rate limit on the MAVLink socket: token bucket of RATE_LIMIT_BURST datagrams refilled
+#: at RATE_LIMIT_DGRAMS_PER_S (wall time); datagrams over it are read and dropped undecoded (counted
+#: in ``rx_rate_dropped``; realtime clock only). A companion sends a few datagrams per cycle, far below.
+RATE_LIMIT_DGRAMS_PER_S: float = 500.0
+RATE_LIMIT_BURST: float = 200.0
+#: Most sources tracked by the rate limiter (oldest forgotten first).
+RATE_LIMIT_MAX_SOURCES: int = 64
 #: Largest UDP datagram read.
 MAX_DATAGRAM: int = 65535
 #: Replies sent to every peer, not only to the one that asked.
@@ -94,8 +107,10 @@ class AutopilotProcess:
     def __init__(self, flight: FlightModel, surface: AutopilotSurface, *, mav_port: int,
                  lockstep_port: int | None = None, speed: float = 1.0, host: str = "127.0.0.1",
                  outs: list[tuple[str, int]] | None = None, idle_timeout_s: float = 600.0,
-                 duration_s: float | None = None, batch: bool = True) -> None:
+                 duration_s: float | None = None, batch: bool = True,
+                 lockstep_key: bytes | None = None) -> None:
         self.batch = bool(batch)
+        self.lockstep_key = lockstep_key
         self.flight = flight
         self.surface = surface
         surface.observe(flight.state())
@@ -108,12 +123,30 @@ class AutopilotProcess:
             self.mav_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         except OSError:
             pass
+        #: receive buffer the kernel granted (Linux reports twice the usable size), bytes
+        self.rcvbuf_bytes = self.mav_sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
         self.mav_sock.bind((host, mav_port))
         self.mav_sock.setblocking(False)
         self.ls_sock = None
-        self.tracker = lsclock.GrantTracker()
+        self.tracker = lsclock.GrantTracker(monotonic=lockstep_key is not None)
+        #: lockstep datagrams refused: tag missing/wrong (authenticated lockstep only)
+        self.ls_unauth = 0
+        #: per-source token buckets on the MAVLink socket (realtime clock only)
+        self.rate_limiter = SourceRateLimiter(RATE_LIMIT_DGRAMS_PER_S, RATE_LIMIT_BURST, RATE_LIMIT_MAX_SOURCES)
+        #: drains that stopped at DRAIN_BUDGET_S / MAX_DRAIN with datagrams possibly left
+        self.drain_budget_hits = 0
+        #: most datagrams decoded in one drain (the work between two physics steps)
+        self.max_decoded_per_drain = 0
+        #: most physics steps run in one go (realtime: a pause in steps = this - 1)
+        self.max_steps_at_once = 0
+        #: signing state file (timestamps persisted across restarts), set by main()
+        self.signing_state: SigningStateFile | None = None
         if lockstep_port is not None:
             self.ls_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:   # a flood of forged grants is read and counted, not lost before the real one
+                self.ls_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+            except OSError:
+                pass
             self.ls_sock.bind((host, lockstep_port))
             self.ls_sock.setblocking(False)
             self.clock = None
@@ -189,9 +222,19 @@ class AutopilotProcess:
                     self.send_errors += 1
 
     def _drain_mavlink(self) -> None:
-        """Handle the datagrams waiting on the MAVLink socket (at most MAX_DRAIN per call, so a
-        flood cannot starve the physics loop; the rest waits for the next call)."""
-        for _ in range(MAX_DRAIN):
+        """Handle the datagrams waiting on the MAVLink socket, at most MAX_DRAIN per call. Realtime
+        clock: also at most DRAIN_BUDGET_S per call, so a flood cannot starve the physics loop (the
+        rest waits for the next call), and a source over its rate limit is read and dropped undecoded
+        (``rx_rate_dropped``). Lockstep: neither (physics waits for grants, so a flood slows the
+        mission in wall time only, and every input sent before a grant applies to it, as
+        sitl/clock.py promises; the 4 MiB buffer keeps what one drain leaves)."""
+        limited = self.clock is not None      # realtime only: in lockstep every input before a grant
+        t_end = time.monotonic() + DRAIN_BUDGET_S if limited else math.inf  # applies (deterministic)
+        decoded = 0
+        for i in range(MAX_DRAIN):
+            if limited and i and (i & 15) == 0 and time.monotonic() > t_end:
+                self.drain_budget_hits += 1
+                return
             try:
                 data, addr = self.mav_sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
@@ -199,6 +242,11 @@ class AutopilotProcess:
             except OSError:  # e.g. ICMP port unreachable reported on a UDP socket
                 self.send_errors += 1
                 continue
+            if limited and not self.rate_limiter.admit(addr, time.monotonic()):
+                continue
+            decoded += 1
+            if decoded > self.max_decoded_per_drain:
+                self.max_decoded_per_drain = decoded
             before = self.surface.counters["rx_msgs"]
             sig = self.surface.decoder.sig_counters
             signed_before = sig["sig_ok"]
@@ -220,6 +268,7 @@ class AutopilotProcess:
                     self.surface.links.forget(oldest)
             self._send_replies(replies, addr)
             self._route(self.surface.take_routed(), addr)
+        self.drain_budget_hits += 1
 
     def _route(self, frames: list[bytes], src) -> None:
         """Issue 12: forward routed frames (``MavlinkSurface._routed_elsewhere``) to every other
@@ -266,6 +315,9 @@ class AutopilotProcess:
             self._send_tick(*surface.tick_links(self.now_us, st))
             flight.step(surface.nav_target(st))
             self.step_count += 1
+        self.max_steps_at_once = max(self.max_steps_at_once, n)
+        if self.signing_state is not None:
+            self.signing_state.maybe_save(self.surface.signing_gate)
         self.physics_wall_s += time.perf_counter() - t0
 
     def _drain_lockstep(self) -> None:
@@ -276,17 +328,23 @@ class AutopilotProcess:
                 return
             except OSError:
                 continue
-            msg = lsclock.decode(data)
+            key = self.lockstep_key
+            if key is not None and lsclock.verify(data, key) is None:
+                self.ls_unauth += 1     # forged, unauthenticated (v1) or corrupted: never acted on
+                continue
+            msg = lsclock.decode(data, key)
             if not isinstance(msg, lsclock.Grant):
                 self.surface.counters["ls_bad"] += 1
                 continue
             n = self.tracker.accept(msg)
+            if n is None:               # replayed old grant (authenticated lockstep): no step, no DONE
+                continue
             if n:
                 self._drain_mavlink()  # inputs sent before the grant apply to it
                 self.run_steps(n)
             self.last_grant_wall = time.monotonic()
             try:
-                self.ls_sock.sendto(lsclock.encode_done(msg.seq, self.step_count, self.now_us), addr)
+                self.ls_sock.sendto(lsclock.encode_done(msg.seq, self.step_count, self.now_us, key), addr)
             except OSError:
                 pass
 
@@ -341,6 +399,14 @@ class AutopilotProcess:
             "realtime_lagged_steps": self.clock.lagged_steps if self.clock is not None else 0,
             "lockstep_grants": self.tracker.grants,
             "lockstep_duplicates": self.tracker.duplicates,
+            "lockstep_auth": self.lockstep_key is not None,
+            "lockstep_unauth": self.ls_unauth,
+            "lockstep_replays": self.tracker.replays,
+            "rcvbuf_bytes": self.rcvbuf_bytes,
+            "rx_rate_dropped": self.rate_limiter.dropped,
+            "drain_budget_hits": self.drain_budget_hits,
+            "max_steps_at_once": self.max_steps_at_once,
+            "max_decoded_per_drain": self.max_decoded_per_drain,
             "signing": self.surface.signing_gate is not None,
             "mode": self.surface.mode,
             "mode_changes": list(self.surface.mode_log),
@@ -409,6 +475,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                     help="MAVLink 2 signing key file (64 hex digits, `skyweave keygen`): sign our stream and "
                          "accept setpoints/commands only if signed with it (docs/security.md)")
+    ap.add_argument("--signing-state", type=Path, default=None, metavar="FILE",
+                    help="signing timestamps persisted across restarts (default: <signing key>.state next to "
+                         "the key; MAVLink signing spec)")
+    ap.add_argument("--lockstep-key", type=Path, default=None, metavar="FILE",
+                    help="authenticate the lockstep protocol with this 32-byte key (64 hex digits, 0600; "
+                         "HMAC-SHA256/128 on GRANT/DONE, replays refused; sitl/clock.py)")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
     add_log_level_arg(ap)
@@ -460,16 +532,21 @@ def _main(argv: list[str] | None) -> int:
     if not 0 < mav_port <= 65535 or not 0 < ls_port <= 65535:
         raise UsageError("--port", f"MAVLink port {mav_port} / lockstep port {ls_port} outside [1, 65535]")
     unix = (lambda now_us: int(time.time() * 1e6)) if args.realtime_epoch else None
-    signing_key, signing_ts = None, 0
+    signing_key, signing_ts, sig_state = None, 0, None
     if args.signing_key is not None:
-
         signing_key = load_key(args.signing_key)
-        signing_ts = signing_timestamp(time.time())  # signing time is wall time, even in lockstep
+        # signing time is wall time, even in lockstep; never below the persisted one (restart)
+        sig_state = SigningStateFile(args.signing_state or state_path_for(args.signing_key))
+        stored = sig_state.load()
+        signing_ts = max(signing_timestamp(time.time()), stored.timestamp)
+    lockstep_key = load_key(args.lockstep_key) if args.lockstep_key is not None else None
     cfg = SurfaceConfig(sysid=1 + args.instance, origin_lat_deg=args.origin[0], origin_lon_deg=args.origin[1],
                         origin_alt_m=args.origin[2], armed=args.armed, initial_mode=MODE_BY_NAME[args.mode],
                         unix_time_us=unix, signing_key=signing_key, signing_timestamp=signing_ts,
                         ekf_origin=ekf_origin, dialect=args.dialect)
     surface = AutopilotSurface(cfg)
+    if sig_state is not None:
+        sig_state.restore(surface.signing_gate, stored)
     surface.params.force("SIM_RATE_HZ", args.rate_hz)
     for item in args.param:
         name, _, value = item.partition("=")
@@ -484,7 +561,8 @@ def _main(argv: list[str] | None) -> int:
                             lockstep_port=ls_port if args.clock == "lockstep" else None,
                             speed=args.speed, host=args.host, outs=args.out,
                             idle_timeout_s=args.idle_timeout, duration_s=args.duration,
-                            batch=not args.no_batch)
+                            batch=not args.no_batch, lockstep_key=lockstep_key)
+    proc.signing_state = sig_state
 
     if args.parent_pid is not None:
         proc.parent_pid = args.parent_pid
@@ -504,6 +582,8 @@ def _main(argv: list[str] | None) -> int:
         stats = proc.run()
     finally:
         proc.close()
+        if sig_state is not None:
+            sig_state.save(surface.signing_gate)
     stats["exit_reason"] = proc.exit_reason
     if args.stats_file is not None:
         args.stats_file.write_text(json.dumps(stats, indent=1))

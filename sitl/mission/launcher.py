@@ -72,6 +72,7 @@ from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull
 from companion.signing import key_path, load_key, write_keys
 from companion.usage import UsageError, UsageParser, add_log_level_arg, guarded, setup_logging
 from sitl.client import free_udp_pairs
+from sitl.mission.security_defaults import decide, log_warnings, to_tls, write_lockstep_key
 from sitl.mission.mesh_record import write_run
 from sitl.mission.preflight import preflight
 from sitl.mission.run_folder import (
@@ -250,14 +251,19 @@ def build_parser() -> argparse.ArgumentParser:
     add_log_level_arg(ap)
     ap.add_argument("--signing", action="store_true",
                     help="MAVLink 2 signing between each companion and its autopilot with fresh per-UAV keys "
-                         "(written to RUN/keys/uav<I>.key, I = SITL instance); default off")
+                         "(written to RUN/keys/uav<I>.key, I = SITL instance) and the lockstep protocol "
+                         "authenticated (RUN/keys/lockstep.key); the DEFAULT (kept for old command lines)")
+    ap.add_argument("--no-signing", action="store_true",
+                    help="INSECURE: unsigned MAVLink and unauthenticated lockstep (logged warning)")
     ap.add_argument("--signing-keys", type=Path, default=None, metavar="DIR",
                     help="MAVLink 2 signing with the keys DIR/uav<I>.key of `skyweave keygen` (implies --signing)")
     ap.add_argument("--secure", action="store_true",
                     help="mesh security: fresh test CA, certificates and passwords in RUN/security/, the embedded "
                          "router on TLS (mTLS) with user/password authentication and the access control of "
                          "companion.mesh.security (each UAV publishes only under its own keys, only the MUAV "
-                         "publishes VFTs / obstacles); default off")
+                         "publishes VFTs / obstacles); default: on whenever an endpoint is not loopback")
+    ap.add_argument("--no-secure", action="store_true",
+                    help="INSECURE: keep a non-loopback mesh open (logged warning)")
     ap.add_argument("--dialect", choices=("ardupilot", "px4"), default="ardupilot",
                     help="autopilot dialect: px4 runs the SITL with PX4's documented offboard rules EMULATED "
                          "(not PX4) and the companions with --autopilot px4")
@@ -287,6 +293,10 @@ def run(argv: list[str] | None = None) -> dict:
         raise UsageError("--no-router", "needs --connect ENDPOINT")
     if args.secure and args.no_router:
         raise UsageError("--secure", "makes the embedded router's credentials: it cannot be used with --no-router")
+    if args.no_signing and (args.signing or args.signing_keys is not None):
+        raise UsageError("--no-signing", "contradicts --signing / --signing-keys")
+    if args.secure and args.no_secure:
+        raise UsageError("--no-secure", "contradicts --secure")
     if args.gcs:
         try:
             gcs_address(args.gcs, len(scn.uavs) - 1)        # "--gcs: ..." before anything starts
@@ -314,9 +324,16 @@ def run(argv: list[str] | None = None) -> dict:
     listen = args.listen or [router_endpoint(port)]
     connect = args.connect or ([router_endpoint(port)] if not args.listen else
                                [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
+    plan = decide(no_signing=args.no_signing, secure=args.secure, no_secure=args.no_secure,
+                  endpoints=list(listen) + list(connect))
+    log_warnings(plan)
     msec = None
-    if args.secure:
+    if plan.mesh_secure:
+        args.listen, args.connect = [to_tls(e) for e in args.listen], [to_tls(e) for e in args.connect]
 
+        if args.no_router:
+            raise UsageError("--connect", "not loopback, so --secure is on (--no-secure keeps it open), and "
+                             "--secure cannot be used with --no-router")
         listen = args.listen or [tls_endpoint(port)]
         connect = args.connect or ([tls_endpoint(port)] if not args.listen else
                                    [e.replace("0.0.0.0", "127.0.0.1") for e in args.listen])
@@ -348,7 +365,8 @@ def run(argv: list[str] | None = None) -> dict:
               "--record-chunk", str(args.record_chunk)] + sum((["--connect", c] for c in connect), [])
     procs = Processes()
     key_dir = None
-    if args.signing_keys is not None or args.signing:
+    lockstep_key = None
+    if plan.signing:
 
         key_dir = args.signing_keys
         if key_dir is None:
@@ -356,6 +374,8 @@ def run(argv: list[str] | None = None) -> dict:
             write_keys(key_dir, len(scn.uavs), overwrite=True)
         for i in range(len(scn.uavs)):   # fail before starting anything on a missing/bad key
             load_key(key_path(key_dir, i))
+        if plan.lockstep_auth and args.clock == "lockstep":
+            lockstep_key = write_lockstep_key(run_dir / "keys")
     steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
 
     pairs = free_udp_pairs(len(scn.uavs))
@@ -386,11 +406,15 @@ def run(argv: list[str] | None = None) -> dict:
         endpoints.append(ep)
         if key_dir is not None:
             sitl += ["--signing-key", str(key_path(key_dir, i))]
+        if lockstep_key is not None:
+            sitl += ["--lockstep-key", str(lockstep_key)]
         procs.children.append(Child(f"sitl{u.uav_id}", sitl, run_dir / "logs" / f"sitl{u.uav_id}.log", "sitl",
                                     u.uav_id))
         # lockstep: the companion with the SITL's step clock plugged in (sitl.lockstep_companion)
         shell = ["sitl.lockstep_companion", "--lockstep-port", str(p + 1)] if args.clock == "lockstep" else \
             ["companion.companion_proc"]
+        if lockstep_key is not None:
+            shell += ["--lockstep-key", str(lockstep_key)]
         comp = [py, "-m", *shell, "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
                 "--target-system", str(1 + i), "--profile", "sitl", "--autopilot", args.dialect,
                 "--engage", "mission-start"] + common
@@ -437,7 +461,8 @@ def run(argv: list[str] | None = None) -> dict:
     t_wall0 = time.perf_counter()
     info: dict = {"run_dir": str(run_dir), "scenario": scn.name, "clock": args.clock, "model": args.model,
                   "uavs": len(scn.uavs), "duration_s": scn.duration_s, "seed": scn.seed, "mission": mission, "router": listen,
-                  "secure": msec is not None}
+                  "secure": msec is not None, "signing": key_dir is not None,
+                  "lockstep_auth": lockstep_key is not None}
     lost: set[int] = set()
     status = "ok"
     try:
