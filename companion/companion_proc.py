@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
+from companion import events as ev
 from companion.authority import AuthorityState
 from companion.authority_link import apply_output, observe_link
 from companion.companion_setup import (
@@ -179,19 +180,16 @@ class Companion(MeshProcess):
         age = t - link.last_rx_s
         if self._link_lost is None and age > fs.autopilot_timeout_s + 1e-9:
             self._link_lost = t
-            self.events.append({"kind": "autopilot-link-lost", "time_s": t, "uav_id": self.uid,
-                                "last_rx_s": link.last_rx_s})
+            self.events.append(ev.AutopilotLinkLost(t, self.uid, link.last_rx_s).as_dict())
         elif self._link_lost is not None and age <= fs.autopilot_timeout_s + 1e-9:
-            self.events.append({"kind": "autopilot-link-restored", "time_s": t, "uav_id": self.uid,
-                                "lost_s": t - self._link_lost})
+            self.events.append(ev.AutopilotLinkRestored(t, self.uid, t - self._link_lost).as_dict())
             self._link_lost = None
         mode = link.autopilot_mode
         if mode is not None and mode != self._mode_seen:
-            self.events.append({"kind": "autopilot-mode", "time_s": t, "uav_id": self.uid,
-                                "mode": link.autopilot_mode_name, "armed": bool(link.armed)})
+            self.events.append(ev.AutopilotMode(t, self.uid, link.autopilot_mode_name, bool(link.armed)).as_dict())
             self._mode_seen = mode
         if link.autopilot_mode is not None and bool(link.armed) != self._armed_seen:
-            self.events.append({"kind": "autopilot-armed", "time_s": t, "uav_id": self.uid, "armed": bool(link.armed)})
+            self.events.append(ev.AutopilotArmed(t, self.uid, bool(link.armed)).as_dict())
             self._armed_seen = bool(link.armed)
 
     def authority_step(self, k: int, t: float):
@@ -217,16 +215,15 @@ class Companion(MeshProcess):
                            fallback_reported=reported)
         out = self.auth.step(obs)
         if out.request_mode is not None:
-            self.events.append({"kind": "mode-request", "time_s": t, "uav_id": self.uid, "mode": out.request_mode})
+            self.events.append(ev.ModeRequest(t, self.uid, out.request_mode).as_dict())
         self.events += apply_output(link, out, self.uid)
         for tr in out.transitions:      # issue 8's failsafe events: the timeout fallback and its retake
             if tr.to_state == AuthorityState.SUSPENDED:
                 self._guided_lost = t
-                self.events.append({"kind": "guided-lost", "time_s": t, "uav_id": self.uid,
-                                    "mode": link.autopilot_mode_name})
+                self.events.append(ev.GuidedLost(t, self.uid, link.autopilot_mode_name).as_dict())
             elif tr.from_state == AuthorityState.SUSPENDED and tr.to_state == AuthorityState.ENGAGED:
-                self.events.append({"kind": "guided-restored", "time_s": t, "uav_id": self.uid,
-                                    "out_of_guided_s": t - (self._guided_lost if self._guided_lost is not None else t)})
+                self.events.append(ev.GuidedRestored(
+                    t, self.uid, t - (self._guided_lost if self._guided_lost is not None else t)).as_dict())
                 self._guided_lost = None
         self._auth_out = out
         link.hb_system_status = HB_STATUS[out.state]
@@ -265,17 +262,15 @@ class Companion(MeshProcess):
         age = t - last.cycle * dt
         if age > fs.muav_timeout_s + 1e-9 and self._muav_lost is None:
             self._muav_lost = t
-            self.events.append({"kind": "muav-lost", "time_s": t, "uav_id": self.uid, "last_vft_s": last.cycle * dt})
+            self.events.append(ev.MuavLost(t, self.uid, last.cycle * dt).as_dict())
         if now_msg is not None and self._muav_lost is not None and age <= fs.muav_timeout_s + 1e-9:
-            self.events.append({"kind": "muav-restored", "time_s": t, "uav_id": self.uid,
-                                "lost_s": t - self._muav_lost, "loitered": self._muav_loiter})
+            self.events.append(ev.MuavRestored(t, self.uid, t - self._muav_lost, self._muav_loiter).as_dict())
             self._muav_lost = None
             self._muav_loiter = False
         if age > fs.vft_hold_s + 1e-9:
             if not self._muav_loiter:
                 self._muav_loiter = True
-                self.events.append({"kind": "vft-hold-expired", "time_s": t, "uav_id": self.uid,
-                                    "action": "LOITER"})
+                self.events.append(ev.VftHoldExpired(t, self.uid, "LOITER").as_dict())
             return None
         out = {}
         for slot in (0, 1):
@@ -323,7 +318,7 @@ class Companion(MeshProcess):
             raise RuntimeError(f"UAV {self.uid}: no position ({nav_fix.__name__}) / ATTITUDE from the autopilot yet")
         pos, vel, boot_s, src = fix
         if src != self._pos_source:
-            self.events.append({"kind": "position-source", "time_s": t, "uav_id": self.uid, "message": src})
+            self.events.append(ev.PositionSource(t, self.uid, src).as_dict())
             log.info("uav %d: position from %s", self.uid, src)
             self._pos_source = src
         pos = pos + vel * (t - boot_s) if self.args.clock == "lockstep" else pos
@@ -417,8 +412,7 @@ class Companion(MeshProcess):
                 auth = self.authority_step(k, t)
                 if abs(t - self._t0 - STREAM_CHECK_AFTER_S) < 0.5 * scn.dt_s:
                     for s in self.link.verify_streams():
-                        self.events.append({"kind": "stream-shortfall", "time_s": t, "uav_id": self.uid,
-                                            "what": str(s)})
+                        self.events.append(ev.StreamShortfall(t, self.uid, str(s)).as_dict())
                 me = self.nav_state(k, t)
                 self.node.publish(self.keys.state(self.uid), me)
                 if self._truth_pub:      # SITL referee: the telemetry before impairment (issue 8)
@@ -457,9 +451,8 @@ class Companion(MeshProcess):
                     self.link.grant(int(tick.n_steps))
                 c4 = time.perf_counter()
                 if realtime and c4 - c0 > scn.dt_s:     # diagnostics: a cycle longer than its period
-                    self.events.append({"kind": "late-cycle", "time_s": t, "uav_id": self.uid,
-                                        "state_sense_s": c1 - c0, "wait_mesh_s": c2 - c1, "guidance_s": c3 - c2,
-                                        "tick_age_s": time.time() - getattr(tick, "wall_s", time.time())})
+                    self.events.append(ev.LateCycle(t, self.uid, c1 - c0, c2 - c1, c3 - c2,
+                                                 time.time() - getattr(tick, "wall_s", time.time())).as_dict())
                 for name, dt in (("state_sense", c1 - c0), ("wait_mesh", c2 - c1), ("guidance", c3 - c2),
                                  ("grant", c4 - c3)):
                     self.timing[name] = self.timing.get(name, 0.0) + dt
@@ -494,7 +487,7 @@ class Companion(MeshProcess):
             self.link.stop_setpoints()
         self.rows["setpoint_sent"].append(bool(send))
         if avoid != self._avoid:
-            self.events.append({"kind": "avoid-start" if avoid else "avoid-end", "time_s": t, "uav_id": self.uid})
+            self.events.append((ev.AvoidStart if avoid else ev.AvoidEnd)(t, self.uid).as_dict())
             self._avoid = avoid
         for name, v in (("time_s", t), ("pos_enu_m", me.position_enu_m), ("vel_enu_mps", me.velocity_enu_mps),
                         ("v_cmd_enu_mps", v_cmd), ("accel_cmd_enu_mps2", accel), ("roll_sp_rad", sp.roll_rad),

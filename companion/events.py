@@ -112,3 +112,179 @@ class VfeoRejected(Vfeo):
     """VFEO's optimum was not better than the uniform VFTs: not flown (``vfeo.reject_worse``)."""
 
     kind: ClassVar[str] = "vfeo-rejected"
+
+
+@dataclass(frozen=True)
+class UavReleased(Event):
+    """UAV ``uav_id``'s companion gave up authority (``authority``, e.g. ``"released"``): it leaves
+    the formation (its VFT is reallocated over the others)."""
+
+    kind: ClassVar[str] = "uav-released"
+    uav_id: int
+    authority: str
+
+
+@dataclass(frozen=True)
+class UavEngaged(Event):
+    """UAV ``uav_id`` is back in the formation (``authority`` as carried in its STATE)."""
+
+    kind: ClassVar[str] = "uav-engaged"
+    uav_id: int
+    authority: str
+
+
+@dataclass(frozen=True)
+class TrackUnpublishable(Event):
+    """Track ``label`` failed the wire bounds (``error``): not published (a sender never publishes
+    what receivers reject)."""
+
+    kind: ClassVar[str] = "track-unpublishable"
+    label: int
+    error: str
+
+
+# ------------------------------------------------------------------ companion (companion.companion_proc)
+@dataclass(frozen=True)
+class AutopilotLinkLost(Event):
+    """No autopilot message since ``last_rx_s`` (mission time, s) for longer than ``failsafe.autopilot_timeout_s``."""
+
+    kind: ClassVar[str] = "autopilot-link-lost"
+    uav_id: int
+    last_rx_s: float
+
+
+@dataclass(frozen=True)
+class AutopilotLinkRestored(Event):
+    """The autopilot link is back after ``lost_s`` s."""
+
+    kind: ClassVar[str] = "autopilot-link-restored"
+    uav_id: int
+    lost_s: float
+
+
+@dataclass(frozen=True)
+class AutopilotMode(Event):
+    """The autopilot's HEARTBEAT mode changed to ``mode`` (name); ``armed`` as in that HEARTBEAT."""
+
+    kind: ClassVar[str] = "autopilot-mode"
+    uav_id: int
+    mode: str | None
+    armed: bool
+
+
+@dataclass(frozen=True)
+class AutopilotArmed(Event):
+    """The autopilot's armed state changed to ``armed``."""
+
+    kind: ClassVar[str] = "autopilot-armed"
+    uav_id: int
+    armed: bool
+
+
+@dataclass(frozen=True)
+class ModeRequest(Event):
+    """The authority asked the autopilot for mode ``mode``."""
+
+    kind: ClassVar[str] = "mode-request"
+    uav_id: int
+    mode: str
+
+
+@dataclass(frozen=True)
+class GuidedLost(Event):
+    """The autopilot left GUIDED/OFFBOARD (to ``mode``) by the timeout fallback: authority suspended (issue 8)."""
+
+    kind: ClassVar[str] = "guided-lost"
+    uav_id: int
+    mode: str | None
+
+
+@dataclass(frozen=True)
+class GuidedRestored(Event):
+    """Authority retaken after ``out_of_guided_s`` s out of GUIDED/OFFBOARD."""
+
+    kind: ClassVar[str] = "guided-restored"
+    uav_id: int
+    out_of_guided_s: float
+
+
+@dataclass(frozen=True)
+class MuavLost(Event):
+    """No VFT from the MUAV for longer than ``failsafe.muav_timeout_s``; last VFT of mission time ``last_vft_s``."""
+
+    kind: ClassVar[str] = "muav-lost"
+    uav_id: int
+    last_vft_s: float
+
+
+@dataclass(frozen=True)
+class MuavRestored(Event):
+    """VFTs from the MUAV again after ``lost_s`` s; ``loitered``: the VFT hold had expired meanwhile."""
+
+    kind: ClassVar[str] = "muav-restored"
+    uav_id: int
+    lost_s: float
+    loitered: bool
+
+
+@dataclass(frozen=True)
+class VftHoldExpired(Event):
+    """The last VFT is older than ``failsafe.vft_hold_s``: the companion commands ``action`` (e.g. ``"LOITER"``)."""
+
+    kind: ClassVar[str] = "vft-hold-expired"
+    uav_id: int
+    action: str
+
+
+@dataclass(frozen=True)
+class PositionSource(Event):
+    """The navigation fix now comes from MAVLink message ``message`` (e.g. ``"GLOBAL_POSITION_INT"``)."""
+
+    kind: ClassVar[str] = "position-source"
+    uav_id: int
+    message: str
+
+
+@dataclass(frozen=True)
+class StreamShortfall(Event):
+    """An autopilot stream arrives below its requested rate (``what``: the shortfall's description)."""
+
+    kind: ClassVar[str] = "stream-shortfall"
+    uav_id: int
+    what: str
+
+
+@dataclass(frozen=True)
+class LateCycle(Event):
+    """Diagnostics: a real-time cycle longer than its period; the stage durations, s (wall clock)."""
+
+    kind: ClassVar[str] = "late-cycle"
+    uav_id: int
+    state_sense_s: float
+    wait_mesh_s: float
+    guidance_s: float
+    tick_age_s: float
+
+
+@dataclass(frozen=True)
+class AvoidStart(Event):
+    """The avoidance velocity became active (the predicted closest approach is inside the threshold)."""
+
+    kind: ClassVar[str] = "avoid-start"
+    uav_id: int
+
+
+@dataclass(frozen=True)
+class AvoidEnd(Event):
+    """The avoidance velocity is no longer active."""
+
+    kind: ClassVar[str] = "avoid-end"
+    uav_id: int
+
+
+#: every typed event kind -> its record class
+KINDS: dict[str, type[Event]] = {c.kind: c for c in (
+    Collision, GroundImpact, ReportsLost, ReportsRestored, UavDropped, Reallocate, VfeoError, Vfeo,
+    VfeoRejected, UavReleased, UavEngaged, TrackUnpublishable, AutopilotLinkLost, AutopilotLinkRestored,
+    AutopilotMode, AutopilotArmed, ModeRequest, GuidedLost, GuidedRestored, MuavLost, MuavRestored,
+    VftHoldExpired, PositionSource, StreamShortfall, LateCycle, AvoidStart, AvoidEnd)}

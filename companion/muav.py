@@ -158,8 +158,7 @@ class Muav(MeshProcess):
         out = {u for u in states if not getattr(states[u], "in_formation", True)}
         if out != self._out_of_formation:
             for u in sorted(out ^ self._out_of_formation):
-                self.events.append({"kind": "uav-released" if u in out else "uav-engaged", "time_s": t,
-                                    "uav_id": u, "authority": states[u].authority})
+                self.events.append((ev.UavReleased if u in out else ev.UavEngaged)(t, u, states[u].authority).as_dict())
             self._out_of_formation = out
         ids = tuple(u for u in scn.uav_ids if u in states and u not in out)
         if not ids:
@@ -276,7 +275,7 @@ class Muav(MeshProcess):
             try:
                 bounds.check_track("track", m)
             except codec.CodecError as exc:
-                self.events.append({"kind": "track-unpublishable", "time_s": t, "label": tr.index, "error": str(exc)})
+                self.events.append(ev.TrackUnpublishable(t, tr.index, str(exc)).as_dict())
                 continue
             out.append(m)
         return tuple(out)

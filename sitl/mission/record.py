@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.events import Event
 from companion.pipeline.plan import nominal_targets
 
 FORMAT = "skyweave-mission-record-v1"
@@ -120,7 +121,12 @@ class RecordBuilder:
         }
 
     def event(self, kind: str, time_s: float, **data) -> None:
+        """A keyword-form event (the track stage's ``TrackEvent.as_dict``); prefer :meth:`add`."""
         self.events.append({"kind": kind, "time_s": float(time_s), **data})
+
+    def add(self, event: Event) -> None:
+        """A typed :class:`companion.events.Event`, stored as its ``as_dict()``."""
+        self.events.append(event.as_dict())
 
     def _state(self, k: int, t: float, state, truths, tracks) -> None:
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from tqdm import tqdm
 
+from companion import events as ev
 from companion import kinetics as K
 from companion.awpf.env import clip_norm
 from companion.awpf.fixedwing import (
@@ -179,11 +180,10 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
             builder.event(**e.as_dict(names))
         if out.planned:
             if plan.error:
-                builder.event("vfeo-error", t, error=plan.error)
+                builder.add(ev.VfeoError(t, plan.error))
             if plan.vfeo_triggered or plan.rejected:
-                builder.event("vfeo-rejected" if plan.rejected else "vfeo", t,
-                              obstacle=names[plan.obstacle_index],
-                              predicted_eps_p_m=plan.predicted_eps_p_m, vfeo_eps_p_m=plan.vfeo_eps_p_m)
+                builder.add((ev.VfeoRejected if plan.rejected else ev.Vfeo)(
+                    t, names[plan.obstacle_index], plan.predicted_eps_p_m, plan.vfeo_eps_p_m))
         state = out.state
         dyn = dynamics.step(state.position_enu_m, state.velocity_enu_mps, state.dyn_state, g.v_cmd_enu_mps, scn.dt_s)
         builder.cycle(k, t, state, out.truths, out.sensing, out.tracks, plan if out.planned else None, g, dyn)
@@ -205,6 +205,6 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
 def _log_transitions(builder, scn: Scenario, t: float, prev_active, active) -> None:
     """Events: avoidance start / end per UAV (track events come from the track stage)."""
     for i in np.flatnonzero(active & ~prev_active):
-        builder.event("avoid-start", t, uav_id=int(scn.uav_ids[i]))
+        builder.add(ev.AvoidStart(t, int(scn.uav_ids[i])))
     for i in np.flatnonzero(prev_active & ~active):
-        builder.event("avoid-end", t, uav_id=int(scn.uav_ids[i]))
+        builder.add(ev.AvoidEnd(t, int(scn.uav_ids[i])))
