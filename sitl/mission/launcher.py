@@ -403,8 +403,8 @@ def run(argv: list[str] | None = None) -> dict:
     (run_dir / "gcs.json").write_text(json.dumps(endpoints, indent=1))
     for ep in endpoints:        # what a MAVProxy / QGC user connects to (issue 12 item 6)
         if not args.quiet:
-            print(f"UAV {ep['uav_id']} (sysid {ep['sysid']}): GCS endpoint {ep['gcs_connect']}"
-                  + (f", streamed to {ep['gcs_stream']}" if "gcs_stream" in ep else ""), file=sys.stderr)
+            log.info("UAV %d (sysid %d): GCS endpoint %s%s", ep["uav_id"], ep["sysid"], ep["gcs_connect"],
+                     f", streamed to {ep['gcs_stream']}" if "gcs_stream" in ep else "")
     sec_arg = (lambda name: ["--mesh-security", str(msec.files[name])]) if msec is not None else (lambda name: [])
     procs.children.append(Child("world", [py, "-m", "sitl.world"] + common + sec_arg("world"),
                                 run_dir / "logs" / "world.log", "world"))

@@ -18,6 +18,7 @@ probability of an error below zeta).
 from __future__ import annotations
 
 import argparse
+import logging
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -25,12 +26,15 @@ from pathlib import Path
 import numpy as np
 
 from companion.scenario import FollowerSpec, load_scenario
+from companion.usage import setup_logging
 from sitl.mission import metrics as M
 from sitl.mission.runner import DeadbeatFollower, make_follower, run_mission
 from sitl.mission.summary import save_run
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 
 DEFAULT_OUT = Path("out") / "reproduce"
+
+log = logging.getLogger("skyweave.reproduce")
 
 
 def variants(scn) -> dict:
@@ -433,6 +437,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=5, help="Monte Carlo seeds for the FF vs VF statistics (0: skip)")
     add_docs_flag(ap)
     a = ap.parse_args(argv)
+    setup_logging()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     scn = load_scenario(a.scenario)
@@ -453,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
         follower = make_follower(scn)
         name = getattr(follower, "name", "policy")
     except ValueError as exc:
-        print(f"WARNING: no usable AWPF policy ({exc}); flying the analytic deadbeat follower instead")
+        log.warning("no usable AWPF policy (%s); flying the analytic deadbeat follower instead", exc)
         follower = DeadbeatFollower(scn.dt_s)
         name = "deadbeat (no shipped policy)"
     t0 = time.perf_counter()
