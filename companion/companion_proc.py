@@ -158,8 +158,7 @@ class Companion(MeshProcess):
         if args.signing_key is None:            # issue 13 item 1: an unsigned link is never silent
             _LOG.warning("UAV %d: the autopilot link %s is UNSIGNED (no --signing-key): any process that "
                          "can reach it can arm, disarm or command the autopilot", self.uid, args.mavlink)
-            self.events.append({"kind": "autopilot-link-unsigned", "time_s": 0.0, "uav_id": self.uid,
-                                "link": str(args.mavlink)})
+            self.events.append(ev.AutopilotLinkUnsigned(0.0, self.uid, str(args.mavlink)).as_dict())
         self.timing: dict[str, float] = {}      #: wall seconds per phase (diagnostics)
         self._avoid = False
         # issue 8: link impairments of the MAVLink link (set up at the first tick) and the failsafes

@@ -145,6 +145,15 @@ class TrackUnpublishable(Event):
 
 # ------------------------------------------------------------------ companion (companion.companion_proc)
 @dataclass(frozen=True)
+class AutopilotLinkUnsigned(Event):
+    """Start-up: the companion's MAVLink link ``link`` to its autopilot is not signed (issue 13 item 1)."""
+
+    kind: ClassVar[str] = "autopilot-link-unsigned"
+    uav_id: int
+    link: str
+
+
+@dataclass(frozen=True)
 class AutopilotLinkLost(Event):
     """No autopilot message since ``last_rx_s`` (mission time, s) for longer than ``failsafe.autopilot_timeout_s``."""
 
@@ -285,6 +294,6 @@ class AvoidEnd(Event):
 #: every typed event kind -> its record class
 KINDS: dict[str, type[Event]] = {c.kind: c for c in (
     Collision, GroundImpact, ReportsLost, ReportsRestored, UavDropped, Reallocate, VfeoError, Vfeo,
-    VfeoRejected, UavReleased, UavEngaged, TrackUnpublishable, AutopilotLinkLost, AutopilotLinkRestored,
+    VfeoRejected, UavReleased, UavEngaged, TrackUnpublishable, AutopilotLinkUnsigned, AutopilotLinkLost, AutopilotLinkRestored,
     AutopilotMode, AutopilotArmed, ModeRequest, GuidedLost, GuidedRestored, MuavLost, MuavRestored,
     VftHoldExpired, PositionSource, StreamShortfall, LateCycle, AvoidStart, AvoidEnd)}

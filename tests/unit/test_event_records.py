@@ -28,6 +28,7 @@ DOCUMENTED_KEYS: dict[str, tuple[str, ...]] = {
     "uav-released": ("kind", "time_s", "uav_id", "authority"),
     "uav-engaged": ("kind", "time_s", "uav_id", "authority"),
     "track-unpublishable": ("kind", "time_s", "label", "error"),
+    "autopilot-link-unsigned": ("kind", "time_s", "uav_id", "link"),
     "autopilot-link-lost": ("kind", "time_s", "uav_id", "last_rx_s"),
     "autopilot-link-restored": ("kind", "time_s", "uav_id", "lost_s"),
     "autopilot-mode": ("kind", "time_s", "uav_id", "mode", "armed"),
