@@ -68,7 +68,7 @@ from companion.scenario import (  # noqa: F401  (MAX_UAVS: re-exported for tests
 from companion.envelope import load_envelope
 from companion.pipeline.track import MIN_REPORTS
 from companion.mesh.lockstep import LAUNCHER_DONE_WAIT_S, missing_dones
-from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull
+from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull, atomic_write_text
 from companion.signing import key_path, load_key, write_keys
 from companion.usage import UsageError, UsageParser, add_log_level_arg, guarded, setup_logging
 from sitl.client import free_udp_pairs
@@ -424,7 +424,7 @@ def run(argv: list[str] | None = None) -> dict:
             comp += ["--mesh-security", str(msec.files[f"uav{u.uav_id}"])]
         procs.children.append(Child(f"companion{u.uav_id}", comp, run_dir / "logs" / f"companion{u.uav_id}.log",
                                     "companion", u.uav_id))
-    (run_dir / "gcs.json").write_text(json.dumps(endpoints, indent=1))
+    atomic_write_text(run_dir / "gcs.json", json.dumps(endpoints, indent=1))   # a reader never sees it half-written
     for ep in endpoints:        # what a MAVProxy / QGC user connects to (issue 12 item 6)
         if not args.quiet:
             log.info("UAV %d (sysid %d): GCS endpoint %s%s", ep["uav_id"], ep["sysid"], ep["gcs_connect"],

@@ -112,8 +112,10 @@ def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path, c
     out of step with the companions, see the report; lockstep cannot)."""
     run = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MAVLINK20": "1"}
-    cmd = [sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--clock", clock, "--uavs", "3", "--allow-unobservable",
-           "--duration", str(DURATION_S), "--model", "kinematic", "--out", str(run), "--no-plots", "--quiet"]
+    # --no-signing: this GCS (a second pymavlink client on the autopilot) has no signing key; with the
+    # default MAVLink signing the autopilot ignores its unsigned commands, as ArduPilot does
+    cmd = [sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--clock", clock, "--uavs", "3",
+           "--allow-unobservable", "--no-signing", "--duration", str(DURATION_S), "--model", "kinematic", "--out", str(run), "--no-plots", "--quiet"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
     gcs = None
