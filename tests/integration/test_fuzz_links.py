@@ -54,7 +54,11 @@ def test_zenoh_and_companion_link_fuzz_into_flying_mission_zero_crashes_every_in
         assert r.received == r.sent and r.dropped + r.accepted == r.sent, r        # every datagram counted
         # accepted = well-formed frames that carry the autopilot's system id by chance (random sender ids)
         assert r.accepted <= 0.002 * r.sent, r
-        assert r.detail["rejected"]["bad_fields"] > 0 and r.detail["rejected"]["other_sender"] > 0, r
+        rej = r.detail["rejected"]
+        assert rej["other_sender"] > 0, r
+        # spoofed autopilot telemetry (NaN / inf fields) is dropped: by the signature check of the default
+        # signed link (undecodable: bad_data), or by the field validation (bad_fields) of an unsigned one
+        assert rej["bad_fields"] > 0 or rej["bad_data"] > 0, r
     # none of it changed the flight: bit-identical to the same mission without any fuzz
     s = run(["fixedwing", "--out", str(tmp_path / "nominal"), "--quiet", "--no-plots", "--seed", "11", "--uavs", "2",
              "--allow-unobservable", "--duration", "60", "--mission", "fz11"])
