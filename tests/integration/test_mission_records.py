@@ -75,7 +75,7 @@ def test_sigint_at_half_leaves_a_complete_loadable_run(tmp_path):
     _wait_world_rows(proc, out, 40)         # 40 of 80 cycles
     proc.send_signal(signal.SIGINT)
     rc, o, e = _finish(proc)
-    assert rc == 1, e[-3000:]
+    assert rc == 130, e[-3000:]             # interrupted (sitl.mission.status exit codes)
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "interrupted"
     assert s["parts"] == {"world": "complete", "muav": "complete", "uav1": "complete", "uav2": "complete"}
