@@ -16,6 +16,7 @@ TAGS: dict[str, int] = {
     "link": 0x11F8,         # link impairments (companion.linkfaults), keys (flow, sender, receiver, element)
     "sitl": 0x5171,         # per-autopilot randomness (turbulence, navigation errors), keys (uav_id,)
     "scenario": 0x5CE7,     # generated scenarios (sitl.scenario_gen), keys (index,)
+    "ekf_origin": 0xEAF0,   # the SITL autopilots' EKF origins about the mission origin (launcher), keys ()
     "fuzz": 0xF022,         # invalid payloads of the live-mission fuzzer (sitl.mission.fuzz), keys (1: mesh, 2: link)
 }
 

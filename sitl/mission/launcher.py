@@ -108,7 +108,7 @@ def ekf_origins(scn, spread_m: float) -> list[tuple[float, float, float]]:
     about the scenario origin, +-10 m in altitude, deterministic from the scenario seed (so up to
     ``2 * spread_m`` apart)."""
     o = scn.origin
-    rng = np.random.default_rng([int(scn.seed), 12])
+    rng = seeds.stream(scn.seed, "ekf_origin")
     out = []
     for _ in scn.uavs:
         r, a = spread_m * math.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * math.pi)

@@ -186,6 +186,11 @@ def _jsonable(o):
     return str(o)
 
 
+#: keys a mesh run's summary.json has beyond the one summarize's (sitl.mission.summary.MissionSummary)
+MESH_ONLY_SUMMARY_KEYS = frozenset({"parts", "part_rows", "partial", "missing_parts", "stop", "failed_child",
+                                    "authority"})
+
+
 def summarize(run: MissionRun, scn) -> dict:
     """``summary.json`` of a mesh run: the one :func:`sitl.mission.summary.summarize`, as a dict, plus
     the mesh-only keys: which process records exist (issue 11.4: metrics from incomplete parts are

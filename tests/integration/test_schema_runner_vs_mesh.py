@@ -11,6 +11,7 @@ import pytest
 from companion.scenario import prepare_scenario
 from sitl.mission import schema as S
 from sitl.mission.launcher import run
+from sitl.mission.mesh_record import MESH_ONLY_SUMMARY_KEYS
 from sitl.mission.runner import run_mission
 from sitl.mission.summary import MissionSummary, save_run, summarize
 
@@ -41,7 +42,7 @@ def test_runner_and_mesh_runs_share_loader_schema_and_summary(tmp_path):
     sm, sr = summarize(mesh, scn), summarize(runner, scn)
     assert isinstance(sm, MissionSummary) and set(sm.as_dict()) == set(sr.as_dict())
     on_disk = json.loads((tmp_path / "mesh" / "summary.json").read_text())
-    assert set(on_disk) == set(sm.as_dict()) and set(json.loads((tmp_path / "runner" / "summary.json")
+    assert set(on_disk) == set(sm.as_dict()) | MESH_ONLY_SUMMARY_KEYS and set(json.loads((tmp_path / "runner" / "summary.json")
                                                                 .read_text())) == set(sr.as_dict())
     # the world process's referee and the one referee over the mesh arrays agree
     assert on_disk["collision"] == sm.collision is False and sr.collision is False

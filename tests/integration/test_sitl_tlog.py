@@ -21,6 +21,7 @@ from pymavlink import mavutil
 from companion import frames
 
 from companion.link import AutopilotLink
+from sitl.clock import LockstepCoordinator
 from sitl.client import SitlProcess
 from sitl.mavlink_surface import MODE_LOITER, mavlink
 
@@ -64,7 +65,7 @@ def test_mavflighttime_and_mavtogpx_on_a_companion_tlog(tmp_path):
     proc = SitlProcess(clock="lockstep", extra_args=["--armed", "--position", "0", "0", "100"]).start()
     link = None
     try:
-        link = AutopilotLink(f"udpout:127.0.0.1:{proc.port}", lockstep=("127.0.0.1", proc.lockstep_port),
+        link = AutopilotLink(f"udpout:127.0.0.1:{proc.port}", lockstep=LockstepCoordinator([("127.0.0.1", proc.lockstep_port)], timeout_s=20.0),
                              tlog=tlog, timeout_s=30.0)
         link.heartbeat()
         ack = None
