@@ -29,6 +29,10 @@ Profiles ``--profile hardware|sitl`` and the start-up checks: ``companion.compan
 Position: GLOBAL_POSITION_INT about the scenario's geodetic origin, LOCAL_POSITION_NED only when
 the autopilot's EKF origin is the mission origin.
 Record: ``uav<id>.npz`` (commands, setpoints, avoidance flags) and ``uav<id>.tlog``.
+
+Modules: this one is the process shell (set-up, the loop, the record, the CLI);
+``companion.companion_failsafes`` the failsafes and the authority step; ``companion.companion_cycle``
+the per-cycle stages (state, sense, command, actuate).
 """
 
 from __future__ import annotations
@@ -39,46 +43,38 @@ import logging
 import os
 import time
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 from pymavlink import mavutil
 
 from companion import events as ev
 from companion.authority import AuthorityState
-from companion.authority_link import apply_output, observe_link
+from companion.companion_cycle import (  # noqa: F401  (re-exported: the process's public names)
+    RELEASED_POS_VAR_M2,
+    RELEASED_TRACK_BASE,
+    RELEASED_VEL_VAR_M2PS2,
+    CompanionCycle,
+    released_tracks,
+    truth_key,
+)
+from companion.companion_failsafes import HB_STATUS, MISSION_START_WINDOW_S, CompanionFailsafes  # noqa: F401
 from companion.companion_setup import (
-    STATUSTEXT_FALLBACK,
     SetpointRepeater,
     add_authority_args,
     make_authority,
     make_dialect,
-    nav_fix,
     resolve_profile,
     startup_checks,
     stream_rates_hz,
 )
 from companion.constants import DEFAULT_LOOKAHEAD_S
-from companion.failsafe import (
-    leader_turn_rate,
-    predict_tracks,
-    propagate_state,
-    propagate_targets,
-    retarget_to_leader,
-)
 from companion.isac.dmrs import DmrsConfig
 from companion.link import AutopilotLink, StepClock
 from companion.lifecycle import hard_exit, run_guarded
 from companion.linkfaults import mavlink_channels
-from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
 from companion.pipeline.actuate import Actuator
 from companion.pipeline.followers import make_follower
-from companion.pipeline.guide import guide
-from companion.pipeline.sense import sense
-from companion.pipeline.types import PlanResult, Track
-from companion.records import ObstacleEstimate, UavState
 from companion.signing import load_key
 from companion.usage import UsageError, UsageParser, guarded
 
@@ -94,24 +90,16 @@ def _load_signing_key(path: str | None) -> bytes | None:
 #: ArduPlane mode names by custom_mode (pymavlink's table), for the event log.
 MODE_NAMES: dict[int, str] = {v: k for k, v in mavutil.mode_mapping_apm.items()}
 
-log = logging.getLogger("companion")
-
-#: our HEARTBEAT.system_status by authority state (what a GCS shows for the companion)
-HB_STATUS: dict[AuthorityState, int] = {
-    AuthorityState.STANDBY: mavutil.mavlink.MAV_STATE_STANDBY, AuthorityState.ENGAGED: mavutil.mavlink.MAV_STATE_ACTIVE,
-    AuthorityState.SUSPENDED: mavutil.mavlink.MAV_STATE_CRITICAL,
-    AuthorityState.RELEASED: mavutil.mavlink.MAV_STATE_STANDBY}
-
 #: verify the requested stream rates this long after the start (s of link time)
 STREAM_CHECK_AFTER_S: float = 5.0
-#: --engage mission-start: the start counts as an engage request for this long while the first
-#: telemetry arrives (each refusal is logged; the first accepted one engages) (s)
-MISSION_START_WINDOW_S: float = 2.0
 #: PX4 needs > 2 Hz setpoints: repeat the last one this often when the scenario sets no repeat (s)
 PX4_SETPOINT_REPEAT_S: float = 0.2
 
 
-class Companion(MeshProcess):
+class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
+    """One UAV's companion process: the shell (set-up, the cycle loop, the record); the failsafes /
+    authority step are :class:`CompanionFailsafes`, the per-cycle stages :class:`CompanionCycle`."""
+
     def __init__(self, args, step_clock_factory: Callable[[float], StepClock] | None = None) -> None:
         resolve_profile(args)
         super().__init__("companion", args.uav_id, args)
@@ -177,193 +165,6 @@ class Companion(MeshProcess):
         for key in (self.keys.state("*"), self.keys.echo(self.uid), self.keys.vfts, self.keys.obstacle,
                     self.keys.tick):
             self.subscribe(key)
-
-    # ------------------------------------------------------------------ failsafes (issue 8)
-    def autopilot_failsafe(self, t: float) -> None:
-        """Autopilot link lost (no message for ``failsafe.autopilot_timeout_s``: every autopilot
-        message counts as a heartbeat, it streams at 10 Hz) / restored, and the mode as seen in the
-        autopilot component's HEARTBEAT (events). Who may command: :meth:`authority_step`."""
-        fs, link = self.fs, self.link
-        age = t - link.last_rx_s
-        if self._link_lost is None and age > fs.autopilot_timeout_s + 1e-9:
-            self._link_lost = t
-            self.events.append(ev.AutopilotLinkLost(t, self.uid, link.last_rx_s).as_dict())
-        elif self._link_lost is not None and age <= fs.autopilot_timeout_s + 1e-9:
-            self.events.append(ev.AutopilotLinkRestored(t, self.uid, t - self._link_lost).as_dict())
-            self._link_lost = None
-        mode = link.autopilot_mode
-        if mode is not None and mode != self._mode_seen:
-            self.events.append(ev.AutopilotMode(t, self.uid, link.autopilot_mode_name, bool(link.armed)).as_dict())
-            self._mode_seen = mode
-        if link.autopilot_mode is not None and bool(link.armed) != self._armed_seen:
-            self.events.append(ev.AutopilotArmed(t, self.uid, bool(link.armed)).as_dict())
-            self._armed_seen = bool(link.armed)
-
-    def authority_step(self, k: int, t: float):
-        """This cycle's :class:`companion.authority.AuthorityOutput` (issue 12): observation from the
-        link, the mode request / STATUSTEXT applied, transitions and refusals into the events."""
-        link = self.link
-        # our own setpoints starved: we were commanding, yet the last setpoint is older than the
-        # autopilot's setpoint timeout (a stalled loop); a lost uplink shows as the SITL's STATUSTEXT
-        prev = self._auth_out
-        starved = (prev is not None and (prev.may_command or prev.prestream)
-                   and t - self._last_sp_t > self.dialect.setpoint_timeout_s + 1e-9)
-        stx = link.last.get("STATUSTEXT")
-        reported = False
-        if stx is not None and stx is not self._stx_seen:
-            self._stx_seen = stx
-            text = stx.text if isinstance(stx.text, str) else bytes(stx.text).decode("ascii", "replace")
-            reported = any(f in text for f in STATUSTEXT_FALLBACK)
-        obs = observe_link(link, t, link_lost=self._link_lost is not None, setpoints_starved=starved,
-                           hold_mode="LOITER" if self._muav_loiter else None,
-                           mission_start=(self.args.engage == "mission-start" and self.auth.state ==
-                                          AuthorityState.STANDBY and not self.auth.history
-                                          and t <= self._t0 + MISSION_START_WINDOW_S + 1e-9),
-                           fallback_reported=reported)
-        out = self.auth.step(obs)
-        if out.request_mode is not None:
-            self.events.append(ev.ModeRequest(t, self.uid, out.request_mode).as_dict())
-        self.events += apply_output(link, out, self.uid)
-        for tr in out.transitions:      # issue 8's failsafe events: the timeout fallback and its retake
-            if tr.to_state == AuthorityState.SUSPENDED:
-                self._guided_lost = t
-                self.events.append(ev.GuidedLost(t, self.uid, link.autopilot_mode_name).as_dict())
-            elif tr.from_state == AuthorityState.SUSPENDED and tr.to_state == AuthorityState.ENGAGED:
-                self.events.append(ev.GuidedRestored(
-                    t, self.uid, t - (self._guided_lost if self._guided_lost is not None else t)).as_dict())
-                self._guided_lost = None
-        self._auth_out = out
-        link.hb_system_status = HB_STATUS[out.state]
-        return out
-
-    def states_failsafe(self, t: float, states: dict) -> dict:
-        """The other UAVs' states where their STATE was lost: the last known one propagated with
-        constant velocity, for up to ``failsafe.state_timeout_s``."""
-        out = dict(states)
-        for u in self.companions():
-            if u in out:
-                continue
-            last = self.latest.get(("state", u))
-            if last is not None and t - last.time_s <= self.fs.state_timeout_s + 1e-9:
-                out[u] = replace(last, time_s=t, position_enu_m=propagate_state(
-                    last.position_enu_m, last.velocity_enu_mps, t - last.time_s))
-        return out
-
-    def vfts_failsafe(self, t: float, now_msg, ahead_msg):
-        """VFTs (now, ahead) for this cycle: the delivered ones, else the last ones propagated with the
-        leader's last known motion (:func:`companion.failsafe.propagate_targets`) while the MUAV is
-        silent for less than ``failsafe.vft_hold_s``; then None (LOITER, event ``vft-hold-expired``).
-        Events ``muav-lost`` (silent for ``muav_timeout_s``) and ``muav-restored``."""
-        fs, dt = self.fs, self.scn.dt_s
-        if now_msg is not None:
-            old = self._vft[0]
-            if old is not None and now_msg.cycle > old.cycle:
-                self._turn_rate = leader_turn_rate(old.targets, now_msg.targets)
-            if old is None or now_msg.cycle >= old.cycle:
-                self._vft[0] = now_msg
-        if ahead_msg is not None and (self._vft[1] is None or ahead_msg.cycle >= self._vft[1].cycle):
-            self._vft[1] = ahead_msg
-        last = self._vft[0]
-        if last is None or self._vft[1] is None:
-            return None
-        age = t - last.cycle * dt
-        if age > fs.muav_timeout_s + 1e-9 and self._muav_lost is None:
-            self._muav_lost = t
-            self.events.append(ev.MuavLost(t, self.uid, last.cycle * dt).as_dict())
-        if now_msg is not None and self._muav_lost is not None and age <= fs.muav_timeout_s + 1e-9:
-            self.events.append(ev.MuavRestored(t, self.uid, t - self._muav_lost, self._muav_loiter).as_dict())
-            self._muav_lost = None
-            self._muav_loiter = False
-        if age > fs.vft_hold_s + 1e-9:
-            if not self._muav_loiter:
-                self._muav_loiter = True
-                self.events.append(ev.VftHoldExpired(t, self.uid, "LOITER").as_dict())
-            return None
-        out = {}
-        for slot in (0, 1):
-            m = self._vft[slot]
-            tau = t - m.cycle * dt
-            if tau > 1e-9 and fs.vft_hold_reference == "planned":
-                tt = m.targets.time_s + tau
-                path = self._planned_leader_path()
-                m = replace(m, targets=retarget_to_leader(m.targets, tt, path.position(tt), path.velocity(tt),
-                                                          self.scn.orientation))
-            elif tau > 1e-9:
-                m = replace(m, targets=propagate_targets(m.targets, m.targets.time_s + tau, self._turn_rate,
-                                                         self.scn.orientation))
-            out[slot] = m
-        return out
-
-    def _planned_leader_path(self):
-        """The scenario's virtual-leader path (``failsafe.vft_hold_reference = "planned"``), built once."""
-        if getattr(self, "_leader_path", None) is None:
-            self._leader_path = self.scn.leader.path(self.scn.duration_s + 60.0)
-        return self._leader_path
-
-    def obstacles_failsafe(self, t: float, msg):
-        """OBSTACLES for this cycle: the delivered ones, else the last ones predicted to ``t`` with
-        eq. (17) and its growing covariance, for up to ``failsafe.obstacle_hold_s``."""
-        if msg is not None:
-            if self._obs_last is None or msg.cycle >= self._obs_last.cycle:
-                self._obs_last = msg
-            return msg
-        last = self._obs_last
-        if last is None or t - last.time_s > self.fs.obstacle_hold_s + 1e-9:
-            return None
-        return replace(last, time_s=t, tracks=predict_tracks(last.tracks, t, self.scn.sensing.accel_var_m2ps4))
-
-    # ------------------------------------------------------------------ pieces
-    def nav_state(self, k: int, t: float, last: dict | None = None) -> codec.StateMsg:
-        """STATE(k) in the mission ENU frame (``companion_setup.nav_fix``: GLOBAL_POSITION_INT about
-        the scenario origin, or LOCAL_POSITION_NED when the EKF origin is the mission origin),
-        extrapolated to t_k in lockstep; carries this companion's authority state."""
-        last = self.link.last if last is None else last
-        fix = nav_fix(last, self.origin, self.link.gps_origin)
-        att = last.get("ATTITUDE")
-        hud = last.get("VFR_HUD")
-        if fix is None or att is None:
-            raise RuntimeError(f"UAV {self.uid}: no position ({nav_fix.__name__}) / ATTITUDE from the autopilot yet")
-        pos, vel, boot_s, src = fix
-        if src != self._pos_source:
-            self.events.append(ev.PositionSource(t, self.uid, src).as_dict())
-            log.info("uav %d: position from %s", self.uid, src)
-            self._pos_source = src
-        pos = pos + vel * (t - boot_s) if self.args.clock == "lockstep" else pos
-        auth = self._auth_out.state.value if self._auth_out is not None else "standby"
-        return codec.StateMsg(self.uid, k, t, pos, vel, float(att.roll), float(att.pitch), float(att.yaw),
-                              float(hud.airspeed) if hud is not None else float(np.linalg.norm(vel)),
-                              authority=auth)
-
-    def sense(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None) -> codec.ReportsMsg:
-        """Stage 1 of the pipeline on this UAV's echo (:func:`companion.pipeline.sense.sense`)."""
-        if echo is None or echo.channels.shape[0] == 0:
-            return codec.ReportsMsg(self.uid, k, t)
-        st = UavState(uav_id=self.uid, time_s=t, position_enu_m=me.position_enu_m, velocity_enu_mps=me.velocity_enu_mps)
-        labels, reps = sense(echo.channels, echo.obstacle_indices, self.config, self.scn.sensing, st)
-        return codec.ReportsMsg(self.uid, k, t, labels, reps)
-
-    def command(self, t: float, states: dict, vfts: dict, obstacles: codec.ObstaclesMsg | None):
-        """Own velocity command ``[3]`` from the whole formation's guidance (the pipeline's pure calls)."""
-        now, ahead = vfts[0].targets, vfts[1].targets
-        ids = [u for u in now.uav_ids if u in states and u in ahead.uav_ids]
-        if self.uid not in ids:         # not in the MUAV's formation (e.g. dropped after lost reports)
-            return None
-        rows_now = [now.uav_ids.index(u) for u in ids]
-        rows_ahead = [ahead.uav_ids.index(u) for u in ids]
-        pos = np.array([states[u].position_enu_m for u in ids])
-        vel = np.array([states[u].velocity_enu_mps for u in ids])
-        v3 = self.follower(pos, vel, now.targets_enu_m[rows_now], ahead.targets_enu_m[rows_ahead],
-                           now.leader_velocity_enu_mps)
-        plan = None
-        p = self.plan
-        fresh = t - self._plan_t < self.scn.sensing.period_s - 1e-9     # a lost PLAN does not linger
-        if p is not None and fresh and p.vfeo_triggered and tuple(p.targets.uav_ids) == tuple(ids):
-            plan = PlanResult(p.targets, p.targets, p.predicted_eps_p_m, True, p.vfeo_eps_p_m, -1)
-        tracks = tuple(Track(tr.index, tr.estimate, tr.last_fix_s) for tr in (obstacles.tracks if obstacles else ()))
-        tracks += released_tracks(t, states, ids)
-        g = guide(self.scn, pos, vel, v3, plan, tracks, self.scn.dt_s, t)
-        i = ids.index(self.uid)
-        return g.v_cmd_enu_mps[i], bool(g.avoid_active[i])
 
     # ------------------------------------------------------------------ loop
     def run(self) -> int:
@@ -474,34 +275,6 @@ class Companion(MeshProcess):
             self.finish()
         return self.signals.exit_status(0)
 
-    def actuate(self, k: int, t: float, me: codec.StateMsg, v_cmd: np.ndarray, avoid: bool,
-                send: bool = True) -> None:
-        """Eq. (7)-(9) velocity loop -> setpoint; sent only if ``send`` (the authority's may_command /
-        PX4 pre-stream), else the link stops repeating the last one (issue 12). Recorded either way
-        (``sent``)."""
-        # the aircraft is a fixed wing whatever dynamics the follower was trained for: always the
-        # fixed-wing velocity loop (a kinematic (v_cmd - v)/dt would saturate every setpoint)
-        accel, sp = self.actuator.update(t, me.position_enu_m, me.velocity_enu_mps, me.yaw_rad, v_cmd)
-        if send:
-            if self._repeater is not None:
-                with self._repeater.lock:
-                    self.link.send_setpoint(sp, t)
-            else:
-                self.link.send_setpoint(sp, t)
-            self._last_sp_t = t
-            self.n_setpoints += 1
-        else:
-            self.link.stop_setpoints()
-        self.rows["setpoint_sent"].append(bool(send))
-        if avoid != self._avoid:
-            self.events.append((ev.AvoidStart if avoid else ev.AvoidEnd)(t, self.uid).as_dict())
-            self._avoid = avoid
-        for name, v in (("time_s", t), ("pos_enu_m", me.position_enu_m), ("vel_enu_mps", me.velocity_enu_mps),
-                        ("v_cmd_enu_mps", v_cmd), ("accel_cmd_enu_mps2", accel), ("roll_sp_rad", sp.roll_rad),
-                        ("pitch_sp_rad", sp.pitch_rad), ("thrust_sp", sp.thrust), ("avoid_active", avoid),
-                        ("airspeed_mps", me.airspeed_mps)):
-            self.rows[name].append(v)
-
     def close(self) -> None:
         """Close the MAVLink link (and its tlog), then the mesh session."""
         try:
@@ -526,34 +299,6 @@ class Companion(MeshProcess):
                            "setpoints_repeated": self._repeater.sent if self._repeater is not None else 0,
                            "heartbeats_ignored": getattr(self.link, "hb_ignored", None)}})
 
-
-#: obstacle-track labels of released UAVs: RELEASED_TRACK_BASE + uav id
-RELEASED_TRACK_BASE: int = 100_000
-#: telemetry position / velocity variance of a released UAV seen as an obstacle (m^2, m^2/s^2)
-RELEASED_POS_VAR_M2: float = 1.0
-RELEASED_VEL_VAR_M2PS2: float = 1.0
-
-
-def released_tracks(t: float, states: dict, formation_ids) -> tuple[Track, ...]:
-    """Issue 12: every UAV whose STATE says it is out of the formation (released) as an
-    obstacle track from its own telemetry (position, velocity; a small diagonal covariance), so the
-    formation keeps its separation from it through the avoidance stage (N-HSF, safety radius r_s)."""
-    cov = np.diag([RELEASED_POS_VAR_M2] * 3 + [RELEASED_VEL_VAR_M2PS2] * 3)
-    out = []
-    for u in sorted(states):
-        s = states[u]
-        if u in formation_ids or getattr(s, "in_formation", True):
-            continue
-        est = ObstacleEstimate(time_s=t, position_enu_m=s.position_enu_m, velocity_enu_mps=s.velocity_enu_mps,
-                               covariance=cov, status="ok", method="telemetry", n_sensors=1)
-        out.append(Track(RELEASED_TRACK_BASE + int(u), est, t))
-    return tuple(out)
-
-
-def truth_key(keys, uav_id: int) -> str:
-    """SITL only (issue 8): ``skyweave/<m>/uav/<id>/truth``, the UAV's state from its telemetry before
-    any link impairment (a StateMsg), for the world's referee when the MAVLink link is impaired."""
-    return f"{keys.base}/uav/{int(uav_id)}/truth"
 
 
 def build_parser() -> argparse.ArgumentParser:

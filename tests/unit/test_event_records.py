@@ -47,7 +47,8 @@ DOCUMENTED_KEYS: dict[str, tuple[str, ...]] = {
 }
 
 #: Files whose events must all be typed records.
-EMITTERS = ("companion/companion_proc.py", "companion/muav.py", "sitl/mission/runner.py")
+EMITTERS = ("companion/companion_proc.py", "companion/companion_failsafes.py", "companion/companion_cycle.py",
+            "companion/muav.py", "sitl/mission/runner.py")
 
 #: The one place a dict with a "kind" key may be built: the record builder's keyword relay for
 #: the track stage's (already typed) TrackEvent.as_dict().

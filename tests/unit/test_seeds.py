@@ -11,7 +11,8 @@ from companion import seeds
 
 ROOT = Path(__file__).parents[2]
 #: the mission's processes, the launcher, the in-process runner / replay and the live fuzzer
-RUN_CODE = ["companion/companion_proc.py", "companion/muav.py", "companion/mesh/proc.py", "companion/linkfaults.py",
+RUN_CODE = ["companion/companion_proc.py", "companion/companion_failsafes.py", "companion/companion_cycle.py",
+            "companion/muav.py", "companion/mesh/proc.py", "companion/linkfaults.py",
             "companion/link.py", "sitl/world.py", "sitl/scene.py", "sitl/autopilot.py", "sitl/lockstep_companion.py",
             "sitl/mission/launcher.py", "sitl/mission/runner.py", "sitl/mission/cycle.py", "sitl/mission/replay.py",
             "sitl/mission/fuzz.py"]
