@@ -92,6 +92,8 @@ MODE_NAMES: dict[int, str] = {v: k for k, v in mavutil.mode_mapping_apm.items()}
 
 #: verify the requested stream rates this long after the start (s of link time)
 STREAM_CHECK_AFTER_S: float = 5.0
+#: realtime: the mesh waits of one cycle together end this fraction of dt after the cycle's start
+REALTIME_WAIT_FRACTION: float = 0.7
 #: PX4 needs > 2 Hz setpoints: repeat the last one this often when the scenario sets no repeat (s)
 PX4_SETPOINT_REPEAT_S: float = 0.2
 
@@ -202,6 +204,7 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
                 tick = self.wait_tick(k)
                 if tick is None or tick.n_steps == 0:
                     break
+                k = tick.cycle                      # realtime: after a catch-up (wait_tick)
                 t = tick.time_s
                 if k == 0:
                     self._t0 = t
@@ -213,7 +216,10 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
                     if any(ch is not None for ch in self._mav_faults):
                         self.link.impair(*self._mav_faults, step_s=self.link.step_s)
                 self.link.set_time(t)
-                w = 0.7 * scn.dt_s if realtime else None
+                # realtime: ALL the cycle's mesh waits share 0.7 dt (a silent MUAV must not make the
+                # cycle last 4 waits long and push the companion behind the launcher's TICK)
+                w_end = time.monotonic() + REALTIME_WAIT_FRACTION * scn.dt_s if realtime else None
+                left = (lambda: max(w_end - time.monotonic(), 0.0)) if realtime else (lambda: None)  # noqa: E731
                 c0 = time.perf_counter()
                 self.link.drain()
                 self.autopilot_failsafe(t)
@@ -227,26 +233,28 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
                     self.node.publish(truth_key(self.keys, self.uid), self.nav_state(k, t, self.link.truth_last))
                 sensing = k % self.sense_every == 0
                 if sensing:
-                    echo, _ = self.wait("echo", k, lambda: me_set, w)
+                    echo, _ = self.wait("echo", k, lambda: me_set, left())
                     self.node.publish(self.keys.report(self.uid), self.sense(k, t, me, echo.get(self.uid)))
                 c1 = time.perf_counter()
-                states, _ = self.wait("state", k, self.companions, w)
+                states, _ = self.wait("state", k, self.companions, left())
                 want = lambda: {1}  # noqa: E731  (the MUAV)
-                v0, _ = self.wait("vfts0", k, want, w)
-                v1, _ = self.wait("vfts1", k, want, w)
-                ob, _ = self.wait("obstacle", k, want, w)
+                v0, _ = self.wait("vfts0", k, want, left())
+                v1, _ = self.wait("vfts1", k, want, left())
+                ob, _ = self.wait("obstacle", k, want, left())
                 if sensing:
-                    v2, ok2 = self.wait("vfts2", k, want, w)
+                    v2, ok2 = self.wait("vfts2", k, want, left())
                     if 1 in v2:
                         self.plan = v2[1]
                         self._plan_t = t
                 c2 = time.perf_counter()
                 obs = ob.get(1)
                 vf = {0: v0[1], 1: v1[1]} if 1 in v0 and 1 in v1 else None
-                if self.rx_faults is not None:  # issue 8: last known values where a link lost them
-                    states = self.states_failsafe(t, states)
-                    vf = self.vfts_failsafe(t, v0.get(1), v1.get(1))
-                    obs = self.obstacles_failsafe(t, obs)
+                # issue 13 item 2: the failsafes run in every mission (not only with [links]): last known
+                # values where a link lost them or the MUAV / a companion missed its cycle (realtime or
+                # lockstep wait budget); MUAV lost -> held VFTs, then LOITER (docs/faults.md)
+                states = self.states_failsafe(t, states)
+                vf = self.vfts_failsafe(t, v0.get(1), v1.get(1))
+                obs = self.obstacles_failsafe(t, obs)
                 cmd = self.command(t, states, vf, obs) if vf is not None else None
                 if cmd is not None:
                     v_cmd, avoid = cmd

@@ -14,7 +14,9 @@ Nothing here imports pymavlink or zenoh. The processes (``companion.companion_pr
 * :func:`predict_tracks` - stale obstacle tracks predicted with eq. (17) and its growing
   covariance (``companion.fusion.obstacle.predict_estimate``), so avoidance stays armed.
 
-``[failsafe]`` (all optional; :class:`FailsafeSpec`):
+``[failsafe]`` (all optional; :class:`FailsafeSpec`; issue 13 item 2: these defaults are the one
+place the thresholds are stated, and the failsafes run in EVERY mission, with or without ``[links]``,
+in realtime and lockstep: docs/faults.md, docs/authority.md):
 
 ==============================  =======  ==================================================
 ``guided_timeout_s``            none     autopilot's GUIDED setpoint timeout (``GUID_TIMEOUT``;

@@ -84,7 +84,7 @@ class Muav(MeshProcess):
         self.alive()
         self._last_present: tuple[int, ...] | None = None
         self._out_of_formation: set[int] = set()
-        # issue 8 failsafes (only with link impairments)
+        # issue 8 failsafes (issue 13: in every mission)
         self._silent: dict[int, float] = {}      # uav -> time of its last STATE
         self._dropped: set[int] = set()
         self._starved = False                    # this sensing cycle lost reports (< 4 left)
@@ -111,12 +111,10 @@ class Muav(MeshProcess):
             # lockstep never waits for a packet an impaired link dropped)
             seen = self.raw_seen("state", k)
             reports, _ = self.wait("report", k, lambda: self.companions() & seen, wait_s)
-            self._starved = (self.rx_faults is not None and len(reports) < len(self.raw_seen("report", k))
-                             and len(reports) < 4)
+            self._starved = len(reports) < len(self.raw_seen("report", k)) and len(reports) < 4
         else:
             self._starved = False
-        if self.rx_faults is not None:
-            states = self.failsafe_states(t, states)
+        states = self.failsafe_states(t, states)     # issue 13 item 2: in every mission
         self.step(k, t, states, reports)
 
     def failsafe_states(self, t: float, states: dict) -> dict:

@@ -31,6 +31,12 @@ from companion.usage import UsageError, add_log_level_arg, setup_logging
 #: waits of one cycle together: companion.mesh.lockstep.CYCLE_BUDGET_S).
 LOCKSTEP_WAIT_S: float = CYCLE_BUDGET_S
 #: Inbox kinds that travel over an impaired Zenoh flow (issue 8; companion.linkfaults).
+#: Real time (issue 13 item 2): a process this many cycles behind the newest TICK it received (it
+#: was stalled: SIGSTOP, swapped out) skips to that TICK instead of replaying the missed cycles
+#: (their ticks beyond the inbox's MAX_CYCLES_AHEAD were dropped anyway); counted, logged.
+REALTIME_CATCH_UP_CYCLES: int = 2
+#: Real time: the TICK wait re-checks for a catch-up this often (wall s)
+REALTIME_TICK_SLICE_S: float = 1.0
 FLOW_OF_KIND: dict[str, str] = {"state": "states", "report": "reports", "vfts0": "vfts", "vfts1": "vfts",
                                 "vfts2": "vfts", "obstacle": "obstacles"}
 
@@ -121,6 +127,9 @@ class MeshProcess:
         #: newest message delivered per (kind, sender) (by cycle): the failsafes' last known values
         self.latest: dict[tuple[str, int], object] = {}
         self.fault_decode_drops = 0
+        self._newest_tick = None            #: newest TickMsg received (any cycle; route)
+        #: realtime: cycles skipped after a stall (wait_tick) and the number of such catch-ups
+        self.catch_up = {"cycles_skipped": 0, "catch_ups": 0}
         if role in ("companion", "muav"):
 
             rf = ReceiveFaults(self.scn.link_impairments, self.scn.seed, "muav" if role == "muav" else
@@ -154,6 +163,8 @@ class MeshProcess:
             time.sleep(0.5)
 
     def route(self, msg, key: str) -> None:
+        if isinstance(msg, codec.TickMsg) and (self._newest_tick is None or msg.cycle > self._newest_tick.cycle):
+            self._newest_tick = msg         # realtime catch-up after a stall (wait_tick)
         self.inbox.put(kind_of(msg), msg.cycle, sender_of(msg), msg)
 
     def rejected(self, header: codec.Header, key: str, reason: str) -> None:
@@ -267,7 +278,28 @@ class MeshProcess:
         return [e.as_dict() for e in self.rx_faults.events]
 
     def wait_tick(self, cycle: int, timeout_s: float = 600.0):
-        msgs, ok = self.wait("tick", cycle, lambda: {0}, timeout_s)
+        """TICK(``cycle``), or None (the wait gave up). Real time: if the newest TICK received is
+        more than :data:`REALTIME_CATCH_UP_CYCLES` ahead of ``cycle`` (this process was stalled), that
+        newest TICK instead (the caller continues from its cycle; the older cycles are forgotten,
+        counted in :attr:`catch_up`); the wait is sliced (:data:`REALTIME_TICK_SLICE_S`) so that a
+        process stalled inside it (its TICK dropped as too far ahead meanwhile) catches up too.
+        Lockstep never skips (the launcher waits for every DONE)."""
+        realtime = getattr(self.args, "clock", "lockstep") == "realtime"
+        end = time.monotonic() + timeout_s
+        while True:
+            newest = self._newest_tick
+            if realtime and newest is not None and newest.cycle > cycle + REALTIME_CATCH_UP_CYCLES:
+                self.catch_up["cycles_skipped"] += newest.cycle - cycle
+                self.catch_up["catch_ups"] += 1
+                self._wlog.warn("catch-up", f"{self.role} {self.ident}: {newest.cycle - cycle} cycles behind the "
+                                            f"launcher's TICK (stalled): skipping from cycle {cycle} to {newest.cycle}")
+                self.forget_before(newest.cycle)
+                cycle = newest.cycle
+            left = end - time.monotonic()
+            msgs, ok = self.wait("tick", cycle, lambda: {0},
+                                 max(min(left, REALTIME_TICK_SLICE_S), 0.0) if realtime else timeout_s)
+            if ok or not realtime or left <= REALTIME_TICK_SLICE_S or self.stop.is_set():
+                break
         tick = msgs.get(0) if ok else None
         if tick is not None:
             self.now_s = float(tick.time_s)
@@ -297,6 +329,7 @@ class MeshProcess:
                 tick = self.wait_tick(k)
                 if tick is None or tick.n_steps == 0:
                     break
+                k = tick.cycle                      # realtime: after a catch-up (wait_tick)
                 wait_s = 0.6 * self.scn.dt_s if realtime else None
                 states, _ = self.wait("state", k, self.companions, wait_s)
                 cycle(k, tick.time_s, states, wait_s)
@@ -355,6 +388,7 @@ class MeshProcess:
         """The record's ``mesh`` counters: received / dropped payloads (by reason), the inbox's
         bound drops and rejected marks, and the lockstep waits' absences and timeouts."""
         return {**self.node.counter.as_dict(), "callback_errors": self.node.callback_errors,
+                "catch_up": dict(self.catch_up),
                 "inbox": self.inbox.counters.as_dict(), "lockstep": self.wait_stats.as_dict()}
 
     def close(self) -> None:

@@ -208,7 +208,7 @@ class Processes:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = UsageParser(prog="skyweave mission run", description=__doc__.split("\n\n")[0],
-                     epilog="exit status: 0 ok, 1 failed, 2 usage error, 3 collision, 4 uav-lost, 5 ground-impact, "
+                     epilog="exit status: 0 ok, 1 failed, 2 usage error, 3 collision, 4 uav-lost, 5 ground-impact, 6 degraded, "
                             "130 interrupted (docs/mission.md)")
     ap.add_argument("scenario", nargs="?", default="fixedwing",
                     help="scenario name (companion/scenarios/*.toml) or TOML path (default %(default)s)")
@@ -672,6 +672,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _report(summary: dict) -> int:
+    for w in summary.get("warnings") or ():        # issue 13 item 2: never ok silently
+        log.warning("mission: %s", w)
     sys.stdout.write(json.dumps({k: summary[k] for k in ("status", "run_dir", "collision", "following_error_mean_m",
                                                          "real_time_factor") if k in summary}, indent=1) + "\n")
     return exit_code(summary.get("status"))

@@ -161,9 +161,12 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
             autopilots[str(u)] = {"mode_changes": s.get("mode_changes", []), "counters": s.get("counters", {})}
         if not c:
             continue
-        n = min(T, len(c["time_s"]))
+        # placed by time like the MUAV's (a realtime companion that caught up after a stall skipped
+        # cycles: companion.mesh.proc.REALTIME_CATCH_UP_CYCLES); identical to by-index otherwise
+        crow, ckeep = _rows_at(a["time_s"], c["time_s"])
         for f in COMPANION_FIELDS:
-            a[f][:n, i] = c[f][:n]
+            if ckeep.any():
+                a[f][crow[ckeep], i] = c[f][ckeep]
     events.sort(key=lambda e: (e.get("time_s", 0.0), e.get("kind", "")))
     faults.sort(key=lambda e: (e["time_s"], e["link"], e["seq"], e["kind"]))
     parts = {name: p.state for name, p in loaded.items()}

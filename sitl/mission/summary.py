@@ -24,7 +24,7 @@ from sitl import referee
 from sitl.mission.metrics import record_motion
 from sitl.mission.record import MissionRecord
 from sitl.mission.schema import RUN_FORMAT, Run, jsonable, run_from_record
-from sitl.mission.status import final_status
+from sitl.mission.status import failsafe_counts, final_status
 
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
 FOLLOWING_THRESHOLD_M: float = 3.0
@@ -71,6 +71,11 @@ class MissionSummary:
     mesh_absent: dict = field(default_factory=dict)
     faults: dict = field(default_factory=dict)
     failsafe_events: list = field(default_factory=list)
+    #: issue 13 item 2: failsafe onsets by kind (sitl.mission.status.FAILSAFE_ONSET_KINDS)
+    failsafes: dict = field(default_factory=dict)
+    #: one line per thing that went wrong without changing the status (late cycles, catch-ups,
+    #: failsafes explained by injected faults); also logged by the launcher
+    warnings: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -167,8 +172,12 @@ def summarize(run, scn=None) -> MissionSummary:
     inter, _ = referee.inter_uav_min_distance(a["uav_pos_enu_m"], 0)
     collisions = _collisions(run, cd, motion)
     mesh = meta.get("mesh", {})
+    faults = fault_counts(meta.get("faults", []))
+    fsc = failsafe_counts(run.events)
+    status = final_status(info.get("status"), [*run.events, *collisions], info.get("lost_uavs", []),
+                          faults_injected=sum(faults.values()))
     return MissionSummary(
-        status=final_status(info.get("status"), [*run.events, *collisions], info.get("lost_uavs", [])),
+        status=status,
         run_dir=info.get("run_dir"), kind=run.kind,
         scenario=meta.get("scenario") if scn is None else scn.name,
         seed=meta.get("seed") if scn is None else scn.seed, clock=info.get("clock"),
@@ -185,8 +194,29 @@ def summarize(run, scn=None) -> MissionSummary:
         late_cycles=info.get("late_cycles"), wall_s=info.get("wall_s"), kill=info.get("kill"),
         mesh_dropped={k: v.get("dropped", 0) for k, v in mesh.items()},
         mesh_absent={k: absence_summary(v) for k, v in mesh.items()},     # issue 11 item 3
-        faults=fault_counts(meta.get("faults", [])),
-        failsafe_events=[e for e in run.events if e.get("kind") in FAILSAFE_EVENT_KINDS])
+        faults=faults,
+        failsafe_events=[e for e in run.events if e.get("kind") in FAILSAFE_EVENT_KINDS],
+        failsafes=fsc, warnings=_warnings(info, T, mesh, fsc, faults, status))
+
+
+def _warnings(info: dict, n: int, mesh: dict, failsafes: dict, faults: dict, status: str | None) -> list[str]:
+    """The summary's ``warnings`` (issue 13 item 2): late realtime cycles, realtime catch-ups after a
+    stalled process, and failsafes (with what explains them: injected faults or nothing)."""
+    out = []
+    late = info.get("late_cycles")
+    if late:
+        out.append(f"{late} late cycles" + (f" of {n}" if n else "") + " (realtime: the launcher did not get every "
+                   "DONE within the cycle)")
+    for name in sorted(mesh):
+        cu = (mesh[name] or {}).get("catch_up") or {}
+        if cu.get("catch_ups"):
+            out.append(f"{name} was stalled: caught up {cu['catch_ups']} time(s), {cu['cycles_skipped']} cycles "
+                       "skipped")
+    if failsafes:
+        what = ", ".join(f"{k} x{v}" for k, v in failsafes.items())
+        why = "explained by injected faults" if sum(faults.values()) else "with no fault injected"
+        out.append(f"failsafes fired ({what}), {why}" + (f": status {status}" if status else ""))
+    return out
 
 
 def save_run(rec_or_run, run_dir: str | Path, scn=None) -> Path:
