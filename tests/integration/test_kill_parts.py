@@ -70,9 +70,10 @@ def test_sigkill_of_one_process_at_half_of_a_400_s_mission(tmp_path, name, part,
         assert rows >= (KILL_CYCLE if stops else CYCLES), (other, rows)
     run = load_run(out)
     T = len(run["time_s"])
-    assert T >= (KILL_CYCLE if stops else CYCLES) - (1 if stops else 0) or part == "world"
     if part == "world":
-        assert T == killed.rows
+        assert T == killed.rows            # the merged record is the referee's time line
+    else:
+        assert T >= (KILL_CYCLE if stops else CYCLES), T
     i = PARTS.index(part) - 2 if part.startswith("uav") else None
     if i is not None:       # the killed UAV's commands are in the merged record up to its last chunk
         assert np.isfinite(run["v_cmd_enu_mps"][: (KILL_CYCLE // CHUNK) * CHUNK, i, :2]).all()
