@@ -25,7 +25,8 @@ aircraft's), component MAV_COMP_ID_ONBOARD_COMPUTER (191), and sends its own HEA
 (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID) at 1 Hz from :meth:`drain`. The autopilot's
 mode and armed flag (:attr:`autopilot_mode`, :attr:`autopilot_mode_name`, :attr:`armed`) are read
 ONLY from the HEARTBEAT of the autopilot component (component 1, a vehicle type, not
-MAV_AUTOPILOT_INVALID); other heartbeats of the aircraft (gimbal 154, camera, another onboard
+MAV_AUTOPILOT_INVALID), or (ArduPilot) its ACCEPTED answer to our own DO_SET_MODE
+(``companion.link_hygiene``); other heartbeats of the aircraft (gimbal 154, camera, another onboard
 computer) are counted in :attr:`hb_ignored`. :meth:`request_streams` asks for each message's rate
 with MAV_CMD_SET_MESSAGE_INTERVAL (511), falling back to REQUEST_DATA_STREAM, and
 :meth:`verify_streams` warns (``logging``) about streams below 80 % of the rate asked.

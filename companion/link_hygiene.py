@@ -58,6 +58,7 @@ class LinkHygiene:
         self.hb_ignored = 0                      #: HEARTBEATs of the aircraft not from its autopilot
         self.dialect = dialect or ardupilot()
         self.last_mode_ack: int | None = None    #: MAV_RESULT of the last DO_SET_MODE answer
+        self.mode_from_ack = 0                   #: modes taken from an ACCEPTED DO_SET_MODE (ArduPilot)
         self.gps_origin = None                   #: GeodeticOrigin of the last GPS_GLOBAL_ORIGIN (the EKF origin)
         self.home = None                         #: GeodeticOrigin of the last HOME_POSITION
         self.companion_requests: list[CompanionRequest] = []
@@ -82,7 +83,15 @@ class LinkHygiene:
             else:
                 self.hb_ignored += 1
         elif t == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE and self._mode_asked is not None:
-            self.last_mode_ack = int(m.result)      # the mode itself comes from the next HEARTBEAT
+            self.last_mode_ack = int(m.result)
+            # ArduPilot answers DO_SET_MODE with ACCEPTED only once set_mode() has switched the mode
+            # (GCS_MAVLINK::handle_command_do_set_mode): the autopilot component's ACCEPTED is the
+            # mode, one HEARTBEAT period (1 s) before the HEARTBEAT says so (issue 13 item 2: the
+            # companion resumes in the cycle it learns it). Other dialects / results: the HEARTBEAT.
+            if (int(m.result) == mavlink.MAV_RESULT_ACCEPTED and m.get_srcComponent() == AUTOPILOT_COMPID
+                    and self.dialect.name == "ardupilot" and self.autopilot_mode is not None):
+                self.autopilot_mode = int(self._mode_asked)
+                self.mode_from_ack += 1
             self._mode_asked = None
         elif t in ("GPS_GLOBAL_ORIGIN", "HOME_POSITION"):
 

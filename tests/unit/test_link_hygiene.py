@@ -114,14 +114,32 @@ def test_mode_and_armed_only_from_the_autopilot_components_heartbeat(link, peer)
     assert link.autopilot_mode_name == "RTL" and link.armed is False
 
 
-def test_an_accepted_do_set_mode_ack_does_not_change_the_mode(link, peer):
+def test_an_accepted_do_set_mode_ack_from_the_autopilot_is_the_mode(link, peer):
+    # issue 13 item 2: ArduPilot answers ACCEPTED only after set_mode() switched: the companion
+    # takes the mode from it (one HEARTBEAT period earlier); a refusal, another component's ACK, or
+    # an ACK nobody asked for changes nothing
     g = peer.enc()
     peer.send(link, hb(g, custom=12))
     link.drain()
     link.request_mode_named("GUIDED")
+    peer.send(link, g.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_FAILED, 0, 0, SYSID, 191))
+    link.drain()
+    assert link.autopilot_mode_name == "LOITER" and link.last_mode_ack == mavlink.MAV_RESULT_FAILED
+    link.request_mode_named("GUIDED")
+    peer.send(link, peer.enc(compid=154).command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED,
+                                                             0, 0, SYSID, 191), compid=154)
+    link.drain()
+    assert link.autopilot_mode_name == "LOITER"
     peer.send(link, g.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED, 0, 0, SYSID, 191))
     link.drain()
-    assert link.autopilot_mode_name == "LOITER" and link.last_mode_ack == mavlink.MAV_RESULT_ACCEPTED
+    assert link.autopilot_mode_name == "GUIDED" and link.last_mode_ack == mavlink.MAV_RESULT_ACCEPTED
+    assert link.mode_from_ack == 1
+    peer.send(link, hb(g, custom=12))       # the HEARTBEAT stays the authority on the mode
+    link.drain()
+    assert link.autopilot_mode_name == "LOITER"
+    peer.send(link, g.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED, 0, 0, SYSID, 191))
+    link.drain()
+    assert link.autopilot_mode_name == "LOITER" and link.mode_from_ack == 1     # not asked: ignored
 
 
 @pytest.mark.parametrize("dialect, p2, p3", [(None, 15.0, 0.0), (px4(), 6.0, 0.0)])
