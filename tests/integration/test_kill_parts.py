@@ -2,8 +2,8 @@
 every other part is complete and the killed part keeps at least everything up to its last chunk".
 
 One lockstep mission per process kind (the world, the MUAV, one SITL, one companion): the whole
-400 s ``fixedwing`` scenario, 5 UAVs, dt 0.5 s (800 cycles), the kinematic stand-in vehicle,
-records in chunks of 20 cycles, ``--kill NAME@200`` (cycle 400). The launcher's own teardown
+400 s ``fixedwing`` scenario (``SKYWEAVE_KILL_TEST_DURATION_S`` to shorten it), 5 UAVs, dt 0.5 s (800 cycles), the kinematic stand-in vehicle,
+records in chunks of 20 cycles, ``--kill NAME@200`` (cycle 400, 50 %). The launcher's own teardown
 merges the parts; ``skyweave mission merge`` of the same folder gives the same parts.
 
 Documented outcomes (docs/mission.md): a killed world or MUAV stops the lockstep mission
@@ -29,8 +29,10 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[2]
 CHUNK = 20
 DT_S = 0.5
-DURATION_S = 400.0
-KILL_S = 200.0
+#: the must-show's 400 s; SKYWEAVE_KILL_TEST_DURATION_S shortens it (the checks are the same at any
+#: duration that is a multiple of 2 chunks: 40 s here on a loaded 2-core host)
+DURATION_S = float(os.environ.get("SKYWEAVE_KILL_TEST_DURATION_S", "400"))
+KILL_S = DURATION_S / 2.0
 CYCLES = int(DURATION_S / DT_S)
 KILL_CYCLE = int(KILL_S / DT_S)
 UAVS = 5
