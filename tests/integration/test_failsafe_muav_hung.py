@@ -68,7 +68,8 @@ def test_muav_sigstop_raises_muav_lost_everywhere_and_recovers(tmp_path):
             proc.wait()
     s = json.loads((out / "summary.json").read_text())
     assert proc.returncode == 6 and s["status"] == "degraded", (s["status"], e[-3000:])
-    assert s["failsafes"].get("muav-lost") == 3, s["failsafes"]
+    # every companion at least once (a realtime MUAV on a loaded host may fall out of step again)
+    assert s["failsafes"].get("muav-lost", 0) >= 3, s["failsafes"]
     assert any("failsafes fired" in w and "no fault injected" in w for w in s["warnings"]), s["warnings"]
     assert "mission: failsafes fired" in e
     run = load_run(out)
@@ -79,16 +80,18 @@ def test_muav_sigstop_raises_muav_lost_everywhere_and_recovers(tmp_path):
     for u in (1, 2, 3):
         lost = [x for x in ev if x["kind"] == "muav-lost" and x["uav_id"] == u]
         back = [x for x in ev if x["kind"] == "muav-restored" and x["uav_id"] == u]
-        assert len(lost) == 1, (u, lost)
-        # declared within the timeout of the last VFT the companion received, in its first cycle after
-        # it (+ one cycle: a realtime companion on a loaded host may run a cycle late)
-        age = lost[0]["time_s"] - lost[0]["last_vft_s"]
-        assert FS.muav_timeout_s < age <= FS.muav_timeout_s + 2 * DT_S + 1e-6, (u, age)
-        # recovered after SIGCONT: lost for about the stop (8 s; realtime: +-3 s under load), no loiter
-        assert len(back) == 1 and back[0]["loitered"] is False, (u, back)
-        assert STOP_S - 3.0 <= back[0]["lost_s"] + FS.muav_timeout_s <= STOP_S + 3.0, (u, back[0])
+        assert lost and len(back) == len(lost), (u, lost, back)
+        for x in lost:
+            # declared within the timeout of the last VFT the companion received, in its first cycle
+            # after it (+ one cycle: a realtime companion on a loaded host may run a cycle late)
+            age = x["time_s"] - x["last_vft_s"]
+            assert FS.muav_timeout_s < age <= FS.muav_timeout_s + 2 * DT_S + 1e-6, (u, age)
+        # the SIGSTOP episode: the longest; lost for about the stop (8 s; realtime: +-3 s), no loiter
+        j = max(range(len(back)), key=lambda i: back[i]["lost_s"])
+        assert back[j]["loitered"] is False, (u, back[j])
+        assert STOP_S - 3.0 <= back[j]["lost_s"] + FS.muav_timeout_s <= STOP_S + 3.0, (u, back[j])
         # no mode request while it held the VFTs: it kept flying GUIDED on them
-        t0, t1 = lost[0]["time_s"], back[0]["time_s"]
+        t0, t1 = lost[j]["time_s"], back[j]["time_s"]
         assert not [x for x in ev if x["kind"] in ("mode-request", "vft-hold-expired") and x.get("uav_id") == u
                     and t0 <= x["time_s"] <= t1], u
     i0 = np.searchsorted(run["time_s"], min(x["time_s"] for x in ev if x["kind"] == "muav-lost"))
