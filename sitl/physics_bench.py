@@ -173,6 +173,16 @@ def raw_step_rate(n_steps: int = 24000, rate_hz: float = 120.0) -> float:
     return n_steps / (time.perf_counter() - t0)
 
 
+def raw_step_cpu_rate(n_steps: int = 24000, rate_hz: float = 120.0) -> float:
+    """JSBSim steps per CPU second (``time.process_time``: user + system of this process) for the
+    trimmed UAV, no control, no records: the load-insensitive cost of the physics alone."""
+    sim, _ = _new_sim(25.0, rate_hz)
+    sim.set_controls(throttle=sim.trim.throttle)
+    t0 = time.process_time()
+    sim.step_raw(n_steps)
+    return n_steps / (time.process_time() - t0)
+
+
 # --------------------------------------------------------------------------
 # benchmark (scripts/bench_autopilot.py, skyweave bench-autopilot)
 # --------------------------------------------------------------------------
