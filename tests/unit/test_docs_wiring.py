@@ -73,13 +73,13 @@ def test_mission_bench_docs_flag(pages, tmp_path, monkeypatch):
 
     summary = {"status": "ok", "real_time_factor": 10.0, "fly_wall_s": 6.0, "startup_s": 2.0, "collision": False,
                "late_cycles": 0}
-    monkeypatch.setattr("sitl.mission.bench.run", lambda argv: summary)
-    monkeypatch.setattr("sitl.mission.bench.raw_step_rate", lambda: 120_000.0)
+    monkeypatch.setattr("sitl.mission.bench.run_mission", lambda tree, argv, out: bench.MissionCpu(summary, 3.0, 9.0))
+    monkeypatch.setattr("sitl.mission.bench.raw_step_cpu_rate", lambda: 120_000.0)
     args = ["--uavs", "1", "--duration", "60", "--realtime", "0", "--out", str(tmp_path / "o")]
     assert bench.main(args) == 0 and not pages("mission").exists()
     assert bench.main(args + ["--docs"]) == 0
     text = pages("mission").read_text()
-    assert "| 1 | 4 | 10.00 | 6.0 | 2.0 |" in text and "![bench_mission](mission/bench_mission.png)" in text
+    assert "| 1 | 4 | 10.00 | 6.0 | 2.0 | 3.0 | 0.050 | 0.0010 | 50 |" in text and "![bench_mission](mission/bench_mission.png)" in text
 
 
 def test_faults_bench_docs_flag(pages, tmp_path, monkeypatch):
