@@ -41,17 +41,35 @@ def function_name(frame: str) -> str:
     return f"{head}{sep}{path}"
 
 
-def top_self(stacks: Counter, n: int = 5) -> list[tuple[str, float]]:
+#: Leaf frames that are a thread blocked in a wait, not running: py-spy's idle detection (thread
+#: state) misses some of them under load, so :func:`top_self` leaves them out by default.
+WAIT_LEAVES: frozenset[str] = frozenset({"wait (threading.py)", "Condition.wait (threading.py)",
+                                         "Event.wait (threading.py)", "Thread.run (threading.py)",
+                                         "select (selectors.py)", "EpollSelector.select (selectors.py)"})
+
+
+def top_self(stacks: Counter, n: int = 5, exclude: frozenset[str] = WAIT_LEAVES) -> list[tuple[str, float]]:
     """The ``n`` functions with the most self (leaf) samples: ``[(function, share 0..1), ...]``,
-    shares of all samples of ``stacks``, largest first (ties by name, so the order is stable)."""
+    shares of all samples of ``stacks``, largest first (ties by name, so the order is stable).
+    Leaves named in ``exclude`` (default :data:`WAIT_LEAVES`: blocked threads) are not ranked
+    (their samples still count in the total)."""
     total = sum(stacks.values())
     if total == 0:
         return []
     own: Counter = Counter()
     for stack, c in stacks.items():
-        own[function_name(stack[-1])] += c
+        name = function_name(stack[-1])
+        if _short(name) in exclude:
+            continue
+        own[name] += c
     ranked = sorted(own.items(), key=lambda kv: (-kv[1], kv[0]))[:n]
     return [(f, c / total) for f, c in ranked]
+
+
+def _short(name: str) -> str:
+    """``"wait (python3.11/threading.py)"`` -> ``"wait (threading.py)"``."""
+    head, sep, path = name.partition(" (")
+    return f"{head}{sep}{path.rsplit('/', 1)[-1]}" if sep else name
 
 
 @dataclass

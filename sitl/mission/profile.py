@@ -229,7 +229,7 @@ def render(p: dict, raw_steps_per_s: float, label: str) -> str:
              f"total CPU {p['total_cpu_s']:.1f} s, of which flight {p['flight_cpu_s']:.1f} s = {fl:.3f} CPU-s per "
              f"simulated s = {fl / raw_cpu:.1f}x raw JSBSim ({raw_cpu:.4f} CPU-s per simulated s for {n} UAVs)", "",
              "| kind | processes | CPU-s | start-up CPU-s | flight CPU-s | share | flight CPU-s per sim s | "
-             "top 5 functions in flight (own samples) | top 3 at start-up |",
+             "top 5 functions in flight (own samples, waits excluded) | top 3 at start-up |",
              "|---|---:|---:|---:|---:|---:|---:|---|---|"]
     for k in p["kinds"]:
         lines.append(f"| {k['kind']} | {k['processes']} | {k['cpu_s']:.2f} | {k['startup_cpu_s']:.2f} | "

@@ -36,10 +36,24 @@ def mission_env(tree: Path, base: dict | None = None) -> dict:
     return env
 
 
+#: the entry modules of a mission's processes: importing them compiles (and caches) their byte code
+ENTRY_MODULES = ("sitl.mission.launcher", "sitl.autopilot", "sitl.lockstep_companion", "sitl.world",
+                 "companion.muav", "companion.companion_proc")
+
+
+def warm_bytecode(tree: Path) -> None:
+    """Import every entry module of ``tree`` once in its :func:`mission_env`, so that the first
+    measured mission does not pay for compiling (a mission process never compiles twice)."""
+    subprocess.run([sys.executable, "-c", "import importlib, sys\nfor m in sys.argv[1:]: importlib.import_module(m)",
+                    *ENTRY_MODULES], cwd=str(tree), env=mission_env(tree), check=False,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
+
+
 def start_mission(tree: Path, mission_args: list[str], out: Path, log_file: Path) -> tuple[subprocess.Popen, Path]:
     """Start ``launcher.run(mission_args + --out out/run --overwrite)`` of ``tree``; returns the
     process and the file its summary (JSON) will be written to."""
     out.mkdir(parents=True, exist_ok=True)
+    warm_bytecode(tree)
     summary_file = out / "launcher_summary.json"
     summary_file.unlink(missing_ok=True)
     with open(log_file, "wb") as fh:

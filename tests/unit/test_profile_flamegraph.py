@@ -60,3 +60,9 @@ def test_mission_env_caches_bytecode_outside_the_tree(tmp_path):
     env = mission_env(tmp_path, {"PYTHONDONTWRITEBYTECODE": "1", "PATH": "/bin"})
     assert "PYTHONDONTWRITEBYTECODE" not in env and env["PYTHONPATH"] == str(tmp_path)
     assert not env["PYTHONPYCACHEPREFIX"].startswith(str(tmp_path))
+
+
+def test_top_self_leaves_out_blocked_threads():
+    s = parse_collapsed("main (a.py:1);wait (/usr/lib/python3.11/threading.py:331) 70\nmain (a.py:1);f (a.py:3) 30\n")
+    assert top_self(s) == [("f (a.py)", pytest.approx(0.3))]
+    assert top_self(s, exclude=frozenset())[0] == ("wait (python3.11/threading.py)", pytest.approx(0.7))
