@@ -42,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run (default %(default)s)")
     ap.add_argument("--scenario", default="fixedwing")
     ap.add_argument("--realtime", type=float, default=30.0,
-                    help="also fly this many seconds on the wall clock (--realtime-uavs UAVs) and report the timing (0: skip)")
+                    help="also fly this many seconds on the wall clock (--realtime-uavs UAVs, this tree) and report the "
+                         "timing (0: skip)")
     ap.add_argument("--realtime-uavs", type=int, default=5)
     ap.add_argument("--baseline", type=Path, default=None,
                     help="another checkout (e.g. a worktree of main) to run first at each size: before / after in one run")
@@ -68,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(_row(label, n, m, raw, cores, args.duration))
     rts = []
     if args.realtime > 0:
-        for label, tree in trees:
+        for label, tree in trees[-1:]:      # this tree only: a timing check, not a comparison
             m = run_mission(tree, [args.scenario, "--clock", "realtime", "--uavs", str(args.realtime_uavs),
                                    "--duration", str(args.realtime), "--quiet", "--no-plots", "--allow-unobservable"],
                             args.out / f"{label}-realtime")

@@ -41,9 +41,15 @@ ENTRY_MODULES = ("sitl.mission.launcher", "sitl.autopilot", "sitl.lockstep_compa
                  "companion.muav", "companion.companion_proc")
 
 
+_WARMED: set[str] = set()
+
+
 def warm_bytecode(tree: Path) -> None:
-    """Import every entry module of ``tree`` once in its :func:`mission_env`, so that the first
-    measured mission does not pay for compiling (a mission process never compiles twice)."""
+    """Import every entry module of ``tree`` once in its :func:`mission_env` (once per tree and
+    interpreter), so that the first measured mission does not pay for compiling."""
+    if str(Path(tree).resolve()) in _WARMED:
+        return
+    _WARMED.add(str(Path(tree).resolve()))
     subprocess.run([sys.executable, "-c", "import importlib, sys\nfor m in sys.argv[1:]: importlib.import_module(m)",
                     *ENTRY_MODULES], cwd=str(tree), env=mission_env(tree), check=False,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)

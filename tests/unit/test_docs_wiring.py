@@ -25,7 +25,7 @@ def pages(tmp_path, monkeypatch):
     def fake(name: str) -> Path:
         return tmp_path / "docs" / "bench" / f"{name}.md"
     for mod in ("sitl.bench_sensing", "sitl.mission.bench", "sitl.mission.bench_faults",
-                "sitl.mission.fuzz", "sitl.mission.reproduce", "sitl.bench_fusion_docs"):
+                "sitl.mission.fuzz", "sitl.mission.reproduce", "sitl.bench_fusion_docs", "sitl.mission.profile"):
         monkeypatch.setattr(f"{mod}.bench_page_path", fake)
     monkeypatch.setattr(docs_page, "bench_page_path", fake)
     return fake
@@ -80,6 +80,32 @@ def test_mission_bench_docs_flag(pages, tmp_path, monkeypatch):
     assert bench.main(args + ["--docs"]) == 0
     text = pages("mission").read_text()
     assert "| 1 | 4 | 10.00 | 6.0 | 2.0 | 3.0 | 0.050 | 0.0010 | 50 |" in text and "![bench_mission](mission/bench_mission.png)" in text
+
+
+def test_profile_docs_flag(pages, tmp_path, monkeypatch):
+    from sitl.mission import profile
+
+    def fake_profile(tree, mission_args, out, rate_hz):
+        d = out / "profile"
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "kind-sitl.svg").write_text("<svg/>")
+        top = [("step (sitl/jsbsim_sim.py)", 0.5)]
+        return {"tree": str(tree), "sim_s": 10.0, "fly_wall_s": 1.0, "startup_s": 2.0, "status": "ok",
+                "total_cpu_s": 4.0, "flight_cpu_s": 3.0, "uavs": 1, "rate_hz": rate_hz,
+                "kinds": [{"kind": "sitl", "processes": 1, "cpu_s": 4.0, "flight_cpu_s": 3.0, "startup_cpu_s": 1.0,
+                           "share": 1.0, "flight_cpu_per_sim_s": 0.3, "top": top, "top_startup": top}],
+                "processes": [{"name": "sitl0", "kind": "sitl", "cpu_s": 4.0, "startup_cpu_s": 1.0,
+                               "flight_cpu_s": 3.0, "samples": 10, "top": top, "top_startup": top}]}
+
+    monkeypatch.setattr(profile, "profile_tree", fake_profile)
+    monkeypatch.setattr(profile, "raw_step_cpu_rate", lambda: 120_000.0)
+    args = ["--uavs", "1", "--duration", "10", "--baseline", str(tmp_path), "--out", str(tmp_path / "o")]
+    assert profile.main(args) == 0 and not pages("profile").exists()
+    assert profile.main(args + ["--docs"]) == 0
+    text = pages("profile").read_text()
+    assert "### before" in text and "### after" in text and "| sitl0 | 4.00 | 1.00 | 3.00 |" in text
+    assert "300.0x raw JSBSim" in text                  # 0.3 CPU-s per sim s / (120 / 120 000)
+    assert "![before-sitl](profile/before-sitl.svg)" in text
 
 
 def test_faults_bench_docs_flag(pages, tmp_path, monkeypatch):
