@@ -90,8 +90,11 @@ def wait_mission(proc: subprocess.Popen, summary_file: Path, tree: Path, log_fil
 
 
 def run_mission(tree: Path, mission_args: list[str], out: Path) -> MissionCpu:
-    """:func:`start_mission` + :func:`wait_mission` (``out/launcher.log`` keeps its output)."""
+    """:func:`start_mission` + :func:`wait_mission` (``out/launcher.log`` keeps its output,
+    ``out/cpu.json`` the CPU and wall seconds: an interrupted benchmark keeps what it measured)."""
     t0 = time.perf_counter()
     proc, summary_file = start_mission(tree, mission_args, out, out / "launcher.log")
     m = wait_mission(proc, summary_file, tree, out / "launcher.log")
-    return MissionCpu(m.summary, m.cpu_s, time.perf_counter() - t0)
+    m = MissionCpu(m.summary, m.cpu_s, time.perf_counter() - t0)
+    (out / "cpu.json").write_text(json.dumps({"tree": str(tree), "cpu_s": m.cpu_s, "wall_s": m.wall_s}))
+    return m
