@@ -71,6 +71,7 @@ import numpy as np
 
 from companion.awpf.paths import LeaderPath
 from companion.constants import PHYSICS_RATE_HZ
+from companion.environment import EnvironmentSpec
 from companion.failsafe import FailsafeSpec
 from companion.faults import parse_link_impairments
 from companion.geodetic import GeodeticOrigin
@@ -411,6 +412,8 @@ class Scenario:
     #: m AMSL), where ENU (0, 0, 0) is; every companion builds its ENU state from GLOBAL_POSITION_INT
     #: relative to it. Default: MISSION_ORIGIN (the SITL autopilot's default origin).
     origin: GeodeticOrigin = field(default_factory=lambda: MISSION_ORIGIN)
+    #: issue 15: weather and navigation errors (``[environment]``, companion.environment; default calm, exact)
+    environment: EnvironmentSpec = field(default_factory=EnvironmentSpec)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -596,7 +599,7 @@ def validate(s: Scenario) -> None:
 
 # --------------------------------------------------------------------------- loading
 _TOP = {"name", "description", "duration_s", "dt_s", "seed", "formation", "uav", "leader", "obstacle",
-        "sensing", "avoidance", "vfeo", "follower", "links", "failsafe", "origin"}
+        "sensing", "avoidance", "vfeo", "follower", "links", "failsafe", "origin", "environment"}
 _FORMATION = {"radius_m", "r_min_m", "r_s_m", "zeta_m", "max_speed_mps", "muav_id", "orientation",
               "altitude_offsets_m"}
 
@@ -677,7 +680,8 @@ def scenario_from_dict(d: dict) -> Scenario:
                     follower=sub("follower", FollowerSpec),
                     links=tuple(sorted(parse_link_impairments(d.get("links", {})).items())),
                     failsafe=FailsafeSpec.from_dict(d.get("failsafe", {})),
-                    origin=_origin(d["origin"]) if "origin" in d else MISSION_ORIGIN)
+                    origin=_origin(d["origin"]) if "origin" in d else MISSION_ORIGIN,
+                    environment=EnvironmentSpec.from_dict(d.get("environment", {})))
 
 
 def _offsets(v) -> tuple[float, ...]:

@@ -18,6 +18,8 @@ TAGS: dict[str, int] = {
     "scenario": 0x5CE7,     # generated scenarios (sitl.scenario_gen), keys (index,)
     "ekf_origin": 0xEAF0,   # the SITL autopilots' EKF origins about the mission origin (launcher), keys ()
     "fuzz": 0xF022,         # invalid payloads of the live-mission fuzzer (sitl.mission.fuzz), keys (1: mesh, 2: link)
+    "turbulence": 0x7B2B,   # JSBSim's atmosphere/randomseed of one autopilot (sitl.weather), seed = its --seed, keys ()
+    "navigation": 0x4A71,   # navigation errors of one autopilot (sitl.navigation), seed = its --seed, keys ()
 }
 
 

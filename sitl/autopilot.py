@@ -48,6 +48,8 @@ from companion.signing import load_key, signing_timestamp
 from companion.signing_state import SigningStateFile, state_path_for
 from companion.usage import UsageError, UsageParser, add_log_level_arg, bounded_int, guarded, setup_logging
 from sitl.rate_limit import SourceRateLimiter
+from sitl.environment_args import add_environment_args, environment_from_args
+from sitl.weather import environment_flight
 
 #: Default base port: MAVLink UDP of instance I at BASE_PORT + 10*I, lockstep at +1.
 BASE_PORT: int = 5760
@@ -483,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "HMAC-SHA256/128 on GRANT/DONE, replays refused; sitl/clock.py)")
     ap.add_argument("--realtime-epoch", action="store_true",
                     help="SYSTEM_TIME from the wall clock (default: fixed epoch + sim time, deterministic)")
+    add_environment_args(ap)
     add_log_level_arg(ap)
     return ap
 
@@ -555,8 +558,16 @@ def _main(argv: list[str] | None) -> int:
         except (ValueError, KeyError) as exc:
             raise UsageError("--param", f"{item!r}: {exc}") from None
     airspeed = args.airspeed if args.airspeed is not None else surface.params.get("AIRSPEED_CRUISE")
+    try:
+        env = environment_from_args(args)
+    except ValueError as exc:
+        raise UsageError(str(exc).split(":", 1)[0], str(exc).split(":", 1)[1].strip()) from None
     flight = make_flight(args.model, args.position, math.radians(args.heading_deg), airspeed,
                          1.0 / args.rate_hz, args.seed, params=surface.params, origin=tuple(args.origin))
+    try:    # issue 15: weather in JSBSim, the reported state an estimate (the one hook; sitl.weather)
+        flight = environment_flight(flight, env, args.seed, args.model)
+    except ValueError as exc:
+        raise UsageError("--model", str(exc)) from None
     proc = AutopilotProcess(flight, surface, mav_port=mav_port,
                             lockstep_port=ls_port if args.clock == "lockstep" else None,
                             speed=args.speed, host=args.host, outs=args.out,

@@ -19,6 +19,7 @@ import json
 import math
 from dataclasses import fields
 
+from companion.environment import EnvironmentSpec
 from companion.failsafe import FailsafeSpec
 from companion.scenario import Scenario
 
@@ -95,4 +96,6 @@ def scenario_to_toml(scn: Scenario, header_comment: str = "") -> str:
         L += [""] + _table_lines(header, obj)
     if scn.failsafe != FailsafeSpec():
         L += [""] + _table_lines("failsafe", scn.failsafe)
+    if scn.environment != EnvironmentSpec():
+        L += [""] + _table_lines("environment", scn.environment)
     return "\n".join(L) + "\n"

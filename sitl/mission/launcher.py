@@ -72,6 +72,7 @@ from companion.recorder import DEFAULT_CHUNK_ROWS, DiskFull, atomic_write_text
 from companion.signing import key_path, load_key, write_keys
 from companion.usage import UsageError, UsageParser, add_log_level_arg, guarded, setup_logging
 from sitl.client import free_udp_pairs
+from sitl.environment_args import environment_argv
 from sitl.mission.security_defaults import decide, log_warnings, to_tls, write_lockstep_key
 from sitl.mission.mesh_record import write_run
 from sitl.mission.preflight import preflight
@@ -393,6 +394,7 @@ def run(argv: list[str] | None = None) -> dict:
         sitl += sum((["--param", s] for s in STREAMS), [])
         if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
             sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
+        sitl += environment_argv(scn.environment)        # issue 15: weather, navigation errors
         sitl += ["--stats-file", str(run_dir / "logs" / f"sitl{u.uav_id}.json")]
         o = scn.origin
         sitl += ["--origin", geo((o.lat_deg, o.lon_deg, o.alt_m)), "--dialect", args.dialect]
