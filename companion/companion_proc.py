@@ -80,6 +80,7 @@ from companion.pipeline.sense import sense
 from companion.pipeline.types import PlanResult, Track
 from companion.records import ObstacleEstimate, UavState
 from companion.signing import load_key
+from companion.sim_truth import sim_state_fix
 from companion.usage import UsageError, UsageParser, guarded
 
 
@@ -173,6 +174,9 @@ class Companion(MeshProcess):
         self._link_lost: float | None = None    # time the autopilot link was declared lost
         self._mode_seen: int | None = None
         self._truth_pub = self._mav_faults[1] is not None
+        #: issue 15: with navigation errors the telemetry is an estimate; the truth is the autopilot's SIM_STATE
+        self._sim_truth = scn.environment.has_navigation_error
+        self._truth_pub = self._truth_pub or self._sim_truth
         self._mav_fault_log: list[dict] = []
         for key in (self.keys.state("*"), self.keys.echo(self.uid), self.keys.vfts, self.keys.obstacle,
                     self.keys.tick):
@@ -334,6 +338,20 @@ class Companion(MeshProcess):
                               float(hud.airspeed) if hud is not None else float(np.linalg.norm(vel)),
                               authority=auth)
 
+    def truth_state(self, k: int, t: float) -> codec.StateMsg:
+        """SITL only: STATE(k) of the truth for the world (``uav/<id>/truth``): the unimpaired telemetry
+        (issue 8), its position and velocity replaced by the autopilot's SIM_STATE when the scenario
+        has navigation errors (issue 15; extrapolated to t_k in lockstep like :meth:`nav_state`)."""
+        st = self.nav_state(k, t, self.link.truth_last)
+        sim = self.link.truth_last.get("SIM_STATE") if self._sim_truth else None
+        if sim is None:
+            return st
+        pos, vel = sim_state_fix(sim, self.origin)
+        if self.args.clock == "lockstep":
+            fix = nav_fix(self.link.truth_last, self.origin, self.link.gps_origin)
+            pos = pos + vel * (t - fix[2])      # SIM_STATE is sent in the same tick as the position fix
+        return replace(st, position_enu_m=pos, velocity_enu_mps=vel)
+
     def sense(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None) -> codec.ReportsMsg:
         """Stage 1 of the pipeline on this UAV's echo (:func:`companion.pipeline.sense.sense`)."""
         if echo is None or echo.channels.shape[0] == 0:
@@ -422,8 +440,8 @@ class Companion(MeshProcess):
                         self.events.append(ev.StreamShortfall(t, self.uid, str(s)).as_dict())
                 me = self.nav_state(k, t)
                 self.node.publish(self.keys.state(self.uid), me)
-                if self._truth_pub:      # SITL referee: the telemetry before impairment (issue 8)
-                    self.node.publish(truth_key(self.keys, self.uid), self.nav_state(k, t, self.link.truth_last))
+                if self._truth_pub:      # SITL referee: the telemetry before impairment (issue 8) / SIM_STATE (15)
+                    self.node.publish(truth_key(self.keys, self.uid), self.truth_state(k, t))
                 sensing = k % self.sense_every == 0
                 if sensing:
                     echo, _ = self.wait("echo", k, lambda: me_set, w)

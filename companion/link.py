@@ -61,7 +61,7 @@ TLOG_EPOCH_US: int = 1_767_225_600_000_000
 MODE_GUIDED: int = 15
 MODE_LOITER: int = 12
 WANTED = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "HEARTBEAT", "COMMAND_ACK",
-          "STATUSTEXT")
+          "STATUSTEXT", "SIM_STATE")
 #: Input validation of the telemetry the companion flies on: these fields must be finite and within
 #: TELEMETRY_ABS_MAX, or the message is dropped and counted (``AutopilotLink.rx_rejected``).
 TELEMETRY_FINITE_FIELDS: dict[str, tuple[str, ...]] = {

@@ -568,6 +568,7 @@ def _main(argv: list[str] | None) -> int:
         flight = environment_flight(flight, env, args.seed, args.model)
     except ValueError as exc:
         raise UsageError("--model", str(exc)) from None
+    surface.truth_source = getattr(flight, "true_state", None)     # SIM_STATE = truth (SITL only)
     proc = AutopilotProcess(flight, surface, mav_port=mav_port,
                             lockstep_port=ls_port if args.clock == "lockstep" else None,
                             speed=args.speed, host=args.host, outs=args.out,

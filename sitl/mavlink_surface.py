@@ -41,6 +41,7 @@ from companion import frames  # noqa: E402
 from sitl.params import STREAM_RATE_PARAMS, ParamRejected, ParamSpec, ParamTable  # noqa: E402
 from sitl import dialects, waypoints  # noqa: E402
 from sitl.link_rates import LinkRates  # noqa: E402
+from sitl.sim_state import sim_state_message  # noqa: E402
 from companion.signing import SignatureGate  # noqa: E402
 
 # --------------------------------------------------------------------------- modes
@@ -484,6 +485,8 @@ class AutopilotSurface:
         self._nav_key: tuple | None = None
         self._nav_cached: NavTarget | None = None
         self._last_state: VehicleState | None = None
+        #: issue 15: the true state for SIM_STATE (the process sets it when the reported state is an estimate)
+        self.truth_source: Callable[[], VehicleState] | None = None
         self.now_us = 0
         self._builders: dict[str, Callable[[VehicleState, int], object]] = {
             "HEARTBEAT": self._heartbeat,
@@ -495,6 +498,7 @@ class AutopilotSurface:
             "VFR_HUD": self._vfr_hud,
             "SYSTEM_TIME": self._system_time,
             "GPS_RAW_INT": self._gps_raw,
+            "SIM_STATE": self._sim_state,
             "EXTENDED_SYS_STATE": self._ext_state,
             "HOME_POSITION": self._home_position,
             "AUTOPILOT_VERSION": self._autopilot_version,
@@ -1301,6 +1305,11 @@ class AutopilotSurface:
             now_us // 1000, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
             int(round(rel * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
             int(round(math.degrees(st.yaw_rad) * 100)) % 36000)
+
+    def _sim_state(self, st, now_us):
+        """SITL truth (issue 15): ``truth_source()`` (the flight model's true state) when set, else ``st``."""
+        ts = self.truth_source() if self.truth_source is not None else st
+        return sim_state_message(self.mav, ts, *self._geodetic(ts.position_enu_m))
 
     def _vfr_hud(self, st, now_us):
         v = np.asarray(st.velocity_enu_mps, dtype=float)

@@ -61,6 +61,7 @@ STREAM_RATE_PARAMS: dict[str, str] = {
     "SR_HOME_POS": "HOME_POSITION",
     "SR_GPS_ORIGIN": "GPS_GLOBAL_ORIGIN",
     "SR_MISSION_CUR": "MISSION_CURRENT",
+    "SR_SIM_STATE": "SIM_STATE",
 }
 
 
@@ -94,6 +95,7 @@ def default_specs() -> list[ParamSpec]:
         ParamSpec("SR_HOME_POS", 0.5, **rate),
         ParamSpec("SR_GPS_ORIGIN", 0.5, **rate),
         ParamSpec("SR_MISSION_CUR", 1.0, **rate),
+        ParamSpec("SR_SIM_STATE", 0.0, **rate),     # SITL truth (sitl.sim_state; issue 15), off by default
         ParamSpec("WP_RADIUS", 90.0, 1.0, 1000.0, "m",
                   "AUTO: a waypoint is reached within this distance or when its finish line is crossed"),
     ]

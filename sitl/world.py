@@ -3,7 +3,8 @@ scenario), the ISAC echo of every UAV, truth recording and the collision referee
 
 Per cycle ``k`` (lockstep: after the launcher's TICK(k)): wait for the STATE(k) of every
 present companion; the UAV positions of those states are the truth the radio sees (SITL
-navigation is exact: the autopilot's own position). On sensing cycles, for each UAV and
+navigation is exact: the autopilot's own position; with navigation errors, issue 15, the truth that
+companions publish from SIM_STATE on ``uav/<id>/truth``). On sensing cycles, for each UAV and
 each active obstacle inside the DM-RS unambiguous region, synthesise the channel matrix
 (eq. 26/31, :func:`sitl.scene.formation_echoes`, the same call as the in-process runner) and
 publish it as ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothing). Randomness:
@@ -62,6 +63,8 @@ class World(MeshProcess):
         # referee uses the companion's unimpaired telemetry (key uav/<id>/truth) instead
         links = self.scn.link_impairments
         self.truth_uids = {u for u in ids if mavlink_impairment(links, u, "to_companion") is not None}
+        if self.scn.environment.has_navigation_error:   # issue 15: STATE is the estimate, truth = SIM_STATE
+            self.truth_uids = set(ids)
         if self.truth_uids:
             self._truth_sub = self.node.session.declare_subscriber(f"{self.keys.base}/uav/*/truth",
                                                                    self._on_truth)

@@ -395,6 +395,8 @@ def run(argv: list[str] | None = None) -> dict:
         if scn.failsafe.guided_timeout_s is not None:    # issue 8: the autopilot's guided timeout
             sitl += ["--param", f"GUID_TIMEOUT={scn.failsafe.guided_timeout_s:g}"]
         sitl += environment_argv(scn.environment)        # issue 15: weather, navigation errors
+        if scn.environment.has_navigation_error:         # the truth for the world (companion.sim_truth)
+            sitl += ["--param", "SR_SIM_STATE=10"]
         sitl += ["--stats-file", str(run_dir / "logs" / f"sitl{u.uav_id}.json")]
         o = scn.origin
         sitl += ["--origin", geo((o.lat_deg, o.lon_deg, o.alt_m)), "--dialect", args.dialect]
