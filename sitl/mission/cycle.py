@@ -96,14 +96,17 @@ class CycleOutput:
 
 
 def sense_and_track(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths,
-                    tracks: tuple[Track, ...], variances: dict) -> tuple[dict, tuple[Track, ...], list[TrackEvent]]:
+                    tracks: tuple[Track, ...], variances: dict, nav=None) -> tuple[dict, tuple[Track, ...], list[TrackEvent]]:
     """One sensing instant: the world's echoes, then the pipeline's sense, fuse and track stages
-    (exactly the calls of the world, companion and MUAV processes). ``variances`` is updated in place."""
+    (exactly the calls of the world, companion and MUAV processes). ``variances`` is updated in place.
+    ``nav``: ``(pos, vel)`` the UAVs' estimated states (issue 15): the echoes come from the truth
+    ``pos, vel``, the reports carry the estimate as the sensor's position (None: exact)."""
     ech = formation_echoes(scn, config, pos, vel, truths, echo_rng(scn.seed, k))
+    npos, nvel = (pos, vel) if nav is None else nav
     by_uav = {}
     for i, u in enumerate(scn.uav_ids):
         labels, ch = ech[i]
-        st = UavState(uav_id=int(u), time_s=t, position_enu_m=pos[i], velocity_enu_mps=vel[i])
+        st = UavState(uav_id=int(u), time_s=t, position_enu_m=npos[i], velocity_enu_mps=nvel[i])
         by_uav[int(u)] = sense(ch, labels, config, scn.sensing, st)
     groups = group_reports(by_uav)
     fixes, events = fuse_groups(groups, tracks, t, scn.sensing, scn.muav_id)
@@ -115,10 +118,12 @@ def sense_and_track(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, ve
 
 
 def pipeline_cycle(pl: Pipeline, k: int, state: MissionState, plan: PlanResult | None,
-                   variances: dict[int, tuple[float, float]]) -> CycleOutput:
+                   variances: dict[int, tuple[float, float]], nav=None) -> CycleOutput:
     """Cycle ``k`` of the pipeline on ``state`` (positions / velocities ``[P, 3]`` at ``t_k``).
     ``plan``: the plan in force from the last sensing cycle (None before the first);
-    ``variances`` (per-UAV latest range / range-rate variance) is updated in place."""
+    ``variances`` (per-UAV latest range / range-rate variance) is updated in place.
+    ``nav``: ``(pos [P, 3], vel [P, 3])`` the estimated states the pipeline flies on (issue 15;
+    the echoes and the returned ``state`` keep the truth); None: exact navigation."""
     scn = pl.scn
     t = k * scn.dt_s
     truths = obstacle_truth(scn, t)
@@ -126,11 +131,14 @@ def pipeline_cycle(pl: Pipeline, k: int, state: MissionState, plan: PlanResult |
     planned = k % pl.sense_every == 0
     if planned:
         sensing, tracks, tev = sense_and_track(scn, pl.config, k, t, state.position_enu_m, state.velocity_enu_mps,
-                                               truths, state.tracks, variances)
+                                               truths, state.tracks, variances, nav)
     else:                       # between sensing instants the tracks are predicted (eq. 17), as in the MUAV
         tracks, tev = update_tracks(state.tracks, {}, t, scn.sensing)
     rv, vv = variances_for(scn.uav_ids, variances, scn.sensing.snr_db)
     state = replace(state, tracks=tracks, range_var_m2=rv if variances else None, rate_var_m2ps2=vv)
+    truth_state = state
+    if nav is not None:
+        state = replace(state, position_enu_m=nav[0], velocity_enu_mps=nav[1])
     if planned:
         plan = plan_targets(scn, pl.leader_path, state, t + scn.sensing.period_s, pl.v_max_mps)
     if plan is not None and plan.vfeo_triggered and scn.vfeo.mode == "vft":
@@ -140,7 +148,7 @@ def pipeline_cycle(pl: Pipeline, k: int, state: MissionState, plan: PlanResult |
     v3 = follow(pl.follower, state.position_enu_m, state.velocity_enu_mps, state.targets, pl.leader_path, t,
                 pl.lookahead_s, scn, ahead)
     g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, plan, tracks, scn.dt_s, t)
-    return CycleOutput(k, t, truths, sensing, tracks, tuple(tev), plan, planned, state, np.asarray(ahead), g)
+    return CycleOutput(k, t, truths, sensing, tracks, tuple(tev), plan, planned, truth_state, np.asarray(ahead), g)
 
 
 def next_targets(pl: Pipeline, k: int, plan: PlanResult | None) -> FormationTargets:

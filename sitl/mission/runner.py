@@ -19,7 +19,8 @@ cycle ``k`` (time ``t_k``, period ``dt_s``):
 
 All randomness comes from the scenario's ``seed`` through :mod:`companion.seeds`. Assumptions
 shared with the paper: a single point target per echo with the world's association label
-(label-free sensing replaces it), navigation states exact.
+(label-free sensing replaces it), navigation states exact unless the scenario's ``[environment]``
+has navigation errors or wind (issue 15, :mod:`sitl.mission.weather_dynamics`).
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ from sitl.mission.cycle import (  # noqa: F401  (SensingResult, sense_and_track:
     sense_and_track,
 )
 from sitl.mission.record import RecordBuilder
+from sitl.mission.weather_dynamics import NavigationLayer, WindDynamics
 from sitl.scene import (  # noqa: F401
     ObstacleTruth,
     echo_rng,
@@ -138,7 +140,10 @@ class FixedWingKinematics:
 
 
 def make_dynamics(scn: Scenario):
-    return PaperKinematics(scn.max_speed_mps) if scn.follower.dynamics == "paper" else FixedWingKinematics()
+    dyn = PaperKinematics(scn.max_speed_mps) if scn.follower.dynamics == "paper" else FixedWingKinematics()
+    if scn.environment.wind_speed_mps > 0.0 or scn.environment.wind_up_mps != 0.0 or scn.environment.has_gust:
+        dyn = WindDynamics(dyn, scn.environment)      # issue 15 (no Dryden turbulence in-process)
+    return dyn
 
 
 # =========================================================================== the loop
@@ -173,8 +178,10 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
         steps = tqdm(steps, desc=f"mission {scn.name}", unit="cycle")
     plan = None
     prev_active = np.zeros(len(scn.uavs), dtype=bool)
+    nav = NavigationLayer(scn.environment, scn.seed, scn.uav_ids) if scn.environment.has_navigation_error else None
     for k in steps:
-        out = pipeline_cycle(pl, k, state, plan, variances)
+        est = nav.estimate(k * scn.dt_s, state.position_enu_m, state.velocity_enu_mps) if nav is not None else None
+        out = pipeline_cycle(pl, k, state, plan, variances, nav=est)
         t, plan, g = out.time_s, out.plan, out.guidance
         for e in out.events:
             builder.event(**e.as_dict(names))
