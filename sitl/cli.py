@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sitl": ("sitl.autopilot:main", "one SITL UAV: JSBSim behind an ArduPlane-like MAVLink autopilot (UDP)"),
     "envelope": ("sitl.envelope_measure:main", "measure the UAV flight envelope from the JSBSim model, write envelope.json"),
     "keygen": ("companion.signing:main", "keygen --uavs N --out DIR: one MAVLink 2 signing key file per UAV"),
+    "bench-weather": ("sitl.mission.bench_weather:main", "following error in wind / GPS noise per follower, fix error vs navigation noise"),
     "bench-autopilot": ("sitl.physics_bench:main", "JSBSim step responses under the control laws (no MAVLink), raw step rate"),
 }
 

@@ -87,7 +87,7 @@ CASES = [
     (["sitl", "--instance", "255"], None, "error: --instance: must be in [0, 254], got 255"),
     (["sitl", "--speed", "0"], None, "error: --speed: must be a finite number > 0, got 0.0"),
     (["nosuchcommand"], None,
-     "error: command: unknown command 'nosuchcommand'; one of: bench-autopilot, bench-fusion, bench-sensing, "
+     "error: command: unknown command 'nosuchcommand'; one of: bench-autopilot, bench-fusion, bench-sensing, bench-weather, "
      "envelope, keygen, mission, reproduce, scenarios, sitl"),
     (["scenarios", "extra"], None, "error: extra: unrecognized argument (`skyweave scenarios` takes none)"),
     # scenario files
