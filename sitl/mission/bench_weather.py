@@ -23,7 +23,7 @@ import argparse
 import json
 import logging
 import math
-import time
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -79,23 +79,49 @@ def conditions(scn) -> dict[str, EnvironmentSpec]:
             "GPS noise 1 m": EnvironmentSpec(**gps), "crosswind + GPS": EnvironmentSpec(**wind, **gps)}
 
 
-def following_table(scn, seeds, duration_s: float | None, followers=FOLLOWERS) -> list[dict]:
-    """One row per (condition, follower): the per-seed following errors and their mean / CI."""
+def _load_cache(path: Path | None) -> dict:
+    if path is None or not path.is_file():
+        return {}
+    return json.loads(path.read_text())
+
+
+def _save_cache(path: Path | None, key: str, value: float) -> None:
+    """Merge one result into the cache file (parallel invocations share it; last writer merges)."""
+    if path is None:
+        return
+    c = _load_cache(path)
+    c[key] = value
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(c, indent=0, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def following_table(scn, seeds, duration_s: float | None, followers=FOLLOWERS, only=None,
+                    cache: Path | None = None) -> list[dict]:
+    """One row per (condition, follower): the per-seed following errors and their mean / CI.
+    ``only``: condition names to fly (others only from ``cache``); ``cache``: a JSON file of results
+    keyed by scenario / condition / follower / seed / duration (reused, extended)."""
     base = scn.replace(duration_s=duration_s, obstacles=()) if duration_s else scn
     rows = []
     for cname, env in conditions(scn).items():
         for fk in followers:
-            errs, walls = [], []
-            for s in seeds:
-                sc = base.replace(seed=int(s), environment=env, follower=replace(base.follower, kind=fk))
-                t0 = time.perf_counter()
-                sm = summarize(run_mission(sc))
-                walls.append(time.perf_counter() - t0)
-                errs.append(sm.following_error_mean_m)
-                log.info("%s / %s / seed %d: %.3f m", cname, fk, s, sm.following_error_mean_m)
-            m, h = mean_ci(errs)
-            rows.append(dict(condition=cname, follower=fk, mean_m=m, ci95_m=h, per_seed_m=errs,
-                             wall_s=float(np.mean(walls))))
+            errs = []
+            # without navigation errors the runner's mission has no random input that reaches the
+            # following error (the echo noise only moves the obstacle tracks; measured: identical
+            # errors for seeds 0-4): one seed
+            for s in (seeds if env.has_navigation_error else seeds[:1]):
+                key = f"{scn.name}|{cname}|{fk}|{int(s)}|{duration_s or 0:g}"
+                got = _load_cache(cache).get(key)
+                if got is None and (only is None or cname in only):
+                    sc = base.replace(seed=int(s), environment=env, follower=replace(base.follower, kind=fk))
+                    got = summarize(run_mission(sc)).following_error_mean_m
+                    _save_cache(cache, key, got)
+                    log.info("%s / %s / seed %d: %.3f m", cname, fk, s, got)
+                if got is not None:
+                    errs.append(float(got))
+            if errs:
+                m, h = mean_ci(errs)
+                rows.append(dict(condition=cname, follower=fk, mean_m=m, ci95_m=h, per_seed_m=errs))
     return rows
 
 
@@ -150,7 +176,8 @@ def format_tables(scn_name: str, follow: list[dict], fixes: list[dict], seeds, d
          "| condition | follower | following error mean (m) | 95 % CI (m) | per seed (m) |",
          "|---|---|---|---|---|"]
     for r in follow:
-        L.append(f"| {r['condition']} | {r['follower']} | {r['mean_m']:.3f} | ±{r['ci95_m']:.3f} | "
+        ci = f"±{r['ci95_m']:.3f}" if math.isfinite(r["ci95_m"]) else ("deterministic" if len(r["per_seed_m"]) == 1 else "n/a")
+        L.append(f"| {r['condition']} | {r['follower']} | {r['mean_m']:.3f} | {ci} | "
                  + ", ".join(f"{v:.3f}" for v in r["per_seed_m"]) + " |")
     L += ["", "Obstacle fix error versus navigation noise (single TWLS fixes, no prior, "
           f"{fixes[0]['trials'] if fixes else 0} trials per row):", "",
@@ -199,6 +226,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="cut each following-error mission to this many s, obstacles removed (0: full; default %(default)s)")
     ap.add_argument("--trials", type=int, default=200, help="Monte-Carlo fixes per navigation noise (default %(default)s)")
     ap.add_argument("--followers", default=",".join(FOLLOWERS), help="comma-separated (default %(default)s)")
+    ap.add_argument("--conditions", default="", help="comma-separated condition names to fly (default: all; "
+                    "the others are taken from --cache)")
+    ap.add_argument("--cache", type=Path, default=None, help="JSON cache of per-seed results (shared by parallel runs)")
+    ap.add_argument("--no-fixes", action="store_true", help="skip the fix-error table")
     ap.add_argument("--docs", action="store_true", help=f"write {DOCS_PAGE.relative_to(DOCS_PAGE.parents[2])} and the plot")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     add_log_level_arg(ap)
@@ -210,14 +241,17 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    import os  # noqa: PLC0415
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level)
     scn = load_scenario(args.scenario)
     seeds = list(range(args.seeds))
     load = "load average %.1f / %.1f / %.1f" % os.getloadavg()
-    follow = following_table(scn, seeds, args.duration or None, tuple(args.followers.split(",")))
-    fixes = fix_table(scn, trials=args.trials)
+    only = set(c.strip() for c in args.conditions.split(",") if c.strip()) or None
+    follow = following_table(scn, seeds, args.duration or None, tuple(args.followers.split(",")), only, args.cache)
+    fkey = f"fixes|{scn.name}|{args.trials}"
+    fixes = [] if args.no_fixes else _load_cache(args.cache).get(fkey) or fix_table(scn, trials=args.trials)
+    if fixes:
+        _save_cache(args.cache, fkey, fixes)
     text = format_tables(scn.name, follow, fixes, seeds, args.duration, load)
     print(text)
     if args.json is not None:
