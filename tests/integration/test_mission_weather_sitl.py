@@ -21,7 +21,7 @@ def test_short_jsbsim_mission_in_wind(tmp_path):
     p = subprocess.run([sys.executable, "-m", "sitl.mission.launcher", "run", "fixedwing_wind", "--out", str(out),
                         "--quiet", "--no-plots", "--uavs", "2", "--allow-unobservable", "--duration", "20"],
                        cwd=str(REPO), env=env, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr[-3000:]
+    assert p.returncode == 0, (p.stdout[-2000:], p.stderr[-3000:])
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "ok" and s["collision"] is False
     log = (out / "logs" / "sitl1.log").read_text()
