@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from companion.environment import EnvironmentSpec
+from sitl.mavlink_surface import VehicleState
 from sitl.navigation import EstimatedFlight, NavigationModel, NavParams, nav_init, nav_step, navigation_rng
 
 DT = 1.0 / 120.0
@@ -100,7 +101,6 @@ def test_seed_scheme_and_flight_wrapper():
         dt_s = DT
 
         def __init__(self):
-            from sitl.mavlink_surface import VehicleState
             self.k = 0
             self._vs = VehicleState
         def state(self):
