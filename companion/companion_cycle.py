@@ -8,6 +8,7 @@ SITL truth key (issue 8).
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 
 import numpy as np
 
@@ -18,6 +19,7 @@ from companion.pipeline.guide import guide
 from companion.pipeline.sense import sense
 from companion.pipeline.types import PlanResult, Track
 from companion.records import ObstacleEstimate, UavState
+from companion.sim_truth import sim_state_fix
 
 log = logging.getLogger("companion")
 
@@ -45,6 +47,20 @@ class CompanionCycle:
         return codec.StateMsg(self.uid, k, t, pos, vel, float(att.roll), float(att.pitch), float(att.yaw),
                               float(hud.airspeed) if hud is not None else float(np.linalg.norm(vel)),
                               authority=auth)
+
+    def truth_state(self, k: int, t: float) -> codec.StateMsg:
+        """SITL only: STATE(k) of the truth for the world (``uav/<id>/truth``): the unimpaired telemetry
+        (issue 8), its position and velocity replaced by the autopilot's SIM_STATE when the scenario
+        has navigation errors (issue 15; extrapolated to t_k in lockstep like :meth:`nav_state`)."""
+        st = self.nav_state(k, t, self.link.truth_last)
+        sim = self.link.truth_last.get("SIM_STATE") if self._sim_truth else None
+        if sim is None:
+            return st
+        pos, vel = sim_state_fix(sim, self.origin)
+        if self.args.clock == "lockstep":
+            fix = nav_fix(self.link.truth_last, self.origin, self.link.gps_origin)
+            pos = pos + vel * (t - fix[2])      # SIM_STATE is sent in the same tick as the position fix
+        return replace(st, position_enu_m=pos, velocity_enu_mps=vel)
 
     def sense(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None) -> codec.ReportsMsg:
         """Stage 1 of the pipeline on this UAV's echo (:func:`companion.pipeline.sense.sense`)."""

@@ -163,6 +163,9 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
         self._link_lost: float | None = None    # time the autopilot link was declared lost
         self._mode_seen: int | None = None
         self._truth_pub = self._mav_faults[1] is not None
+        #: issue 15: with navigation errors the telemetry is an estimate; the truth is the autopilot's SIM_STATE
+        self._sim_truth = scn.environment.has_navigation_error
+        self._truth_pub = self._truth_pub or self._sim_truth
         self._mav_fault_log: list[dict] = []
         for key in (self.keys.state("*"), self.keys.echo(self.uid), self.keys.vfts, self.keys.obstacle,
                     self.keys.tick):
@@ -229,8 +232,8 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
                         self.events.append(ev.StreamShortfall(t, self.uid, str(s)).as_dict())
                 me = self.nav_state(k, t)
                 self.node.publish(self.keys.state(self.uid), me)
-                if self._truth_pub:      # SITL referee: the telemetry before impairment (issue 8)
-                    self.node.publish(truth_key(self.keys, self.uid), self.nav_state(k, t, self.link.truth_last))
+                if self._truth_pub:      # SITL referee: the telemetry before impairment (issue 8) / SIM_STATE (15)
+                    self.node.publish(truth_key(self.keys, self.uid), self.truth_state(k, t))
                 sensing = k % self.sense_every == 0
                 if sensing:
                     echo, _ = self.wait("echo", k, lambda: me_set, left())
