@@ -52,7 +52,8 @@ EMITTERS = ("companion/companion_proc.py", "companion/companion_failsafes.py", "
 
 #: The one place a dict with a "kind" key may be built: the record builder's keyword relay for
 #: the track stage's (already typed) TrackEvent.as_dict().
-ALLOWED = {("sitl/mission/record.py", "event")}
+ALLOWED = {("sitl/mission/record.py", "event"),
+           ("sitl/mission/profile.py", "profile_tree")}   # process-kind table rows, not events
 
 
 def _sample(cls: type[ev.Event]) -> ev.Event:
