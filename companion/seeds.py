@@ -18,6 +18,7 @@ TAGS: dict[str, int] = {
     "scenario": 0x5CE7,     # generated scenarios (sitl.scenario_gen), keys (index,)
     "ekf_origin": 0xEAF0,   # the SITL autopilots' EKF origins about the mission origin (launcher), keys ()
     "fuzz": 0xF022,         # invalid payloads of the live-mission fuzzer (sitl.mission.fuzz), keys (1: mesh, 2: link)
+    "campaign": 0xCA4E,     # random-design points of a campaign (sitl.campaign.spec), keys (); seed: its sample_seed
 }
 
 
