@@ -17,6 +17,7 @@ import os
 import signal
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import tomli_w
@@ -46,6 +47,10 @@ def build_parser() -> UsageParser:
                          "--jobs CPUs) or the cluster address; needs skyweave[cluster]")
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="override the spec's mission.duration_s (seconds flown of each mission)")
+    ap.add_argument("--points", default=None, metavar="I,J,...",
+                    help="run only these point indices (a subset; run ids and folders are the full campaign's)")
+    ap.add_argument("--seeds", type=bounded_int(1, 100_000), default=None, metavar="N",
+                    help="run only the spec's first N seeds")
     ap.add_argument("--retry-failed", action="store_true", help="also rerun missions whose status is failed: ...")
     ap.add_argument("--dry-run", action="store_true", help="list the runs and their commands; run nothing")
     ap.add_argument("--report", action="store_true",
@@ -54,6 +59,23 @@ def build_parser() -> UsageParser:
     add_docs_flag(ap)
     add_log_level_arg(ap)
     return ap
+
+
+def subset(c: Campaign, points: str | None, n_seeds: int | None) -> Campaign:
+    """The campaign restricted to point indices ``points`` ("0,3") and its first ``n_seeds`` seeds;
+    point ids are unchanged, so a subset's run folders are the full campaign's."""
+    keep = c.points
+    if points is not None:
+        try:
+            idx = [int(x) for x in points.split(",") if x.strip()]
+        except ValueError:
+            raise UsageError("--points", f"expected comma-separated point indices, got {points!r}") from None
+        bad = [i for i in idx if not 0 <= i < len(c.points)]
+        if not idx or bad:
+            raise UsageError("--points", f"indices must be in 0..{len(c.points) - 1}, got {points!r}")
+        keep = tuple(c.points[i] for i in sorted(set(idx)))
+    seeds = c.seeds[:n_seeds] if n_seeds is not None else c.seeds
+    return replace(c, points=keep, seeds=seeds)
 
 
 def prepare_folder(c: Campaign, out: Path, spec_text: str) -> list:
@@ -94,7 +116,7 @@ def _raise_interrupt(signum, frame):
 def run(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level)
-    c = load_spec(args.spec, duration_s=args.duration)
+    c = subset(load_spec(args.spec, duration_s=args.duration), args.points, args.seeds)
     require_pyarrow()
     if args.ray is not None and not execute.ray_available():
         raise UsageError("--ray", "ray is not installed: pip install 'skyweave[cluster]'")

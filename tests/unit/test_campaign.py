@@ -15,6 +15,7 @@ from companion.scenario import SCENARIO_DIR
 from companion.usage import UsageError
 from sitl import cli
 from sitl.campaign import rows as R
+from sitl.campaign.cli import subset
 from sitl.campaign.patch import apply_overrides, parse_path, set_path
 from sitl.campaign.spec import MissionOptions, expand_range, parse_spec, point_id
 from sitl.campaign.stats import aggregate, mean_ci, wilson_interval
@@ -298,3 +299,13 @@ def test_report_rewrites_tables_and_plots_from_run_folders_without_running(tmp_p
     assert (out / "plots" / "t-links_zenoh_all_loss_prob.png").stat().st_size > 1000
     assert [len(g) for _, g in series(c, points, "links.zenoh.all.loss_prob")] == [2]
     assert "P(collision)" in capsys.readouterr().out
+
+
+def test_subset_keeps_point_ids_and_rejects_bad_indices():
+    c = parse_spec(spec(seeds=3))
+    s = subset(c, "4,1", 2)
+    assert [p.point_id for p in s.points] == [c.points[1].point_id, c.points[4].point_id] and s.seeds == (0, 1)
+    assert {r.run_id for r in s.runs} <= {r.run_id for r in c.runs}
+    for bad in ("9", "x", ""):
+        with pytest.raises(UsageError, match="--points"):
+            subset(c, bad, None)
