@@ -36,6 +36,9 @@ log = logging.getLogger("skyweave.campaign")
 #: own stop grace is 15 s per child)
 KILL_AFTER_S: float = 60.0
 
+#: a local Ray's raylet must register within Ray's fixed 30 s; on a loaded machine it may not: tries
+RAY_INIT_ATTEMPTS: int = 3
+
 _live: dict[int, subprocess.Popen] = {}
 _live_lock = threading.Lock()
 _stopping = threading.Event()
@@ -159,11 +162,17 @@ def ray_pool(jobs: list[Job], address: str, workers: int) -> Iterator[dict]:
     env = {k: os.environ[k] for k in ("PYTHONPATH",) if k in os.environ}
     t0 = time.monotonic()
     kw = {"num_cpus": max(1, workers)} if address == "local" else {"address": address}
-    try:
-        ray.init(**kw, runtime_env={"env_vars": env} if env else None, include_dashboard=False,
-                 log_to_driver=False, logging_level=logging.WARNING)
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise UsageError("--ray", f"cannot connect to {address!r}: {' '.join(str(exc).split())[:200]}") from None
+    for attempt in range(1, RAY_INIT_ATTEMPTS + 1):
+        try:
+            ray.init(**kw, runtime_env={"env_vars": env} if env else None, include_dashboard=False,
+                     log_to_driver=False, logging_level=logging.WARNING)
+            break
+        except Exception as exc:        # noqa: BLE001  (ray raises a bare Exception when its node is slow to start)
+            ray.shutdown()
+            msg = " ".join(str(exc).split())[:200]
+            if attempt == RAY_INIT_ATTEMPTS or address != "local":
+                raise UsageError("--ray", f"cannot start or connect to {address!r}: {msg}") from None
+            log.warning("ray.init(%s) attempt %d/%d failed (%s); retrying", address, attempt, RAY_INIT_ATTEMPTS, msg)
     log.info("ray.init(%s): %.1f s; cluster CPUs %s", address, time.monotonic() - t0,
              ray.cluster_resources().get("CPU"))
     task = ray.remote(num_cpus=1, max_retries=0)(run_one)
@@ -175,11 +184,7 @@ def ray_pool(jobs: list[Job], address: str, workers: int) -> Iterator[dict]:
                 yield ray.get(r)
     finally:
         for r in refs:
-            ray.cancel(r)
-        for r in refs:
-            try:
-                yield_row = ray.get(r, timeout=KILL_AFTER_S + 30.0)
-                _ = yield_row
-            except Exception:       # noqa: BLE001  (a cancelled task: its folder stays incomplete)
-                pass
+            ray.cancel(r)       # KeyboardInterrupt in the task: run_one stops its mission cleanly
+        if refs:
+            ray.wait(refs, num_returns=len(refs), timeout=KILL_AFTER_S + 30.0)      # bounded
         ray.shutdown()
