@@ -11,6 +11,7 @@ A spec error is one line ``error: <field>: <problem>``, exit 2; nothing runs.
 
 from __future__ import annotations
 
+import calendar
 import json
 import logging
 import os
@@ -25,7 +26,7 @@ from tqdm import tqdm
 
 from companion.usage import UsageError, UsageParser, add_log_level_arg, bounded_int, guarded, setup_logging
 from sitl.campaign import execute
-from sitl.campaign.rows import mission_args, read_row, run_dir, scenario_path
+from sitl.campaign.rows import CAMPAIGN_RUN_FILE, mission_args, read_row, run_dir, scenario_path
 from sitl.campaign.spec import Campaign, load_spec, scenario_doc
 from sitl.campaign.stats import aggregate
 from sitl.campaign.tables import (markdown_points, mission_fields, param_columns, plot_campaign, point_fields,
@@ -51,6 +52,8 @@ def build_parser() -> UsageParser:
                     help="run only these point indices (a subset; run ids and folders are the full campaign's)")
     ap.add_argument("--seeds", type=bounded_int(1, 100_000), default=None, metavar="N",
                     help="run only the spec's first N seeds")
+    ap.add_argument("--nice", type=bounded_int(0, 19), default=0, metavar="N",
+                    help="run each mission under nice -n N (also on Ray workers, which do not inherit it)")
     ap.add_argument("--retry-failed", action="store_true", help="also rerun missions whose status is failed: ...")
     ap.add_argument("--dry-run", action="store_true", help="list the runs and their commands; run nothing")
     ap.add_argument("--report", action="store_true",
@@ -78,7 +81,7 @@ def subset(c: Campaign, points: str | None, n_seeds: int | None) -> Campaign:
     return replace(c, points=keep, seeds=seeds)
 
 
-def prepare_folder(c: Campaign, out: Path, spec_text: str) -> list:
+def prepare_folder(c: Campaign, out: Path, spec_text: str, nice: int = 0) -> list:
     """Write ``campaign.json`` and each point's scenario; return the jobs of every run (in run order)."""
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
     jobs, runs = [], []
@@ -88,7 +91,7 @@ def prepare_folder(c: Campaign, out: Path, spec_text: str) -> list:
     for r in c.runs:
         args = mission_args(r, scenario_path(out, r), run_dir(out, r), c.mission)
         jobs.append(execute.Job(r, c, tuple(args), str(run_dir(out, r)), str(out / "logs" / f"{r.run_id}.log"),
-                                c.mission.timeout_s))
+                                c.mission.timeout_s, nice))
         runs.append({"run_id": r.run_id, "point_id": r.point.point_id, "seed": r.seed, "params": r.point.params,
                      "command": ["python", "-m", "sitl.cli", *args]})
     meta = {"name": c.name, "description": c.description, "design": c.design, "scenario": c.scenario,
@@ -109,6 +112,31 @@ def write_outputs(c: Campaign, out: Path, rows: dict[str, dict]) -> list[dict]:
     return aggs
 
 
+def missions_span_s(out: Path, c: Campaign) -> float:
+    """Wall seconds from the first mission's start to the last one's end (``campaign_run.json`` files)."""
+    spans = []
+    for r in c.runs:
+        try:
+            info = json.loads((run_dir(out, r) / CAMPAIGN_RUN_FILE).read_text())
+            t0 = calendar.timegm(time.strptime(info["started_utc"], "%Y-%m-%dT%H:%M:%SZ"))
+            spans.append((t0, t0 + float(info["wall_s"])))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return max(e for _, e in spans) - min(s for s, _ in spans) if spans else float("nan")
+
+
+def docs_argv(argv: list[str] | None, out: Path, c: Campaign) -> list[str]:
+    """The command that regenerates the docs page: ``argv`` without ``--report`` / ``--quiet`` and without
+    ``--out`` when it is the default folder (the full command resumes, then writes the page)."""
+    a = list(argv or [])
+    for flag in ("--report", "--quiet"):
+        a = [x for x in a if x != flag]
+    if "--out" in a and (REPO_ROOT / "out" / "campaign" / c.name).resolve() == out:
+        i = a.index("--out")
+        del a[i:i + 2]
+    return a
+
+
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -121,7 +149,7 @@ def run(argv: list[str] | None = None) -> int:
     if args.ray is not None and not execute.ray_available():
         raise UsageError("--ray", "ray is not installed: pip install 'skyweave[cluster]'")
     out = (args.out or REPO_ROOT / "out" / "campaign" / c.name).resolve()
-    jobs = prepare_folder(c, out, args.spec.read_text())
+    jobs = prepare_folder(c, out, args.spec.read_text(), args.nice)
     rows: dict[str, dict] = {}
     todo = []
     for j in jobs:
@@ -172,17 +200,21 @@ def run(argv: list[str] | None = None) -> int:
              c.name, len(rows), len(jobs), skipped, n_failed, wall, out)
     if args.docs and not interrupted and aggs:
         m = c.mission
+        span = missions_span_s(out, c)
         notes = (f"Campaign `{c.name}` ({c.design}; spec `{args.spec}`): {len(c.points)} points x {len(c.seeds)} "
                  f"seeds = {len(jobs)} lockstep missions of the `{c.scenario}` scenario "
-                 f"(model {m.model}, duration {m.duration_s or 'the scenario'} s); {len(todo)} run here "
-                 f"({'ray ' + args.ray if args.ray else f'--jobs {args.jobs}'}), {skipped} resumed from the folder; "
-                 f"wall time of this run {wall:.0f} s; load when it started: {load0.split('; ', 2)[-1]}. "
+                 f"(model {m.model}, duration {m.duration_s or 'the scenario'} s); {len(rows)} of them in the table"
+                 f"{' (the others not run yet: the same command resumes)' if len(rows) < len(jobs) else ''}. "
+                 f"Wall time from the first mission's start to the last one's end: {span:.0f} s "
+                 f"({'ray ' + args.ray if args.ray else f'--jobs {args.jobs}'}); mean per mission "
+                 f"{sum(r['wall_s'] for r in rows.values()) / len(rows):.0f} s; "
+                 f"load when this command started: {load0.split('; ', 2)[-1]}. "
                  f"P(collision) and P(loss) are per mission over the trials (missions that ran to a verdict), "
                  f"with Wilson 95 % intervals; UAV loss = a UAV's process lost or a ground impact. Following "
                  f"error: mean +- 95 % t-interval of the per-mission following-phase means. Tables: "
                  f"`{out.name}/missions.parquet`, `points.parquet`. How to read them: [campaigns](../campaigns.md).")
         write_bench_page(bench_page_path(f"campaign-{c.name}"), f"Campaign {c.name}: {c.description or c.name}",
-                         command_line("skyweave campaign", argv), table, plots=plots, notes=notes)
+                         command_line("skyweave campaign", docs_argv(argv, out, c)), table, plots=plots, notes=notes)
     return 130 if interrupted else 0
 
 

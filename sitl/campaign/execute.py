@@ -54,6 +54,7 @@ class Job:
     run_dir: str
     log_path: str
     timeout_s: float
+    nice: int = 0                   #: run the mission under ``nice -n`` (0: as the campaign)
 
 
 def _signal_group(p: subprocess.Popen, sig: int) -> None:
@@ -86,6 +87,8 @@ def run_one(job: Job) -> dict:
     d.parent.mkdir(parents=True, exist_ok=True)
     Path(job.log_path).parent.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "sitl.cli", *job.args]
+    if job.nice:
+        cmd = ["nice", "-n", str(job.nice), *cmd]
     t0 = time.monotonic()
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     rc, timed_out, interrupted = None, False, False

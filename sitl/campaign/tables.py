@@ -135,11 +135,12 @@ def plot_campaign(c: Campaign, aggs: list[dict], out_dir: Path) -> list[Path]:
             xs = [a[col] for a in g]
             numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs)
             x = np.array(xs, dtype=np.float64) if numeric else np.arange(len(xs), dtype=np.float64)
-            for key, mk, name in (("p_collision", "o", "collision"), ("p_loss", "s", "UAV loss")):
+            dodge = 0.01 * (float(np.ptp(x)) or 1.0)       # the loss bars just right of the collision bars
+            for key, mk, name, dx in (("p_collision", "o", "collision", 0.0), ("p_loss", "s", "UAV loss", dodge)):
                 y = np.array([a[key] for a in g], dtype=np.float64)
                 lo = np.array([a[f"{key}_lo"] for a in g], dtype=np.float64)
                 hi = np.array([a[f"{key}_hi"] for a in g], dtype=np.float64)
-                ax1.errorbar(x, y, yerr=[y - lo, hi - y], marker=mk, capsize=3,
+                ax1.errorbar(x + dx, y, yerr=[y - lo, hi - y], marker=mk, capsize=3,
                              label=f"{name} {lab}".strip(), linestyle="-" if c.design != "random" else "none")
             fm = np.array([a["following_error_mean_m"] for a in g], dtype=np.float64)
             fh = np.array([a["following_error_ci95_m"] for a in g], dtype=np.float64)
@@ -154,7 +155,9 @@ def plot_campaign(c: Campaign, aggs: list[dict], out_dir: Path) -> list[Path]:
         ax2.set_ylabel("following error, m\n(mean +- 95 % CI)")
         ax2.set_xlabel(p.label)
         ax2.grid(alpha=0.3)
-        ax1.set_title(f"campaign {c.name}: {len(c.seeds)} seeds per point")
+        n = [a["missions"] for a in aggs]
+        ax1.set_title(f"campaign {c.name}: {min(n)}{'' if min(n) == max(n) else f'-{max(n)}'} missions per point "
+                      f"(of {len(c.seeds)} seeds)")
         fig.tight_layout()
         f = out_dir / f"{c.name}-{p.path.replace('.', '_')}.png"
         fig.savefig(f, dpi=110)
