@@ -14,6 +14,7 @@ import pytest
 from companion.scenario import SCENARIO_DIR
 from companion.usage import UsageError
 from sitl import cli
+from sitl.campaign import execute
 from sitl.campaign import rows as R
 from sitl.campaign.cli import subset
 from sitl.campaign.patch import apply_overrides, parse_path, set_path
@@ -309,3 +310,11 @@ def test_subset_keeps_point_ids_and_rejects_bad_indices():
     for bad in ("9", "x", ""):
         with pytest.raises(UsageError, match="--points"):
             subset(c, bad, None)
+
+
+def test_ray_without_the_cluster_extra_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(execute, "ray_available", lambda: False)
+    f = tmp_path / "s.toml"
+    f.write_text('[campaign]\nname = "t"\nscenario = "fixedwing"\n')
+    assert cli.main(["campaign", str(f), "--out", str(tmp_path / "c"), "--ray", "auto"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --ray: ray is not installed: pip install 'skyweave[cluster]'"
