@@ -20,6 +20,7 @@ TAGS: dict[str, int] = {
     "fuzz": 0xF022,         # invalid payloads of the live-mission fuzzer (sitl.mission.fuzz), keys (1: mesh, 2: link)
     "turbulence": 0x7B2B,   # JSBSim's atmosphere/randomseed of one autopilot (sitl.weather), seed = its --seed, keys ()
     "navigation": 0x4A71,   # navigation errors of one autopilot (sitl.navigation), seed = its --seed, keys ()
+    "campaign": 0xCA4E,     # random-design points of a campaign (sitl.campaign.spec), keys (); seed: its sample_seed
 }
 
 
