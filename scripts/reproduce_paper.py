@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sitl.mission.reproduce import main  # noqa: E402
+from sitl.reproduce.cli import main  # noqa: E402
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -22,7 +22,7 @@ from companion.usage import UsageError, report_usage_error
 COMMANDS: dict[str, tuple[str, str]] = {
     "bench-sensing": ("sitl.bench_sensing:main", "Monte Carlo of the ISAC range/Doppler estimators vs the CRLB"),
     "bench-fusion": ("sitl.bench_fusion_docs:main", "TWLS fusion vs the formation CRLB, VFEO paper vs fast, latency"),
-    "reproduce": ("sitl.mission.reproduce:main", "reproduce the paper's Section VI: missions, figures, table"),
+    "reproduce": ("sitl.reproduce.cli:main", "reproduce the paper's Section VI: missions, figures, table"),
     "mission": ("sitl.mission.launcher:main", "mission run [SCENARIO] | mission merge RUN: the multi-process SITL mission over Zenoh"),
     "scenarios": ("sitl.scenarios_cmd:main", "list the shipped scenarios (companion/scenarios/*.toml) with descriptions"),
     "sitl": ("sitl.autopilot:main", "one SITL UAV: JSBSim behind an ArduPlane-like MAVLink autopilot (UDP)"),

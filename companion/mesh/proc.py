@@ -355,7 +355,8 @@ class MeshProcess:
         """The record's ``mesh`` counters: received / dropped payloads (by reason), the inbox's
         bound drops and rejected marks, and the lockstep waits' absences and timeouts."""
         return {**self.node.counter.as_dict(), "callback_errors": self.node.callback_errors,
-                "inbox": self.inbox.counters.as_dict(), "lockstep": self.wait_stats.as_dict()}
+                "inbox": self.inbox.counters.as_dict(), "lockstep": self.wait_stats.as_dict(),
+                "traffic": self.node.traffic.as_dict()}
 
     def close(self) -> None:
         if self.presence is not None:

@@ -24,6 +24,7 @@ from collections.abc import Callable
 
 from companion.mesh import codec
 from companion.mesh.keys import Keys, check_role
+from companion.mesh.traffic import TrafficCounter
 
 DEFAULT_PORT: int = 7447
 DEFAULT_LEASE_MS: int = 1000
@@ -93,6 +94,7 @@ class MeshNode:
         self.keys = keys
         self.session = session
         self.counter = codec.DropCounter()
+        self.traffic = TrafficCounter()     #: payload bytes sent / received per kind (issue 17)
         self.callback_errors = 0
         self._subs: list = []
         self._tokens: list = []
@@ -133,6 +135,7 @@ class MeshNode:
                                                  reliability=zenoh.Reliability.RELIABLE, express=True)
             self._pubs[key] = pub
         pub.put(data)
+        self.traffic.add("sent", h.inbox_kind, len(data))
 
     def put_raw(self, key: str, data: bytes) -> None:
         """Send arbitrary bytes (tests of the receivers' validation)."""
@@ -171,6 +174,7 @@ class MeshNode:
                 return
             with self._lock:
                 self.counter.received += 1
+            self.traffic.add("received", h.inbox_kind, len(data))
             try:
                 callback(msg, k)
             except Exception:           # never raise into zenoh's callback thread

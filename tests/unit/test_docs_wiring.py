@@ -25,7 +25,7 @@ def pages(tmp_path, monkeypatch):
     def fake(name: str) -> Path:
         return tmp_path / "docs" / "bench" / f"{name}.md"
     for mod in ("sitl.bench_sensing", "sitl.mission.bench", "sitl.mission.bench_faults",
-                "sitl.mission.fuzz", "sitl.mission.reproduce", "sitl.bench_fusion_docs"):
+                "sitl.mission.fuzz", "sitl.reproduce.cli", "sitl.bench_fusion_docs"):
         monkeypatch.setattr(f"{mod}.bench_page_path", fake)
     monkeypatch.setattr(docs_page, "bench_page_path", fake)
     return fake
@@ -110,17 +110,31 @@ def test_fuzz_docs_flag(pages, tmp_path, monkeypatch):
 
 
 def test_reproduce_docs_flag(pages, tmp_path, monkeypatch):
-    from sitl.mission import reproduce
+    from sitl.reproduce import cli as reproduce
+    from sitl.reproduce.plotting import FigureInfo
 
-    monkeypatch.setattr(reproduce, "make_follower", lambda scn: SimpleNamespace(name="stub-follower"))
-    monkeypatch.setattr(reproduce, "_runs", lambda *a, **k: {})
-    monkeypatch.setattr(reproduce, "figures", lambda runs, out: [])
-    monkeypatch.setattr(reproduce, "awpf_evaluation", lambda d, out: ([], []))
-    monkeypatch.setattr(reproduce, "table", lambda *a, **k: TABLE)
-    monkeypatch.setattr(reproduce, "vfeo_event_table", lambda runs: "")
-    args = ["--seeds", "0", "--out", str(tmp_path / "o")]
-    assert reproduce.main(args) == 0 and not pages("reproduction").exists()
+    written = []
+    png = tmp_path / "f.png"
+    png.write_bytes(b"png")
+    info = FigureInfo(png, "6", "stub", 1, False)
+    monkeypatch.setattr(reproduce, "run_all", lambda *a, **k: {"VF": None, "FF": None, "no-avoid": None})
+    monkeypatch.setattr(reproduce, "save_run", lambda *a, **k: None)
+    monkeypatch.setattr(reproduce.A, "compare_policies", lambda *a, **k: None)
+    for name in ("fig06", "fig07", "figv", "fig14", "fig16"):
+        monkeypatch.setattr(reproduce.FM, name, lambda *a, **k: info)
+    monkeypatch.setattr(reproduce.FM, "fig_error", lambda *a, **k: info)
+    monkeypatch.setattr(reproduce.FA, "fig08_09", lambda *a, **k: [])
+    monkeypatch.setattr(reproduce.T, "awpf_rows", lambda *a, **k: [])
+    monkeypatch.setattr(reproduce.T, "vfeo_rows", lambda *a, **k: [])
+    monkeypatch.setattr(reproduce.T, "avoidance_rows", lambda *a, **k: [])
+    monkeypatch.setattr(reproduce.T, "cost_rows", lambda *a, **k: [])
+    monkeypatch.setattr(reproduce.T, "render", lambda rows: TABLE)
+    monkeypatch.setattr(reproduce.T, "figure_table", lambda infos: "")
+    monkeypatch.setattr(reproduce, "write_reproduction_page", lambda *a, **k: written.append(a))
+    args = ["--seeds", "0", "--avoid-seeds", "0", "--awpf-seeds", "0", "--sizes", "", "--sensing-scenario", "",
+            "--vfeo-avoid-scenario", "", "--out", str(tmp_path / "o"), "--no-progress"]
+    assert reproduce.main(args) == 0 and not pages("reproduction").exists() and not written
     assert reproduce.main(args + ["--docs"]) == 0
     text = pages("reproduction").read_text()
-    assert TABLE in text and "follower: stub-follower" in text
+    assert TABLE in text and "single missions" in text and len(written) == 1
     assert _command(pages("reproduction")).startswith("scripts/skyweave reproduce --seeds 0 --out ")

@@ -26,6 +26,7 @@ LAZY_OK: dict[str, str] = {
     "companion.awpf.evaluate": "torch",
     "companion.awpf.env": "gymnasium",
     "sitl.mission.reproduce": "matplotlib + torch (figures, training curves)",
+    "sitl.reproduce.cli": "matplotlib + torch (figures, training curves)",
     "sitl.mission.mesh_record": "matplotlib (plots)",
 }
 #: pure math packages: no I/O library may be imported there
