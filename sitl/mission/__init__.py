@@ -4,5 +4,5 @@
 * :mod:`companion.guidance.nhsf` - avoidance trigger, N-HSF step (eq. 61-63), collision cone, deconfliction.
 * :mod:`sitl.mission.record`   - the mission record (``.npz`` + ``.json``) and its loader.
 * :mod:`sitl.mission.metrics`  - collision referee, distances, following error, avoidance / VFEO events.
-* :mod:`sitl.mission.reproduce` - ``skyweave reproduce``: the paper's Section VI, figures and table.
+* :mod:`sitl.mission.reproduce` - the old entry point of ``skyweave reproduce`` (now the package :mod:`sitl.reproduce`).
 """

@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--retrain", action="store_true",
                     help="train AWPF and the three references (200 episodes each, seed 0) into OUT/awpf_runs, "
                          "ship their logs to companion/awpf/policies/training and compare them")
-    ap.add_argument("--awpf-runs", default="", help="trained <variant>_paper_s0/actor.pt runs to compare (reference set)")
+    ap.add_argument("--awpf-runs", "--awpf-dir", default="", help="trained <variant>_paper_s0/actor.pt runs to compare (reference set)")
     ap.add_argument("--seeds", type=int, default=20, help="seeds of the VFEO FF-vs-VF Monte Carlo (>= 20 for the table)")
     ap.add_argument("--avoid-seeds", type=int, default=10, help="seeds of the avoidance Monte Carlo")
     ap.add_argument("--awpf-seeds", type=int, default=10, help="evaluation paths of the AWPF comparison")

@@ -40,7 +40,7 @@ def fig06(vf, out: Path):
     ax2.set_aspect("equal", adjustable="datalim")
     ax2.set_xlabel("x east (m)"); ax2.set_ylabel("y north (m)"); ax2.set_title("top view (equal aspect)")
     ax2.legend(fontsize=6, ncol=2)
-    fig.suptitle(f"Fig. 6: path following, AWPF + N-HSF ({vf.meta['scenario']}, {vf.meta['follower']})")
+    fig.suptitle(f"Fig. 6: path following, AWPF + N-HSF ({vf.meta['scenario']}, {vf.meta['follower']})", y=1.03)
     return save(fig, out, "fig06_trajectories.png", "6",
                 "actual (solid) and VFT (dotted) trajectories and the virtual leader; 3-D and equal-aspect top view")
 

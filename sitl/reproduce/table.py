@@ -164,7 +164,8 @@ def avoidance_rows(runs: dict, amc: dict, vamc: dict) -> list[Row]:
     rows.append(Row(f"avoidance trigger in the chase (s2), {n} seeds", "2 s", _ci(ft, 1, "s"), BY_CONSTRUCTION,
                     f"paper.toml's first leader leg was fitted to send the chase across s2's track "
                     f"(without avoidance s2 passes {Sna.min_obstacle_distance_m[0].min():.2f} m from a UAV)"))
-    rows.append(Row("return to path following after s2", "16 s", f"{[x.end_s for x in S.episodes if x.start_s < 50][:1]} s",
+    ch_end = [x.end_s for x in S.episodes if x.start_s < 50]
+    rows.append(Row("return to path following after s2 (seed 0)", "16 s", f"{ch_end[0]:.0f} s" if ch_end else "no avoidance",
                     NOT_REPRODUCED, "s2 exists only during 1-6 s (the paper's own data): a 15 s avoidance cannot follow"))
     fs, fe_ = (mc.follow_start_s, mc.follow_end_s) if mc else ([], [])
     rows.append(Row(f"avoidance of s1 in the following phase, start / end, {n} seeds", "281 / 330 s",
