@@ -137,4 +137,4 @@ def test_reproduce_docs_flag(pages, tmp_path, monkeypatch):
     assert reproduce.main(args + ["--docs"]) == 0
     text = pages("reproduction").read_text()
     assert TABLE in text and "single missions" in text and len(written) == 1
-    assert _command(pages("reproduction")).startswith("scripts/skyweave reproduce --seeds 0 --out ")
+    assert _command(pages("reproduction")).startswith("scripts/skyweave reproduce --seeds 0 --avoid-seeds 0 ")
