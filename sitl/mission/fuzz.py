@@ -44,6 +44,8 @@ from companion.mesh.session import (
 )
 from companion.scenario import prepare_scenario
 from sitl.fuzz import FuzzResult, fuzz_sitl, mavlink, mavlink_frames
+from sitl.fuzz_live import format_live_table, fuzz_lockstep_live, fuzz_sitl_live
+from sitl.mission.fuzz_probe import CycleProbe
 from sitl.mission.launcher import build_parser, run
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 
@@ -322,9 +324,10 @@ class CompanionLinkFuzzer(threading.Thread):
 
 def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60.0, out: Path | None = None,
                  progress: bool = True, scenario: str = "fixedwing",
-                 link_frames: int = 0) -> tuple[list[FuzzResult], dict]:
+                 link_frames: int = 0, probe: bool = True) -> tuple[list[FuzzResult], dict]:
     """Fuzz a live mission's Zenoh subscriptions with ``n`` invalid payloads (module docstring);
-    returns one :class:`FuzzResult` per process and diagnostics."""
+    returns one :class:`FuzzResult` per process and diagnostics (``cycle_probe``: the TICK -> DONE
+    round trips, :class:`sitl.mission.fuzz_probe.CycleProbe`)."""
 
     mission = f"fz{seed}"
     out = Path(out) if out is not None else REPO_ROOT / "out" / "fuzz" / f"mission-{time.strftime('%Y%m%dT%H%M%S')}"
@@ -349,10 +352,15 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
                                  {u: companion_link_frames(lrng, link_frames, 1 + i) for i, u in enumerate(ids)},
                                  burst=burst)
         cl.start()
+    cp = CycleProbe(router_endpoint(port), keys, len(ids) + 2) if probe else None
+    if cp is not None:
+        cp.start()
     t0 = time.perf_counter()
     try:
         summary = run(argv + ["--port", str(port)] + ([] if progress else ["--quiet"]))
     finally:
+        if cp is not None:
+            cp.stop()
         fz.join(10.0)           # the fence's last ticks are in by now, or never will be
         fz.abort.set()
         fz.join(60.0)
@@ -397,6 +405,8 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
             "observer_invalid": fz.observed_invalid, "fence_ok": fz.fence_ok, "ticks_after_fence": fz.ticks_after_fence,
             "fuzzer_error": repr(fz.error) if fz.error else None, "send_wall_s": fz.send_wall_s, "wall_s": wall,
             "codec_accepted_mutations": made.codec_accepted, "run_dir": str(out),
+            "cycle_probe": cp.summary() if cp is not None else None,
+            "cycle_probe_error": repr(cp.error) if cp is not None and cp.error else None,
             "by_class": {c: sum(1 for k, _, _ in made.cases if k == c) for c in sorted({k for k, _, _ in made.cases})}}
     return rows, diag
 
@@ -416,6 +426,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--link", type=int, default=50_000,
                     help="malformed MAVLink datagrams into EACH companion's autopilot link during the mission "
                          "(default %(default)s)")
+    ap.add_argument("--live-mavlink", type=int, default=100_000,
+                    help="malformed unsigned MAVLink datagrams into a SIGNED realtime SITL with a liveness probe "
+                         "(sitl/fuzz_live.py; default %(default)s)")
+    ap.add_argument("--lockstep", type=int, default=100_000,
+                    help="malformed / forged datagrams into an HMAC-authenticated SITL lockstep port with a "
+                         "liveness probe (default %(default)s)")
+    ap.add_argument("--live-rate", type=float, default=250.0,
+                    help="datagrams/s of the two live targets (default %(default)s)")
     ap.add_argument("--uavs", type=int, default=2, help="UAVs of the fuzzed mission (default %(default)s)")
     ap.add_argument("--duration", type=float, default=400.0,
                     help="simulated seconds of the fuzzed mission: it must outlast the fuzz (default %(default)s)")
@@ -436,21 +454,45 @@ def main(argv: list[str] | None = None) -> int:
                              progress=not a.quiet, link_frames=a.link)
         rows += mr
         diag["zenoh"] = d
+    live = []
+    if a.live_mavlink:
+        live.append(fuzz_sitl_live(a.live_mavlink, a.seed, rate_hz=a.live_rate))
+    if a.lockstep:
+        live.append(fuzz_lockstep_live(a.lockstep, a.seed, rate_hz=2 * a.live_rate))
+    cp = diag.get("zenoh", {}).get("cycle_probe")
     table = format_table(rows)
+    live_table = format_live_table(live) if live else ""
+    probe_line = "" if not cp else (
+        f"Mission liveness (Zenoh + companion-link targets; CycleProbe: TICK -> last DONE round trip of every "
+        f"lockstep cycle, an independent session): {cp['cycles']} cycles, median {cp['rtt_median_ms']:.1f} ms, "
+        f"p99 {cp['rtt_p99_ms']:.1f} ms, max {cp['rtt_max_ms']:.1f} ms, {cp['stalls']} round trips > 100 ms; "
+        f"largest gap between TICKs {cp['tick_gap_max_ms']:.1f} ms.")
     print(table)
+    if live_table:
+        print(live_table)
+    if probe_line:
+        print(probe_line)
     print(json.dumps({"mavlink_by_class": diag.get("mavlink", {}).get("by_class"),
                       "mavlink_health": diag.get("mavlink", {}).get("health"),
                       "mavlink_extra_msgs": rows[0].extra if a.mavlink else None,
                       "zenoh": {k: v for k, v in diag.get("zenoh", {}).items() if k != "by_class"},
                       "zenoh_by_class": diag.get("zenoh", {}).get("by_class")}, indent=1, default=str))
     (a.out / "fuzz_table.md").write_text(table)
-    (a.out / "fuzz.json").write_text(json.dumps({"rows": [r.__dict__ for r in rows], "diag": diag}, indent=1,
-                                                default=str))
-    ok = all(r.crashes == 0 and r.counted == r.sent for r in rows) and diag.get("zenoh", {}).get("fence_ok", True)
+    (a.out / "fuzz.json").write_text(json.dumps({"rows": [r.__dict__ for r in rows], "diag": diag,
+                                                 "live": [r.__dict__ for r in live]}, indent=1, default=str))
+    ok = all(r.crashes == 0 and r.counted == r.sent for r in rows) and diag.get("zenoh", {}).get("fence_ok", True) \
+        and all(r.crashes == 0 and r.unauth_accepted == 0 for r in live)
     if a.docs:
         write_bench_page(bench_page_path("fuzz"), "Fuzzing: malformed input into the live processes",
                          command_line(".venv/bin/python scripts/fuzz_links.py", argv), table,
-                         notes="" if ok else "**FAILED: see out/fuzz/fuzz.json**")
+                         notes="\n\n".join(x for x in (
+                             "Liveness probe (issue 13): the two live targets below run with signing / lockstep "
+                             "HMAC on, an independent thread asking a valid authenticated question every 20 ms "
+                             "(signed TIMESYNC; an authenticated 1-step GRANT), re-sent every 30 ms until answered; "
+                             "latency from the first send. The control column is the same probe on the same "
+                             "process for 5 s before the fuzz: on a shared, loaded machine it shows how much of "
+                             "the latency is the scheduler's.", live_table.strip(), probe_line,
+                             "" if ok else "**FAILED: see out/fuzz/fuzz.json**") if x))
     return 0 if ok else 1
 
 

@@ -1,0 +1,155 @@
+"""Signing overhead of the default mission (issue 13 must-show; ``scripts/bench_signing.py``).
+
+"Default mission: same record, following error and real-time factor as before (within 5 %) with
+signing and lockstep authentication on." The machine this runs on is shared, so a single on / off
+comparison measures the load, not the signing. The benchmark therefore flies INTERLEAVED pairs:
+for pair i it runs the mission with the default security (MAVLink 2 signing + HMAC lockstep, ``on``)
+and with ``--no-signing`` (``off``), alternating which goes first, same scenario, seed and duration.
+
+Per pair it reports: whether the two merged records are identical (:func:`record_digest`: SHA-256
+over every array of ``mission.npz``, names and dtypes included), the mean following error of each,
+and the flying wall time of each (``summary.json`` ``fly_wall_s``, from the first TICK to the last
+DONE; the real-time factor is ``duration / fly_wall_s``). Over the pairs: the median of the on/off
+fly-wall ratios with a 95 % bootstrap CI of that median (:func:`bootstrap_median_ci`, fixed seed)
+and the geometric-mean ratio with a paired-t 95 % CI on the log ratios (:func:`paired_log_t_ci`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
+from sitl.mission.launcher import run
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+#: two-sided 97.5 % quantiles of Student's t for 1..30 degrees of freedom (paired-t CI).
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+         2.045, 2.042)
+
+
+def record_digest(run_dir: str | Path) -> str:
+    """SHA-256 (hex, first 16 digits) of the merged record ``run_dir/mission.npz``: every array in
+    name order, each as ``name``, ``dtype``, ``shape`` and its C-order bytes. Equal digests = equal records."""
+    h = hashlib.sha256()
+    with np.load(Path(run_dir) / "mission.npz", allow_pickle=False) as z:
+        for name in sorted(z.files):
+            a = np.ascontiguousarray(z[name])
+            h.update(name.encode() + b"\0" + str(a.dtype).encode() + b"\0" + repr(a.shape).encode() + b"\0")
+            h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def bootstrap_median_ci(x, *, n_boot: int = 20000, seed: int = 13, level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap CI (``level``) of the median of the 1-D sample ``x`` (resampled with
+    replacement ``n_boot`` times, ``numpy.random.default_rng(seed)``)."""
+    v = np.asarray(x, dtype=np.float64)
+    if v.ndim != 1 or v.size < 2:
+        raise ValueError(f"x: need a 1-D sample of at least 2, got shape {v.shape}")
+    rng = np.random.default_rng(seed)
+    med = np.median(v[rng.integers(0, v.size, size=(n_boot, v.size))], axis=1)
+    a = (1.0 - level) / 2.0
+    return float(np.quantile(med, a)), float(np.quantile(med, 1.0 - a))
+
+
+def paired_log_t_ci(ratios) -> tuple[float, float, float]:
+    """Geometric mean of the on/off ratios and its 95 % CI from a t interval on ``log(ratio)``
+    (paired design: each ratio is one pair). Returns ``(gmean, low, high)``."""
+    lr = np.log(np.asarray(ratios, dtype=np.float64))
+    n = lr.size
+    if n < 2:
+        raise ValueError(f"ratios: need at least 2, got {n}")
+    m, s = float(lr.mean()), float(lr.std(ddof=1))
+    t = _T975[min(n - 1, len(_T975)) - 1]
+    half = t * s / math.sqrt(n)
+    return math.exp(m), math.exp(m - half), math.exp(m + half)
+
+
+def fly_pair(i: int, out: Path, *, scenario: str, duration_s: float | None, seed: int, uavs: int | None) -> dict:
+    """Pair ``i``: ``on`` and ``off`` runs (``on`` first when ``i`` is even). Returns the pair's row."""
+    row: dict = {"pair": i}
+    order = ("on", "off") if i % 2 == 0 else ("off", "on")
+    for mode in order:
+        d = out / f"pair{i}-{mode}"
+        argv = [scenario, "--out", str(d), "--overwrite", "--quiet", "--no-plots", "--seed", str(seed)]
+        if duration_s is not None:
+            argv += ["--duration", str(duration_s)]
+        if uavs is not None:
+            argv += ["--uavs", str(uavs)]
+        if mode == "off":
+            argv.append("--no-signing")
+        s = run(argv)
+        row[mode] = {"status": s["status"], "digest": record_digest(d), "fe_mean_m": s["following_error_mean_m"],
+                     "fly_wall_s": s["fly_wall_s"], "rtf": s["real_time_factor"], "signing": s.get("signing"),
+                     "load1": os.getloadavg()[0], "run_dir": str(d)}
+    row["identical"] = row["on"]["digest"] == row["off"]["digest"]
+    row["ratio"] = row["on"]["fly_wall_s"] / row["off"]["fly_wall_s"]
+    row["order"] = "/".join(order)
+    return row
+
+
+def table(rows: list[dict]) -> str:
+    f = lambda x, p=3: "-" if x is None else f"{x:.{p}f}"    # noqa: E731
+    lines = ["| pair | order | record on = off (digest) | following error m on / off | fly wall s on / off | "
+             "RTF on / off | on/off | load (1 min) on / off |",
+             "|---:|---|---|---|---|---|---:|---|"]
+    for r in rows:
+        on, off = r["on"], r["off"]
+        lines.append(f"| {r['pair']} | {r['order']} | {'yes' if r['identical'] else 'NO'} ({on['digest']}"
+                     f"{'' if r['identical'] else ' / ' + off['digest']}) | {f(on['fe_mean_m'])} / "
+                     f"{f(off['fe_mean_m'])} | {f(on['fly_wall_s'], 1)} / {f(off['fly_wall_s'], 1)} | "
+                     f"{f(on['rtf'], 2)} / {f(off['rtf'], 2)} | {f(r['ratio'])} | "
+                     f"{f(on['load1'], 1)} / {f(off['load1'], 1)} |")
+    ratios = [r["ratio"] for r in rows]
+    if len(ratios) >= 2:
+        lo, hi = bootstrap_median_ci(ratios)
+        g, glo, ghi = paired_log_t_ci(ratios)
+        lines.append(f"| all | - | {sum(r['identical'] for r in rows)} of {len(rows)} identical | - | - | - | "
+                     f"median {np.median(ratios):.3f} (95 % bootstrap CI {lo:.3f}-{hi:.3f}); geometric mean "
+                     f"{g:.3f} (paired-t 95 % CI {glo:.3f}-{ghi:.3f}) | - |")
+    return "\n".join(lines)
+
+
+NOTES = """\
+`on`: the default (MAVLink 2 signing on every companion <-> autopilot link, lockstep GRANT/DONE with
+an HMAC-SHA256 tag and sequence number); `off`: `--no-signing`. Pairs alternate which run goes first.
+"record on = off": SHA-256 of every array of the merged `mission.npz` (`record_digest`). "on/off": the
+ratio of the flying wall times (`fly_wall_s`, first TICK to last DONE; RTF = duration / fly wall). The
+machine is shared (up to 8 other sessions on 2 cores): the load column is `os.getloadavg()` after each run.
+Logic: `sitl/mission/bench_signing.py`."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench_signing.py", description="Interleaved on/off pairs of the default "
+                                 "mission with signing + lockstep authentication on vs --no-signing.")
+    ap.add_argument("--scenario", default="fixedwing")
+    ap.add_argument("--pairs", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=None, help="fly this much of the scenario (default: all, 400 s)")
+    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--uavs", type=int, default=None)
+    ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "bench_signing")
+    add_docs_flag(ap)
+    a = ap.parse_args(argv)
+    if a.pairs < 1:
+        ap.error("--pairs: must be >= 1")
+    a.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for i in range(a.pairs):
+        rows.append(fly_pair(i, a.out, scenario=a.scenario, duration_s=a.duration, seed=a.seed, uavs=a.uavs))
+        (a.out / "results.json").write_text(json.dumps(rows, indent=1, default=float))
+        print(table(rows).splitlines()[2 + i], flush=True)
+    text = table(rows)
+    print(text)
+    if a.docs:
+        write_bench_page(bench_page_path("signing"), "Signing overhead: the default mission, signing + lockstep "
+                         "authentication on vs off", command_line(".venv/bin/python scripts/bench_signing.py", argv),
+                         text, notes=NOTES)
+    ok = all(r["identical"] and r["on"]["status"] == r["off"]["status"] == "ok" for r in rows)
+    return 0 if ok else 1
