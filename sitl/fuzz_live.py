@@ -182,7 +182,7 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
     sent, t_send = 0, 0.0
     try:
         asker = TimesyncAsker(("127.0.0.1", proc.port), key)
-        if not asker.ask(30.0):                           # up and answering before the fuzz starts
+        if not asker.ask(120.0):                           # up and answering before the fuzz starts
             raise TimeoutError("the autopilot never answered the probe")
         probe = LivenessProbe(asker.ask, period_s=period_s, give_up_s=give_up_s)
         probe.start()
@@ -296,7 +296,7 @@ def fuzz_lockstep_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_
     sent, t_send, done = 0, 0.0, None
     lock = threading.Lock()
     try:
-        coord = lsclock.LockstepCoordinator([("127.0.0.1", proc.lockstep_port)], timeout_s=30.0, resend_s=0.03,
+        coord = lsclock.LockstepCoordinator([("127.0.0.1", proc.lockstep_port)], timeout_s=120.0, resend_s=0.03,
                                             key=key)
         coord.step(1)                                     # up and stepping
         granted["steps"] = 1

@@ -21,6 +21,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -135,21 +136,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--uavs", type=int, default=None)
     ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "bench_signing")
+    ap.add_argument("--from-results", action="store_true",
+                    help="fly nothing: tabulate the pairs already in OUT/results.json (a run cut short); the "
+                         "page names the command without this flag")
     add_docs_flag(ap)
     a = ap.parse_args(argv)
     if a.pairs < 1:
         ap.error("--pairs: must be >= 1")
     a.out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for i in range(a.pairs):
+    rows = json.loads((a.out / "results.json").read_text()) if a.from_results else []
+    for i in range(0 if a.from_results else a.pairs):
         rows.append(fly_pair(i, a.out, scenario=a.scenario, duration_s=a.duration, seed=a.seed, uavs=a.uavs))
         (a.out / "results.json").write_text(json.dumps(rows, indent=1, default=float))
         print(table(rows).splitlines()[2 + i], flush=True)
+    if a.from_results:
+        argv = [x for x in (sys.argv[1:] if argv is None else argv) if x != "--from-results"]
     text = table(rows)
     print(text)
     if a.docs:
+        cut = "" if len(rows) >= a.pairs else (f"\n\n**Cut short: {len(rows)} of the {a.pairs} pairs asked for "
+                                               f"finished in the time available (tabulated with --from-results).**")
         write_bench_page(bench_page_path("signing"), "Signing overhead: the default mission, signing + lockstep "
                          "authentication on vs off", command_line(".venv/bin/python scripts/bench_signing.py", argv),
-                         text, notes=NOTES)
+                         text, notes=NOTES + cut)
     ok = all(r["identical"] and r["on"]["status"] == r["off"]["status"] == "ok" for r in rows)
     return 0 if ok else 1

@@ -207,25 +207,29 @@ def test_row01_unsigned_disarm_and_rtl_mid_mission_are_refused(tmp_path):
 @pytest.mark.slow
 def test_row01b_no_signing_disarm_is_detected_and_reported_as_ground_impact(tmp_path):
     """Row 1 as it was (``--no-signing``, a logged warning) and row 13's ground impact: 2 JSBSim
-    UAVs, 60 s lockstep mission, the same unsigned forced disarm + RTL to UAV 1 at ~5 s. The disarm
-    is accepted (nothing can tell it apart); the companion notices (authority released, it stops
-    commanding), UAV 1 glides down and the referee's terminal ``ground-impact`` ends as status
-    ``ground-impact``, exit 5 (before: ``ok``, exit 0, and the companion crashed)."""
+    UAVs, 130 s lockstep mission (UAV 1 glides from 100 m to the ground in about 100 s), the same
+    unsigned forced disarm + RTL to UAV 1 at ~5 s. The disarm is accepted (nothing can tell it
+    apart); the companion notices within one cycle (authority ``released: disarmed``, event
+    ``autopilot-armed`` false) and stops commanding, UAV 1 glides down, and the referee's terminal
+    ``ground-impact`` ends as status ``ground-impact``, exit 5 (before: ``ok``, exit 0, and the
+    companion crashed)."""
     out = tmp_path / "run"
-    proc = _launch(out, "--no-signing", duration=60.0)
+    proc = _launch(out, "--no-signing", duration=130.0)
     _wait_rows(proc, out, 10)
     port, sysid = _sitl_port(out, 1)
     _send_disarm_and_rtl(port, sysid)
-    rc, err = _finish(proc)
+    rc, err = _finish(proc, 1200.0)
     s = json.loads((out / "summary.json").read_text())
     assert "UNSIGNED" in err
-    assert (rc, s["status"]) == (5, "ground-impact"), (rc, s["status"], err[-2000:])
     st = json.loads((out / "logs" / "sitl1.json").read_text())
     assert st["armed"] is False
-    log = (out / "logs" / "companion1.log").read_text()
-    assert "Traceback" not in log
+    t_attack = min(t for t, mode, _ in st["mode_changes"] if mode == "RTL")
     ev1 = [json.loads(x) for x in (out / "uav1.events.jsonl").read_text().splitlines() if x.strip()]
-    assert any("disarm" in json.dumps(e) for e in ev1), ev1[-10:]
+    seen = [e for e in ev1 if e["kind"] == "autopilot-armed" and e["armed"] is False]
+    assert seen and abs(seen[0]["time_s"] - t_attack) <= 0.5 + 1.0 / 120 + 1e-6, (seen, t_attack)
+    log = (out / "logs" / "companion1.log").read_text()
+    assert "released: disarmed" in log and "Traceback" not in log
+    assert (rc, s["status"]) == (5, "ground-impact"), (rc, s["status"], err[-2000:])
 
 
 # ============================================================================ row 2

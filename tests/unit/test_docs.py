@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 README = REPO / "README.md"
 MAX_README_LINES = 250
 #: the benchmark pages the README promises, one per benchmark that takes --docs
-BENCH_PAGES = ("sensing", "fusion", "mission", "faults", "fuzz", "reproduction")
+BENCH_PAGES = ("sensing", "fusion", "mission", "faults", "fuzz", "reproduction", "signing")
 
 _FENCE = re.compile(r"^\s*(```|~~~)")
 _CODE_SPAN = re.compile(r"`[^`\n]*`")

@@ -25,7 +25,7 @@ def pages(tmp_path, monkeypatch):
     def fake(name: str) -> Path:
         return tmp_path / "docs" / "bench" / f"{name}.md"
     for mod in ("sitl.bench_sensing", "sitl.mission.bench", "sitl.mission.bench_faults",
-                "sitl.mission.fuzz", "sitl.mission.reproduce", "sitl.bench_fusion_docs"):
+                "sitl.mission.fuzz", "sitl.mission.reproduce", "sitl.bench_fusion_docs", "sitl.mission.bench_signing"):
         monkeypatch.setattr(f"{mod}.bench_page_path", fake)
     monkeypatch.setattr(docs_page, "bench_page_path", fake)
     return fake
@@ -102,7 +102,8 @@ def test_fuzz_docs_flag(pages, tmp_path, monkeypatch):
 
     row = FuzzResult(target="t", sent=3, received=3, dropped=3, accepted=0, crashes=0)
     monkeypatch.setattr("sitl.mission.fuzz.fuzz_sitl", lambda *a, **k: row)
-    args = ["--zenoh", "0", "--link", "0", "--mavlink", "3", "--out", str(tmp_path / "o"), "--quiet"]
+    args = ["--zenoh", "0", "--link", "0", "--mavlink", "3", "--live-mavlink", "0", "--lockstep", "0",
+            "--out", str(tmp_path / "o"), "--quiet"]
     assert fuzz.main(args) == 0 and not pages("fuzz").exists()
     assert fuzz.main(args + ["--docs"]) == 0
     text = pages("fuzz").read_text()
@@ -124,3 +125,22 @@ def test_reproduce_docs_flag(pages, tmp_path, monkeypatch):
     text = pages("reproduction").read_text()
     assert TABLE in text and "follower: stub-follower" in text
     assert _command(pages("reproduction")).startswith("scripts/skyweave reproduce --seeds 0 --out ")
+
+
+def test_signing_docs_flag(pages, tmp_path, monkeypatch):
+    from sitl.mission import bench_signing
+
+    def fake_pair(i, out, **kw):
+        run = {"status": "ok", "digest": "d" * 16, "fe_mean_m": 0.9, "fly_wall_s": 10.0 + i, "rtf": 20.0,
+               "signing": True, "load1": 1.0, "run_dir": "x"}
+        return {"pair": i, "on": run, "off": dict(run, fly_wall_s=10.0), "identical": True,
+                "ratio": (10.0 + i) / 10.0, "order": "on/off"}
+
+    monkeypatch.setattr(bench_signing, "fly_pair", fake_pair)
+    args = ["--pairs", "2", "--out", str(tmp_path / "o")]
+    assert bench_signing.main(args) == 0 and not pages("signing").exists()
+    assert bench_signing.main(args + ["--docs"]) == 0
+    text = pages("signing").read_text()
+    assert "| 1 | on/off | yes (dddddddddddddddd) |" in text and "2 of 2 identical" in text
+    assert _command(pages("signing")) == ".venv/bin/python scripts/bench_signing.py --pairs 2 --out " \
+        f"{tmp_path / 'o'} --docs"
