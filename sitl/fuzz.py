@@ -265,7 +265,6 @@ def fuzz_sitl(n: int, seed: int = 0, *, model: str = "jsbsim", progress: bool = 
     try:
         coord = LockstepCoordinator([("127.0.0.1", proc.lockstep_port)], timeout_s=120.0)
         coord.step(1)                               # up and stepping (JSBSim start-up on a loaded machine)
-        coord.timeout_s = 30.0
         frames = mavlink_frames(rng, n, proc.sysid, weights)
         by_class: dict[str, int] = {}
         bar = None

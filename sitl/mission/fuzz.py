@@ -44,7 +44,7 @@ from companion.mesh.session import (
 )
 from companion.scenario import prepare_scenario
 from sitl.fuzz import FuzzResult, fuzz_sitl, mavlink, mavlink_frames
-from sitl.fuzz_live import format_live_table, fuzz_lockstep_live, fuzz_sitl_live
+from sitl.fuzz_live import LiveFuzzResult, format_live_table, fuzz_lockstep_live, fuzz_sitl_live
 from sitl.mission.fuzz_probe import CycleProbe
 from sitl.mission.launcher import build_parser, run
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
@@ -442,9 +442,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "fuzz", help="output folder (default out/fuzz)")
     ap.add_argument("--quiet", action="store_true")
     add_docs_flag(ap)
+    ap.add_argument("--from-json", type=Path, nargs="+", default=None, metavar="FUZZ_JSON",
+                    help="run nothing: tabulate the fuzz.json files of earlier runs (e.g. the targets run in "
+                         "parallel); the page names the command without this option")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     rows, diag = [], {}
+    live = []
+    if a.from_json:
+        for f in a.from_json:
+            got = json.loads(Path(f).read_text())
+            rows += [FuzzResult(**r) for r in got["rows"]]
+            diag.update(got["diag"])
+            live += [LiveFuzzResult(**r) for r in got.get("live", [])]
+        a.mavlink = a.zenoh = a.link = a.live_mavlink = a.lockstep = 0
+        args = list(sys.argv[1:] if argv is None else argv)
+        i = args.index("--from-json")
+        j = i + 1
+        while j < len(args) and not args[j].startswith("--"):
+            j += 1
+        argv = args[:i] + args[j:]
     if a.mavlink:
         r = fuzz_sitl(a.mavlink, a.seed, model=a.model, progress=not a.quiet)
         rows.append(r)
@@ -454,7 +471,6 @@ def main(argv: list[str] | None = None) -> int:
                              progress=not a.quiet, link_frames=a.link)
         rows += mr
         diag["zenoh"] = d
-    live = []
     if a.live_mavlink:
         live.append(fuzz_sitl_live(a.live_mavlink, a.seed, rate_hz=a.live_rate))
     if a.lockstep:
@@ -492,6 +508,8 @@ def main(argv: list[str] | None = None) -> int:
                              "latency from the first send. The control column is the same probe on the same "
                              "process for 5 s before the fuzz: on a shared, loaded machine it shows how much of "
                              "the latency is the scheduler's.", live_table.strip(), probe_line,
+                             "Measured as separate runs of the targets, tabulated with --from-json." if a.from_json
+                             else "",
                              "" if ok else "**FAILED: see out/fuzz/fuzz.json**") if x))
     return 0 if ok else 1
 
