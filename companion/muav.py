@@ -63,6 +63,18 @@ IDENTITY_ROWS: tuple[str, ...] = ("vft_ahead_enu_m", "vft_plan_enu_m", "vfeo_tri
                                   "track_cov", "track_last_fix_s")
 
 
+def formation_changes(t: float, states: dict, old_out: set[int]) -> tuple[set[int], list[dict]]:
+    """``(out, events)``: the UAVs whose STATE says they are out of the formation (a companion that
+    gave up authority, issue 12) and a ``uav-released`` / ``uav-engaged`` event per change from
+    ``old_out``. A UAV that was out and now has no STATE at all (lost: its companion died, e.g. after
+    a ground impact) gets no event here: its loss is reported by presence (issue 13 row 1: this was
+    a ``KeyError`` that killed the MUAV)."""
+    out = {u for u in states if not getattr(states[u], "in_formation", True)}
+    events = [(ev.UavReleased if u in out else ev.UavEngaged)(t, u, states[u].authority).as_dict()
+              for u in sorted(out ^ old_out) if u in states]
+    return out, events
+
+
 class Muav(MeshProcess):
     def __init__(self, args) -> None:
         super().__init__("muav", 1, args)
@@ -155,10 +167,9 @@ class Muav(MeshProcess):
         scn = self.scn
         # issue 12: a UAV whose companion gave up authority (released) is out of the
         # formation like a lost one: its VFT is reallocated over the others
-        out = {u for u in states if not getattr(states[u], "in_formation", True)}
+        out, changes = formation_changes(t, states, self._out_of_formation)
         if out != self._out_of_formation:
-            for u in sorted(out ^ self._out_of_formation):
-                self.events.append((ev.UavReleased if u in out else ev.UavEngaged)(t, u, states[u].authority).as_dict())
+            self.events.extend(changes)
             self._out_of_formation = out
         ids = tuple(u for u in scn.uav_ids if u in states and u not in out)
         if not ids:

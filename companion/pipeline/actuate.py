@@ -14,6 +14,21 @@ from companion.awpf.fixedwing import FixedWingDynamics, velocity_loop_accel
 from companion.setpoint import AccelSetpointTracker, AttitudeSetpoint
 
 
+def model_velocity(vel_enu_mps) -> np.ndarray:
+    """``[3]`` ENU m/s: ``vel_enu_mps``, raised to :data:`companion.kinetics.MIN_MODEL_AIRSPEED_MPS`
+    along its direction (east if it has none) when slower. The fixed-wing model is undefined below
+    that speed (an aircraft on the ground after an impact, or disarmed and stopped): the companion
+    evaluates its setpoint at the model's minimum instead of dying of a ValueError (issue 13 row 1:
+    ``speed must be >= 1.0 m/s`` killed the companion of a disarmed UAV after it reached the ground).
+    A released companion sends nothing anyway; the recorded velocity is the measured one."""
+    v = np.asarray(vel_enu_mps, dtype=np.float64)
+    speed = float(np.linalg.norm(v))
+    if speed >= K.MIN_MODEL_AIRSPEED_MPS:
+        return v
+    u = v / speed if speed > 1e-9 else np.array([1.0, 0.0, 0.0])
+    return u * K.MIN_MODEL_AIRSPEED_MPS
+
+
 class Actuator:
     """Velocity command -> acceleration -> attitude setpoint, for one fixed-wing UAV."""
 
@@ -27,7 +42,7 @@ class Actuator:
         a fixed wing whatever dynamics the follower was trained for (a kinematic (v_cmd - v)/dt
         would saturate every setpoint)."""
         pos = np.asarray(pos_enu_m, dtype=np.float64)[None, :]
-        vel = np.asarray(vel_enu_mps, dtype=np.float64)[None, :]
+        vel = model_velocity(vel_enu_mps)[None, :]
         self._dyn.x = np.asarray(K.state_from_velocity(pos, vel), dtype=np.float64)
         v_sat, _ = self._dyn.saturate_velocity(np.asarray(v_cmd_enu_mps, dtype=np.float64)[None, :])
         return velocity_loop_accel(v_sat, vel)[0]
@@ -36,4 +51,4 @@ class Actuator:
                v_cmd_enu_mps) -> tuple[np.ndarray, AttitudeSetpoint]:
         """``(accel [3] ENU m/s^2, setpoint)`` of one cycle."""
         a = self.accel(pos_enu_m, vel_enu_mps, v_cmd_enu_mps)
-        return a, self.tracker.update(time_s, a, vel_enu_mps, yaw_rad)
+        return a, self.tracker.update(time_s, a, model_velocity(vel_enu_mps), yaw_rad)
