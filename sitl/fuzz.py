@@ -254,7 +254,10 @@ def fuzz_sitl(n: int, seed: int = 0, *, model: str = "jsbsim", progress: bool = 
 
 
     rng = np.random.default_rng(seed)
-    proc = SitlProcess(model=model, extra_args=["--armed", "--mode", "GUIDED"]).start()
+    # made before the autopilot starts: on a loaded machine making 100 000 frames outlasted its
+    # lockstep idle timeout
+    frames = mavlink_frames(rng, n, 1, weights)
+    proc = SitlProcess(model=model, idle_timeout_s=600.0, extra_args=["--armed", "--mode", "GUIDED"]).start()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.setblocking(False)
@@ -265,7 +268,6 @@ def fuzz_sitl(n: int, seed: int = 0, *, model: str = "jsbsim", progress: bool = 
     try:
         coord = LockstepCoordinator([("127.0.0.1", proc.lockstep_port)], timeout_s=120.0)
         coord.step(1)                               # up and stepping (JSBSim start-up on a loaded machine)
-        frames = mavlink_frames(rng, n, proc.sysid, weights)
         by_class: dict[str, int] = {}
         bar = None
         if progress:

@@ -174,9 +174,9 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
     kd = Path(key_dir) if key_dir is not None else Path(tmp.name)
     key = generate_key()
     kfile = write_key(kd / "fuzz_uav0.key", key, overwrite=True)
+    frames = mavlink_frames(rng, n, 1)                    # for sysid 1 (instance 0), made before the start
     proc = SitlProcess(clock="realtime", model=model,
                        extra_args=["--armed", "--mode", "GUIDED", "--signing-key", str(kfile)]).start()
-    frames = mavlink_frames(rng, n, proc.sysid)
     socks = []
     asker = probe = None
     sent, t_send = 0, 0.0
@@ -286,7 +286,8 @@ def fuzz_lockstep_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_
     kfile = Path(tmp.name) / "lockstep.key"
     kfile.write_text(key.hex())
     kfile.chmod(0o600)
-    proc = SitlProcess(clock="lockstep", model=model,
+    frames = lockstep_frames(rng, n, key, seq_hint=1)   # before the start: making them outlasted the idle timeout
+    proc = SitlProcess(clock="lockstep", model=model, idle_timeout_s=600.0,
                        extra_args=["--armed", "--mode", "GUIDED", "--lockstep-key", str(kfile)]).start()
     coord = probe = None
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -312,7 +313,6 @@ def fuzz_lockstep_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_
                     return False
                 return True
 
-        frames = lockstep_frames(rng, n, key, seq_hint=1)
         probe = LivenessProbe(ask, period_s=period_s, give_up_s=give_up_s)
         probe.start()
         t_base = time.monotonic()
