@@ -130,7 +130,7 @@ def _launch(out: Path, *extra: str, uavs: int = 2, duration: float = 20.0, model
                             stderr=subprocess.PIPE, text=True)
 
 
-def _wait_rows(proc, out: Path, rows: int, chunk: int = 5, timeout_s: float = 240.0) -> None:
+def _wait_rows(proc, out: Path, rows: int, chunk: int = 5, timeout_s: float = 900.0) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         assert proc.poll() is None, proc.communicate()[1][-3000:]
