@@ -140,6 +140,9 @@ class TimesyncAsker:
             if now >= end:
                 return False
             if now >= next_send:
+                # a signer with a clock: never older than now (a new stream more than a minute older
+                # than the receiver's clock is refused as stale, e.g. after a slow start-up)
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp + 1, signing_timestamp(time.time()))
                 self.sock.sendto(bytes(self.mav.timesync_encode(0, want).pack(self.mav)), self.addr)
                 self.signed_sent += 1
                 next_send = now + self.retry_s
