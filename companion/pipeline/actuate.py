@@ -26,7 +26,7 @@ def model_velocity(vel_enu_mps) -> np.ndarray:
     if speed >= K.MIN_MODEL_AIRSPEED_MPS:
         return v
     u = v / speed if speed > 1e-9 else np.array([1.0, 0.0, 0.0])
-    return u * K.MIN_MODEL_AIRSPEED_MPS
+    return u * (K.MIN_MODEL_AIRSPEED_MPS * (1.0 + 1e-9))     # its norm never rounds below the minimum
 
 
 class Actuator:

@@ -17,15 +17,16 @@ def test_model_velocity_raises_slow_velocities_to_the_model_minimum_only():
     v = np.array([20.0, 3.0, -1.0])
     assert np.array_equal(model_velocity(v), v)
     slow = model_velocity([0.2, 0.1, 0.0])
-    assert np.linalg.norm(slow) == np.float64(K.MIN_MODEL_AIRSPEED_MPS) or \
-        abs(np.linalg.norm(slow) - K.MIN_MODEL_AIRSPEED_MPS) < 1e-12
+    assert K.MIN_MODEL_AIRSPEED_MPS <= np.linalg.norm(slow) <= K.MIN_MODEL_AIRSPEED_MPS * (1 + 1e-8)
+    for d in np.random.default_rng(0).normal(size=(200, 3)):       # never rounds below the minimum
+        assert np.linalg.norm(model_velocity(0.3 * d / np.linalg.norm(d))) >= K.MIN_MODEL_AIRSPEED_MPS
     assert slow[0] > 0 and slow[1] > 0 and abs(slow[0] / slow[1] - 2.0) < 1e-12     # same direction
-    assert np.allclose(model_velocity([0.0, 0.0, 0.0]), [K.MIN_MODEL_AIRSPEED_MPS, 0.0, 0.0])
+    assert np.allclose(model_velocity([0.0, 0.0, 0.0]), [K.MIN_MODEL_AIRSPEED_MPS, 0.0, 0.0], rtol=1e-8)
 
 
 def test_actuator_survives_an_aircraft_stopped_on_the_ground():
     act = Actuator()
-    for k, vel in enumerate(([25.0, 0.0, 0.0], [0.24, 0.0, 0.0], [0.0, 0.0, 0.0])):
+    for k, vel in enumerate(([25.0, 0.0, 0.0], [0.24, 0.0, 0.0], [0.0, 0.0, 0.0], [0.17, 0.17, 0.0])):
         a, sp = act.update(0.5 * k, np.array([0.0, 0.0, 0.5]), np.array(vel), 0.0, np.array([25.0, 0.0, 0.0]))
         assert np.all(np.isfinite(a)) and np.isfinite(sp.roll_rad) and np.isfinite(sp.thrust)
 
