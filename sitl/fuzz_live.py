@@ -198,9 +198,9 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
             socks.append(s)
         t0 = time.monotonic()
         for i, (_, data) in enumerate(frames):
-            due = t0 + i / rate_hz
-            if due > time.monotonic():
-                time.sleep(due - time.monotonic())
+            wait = t0 + i / rate_hz - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
             try:
                 socks[i % len(socks)].sendto(data, ("127.0.0.1", proc.port))
             except (BlockingIOError, OSError):
@@ -322,9 +322,9 @@ def fuzz_lockstep_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_
         time.sleep(baseline_s)                            # the control: the probe alone
         t0 = time.monotonic()
         for i, (_, data) in enumerate(frames):
-            due = t0 + i / rate_hz
-            if due > time.monotonic():
-                time.sleep(due - time.monotonic())
+            wait = t0 + i / rate_hz - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
             try:
                 sock.sendto(data, ("127.0.0.1", proc.lockstep_port))
             except (BlockingIOError, OSError):
