@@ -182,7 +182,7 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
                        extra_args=["--armed", "--mode", "GUIDED", "--signing-key", str(kfile)]).start()
     socks = []
     asker = probe = None
-    sent, t_send = 0, 0.0
+    sent, t_send, answered_after = 0, 0.0, False
     try:
         asker = TimesyncAsker(("127.0.0.1", proc.port), key)
         if not asker.ask(120.0):                           # up and answering before the fuzz starts
@@ -211,8 +211,10 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
                 break
         t_send = time.monotonic() - t0
         time.sleep(1.0)                                   # the last datagrams drained, probes answered
+        probe.stop()
+        answered_after = asker.ask(120.0)                 # still answering after the flood (liveness)
     finally:
-        if probe is not None:
+        if probe is not None and probe.is_alive():
             probe.stop()
         alive = proc.alive()
         rc = proc.stop()
@@ -228,7 +230,8 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
               "rx_dgrams_no_msg": st.get("rx_dgrams_no_msg"), "probe_signed_sent": signed_probe,
               "signing": {k: c.get(k) for k in ("sig_ok", "sig_bad", "sig_replay", "unsig_rej", "unsig_ok")},
               "mode": st.get("mode"), "armed": st.get("armed"), "drain_budget_hits": st.get("drain_budget_hits"),
-              "realtime_lagged_steps": st.get("realtime_lagged_steps"), "probe_error": repr(probe.error)
+              "realtime_lagged_steps": st.get("realtime_lagged_steps"), "answered_after": answered_after,
+              "probe_error": repr(probe.error)
               if probe is not None and probe.error else None, "send_wall_s": t_send}
     proc.cleanup()
     tmp.cleanup()
