@@ -91,7 +91,8 @@ def fly_pair(i: int, out: Path, *, scenario: str, duration_s: float | None, seed
                      "fly_wall_s": s["fly_wall_s"], "rtf": s["real_time_factor"], "signing": s.get("signing"),
                      "load1": os.getloadavg()[0], "run_dir": str(d)}
     row["identical"] = row["on"]["digest"] == row["off"]["digest"]
-    row["ratio"] = row["on"]["fly_wall_s"] / row["off"]["fly_wall_s"]
+    won, woff = row["on"]["fly_wall_s"], row["off"]["fly_wall_s"]
+    row["ratio"] = won / woff if won and woff else None          # None: a run failed (reported, not used)
     row["order"] = "/".join(order)
     return row
 
@@ -106,9 +107,10 @@ def table(rows: list[dict]) -> str:
         lines.append(f"| {r['pair']} | {r['order']} | {'yes' if r['identical'] else 'NO'} ({on['digest']}"
                      f"{'' if r['identical'] else ' / ' + off['digest']}) | {f(on['fe_mean_m'])} / "
                      f"{f(off['fe_mean_m'])} | {f(on['fly_wall_s'], 1)} / {f(off['fly_wall_s'], 1)} | "
-                     f"{f(on['rtf'], 2)} / {f(off['rtf'], 2)} | {f(r['ratio'])} | "
+                     f"{f(on['rtf'], 2)} / {f(off['rtf'], 2)} | {f(r['ratio'])}"
+                     f"{'' if on['status'] == off['status'] == 'ok' else ' (' + on['status'] + ' / ' + off['status'] + ')'} | "
                      f"{f(on['load1'], 1)} / {f(off['load1'], 1)} |")
-    ratios = [r["ratio"] for r in rows]
+    ratios = [r["ratio"] for r in rows if r["ratio"] is not None]
     if len(ratios) >= 2:
         lo, hi = bootstrap_median_ci(ratios)
         g, glo, ghi = paired_log_t_ci(ratios)
