@@ -95,6 +95,7 @@ ESTIMATORS = ("refined", "paper")
 CONVENTIONS = ("physical", "paper")
 ORIENTATIONS = ("paper", "heading")
 PROJECTIONS = ("paper", "toward")
+REACH_MODELS = ("auto", "instant", "envelope")
 TRIGGERS = ("predictive", "paper")
 VFEO_METHODS = ("fast", "paper")
 VFEO_MODES = ("velocity", "vft")
@@ -298,6 +299,14 @@ class AvoidanceSpec:
     max_margin_m: float = 5.0
     horizon_s: float = 2.0
     deconflict: bool = True
+    #: ``instant`` (the command is flown at once: the paper's and the first predictive trigger's
+    #: assumption), ``envelope`` (predict the path the aircraft can fly: response time, lateral
+    #: acceleration from its bank and load-factor limits, dead time; companion.guidance.reach) or
+    #: ``auto`` (``envelope`` for ``follower.dynamics = "fixedwing"``, else ``instant``).
+    reach: str = "auto"
+    response_s: float = 1.0
+    #: dead time before the aircraft answers (s); 0 = one guidance cycle (``dt_s``)
+    reach_delay_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -565,6 +574,9 @@ def validate(s: Scenario) -> None:
     _choice("avoidance.trigger", av.trigger, TRIGGERS)
     _bool("avoidance.obstacle_feedforward", av.obstacle_feedforward)
     _num("avoidance.margin_sigma", av.margin_sigma, lo=0.0)
+    _choice("avoidance.reach", av.reach, REACH_MODELS)
+    _num("avoidance.response_s", av.response_s, lo=0.0, hi=60.0, lo_open=True)
+    _num("avoidance.reach_delay_s", av.reach_delay_s, lo=0.0, hi=10.0)
     _bool("vfeo.enabled", s.vfeo.enabled)
     _choice("vfeo.method", s.vfeo.method, VFEO_METHODS)
     _choice("vfeo.mode", s.vfeo.mode, VFEO_MODES)

@@ -37,6 +37,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.guidance.avoidance import avoidance_velocity, obstacle_direction
+from companion.guidance.reach import keep_speed, path_closest_approach, predict_path
+
+
+@dataclass(frozen=True)
+class ReachModel:
+    """How fast the vehicle answers a velocity command (see :mod:`companion.guidance.reach`).
+
+    ``response_s`` first-order time constant (s), ``max_accel_mps2`` acceleration limit (m/s^2),
+    ``delay_s`` dead time before it starts (s), ``min_speed_mps`` the lowest speed it can fly (m/s).
+    """
+
+    response_s: float
+    max_accel_mps2: float
+    delay_s: float
+    min_speed_mps: float
 
 
 @dataclass(frozen=True)
@@ -64,25 +79,29 @@ def closest_approach(rel_pos_m, rel_vel_mps, horizon_s: float) -> tuple[np.ndarr
     return np.linalg.norm(d0 + w * tau[..., None], axis=-1), tau
 
 
-def cone_edge(rel_pos_m, rel_vel_mps, radius_m: float) -> np.ndarray:
+def cone_edge(rel_pos_m, rel_vel_mps, radius_m: float, side_ref_mps=None) -> np.ndarray:
     """Relative velocity projected onto the nearest tangent of the sphere of ``radius_m`` (``[P, 3]``).
 
     ``rel_pos_m`` = UAV - obstacle (``|d| > radius_m``), ``rel_vel_mps`` the relative velocity ``w``.
     The tangent ``e`` lies in the plane of ``-d`` and ``w`` (for ``w`` exactly along ``-d``: the
     horizontal left of it, or north if ``d`` is vertical); the result is ``(w . e) e``, the closest
     point of the cone's surface to ``w``. A ``w`` already outside the cone is returned unchanged.
+    ``side_ref_mps`` (``[P, 3]``, optional): choose the tangent on the side of this relative velocity
+    instead of ``w``'s (the envelope-aware avoidance passes the vehicle's *actual* relative velocity,
+    so the side it is already turning to is kept and the command does not flip sides between cycles).
     """
     d = np.asarray(rel_pos_m, dtype=np.float64)
     w = np.asarray(rel_vel_mps, dtype=np.float64)
     r = np.linalg.norm(d, axis=1)
     dh = -d / r[:, None]                                   # toward the obstacle
     wa = np.einsum("pi,pi->p", w, dh)
-    perp = w - wa[:, None] * dh
+    ref = w if side_ref_mps is None else np.asarray(side_ref_mps, dtype=np.float64).reshape(w.shape)
+    perp = ref - np.einsum("pi,pi->p", ref, dh)[:, None] * dh
     pn = np.linalg.norm(perp, axis=1)
     alt = np.cross(np.array([0.0, 0.0, 1.0]), dh)
     altn = np.linalg.norm(alt, axis=1)
     alt = np.where(altn[:, None] > 1e-9, alt / np.maximum(altn, 1e-12)[:, None], np.array([0.0, 1.0, 0.0]))
-    nh = np.where(pn[:, None] > 1e-9 * np.maximum(np.linalg.norm(w, axis=1), 1e-12)[:, None],
+    nh = np.where(pn[:, None] > 1e-9 * np.maximum(np.linalg.norm(ref, axis=1), 1e-12)[:, None],
                   perp / np.maximum(pn, 1e-12)[:, None], alt)
     sin_a = np.clip(radius_m / np.maximum(r, 1e-12), 0.0, 1.0)
     cos_a = np.sqrt(1.0 - sin_a**2)
@@ -96,7 +115,8 @@ def cone_edge(rel_pos_m, rel_vel_mps, radius_m: float) -> np.ndarray:
 def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m, obstacle_vel_enu_mps, *,
               safety_radius_m: float, gain_per_s: float, dt_s: float, k1: float = 1.0, k2: float = 1.0,
               projection: str = "toward", trigger: str = "predictive",
-              obstacle_feedforward: bool = True, horizon_s: float | None = None) -> AvoidanceResult:
+              obstacle_feedforward: bool = True, horizon_s: float | None = None,
+              vel_enu_mps=None, reach: ReachModel | None = None) -> AvoidanceResult:
     """Eq. (61)-(63) for one obstacle with the options of the module docstring.
 
     ``v_path_enu_mps`` is v3 (AWPF), ``v_sense_enu_mps`` v2 (VFEO, zero rows where inactive),
@@ -110,6 +130,15 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
 
     ``horizon_s`` (default ``dt_s``) is the look-ahead of the predictive trigger: a longer one
     starts the deflection earlier and smaller. Untriggered UAVs get ``k2 v2 + v3``. Raises ``ValueError`` on bad shapes / options.
+
+    ``reach`` (with ``vel_enu_mps``, the vehicles' current velocities ``[P, 3]``): envelope-aware
+    (Skyweave). The predictive trigger then uses the closest approach of the path the vehicle can
+    actually fly toward its candidate command (:func:`companion.guidance.reach.predict_path`: its
+    current velocity, a response time, an acceleration limit and a dead time) instead of the straight
+    line on the command; the cone-edge tangent is taken on the side of the vehicle's actual relative
+    velocity (no side flips); a triggered command is not slower than ``reach.min_speed_mps``; the
+    look-ahead is at least what the aircraft needs to move one safety radius sideways
+    (``delay + response + sqrt(2 r_s / a_max)``).
     """
     if projection not in ("paper", "toward"):
         raise ValueError(f"projection must be 'paper' or 'toward', got {projection!r}")
@@ -128,7 +157,23 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
     r_hat, r = obstacle_direction(u, s[None, :])
     ff = sd if obstacle_feedforward else np.zeros(3)
     w = base - ff
-    dmin, _ = closest_approach(u - s, base - sd, dt_s if horizon_s is None else max(horizon_s, dt_s))
+    horizon = dt_s if horizon_s is None else max(horizon_s, dt_s)
+    vel = None
+    if reach is not None:
+        if vel_enu_mps is None:
+            raise ValueError("reach needs vel_enu_mps (the vehicles' current velocities)")
+        vel = np.asarray(vel_enu_mps, dtype=np.float64).reshape(-1, 3)
+        if vel.shape != u.shape or not np.all(np.isfinite(vel)):
+            raise ValueError(f"vel_enu_mps must be finite with shape {u.shape}")
+        # look at least as far ahead as the aircraft needs to leave the sphere: dead time, response
+        # time and the time to move one safety radius sideways at its acceleration limit
+        horizon = max(horizon, reach.delay_s + reach.response_s
+                      + float(np.sqrt(2.0 * safety_radius_m / reach.max_accel_mps2)))
+        path = predict_path(u, vel, base, horizon_s=horizon, response_s=reach.response_s,
+                            max_accel_mps2=reach.max_accel_mps2, delay_s=reach.delay_s)
+        dmin, _ = path_closest_approach(path, s, sd)
+    else:
+        dmin, _ = closest_approach(u - s, base - sd, horizon)
     inside = r < safety_radius_m
     triggered = inside | (dmin < safety_radius_m) if trigger == "predictive" else inside
     radial = np.einsum("pi,pi->p", r_hat, w)
@@ -137,9 +182,12 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
     if projection == "toward":
         outside = (~inside) & triggered
         if np.any(outside):
-            w_proj = np.where(outside[:, None], cone_edge(u - s, w, safety_radius_m), w_proj)
+            side = None if vel is None else vel - ff
+            w_proj = np.where(outside[:, None], cone_edge(u - s, w, safety_radius_m, side_ref_mps=side), w_proj)
     v1, _ = avoidance_velocity(u, s[None, :], safety_radius_m, gain_per_s)
     fused = ff + w_proj + k1 * v1
+    if reach is not None:
+        fused = keep_speed(fused, reach.min_speed_mps)
     v = np.where(triggered[:, None], fused, base)
     return AvoidanceResult(velocity_enu_mps=v, triggered=triggered, v1_enu_mps=k1 * v1 * triggered[:, None],
                            predicted_min_distance_m=dmin)

@@ -6,12 +6,39 @@ in-process runner on every UAV.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
+from companion.envelope import load_envelope
 from companion.fusion.obstacle import POS
-from companion.guidance.nhsf import deconflict, nhsf_step
+from companion.guidance.nhsf import ReachModel, deconflict, nhsf_step
+from companion.guidance.reach import lateral_accel_limit
 from companion.pipeline.types import GuidanceResult, PlanResult, Track
 from companion.scenario import Scenario
+
+
+@lru_cache(maxsize=1)
+def _aircraft_limits() -> tuple[float, float]:
+    """(lateral acceleration limit m/s^2, lowest airspeed m/s) of the shipped aircraft (read once)."""
+    env = load_envelope()
+    return lateral_accel_limit(env.max_bank_rad, env.max_load_factor), env.min_airspeed_mps
+
+
+def reach_model(scn: Scenario, dt_s: float) -> ReachModel | None:
+    """The avoidance's vehicle-response model (``[avoidance] reach``), or None for ``instant``.
+
+    ``envelope``: lateral acceleration ``g tan(max_bank)`` capped by the load factor, and the lowest
+    speed, from the aircraft's measured envelope (``aircraft/skyweave_uav/envelope.json``)."""
+    av = scn.avoidance
+    kind = av.reach
+    if kind == "auto":
+        kind = "envelope" if scn.follower.dynamics == "fixedwing" else "instant"
+    if kind == "instant":
+        return None
+    a_max, v_min = _aircraft_limits()
+    return ReachModel(response_s=av.response_s, max_accel_mps2=a_max,
+                      delay_s=av.reach_delay_s if av.reach_delay_s > 0 else dt_s, min_speed_mps=v_min)
 
 
 def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult | None, tracks: tuple[Track, ...], dt_s: float,
@@ -31,6 +58,7 @@ def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult | None, tracks: tupl
     active = np.zeros(P, dtype=bool)
     dmin = np.full(P, np.inf)
     av = scn.avoidance
+    reach = reach_model(scn, dt_s) if av.enabled and tracks else None
     # nearest obstacle last, so that its projection is the one the command ends with
     order = sorted(tracks, key=lambda t: -float(np.min(np.linalg.norm(pos - t.estimate.position_enu_m, axis=1))))
 
@@ -43,7 +71,7 @@ def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult | None, tracks: tupl
             res = nhsf_step(v, np.zeros((P, 3)), pos, est.position_enu_m, est.velocity_enu_mps, safety_radius_m=rs,
                             gain_per_s=av.gain_per_s, dt_s=dt_s, k1=av.k1, k2=1.0, projection=av.projection,
                             trigger=av.trigger, obstacle_feedforward=av.obstacle_feedforward,
-                            horizon_s=av.horizon_s)
+                            horizon_s=av.horizon_s, vel_enu_mps=vel, reach=reach)
             v = res.velocity_enu_mps
             active |= res.triggered
             dmin = np.minimum(dmin, res.predicted_min_distance_m)

@@ -1,0 +1,135 @@
+"""Avoidance margin benchmark (issue 15 item 5): minimum obstacle distance against r_s, over seeds.
+
+Flies the same scenario with three avoidance laws and reports, per law, the minimum distance of any
+UAV to each obstacle (the referee's figure, between samples too) against the safety radius r_s:
+
+* ``envelope``: Skyweave's default for fixed wings (``[avoidance] reach = "envelope"``: the trigger and
+  the command use the path the aircraft can fly; companion/guidance/reach.py);
+* ``instant``: the same predictive trigger and cone-edge command assuming the command is flown at once
+  (the default before issue 15);
+* ``paper``: the paper's law as printed (trigger ``r_i < r_s``, projector ``I - r_hat r_hat^T`` on the
+  absolute velocity, no margin): the reference row.
+
+``--mission jsbsim`` (default) flies each run as the multi-process lockstep JSBSim mission (the launcher);
+``--mission inprocess`` the in-process runner (fast; the scenario's own follower dynamics).
+Prints the table; ``--docs`` rewrites docs/bench/avoidance.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from companion.scenario import load_scenario
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
+from sitl.mission import launcher
+from sitl.mission import metrics as M
+from sitl.mission.runner import run_mission
+from sitl.scenario_toml import scenario_to_toml
+
+log = logging.getLogger(__name__)
+
+#: law name -> [avoidance] overrides
+LAWS: dict[str, dict] = {
+    "envelope": dict(reach="envelope"),
+    "instant": dict(reach="instant"),
+    "paper": dict(trigger="paper", projection="paper", obstacle_feedforward=False, margin_sigma=0.0,
+                  reach="instant", deconflict=False),
+}
+
+
+def with_law(scn, law: str, seed: int):
+    """The scenario flown with avoidance law ``law`` (a :data:`LAWS` key) and ``seed``."""
+    return dataclasses.replace(scn, seed=seed, avoidance=dataclasses.replace(scn.avoidance, **LAWS[law]))
+
+
+def fly_jsbsim(scn, out_dir: Path, duration_s: float | None) -> dict:
+    """One lockstep JSBSim mission of ``scn`` through the launcher; returns its summary dict."""
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    path = out_dir.parent / f"{out_dir.name}.toml"
+    path.write_text(scenario_to_toml(scn, header_comment="bench_avoidance"))
+    argv = [str(path), "--out", str(out_dir), "--overwrite", "--quiet", "--no-plots"]
+    if duration_s is not None:
+        argv += ["--duration", str(duration_s)]
+    return launcher.run(argv)
+
+
+def fly_inprocess(scn, duration_s: float | None) -> dict:
+    """One in-process mission; the same summary fields the launcher reports (subset)."""
+    if duration_s is not None:
+        scn = dataclasses.replace(scn, duration_s=duration_s)
+    s = M.summarize(run_mission(scn))
+    names = [o.name for o in scn.obstacles]
+    return {"min_obstacle_distance_m": {n: float(np.min(s.min_obstacle_distance_m[j])) for j, n in enumerate(names)},
+            "collision": bool(s.collision), "following_error_mean_m": None}
+
+
+def t_interval(x) -> tuple[float, float]:
+    """Mean and the half-width of its two-sided 95 % Student-t interval (nan half-width for n < 2)."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.size < 2:
+        return float(a.mean()) if a.size else math.nan, math.nan
+    return float(a.mean()), float(stats.t.ppf(0.975, a.size - 1) * a.std(ddof=1) / math.sqrt(a.size))
+
+
+def table(rows: list[dict], r_s_m: float) -> str:
+    """Markdown: per law and obstacle, min over seeds, mean +- 95 % CI, seeds with min >= r_s, collisions."""
+    lines = [f"| law | obstacle | min over seeds (m) | mean +- 95 % CI (m) | seeds >= r_s = {r_s_m:g} m | "
+             "runs with a collision | per seed (m) |", "|---|---|---:|---:|---:|---:|---|"]
+    laws = list(dict.fromkeys(r["law"] for r in rows))
+    for law in laws:
+        mine = [r for r in rows if r["law"] == law]
+        obstacles = list(mine[0]["min_obstacle_distance_m"]) if mine else []
+        for ob in obstacles:
+            d = [r["min_obstacle_distance_m"][ob] for r in mine if r["min_obstacle_distance_m"][ob] is not None]
+            if not d:
+                continue
+            m, h = t_interval(d)
+            lines.append(f"| {law} | {ob} | {min(d):.2f} | {m:.2f} +- {h:.2f} | {sum(x >= r_s_m for x in d)}/{len(d)} | "
+                         f"{sum(r['collision'] for r in mine)}/{len(mine)} | {', '.join(f'{x:.2f}' for x in d)} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", default="fixedwing", help="scenario name or TOML path (default fixedwing)")
+    ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per law (default 5)")
+    ap.add_argument("--laws", nargs="+", default=list(LAWS), choices=list(LAWS))
+    ap.add_argument("--mission", choices=("jsbsim", "inprocess"), default="jsbsim")
+    ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds")
+    ap.add_argument("--out", type=Path, default=Path("out/bench_avoidance"))
+    add_docs_flag(ap)
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    scn0 = load_scenario(a.scenario)
+    rows = []
+    t0 = time.perf_counter()
+    for law in a.laws:
+        for seed in range(a.seeds):
+            scn = with_law(scn0, law, seed)
+            if a.mission == "jsbsim":
+                s = fly_jsbsim(scn, a.out / f"{law}-seed{seed}", a.duration)
+            else:
+                s = fly_inprocess(scn, a.duration)
+            rows.append({"law": law, "seed": seed, **s})
+            d = s["min_obstacle_distance_m"]
+            log.info("%s seed %d: %s collision=%s (%.0f s)", law, seed,
+                     {k: (round(v, 2) if v is not None else None) for k, v in d.items()}, s["collision"],
+                     time.perf_counter() - t0)
+    text = table(rows, scn0.r_s_m)
+    print(text)
+    if a.docs:
+        notes = (f"Scenario `{a.scenario}`, {a.mission} mission, seeds 0-{a.seeds - 1}"
+                 f"{'' if a.duration is None else f', first {a.duration:g} s'}; minimum distance of any UAV to "
+                 "the obstacle centre (the referee's figure, between samples too). Laws: see "
+                 "`sitl/mission/bench_avoidance.py` and [avoidance.md](../avoidance.md).")
+        write_bench_page(bench_page_path("avoidance"), "Avoidance margin over seeds",
+                         command_line("scripts/bench_avoidance.py", argv), text, notes=notes)
+    return 0
