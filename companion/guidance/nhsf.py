@@ -32,6 +32,7 @@ Paper vs Skyweave (the defaults are Skyweave's; ``trigger="paper"``,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,13 +46,16 @@ class ReachModel:
     """How fast the vehicle answers a velocity command (see :mod:`companion.guidance.reach`).
 
     ``response_s`` first-order time constant (s), ``max_accel_mps2`` acceleration limit (m/s^2),
-    ``delay_s`` dead time before it starts (s), ``min_speed_mps`` the lowest speed it can fly (m/s).
+    ``delay_s`` dead time before it starts (s), ``min_speed_mps`` the lowest speed it can fly (m/s),
+    ``max_climb_mps`` / ``max_sink_mps`` its vertical speed limits (m/s, >= 0).
     """
 
     response_s: float
     max_accel_mps2: float
     delay_s: float
     min_speed_mps: float
+    max_climb_mps: float = math.inf
+    max_sink_mps: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -136,7 +140,9 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
     actually fly toward its candidate command (:func:`companion.guidance.reach.predict_path`: its
     current velocity, a response time, an acceleration limit and a dead time) instead of the straight
     line on the command; the cone-edge tangent is taken on the side of the vehicle's actual relative
-    velocity (no side flips); a triggered command is not slower than ``reach.min_speed_mps``; the
+    velocity in the horizontal plane (no side flips; a fixed wing turns far faster than it climbs);
+    a triggered command is not slower than ``reach.min_speed_mps`` and its vertical speed is within
+    the climb / sink limits; the
     look-ahead is at least what the aircraft needs to move one safety radius sideways
     (``delay + response + sqrt(2 r_s / a_max)``).
     """
@@ -170,7 +176,8 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
         horizon = max(horizon, reach.delay_s + reach.response_s
                       + float(np.sqrt(2.0 * safety_radius_m / reach.max_accel_mps2)))
         path = predict_path(u, vel, base, horizon_s=horizon, response_s=reach.response_s,
-                            max_accel_mps2=reach.max_accel_mps2, delay_s=reach.delay_s)
+                            max_accel_mps2=reach.max_accel_mps2, delay_s=reach.delay_s,
+                            climb_limits_mps=(reach.max_sink_mps, reach.max_climb_mps))
         dmin, _ = path_closest_approach(path, s, sd)
     else:
         dmin, _ = closest_approach(u - s, base - sd, horizon)
@@ -182,12 +189,15 @@ def nhsf_step(v_path_enu_mps, v_sense_enu_mps, uav_pos_enu_m, obstacle_pos_enu_m
     if projection == "toward":
         outside = (~inside) & triggered
         if np.any(outside):
-            side = None if vel is None else vel - ff
+            # the side the aircraft already moves to, in the horizontal plane: a fixed wing turns
+            # far faster than it climbs (its vertical speed is bounded by the climb / sink rates)
+            side = None if vel is None else (vel - ff) * np.array([1.0, 1.0, 0.0])
             w_proj = np.where(outside[:, None], cone_edge(u - s, w, safety_radius_m, side_ref_mps=side), w_proj)
     v1, _ = avoidance_velocity(u, s[None, :], safety_radius_m, gain_per_s)
     fused = ff + w_proj + k1 * v1
     if reach is not None:
         fused = keep_speed(fused, reach.min_speed_mps)
+        fused[:, 2] = np.clip(fused[:, 2], -reach.max_sink_mps, reach.max_climb_mps)
     v = np.where(triggered[:, None], fused, base)
     return AvoidanceResult(velocity_enu_mps=v, triggered=triggered, v1_enu_mps=k1 * v1 * triggered[:, None],
                            predicted_min_distance_m=dmin)

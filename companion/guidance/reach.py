@@ -49,12 +49,15 @@ def lateral_accel_limit(max_bank_rad: float, max_load_factor: float) -> float:
 
 
 def predict_path(pos_enu_m, vel_enu_mps, v_cmd_enu_mps, *, horizon_s: float, response_s: float,
-                 max_accel_mps2: float, delay_s: float = 0.0, step_s: float = PREDICT_STEP_S) -> np.ndarray:
+                 max_accel_mps2: float, delay_s: float = 0.0, step_s: float = PREDICT_STEP_S,
+                 climb_limits_mps: tuple[float, float] | None = None) -> np.ndarray:
     """Predicted positions ``[P, N+1, 3]`` (m, ENU) at ``t = 0, step, ..., N step`` (``N step >= horizon_s``).
 
     The velocity holds for ``delay_s``, then follows ``dv/dt = clip((v_cmd - v) / response_s)``
     with ``|dv/dt| <= max_accel_mps2`` (semi-implicit Euler, step ``step_s``). ``v_cmd`` is held
-    constant over the horizon. Raises ``ValueError`` on bad shapes or parameters.
+    constant over the horizon; ``climb_limits_mps = (max_sink, max_climb)`` (both >= 0) clips its
+    up component first (a fixed wing's vertical speed is bounded by its climb and sink rates, far
+    below its lateral agility). Raises ``ValueError`` on bad shapes or parameters.
     """
     p = np.asarray(pos_enu_m, dtype=np.float64).reshape(-1, 3)
     v = np.asarray(vel_enu_mps, dtype=np.float64).reshape(-1, 3).copy()
@@ -67,6 +70,12 @@ def predict_path(pos_enu_m, vel_enu_mps, v_cmd_enu_mps, *, horizon_s: float, res
             raise ValueError(f"{name} must be finite and > 0, got {x}")
     if not (math.isfinite(delay_s) and delay_s >= 0):
         raise ValueError(f"delay_s must be finite and >= 0, got {delay_s}")
+    if climb_limits_mps is not None:
+        sink, climb = climb_limits_mps
+        if not (sink >= 0 and climb >= 0):
+            raise ValueError(f"climb_limits_mps must be two numbers >= 0, got {climb_limits_mps}")
+        c = c.copy()
+        c[:, 2] = np.clip(c[:, 2], -sink, climb)
     n = int(math.ceil(horizon_s / step_s - 1e-9))
     out = np.empty((p.shape[0], n + 1, 3))
     out[:, 0] = p

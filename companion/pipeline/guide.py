@@ -19,10 +19,12 @@ from companion.scenario import Scenario
 
 
 @lru_cache(maxsize=1)
-def _aircraft_limits() -> tuple[float, float]:
-    """(lateral acceleration limit m/s^2, lowest airspeed m/s) of the shipped aircraft (read once)."""
+def _aircraft_limits() -> tuple[float, float, float, float]:
+    """(lateral acceleration limit m/s^2, lowest airspeed m/s, climb rate m/s, sink rate m/s) of the
+    shipped aircraft (read once)."""
     env = load_envelope()
-    return lateral_accel_limit(env.max_bank_rad, env.max_load_factor), env.min_airspeed_mps
+    return (lateral_accel_limit(env.max_bank_rad, env.max_load_factor), env.min_airspeed_mps,
+            env.max_climb_rate_mps, env.max_sink_rate_mps)
 
 
 def reach_model(scn: Scenario, dt_s: float) -> ReachModel | None:
@@ -36,9 +38,10 @@ def reach_model(scn: Scenario, dt_s: float) -> ReachModel | None:
         kind = "envelope" if scn.follower.dynamics == "fixedwing" else "instant"
     if kind == "instant":
         return None
-    a_max, v_min = _aircraft_limits()
+    a_max, v_min, climb, sink = _aircraft_limits()
     return ReachModel(response_s=av.response_s, max_accel_mps2=a_max,
-                      delay_s=av.reach_delay_s if av.reach_delay_s > 0 else dt_s, min_speed_mps=v_min)
+                      delay_s=av.reach_delay_s if av.reach_delay_s > 0 else dt_s, min_speed_mps=v_min,
+                      max_climb_mps=climb, max_sink_mps=sink)
 
 
 def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult | None, tracks: tuple[Track, ...], dt_s: float,

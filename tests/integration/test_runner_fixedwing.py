@@ -33,12 +33,12 @@ def test_fixedwing_mission_stays_inside_the_envelope():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "known defect (issue 15 item 5): over seeds 0-7 this head-on encounter collides in 3 of 8 runs (5 of 8 "
-    "before the issue-11 pipeline, whose seed 7 passed at 2.79 m against a 2.45 m collision distance, by "
-    "luck); at seed 7 the VFEO velocity task drives u5 onto the obstacle's line while the track's velocity "
-    "is uncertain and the avoidance of a fixed wing reacts late. Kept as a regression case: strict, so "
-    "the fix shows."))
-def test_fixedwing_avoidance_clears_the_head_on_obstacle_seed7():
-    summ = M.summarize(_fly())
+@pytest.mark.parametrize("seed", range(8))
+def test_fixedwing_avoidance_clears_the_head_on_obstacle_over_seeds(seed):
+    """Regression of issue 15 item 5: with the straight-line ("instant") trigger this head-on encounter
+    collided in 3 of 8 seeds (2, 3, 7: 1.66, 1.68, 0.69 m against the 2.45 m collision distance; seed 7
+    was a strict xfail); the envelope-aware trigger and command (``[avoidance] reach = "auto"`` =
+    ``envelope`` for fixed-wing dynamics) clear it in all 8 (minimum 2.99 m, median 5.46 m, measured
+    when it landed)."""
+    summ = M.summarize(_fly(seed))
     assert not summ.collision, summ.min_obstacle_distance_m
