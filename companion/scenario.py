@@ -307,6 +307,9 @@ class AvoidanceSpec:
     response_s: float = 1.0
     #: dead time before the aircraft answers (s); 0 = one guidance cycle (``dt_s``)
     reach_delay_s: float = 0.0
+    #: fixed clearance added to r_s in the trigger and the command (m): the autopilot's own tracking
+    #: error of a velocity command (fixedwing.toml: 1.0 m, about the JSBSim mission's p95 following error)
+    clearance_margin_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -577,6 +580,7 @@ def validate(s: Scenario) -> None:
     _choice("avoidance.reach", av.reach, REACH_MODELS)
     _num("avoidance.response_s", av.response_s, lo=0.0, hi=60.0, lo_open=True)
     _num("avoidance.reach_delay_s", av.reach_delay_s, lo=0.0, hi=10.0)
+    _num("avoidance.clearance_margin_m", av.clearance_margin_m, lo=0.0, hi=100.0)
     _bool("vfeo.enabled", s.vfeo.enabled)
     _choice("vfeo.method", s.vfeo.method, VFEO_METHODS)
     _choice("vfeo.mode", s.vfeo.mode, VFEO_MODES)
