@@ -85,6 +85,10 @@ class RangeDopplerReport:
                            _vec3("sensor_velocity_enu_mps", self.sensor_velocity_enu_mps))
 
 
+#: Statuses of an :class:`ObstacleEstimate` (the mesh codes them by this order: append only).
+ESTIMATE_STATUSES: tuple[str, ...] = ("ok", "degenerate", "predicted", "unobservable", "ambiguous")
+
+
 @dataclass(frozen=True)
 class ObstacleEstimate:
     """Fused obstacle state o = [s; s_dot] (eq. 17) with its covariance.
@@ -92,7 +96,9 @@ class ObstacleEstimate:
     ``covariance`` is ``[6, 6]`` in (m, m/s) ENU ordering ``[sx, sy, sz, vx, vy, vz]``.
     ``status`` is one of ``"ok"``, ``"degenerate"`` (rank loss / near-coplanar,
     estimate still returned), ``"predicted"`` (propagated with eq. 17, no fresh
-    fix), ``"unobservable"``.
+    fix), ``"unobservable"``, ``"ambiguous"`` (the formation-plane mirror image fits
+    the data and the prior about as well: the estimate is the likelier hypothesis and
+    its covariance covers the other, :mod:`companion.fusion.mirror`).
     """
 
     time_s: float
@@ -113,8 +119,8 @@ class ObstacleEstimate:
         cov = cov.copy()
         cov.flags.writeable = False
         object.__setattr__(self, "covariance", cov)
-        if self.status not in ("ok", "degenerate", "predicted", "unobservable"):
-            raise ValueError(f"status must be ok/degenerate/predicted/unobservable, got {self.status!r}")
+        if self.status not in ESTIMATE_STATUSES:
+            raise ValueError(f"status must be one of {'/'.join(ESTIMATE_STATUSES)}, got {self.status!r}")
 
     @property
     def state(self) -> np.ndarray:
@@ -197,3 +203,6 @@ class FusionDiagnostics:
     iterations: int = 0
     reason: str = ""
     refined: bool = False
+    model: str = "difference"               #: fusion model: "difference" (eq. 40-41) or "absolute"
+    mirror_probability: float = float("nan")  #: posterior probability of the mirror hypothesis (nan: not checked)
+    mirror_state: np.ndarray | None = None  #: [6] the other mirror hypothesis (m, m/s ENU) when checked

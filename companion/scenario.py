@@ -71,6 +71,7 @@ import numpy as np
 
 from companion.awpf.paths import LeaderPath
 from companion.constants import PHYSICS_RATE_HZ
+from companion.fusion.models import FUSION_MODELS
 from companion.failsafe import FailsafeSpec
 from companion.faults import parse_link_impairments
 from companion.geodetic import GeodeticOrigin
@@ -281,6 +282,9 @@ class SensingSpec:
     track_timeout_s: float = 5.0
     track_max_eps_p_m: float = 100.0
     track_max_sigma_v_mps: float = 100.0
+    #: ``"difference"`` (the paper's eq. 40-41: ranges/rates differenced against the MUAV) or
+    #: ``"absolute"`` (each UAV's monostatic range and rate, :mod:`companion.fusion.absolute`)
+    fusion_model: str = "difference"
 
 
 @dataclass(frozen=True)
@@ -553,6 +557,7 @@ def validate(s: Scenario) -> None:
     _num("sensing.track_timeout_s", se.track_timeout_s, lo=0.0, lo_open=True)
     _num("sensing.track_max_eps_p_m", se.track_max_eps_p_m, lo=0.0, hi=1e3, lo_open=True)
     _num("sensing.track_max_sigma_v_mps", se.track_max_sigma_v_mps, lo=0.0, hi=1e3, lo_open=True)
+    _choice("sensing.fusion_model", se.fusion_model, FUSION_MODELS)
     _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
     _num("avoidance.horizon_s", s.avoidance.horizon_s, lo=0.0, lo_open=True)
     _bool("avoidance.deconflict", s.avoidance.deconflict)

@@ -85,11 +85,13 @@ def predict(state, covariance, dt_s: float, accel_var_m2ps4=0.0) -> tuple[np.nda
 
 
 def predict_estimate(estimate: ObstacleEstimate, time_s: float, accel_var_m2ps4=0.0) -> ObstacleEstimate:
-    """Propagate an :class:`ObstacleEstimate` to ``time_s`` with eq. (17); status ``"predicted"``."""
+    """Propagate an :class:`ObstacleEstimate` to ``time_s`` with eq. (17); status ``"predicted"``
+    (``"ambiguous"`` stays ``"ambiguous"``: the prediction of a two-hypothesis fix is one too)."""
     dt = float(time_s) - estimate.time_s
     if dt < 0.0:
         raise ValueError(f"time_s {time_s} is before the estimate's time {estimate.time_s}")
     o, c = predict(estimate.state, estimate.covariance, dt, accel_var_m2ps4)
     return ObstacleEstimate(time_s=float(time_s), position_enu_m=o[POS], velocity_enu_mps=o[VEL],
-                            covariance=c, status="predicted", method=estimate.method,
+                            covariance=c, status="ambiguous" if estimate.status == "ambiguous" else "predicted",
+                            method=estimate.method,
                             n_sensors=estimate.n_sensors)

@@ -43,7 +43,7 @@ TEXT_BYTES: int = 16
 MAX_U16: int = 65535
 MAX_U32: int = 2**32 - 1
 MAX_UAV_ID: int = 65535
-TRACK_STATUSES: tuple[str, ...] = ("ok", "degenerate", "predicted", "unobservable")
+TRACK_STATUSES: tuple[str, ...] = ("ok", "degenerate", "predicted", "unobservable", "ambiguous")
 ROLE_CODES: dict[str, int] = {"companion": 1, "muav": 2, "world": 3, "launcher": 4}
 N_SLOTS: int = 3        #: VFTS slots 0 (now), 1 (ahead), 2 (plan)
 #: Inbox kinds a DONE can list as published in its cycle (one bit each on the wire).

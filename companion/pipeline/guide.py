@@ -39,7 +39,10 @@ def guide(scn: Scenario, pos, vel, v_path, plan: PlanResult | None, tracks: tupl
         for tr in (order if av.enabled else ()):
             est = tr.estimate
             sig = float(np.sqrt(max(np.max(np.linalg.eigvalsh(est.covariance[POS, POS])), 0.0)))
-            rs = scn.r_s_m + min(av.margin_sigma * (sig if np.isfinite(sig) else np.inf), av.max_margin_m)
+            # an ambiguous (mirror) estimate's covariance spans both hypotheses (sig >= their distance):
+            # the margin cap is lifted to sig so that the sphere also contains the other one
+            cap = max(av.max_margin_m, sig) if est.status == "ambiguous" else av.max_margin_m
+            rs = scn.r_s_m + min(av.margin_sigma * (sig if np.isfinite(sig) else np.inf), cap)
             res = nhsf_step(v, np.zeros((P, 3)), pos, est.position_enu_m, est.velocity_enu_mps, safety_radius_m=rs,
                             gain_per_s=av.gain_per_s, dt_s=dt_s, k1=av.k1, k2=1.0, projection=av.projection,
                             trigger=av.trigger, obstacle_feedforward=av.obstacle_feedforward,

@@ -79,8 +79,10 @@ def usable(estimate: ObstacleEstimate, sensing: SensingSpec) -> bool:
 
 def fuse_groups(groups: Mapping[int, Sequence[RangeDopplerReport]], tracks: Sequence[Track], time_s: float,
                 sensing: SensingSpec, muav_id: int) -> tuple[dict[int, ObstacleEstimate], list[TrackEvent]]:
-    """TWLS fix per label with at least :data:`MIN_REPORTS` reports; the eq. (17) prediction of the
-    label's track is the prior; the MUAV's own report is the eq. (40)-(41) reference when it has
+    """Fix per label with at least :data:`MIN_REPORTS` reports (``sensing.fusion_model``: the paper's
+    TWLS on differences or the absolute model); the eq. (17) prediction of the label's track is the
+    prior (its mean and covariance pick the mirror hypothesis; an ``ambiguous`` fix is kept with its
+    covariance covering both hypotheses); the MUAV's own report is the eq. (40)-(41) reference when it has
     one. Fixes that are unobservable or beyond the uncertainty limits are not returned."""
     by_label = {tr.index: tr for tr in tracks}
     fixes: dict[int, ObstacleEstimate] = {}
@@ -93,7 +95,7 @@ def fuse_groups(groups: Mapping[int, Sequence[RangeDopplerReport]], tracks: Sequ
         ids = [r.uav_id for r in reps]
         ref = muav_id if muav_id in ids else ids[0]
         try:
-            fix, _ = fuse_reports(list(reps), prior, reference_id=ref, time_s=time_s)
+            fix, _ = fuse_reports(list(reps), prior, reference_id=ref, time_s=time_s, model=sensing.fusion_model)
         except ValueError as exc:
             events.append(TrackEvent("fusion-error", time_s, j, str(exc)))
             continue

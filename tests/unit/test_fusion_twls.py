@@ -250,6 +250,6 @@ def test_valid_but_poor_input_never_raises(rng):
         prior = None if k % 3 == 0 else ObstacleEstimate(time_s=3.0, position_enu_m=s + rng.normal(size=3) * 5,
                                                        velocity_enu_mps=sd, covariance=np.eye(6))
         est, diag = twls.fuse_reports(_reports(u, ud, r, rd), prior)
-        assert est.status in ("ok", "degenerate", "unobservable")
+        assert est.status in ("ok", "degenerate", "unobservable", "ambiguous")
         assert np.all(np.isfinite(est.position_enu_m)) and est.covariance.shape == (6, 6)
         assert diag.n_sensors == p

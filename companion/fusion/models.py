@@ -1,0 +1,131 @@
+"""Glue of the two fusion models for :func:`companion.fusion.twls.fuse_reports`.
+
+``difference``: the paper's eq. (40)-(47) (TWLS on the ``2P-2`` differences against the MUAV).
+``absolute``: :mod:`companion.fusion.absolute` (the ``2P`` monostatic ranges and rates).
+Both go through :func:`companion.fusion.mirror.resolve_mirror` when the formation is nearly
+coplanar. Unbatched, one fusion cycle; inputs validated by the caller.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.fusion import absolute as ab
+from companion.fusion import formation_crlb as fc
+from companion.fusion.mirror import MirrorDecision, gn_refine, resolve_mirror
+from companion.fusion.obstacle import POS, VEL
+
+#: ``sensing.fusion_model`` values: the paper's differences (eq. 40-41) or absolute ranges/rates.
+FUSION_MODELS: tuple[str, ...] = ("difference", "absolute")
+#: Flatness (smallest / largest singular value of the sensor offsets) below which the mirror
+#: hypothesis is evaluated (the same band as twls.DUAL_TOL: above it the reflection fits badly).
+MIRROR_CHECK_FLATNESS: float = 0.3
+#: Flatness below which the absolute model's closed-form start treats the formation as planar.
+ABS_FULL_START_FLATNESS: float = 0.3
+
+
+def plane_frame(sensor_pos) -> tuple[np.ndarray, float]:
+    """``(R [3, 3], flatness)``: rows of ``R`` = axes of the best-fit plane of the offsets
+    ``u_i - u_1`` (third = normal, pointing up, proper rotation); flatness = smallest / largest
+    singular value (0 for ``P = 3``)."""
+    U = np.asarray(sensor_pos, dtype=np.float64)
+    X = U[1:] - U[0]
+    _, S, R = np.linalg.svd(X, full_matrices=True)
+    R = R.copy()
+    if R[2, 2] < 0:
+        R[2] = -R[2]
+    if np.linalg.det(R) < 0:
+        R[1] = -R[1]
+    s3 = S[2] if S.size > 2 else 0.0
+    return R, float(s3 / S[0]) if S[0] > 0 else 0.0
+
+
+def _full_start(U, Ud, r, rdot, rv, vv):
+    """Non-planar closed form: ``r_i^2 - |u_i|^2 = rho' - 2 u_i^T s`` solved for ``[s, rho']``
+    (weighted LS), then the velocity as in :func:`companion.fusion.absolute.absolute_start`."""
+    x = U - U[0]
+    G = np.column_stack([-2.0 * x, np.ones(len(r))])
+    h = r * r - (x * x).sum(1)
+    w = 1.0 / np.sqrt(4.0 * r * r * rv)
+    sol = np.linalg.lstsq(G * w[:, None], h * w, rcond=None)[0]
+    s = U[0] + sol[:3]
+    d = s - U
+    rhs = r * rdot + (d * Ud).sum(1)
+    wv = 1.0 / np.sqrt(r * r * vv)
+    sdot = np.linalg.lstsq(d * wv[:, None], rhs * wv, rcond=None)[0]
+    return np.concatenate([s, sdot])
+
+
+def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> dict:
+    """Absolute-model fix: closed-form start (planar form with the prior's mirror side, or the full
+    form for flatness >= ``ABS_FULL_START_FLATNESS``), Gauss-Newton (:func:`absolute.absolute_wls`),
+    CRLB at the fix. Returns ``state``, ``cost``, ``whiten`` (``L^-1`` of the measurement covariance),
+    ``covariance``, ``condition``, ``frame``, ``flatness``."""
+    R, flat = plane_frame(U)
+    has_prior = prior_state is not None and np.all(np.isfinite(prior_state))
+    pn = float(R[2] @ (prior_state[POS] - U[0])) if has_prior else None
+    side = 1.0 if pn is None or pn >= 0.0 else -1.0
+    if flat >= ABS_FULL_START_FLATNESS and len(r) >= 4:
+        x0 = _full_start(U, Ud, r, rdot, rv, vv)
+    else:
+        x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, pn)
+        if flat > 0.0:            # near-planar: the out-of-plane known term, one fixed-point pass
+            x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, float(R[2] @ (x0[POS] - U[0])))
+    if not np.all(np.isfinite(x0)) and has_prior:
+        x0 = np.asarray(prior_state, dtype=np.float64)
+    state, cost, C = ab.absolute_wls(U, Ud, r, rdot, rv, vv, x0, sensor_cov)
+    cov, cond = ab.absolute_fix_covariance(state, U, Ud, rv, vv, sensor_cov)
+    return dict(state=state, cost=cost, whiten=ab.whitening(C), covariance=cov, condition=cond,
+                frame=R, flatness=flat)
+
+
+def difference_polish(state, U, Ud, rdf, rrf, rv, vv, sensor_cov, steps: int = 3):
+    """ML steps on eq. (49) with the navigation term in ``Q`` (``T C T^T``, see
+    :func:`absolute.difference_fix_covariance`); returns ``(state, cost, whiten)``."""
+    W = difference_whitening(U, Ud, rv, vv, state, sensor_cov)
+    z = np.concatenate([rdf, rrf])
+    x, cost = gn_refine(state, lambda y: fc.measurement_model(y[POS], y[VEL], U, Ud),
+                        lambda y: fc.jacobian(y[POS], y[VEL], U, Ud), z, W, steps, U[0])
+    return x, cost, W
+
+
+def difference_whitening(U, Ud, rv, vv, state=None, sensor_cov=None) -> np.ndarray:
+    """``L^-1`` of eq. (54)-(55) ``Q = L L^T`` (plus the navigation term at ``state``)."""
+    if sensor_cov is None:
+        return ab.whitening(fc.q_matrix(rv, vv))
+    T = ab.difference_matrix(U.shape[0])
+    C = ab.absolute_covariance(state[POS], state[VEL], U, Ud, rv, vv, sensor_cov)
+    return ab.whitening(T @ C @ T.T)
+
+
+def mirror_check(model: str, state, covariance, U, Ud, z, whiten, rv, vv, sensor_cov, frame,
+                 prior_state=None, prior_covariance=None) -> MirrorDecision:
+    """:func:`resolve_mirror` for ``model`` (``z`` = the model's measurements, ``whiten`` = ``L^-1`` of
+    their covariance); the plane passes through the sensors' centroid and moves with their mean
+    velocity; normal = ``frame[2]``."""
+    if model == "absolute":
+        def h(y):
+            return ab.absolute_model(y[POS], y[VEL], U, Ud)
+
+        def jac(y):
+            return ab.absolute_jacobian(y[POS], y[VEL], U, Ud)
+
+        def cov_at(y):
+            return ab.absolute_fix_covariance(y, U, Ud, rv, vv, sensor_cov)[0]
+    else:
+        def h(y):
+            return fc.measurement_model(y[POS], y[VEL], U, Ud)
+
+        def jac(y):
+            return fc.jacobian(y[POS], y[VEL], U, Ud)
+
+        def cov_at(y):
+            if sensor_cov is None:
+                from_fim = fc.fim_unchecked(y[POS], y[VEL], U, Ud, rv, vv)
+                return ab.inverse_or_inf(from_fim)[0]
+            return ab.difference_fix_covariance(y, U, Ud, rv, vv, sensor_cov)[0]
+    w = whiten @ (z - h(state))
+    cost = float(w @ w)
+    return resolve_mirror(state, covariance, cost, model=h, jac=jac, z=z, whiten=whiten, covariance_at=cov_at,
+                          plane_point=U.mean(axis=0), plane_velocity=Ud.mean(axis=0), normal=frame[2],
+                          anchor=U[0], prior_state=prior_state, prior_covariance=prior_covariance)
