@@ -143,12 +143,26 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
     docstring for the rule."""
     x1 = np.asarray(state, dtype=np.float64)
     C1 = np.asarray(covariance, dtype=np.float64)
-    x2, c2 = gn_refine(reflect_state(x1, plane_point, plane_velocity, normal), model, jac, z, whiten,
-                       MIRROR_GN_STEPS, anchor)
+    x2 = reflect_state(x1, plane_point, plane_velocity, normal)
+    m1 = prior_mahalanobis(x1, C1, prior_state, prior_covariance)
+    # shortcuts (no Gauss-Newton): (a) the reflection lies within the fix's own uncertainty;
+    # (b) the prior alone rules it out: S_2 - S_1 >= (m_2 - m_1) - c_1 since c_2 >= 0 (C_2 ~ C_1 here)
+    d0 = x2 - x1
+    try:
+        sep0 = float(d0 @ np.linalg.solve(C1, d0)) if np.all(np.isfinite(C1)) else 0.0
+    except np.linalg.LinAlgError:
+        sep0 = 0.0
+    if sep0 <= (0.5 * distinct_sigma) ** 2:
+        return MirrorDecision(x1, C1, False, x2, float("nan"), False, False)
+    m2_0 = prior_mahalanobis(x2, C1, prior_state, prior_covariance)
+    log_odds_min = 2.0 * np.log((1.0 - ambiguous_prob) / ambiguous_prob)
+    if m2_0 - m1 - cost > 4.0 * log_odds_min:
+        return MirrorDecision(x1, C1, False, x2, mirror_probability(0.0, m2_0 - m1 - cost), False, True)
+    x2, c2 = gn_refine(x2, model, jac, z, whiten, MIRROR_GN_STEPS, anchor)
     C2 = covariance_at(x2) if np.all(np.isfinite(x2)) else np.full((6, 6), np.inf)
     if not (np.all(np.isfinite(C2)) and np.isfinite(c2)):
         return MirrorDecision(x1, C1, False, x2, 0.0, False, False)
-    s1 = cost + prior_mahalanobis(x1, C1, prior_state, prior_covariance)
+    s1 = cost + m1
     s2 = c2 + prior_mahalanobis(x2, C2, prior_state, prior_covariance)
     swapped = s2 < s1
     if swapped:

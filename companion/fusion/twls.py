@@ -55,6 +55,7 @@ from companion.fusion.absolute import (MIN_SENSORS_ABSOLUTE, absolute_fix_covari
                                        sensor_cov_array)
 from companion.fusion.models import (FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix, difference_whitening,
                                      difference_polish, mirror_check, plane_frame)
+from companion.fusion.mirror import gn_refine
 from companion.fusion.obstacle import POS, VEL
 from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerReport
 
@@ -536,28 +537,12 @@ def _c1(r_i, rd_i, Q):
     return C
 
 
-def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, prior_position=None,
-                *, n_reweight: int = 1, planar_tol: float = PLANAR_TOL, dual_tol: float = DUAL_TOL) -> dict:
-    """One-problem TWLS (same algorithm and modes as :func:`twls_arrays`; no validation).
-
-    Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
-    ``velocity`` (``[3]``) and the :class:`TwlsBatch` flags as scalars. Falls back to
-    :func:`twls_arrays` for the in-between (dual) flatness band.
-    """
-    U, Ud = sensor_pos, sensor_vel
-    rd, rr = range_diff, rate_diff
+def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bool, n_reweight: int):
+    """One TWLS solve in one mode (no Gauss-Newton): ``(p_loc, q_loc, cond1, clamped, ambiguous,
+    exact, R, Q)`` in the plane frame ``R`` (adjusted to a proper, upward rotation)."""
+    R = R.copy()
     X = U[1:] - U[0]
     V = Ud[1:] - Ud[0]
-    _, S, R = np.linalg.svd(X)
-    flat = S[2] / S[0]
-    if planar_tol <= flat < dual_tol:
-        out = twls_arrays(U, Ud, rd, rr, range_var, rate_var,
-                          None if prior_position is None else prior_position[None], n_reweight=n_reweight,
-                          planar_tol=planar_tol, dual_tol=dual_tol, validate=False)
-        return dict(position=out.position[0], velocity=out.velocity[0], planar=bool(out.planar[0]),
-                    flatness=float(out.flatness[0]), mirror_ambiguous=bool(out.mirror_ambiguous[0]),
-                    radicand_clamped=bool(out.radicand_clamped[0]), elevation_rad=float(out.elevation_rad[0]),
-                    stage1_condition=float(out.stage1_condition[0]), refined=bool(out.refined[0]))
     if R[2, 2] < 0:
         R[2] = -R[2]
     if np.linalg.det(R) < 0:
@@ -571,7 +556,7 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     h0 = np.concatenate([rd * rd - (x * x).sum(1), 2.0 * (rd * rr - (v * x).sum(1))])
     clamped = False
     ambiguous = False
-    planar = flat < planar_tol
+    exact = False
     if planar:
         G = np.zeros((2 * m, 6))
         G[:m, 0:2] = x[:, :2]
@@ -651,31 +636,81 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
         q_loc = H @ qf
     ev = np.linalg.eigvalsh(Ns)
     cond1 = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
-    r1n = float(np.linalg.norm(p_loc))
-    elev = float(np.arcsin(min(abs(p_loc[2]) / r1n, 1.0))) if r1n > 0 else 0.0
+    exact_out = bool(planar and exact)
+    return p_loc, q_loc, cond1, bool(clamped), bool(ambiguous), exact_out, R, Q
+
+
+def _gn_lean(pos, vel, U, Ud, rd, rr, W, steps: int):
+    """Unbatched :func:`gauss_newton_polish` (same steps: scaled normal equations, trust region
+    ``GN_MAX_STEP_FRACTION``, 4 halvings) with the whitening ``W = L^-1`` of eq. (54)-(55) ``Q``."""
+    z = np.concatenate([rd, rr])
+    x, _ = gn_refine(np.concatenate([pos, vel]), lambda y: fc.measurement_model(y[POS], y[VEL], U, Ud),
+                     lambda y: fc.jacobian(y[POS], y[VEL], U, Ud), z, W, steps, U[0])
+    return x[POS], x[VEL]
+
+
+def _lean_cost(pos, vel, U, Ud, rd, rr, W) -> float:
+    w = W @ (np.concatenate([rd, rr]) - fc.measurement_model(pos, vel, U, Ud))
+    return float(w @ w)
+
+
+def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, prior_position=None,
+                *, n_reweight: int = 1, planar_tol: float = PLANAR_TOL, dual_tol: float = DUAL_TOL) -> dict:
+    """One-problem TWLS (same algorithm and modes as :func:`twls_arrays`; no validation).
+
+    Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
+    ``velocity`` (``[3]``) and the :class:`TwlsBatch` flags as scalars. In the in-between (dual)
+    flatness band both modes are solved and the lower ML cost (eq. 49) wins, as in
+    :func:`twls_arrays` (lean: about 4x fewer numpy calls than the batched path for one problem).
+    """
+    U, Ud = sensor_pos, sensor_vel
+    rd, rr = range_diff, rate_diff
+    _, S, R = np.linalg.svd(U[1:] - U[0])
+    flat = S[2] / S[0]
+    has_prior = prior_position is not None and np.all(np.isfinite(prior_position))
+    dual = planar_tol <= flat < dual_tol
+    first_planar = bool(flat < planar_tol)
+    p_loc, q_loc, cond1, clamped, ambiguous, exact, R, Q = _lean_core(
+        U, Ud, rd, rr, range_var, rate_var, prior_position, R, first_planar, n_reweight)
+    W = None
     pos = U[0] + R.T @ p_loc
     vel = Ud[0] + R.T @ q_loc
+    planar = first_planar
     refined = bool((planar and not exact) or cond1 > REFINE_CONDITION)
     if refined:
-        pp, vp = gauss_newton_polish(pos[None], vel[None], U[None], Ud[None], rd[None], rr[None],
-                                     range_var[None], rate_var[None],
-                                     ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS)
-        pos, vel = pp[0], vp[0]
-    if prior_position is not None and np.all(np.isfinite(prior_position)):
-        e = np.concatenate([rd, rr]) - fc.measurement_model(pos, vel, U, Ud)
-        cost = float(e @ np.linalg.solve(Q, e))
+        W = _whiten_q(Q)
+        pos, vel = _gn_lean(pos, vel, U, Ud, rd, rr, W,
+                            ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS)
+    if dual:
+        W = _whiten_q(Q) if W is None else W
+        pl, ql, c1p, clp, amb, _, _, _ = _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R,
+                                                    True, n_reweight)
+        pp, vp = _gn_lean(U[0] + R.T @ pl, Ud[0] + R.T @ ql, U, Ud, rd, rr, W, NEAR_PLANAR_GN_STEPS)
+        c_full = _lean_cost(pos, vel, U, Ud, rd, rr, W)
+        c_pl = _lean_cost(pp, vp, U, Ud, rd, rr, W)
+        if np.isfinite(c_pl) and (c_pl < c_full or not np.isfinite(c_full)):
+            pos, vel, p_loc, q_loc = pp, vp, pl, ql
+            cond1, clamped, ambiguous, planar, refined = c1p, clp, amb, True, NEAR_PLANAR_GN_STEPS > 0
+    if has_prior:
+        W = _whiten_q(Q) if W is None else W
+        cost = _lean_cost(pos, vel, U, Ud, rd, rr, W)
         if not cost <= INCONSISTENT_COST:
             v0 = vel if np.all(np.isfinite(vel)) else Ud[0]
-            pp, vp = gauss_newton_polish(prior_position[None], v0[None], U[None], Ud[None], rd[None], rr[None],
-                                         range_var[None], rate_var[None], ILL_CONDITIONED_GN_STEPS)
-            cp = float(whitened_cost(pp, vp, U[None], Ud[None], rd[None], rr[None], range_var[None],
-                                     rate_var[None])[0])
+            pp, vp = _gn_lean(np.asarray(prior_position, dtype=np.float64), v0, U, Ud, rd, rr, W,
+                              ILL_CONDITIONED_GN_STEPS)
+            cp = _lean_cost(pp, vp, U, Ud, rd, rr, W)
             if np.isfinite(cp) and not cp >= cost:
-                pos, vel, refined = pp[0], vp[0], True
+                pos, vel, refined = pp, vp, True
                 p_loc = R @ (pos - U[0])
+    r1n = float(np.linalg.norm(p_loc))
+    elev = float(np.arcsin(min(abs(p_loc[2]) / r1n, 1.0))) if r1n > 0 else 0.0
     return dict(position=pos, velocity=vel, planar=bool(planar),
                 flatness=float(flat), mirror_ambiguous=bool(ambiguous and planar),
                 radicand_clamped=bool(clamped), elevation_rad=elev, stage1_condition=cond1, refined=refined)
+
+
+def _whiten_q(Q):
+    return np.linalg.inv(np.linalg.cholesky(Q))
 
 
 def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var):
@@ -923,7 +958,9 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         vel = prior.velocity_enu_mps if prior is not None else Ud[0].copy()
     with np.errstate(all="ignore"):
         try:
-            if use == "absolute":
+            if use == "absolute" and finite:
+                cov, cond = fx["covariance"], fx["condition"]
+            elif use == "absolute":
                 cov, cond = absolute_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
             elif sig is not None:
                 cov, cond = difference_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
