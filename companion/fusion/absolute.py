@@ -136,9 +136,9 @@ def information(H: np.ndarray, C: np.ndarray) -> np.ndarray:
 def inverse_or_inf(F: np.ndarray, max_condition: float = 1e15) -> tuple[np.ndarray, float]:
     """``(F^-1, scaled condition number)``; an ``inf`` diagonal when ``F`` is singular or worse
     conditioned than ``max_condition`` (never finite garbage)."""
-    if not np.all(np.isfinite(F)):
+    if not np.all(np.isfinite(F)) or np.any(np.diag(F) <= 0.0):
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
-    d = np.sqrt(np.abs(np.diag(F))) + 1e-300
+    d = np.sqrt(np.diag(F))
     Fs = F / np.outer(d, d)
     ev = np.linalg.eigvalsh(Fs)
     cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")

@@ -361,7 +361,11 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     if prior_position is None:
         prior = np.full((n, 3), np.nan)
     else:
-        prior = np.asarray(prior_position, dtype=np.float64).reshape(n, 3)
+        prior = np.asarray(prior_position, dtype=np.float64)
+        if prior.size != 3 * n:
+            raise ValueError(f"prior_position must have shape (N, 3) = ({n}, 3) (NaN rows = none), "
+                             f"got {prior.shape}")
+        prior = prior.reshape(n, 3)
     X = U[:, 1:] - U[:, :1]
     V = Ud[:, 1:] - Ud[:, :1]
     R, S = _frames(X)

@@ -152,9 +152,17 @@ class VfeoResult:
 # ----------------------------------------------------------------------------------------
 # constraints (57a)-(57e)
 # ----------------------------------------------------------------------------------------
+def _check_positions(problem: VfeoProblem, positions, name: str) -> np.ndarray:
+    """``positions`` as a finite ``[P, 3]`` array (P of the problem), else ``ValueError``."""
+    u = np.asarray(positions, dtype=np.float64)
+    if u.shape != (problem.n_uavs, 3) or not np.all(np.isfinite(u)):
+        raise ValueError(f"{name} must be a finite ({problem.n_uavs}, 3) array, got shape {u.shape}")
+    return u
+
+
 def constraint_values(problem: VfeoProblem, positions) -> dict[str, np.ndarray]:
     """Values of (57a)-(57e) at ``positions`` ``[P, 3]`` (m): equalities ``== 0``, inequalities ``>= 0``."""
-    u = np.asarray(positions, dtype=np.float64)
+    u = _check_positions(problem, positions, "positions")
     pr = problem
     iu, ju = np.triu_indices(pr.n_uavs, 1)
     return {
@@ -237,6 +245,12 @@ def solve_paper(problem: VfeoProblem, start_positions, *, mu: float = 1e3, tol: 
     is below ``tol`` (the paper's termination error), the step no longer changes ``Q``,
     or after ``max_iter`` iterations.
     """
+    _check_positions(problem, start_positions, "start_positions")
+    for nm, v in (("mu", mu), ("tol", tol)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{nm} must be finite and > 0, got {v}")
+    if int(max_iter) < 0:
+        raise ValueError(f"max_iter must be >= 0, got {max_iter}")
     t0 = time.perf_counter()
     with single_thread_blas():
         res = _solve_paper(problem, start_positions, mu, tol, max_iter)
@@ -492,6 +506,10 @@ def plan_formation(estimate: ObstacleEstimate, planned: FormationTargets, curren
         raise ValueError(f"method must be 'fast' or 'paper', got {method!r}")
     if not np.isfinite(zeta_m) or zeta_m <= 0:
         raise ValueError(f"zeta_m must be finite and > 0, got {zeta_m}")
+    cp = np.asarray(current_positions, dtype=np.float64)
+    if cp.shape != (len(planned.uav_ids), 3):
+        raise ValueError(f"current_positions must have shape ({len(planned.uav_ids)}, 3) (one row per "
+                         f"planned.uav_ids), got {cp.shape}")
     o_next = predict_state(estimate.state, dt_s)
     prob = VfeoProblem(obstacle_pos=o_next[POS], obstacle_vel=o_next[VEL],
                        leader_pos=planned.leader_position_enu_m,

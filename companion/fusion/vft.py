@@ -76,6 +76,8 @@ def vft_positions(leader_position_enu_m, radius_m: float, angles_rad,
         raise ValueError(f"angles_rad must have shape (P,), got {b.shape}")
     if not np.all(np.isfinite(b)):
         raise ValueError("angles_rad must be finite")
+    if not np.isfinite(theta0_rad):
+        raise ValueError(f"theta0_rad must be finite, got {theta0_rad!r}")
     th = theta0_rad + b
     out = np.empty((b.size, 3))
     out[:, 0] = p[0] + r * np.cos(th)
