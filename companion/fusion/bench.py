@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.fusion import bench_models
 from companion.fusion import formation_crlb as fc
 from companion.fusion import twls, vfeo, vft
 from companion.fusion._blas import single_thread_blas
@@ -379,12 +380,17 @@ def main(argv=None) -> int:
     ap.add_argument("--vfeo-draws", type=int, default=200, help="(b) noise draws per formation")
     ap.add_argument("--paper-iter", type=int, default=1000, help="(b) steepest-descent iteration cap of 'paper'")
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 7, 10, 20, 50], help="(c) formation sizes")
+    ap.add_argument("--model-draws", type=int, default=300, help="(d) draws per geometry and fusion model")
+    ap.add_argument("--baseline-tree", type=Path, default=None,
+                    help="(d) another checkout whose fuse_reports is timed in the same run (e.g. main)")
+    ap.add_argument("--only-models", action="store_true", help="run part (d) only")
     ap.add_argument("--quick", action="store_true", help="small run (smoke test)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if a.quick:
         a.geometries, a.draws, a.vfeo_cases, a.vfeo_draws, a.paper_iter = 20, 50, 4, 50, 300
         a.sizes = [5, 10]
+        a.model_draws = min(a.model_draws, 30)
     if a.geometries < 2 or a.draws < 2 or a.uavs < 5 or a.vfeo_cases < 1:
         raise ValueError("need --geometries >= 2, --draws >= 2, --uavs >= 5, --vfeo-cases >= 1")
     if a.no_progress:
@@ -413,6 +419,15 @@ def _run(a, progress) -> int:
     t0 = time.perf_counter()
     lines = [f"bench_fusion seed={a.seed} P={a.uavs} variances from {variance_source()}; "
              f"cpu count {os.cpu_count()}, load avg {os.getloadavg()[0]:.2f}"]
+    base = bench_models.load_baseline(a.baseline_tree) if a.baseline_tree is not None else None
+    drows = bench_models.part_d(np.random.default_rng(a.seed + 4), rv, vv, a.model_draws, 100, base)
+    lines.append(bench_models.report_d(drows, a.model_draws, os.getloadavg()[0]))
+    if a.only_models:
+        text = "\n\n".join(lines)
+        print(text)
+        a.out.mkdir(parents=True, exist_ok=True)
+        (a.out / "bench_fusion_models.txt").write_text(text + "\n")
+        return 0
     geo, near, rows = part_a(np.random.default_rng(rng.integers(2**63)), a.geometries, a.draws, a.uavs, rv, vv,
                              progress)
     lines.append(report_a(geo, near, rows, rv, vv))
