@@ -985,7 +985,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
     # mirror hypotheses of a nearly coplanar formation (both models)
     mirror = None
     flat = flags.get("flatness", float("nan"))
-    if finite and not degenerate and p >= 4 and np.isfinite(flat) and flat < MIRROR_CHECK_FLATNESS:
+    if finite and not degenerate and p >= 3 and np.isfinite(flat) and flat < MIRROR_CHECK_FLATNESS:
         with np.errstate(all="ignore"):
             try:
                 if use != "absolute":
