@@ -14,8 +14,9 @@ weakly. Skyweave (deviation: the paper does not treat it) evaluates both hypothe
 
 The more likely hypothesis is reported. When ``w > MIRROR_AMBIGUOUS_PROB`` and the two are
 distinct (``d^T C_1^-1 d > MIRROR_DISTINCT_SIGMA^2``, ``d = x2 - x1``), the fix is ``ambiguous``: its
-covariance is ``C_1 + d d^T`` (covers both: the other hypothesis lies within one sigma along
-``d``; conservative, not consistent) and the other hypothesis travels in the diagnostics.
+covariance is ``C_1 + C_2 + d d^T`` (covers both: the other hypothesis lies within one sigma along
+``d`` and its own error ``C_2``, whose orientation is the reflection of ``C_1``, is included;
+conservative, not consistent) and the other hypothesis travels in the diagnostics.
 Otherwise the fix is ``ok`` with ``C_1`` of the chosen hypothesis: the chance that it is the wrong
 one is at most ``MIRROR_AMBIGUOUS_PROB`` when the prior is consistent.
 """
@@ -175,5 +176,5 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
         sep2 = 0.0
     distinct = sep2 > distinct_sigma ** 2
     ambiguous = bool(distinct and w > ambiguous_prob)
-    cov = covering_covariance(C1, d) if ambiguous else C1
+    cov = covering_covariance(C1 + C2, d) if ambiguous else C1
     return MirrorDecision(x1, cov, ambiguous, x2, w, bool(swapped), bool(distinct))

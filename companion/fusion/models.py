@@ -20,6 +20,10 @@ FUSION_MODELS: tuple[str, ...] = ("difference", "absolute")
 #: Flatness (smallest / largest singular value of the sensor offsets) below which the mirror
 #: hypothesis is evaluated (the same band as twls.DUAL_TOL: above it the reflection fits badly).
 MIRROR_CHECK_FLATNESS: float = 0.3
+#: Whitened cost (chi-square, 2P-6 dof) above which the absolute fix is retried from other starts.
+ABS_RETRY_COST: float = 50.0
+#: Whitened cost above which the absolute fix is inconsistent with its own noise model ('degenerate').
+ABS_INCONSISTENT_COST: float = 1e3
 #: Flatness below which the absolute model's closed-form start treats the formation as planar.
 ABS_FULL_START_FLATNESS: float = 0.3
 
@@ -74,6 +78,19 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
     if not np.all(np.isfinite(x0)) and has_prior:
         x0 = np.asarray(prior_state, dtype=np.float64)
     state, cost, C = ab.absolute_wls(U, Ud, r, rdot, rv, vv, x0, sensor_cov)
+    if not cost <= ABS_RETRY_COST:
+        # a poor start (e.g. an obstacle close to a nearly coplanar formation): other starts, best cost wins
+        starts = [ab.absolute_start(U, Ud, r, rdot, rv, vv, R, -side, None)]
+        if len(r) >= 4:
+            starts.append(_full_start(U, Ud, r, rdot, rv, vv))
+        if has_prior:
+            starts.append(np.asarray(prior_state, dtype=np.float64))
+        for x1 in starts:
+            if not np.all(np.isfinite(x1)):
+                continue
+            st, c1, C1 = ab.absolute_wls(U, Ud, r, rdot, rv, vv, x1, sensor_cov, steps=2 * ab.ABSOLUTE_GN_STEPS)
+            if np.isfinite(c1) and c1 < cost:
+                state, cost, C = st, c1, C1
     cov, cond = ab.absolute_fix_covariance(state, U, Ud, rv, vv, sensor_cov)
     return dict(state=state, cost=cost, whiten=ab.whitening(C), covariance=cov, condition=cond,
                 frame=R, flatness=flat)

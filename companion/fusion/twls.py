@@ -53,7 +53,7 @@ import numpy as np
 from companion.fusion import formation_crlb as fc
 from companion.fusion.absolute import (MIN_SENSORS_ABSOLUTE, absolute_fix_covariance, difference_fix_covariance,
                                        sensor_cov_array)
-from companion.fusion.models import (FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix, difference_whitening,
+from companion.fusion.models import (ABS_INCONSISTENT_COST, FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix, difference_whitening,
                                      difference_polish, mirror_check, plane_frame)
 from companion.fusion.mirror import gn_refine
 from companion.fusion.obstacle import POS, VEL
@@ -931,6 +931,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
             pos, vel, frame, flat = np.full(3, np.nan), np.full(3, np.nan), np.eye(3), 0.0
         else:
             pos, vel, chol, frame, flat = fx["state"][POS], fx["state"][VEL], fx["whiten"], fx["frame"], fx["flatness"]
+            converged = bool(fx["cost"] <= ABS_INCONSISTENT_COST)
         flags = dict(planar=bool(flat < PLANAR_TOL), flatness=float(flat))
         mname = "absolute"
     elif use == "twls":
@@ -1010,7 +1011,8 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
     if flags.get("planar") and flags["elevation_rad"] < MIN_ELEVATION_RAD:
         reasons.append("obstacle within %.1f deg of the sensor plane" % np.rad2deg(MIN_ELEVATION_RAD))
     if not converged:
-        reasons.append("ML did not converge")
+        reasons.append("ML did not converge" if use != "absolute" else
+                       f"ML cost above {ABS_INCONSISTENT_COST:.0e} (inconsistent with the reported variances)")
     if mirror is not None and mirror.ambiguous:
         reasons.append("mirror image through the formation plane has posterior probability %.3g "
                        "(covariance covers both)" % mirror.mirror_probability)

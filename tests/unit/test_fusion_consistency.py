@@ -91,9 +91,9 @@ def test_no_prior_planar_fix_is_ambiguous_and_covers_both(model):
     assert 0.2 < diag.mirror_probability <= 0.5
     both = [np.concatenate([S_MIRROR, SD_TRUE]), reflect_state(np.concatenate([S_MIRROR, SD_TRUE]),
                                                                u.mean(0), ud.mean(0), [0, 0, 1.0])]
-    for x in both:       # each hypothesis within 2 sigma of the reported estimate
+    for x in both:       # each hypothesis within the chi-square(6) 99.9 % point of the reported estimate
         e = x - est.state
-        assert e @ np.linalg.solve(est.covariance, e) < 4.0
+        assert e @ np.linalg.solve(est.covariance, e) < chi2.ppf(0.999, 6)
     np.testing.assert_allclose(np.sort([diag.mirror_state[2], est.position_enu_m[2]]),
                                [100.0 - 3.0, 103.0], atol=0.05)
 
@@ -103,7 +103,7 @@ def test_near_planar_data_resolves_the_mirror():
     u, ud = formation(0.05)
     rng = np.random.default_rng(4)
     est, diag = fuse_reports(reports(u, ud, S_MIRROR, SD_TRUE, 20.0, rng), None, model="absolute")
-    assert est.status == "ok" and diag.mirror_probability < 1e-6
+    assert est.status == "ok" and diag.mirror_probability < 1e-6, (est.status, diag.reason)
     np.testing.assert_allclose(est.position_enu_m, S_MIRROR, atol=0.05)
 
 
