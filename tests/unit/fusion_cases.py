@@ -19,7 +19,7 @@ def formation(flatness: float, p: int = 5, radius_m: float = 20.0):
     so that the offsets' smallest / largest singular value is ``flatness``; common 25 m/s east."""
     ang = np.arange(p) * 2 * np.pi / p
     u = np.stack([radius_m * np.cos(ang), radius_m * np.sin(ang), np.zeros(p)], 1)
-    pat = np.array([1.0, -0.6, 0.3, -1.0, 0.5, 0.8, -0.2, -0.7])[:p]
+    pat = np.cos(2.0 * ang + 0.3)     # a saddle: orthogonal to every plane tilt of the ring
 
     def flat(k):
         v = u.copy()
@@ -28,7 +28,8 @@ def formation(flatness: float, p: int = 5, radius_m: float = 20.0):
         return s[2] / s[0]
 
     if flatness > 0:
-        lo, hi = 0.0, 500.0
+        ks = np.linspace(0.0, 200.0, 2001)
+        lo, hi = 0.0, float(ks[int(np.argmax([flat(k) for k in ks]))])   # flatness rises on [0, hi]
         for _ in range(60):
             m = 0.5 * (lo + hi)
             lo, hi = (m, hi) if flat(m) < flatness else (lo, m)

@@ -45,7 +45,7 @@ def _check(rows, n=N):
         assert (v > F3SIG).mean() <= MAX_BEYOND_3SIG, (col, (v > F3SIG).mean())
 
 
-CASES = [(f, snr, m) for m in ("difference", "absolute") for f in (0.0, 0.05, 0.25, 0.5)
+CASES = [(f, snr, m) for m in ("difference", "absolute") for f in (0.0, 0.05, 0.25, 0.4)
          for snr in (20.0, 0.0, -10.0)]
 FAST = [(0.0, 20.0, "difference"), (0.05, 0.0, "absolute")]
 
@@ -58,7 +58,7 @@ def test_nees_consistent_fast(flatness, snr_db, model):
 @pytest.mark.slow
 @pytest.mark.parametrize("flatness,snr_db,model", [c for c in CASES if c not in FAST])
 def test_nees_consistent(flatness, snr_db, model):
-    """planar (0), near-planar (0.05, 0.25) and 3-D (0.5) formations, 3 SNRs, both models."""
+    """planar (0), near-planar (0.05, 0.25) and 3-D (0.4) formations, 3 SNRs, both models."""
     _check(_run(flatness, snr_db, model))
 
 
