@@ -51,6 +51,11 @@ from typing import Sequence
 import numpy as np
 
 from companion.fusion import formation_crlb as fc
+from companion.fusion.absolute import (MIN_SENSORS_ABSOLUTE, absolute_fix_covariance, difference_fix_covariance,
+                                       sensor_cov_array)
+from companion.fusion.models import (ABS_INCONSISTENT_COST, FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix, difference_whitening,
+                                     difference_polish, mirror_check, plane_frame)
+from companion.fusion.mirror import gn_refine
 from companion.fusion.obstacle import POS, VEL
 from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerReport
 
@@ -356,7 +361,11 @@ def twls_arrays(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     if prior_position is None:
         prior = np.full((n, 3), np.nan)
     else:
-        prior = np.asarray(prior_position, dtype=np.float64).reshape(n, 3)
+        prior = np.asarray(prior_position, dtype=np.float64)
+        if prior.size != 3 * n:
+            raise ValueError(f"prior_position must have shape (N, 3) = ({n}, 3) (NaN rows = none), "
+                             f"got {prior.shape}")
+        prior = prior.reshape(n, 3)
     X = U[:, 1:] - U[:, :1]
     V = Ud[:, 1:] - Ud[:, :1]
     R, S = _frames(X)
@@ -532,28 +541,12 @@ def _c1(r_i, rd_i, Q):
     return C
 
 
-def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, prior_position=None,
-                *, n_reweight: int = 1, planar_tol: float = PLANAR_TOL, dual_tol: float = DUAL_TOL) -> dict:
-    """One-problem TWLS (same algorithm and modes as :func:`twls_arrays`; no validation).
-
-    Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
-    ``velocity`` (``[3]``) and the :class:`TwlsBatch` flags as scalars. Falls back to
-    :func:`twls_arrays` for the in-between (dual) flatness band.
-    """
-    U, Ud = sensor_pos, sensor_vel
-    rd, rr = range_diff, rate_diff
+def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bool, n_reweight: int):
+    """One TWLS solve in one mode (no Gauss-Newton): ``(p_loc, q_loc, cond1, clamped, ambiguous,
+    exact, R, Q)`` in the plane frame ``R`` (adjusted to a proper, upward rotation)."""
+    R = R.copy()
     X = U[1:] - U[0]
     V = Ud[1:] - Ud[0]
-    _, S, R = np.linalg.svd(X)
-    flat = S[2] / S[0]
-    if planar_tol <= flat < dual_tol:
-        out = twls_arrays(U, Ud, rd, rr, range_var, rate_var,
-                          None if prior_position is None else prior_position[None], n_reweight=n_reweight,
-                          planar_tol=planar_tol, dual_tol=dual_tol, validate=False)
-        return dict(position=out.position[0], velocity=out.velocity[0], planar=bool(out.planar[0]),
-                    flatness=float(out.flatness[0]), mirror_ambiguous=bool(out.mirror_ambiguous[0]),
-                    radicand_clamped=bool(out.radicand_clamped[0]), elevation_rad=float(out.elevation_rad[0]),
-                    stage1_condition=float(out.stage1_condition[0]), refined=bool(out.refined[0]))
     if R[2, 2] < 0:
         R[2] = -R[2]
     if np.linalg.det(R) < 0:
@@ -567,7 +560,7 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     h0 = np.concatenate([rd * rd - (x * x).sum(1), 2.0 * (rd * rr - (v * x).sum(1))])
     clamped = False
     ambiguous = False
-    planar = flat < planar_tol
+    exact = False
     if planar:
         G = np.zeros((2 * m, 6))
         G[:m, 0:2] = x[:, :2]
@@ -647,31 +640,81 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
         q_loc = H @ qf
     ev = np.linalg.eigvalsh(Ns)
     cond1 = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
-    r1n = float(np.linalg.norm(p_loc))
-    elev = float(np.arcsin(min(abs(p_loc[2]) / r1n, 1.0))) if r1n > 0 else 0.0
+    exact_out = bool(planar and exact)
+    return p_loc, q_loc, cond1, bool(clamped), bool(ambiguous), exact_out, R, Q
+
+
+def _gn_lean(pos, vel, U, Ud, rd, rr, W, steps: int):
+    """Unbatched :func:`gauss_newton_polish` (same steps: scaled normal equations, trust region
+    ``GN_MAX_STEP_FRACTION``, 4 halvings) with the whitening ``W = L^-1`` of eq. (54)-(55) ``Q``."""
+    z = np.concatenate([rd, rr])
+    x, _ = gn_refine(np.concatenate([pos, vel]), lambda y: fc.measurement_model(y[POS], y[VEL], U, Ud),
+                     lambda y: fc.jacobian(y[POS], y[VEL], U, Ud), z, W, steps, U[0])
+    return x[POS], x[VEL]
+
+
+def _lean_cost(pos, vel, U, Ud, rd, rr, W) -> float:
+    w = W @ (np.concatenate([rd, rr]) - fc.measurement_model(pos, vel, U, Ud))
+    return float(w @ w)
+
+
+def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_var, prior_position=None,
+                *, n_reweight: int = 1, planar_tol: float = PLANAR_TOL, dual_tol: float = DUAL_TOL) -> dict:
+    """One-problem TWLS (same algorithm and modes as :func:`twls_arrays`; no validation).
+
+    Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
+    ``velocity`` (``[3]``) and the :class:`TwlsBatch` flags as scalars. In the in-between (dual)
+    flatness band both modes are solved and the lower ML cost (eq. 49) wins, as in
+    :func:`twls_arrays` (lean: about 4x fewer numpy calls than the batched path for one problem).
+    """
+    U, Ud = sensor_pos, sensor_vel
+    rd, rr = range_diff, rate_diff
+    _, S, R = np.linalg.svd(U[1:] - U[0])
+    flat = S[2] / S[0]
+    has_prior = prior_position is not None and np.all(np.isfinite(prior_position))
+    dual = planar_tol <= flat < dual_tol
+    first_planar = bool(flat < planar_tol)
+    p_loc, q_loc, cond1, clamped, ambiguous, exact, R, Q = _lean_core(
+        U, Ud, rd, rr, range_var, rate_var, prior_position, R, first_planar, n_reweight)
+    W = None
     pos = U[0] + R.T @ p_loc
     vel = Ud[0] + R.T @ q_loc
+    planar = first_planar
     refined = bool((planar and not exact) or cond1 > REFINE_CONDITION)
     if refined:
-        pp, vp = gauss_newton_polish(pos[None], vel[None], U[None], Ud[None], rd[None], rr[None],
-                                     range_var[None], rate_var[None],
-                                     ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS)
-        pos, vel = pp[0], vp[0]
-    if prior_position is not None and np.all(np.isfinite(prior_position)):
-        e = np.concatenate([rd, rr]) - fc.measurement_model(pos, vel, U, Ud)
-        cost = float(e @ np.linalg.solve(Q, e))
+        W = _whiten_q(Q)
+        pos, vel = _gn_lean(pos, vel, U, Ud, rd, rr, W,
+                            ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS)
+    if dual:
+        W = _whiten_q(Q) if W is None else W
+        pl, ql, c1p, clp, amb, _, _, _ = _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R,
+                                                    True, n_reweight)
+        pp, vp = _gn_lean(U[0] + R.T @ pl, Ud[0] + R.T @ ql, U, Ud, rd, rr, W, NEAR_PLANAR_GN_STEPS)
+        c_full = _lean_cost(pos, vel, U, Ud, rd, rr, W)
+        c_pl = _lean_cost(pp, vp, U, Ud, rd, rr, W)
+        if np.isfinite(c_pl) and (c_pl < c_full or not np.isfinite(c_full)):
+            pos, vel, p_loc, q_loc = pp, vp, pl, ql
+            cond1, clamped, ambiguous, planar, refined = c1p, clp, amb, True, NEAR_PLANAR_GN_STEPS > 0
+    if has_prior:
+        W = _whiten_q(Q) if W is None else W
+        cost = _lean_cost(pos, vel, U, Ud, rd, rr, W)
         if not cost <= INCONSISTENT_COST:
             v0 = vel if np.all(np.isfinite(vel)) else Ud[0]
-            pp, vp = gauss_newton_polish(prior_position[None], v0[None], U[None], Ud[None], rd[None], rr[None],
-                                         range_var[None], rate_var[None], ILL_CONDITIONED_GN_STEPS)
-            cp = float(whitened_cost(pp, vp, U[None], Ud[None], rd[None], rr[None], range_var[None],
-                                     rate_var[None])[0])
+            pp, vp = _gn_lean(np.asarray(prior_position, dtype=np.float64), v0, U, Ud, rd, rr, W,
+                              ILL_CONDITIONED_GN_STEPS)
+            cp = _lean_cost(pp, vp, U, Ud, rd, rr, W)
             if np.isfinite(cp) and not cp >= cost:
-                pos, vel, refined = pp[0], vp[0], True
+                pos, vel, refined = pp, vp, True
                 p_loc = R @ (pos - U[0])
+    r1n = float(np.linalg.norm(p_loc))
+    elev = float(np.arcsin(min(abs(p_loc[2]) / r1n, 1.0))) if r1n > 0 else 0.0
     return dict(position=pos, velocity=vel, planar=bool(planar),
                 flatness=float(flat), mirror_ambiguous=bool(ambiguous and planar),
                 radicand_clamped=bool(clamped), elevation_rad=elev, stage1_condition=cond1, refined=refined)
+
+
+def _whiten_q(Q):
+    return np.linalg.inv(np.linalg.cholesky(Q))
 
 
 def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var):
@@ -783,22 +826,59 @@ def reports_to_arrays(reports: Sequence[RangeDopplerReport], reference_id: int |
     return (tuple(r.uav_id for r in reps), U, Ud, rng_m[1:] - rng_m[0], rate[1:] - rate[0], rv, vv)
 
 
+def reports_to_absolute(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
+    """Reports -> ``(ids, U [P,3], Ud [P,3], ranges [P], rates [P], range_var [P], rate_var [P])``,
+    the reference (MUAV) first, absolute ranges (m) and range rates (m/s) (absolute model)."""
+    ids, U, Ud, _, _, rv, vv = reports_to_arrays(reports, reference_id)
+    by_id = {r.uav_id: r for r in reports}
+    rng_m = np.array([by_id[i].range_m for i in ids])
+    rate = np.array([by_id[i].range_rate_mps for i in ids])
+    return ids, U, Ud, rng_m, rate, rv, vv
+
+
+def _prior_arrays(prior: ObstacleEstimate | None):
+    """``(state [6], covariance [6, 6])`` of a usable prior, else ``(None, None)``."""
+    if prior is None or not np.all(np.isfinite(prior.state)):
+        return None, None
+    cov = np.asarray(prior.covariance)
+    return prior.state, (cov if np.all(np.isfinite(cov)) else None)
+
+
 def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate | None = None, *,
                  reference_id: int | None = None, method: str = "auto",
-                 time_s: float | None = None) -> tuple[ObstacleEstimate, FusionDiagnostics]:
-    """Fuse one cycle of range/Doppler reports into an :class:`ObstacleEstimate` (eq. 40-47).
+                 time_s: float | None = None, model: str = "difference",
+                 sensor_pos_cov=None) -> tuple[ObstacleEstimate, FusionDiagnostics]:
+    """Fuse one cycle of range/Doppler reports into an :class:`ObstacleEstimate`.
 
-    ``method``: ``"auto"`` (TWLS for ``P >= 5``; ML from ``prior`` for ``P = 4``;
+    ``model``: ``"difference"`` (the paper's eq. 40-47: TWLS on the differences against the
+    reference) or ``"absolute"`` (:mod:`companion.fusion.absolute`: the ``2P`` monostatic ranges
+    and rates, Gauss-Newton ML from a closed-form start, ``P >= 3``; ``method`` must be ``"auto"``).
+    ``method`` (difference model): ``"auto"`` (TWLS for ``P >= 5``; ML from ``prior`` for ``P = 4``;
     ``"unobservable"`` below 4 or at ``P = 4`` without a prior), ``"twls"`` (needs
     ``P >= 5``), ``"ml"`` (needs ``P >= 4`` and ``prior``). ``prior`` should already be
     predicted to the reports' time (:func:`companion.fusion.obstacle.predict_estimate`);
-    it picks the planar mirror sign and starts the ML fix. Valid but poor geometry never
-    raises: it is reported through ``status="degenerate"`` and the diagnostics.
+    its mean and covariance pick the mirror hypothesis of a nearly coplanar formation
+    (:mod:`companion.fusion.mirror`: status ``"ambiguous"`` when they cannot) and it starts the
+    ML fix. ``sensor_pos_cov``: navigation error of the UAV positions, ``None`` (default: none),
+    a scalar / ``[P]`` isotropic variance (m^2) or ``[P, 3, 3]`` covariances in the reports'
+    order; it enters the weights and the returned covariance (:func:`absolute.absolute_covariance`).
+    Valid but poor geometry never raises: it is reported through ``status="degenerate"`` and
+    the diagnostics. Returned covariance: the model's CRLB at the fix (``C + d d^T`` when ambiguous).
     """
+    if model not in FUSION_MODELS:
+        raise ValueError(f"model must be one of {'/'.join(FUSION_MODELS)}, got {model!r}")
     if method not in ("auto", "twls", "ml"):
         raise ValueError(f"method must be auto/twls/ml, got {method!r}")
+    if model == "absolute" and method != "auto":
+        raise ValueError(f"method {method!r} is a difference-model method; the absolute model takes 'auto'")
     ids, U, Ud, rdf, rrf, rv, vv = reports_to_arrays(reports, reference_id)
     p = len(ids)
+    if sensor_pos_cov is not None and np.ndim(sensor_pos_cov) > 0:
+        order = {r.uav_id: k for k, r in enumerate(reports)}
+        sensor_pos_cov = np.asarray(sensor_pos_cov, dtype=np.float64)
+        if sensor_pos_cov.shape[:1] == (p,):
+            sensor_pos_cov = sensor_pos_cov[[order[i] for i in ids]]
+    sig = sensor_cov_array(sensor_pos_cov, p)
     t = float(reports[0].time_s if len(reports) == 1 else sorted(r.time_s for r in reports)[len(reports) // 2]) \
         if time_s is None else float(time_s)
     need = {"twls": MIN_SENSORS_TWLS, "ml": MIN_SENSORS_ML}.get(method, 0)
@@ -813,7 +893,9 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
             raise ValueError("duplicate UAV positions: two sensors closer than "
                              f"{DUPLICATE_TOL_M} m make the differences degenerate")
     use = method
-    if method == "auto":
+    if model == "absolute":
+        use = "absolute" if p >= MIN_SENSORS_ABSOLUTE else "none"
+    elif method == "auto":
         if p >= MIN_SENSORS_TWLS:
             use = "twls"
         elif p >= MIN_SENSORS_ML and prior is not None:
@@ -827,12 +909,32 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
             pos, vel, cov = np.zeros(3), np.zeros(3), np.where(np.eye(6, dtype=bool), np.inf, 0.0)
         est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
                                status="unobservable", method="none", n_sensors=p)
-        diag = FusionDiagnostics(method="none", n_sensors=p, status="unobservable",
-                                 reason=f"{p} UAVs (need {MIN_SENSORS_TWLS} for TWLS, "
-                                        f"{MIN_SENSORS_ML} with a prior for ML)")
+        need_txt = (f"{MIN_SENSORS_ABSOLUTE} for the absolute model" if model == "absolute" else
+                    f"{MIN_SENSORS_TWLS} for TWLS, {MIN_SENSORS_ML} with a prior for ML")
+        diag = FusionDiagnostics(method="none", n_sensors=p, status="unobservable", model=model,
+                                 reason=f"{p} UAVs (need {need_txt})")
         return est, diag
+    prior_state, prior_cov = _prior_arrays(prior)
     flags = {}
-    if use == "twls":
+    chol = z = None
+    iters = 0
+    converged = True
+    if use == "absolute":
+        _, _, _, rng_m, rate, _, _ = reports_to_absolute(reports, reference_id)
+        z = np.concatenate([rng_m, rate])
+        with np.errstate(all="ignore"):
+            try:
+                fx = absolute_fix(U, Ud, rng_m, rate, rv, vv, prior_state, sig)
+            except np.linalg.LinAlgError:
+                fx = None
+        if fx is None:
+            pos, vel, frame, flat = np.full(3, np.nan), np.full(3, np.nan), np.eye(3), 0.0
+        else:
+            pos, vel, chol, frame, flat = fx["state"][POS], fx["state"][VEL], fx["whiten"], fx["frame"], fx["flatness"]
+            converged = bool(fx["cost"] <= ABS_INCONSISTENT_COST)
+        flags = dict(planar=bool(flat < PLANAR_TOL), flatness=float(flat))
+        mname = "absolute"
+    elif use == "twls":
         prior_pos = None if prior is None else prior.position_enu_m
         with np.errstate(all="ignore"):
             try:
@@ -842,13 +944,18 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
                              stage1_condition=float("inf"))
         pos, vel = flags.pop("position"), flags.pop("velocity")
         mname = "twls-planar" if flags["planar"] else "twls-full"
-        iters = 0
-        converged = True
     else:
         with np.errstate(all="ignore"):
             state, iters, converged, _ = ml_fix(U, Ud, rdf, rrf, rv, vv, prior.state, validate=False)
         pos, vel = state[POS], state[VEL]
         mname = "ml"
+    if use != "absolute" and sig is not None and np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)):
+        with np.errstate(all="ignore"):
+            try:
+                st, _, chol = difference_polish(np.concatenate([pos, vel]), U, Ud, rdf, rrf, rv, vv, sig)
+                pos, vel = st[POS], st[VEL]
+            except np.linalg.LinAlgError:
+                chol = None
     finite = bool(np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
                   and np.linalg.norm(pos - U[0]) < MAX_RANGE_M)
     if not finite:            # rank loss produced no usable fix: keep the prior (or the origin)
@@ -856,12 +963,44 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         vel = prior.velocity_enu_mps if prior is not None else Ud[0].copy()
     with np.errstate(all="ignore"):
         try:
-            cov, cond = crlb_single(pos, vel, U, Ud, rv, vv)
+            if use == "absolute" and finite:
+                cov, cond = fx["covariance"], fx["condition"]
+            elif use == "absolute":
+                cov, cond = absolute_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
+            elif sig is not None:
+                cov, cond = difference_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
+            else:
+                cov, cond = crlb_single(pos, vel, U, Ud, rv, vv)
         except np.linalg.LinAlgError:
             cov, cond = np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
+    elev = flags.get("elevation_rad")
+    if use == "absolute" or elev is None:
+        frame = plane_frame(U)[0] if use != "absolute" or fx is None else frame
+        rel = pos - U[0]
+        rn = float(np.linalg.norm(rel))
+        elev = float(np.arcsin(min(abs(float(frame[2] @ rel)) / rn, 1.0))) if rn > 0 else 0.0
+        flags["elevation_rad"] = elev
     degenerate = (not finite or cond > MAX_FIM_CONDITION or not np.all(np.isfinite(cov)) or not converged
-                  or flags.get("radicand_clamped", False) or flags.get("mirror_ambiguous", False)
+                  or flags.get("radicand_clamped", False)
                   or (flags.get("planar", False) and flags["elevation_rad"] < MIN_ELEVATION_RAD))
+    # mirror hypotheses of a nearly coplanar formation (both models)
+    mirror = None
+    flat = flags.get("flatness", float("nan"))
+    if finite and not degenerate and p >= 3 and np.isfinite(flat) and flat < MIRROR_CHECK_FLATNESS:
+        with np.errstate(all="ignore"):
+            try:
+                if use != "absolute":
+                    z = np.concatenate([rdf, rrf])
+                    if chol is None:
+                        chol = difference_whitening(U, Ud, rv, vv)
+                    frame = plane_frame(U)[0]
+                mirror = mirror_check("absolute" if use == "absolute" else "difference",
+                                      np.concatenate([pos, vel]), cov, U, Ud, z, chol, rv, vv, sig, frame,
+                                      prior_state, prior_cov)
+            except np.linalg.LinAlgError:
+                mirror = None
+        if mirror is not None:
+            pos, vel, cov = mirror.state[POS], mirror.state[VEL], mirror.covariance
     reasons = []
     if not finite:
         reasons.append("no finite fix (rank loss); position/velocity are the prior's")
@@ -872,14 +1011,22 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
     if flags.get("planar") and flags["elevation_rad"] < MIN_ELEVATION_RAD:
         reasons.append("obstacle within %.1f deg of the sensor plane" % np.rad2deg(MIN_ELEVATION_RAD))
     if not converged:
-        reasons.append("ML did not converge")
-    if flags.get("mirror_ambiguous"):
+        reasons.append("ML did not converge" if use != "absolute" else
+                       f"ML cost above {ABS_INCONSISTENT_COST:.0e} (inconsistent with the reported variances)")
+    if mirror is not None and mirror.ambiguous:
+        reasons.append("mirror image through the formation plane has posterior probability %.3g "
+                       "(covariance covers both)" % mirror.mirror_probability)
+    elif flags.get("mirror_ambiguous") and mirror is None:
+        degenerate = True
         reasons.append("planar formation without a prior: mirror sign chosen arbitrarily")
-    status = "degenerate" if degenerate else "ok"
+    status = "degenerate" if degenerate else ("ambiguous" if mirror is not None and mirror.ambiguous else "ok")
     est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
                            status=status, method=mname, n_sensors=p)
+    extra = {}
+    if mirror is not None:
+        extra = dict(mirror_probability=mirror.mirror_probability, mirror_state=mirror.mirror_state)
     diag = FusionDiagnostics(method=mname, n_sensors=p, status=status, fim_condition=cond,
                              eps_p_m=float(np.sqrt(cov[0, 0] + cov[1, 1] + cov[2, 2])),
                              eps_v_mps=float(np.sqrt(cov[3, 3] + cov[4, 4] + cov[5, 5])),
-                             iterations=int(iters), reason="; ".join(reasons), **flags)
+                             iterations=int(iters), reason="; ".join(reasons), model=model, **flags, **extra)
     return est, diag
