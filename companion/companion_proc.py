@@ -112,6 +112,8 @@ PX4_SETPOINT_REPEAT_S: float = 0.2
 
 
 class Companion(MeshProcess):
+    REALTIME_SKIP_AHEAD = True      # issue 12: behind the wall clock, skip to the present TICK
+
     def __init__(self, args, step_clock_factory: Callable[[float], StepClock] | None = None) -> None:
         resolve_profile(args)
         super().__init__("companion", args.uav_id, args)
@@ -401,6 +403,7 @@ class Companion(MeshProcess):
                 tick = self.wait_tick(k)
                 if tick is None or tick.n_steps == 0:
                     break
+                k = int(tick.cycle)     # realtime: may have skipped stale cycles (MeshProcess.wait_tick)
                 t = tick.time_s
                 if k == 0:
                     self._t0 = t

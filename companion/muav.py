@@ -64,6 +64,8 @@ IDENTITY_ROWS: tuple[str, ...] = ("vft_ahead_enu_m", "vft_plan_enu_m", "vfeo_tri
 
 
 class Muav(MeshProcess):
+    REALTIME_SKIP_AHEAD = True      # issue 12: behind the wall clock, skip to the present TICK
+
     def __init__(self, args) -> None:
         super().__init__("muav", 1, args)
         scn = self.scn

@@ -93,6 +93,13 @@ class CycleInbox:
         self.max_cycles_ahead = int(max_cycles_ahead)
         self.max_senders = int(max_senders)
         self.counters = InboxCounters()
+        self._newest: dict[str, int] = {}   # kind -> highest cycle offered (stored or dropped as future)
+
+    def newest_offered(self, kind: str) -> int | None:
+        """Highest cycle of a validated ``kind`` message offered to :meth:`put`, stored or dropped as
+        too far ahead (a realtime process that fell behind uses it to skip to the present)."""
+        with self._cond:
+            return self._newest.get(kind)
 
     @property
     def late(self) -> int:
@@ -121,6 +128,8 @@ class CycleInbox:
     def put(self, kind: str, cycle: int, sender: int, msg) -> bool:
         """Store a validated message; False (and counted) if it was dropped by the bounds."""
         with self._cond:
+            if int(cycle) > self._newest.get(kind, -1):
+                self._newest[kind] = int(cycle)
             return self._store(kind, int(cycle), int(sender), msg)
 
     def reject(self, kind: str, cycle: int, sender: int) -> bool:

@@ -131,6 +131,7 @@ class MeshProcess:
         self._wlog = RateLimitedLog()
         self._cycle_end: float | None = None        #: time.monotonic() at which this cycle's budget ends
         self._finished_by: dict[str, str] = {}
+        self.ticks_skipped = 0                      #: realtime: stale cycles skipped (wait_tick)
         if role == "companion":                     # the MUAV's and the world's DONE end their cycle
             self.subscribe_finish("muav")
             self.subscribe_finish("world")
@@ -267,12 +268,49 @@ class MeshProcess:
         return [e.as_dict() for e in self.rx_faults.events]
 
     def wait_tick(self, cycle: int, timeout_s: float = 600.0):
-        msgs, ok = self.wait("tick", cycle, lambda: {0}, timeout_s)
-        tick = msgs.get(0) if ok else None
+        """TICK(``cycle``) (None: none within ``timeout_s``, or stopped). The caller continues with
+        the returned tick's ``cycle``: in real time, a process with :attr:`REALTIME_SKIP_AHEAD` that
+        fell behind the wall clock skips to the present (:meth:`_wait_tick_realtime`)."""
+        if self.REALTIME_SKIP_AHEAD and getattr(self.args, "clock", "lockstep") == "realtime":
+            tick = self._wait_tick_realtime(cycle, timeout_s)
+        else:
+            msgs, ok = self.wait("tick", cycle, lambda: {0}, timeout_s)
+            tick = msgs.get(0) if ok else None
         if tick is not None:
             self.now_s = float(tick.time_s)
             self._cycle_end = time.monotonic() + LOCKSTEP_WAIT_S
         return tick
+
+    #: real time only: skip stale TICKs when behind (the MUAV and the companions; the world, the
+    #: referee, keeps every cycle)
+    REALTIME_SKIP_AHEAD: bool = False
+
+    def _wait_tick_realtime(self, cycle: int, timeout_s: float):
+        """Issue 12 (a realtime MUAV fell out of step under load): a process slower than the wall
+        clock for a while must not work through stale cycles, nor wait for a TICK its inbox
+        dropped as more than ``MAX_CYCLES_AHEAD`` ahead (that wait never ended: the process stayed
+        out of step for good). Each slice of one period it checks the newest TICK offered; if it
+        is past ``cycle`` it jumps there (or to the next one when that TICK was dropped, moving the
+        inbox's window so it is kept), counting the skipped cycles (:attr:`ticks_skipped`, in the
+        record's ``mesh`` counters) and logging once per ``RateLimitedLog`` period. Bounded by
+        ``timeout_s`` in all."""
+        end = time.monotonic() + float(timeout_s)
+        slice_s = max(float(self.scn.dt_s), 0.05)
+        while True:
+            newest = self.inbox.newest_offered("tick")
+            if cycle > 0 and newest is not None and newest > cycle:
+                target = newest if self.inbox.get("tick", newest) else newest + 1
+                self.ticks_skipped += target - cycle
+                self._wlog.warn("tick skip", f"behind the wall clock: skipped cycles {cycle}..{target - 1} "
+                                             f"({self.ticks_skipped} in all), on at cycle {target}")
+                self.forget_before(target)
+                cycle = target
+            left = end - time.monotonic()
+            o = self.inbox.wait_outcome("tick", cycle, lambda: {0}, min(slice_s, max(left, 0.0)),
+                                        stop=self.stop.is_set)
+            if o.complete or left <= slice_s or self.stop.is_set():
+                msgs, ok = self.wait("tick", cycle, lambda: {0}, 0.0)     # bookkeeping (immediate)
+                return msgs.get(0) if ok else None
 
     def done(self, cycle: int, time_s: float) -> None:
         key = {"world": self.keys.world_done, "muav": self.keys.muav_done}.get(self.role) or \
@@ -297,6 +335,7 @@ class MeshProcess:
                 tick = self.wait_tick(k)
                 if tick is None or tick.n_steps == 0:
                     break
+                k = int(tick.cycle)         # realtime: may have skipped ahead (wait_tick)
                 wait_s = 0.6 * self.scn.dt_s if realtime else None
                 states, _ = self.wait("state", k, self.companions, wait_s)
                 cycle(k, tick.time_s, states, wait_s)
@@ -355,6 +394,7 @@ class MeshProcess:
         """The record's ``mesh`` counters: received / dropped payloads (by reason), the inbox's
         bound drops and rejected marks, and the lockstep waits' absences and timeouts."""
         return {**self.node.counter.as_dict(), "callback_errors": self.node.callback_errors,
+                "ticks_skipped": self.ticks_skipped,
                 "inbox": self.inbox.counters.as_dict(), "lockstep": self.wait_stats.as_dict()}
 
     def close(self) -> None:

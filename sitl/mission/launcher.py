@@ -104,16 +104,22 @@ EKF_ORIGIN_SPREAD_M: float = 250.0
 
 
 def ekf_origins(scn, spread_m: float) -> list[tuple[float, float, float]]:
-    """Each UAV's EKF origin (lat deg, lon deg, alt m AMSL): uniform in a disc of ``spread_m`` (m)
-    about the scenario origin, +-10 m in altitude, deterministic from the scenario seed (so up to
-    ``2 * spread_m`` apart)."""
+    """Each UAV's EKF origin (lat deg, lon deg, alt m AMSL): on the ring of radius ``spread_m`` (m)
+    about the scenario origin, at evenly spaced bearings with a seeded phase, shuffled over the
+    UAVs, +-10 m in altitude; deterministic from the scenario seed. The largest pairwise distance is
+    ``2 * spread_m`` for an even number of UAVs and ``2 * spread_m * sin(pi * floor(N/2) / N)``
+    (>= 0.95 of it for N >= 5) for an odd one, so ``--ekf-origin-spread 250`` puts origins 500 m
+    apart (issue 12: "EKF origins up to 500 m apart"); a disc draw left the largest pair near 400 m."""
     o = scn.origin
     rng = seeds.stream(scn.seed, "ekf_origin")
+    n = len(scn.uavs)
+    phase = rng.uniform(0.0, 2.0 * math.pi)
+    order = rng.permutation(n)
     out = []
-    for _ in scn.uavs:
-        r, a = spread_m * math.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * math.pi)
+    for i in range(n):
+        a = phase + 2.0 * math.pi * float(order[i]) / max(n, 1)
         dz = rng.uniform(-10.0, 10.0) if spread_m > 0 else 0.0
-        lat, lon, alt = enu_to_geodetic(np.array([r * math.sin(a), r * math.cos(a), dz]), o)
+        lat, lon, alt = enu_to_geodetic(np.array([spread_m * math.sin(a), spread_m * math.cos(a), dz]), o)
         out.append((float(lat), float(lon), float(alt)))
     return out
 
@@ -148,10 +154,17 @@ class Child:
     uav_id: int = 0
     proc: subprocess.Popen | None = None
     _fh: object = None
+    #: ``--companion-python``: the companion runs from its own installation (no PYTHONPATH, not in the
+    #: checkout's folder), as on a companion computer
+    own_install: bool = False
 
     def start(self, env) -> None:
         self._fh = open(self.log, "wb")
-        self.proc = subprocess.Popen(self.cmd, cwd=str(REPO_ROOT), env=env, stdout=self._fh, stderr=subprocess.STDOUT,
+        cwd = str(REPO_ROOT)
+        if self.own_install:
+            env = {k: v for k, v in env.items() if k != "PYTHONPATH"}
+            cwd = str(self.log.parent)
+        self.proc = subprocess.Popen(self.cmd, cwd=cwd, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True)
 
     def alive(self) -> bool:
@@ -272,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "deterministic from the seed; 0: all at the mission origin (default %(default)s)")
     ap.add_argument("--gcs", default=None, metavar="udpout:HOST:PORT",
                     help="also stream UAV i to a ground station at HOST:PORT+10*i (e.g. udpout:127.0.0.1:14550)")
+    ap.add_argument("--companion-python", type=Path, default=None, metavar="PYTHON",
+                    help="run the companions with this interpreter, from its own installation of skyweave "
+                         "(no PYTHONPATH, not from this checkout), e.g. a torch-free venv's bin/python")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -304,8 +320,12 @@ def run(argv: list[str] | None = None) -> dict:
             raise UsageError("--gcs", str(exc).split(": ", 1)[-1]) from None
     if not (math.isfinite(args.ekf_origin_spread) and 0.0 <= args.ekf_origin_spread <= 5000.0):
         raise UsageError("--ekf-origin-spread", f"must be 0..5000 m, got {args.ekf_origin_spread}")
+    if args.companion_python is not None and not os.access(args.companion_python, os.X_OK):
+        raise UsageError("--companion-python", f"not an executable: {args.companion_python}")
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     run_dir = Path(args.out) if args.out else REPO_ROOT / "out" / "mission" / f"{scn.name}-{stamp}"
+    if args.companion_python is not None:
+        run_dir = run_dir.resolve()         # the companions run in another folder
     if args.record_chunk < 1:
         raise RunFolderError("--record-chunk", f"{args.record_chunk} must be >= 1")
     prepare_run_dir(run_dir, args.overwrite)
@@ -360,7 +380,8 @@ def run(argv: list[str] | None = None) -> dict:
     env = dict(os.environ, MAVLINK20="1", JSBSIM_DEBUG="0", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     py = sys.executable
-    common = ["--scenario", str(args.scenario), *overrides, "--mission", mission, "--clock", args.clock, "--run-dir", str(run_dir),
+    scn_arg = str(Path(args.scenario).resolve()) if Path(args.scenario).is_file() else str(args.scenario)
+    common = ["--scenario", scn_arg, *overrides, "--mission", mission, "--clock", args.clock, "--run-dir", str(run_dir),
               "--parent-pid", str(os.getpid()), "--log-level", args.log_level,
               "--record-chunk", str(args.record_chunk)] + sum((["--connect", c] for c in connect), [])
     procs = Processes()
@@ -415,7 +436,7 @@ def run(argv: list[str] | None = None) -> dict:
             ["companion.companion_proc"]
         if lockstep_key is not None:
             shell += ["--lockstep-key", str(lockstep_key)]
-        comp = [py, "-m", *shell, "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
+        comp = [str(args.companion_python or py), "-m", *shell, "--uav-id", str(u.uav_id), "--mavlink", f"udpout:127.0.0.1:{p}",
                 "--target-system", str(1 + i), "--profile", "sitl", "--autopilot", args.dialect,
                 "--engage", "mission-start"] + common
         if key_dir is not None:
@@ -423,7 +444,7 @@ def run(argv: list[str] | None = None) -> dict:
         if msec is not None:
             comp += ["--mesh-security", str(msec.files[f"uav{u.uav_id}"])]
         procs.children.append(Child(f"companion{u.uav_id}", comp, run_dir / "logs" / f"companion{u.uav_id}.log",
-                                    "companion", u.uav_id))
+                                    "companion", u.uav_id, own_install=args.companion_python is not None))
     atomic_write_text(run_dir / "gcs.json", json.dumps(endpoints, indent=1))   # a reader never sees it half-written
     for ep in endpoints:        # what a MAVProxy / QGC user connects to (issue 12 item 6)
         if not args.quiet:
