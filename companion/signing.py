@@ -50,6 +50,24 @@ def generate_key() -> bytes:
     return secrets.token_bytes(KEY_LEN_BYTES)
 
 
+def passphrase_key(passphrase: str) -> bytes:
+    """The 32-byte key of a signing passphrase: SHA-256 of its ASCII bytes, the derivation of
+    MAVProxy's ``signing key PASSPHRASE`` / ``signing setup PASSPHRASE`` (and Mission Planner's), so
+    a ground station given ``uav<I>.passphrase`` signs with the key in ``uav<I>.key``."""
+    return hashlib.sha256(str(passphrase).encode("ascii")).digest()
+
+
+def generate_passphrase() -> str:
+    """A fresh passphrase: 43 URL-safe ASCII characters of the OS's CSPRNG (256 bits), no spaces, so
+    it is one argument of a ground station's command line."""
+    return secrets.token_urlsafe(KEY_LEN_BYTES)
+
+
+def passphrase_path(directory: Path | str, uav_index: int) -> Path:
+    """Passphrase file of UAV ``uav_index`` (0-based) next to its key file."""
+    return key_path(directory, uav_index).with_suffix(".passphrase")
+
+
 def key_path(directory: Path | str, uav_index: int) -> Path:
     """Key file of UAV ``uav_index`` (0-based, = SITL instance) in ``directory``."""
     if int(uav_index) < 0:
@@ -100,10 +118,29 @@ def write_key(path: Path | str, key: bytes, *, overwrite: bool = False) -> Path:
 
 
 def write_keys(directory: Path | str, n_uavs: int, *, overwrite: bool = False) -> list[Path]:
-    """One fresh key file per UAV 0..n_uavs-1 in ``directory``; returns their paths."""
+    """One fresh key file per UAV 0..n_uavs-1 in ``directory``; returns their paths. Each key is
+    :func:`passphrase_key` of a fresh :func:`generate_passphrase`, written next to it as
+    ``uav<I>.passphrase`` (0600, one line) for a ground station that takes a passphrase (MAVProxy
+    ``signing key``; docs/security.md)."""
     if int(n_uavs) < 1:
         raise ValueError(f"n_uavs must be >= 1, got {n_uavs}")
-    return [write_key(key_path(directory, i), generate_key(), overwrite=overwrite) for i in range(int(n_uavs))]
+    out = []
+    for i in range(int(n_uavs)):
+        phrase = generate_passphrase()
+        out.append(write_key(key_path(directory, i), passphrase_key(phrase), overwrite=overwrite))
+        _write_secret(passphrase_path(directory, i), phrase + "\n", overwrite=overwrite)
+    return out
+
+
+def _write_secret(path: Path, text: str, *, overwrite: bool) -> None:
+    if path.exists() and not overwrite:
+        raise ValueError(f"signing passphrase file {path} already exists (use overwrite)")
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, KEY_FILE_MODE)
+    try:
+        os.fchmod(fd, KEY_FILE_MODE)
+        os.write(fd, text.encode("ascii"))
+    finally:
+        os.close(fd)
 
 
 # --------------------------------------------------------------------------- checks

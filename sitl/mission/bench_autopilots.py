@@ -74,25 +74,35 @@ def max_origin_distance_m(run_dir: Path) -> float:
 def compare(base: dict, other: dict, tol: float = TOLERANCE) -> dict:
     """Pure check of one pair: ``{"mean_ratio", "p95_ratio", "ok"}`` from two result rows (their
     ``following_error_mean_m`` / ``following_error_p95_m`` / ``collisions``). ``ok``: no collision in
-    ``other`` and both ratios within ``1 +- tol``."""
+    ``other``, both flights' status ``ok`` (flown to the end) and both ratios within ``1 +- tol``."""
     def ratio(k):
         a, b = base.get(k), other.get(k)
         return None if a is None or b is None or not a else float(b) / float(a)
 
     rm, rp = ratio("following_error_mean_m"), ratio("following_error_p95_m")
-    ok = (other.get("collisions", 1) == 0 and rm is not None and rp is not None
+    ok = (other.get("collisions", 1) == 0 and base.get("status") == "ok" and other.get("status") == "ok"
+          and rm is not None and rp is not None
           and abs(rm - 1.0) <= tol and abs(rp - 1.0) <= tol)
     return {"mean_ratio": rm, "p95_ratio": rp, "ok": bool(ok)}
 
 
 def run_pairs(scenario: str, out: Path, *, seed: int, duration_s: float | None = None, uavs_origins: int = 6,
-              uavs_dialect: int | None = None, only: list[str] | None = None, extra: tuple[str, ...] = ()) -> list[dict]:
+              uavs_dialect: int | None = None, only: list[str] | None = None, extra: tuple[str, ...] = (),
+              resume: bool = False) -> list[dict]:
     """Fly :func:`flights` (``only``: those pairs) in lockstep; one result row per flight, with the
-    pair's :func:`compare` on the non-baseline row. Writes ``out/results.json``."""
+    pair's :func:`compare` on the non-baseline row. Writes ``out/results.json``. ``resume``: a flight
+    whose row in an earlier ``out/results.json`` has status ``ok`` is not flown again (its row is
+    kept, with its own wall time and load)."""
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
+    old = {}
+    if resume and (out / "results.json").is_file():
+        old = {r["flight"]: r for r in json.loads((out / "results.json").read_text()) if r.get("status") == "ok"}
     for f in flights(uavs_origins, uavs_dialect):
         if only and f.pair not in only:
+            continue
+        if f.name in old:
+            rows.append({k: v for k, v in old[f.name].items() if k not in ("mean_ratio", "p95_ratio", "ok")})
             continue
         d = out / f.name
         argv = [scenario, "--out", str(d), "--overwrite", "--quiet", "--no-plots", "--seed", str(seed),
@@ -124,13 +134,14 @@ def table(rows: list[dict]) -> str:
     def f(x, fmt="{:.3f}"):
         return "-" if x is None else fmt.format(x)
 
-    lines = ["| mission | UAVs | EKF origins apart m | following error m (mean / p95) | vs baseline (mean / p95) | "
+    lines = ["| mission | status | UAVs | EKF origins apart m | following error m (mean / p95) | vs baseline (mean / p95) | "
              "within 10 % | min separation m | collisions | wall s | load (1 min) |",
-             "|---|---:|---:|---|---|---|---:|---:|---:|---:|"]
+             "|---|---|---:|---:|---|---|---|---:|---:|---:|---:|"]
     for r in rows:
         vs = "baseline" if r["baseline"] else f"{f(r.get('mean_ratio'), '{:.3f}x')} / {f(r.get('p95_ratio'), '{:.3f}x')}"
         ok = "-" if r["baseline"] else ("yes" if r.get("ok") else "NO")
-        lines.append(f"| {r['flight']} ({r['duration_s']:.0f} s) | {r['uavs']} | {r['origins_apart_m']:.0f} | "
+        st = r["status"] if r["status"] == "ok" else r["status"].split(":")[0]
+        lines.append(f"| {r['flight']} ({r['duration_s']:.0f} s) | {st} | {r['uavs']} | {r['origins_apart_m']:.0f} | "
                      f"{f(r['following_error_mean_m'])} / {f(r['following_error_p95_m'])} | {vs} | {ok} | "
                      f"{f(r['min_separation_m'], '{:.2f}')} | {r['collisions']} | {r['wall_s']:.1f} | "
                      f"{r['load_1min']:.1f} |")
@@ -155,10 +166,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uavs-origins", type=int, default=6, help="UAVs of the origins pair (default %(default)s)")
     ap.add_argument("--uavs-dialect", type=int, default=None, help="UAVs of the dialect pair (default: the scenario's)")
     ap.add_argument("--only", nargs="+", choices=("origins", "dialect"), default=None)
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the flights of an earlier --out/results.json that ended ok (fly only the others)")
     add_docs_flag(ap)
     args = ap.parse_args(argv)
     rows = run_pairs(args.scenario, args.out, seed=args.seed, duration_s=args.duration,
-                     uavs_origins=args.uavs_origins, uavs_dialect=args.uavs_dialect, only=args.only)
+                     uavs_origins=args.uavs_origins, uavs_dialect=args.uavs_dialect, only=args.only,
+                     resume=args.resume)
     text = table(rows)
     print(text)
     if args.docs:

@@ -1,5 +1,5 @@
 """Issue 12: an independent ground station (pymavlink, its own link on UAV 1's SITL port) on a
-flying REALTIME mission (3 UAVs, kinematic SITL model). For each of RTL, MANUAL, LOITER and FBWA
+flying REALTIME mission (3 UAVs, kinematic SITL model; MAVLink signing on, the GCS holds UAV 1's key). For each of RTL, MANUAL, LOITER and FBWA
 commanded by the GCS the companion releases in the cycle it sees the mode, sends no setpoint while
 released and no DO_SET_MODE (counted in the SITL's per-sender mode-request log) until the GCS
 re-engages it with MAV_CMD_USER_1 (routed by the SITL to component 191), and the MUAV reallocates
@@ -23,19 +23,24 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.signing import load_key
+
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]
 MODES = ("RTL", "MANUAL", "LOITER", "FBWA")
 DURATION_S = 300.0      # the test stops the mission (SIGINT) once the GCS sequence is done
-STEP_TIMEOUT_S = 30.0   # bound of each wait for the companion's answer (its routed HEARTBEAT)
+STEP_TIMEOUT_S = 30.0
+REALLOCATE_S = 2.0      # realtime: the MUAV reallocates within this after the companion released (s)   # bound of each wait for the companion's answer (its routed HEARTBEAT)
 
 
 class _Gcs:
     """A ground station (sysid 255 / comp 190) and a gimbal (sysid 1 / comp 154) on the SITL's port."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, key: bytes | None = None) -> None:
         self.gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        if key is not None:         # the pilot's GCS holds the UAV's signing key (docs/security.md)
+            self.gcs.setup_signing(key, sign_outgoing=True)
         self.gimbal = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
                                                  source_component=154)
         self.boot_s = 0.0           # the SITL's time (GLOBAL_POSITION_INT.time_boot_ms)
@@ -107,15 +112,16 @@ def _mode_number(name: str) -> int:
 
 @pytest.mark.parametrize("clock", ["realtime", "lockstep"])
 def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path, clock):
-    """realtime: what the issue asks (the companion and the autopilot's log). lockstep: the same GCS
-    sequence, plus the MUAV's reallocation (on a loaded machine a realtime mission's MUAV can fall
-    out of step with the companions, see the report; lockstep cannot)."""
+    """realtime: what the issue asks; lockstep: the same GCS sequence, deterministic. Both check the
+    companion, the autopilot's log and the MUAV's reallocation (a realtime MUAV that falls behind
+    skips to the present TICK, companion.mesh.proc.MeshProcess.wait_tick, so it stays in step)."""
     run = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MAVLINK20": "1"}
-    # --no-signing: this GCS (a second pymavlink client on the autopilot) has no signing key; with the
-    # default MAVLink signing the autopilot ignores its unsigned commands, as ArduPilot does
+    # signed (the default): the GCS signs with UAV 1's key from the run folder (RUN/keys/uav0.key), as
+    # a pilot's MAVProxy does with `signing key $(cat RUN/keys/uav0.passphrase)`; the gimbal is unsigned
+    # (its HEARTBEATs are read-only, accepted unsigned)
     cmd = [sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--clock", clock, "--uavs", "3",
-           "--allow-unobservable", "--no-signing", "--duration", str(DURATION_S), "--model", "kinematic", "--out", str(run), "--no-plots", "--quiet"]
+           "--allow-unobservable", "--duration", str(DURATION_S), "--model", "kinematic", "--out", str(run), "--no-plots", "--quiet"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
     gcs = None
@@ -125,7 +131,7 @@ def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path, c
         while not (run / "gcs.json").exists() and time.monotonic() < end and proc.poll() is None:
             time.sleep(0.2)
         ep = json.loads((run / "gcs.json").read_text())[0]
-        gcs = _Gcs(int(ep["gcs_connect"].rsplit(":", 1)[1]))
+        gcs = _Gcs(int(ep["gcs_connect"].rsplit(":", 1)[1]), load_key(run / "keys" / "uav0.key"))
         # the mission is flying when UAV 1's companion heartbeats ACTIVE (engaged; routed by the SITL)
         end = time.monotonic() + 120.0
         while gcs.companion_status != mavlink.MAV_STATE_ACTIVE and time.monotonic() < end:
@@ -200,14 +206,20 @@ def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path, c
     assert not [t for t in comp if t >= sent[-2][1] - 0.3]   # none after the disarm
     # the gimbal's heartbeats were seen and ignored
     assert u1["authority"]["heartbeats_ignored"] > 0
-    if clock == "realtime":
-        return
-    # the MUAV reallocated UAV 1 out of and back into the formation
+    # the MUAV reallocated UAV 1 out of the formation at each release and back after each engage
+    # (realtime: within REALLOCATE_S of the companion's release; a realtime MUAV may miss one
+    # cycle's STATE, which shows as one more engaged/released pair, so counted as "at least")
     muav = json.loads((run / "muav.json").read_text())["events"]
-    assert sum(e["kind"] == "uav-released" and e["uav_id"] == 1 for e in muav) == len(MODES) + 1
+    m_rel = [e["time_s"] for e in muav if e["kind"] == "uav-released" and e["uav_id"] == 1]
+    m_lost = [e["time_s"] for e in muav if e["kind"] == "reallocate" and 1 in e["lost"]]
+    for e in rel:
+        assert any(e["time_s"] - 1e-6 <= t <= e["time_s"] + REALLOCATE_S for t in m_rel), (e, m_rel)
+        assert any(e["time_s"] - 1e-6 <= t <= e["time_s"] + REALLOCATE_S for t in m_lost), (e, m_lost)
+    if clock == "lockstep":
+        assert len(m_rel) == len(MODES) + 1
     assert sum(e["kind"] == "uav-engaged" and e["uav_id"] == 1 for e in muav) >= len(MODES)
-    lost = [e for e in muav if e["kind"] == "reallocate" and 1 in e["lost"]]
-    assert len(lost) >= len(MODES)
+    log.info("MUAV: released at %s, reallocated without UAV 1 at %s (record mesh counters: %s skipped ticks)",
+             m_rel, m_lost, json.loads((run / "muav.json").read_text())["mesh"].get("ticks_skipped"))
     # resumed formation flight: setpoints sent again after each re-engage
     for (t0, st), nxt in zip(bounds, bounds[1:] + [(np.inf, None)]):
         win = (tt >= t0 + 1.0) & (tt < nxt[0] - 1e-9)

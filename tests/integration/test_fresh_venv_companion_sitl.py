@@ -1,9 +1,10 @@
 """Issue 12 item 7 in a REAL fresh venv: the companion runtime installs and flies without torch.
 
-A venv is made in ``tmp_path`` (``python -m venv``, no system site packages) and gets the project
-itself (``pip install --no-deps``: no extras, so neither torch nor gymnasium) plus the companion's
-runtime dependencies at the pins of ``pyproject.toml`` (:data:`RUNTIME`; pip resolves theirs, from
-its cache or the configured index). In it ``import torch`` and ``import gymnasium`` fail, and
+A venv is made in ``tmp_path`` (``python -m venv --without-pip``, no system site packages: ensurepip
+took over 10 min on this loaded machine; the main venv's pip installs into it with ``pip --python``)
+and gets the project itself (a wheel built from this checkout, installed ``--no-deps``: no extras, so
+neither torch nor gymnasium) plus the companion's runtime dependencies at the pins of
+``pyproject.toml`` (:data:`RUNTIME`; pip resolves theirs, from its cache or the configured index). In it ``import torch`` and ``import gymnasium`` fail, and
 ``companion`` is imported from the venv's own site-packages, where the shipped policy's numpy export
 (``awpf_fixedwing.npz``, package data) loads. Then a short lockstep SITL mission runs its world, MUAV
 and autopilots from this checkout (the main venv) and its companions from the fresh venv
@@ -44,24 +45,30 @@ def _pins() -> list[str]:
     return [by_name[n] for n in RUNTIME]
 
 
-def _pip(py: Path, *args: str, timeout: float = 900) -> subprocess.CompletedProcess:
+def _pip(py: Path, *args: str, timeout: float = 900, verb: str = "install") -> subprocess.CompletedProcess:
+    """The main venv's pip acting on the fresh venv's interpreter ``py`` (``pip --python``)."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    return subprocess.run([str(py), "-m", "pip", "install", "--disable-pip-version-check", "-q", *args],
-                          capture_output=True, text=True, timeout=timeout, env=env, cwd=str(py.parents[1]))
+    return subprocess.run([sys.executable, "-m", "pip", "--python", str(py), verb, "--disable-pip-version-check",
+                           "-q", *args], capture_output=True, text=True, timeout=timeout, env=env,
+                          cwd=str(py.parents[1]))
 
 
 def test_a_fresh_torch_free_venv_runs_a_companion_against_a_sitl(tmp_path):
     t0 = time.monotonic()
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=600)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
     t_venv = time.monotonic() - t0
     r = _pip(py, *_pins())
     if r.returncode != 0 and NETWORK_ERRORS.search(r.stderr + r.stdout):
         pytest.skip(f"pip cannot reach an index: {(r.stderr or r.stdout).strip().splitlines()[-1]}")
     assert r.returncode == 0, r.stderr[-2000:]
-    r = _pip(py, "--no-deps", "--no-build-isolation", str(ROOT)) if _has_setuptools(py) else \
-        _pip(py, "--no-deps", str(ROOT))
+    wheels = tmp_path / "wheels"            # the project's wheel, built by the main venv (its setuptools)
+    w = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
+                        str(wheels), str(ROOT)], capture_output=True, text=True, timeout=900,
+                       env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    assert w.returncode == 0, w.stderr[-2000:]
+    r = _pip(py, "--no-deps", *map(str, wheels.glob("skyweave-*.whl")))
     assert r.returncode == 0, r.stderr[-2000:]
     t_install = time.monotonic() - t0
     clean = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
@@ -104,6 +111,3 @@ def test_a_fresh_torch_free_venv_runs_a_companion_against_a_sitl(tmp_path):
         assert sitl["counters"]["setpoints"] >= 12 and sitl["counters"]["guid_tmo"] == 0, sitl["counters"]
         assert sitl["mode"] == 15 and sitl["armed"]             # ArduPlane GUIDED, still armed
 
-
-def _has_setuptools(py: Path) -> bool:
-    return subprocess.run([str(py), "-c", "import setuptools"], capture_output=True, timeout=120).returncode == 0

@@ -204,3 +204,19 @@ def test_surface_rejects_a_replayed_signed_setpoint(rng):
         s.handle_datagram(frame, 3000 + k)
     st = s.stats()
     assert st["setpoints"] == 1 and st["sig_replay"] == 10 and st["sig_ok"] == 2
+
+
+def test_written_keys_are_the_mavproxy_derivation_of_their_passphrase_files(tmp_path):
+    """A MAVProxy user types ``signing key $(cat RUN/keys/uav0.passphrase)``: MAVProxy's key is
+    SHA-256 of the passphrase (mavproxy_signing.passphrase_to_key), which must be uav0.key."""
+    import hashlib
+    import stat
+
+    from companion.signing import load_key, passphrase_path, write_keys
+
+    paths = write_keys(tmp_path, 3)
+    phrases = [passphrase_path(tmp_path, i).read_text().strip() for i in range(3)]
+    assert len(set(phrases)) == 3 and all(len(p) >= 43 and p.isascii() and " " not in p for p in phrases)
+    for p, ph in zip(paths, phrases):
+        assert load_key(p) == hashlib.sha256(ph.encode("ascii")).digest()
+        assert stat.S_IMODE(passphrase_path(tmp_path, paths.index(p)).stat().st_mode) == 0o600
