@@ -1,14 +1,18 @@
 """Issue 12: the formation is flown in the mission's geodetic frame and with PX4's offboard rules.
 
-* Six UAVs whose SITL autopilots each have their own EKF origin (up to 500 m apart: the launcher's
-  ``--ekf-origin-spread 250``) fly the default mission (shortened) with the same following error
-  as with one common origin (within 10 %): each companion builds its ENU state from
-  GLOBAL_POSITION_INT about the scenario's ``[origin]``.
-* The PX4-dialect SITL (PX4's documented fixed-wing offboard rules emulated, not PX4) flies the
-  same mission with no collision and a following error within 10 % of the ArduPlane run.
+``scripts/bench_autopilots.py`` (sitl/mission/bench_autopilots.py) on a shortened default mission:
+120 s, 4 UAVs (enough for obstacle fusion: no ``--allow-unobservable``), seed 3, lockstep.
 
-Following error: the referee's (truth) distance to the VFT, mean over every UAV and cycle after
-``SETTLE_S`` (the shortened flight ends before the summary's own "following" window starts).
+* Four UAVs whose SITL autopilots each have their own EKF origin (the launcher's
+  ``--ekf-origin-spread 250``: on a 250 m ring, here 500 m apart) fly with the same following
+  error (the summary's mean and p95 over the following phase, within 10 %) as with one common
+  origin, each companion building its ENU state from GLOBAL_POSITION_INT about the scenario's
+  ``[origin]`` (with the common origin: LOCAL_POSITION_NED).
+* The PX4-dialect SITL (PX4's documented fixed-wing offboard rules emulated, not PX4) flies the
+  same mission with no collision and a following error within 10 % of the ArduPlane run, OFFBOARD
+  entered only after the setpoint pre-stream.
+
+The full-length comparison (400 s, 6 and 5 UAVs) is docs/bench/autopilots.md.
 """
 
 from __future__ import annotations
@@ -20,55 +24,38 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[2]
-DURATION_S = 30.0
-SETTLE_S = 10.0
-#: PX4: OFFBOARD is entered only after 1 s of pre-streamed setpoints (the autopilot flies POSCTL
-#: until then), so its formation converges ~1 s later: compared once both have converged
-PX4_SETTLE_S = 25.0
-TOL = 0.10
+DURATION_S = 120.0
+UAVS = 4
 
 
-def _fly(out: Path, *extra: str, settle_s: float = SETTLE_S) -> tuple[dict, float, dict]:
+def test_own_ekf_origins_and_the_px4_dialect_fly_like_the_reference(tmp_path):
+    out = tmp_path / "bench"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--allow-unobservable", "--duration", str(DURATION_S),
-                        "--out", str(out), "--no-plots", "--quiet", *extra], cwd=ROOT, env=env, capture_output=True,
-                       text=True, timeout=400)
-    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
-    summary = json.loads((out / "summary.json").read_text())
-    a = np.load(out / "mission.npz")
-    fe = a["following_error_m"][a["time_s"] >= settle_s]
-    u1 = json.loads((out / "uav1.json").read_text())
-    return summary, float(np.nanmean(fe)), u1
-
-
-def test_six_uavs_with_their_own_ekf_origins_follow_as_with_one_origin(tmp_path):
-    s0, fe0, u0 = _fly(tmp_path / "common", "--uavs", "6", "--ekf-origin-spread", "0")
-    s1, fe1, u1 = _fly(tmp_path / "spread", "--uavs", "6", "--ekf-origin-spread", "250")
-    eps = json.loads((tmp_path / "spread" / "gcs.json").read_text())
-    ll = np.array([e["ekf_origin"] for e in eps])
-    apart_m = np.max(np.linalg.norm((ll[:, None, :2] - ll[None, :, :2]) * [111_200.0, 75_300.0], axis=2))
-    log.info("following error after %g s: common origin %.3f m, own EKF origins (max %.0f m apart) %.3f m",
-             SETTLE_S, fe0, apart_m, fe1)
-    assert 100.0 < apart_m <= 500.0
-    src = {e["message"] for e in u1["events"] if e["kind"] == "position-source"}
-    assert src == {"GLOBAL_POSITION_INT"}
-    assert {e["message"] for e in u0["events"] if e["kind"] == "position-source"} == {"LOCAL_POSITION_NED"}
-    assert not s0["collision"] and not s1["collision"]
-    assert abs(fe1 - fe0) <= TOL * fe0, (fe0, fe1)
-
-
-def test_px4_dialect_mission_flies_like_the_ardupilot_one(tmp_path):
-    sa, fea, _ = _fly(tmp_path / "ardupilot", "--uavs", "3", settle_s=PX4_SETTLE_S)
-    sp, fep, up = _fly(tmp_path / "px4", "--uavs", "3", "--dialect", "px4", settle_s=PX4_SETTLE_S)
-    log.info("following error after %g s: ArduPlane %.3f m, PX4 dialect %.3f m", PX4_SETTLE_S, fea, fep)
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_autopilots.py"), "--out", str(out),
+                        "--duration", str(DURATION_S), "--seed", "3", "--uavs-origins", str(UAVS),
+                        "--uavs-dialect", str(UAVS)], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=3000)
+    log.info("bench_autopilots:\n%s", r.stdout)
+    rows = {x["flight"]: x for x in json.loads((out / "results.json").read_text())}
+    assert set(rows) == {"origins-common", "origins-500m", "ardupilot", "px4"}, r.stderr[-2000:]
+    for name, x in rows.items():
+        assert x["status"] == "ok" and x["collisions"] == 0, (name, x["status"], r.stderr[-1500:])
+        assert x["uavs"] == UAVS and x["following_error_mean_m"] is not None
+    assert rows["origins-common"]["origins_apart_m"] == 0.0
+    assert 300.0 < rows["origins-500m"]["origins_apart_m"] <= 500.0 + 1e-6
+    for name in ("origins-500m", "px4"):
+        assert rows[name]["ok"], (name, rows[name]["mean_ratio"], rows[name]["p95_ratio"])
+    assert r.returncode == 0, r.stdout[-1500:]
+    # the position source of each companion: GLOBAL_POSITION_INT with its own EKF origin, else the local frame
+    for flight, want in (("origins-500m", {"GLOBAL_POSITION_INT"}), ("origins-common", {"LOCAL_POSITION_NED"})):
+        u1 = json.loads((out / flight / "uav1.json").read_text())
+        assert {e["message"] for e in u1["events"] if e["kind"] == "position-source"} == want, flight
+    up = json.loads((out / "px4" / "uav1.json").read_text())
     modes = [e["mode"] for e in up["events"] if e["kind"] == "autopilot-mode"]
     assert modes[-1] == "OFFBOARD" and "OFFBOARD" not in modes[:1]     # entered after the pre-stream
-    assert not sp["collision"]
     assert up["authority"]["dialect"] == "px4" and up["authority"]["state"] == "engaged"
-    assert abs(fep - fea) <= TOL * fea, (fea, fep)
