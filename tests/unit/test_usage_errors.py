@@ -77,6 +77,8 @@ CASES = [
     (["mission", "run", "--kill-companion", "9@4"], None,
      "error: --kill-companion: UID must be one of [1, 2, 3, 4, 5] and T >= 0 s, got '9@4'"),
     (["mission", "run", "--no-router"], None, "error: --no-router: needs --connect ENDPOINT"),
+    (["mission", "run", "--companion-python", "/nonexistent/python"], None,
+     "error: --companion-python: not an executable: /nonexistent/python"),
     (["mission", "run", "paper"], None,
      "error: uav[0].start_vel_enu_mps: start speed 0 m/s is outside the skyweave_uav airspeed band 21.4-34.7 m/s: "
      f"the JSBSim aircraft starts airborne and cannot fly this scenario; {ALT}"),
