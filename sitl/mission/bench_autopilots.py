@@ -88,11 +88,13 @@ def compare(base: dict, other: dict, tol: float = TOLERANCE) -> dict:
 
 def run_pairs(scenario: str, out: Path, *, seed: int, duration_s: float | None = None, uavs_origins: int = 6,
               uavs_dialect: int | None = None, only: list[str] | None = None, extra: tuple[str, ...] = (),
-              resume: bool = False) -> list[dict]:
+              resume: bool = False, no_fly: bool = False) -> list[dict]:
     """Fly :func:`flights` (``only``: those pairs) in lockstep; one result row per flight, with the
     pair's :func:`compare` on the non-baseline row. Writes ``out/results.json``. ``resume``: a flight
     whose row in an earlier ``out/results.json`` has status ``ok`` is not flown again (its row is
-    kept, with its own wall time and load)."""
+    kept, with its own wall time and load). ``no_fly``: fly nothing; each flight's row from its run
+    folder's ``summary.json`` (whatever its status; wall time from the summary, load not known),
+    flights without one left out."""
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     old = {}
@@ -105,6 +107,11 @@ def run_pairs(scenario: str, out: Path, *, seed: int, duration_s: float | None =
             rows.append({k: v for k, v in old[f.name].items() if k not in ("mean_ratio", "p95_ratio", "ok")})
             continue
         d = out / f.name
+        if no_fly:
+            if (d / "summary.json").is_file():
+                s = json.loads((d / "summary.json").read_text())
+                rows.append(_row(f, s, d, float(s.get("wall_s") or 0.0), None))
+            continue
         argv = [scenario, "--out", str(d), "--overwrite", "--quiet", "--no-plots", "--seed", str(seed),
                 "--clock", "lockstep", *f.args, *extra]
         if duration_s is not None:
@@ -113,14 +120,7 @@ def run_pairs(scenario: str, out: Path, *, seed: int, duration_s: float | None =
         t0 = time.monotonic()
         s = run(argv)
         wall = time.monotonic() - t0
-        rows.append({"flight": f.name, "pair": f.pair, "baseline": f.baseline, "status": s["status"],
-                     "uavs": s["uavs"], "duration_s": s["duration_s"],
-                     "origins_apart_m": max_origin_distance_m(d),
-                     "following_error_mean_m": s["following_error_mean_m"],
-                     "following_error_p95_m": s["following_error_p95_m"],
-                     "min_separation_m": s.get("min_inter_uav_distance_m"),
-                     "collisions": len(s["collisions"]),
-                     "wall_s": wall, "load_1min": (load0 + os.getloadavg()[0]) / 2.0, "run_dir": str(d)})
+        rows.append(_row(f, s, d, wall, (load0 + os.getloadavg()[0]) / 2.0))
     for r in rows:
         if not r["baseline"]:
             b = next((x for x in rows if x["pair"] == r["pair"] and x["baseline"]), None)
@@ -128,6 +128,24 @@ def run_pairs(scenario: str, out: Path, *, seed: int, duration_s: float | None =
                 r.update(compare(b, r))
     (out / "results.json").write_text(json.dumps(rows, indent=1, default=float))
     return rows
+
+
+def _row(f: Flight, s: dict, d: Path, wall_s: float, load: float | None) -> dict:
+    """One result row from a flight's mission summary ``s`` (run folder ``d``)."""
+    return {"flight": f.name, "pair": f.pair, "baseline": f.baseline, "status": s["status"],
+            "uavs": s["uavs"], "duration_s": s["duration_s"], "origins_apart_m": max_origin_distance_m(d),
+            "following_error_mean_m": s["following_error_mean_m"], "following_error_p95_m": s["following_error_p95_m"],
+            "min_separation_m": s.get("min_inter_uav_distance_m"), "collisions": len(s["collisions"]),
+            "flown_s": _flown_s(d), "wall_s": wall_s, "load_1min": load, "run_dir": str(d)}
+
+
+def _flown_s(d: Path) -> float | None:
+    """Mission time of the last recorded cycle (s; from ``mission.npz``), None without one."""
+    try:
+        with np.load(Path(d) / "mission.npz") as a:
+            return float(a["time_s"][-1]) if len(a["time_s"]) else None
+    except (OSError, KeyError, ValueError):
+        return None
 
 
 def table(rows: list[dict]) -> str:
@@ -141,10 +159,12 @@ def table(rows: list[dict]) -> str:
         vs = "baseline" if r["baseline"] else f"{f(r.get('mean_ratio'), '{:.3f}x')} / {f(r.get('p95_ratio'), '{:.3f}x')}"
         ok = "-" if r["baseline"] else ("yes" if r.get("ok") else "NO")
         st = r["status"] if r["status"] == "ok" else r["status"].split(":")[0]
-        lines.append(f"| {r['flight']} ({r['duration_s']:.0f} s) | {st} | {r['uavs']} | {r['origins_apart_m']:.0f} | "
+        flown = r.get("flown_s")
+        span = f"{r['duration_s']:.0f} s" if flown is None or st == "ok" else f"{flown:.0f} of {r['duration_s']:.0f} s"
+        lines.append(f"| {r['flight']} ({span}) | {st} | {r['uavs']} | {r['origins_apart_m']:.0f} | "
                      f"{f(r['following_error_mean_m'])} / {f(r['following_error_p95_m'])} | {vs} | {ok} | "
                      f"{f(r['min_separation_m'], '{:.2f}')} | {r['collisions']} | {r['wall_s']:.1f} | "
-                     f"{r['load_1min']:.1f} |")
+                     f"{f(r['load_1min'], '{:.1f}')} |")
     return "\n".join(lines)
 
 
@@ -166,13 +186,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uavs-origins", type=int, default=6, help="UAVs of the origins pair (default %(default)s)")
     ap.add_argument("--uavs-dialect", type=int, default=None, help="UAVs of the dialect pair (default: the scenario's)")
     ap.add_argument("--only", nargs="+", choices=("origins", "dialect"), default=None)
+    ap.add_argument("--no-fly", action="store_true",
+                    help="fly nothing: the table of the flights' run folders under --out (their summary.json)")
     ap.add_argument("--resume", action="store_true",
                     help="keep the flights of an earlier --out/results.json that ended ok (fly only the others)")
     add_docs_flag(ap)
     args = ap.parse_args(argv)
     rows = run_pairs(args.scenario, args.out, seed=args.seed, duration_s=args.duration,
                      uavs_origins=args.uavs_origins, uavs_dialect=args.uavs_dialect, only=args.only,
-                     resume=args.resume)
+                     resume=args.resume, no_fly=args.no_fly)
     text = table(rows)
     print(text)
     if args.docs:
