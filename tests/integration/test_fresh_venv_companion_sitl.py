@@ -45,11 +45,13 @@ def _pins() -> list[str]:
     return [by_name[n] for n in RUNTIME]
 
 
-def _pip(py: Path, *args: str, timeout: float = 900, verb: str = "install") -> subprocess.CompletedProcess:
-    """The main venv's pip acting on the fresh venv's interpreter ``py`` (``pip --python``)."""
+def _pip(py: Path, *args: str, timeout: float = 2400, verb: str = "install") -> subprocess.CompletedProcess:
+    """The main venv's pip acting on the fresh venv's interpreter ``py`` (``pip --python``);
+    ``--no-compile``: no byte-compiling of scipy's thousands of files (minutes on a loaded machine)."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    extra = ["--no-compile"] if verb == "install" else []
     return subprocess.run([sys.executable, "-m", "pip", "--python", str(py), verb, "--disable-pip-version-check",
-                           "-q", *args], capture_output=True, text=True, timeout=timeout, env=env,
+                           "-q", *extra, *args], capture_output=True, text=True, timeout=timeout, env=env,
                           cwd=str(py.parents[1]))
 
 
