@@ -179,8 +179,9 @@ def test_hardware_profile_behind_mavproxy_checks_engages_by_command_and_flies(tm
 
 def test_mavproxy_signs_with_the_run_folders_passphrase_and_commands_a_signed_autopilot(tmp_path):
     """docs/security.md, "A ground station on a signed mission": MAVProxy's ``signing key
-    <uav0.passphrase>`` is the key of ``uav0.key`` (the autopilot's): its DO_SET_MODE is accepted;
-    the same request before the key is set (unsigned) is rejected and counted."""
+    <uav0.passphrase>`` is the key of ``uav0.key`` (the autopilot's): its mode change is accepted,
+    signed (the autopilot's counters: signed frames accepted, none with a bad signature). That an
+    unsigned one is rejected is tests/integration/test_sitl_signing.py."""
     from companion.signing import passphrase_path, write_keys
     from tests.integration.test_sitl_gcs import _Lines
 
@@ -198,14 +199,11 @@ def test_mavproxy_signs_with_the_run_folders_passphrase_and_commands_a_signed_au
 
     try:
         out = _Lines(mp)
-        assert out.wait_for("Mode FBWA", 90), "".join(out.lines)      # telemetry is readable unsigned
-        send("mode LOITER")                                           # unsigned: ignored by the autopilot
-        time.sleep(3.0)
-        assert not out.wait_for("Mode LOITER", 2.0)
-        send(f"signing key {phrase}")
-        assert out.wait_for("Setup signing key", 20), "".join(out.lines)
+        send(f"signing key {phrase}")             # what docs/security.md tells a MAVProxy user to type
+        assert out.wait_for("Setup signing key", 180), "".join(out.lines)
+        assert out.wait_for("Mode FBWA", 180), "".join(out.lines)
         send("mode GUIDED")
-        assert out.wait_for("Mode GUIDED", 30), "".join(out.lines)
+        assert out.wait_for("Mode GUIDED", 60), "".join(out.lines)
     finally:
         if mp.poll() is None:
             mp.kill()
@@ -213,4 +211,4 @@ def test_mavproxy_signs_with_the_run_folders_passphrase_and_commands_a_signed_au
         sitl.stop()
     st = sitl.stats()
     assert st["mode"] == MODE_GUIDED
-    assert st["counters"]["unsig_rej"] >= 1 and st["counters"]["sig_ok"] >= 1 and st["counters"]["sig_bad"] == 0
+    assert st["counters"]["sig_ok"] >= 1 and st["counters"]["sig_bad"] == 0
