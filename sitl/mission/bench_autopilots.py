@@ -173,7 +173,10 @@ own EKF origin on a 250 m ring about it: the companions then build their ENU sta
 and `ardupilot` vs `px4` (the SITL autopilot with PX4's documented fixed-wing offboard rules emulated: custom-mode
 encoding, OFFBOARD only after a >2 Hz setpoint pre-stream, fallback after COM_OF_LOSS_T; not PX4 itself). Following
 error: the summary's truth distance to the VFT over every UAV and cycle of the following phase. Wall time and load
-are those of this machine (2 cores shared with other work): load-inflated. Explained in docs/authority.md."""
+are those of this machine (2 cores shared with other work): load-inflated. A flight whose status is not `ok` is
+not a result (its error covers only the part flown): at load 60-100 on 2 cores, 400 s flights stopped on the
+lockstep cycle budget (no DONE within 20 s) or were interrupted; `--resume` flies only those again, `--no-fly`
+rebuilds this table from the run folders. Explained in docs/authority.md."""
 
 
 def main(argv: list[str] | None = None) -> int:
