@@ -102,6 +102,8 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
     """One UAV's companion process: the shell (set-up, the cycle loop, the record); the failsafes /
     authority step are :class:`CompanionFailsafes`, the per-cycle stages :class:`CompanionCycle`."""
 
+    REALTIME_SKIP_AHEAD = True      # issue 12: behind the wall clock, skip to the present TICK
+
     def __init__(self, args, step_clock_factory: Callable[[float], StepClock] | None = None) -> None:
         resolve_profile(args)
         super().__init__("companion", args.uav_id, args)
@@ -207,7 +209,7 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
                 tick = self.wait_tick(k)
                 if tick is None or tick.n_steps == 0:
                     break
-                k = tick.cycle                      # realtime: after a catch-up (wait_tick)
+                k = int(tick.cycle)     # realtime: may have skipped stale cycles (MeshProcess.wait_tick)
                 t = tick.time_s
                 if k == 0:
                     self._t0 = t

@@ -76,6 +76,8 @@ def formation_changes(t: float, states: dict, old_out: set[int]) -> tuple[set[in
 
 
 class Muav(MeshProcess):
+    REALTIME_SKIP_AHEAD = True      # issue 12: behind the wall clock, skip to the present TICK
+
     def __init__(self, args) -> None:
         super().__init__("muav", 1, args)
         scn = self.scn

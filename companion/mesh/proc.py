@@ -140,6 +140,7 @@ class MeshProcess:
         self._wlog = RateLimitedLog()
         self._cycle_end: float | None = None        #: time.monotonic() at which this cycle's budget ends
         self._finished_by: dict[str, str] = {}
+        self.ticks_skipped = 0                      #: realtime: stale cycles skipped (wait_tick)
         if role == "companion":                     # the MUAV's and the world's DONE end their cycle
             self.subscribe_finish("muav")
             self.subscribe_finish("world")
@@ -278,13 +279,24 @@ class MeshProcess:
         return [e.as_dict() for e in self.rx_faults.events]
 
     def wait_tick(self, cycle: int, timeout_s: float = 600.0):
-        """TICK(``cycle``), or None (the wait gave up). Real time: if the newest TICK received is
-        more than :data:`REALTIME_CATCH_UP_CYCLES` ahead of ``cycle`` (this process was stalled), that
-        newest TICK instead (the caller continues from its cycle; the older cycles are forgotten,
-        counted in :attr:`catch_up`); the wait is sliced (:data:`REALTIME_TICK_SLICE_S`) so that a
-        process stalled inside it (its TICK dropped as too far ahead meanwhile) catches up too.
-        Lockstep never skips (the launcher waits for every DONE)."""
+        """TICK(``cycle``), or None (the wait gave up). The caller continues with the returned tick's
+        ``cycle``. Real time: a process with :attr:`REALTIME_SKIP_AHEAD` (the MUAV, the companions)
+        that fell behind the wall clock skips to the present (:meth:`_wait_tick_realtime`, issue 12);
+        any other (the world) catches up when the newest TICK received is more than
+        :data:`REALTIME_CATCH_UP_CYCLES` ahead of ``cycle`` (a stall; issue 13), the wait sliced
+        (:data:`REALTIME_TICK_SLICE_S`). Both count into :attr:`catch_up`. Lockstep never skips."""
         realtime = getattr(self.args, "clock", "lockstep") == "realtime"
+        if realtime and self.REALTIME_SKIP_AHEAD:
+            tick = self._wait_tick_realtime(cycle, timeout_s)
+        else:
+            tick = self._wait_tick_catch_up(cycle, timeout_s, realtime)
+        if tick is not None:
+            self.now_s = float(tick.time_s)
+            self._cycle_end = time.monotonic() + LOCKSTEP_WAIT_S
+        return tick
+
+    def _wait_tick_catch_up(self, cycle: int, timeout_s: float, realtime: bool):
+        """Issue 13's wait (see :meth:`wait_tick`): in real time, catch up after a stall."""
         end = time.monotonic() + timeout_s
         while True:
             newest = self._newest_tick
@@ -300,11 +312,40 @@ class MeshProcess:
                                  max(min(left, REALTIME_TICK_SLICE_S), 0.0) if realtime else timeout_s)
             if ok or not realtime or left <= REALTIME_TICK_SLICE_S or self.stop.is_set():
                 break
-        tick = msgs.get(0) if ok else None
-        if tick is not None:
-            self.now_s = float(tick.time_s)
-            self._cycle_end = time.monotonic() + LOCKSTEP_WAIT_S
-        return tick
+        return msgs.get(0) if ok else None
+
+    #: real time only: skip stale TICKs when behind (the MUAV and the companions; the world, the
+    #: referee, keeps every cycle)
+    REALTIME_SKIP_AHEAD: bool = False
+
+    def _wait_tick_realtime(self, cycle: int, timeout_s: float):
+        """Issue 12 (a realtime MUAV fell out of step under load): a process slower than the wall
+        clock for a while must not work through stale cycles, nor wait for a TICK its inbox
+        dropped as more than ``MAX_CYCLES_AHEAD`` ahead (that wait never ended: the process stayed
+        out of step for good). Each slice of one period it checks the newest TICK offered; if it
+        is past ``cycle`` it jumps there (or to the next one when that TICK was dropped, moving the
+        inbox's window so it is kept), counting the skipped cycles (:attr:`ticks_skipped`, in the
+        record's ``mesh`` counters) and logging once per ``RateLimitedLog`` period. Bounded by
+        ``timeout_s`` in all."""
+        end = time.monotonic() + float(timeout_s)
+        slice_s = max(float(self.scn.dt_s), 0.05)
+        while True:
+            newest = self.inbox.newest_offered("tick")
+            if cycle > 0 and newest is not None and newest > cycle:
+                target = newest if self.inbox.get("tick", newest) else newest + 1
+                self.ticks_skipped += target - cycle
+                self.catch_up["cycles_skipped"] += target - cycle
+                self.catch_up["catch_ups"] += 1
+                self._wlog.warn("tick skip", f"behind the wall clock: skipped cycles {cycle}..{target - 1} "
+                                             f"({self.ticks_skipped} in all), on at cycle {target}")
+                self.forget_before(target)
+                cycle = target
+            left = end - time.monotonic()
+            o = self.inbox.wait_outcome("tick", cycle, lambda: {0}, min(slice_s, max(left, 0.0)),
+                                        stop=self.stop.is_set)
+            if o.complete or left <= slice_s or self.stop.is_set():
+                msgs, ok = self.wait("tick", cycle, lambda: {0}, 0.0)     # bookkeeping (immediate)
+                return msgs.get(0) if ok else None
 
     def done(self, cycle: int, time_s: float) -> None:
         key = {"world": self.keys.world_done, "muav": self.keys.muav_done}.get(self.role) or \
@@ -329,7 +370,7 @@ class MeshProcess:
                 tick = self.wait_tick(k)
                 if tick is None or tick.n_steps == 0:
                     break
-                k = tick.cycle                      # realtime: after a catch-up (wait_tick)
+                k = int(tick.cycle)         # realtime: may have skipped ahead (wait_tick)
                 wait_s = 0.6 * self.scn.dt_s if realtime else None
                 states, _ = self.wait("state", k, self.companions, wait_s)
                 cycle(k, tick.time_s, states, wait_s)
@@ -388,7 +429,7 @@ class MeshProcess:
         """The record's ``mesh`` counters: received / dropped payloads (by reason), the inbox's
         bound drops and rejected marks, and the lockstep waits' absences and timeouts."""
         return {**self.node.counter.as_dict(), "callback_errors": self.node.callback_errors,
-                "catch_up": dict(self.catch_up),
+                "catch_up": dict(self.catch_up), "ticks_skipped": self.ticks_skipped,
                 "inbox": self.inbox.counters.as_dict(), "lockstep": self.wait_stats.as_dict(),
                 "traffic": self.node.traffic.as_dict()}
 
