@@ -167,7 +167,10 @@ def test_failsafe_counts_count_onsets_by_kind():
 
 
 class _Proc:
+    """The world's realtime wait (issue 13's catch-up; the MUAV and companions skip ahead, issue 12)."""
     wait_tick = MeshProcess.wait_tick
+    _wait_tick_catch_up = MeshProcess._wait_tick_catch_up
+    REALTIME_SKIP_AHEAD = False
 
     def __init__(self, clock: str, newest: int | None) -> None:
         self.args = SimpleNamespace(clock=clock)

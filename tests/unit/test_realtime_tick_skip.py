@@ -28,6 +28,7 @@ def _proc(clock: str = "realtime", skip: bool = True) -> MeshProcess:
     p.wait_stats, p._wlog = WaitStats(), RateLimitedLog()
     p._cycle_end, p._finished_by, p._raw_seen, p._delivered, p.latest = None, {}, {}, {}, {}
     p.rx_faults, p.now_s, p.ticks_skipped = None, 0.0, 0
+    p.catch_up, p._newest_tick = {"cycles_skipped": 0, "catch_ups": 0}, None
     p.REALTIME_SKIP_AHEAD = skip
     return p
 
