@@ -187,9 +187,24 @@ class AircraftEnvelope:
         return out
 
 
+#: The installed copy of each shipped envelope (``companion/envelopes/<name>.json``): a companion
+#: installed from a wheel has no ``aircraft/`` folder beside it. ``skyweave envelope`` writes both;
+#: tests/unit/test_envelope_packaged.py checks they are identical.
+PACKAGED_ENVELOPE_DIR = Path(__file__).resolve().parent / "envelopes"
+
+
+def packaged_envelope_path(name: str = "skyweave_uav") -> Path:
+    """Path of the installed copy ``companion/envelopes/<name>.json``."""
+    return PACKAGED_ENVELOPE_DIR / f"{name}.json"
+
+
 def envelope_path(name: str = "skyweave_uav") -> Path:
-    """Path of ``aircraft/<name>/envelope.json``."""
-    return aircraft_dir() / name / "envelope.json"
+    """Path of ``aircraft/<name>/envelope.json``, or of the installed copy when the checkout's
+    ``aircraft/`` folder is absent (an installed companion) and ``$SKYWEAVE_AIRCRAFT_DIR`` is unset."""
+    p = aircraft_dir() / name / "envelope.json"
+    if not p.is_file() and not os.environ.get(AIRCRAFT_DIR_ENV) and packaged_envelope_path(name).is_file():
+        return packaged_envelope_path(name)
+    return p
 
 
 def load_envelope(name: str = "skyweave_uav", path: str | os.PathLike | None = None) -> AircraftEnvelope:

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from companion.constants import AIR_DENSITY_SEA_LEVEL_KGPM3, GRAVITY_MPS2
-from companion.envelope import AircraftEnvelope, envelope_path, save_envelope
+from companion.envelope import AircraftEnvelope, envelope_path, packaged_envelope_path, save_envelope
 from sitl.jsbsim_sim import InitialCondition, JsbsimSim
 
 #: Parameters of the model (must equal the values in aircraft/skyweave_uav/*.xml and
@@ -324,4 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out) if args.out else envelope_path(args.aircraft)
         save_envelope(env, out, extra)
         print(f"wrote {out}")
+        if not args.out:        # and the copy an installed companion reads (companion/envelopes/)
+            save_envelope(env, packaged_envelope_path(args.aircraft), extra)
+            print(f"wrote {packaged_envelope_path(args.aircraft)}")
     return 0

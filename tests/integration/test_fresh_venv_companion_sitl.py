@@ -55,9 +55,6 @@ def _pip(py: Path, *args: str, timeout: float = 2400, verb: str = "install") -> 
                           cwd=str(py.parents[1]))
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="found by this test: the installed companion reads aircraft/skyweave_uav/envelope.json "
-                          "beside the package (companion/envelope.py aircraft_dir), and aircraft/ is not in the wheel")
 def test_a_fresh_torch_free_venv_runs_a_companion_against_a_sitl(tmp_path):
     t0 = time.monotonic()
     venv = tmp_path / "venv"
