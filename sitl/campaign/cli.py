@@ -171,7 +171,9 @@ def run(argv: list[str] | None = None) -> int:
     load0 = measured_on_here()
     t0 = time.monotonic()
     interrupted = False
-    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # SIGINT too, explicitly: a process started in the background by a non-interactive shell (a CI
+    # job, `cmd &`) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler
+    old = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
     bar = tqdm(total=len(jobs), initial=skipped, unit="mission", disable=args.quiet, dynamic_ncols=True)
     try:
         it = execute.ray_pool(todo, args.ray, args.jobs) if args.ray else execute.local_pool(todo, args.jobs)
@@ -186,7 +188,8 @@ def run(argv: list[str] | None = None) -> int:
         execute.stop_all()
     finally:
         bar.close()
-        signal.signal(signal.SIGTERM, old)
+        for s, h in old.items():
+            signal.signal(s, h)
     for j in todo:          # missions that finished while the campaign stopped
         if j.run.run_id not in rows and (row := read_row(out, j.run, c)) is not None:
             rows[j.run.run_id] = row
