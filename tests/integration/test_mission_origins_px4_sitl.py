@@ -47,7 +47,8 @@ def test_own_ekf_origins_and_the_px4_dialect_fly_like_the_reference(tmp_path):
         assert x["status"] == "ok" and x["collisions"] == 0, (name, x["status"], r.stderr[-1500:])
         assert x["uavs"] == UAVS and x["following_error_mean_m"] is not None
     assert rows["origins-common"]["origins_apart_m"] == 0.0
-    assert 300.0 < rows["origins-500m"]["origins_apart_m"] <= 500.0 + 1e-6
+    # 500 m by construction (a 250 m ring); 1 cm for the geodetic round trip of the drawn origins
+    assert 300.0 < rows["origins-500m"]["origins_apart_m"] <= 500.0 + 0.01
     for name in ("origins-500m", "px4"):
         assert rows[name]["ok"], (name, rows[name]["mean_ratio"], rows[name]["p95_ratio"])
     assert r.returncode == 0, r.stdout[-1500:]
