@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.fusion.bench_models import (
+    formation,  # noqa: F401 (the benchmark's geometry, shared)
+)
 from companion.fusion.sensing import per_uav_variances
 from companion.records import ObstacleEstimate, RangeDopplerReport
 
@@ -12,29 +15,6 @@ S_TRUE = np.array([60.0, 40.0, 240.0])
 SD_TRUE = np.array([-5.0, 3.0, 0.0])
 #: Prior (predicted track) of the cases: 2 m and 1 m/s per axis.
 PRIOR_COV = np.diag([4.0] * 3 + [1.0] * 3)
-
-
-def formation(flatness: float, p: int = 5, radius_m: float = 20.0):
-    """``(U [P,3], Ud [P,3])``: a ring of radius ``radius_m`` at 100 m with altitude offsets scaled
-    so that the offsets' smallest / largest singular value is ``flatness``; common 25 m/s east."""
-    ang = np.arange(p) * 2 * np.pi / p
-    u = np.stack([radius_m * np.cos(ang), radius_m * np.sin(ang), np.zeros(p)], 1)
-    pat = np.cos(2.0 * ang + 0.3)     # a saddle: orthogonal to every plane tilt of the ring
-
-    def flat(k):
-        v = u.copy()
-        v[:, 2] = k * pat
-        s = np.linalg.svd(v[1:] - v[0], compute_uv=False)
-        return s[2] / s[0]
-
-    if flatness > 0:
-        ks = np.linspace(0.0, 200.0, 2001)
-        lo, hi = 0.0, float(ks[int(np.argmax([flat(k) for k in ks]))])   # flatness rises on [0, hi]
-        for _ in range(60):
-            m = 0.5 * (lo + hi)
-            lo, hi = (m, hi) if flat(m) < flatness else (lo, m)
-        u[:, 2] = lo * pat
-    return u + np.array([0.0, 0.0, 100.0]), np.tile([25.0, 0.0, 0.0], (p, 1))
 
 
 def reports(u, ud, s, sd, snr_db, rng, t=0.0):
