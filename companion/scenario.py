@@ -287,6 +287,20 @@ class SensingSpec:
     #: ``"difference"`` (the paper's eq. 40-41: ranges/rates differenced against the MUAV) or
     #: ``"absolute"`` (each UAV's monostatic range and rate, :mod:`companion.fusion.absolute`)
     fusion_model: str = "difference"
+    #: association of echoes to obstacles (issue 14): ``"truth-index"`` (each echo carries the
+    #: world's obstacle index: an oracle) or ``"label-free"`` (the scene echo of every reflector,
+    #: CFAR detection, friend gating, cross-sensor association and M-of-N tracks,
+    #: :mod:`companion.pipeline.track_labelfree`; in-process runner only for now)
+    labels: str = "truth-index"
+    #: label-free scene echo: formation airframe RCS (m^2) and ground clutter (``clutter_cnr_db``
+    #: total CNR per RE, dB; used only when ``clutter`` is true)
+    airframe_rcs_m2: float = 0.5
+    clutter: bool = False
+    clutter_cnr_db: float = 20.0
+
+
+#: ``sensing.labels`` values.
+LABEL_MODES: tuple[str, ...] = ("truth-index", "label-free")
 
 
 @dataclass(frozen=True)
@@ -573,6 +587,10 @@ def validate(s: Scenario) -> None:
     _num("sensing.track_max_eps_p_m", se.track_max_eps_p_m, lo=0.0, hi=1e3, lo_open=True)
     _num("sensing.track_max_sigma_v_mps", se.track_max_sigma_v_mps, lo=0.0, hi=1e3, lo_open=True)
     _choice("sensing.fusion_model", se.fusion_model, FUSION_MODELS)
+    _choice("sensing.labels", se.labels, LABEL_MODES)
+    _num("sensing.airframe_rcs_m2", se.airframe_rcs_m2, lo=0.0, hi=1e3, lo_open=True)
+    _bool("sensing.clutter", se.clutter)
+    _num("sensing.clutter_cnr_db", se.clutter_cnr_db, lo=-60.0, hi=150.0)
     _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
     _num("avoidance.horizon_s", s.avoidance.horizon_s, lo=0.0, lo_open=True)
     _bool("avoidance.deconflict", s.avoidance.deconflict)

@@ -1,0 +1,144 @@
+"""Stage 2, label-free (issue 14): unlabelled detection lists of the formation -> obstacle tracks.
+
+Selected by ``[sensing] labels = "label-free"`` (default ``"truth-index"``:
+:mod:`companion.pipeline.track`). Pure; the MUAV process can call :func:`track_labelfree` on the
+:class:`~companion.tracking.records.DetectionList` records it receives over the mesh, and the
+in-process runner calls the very same function. One pure function per step:
+
+1. companion side, :func:`detection_lists`: a :class:`~companion.isac.detection.DetectionBatch`
+   of the UAVs' channels (one batched :func:`companion.isac.detection.detect` call) -> one
+   ``DetectionList`` per UAV with its own navigation state;
+2. MUAV side, :func:`reject_friends`: the formation's own echoes gated out
+   (:mod:`companion.tracking.friends`, counted);
+3. :func:`associate_scan`: track prediction gate + per-sensor assignment, ghost rejection, then
+   initiation from the rest (:mod:`companion.tracking.associate`);
+4. :func:`companion.tracking.tracks.update_tracks`: M-of-N confirmation, deletion, both mirror
+   hypotheses of ambiguous fixes;
+5. :func:`pipeline_tracks`: the confirmed tracks as the :class:`~companion.pipeline.types.Track`
+   records plan / guide consume (``index`` = the tracker's track id).
+
+No ground truth: the obstacle's identity is never read.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.pipeline.types import Track
+from companion.scenario import SensingSpec
+from companion.tracking.associate import (AssociationConfig, assign_to_tracks, confirm_track_set, initiate,
+                                          track_distances)
+from companion.tracking.friends import FriendGate, friend_mask
+from companion.tracking.records import Candidate, DetectionList, Scan, TrackerEvent, TrackState
+from companion.tracking.tracks import TrackerConfig, coast_tracks, hypotheses, update_tracks
+
+
+@dataclass(frozen=True)
+class LabelFreeConfig:
+    """Settings of the label-free stage (each documented in its module)."""
+
+    friends: FriendGate = FriendGate()
+    association: AssociationConfig = AssociationConfig()
+    tracker: TrackerConfig = TrackerConfig()
+    max_range_m: float = float("inf")          #: unambiguous range of the DM-RS map (friend folding), m
+
+    @classmethod
+    def from_sensing(cls, sensing: SensingSpec, max_range_m: float = float("inf"),
+                     nav_pos_sigma_m: float = 0.0, nav_vel_sigma_mps: float = 0.0) -> "LabelFreeConfig":
+        """The scenario's limits (``track_max_eps_p_m``, ``accel_var_m2ps4``, deletion after
+        ``track_timeout_s / period_s`` misses) and the stated navigation error. The gates keep a floor
+        of 0.1 m / 0.05 m/s per axis (a formation's shared states are never exact)."""
+        k = max(1, int(round(sensing.track_timeout_s / sensing.period_s)))
+        sp, sv = max(nav_pos_sigma_m, 0.1), max(nav_vel_sigma_mps, 0.05)
+        return cls(FriendGate(nav_pos_sigma_m=sp, nav_vel_sigma_mps=sv),
+                   AssociationConfig(nav_pos_var_m2=sp * sp),
+                   TrackerConfig(k_delete=k, max_eps_p_m=sensing.track_max_eps_p_m,
+                                 accel_var_m2ps4=sensing.accel_var_m2ps4), float(max_range_m))
+
+
+@dataclass(frozen=True)
+class TrackerMemory:
+    """What the label-free stage carries between sensing instants."""
+
+    tracks: tuple[TrackState, ...] = ()
+    next_id: int = 1
+
+
+@dataclass(frozen=True)
+class LabelFreeResult:
+    """One sensing instant of the label-free stage: the new memory, its events and counts."""
+
+    memory: TrackerMemory
+    events: tuple[TrackerEvent, ...]
+    n_detections: int
+    n_friend_gated: int
+    n_track_gated: int                         #: detections taken by track updates
+    n_new: int                                 #: births (new tentative tracks)
+    n_unused: int                              #: detections left (false alarms, clutter, ghosts' parts)
+    candidates: tuple[Candidate, ...] = ()     #: this scan's accepted candidates (updates then births)
+    friend_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    association_cpu_s: float = 0.0             #: thread CPU time of steps 2-4
+
+
+def detection_lists(batch, uav_ids: Sequence[int], time_s: float, position_enu_m, velocity_enu_mps
+                    ) -> list[DetectionList]:
+    """Step 1 (companion side): one :class:`DetectionList` per batch row ``p`` (UAV ``uav_ids[p]``,
+    its navigation state ``position_enu_m[p]`` / ``velocity_enu_mps[p]``, ENU m, m/s)."""
+    pos, vel = np.asarray(position_enu_m), np.asarray(velocity_enu_mps)
+    return [DetectionList.from_batch(batch, p, int(u), time_s, pos[p], vel[p]) for p, u in enumerate(uav_ids)]
+
+
+def reject_friends(scan: Scan, cfg: LabelFreeConfig) -> tuple[Scan, np.ndarray]:
+    """Step 2: ``(scan without the predicted friend echoes, is_friend [K] bool)``."""
+    is_f, _ = friend_mask(scan, cfg.friends, cfg.max_range_m)
+    return scan.subset(~is_f), is_f
+
+
+def associate_scan(scan: Scan, tracks: Sequence[TrackState], cfg: LabelFreeConfig, muav_id: int | None
+                   ) -> tuple[dict[int, Candidate], list[Candidate], int, int]:
+    """Step 3: ``(updates {track_id: Candidate}, births, detections taken by tracks, unused)``;
+    ``tracks`` already predicted to the scan's time."""
+    d2 = track_distances(scan, [hypotheses(t) for t in tracks], cfg.association.nav_pos_var_m2)
+    sets = assign_to_tracks(d2, scan.sensor)
+    free = np.ones(len(scan), dtype=bool)
+    updates: dict[int, Candidate] = {}
+    order = sorted(range(len(tracks)), key=lambda i: (tracks[i].status != "confirmed", tracks[i].track_id))
+    for i in order:                                            # confirmed tracks claim detections first
+        dets = [d for d in sets[i] if free[d]]
+        c = confirm_track_set(scan, dets, tracks[i].estimate, tracks[i].track_id, cfg.association, muav_id)
+        if c is not None:
+            updates[tracks[i].track_id] = c
+            free[list(c.detections)] = False
+    taken = int((~free).sum())
+    births, left = initiate(scan, free, cfg.association, muav_id)
+    return updates, births, taken, int(left.sum())
+
+
+def track_labelfree(lists: Sequence[DetectionList], memory: TrackerMemory, time_s: float, cfg: LabelFreeConfig,
+                    muav_id: int | None = None) -> LabelFreeResult:
+    """Steps 2-4 at one sensing instant (MUAV side), on the detection lists of the formation
+    (every UAV sends one, empty or not: its navigation state predicts its friend echo)."""
+    c0 = time.thread_time()
+    scan = Scan.from_lists(lists, time_s)
+    rest, is_f = reject_friends(scan, cfg)
+    tracks = coast_tracks(memory.tracks, time_s, cfg.tracker)
+    updates, births, taken, unused = associate_scan(rest, tracks, cfg, muav_id)
+    new, events, nid = update_tracks(tracks, updates, births, time_s, cfg.tracker, memory.next_id)
+    return LabelFreeResult(TrackerMemory(new, nid), tuple(events), len(scan), int(is_f.sum()), taken,
+                           len(births), unused, tuple(updates.values()) + tuple(births), is_f,
+                           time.thread_time() - c0)
+
+
+def coast_labelfree(memory: TrackerMemory, time_s: float, cfg: LabelFreeConfig) -> TrackerMemory:
+    """Between sensing instants: the tracks predicted (eq. 17)."""
+    return TrackerMemory(coast_tracks(memory.tracks, time_s, cfg.tracker), memory.next_id)
+
+
+def pipeline_tracks(memory: TrackerMemory) -> tuple[Track, ...]:
+    """Step 5: the confirmed tracks as plan / guide's :class:`Track` (``index`` = track id). An
+    ambiguous track's estimate already carries the covariance covering both hypotheses."""
+    return tuple(Track(t.track_id, t.estimate, t.last_fix_s) for t in memory.tracks if t.status == "confirmed")

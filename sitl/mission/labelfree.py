@@ -1,0 +1,100 @@
+"""Label-free sensing in the in-process runner (issue 14): world side (the scene echo of every
+reflector), companion side (batched CFAR detection) and the MUAV's label-free track stage
+(:mod:`companion.pipeline.track_labelfree`), plus the record view that lets the existing metrics
+score the tracks (a truth assignment: metrics only, never fed back).
+
+Per sensing instant ``k`` (time ``t``):
+
+- world: :func:`sitl.echo.synthesize_scene` with the true states, obstacles at ``sensing.rcs_m2``
+  (radar-equation SNR) or the fixed SNR, friends at ``sensing.airframe_rcs_m2``, ground clutter
+  at ``sensing.clutter_cnr_db`` when ``sensing.clutter``; noise ``seeds.stream(seed, "scene", k)``;
+- companion: one :func:`companion.isac.detection.detect` call on all UAVs' channels (the batched
+  form of each companion's own call), each list tagged with the UAV's estimated state;
+- MUAV: :func:`companion.pipeline.track_labelfree.track_labelfree`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from companion import seeds
+from companion.isac.detection import detect
+from companion.isac.dmrs import DmrsConfig
+from companion.isac.snr import FixedSnr, snr_model
+from companion.pipeline.track_labelfree import (LabelFreeConfig, LabelFreeResult, TrackerMemory, detection_lists,
+                                                pipeline_tracks, track_labelfree)
+from companion.pipeline.types import Track
+from companion.scenario import Scenario
+from sitl.echo import EchoOptions, SceneEcho, synthesize_scene
+
+#: Distance within which a confirmed track is credited to a true obstacle in the record (m): the
+#: metric's assignment gate (GOSPA-style cut-off), truth side only.
+RECORD_MATCH_M: float = 10.0
+
+
+@dataclass(frozen=True)
+class SceneDetections:
+    """One sensing instant, world + companion side."""
+
+    lists: list                     #: [P] DetectionList (what the companions send)
+    scene: SceneEcho                #: truth of the echo (benches / metrics only)
+    detect_cpu_s: float             #: thread CPU of the batched detection
+    detect_wall_s: float
+
+
+def echo_options(scn: Scenario) -> EchoOptions:
+    se = scn.sensing
+    return EchoOptions(model="scene", include_friends=True, airframe_rcs_m2=float(se.airframe_rcs_m2),
+                       clutter_cnr_db=float(se.clutter_cnr_db) if se.clutter else None)
+
+
+def scene_detections(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths, nav=None,
+                     options: EchoOptions | None = None) -> SceneDetections:
+    """World echo of every reflector (true ``pos``, ``vel`` ``[P, 3]``) and each UAV's detection list
+    (tagged with ``nav`` = ``(pos, vel)`` estimated states, or the truth)."""
+    sm = snr_model(scn.sensing, config)
+    snr = sm.snr_db if isinstance(sm, FixedSnr) else sm
+    op = np.array([o.position_enu_m for o in truths]).reshape(-1, 3)
+    ov = np.array([o.velocity_enu_mps for o in truths]).reshape(-1, 3)
+    scene = synthesize_scene(pos, vel, op, ov, seeds.stream(scn.seed, "scene", k), obstacle_rcs_m2=scn.sensing.rcs_m2,
+                             snr_db=snr, config=config, options=options or echo_options(scn),
+                             ground_alt_m=0.0, convention=scn.sensing.convention)
+    c0, w0 = time.thread_time(), time.perf_counter()
+    batch = detect(scene.channels, config, convention=scn.sensing.convention)
+    c1, w1 = time.thread_time(), time.perf_counter()
+    npos, nvel = (pos, vel) if nav is None else nav
+    return SceneDetections(detection_lists(batch, scn.uav_ids, t, npos, nvel), scene, c1 - c0, w1 - w0)
+
+
+def labelfree_config(scn: Scenario, config: DmrsConfig) -> LabelFreeConfig:
+    env = scn.environment
+    sp = float(getattr(env, "gps_noise_m", 0.0) or 0.0) if env.has_navigation_error else 0.0
+    return LabelFreeConfig.from_sensing(scn.sensing, config.max_range_m, nav_pos_sigma_m=sp)
+
+
+def sense_and_track_labelfree(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths,
+                              memory: TrackerMemory, cfg: LabelFreeConfig, nav=None
+                              ) -> tuple[SceneDetections, LabelFreeResult, tuple[Track, ...]]:
+    """One label-free sensing instant: world, companions, MUAV. Returns the detections, the
+    stage's result and the confirmed tracks for plan / guide."""
+    sd = scene_detections(scn, config, k, t, pos, vel, truths, nav)
+    res = track_labelfree(sd.lists, memory, t, cfg, scn.muav_id)
+    return sd, res, pipeline_tracks(res.memory)
+
+
+def record_tracks(tracks, truths, match_m: float = RECORD_MATCH_M) -> tuple[tuple[Track, ...], int]:
+    """Metrics view: each true obstacle gets the nearest confirmed track within ``match_m`` (optimal
+    assignment; the record's arrays are indexed by obstacle); returns ``(tracks relabelled with the
+    obstacle index, unmatched confirmed tracks)``. Truth side only."""
+    if not tracks or not truths:
+        return (), len(tracks)
+    X = np.array([o.position_enu_m for o in truths])
+    Y = np.array([tr.estimate.position_enu_m for tr in tracks])
+    d = np.linalg.norm(X[:, None] - Y[None], axis=-1)
+    rows, cols = linear_sum_assignment(np.minimum(d, match_m))
+    out = [replace(tracks[j], index=int(truths[i].index)) for i, j in zip(rows, cols) if d[i, j] < match_m]
+    return tuple(out), len(tracks) - len(out)
