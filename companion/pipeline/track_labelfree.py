@@ -50,12 +50,15 @@ class LabelFreeConfig:
     def from_sensing(cls, sensing: SensingSpec, max_range_m: float = float("inf"),
                      nav_pos_sigma_m: float = 0.0, nav_vel_sigma_mps: float = 0.0) -> "LabelFreeConfig":
         """The scenario's limits (``track_max_eps_p_m``, ``accel_var_m2ps4``, deletion after
-        ``track_timeout_s / period_s`` misses) and the stated navigation error. The gates keep a floor
-        of 0.1 m / 0.05 m/s per axis (a formation's shared states are never exact)."""
+        ``track_timeout_s / period_s`` misses) and the stated navigation error (per axis, per UAV,
+        independent). The friend gate keeps a floor of 0.1 m / 0.05 m/s (a formation's shared states
+        are never exact); the fusion takes the stated figure as it is, like the labelled pipeline
+        (0: exact). Measured: 0.1 m of independent position error alone turns the absolute model's
+        ~0.5 m eps_P at 400 m into 60-180 m (the ranges' CRLB is 2.7 mm at 20 dB)."""
         k = max(1, int(round(sensing.track_timeout_s / sensing.period_s)))
         sp, sv = max(nav_pos_sigma_m, 0.1), max(nav_vel_sigma_mps, 0.05)
         return cls(FriendGate(nav_pos_sigma_m=sp, nav_vel_sigma_mps=sv),
-                   AssociationConfig(nav_pos_var_m2=sp * sp),
+                   AssociationConfig(nav_pos_var_m2=float(nav_pos_sigma_m) ** 2),
                    TrackerConfig(k_delete=k, max_eps_p_m=sensing.track_max_eps_p_m,
                                  accel_var_m2ps4=sensing.accel_var_m2ps4), float(max_range_m))
 
@@ -82,6 +85,7 @@ class LabelFreeResult:
     candidates: tuple[Candidate, ...] = ()     #: this scan's accepted candidates (updates then births)
     friend_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     association_cpu_s: float = 0.0             #: thread CPU time of steps 2-4
+    scan: Scan | None = None                   #: the friend-free scan the candidates' detections index
 
 
 def detection_lists(batch, uav_ids: Sequence[int], time_s: float, position_enu_m, velocity_enu_mps
@@ -130,7 +134,7 @@ def track_labelfree(lists: Sequence[DetectionList], memory: TrackerMemory, time_
     new, events, nid = update_tracks(tracks, updates, births, time_s, cfg.tracker, memory.next_id)
     return LabelFreeResult(TrackerMemory(new, nid), tuple(events), len(scan), int(is_f.sum()), taken,
                            len(births), unused, tuple(updates.values()) + tuple(births), is_f,
-                           time.thread_time() - c0)
+                           time.thread_time() - c0, rest)
 
 
 def coast_labelfree(memory: TrackerMemory, time_s: float, cfg: LabelFreeConfig) -> TrackerMemory:

@@ -61,3 +61,6 @@ class MissionState:
     tracks: tuple[Track, ...] = ()
     range_var_m2: np.ndarray | None = None  #: [P] last per-UAV variances (for VFEO)
     rate_var_m2ps2: np.ndarray | None = None
+    #: the label-free tracker's memory (``[sensing] labels = "label-free"``; None otherwise or
+    #: before the first sensing instant): its tentative and confirmed tracks
+    tracker: object | None = None

@@ -19,7 +19,7 @@ P-dimensional assignment problem. Solved in two stages, each gated:
    ``|rdot_b - rdot_a| <= |udot_b - udot_a| + V_REL_MAX_MPS min(2, 2 |u_b - u_a| / max(r_a, r_b)) + g s_v``
    (the lines of sight differ by at most that chord). Three anchor sensors (largest baselines
    from the seed) are enumerated, at most ``MAX_COMBOS`` triples, each scored by the closed-form
-   start's whitened cost (:func:`companion.fusion.absolute.absolute_start`); the best
+   start's whitened cost (:func:`companion.fusion.absolute.absolute_start`, both mirror sides); the best
    ``REFINE_BEST`` are refined (Gauss-Newton, :func:`companion.fusion.absolute.absolute_wls`) and
    extended to every other sensor by the fix's own prediction (gate ``TRACK_GATE_CHI2``); the
    full set is refitted. Cost ``O(min(C^3, MAX_COMBOS) + P C)`` per object, ``C`` the gated
@@ -73,10 +73,10 @@ REFINE_BEST: int = 3
 class AssociationConfig:
     """``min_detections``: fewest detections (sensors) of one object (the absolute model needs 3;
     4 leaves 2 dof for ghost rejection); ``nav_pos_var_m2``: per-axis navigation variance of each
-    sensor position (m^2, enters ``S`` and the fixes); ``max_new``: most new objects per scan."""
+    sensor position (m^2, enters ``S`` and the fixes; 0: exact navigation); ``max_new``: most new objects per scan."""
 
     min_detections: int = 4
-    nav_pos_var_m2: float = 0.25
+    nav_pos_var_m2: float = 0.0
     max_new: int = 8
 
     def __post_init__(self) -> None:
@@ -232,12 +232,17 @@ def pair_gate(scan: Scan, seed: int, cand: np.ndarray) -> np.ndarray:
 
 
 def _start_cost(scan: Scan, dets, nav_pos_var_m2: float):
+    """Closed-form start on both sides of the sensors' plane: ``(lower cost, its state)``."""
     U, Ud, r, rd, rv, vv = _arrays(scan, dets)
     R, _ = plane_frame(U)
-    x = absolute_start(U, Ud, r, rd, rv, vv, R)
-    if not np.all(np.isfinite(x)):
-        return np.inf, x
-    return fix_cost(scan, dets, x, nav_pos_var_m2)[0], x
+    best = (np.inf, np.full(6, np.nan))
+    for side in (1.0, -1.0):
+        x = absolute_start(U, Ud, r, rd, rv, vv, R, side=side)
+        if np.all(np.isfinite(x)):
+            c = fix_cost(scan, dets, x, nav_pos_var_m2)[0]
+            if c < best[0]:
+                best = (c, x)
+    return best
 
 
 def _extend(scan: Scan, dets: list[int], x, cands: dict[int, np.ndarray], nav_pos_var_m2: float) -> list[int]:

@@ -39,6 +39,9 @@ from companion.pipeline.track import (
 from companion.pipeline.types import GuidanceResult, MissionState, PlanResult, Track
 from companion.records import FormationTargets, UavState
 from companion.scenario import Scenario
+from companion.pipeline.track_labelfree import (LabelFreeConfig, LabelFreeResult, TrackerMemory, coast_labelfree,
+                                                pipeline_tracks)
+from sitl.mission.labelfree import labelfree_config, sense_and_track_labelfree
 from sitl.scene import ObstacleTruth, echo_rng, formation_echoes, obstacle_truth
 
 
@@ -61,6 +64,7 @@ class Pipeline:
     lookahead_s: float                      #: the follower's look-ahead L (VFTS AHEAD = u_ie(t + L)), s
     sense_every: int                        #: cycles per sensing instant
     v_max_mps: float                        #: speed limit VFEO plans with, m/s
+    labelfree: LabelFreeConfig | None = None  #: ``[sensing] labels = "label-free"``: the stage's settings
 
     @property
     def names(self) -> list[str]:
@@ -72,10 +76,12 @@ def make_pipeline(scn: Scenario, follower: Follower | None = None, leader_path=N
     follower = follower if follower is not None else make_follower(scn)
     if leader_path is None:
         leader_path = scn.leader.path(scn.duration_s + 5.0)
+    config = DmrsConfig.paper_table1()
     return Pipeline(scn=scn, leader_path=leader_path,
-                    follower=follower, config=DmrsConfig.paper_table1(),
+                    follower=follower, config=config,
                     lookahead_s=follower_lookahead_s(follower, scn),
-                    sense_every=int(round(scn.sensing.period_s / scn.dt_s)), v_max_mps=formation_max_speed_mps(scn))
+                    sense_every=int(round(scn.sensing.period_s / scn.dt_s)), v_max_mps=formation_max_speed_mps(scn),
+                    labelfree=labelfree_config(scn, config) if scn.sensing.labels == "label-free" else None)
 
 
 @dataclass(frozen=True)
@@ -93,6 +99,8 @@ class CycleOutput:
     state: MissionState                     #: the input state with this cycle's tracks and variances
     vft_ahead_enu_m: np.ndarray             #: [P, 3] the follower's look-ahead target (VFTS AHEAD(k))
     guidance: GuidanceResult                #: v3, v2, the commanded velocity [P, 3] and flags
+    labelfree: LabelFreeResult | None = None  #: the label-free stage's result (its sensing cycles)
+    detect_cpu_s: float = float("nan")      #: thread CPU of the batched detection (label-free sensing cycles)
 
 
 def sense_and_track(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths,
@@ -129,13 +137,24 @@ def pipeline_cycle(pl: Pipeline, k: int, state: MissionState, plan: PlanResult |
     truths = obstacle_truth(scn, t)
     sensing: dict[int, SensingResult] = {}
     planned = k % pl.sense_every == 0
-    if planned:
+    lf_res, det_cpu, memory = None, float("nan"), state.tracker
+    if pl.labelfree is not None:
+        memory = memory if memory is not None else TrackerMemory()
+        if planned:
+            sd, lf_res, tracks = sense_and_track_labelfree(scn, pl.config, k, t, state.position_enu_m,
+                                                           state.velocity_enu_mps, truths, memory, pl.labelfree, nav)
+            memory, tev, det_cpu = lf_res.memory, list(lf_res.events), sd.detect_cpu_s
+            note_labelfree_variances(variances, lf_res, scn.uav_ids)
+        else:
+            memory, tev = coast_labelfree(memory, t, pl.labelfree), []
+            tracks = pipeline_tracks(memory)
+    elif planned:
         sensing, tracks, tev = sense_and_track(scn, pl.config, k, t, state.position_enu_m, state.velocity_enu_mps,
                                                truths, state.tracks, variances, nav)
     else:                       # between sensing instants the tracks are predicted (eq. 17), as in the MUAV
         tracks, tev = update_tracks(state.tracks, {}, t, scn.sensing)
     rv, vv = variances_for(scn.uav_ids, variances, scn.sensing.snr_db)
-    state = replace(state, tracks=tracks, range_var_m2=rv if variances else None, rate_var_m2ps2=vv)
+    state = replace(state, tracks=tracks, range_var_m2=rv if variances else None, rate_var_m2ps2=vv, tracker=memory)
     truth_state = state
     if nav is not None:
         state = replace(state, position_enu_m=nav[0], velocity_enu_mps=nav[1])
@@ -148,7 +167,16 @@ def pipeline_cycle(pl: Pipeline, k: int, state: MissionState, plan: PlanResult |
     v3 = follow(pl.follower, state.position_enu_m, state.velocity_enu_mps, state.targets, pl.leader_path, t,
                 pl.lookahead_s, scn, ahead)
     g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, plan, tracks, scn.dt_s, t)
-    return CycleOutput(k, t, truths, sensing, tracks, tuple(tev), plan, planned, truth_state, np.asarray(ahead), g)
+    return CycleOutput(k, t, truths, sensing, tracks, tuple(tev), plan, planned, truth_state, np.asarray(ahead), g,
+                       lf_res, det_cpu)
+
+
+def note_labelfree_variances(variances: dict, res: LabelFreeResult, uav_ids=None) -> None:
+    """Each UAV's latest (range, range-rate) variance from the detections of this scan's fixes (VFEO)."""
+    sc = res.scan
+    for c in res.candidates:
+        for d in c.detections:
+            variances[int(sc.uav_ids[int(sc.sensor[d])])] = (float(sc.range_var_m2[d]), float(sc.range_rate_var_m2ps2[d]))
 
 
 def next_targets(pl: Pipeline, k: int, plan: PlanResult | None) -> FormationTargets:

@@ -7,7 +7,7 @@ Per sensing instant ``k`` (time ``t``):
 
 - world: :func:`sitl.echo.synthesize_scene` with the true states, obstacles at ``sensing.rcs_m2``
   (radar-equation SNR) or the fixed SNR, friends at ``sensing.airframe_rcs_m2``, ground clutter
-  at ``sensing.clutter_cnr_db`` when ``sensing.clutter``; noise ``seeds.stream(seed, "scene", k)``;
+  at ``sensing.clutter_cnr_db`` when ``sensing.clutter``; noise ``seeds.stream(seed, "echo", k)`` (the labelled echo's stream);
 - companion: one :func:`companion.isac.detection.detect` call on all UAVs' channels (the batched
   form of each companion's own call), each list tagged with the UAV's estimated state;
 - MUAV: :func:`companion.pipeline.track_labelfree.track_labelfree`.
@@ -57,10 +57,10 @@ def scene_detections(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, v
     """World echo of every reflector (true ``pos``, ``vel`` ``[P, 3]``) and each UAV's detection list
     (tagged with ``nav`` = ``(pos, vel)`` estimated states, or the truth)."""
     sm = snr_model(scn.sensing, config)
-    snr = sm.snr_db if isinstance(sm, FixedSnr) else sm
+    snr = sm.value_db if isinstance(sm, FixedSnr) else sm
     op = np.array([o.position_enu_m for o in truths]).reshape(-1, 3)
     ov = np.array([o.velocity_enu_mps for o in truths]).reshape(-1, 3)
-    scene = synthesize_scene(pos, vel, op, ov, seeds.stream(scn.seed, "scene", k), obstacle_rcs_m2=scn.sensing.rcs_m2,
+    scene = synthesize_scene(pos, vel, op, ov, seeds.stream(scn.seed, "echo", k), obstacle_rcs_m2=scn.sensing.rcs_m2,
                              snr_db=snr, config=config, options=options or echo_options(scn),
                              ground_alt_m=0.0, convention=scn.sensing.convention)
     c0, w0 = time.thread_time(), time.perf_counter()
@@ -98,3 +98,27 @@ def record_tracks(tracks, truths, match_m: float = RECORD_MATCH_M) -> tuple[tupl
     rows, cols = linear_sum_assignment(np.minimum(d, match_m))
     out = [replace(tracks[j], index=int(truths[i].index)) for i, j in zip(rows, cols) if d[i, j] < match_m]
     return tuple(out), len(tracks) - len(out)
+
+
+def friend_tracks(tracks, uav_pos_enu_m, match_m: float = RECORD_MATCH_M) -> int:
+    """Confirmed tracks within ``match_m`` of a formation UAV's true position (friend-echo leakage)."""
+    if not tracks:
+        return 0
+    Y = np.array([tr.estimate.position_enu_m for tr in tracks])
+    d = np.linalg.norm(Y[:, None] - np.asarray(uav_pos_enu_m)[None], axis=-1)
+    return int((d.min(axis=1) < match_m).sum())
+
+
+def labelfree_scan_event(builder, out, uav_pos_enu_m) -> tuple[Track, ...]:
+    """Record one cycle of label-free sensing: on sensing cycles a ``labelfree-scan`` event (counts,
+    CPU times, confirmed tracks matched to no obstacle, confirmed tracks on a friend); returns the
+    tracks relabelled for the record's obstacle-indexed arrays (:func:`record_tracks`)."""
+    rec, unmatched = record_tracks(out.tracks, out.truths)
+    r = out.labelfree
+    if r is not None:
+        builder.event("labelfree-scan", out.time_s, detections=r.n_detections, friend_gated=r.n_friend_gated,
+                      track_gated=r.n_track_gated, births=r.n_new, unused=r.n_unused,
+                      confirmed=len(out.tracks), unmatched_confirmed=unmatched,
+                      friend_confirmed=friend_tracks(out.tracks, uav_pos_enu_m),
+                      detect_cpu_ms=1e3 * out.detect_cpu_s, association_cpu_ms=1e3 * r.association_cpu_s)
+    return rec

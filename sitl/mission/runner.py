@@ -69,6 +69,8 @@ from sitl.mission.cycle import (  # noqa: F401  (SensingResult, sense_and_track:
     pipeline_cycle,
     sense_and_track,
 )
+from companion.pipeline.track_labelfree import TrackerMemory, coast_labelfree, pipeline_tracks
+from sitl.mission.labelfree import labelfree_scan_event, record_tracks
 from sitl.mission.record import RecordBuilder
 from sitl.mission.weather_dynamics import NavigationLayer, WindDynamics
 from sitl.scene import (  # noqa: F401
@@ -190,23 +192,37 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
                 builder.add(ev.VfeoError(t, plan.error))
             if plan.vfeo_triggered or plan.rejected:
                 builder.add((ev.VfeoRejected if plan.rejected else ev.Vfeo)(
-                    t, names[plan.obstacle_index], plan.predicted_eps_p_m, plan.vfeo_eps_p_m))
+                    t, _track_name(pl, names, plan.obstacle_index), plan.predicted_eps_p_m, plan.vfeo_eps_p_m))
         state = out.state
         dyn = dynamics.step(state.position_enu_m, state.velocity_enu_mps, state.dyn_state, g.v_cmd_enu_mps, scn.dt_s)
-        builder.cycle(k, t, state, out.truths, out.sensing, out.tracks, plan if out.planned else None, g, dyn)
+        rec_tracks = out.tracks
+        if pl.labelfree is not None:            # issue 14: metrics view of the label-free tracks (truth side)
+            rec_tracks = labelfree_scan_event(builder, out, state.position_enu_m)
+        builder.cycle(k, t, state, out.truths, out.sensing, rec_tracks, plan if out.planned else None, g, dyn)
         _log_transitions(builder, scn, t, prev_active, g.avoid_active)
         prev_active = g.avoid_active
         state = MissionState(step=k + 1, time_s=(k + 1) * scn.dt_s, position_enu_m=dyn.position_enu_m,
                              velocity_enu_mps=dyn.velocity_enu_mps, dyn_state=dyn.dyn_state,
-                             targets=next_targets(pl, k, plan), tracks=out.tracks,
+                             targets=next_targets(pl, k, plan), tracks=out.tracks, tracker=state.tracker,
                              range_var_m2=state.range_var_m2, rate_var_m2ps2=state.rate_var_m2ps2)
     t_end = scn.n_steps * scn.dt_s
     truths = obstacle_truth(scn, t_end)
-    tracks, tev = update_tracks(state.tracks, {}, t_end, scn.sensing)
+    if pl.labelfree is not None:
+        tracks, tev = pipeline_tracks(coast_labelfree(state.tracker or TrackerMemory(), t_end, pl.labelfree)), []
+        tracks = record_tracks(tracks, truths)[0]
+    else:
+        tracks, tev = update_tracks(state.tracks, {}, t_end, scn.sensing)
     for e in tev:
         builder.event(**e.as_dict(names))
     builder.final(scn.n_steps, t_end, replace(state, tracks=tracks), truths, tracks)
     return builder.build(wall_s=time.perf_counter() - t0)
+
+
+def _track_name(pl, names, index: int) -> str:
+    """The obstacle's name (labelled sensing) or the label-free tracker's id ``T<n>``."""
+    if pl.labelfree is not None:
+        return f"T{index}"
+    return names[index] if 0 <= index < len(names) else str(index)
 
 
 def _log_transitions(builder, scn: Scenario, t: float, prev_active, active) -> None:
