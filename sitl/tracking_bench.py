@@ -297,6 +297,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--obstacles", type=int, nargs="+", default=[1, 3, 5])
     p.add_argument("--seeds", type=int, default=1, help="seeds per (P, obstacles) case (default 1)")
     p.add_argument("--scans", type=int, default=12, help="scans (1 s) per case (default 12)")
+    p.add_argument("--scans-large", type=int, default=5,
+                   help="scans per case for P >= 20 (detection of 20 maps with 19 friends each takes ~15 s "
+                        "of CPU per scan; default 5)")
     p.add_argument("--snr-sweep", type=float, nargs="*", default=[0.0, 10.0],
                    help="extra per-RE SNRs (dB) for P=5 with 3 obstacles (Pd vs SNR; 20 dB always)")
     add_docs_flag(p)
@@ -309,11 +312,12 @@ def main(argv: list[str] | None = None) -> int:
     if any(p < 4 for p in args.uavs) or any(n < 0 for n in args.obstacles):
         print("error: uavs: need >= 4 UAVs and >= 0 obstacles", file=sys.stderr)
         return 2
-    if args.seeds < 1 or args.scans < 4:
+    if args.seeds < 1 or args.scans < 4 or args.scans_large < 4:
         print("error: seeds: need >= 1 seed and >= 4 scans", file=sys.stderr)
         return 2
     config = DmrsConfig.paper_table1()
-    cases = [Case(p, n, s, args.scans) for p in args.uavs for n in args.obstacles for s in range(args.seeds)]
+    cases = [Case(p, n, s, args.scans if p < 20 else args.scans_large)
+             for p in args.uavs for n in args.obstacles for s in range(args.seeds)]
     cases += [Case(5, 3, s, args.scans, snr) for snr in args.snr_sweep for s in range(args.seeds)]
     results = []
     for c in cases:

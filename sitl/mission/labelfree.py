@@ -86,18 +86,19 @@ def sense_and_track_labelfree(scn: Scenario, config: DmrsConfig, k: int, t: floa
     return sd, res, pipeline_tracks(res.memory)
 
 
-def record_tracks(tracks, truths, match_m: float = RECORD_MATCH_M) -> tuple[tuple[Track, ...], int]:
+def record_tracks(tracks, truths, match_m: float = RECORD_MATCH_M) -> tuple[tuple[Track, ...], int, tuple[int, ...]]:
     """Metrics view: each true obstacle gets the nearest confirmed track within ``match_m`` (optimal
     assignment; the record's arrays are indexed by obstacle); returns ``(tracks relabelled with the
-    obstacle index, unmatched confirmed tracks)``. Truth side only."""
+    obstacle index, unmatched confirmed tracks, the matched tracks' ids)``. Truth side only."""
     if not tracks or not truths:
-        return (), len(tracks)
+        return (), len(tracks), ()
     X = np.array([o.position_enu_m for o in truths])
     Y = np.array([tr.estimate.position_enu_m for tr in tracks])
     d = np.linalg.norm(X[:, None] - Y[None], axis=-1)
     rows, cols = linear_sum_assignment(np.minimum(d, match_m))
-    out = [replace(tracks[j], index=int(truths[i].index)) for i, j in zip(rows, cols) if d[i, j] < match_m]
-    return tuple(out), len(tracks) - len(out)
+    pairs = [(i, j) for i, j in zip(rows, cols) if d[i, j] < match_m]
+    out = [replace(tracks[j], index=int(truths[i].index)) for i, j in pairs]
+    return tuple(out), len(tracks) - len(out), tuple(int(tracks[j].index) for _, j in pairs)
 
 
 def friend_tracks(tracks, uav_pos_enu_m, match_m: float = RECORD_MATCH_M) -> int:
@@ -113,12 +114,13 @@ def labelfree_scan_event(builder, out, uav_pos_enu_m) -> tuple[Track, ...]:
     """Record one cycle of label-free sensing: on sensing cycles a ``labelfree-scan`` event (counts,
     CPU times, confirmed tracks matched to no obstacle, confirmed tracks on a friend); returns the
     tracks relabelled for the record's obstacle-indexed arrays (:func:`record_tracks`)."""
-    rec, unmatched = record_tracks(out.tracks, out.truths)
+    rec, unmatched, matched = record_tracks(out.tracks, out.truths)
     r = out.labelfree
     if r is not None:
         builder.event("labelfree-scan", out.time_s, detections=r.n_detections, friend_gated=r.n_friend_gated,
                       track_gated=r.n_track_gated, births=r.n_new, unused=r.n_unused,
                       confirmed=len(out.tracks), unmatched_confirmed=unmatched,
+                      confirmed_ids=[int(tr.index) for tr in out.tracks], matched_ids=list(matched),
                       friend_confirmed=friend_tracks(out.tracks, uav_pos_enu_m),
                       detect_cpu_ms=1e3 * out.detect_cpu_s, association_cpu_ms=1e3 * r.association_cpu_s)
     return rec

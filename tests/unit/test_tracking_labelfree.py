@@ -190,3 +190,30 @@ def test_detection_list_validation_and_scan_order():
     scan, _ = _scan()
     assert list(scan.uav_ids) == [1, 2, 3, 4, 5] and len(scan) == 15
     assert np.all(np.diff(scan.sensor) >= 0)
+
+
+def test_detection_list_wire_round_trip_and_rejections():
+    from companion.tracking.wire import decode_detections, encode_detections
+
+    scan_lists = _scan()[0]
+    d = DetectionList(3, 12.5, [1.0, 2, 3], [25.0, 0, 0.5], [10.0, 600.0], [-3.0, 1.5], [1e-5, 2e-5],
+                      [3e-5, 4e-5], [20.0, -5.0], [False, True])
+    b = encode_detections(d)
+    e = decode_detections(b)
+    assert e.uav_id == 3 and e.time_s == 12.5 and len(e) == 2
+    for name in ("sensor_position_enu_m", "sensor_velocity_enu_mps", "range_m", "range_rate_mps",
+                 "range_var_m2", "range_rate_var_m2ps2", "snr_db", "possibly_aliased"):
+        assert np.array_equal(getattr(d, name), getattr(e, name)), name
+    empty = DetectionList(1, 0.0, [0, 0, 0], [0, 0, 0], [], [], [], [], [], [])
+    assert len(decode_detections(encode_detections(empty))) == 0
+    with pytest.raises(ValueError):
+        decode_detections(b[:-1])                             # truncated
+    bad = bytearray(b)
+    bad[-1] = 7                                               # flag not 0/1
+    with pytest.raises(ValueError):
+        decode_detections(bytes(bad))
+    bad = bytearray(b)
+    bad[-9 - 8 * 4:-9 - 8 * 3] = np.float64(np.nan).tobytes()  # NaN range of the last row
+    with pytest.raises(ValueError):
+        decode_detections(bytes(bad))
+    assert len(scan_lists) == 15
