@@ -11,7 +11,8 @@ in-process runner calls the very same function. One pure function per step:
 2. MUAV side, :func:`reject_friends`: the formation's own echoes gated out
    (:mod:`companion.tracking.friends`, counted);
 3. :func:`associate_scan`: track prediction gate + per-sensor assignment, ghost rejection, then
-   initiation from the rest (:mod:`companion.tracking.associate`);
+   initiation from the rest (:mod:`companion.tracking.associate`); a new object on a track that
+   got no update is that track's update (:func:`merge_births`);
 4. :func:`companion.tracking.tracks.update_tracks`: M-of-N confirmation, deletion, both mirror
    hypotheses of ambiguous fixes;
 5. :func:`pipeline_tracks`: the confirmed tracks as the :class:`~companion.pipeline.types.Track`
@@ -119,7 +120,42 @@ def associate_scan(scan: Scan, tracks: Sequence[TrackState], cfg: LabelFreeConfi
             free[list(c.detections)] = False
     taken = int((~free).sum())
     births, left = initiate(scan, free, cfg.association, muav_id)
+    births = merge_births(births, tracks, updates)
     return updates, births, taken, int(left.sum())
+
+
+#: chi-square 3 dof at 0.999: a new object whose fix lies this close (position Mahalanobis distance)
+#: to a track's prediction is that track's update, not a second track on the same object.
+BIRTH_MERGE_CHI2: float = 16.27
+
+
+def merge_births(births: Sequence[Candidate], tracks: Sequence[TrackState], updates: dict[int, Candidate]
+                 ) -> list[Candidate]:
+    """Births that fall on a track without an update this scan (its gated set failed the chi-square
+    test, or the gate missed) update that track instead (``updates`` filled in place); the rest
+    are returned. Test: ``d^T (P_track + P_fix)^-1 d <= BIRTH_MERGE_CHI2`` on the position, either
+    hypothesis of an ambiguous track."""
+    out = []
+    for c in births:
+        x = c.estimate.position_enu_m
+        best, best_d2 = None, BIRTH_MERGE_CHI2
+        for tr in tracks:
+            if tr.track_id in updates:
+                continue
+            for hx, hP in hypotheses(tr):
+                S = np.asarray(hP)[:3, :3] + np.asarray(c.estimate.covariance)[:3, :3]
+                d = x - hx[:3]
+                try:
+                    d2 = float(d @ np.linalg.solve(S, d))
+                except np.linalg.LinAlgError:
+                    continue
+                if d2 <= best_d2:
+                    best, best_d2 = tr.track_id, d2
+        if best is None:
+            out.append(c)
+        else:
+            updates[best] = Candidate(c.detections, c.estimate, c.cost, best, c.mirror_state)
+    return out
 
 
 def track_labelfree(lists: Sequence[DetectionList], memory: TrackerMemory, time_s: float, cfg: LabelFreeConfig,

@@ -217,3 +217,18 @@ def test_detection_list_wire_round_trip_and_rejections():
     with pytest.raises(ValueError):
         decode_detections(bytes(bad))
     assert len(scan_lists) == 15
+
+
+def test_a_birth_on_a_track_without_update_updates_it():
+    from companion.pipeline.track_labelfree import merge_births
+    from companion.tracking.records import TrackState
+
+    est = ObstacleEstimate(0.0, [100.0, 0, 0], [0.0, 0, 0], np.eye(6) * 1.0)
+    tr = TrackState(4, "confirmed", est, 0.0, 0.0, (True,))
+    near = Candidate((1, 2, 3, 4), ObstacleEstimate(0.0, [101.0, 0, 0], [0.0, 0, 0], np.eye(6) * 1.0), 1.0)
+    far = Candidate((5, 6, 7, 8), ObstacleEstimate(0.0, [110.0, 0, 0], [0.0, 0, 0], np.eye(6) * 1.0), 1.0)
+    updates: dict = {}
+    rest = merge_births([near, far], [tr], updates)
+    assert rest == [far] and updates[4].track_id == 4 and updates[4].detections == near.detections
+    updates = {4: far}                                       # already updated: a second object stays a birth
+    assert merge_births([near], [tr], updates) == [near]
