@@ -28,13 +28,14 @@ from sitl.mission.runner import run_mission
 log = logging.getLogger(__name__)
 
 
-def run_pair(scenario: str, seed: int, duration_s: float | None = None, clutter: bool = False) -> dict:
+def run_pair(scenario: str, seed: int, duration_s: float | None = None, clutter: bool = False,
+             labels_modes=("truth-index", "label-free")) -> dict:
     scn = load_scenario(scenario)
     kw = {"seed": seed}
     if duration_s is not None:
         kw.update(duration_s=duration_s, obstacles=tuple(o for o in scn.obstacles if o.appear_s < duration_s))
     out = {}
-    for labels in ("truth-index", "label-free"):
+    for labels in labels_modes:
         s = dc.replace(scn, **kw, sensing=dc.replace(scn.sensing, labels=labels, clutter=clutter))
         rec = run_mission(s)
         summ = summarize(rec)
@@ -67,12 +68,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
     ap.add_argument("--clutter", action="store_true", help="ground clutter at sensing.clutter_cnr_db")
+    ap.add_argument("--labels", nargs="+", default=["truth-index", "label-free"], choices=["truth-index", "label-free"])
     args = ap.parse_args(argv)
     rows = ["| seed | labels | collision | min dist m | obstacle error mean m (samples) | scans with a friend track | "
             "scans with an unmatched confirmed track | confirmed track ids | false confirmed tracks | detect CPU ms | "
             "assoc CPU ms |", "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for s in args.seeds:
-        r = run_pair(args.scenario, s, args.duration, args.clutter)
+        r = run_pair(args.scenario, s, args.duration, args.clutter, tuple(args.labels))
         for lab, v in r.items():
             rows.append(f"| {s} | {lab} | {v['collision']} | {v['min_distance_m']:.2f} | {v['err_mean_m']:.3f} "
                         f"({v['err_samples']}) | {v['friend_confirmed_scans']} | {v['unmatched_confirmed_scans']} | "
