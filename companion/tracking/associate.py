@@ -44,9 +44,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2 as chi2_dist
 
-from companion.fusion.absolute import (absolute_cost, absolute_covariance, absolute_fix_covariance,
-                                       absolute_jacobian, absolute_model, absolute_start, absolute_wls,
-                                       whitening)
+from companion.fusion.absolute import (absolute_covariance, absolute_fix_covariance,
+                                       absolute_jacobian, absolute_model, absolute_start, absolute_wls)
 from companion.fusion.mirror import reflect_state
 from companion.fusion.models import plane_frame
 from companion.fusion.obstacle import POS, VEL

@@ -108,8 +108,10 @@ class Scan:
         if len({d.uav_id for d in ls}) != len(ls):
             raise ValueError("one DetectionList per UAV")
         t = float(time_s if time_s is not None else (ls[0].time_s if ls else 0.0))
-        cat = (lambda name, dt=np.float64: np.concatenate([getattr(d, name) for d in ls]).astype(dt)
-               if ls else np.zeros(0, dt))
+
+        def cat(name: str, dt=np.float64) -> np.ndarray:
+            return np.concatenate([getattr(d, name) for d in ls]).astype(dt) if ls else np.zeros(0, dt)
+
         return cls(t, np.array([d.uav_id for d in ls], dtype=np.int64),
                    np.array([d.sensor_position_enu_m for d in ls]).reshape(-1, 3),
                    np.array([d.sensor_velocity_enu_mps for d in ls]).reshape(-1, 3),
