@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses as dc
+import json
 import logging
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -29,7 +31,7 @@ log = logging.getLogger(__name__)
 
 
 def run_pair(scenario: str, seed: int, duration_s: float | None = None, clutter: bool = False,
-             labels_modes=("truth-index", "label-free")) -> dict:
+             labels_modes=("truth-index", "label-free"), out_dir: Path | None = None) -> dict:
     scn = load_scenario(scenario)
     kw = {"seed": seed}
     if duration_s is not None:
@@ -38,6 +40,9 @@ def run_pair(scenario: str, seed: int, duration_s: float | None = None, clutter:
     for labels in labels_modes:
         s = dc.replace(scn, **kw, sensing=dc.replace(scn.sensing, labels=labels, clutter=clutter))
         rec = run_mission(s)
+        if out_dir is not None:                 # every event (track life, labelfree-scan counts) for diagnosis
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / f"events_{labels}_seed{seed}.json").write_text(json.dumps(rec.events, default=float))
         summ = summarize(rec)
         err = obstacle_errors(rec)
         k0 = following_phase_start(rec)
@@ -68,13 +73,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
     ap.add_argument("--clutter", action="store_true", help="ground clutter at sensing.clutter_cnr_db")
+    ap.add_argument("--out", type=Path, default=Path("out/labelfree_mission"), help="events JSON per run")
     ap.add_argument("--labels", nargs="+", default=["truth-index", "label-free"], choices=["truth-index", "label-free"])
     args = ap.parse_args(argv)
     rows = ["| seed | labels | collision | min dist m | obstacle error mean m (samples) | scans with a friend track | "
             "scans with an unmatched confirmed track | confirmed track ids | false confirmed tracks | detect CPU ms | "
             "assoc CPU ms |", "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for s in args.seeds:
-        r = run_pair(args.scenario, s, args.duration, args.clutter, tuple(args.labels))
+        r = run_pair(args.scenario, s, args.duration, args.clutter, tuple(args.labels), args.out)
         for lab, v in r.items():
             rows.append(f"| {s} | {lab} | {v['collision']} | {v['min_distance_m']:.2f} | {v['err_mean_m']:.3f} "
                         f"({v['err_samples']}) | {v['friend_confirmed_scans']} | {v['unmatched_confirmed_scans']} | "

@@ -101,8 +101,11 @@ def record_tracks(tracks, truths, match_m: float = RECORD_MATCH_M) -> tuple[tupl
     return tuple(out), len(tracks) - len(out), tuple(int(tracks[j].index) for _, j in pairs)
 
 
-def friend_tracks(tracks, uav_pos_enu_m, match_m: float = RECORD_MATCH_M) -> int:
-    """Confirmed tracks within ``match_m`` of a formation UAV's true position (friend-echo leakage)."""
+def friend_tracks(tracks, uav_pos_enu_m, match_m: float = RECORD_MATCH_M, matched_ids=()) -> int:
+    """Confirmed tracks within ``match_m`` of a formation UAV's true position (friend-echo leakage),
+    leaving out the tracks credited to an obstacle (``matched_ids``: an obstacle passing a UAV
+    within ``match_m`` is not a friend track)."""
+    tracks = [tr for tr in tracks if int(tr.index) not in set(matched_ids)]
     if not tracks:
         return 0
     Y = np.array([tr.estimate.position_enu_m for tr in tracks])
@@ -121,6 +124,6 @@ def labelfree_scan_event(builder, out, uav_pos_enu_m) -> tuple[Track, ...]:
                       track_gated=r.n_track_gated, births=r.n_new, unused=r.n_unused,
                       confirmed=len(out.tracks), unmatched_confirmed=unmatched,
                       confirmed_ids=[int(tr.index) for tr in out.tracks], matched_ids=list(matched),
-                      friend_confirmed=friend_tracks(out.tracks, uav_pos_enu_m),
+                      friend_confirmed=friend_tracks(out.tracks, uav_pos_enu_m, matched_ids=matched),
                       detect_cpu_ms=1e3 * out.detect_cpu_s, association_cpu_ms=1e3 * r.association_cpu_s)
     return rec
