@@ -291,9 +291,30 @@ class AvoidEnd(Event):
     uav_id: int
 
 
+@dataclass(frozen=True)
+class LabelFreeScan(Event):
+    """One sensing instant of the label-free chain (``[sensing] labels = "label-free"``): detection
+    counts (all sensors), what the friend and track gates took, births, confirmed tracks, and the
+    metrics' view (confirmed tracks matched to no obstacle / on a friend); CPU times in ms."""
+
+    kind: ClassVar[str] = "labelfree-scan"
+    detections: int
+    friend_gated: int
+    track_gated: int
+    births: int
+    unused: int
+    confirmed: int
+    unmatched_confirmed: int
+    confirmed_ids: tuple
+    matched_ids: tuple
+    friend_confirmed: int
+    detect_cpu_ms: float
+    association_cpu_ms: float
+
+
 #: every typed event kind -> its record class
 KINDS: dict[str, type[Event]] = {c.kind: c for c in (
     Collision, GroundImpact, ReportsLost, ReportsRestored, UavDropped, Reallocate, VfeoError, Vfeo,
     VfeoRejected, UavReleased, UavEngaged, TrackUnpublishable, AutopilotLinkUnsigned, AutopilotLinkLost, AutopilotLinkRestored,
     AutopilotMode, AutopilotArmed, ModeRequest, GuidedLost, GuidedRestored, MuavLost, MuavRestored,
-    VftHoldExpired, PositionSource, StreamShortfall, LateCycle, AvoidStart, AvoidEnd)}
+    VftHoldExpired, PositionSource, StreamShortfall, LateCycle, AvoidStart, AvoidEnd, LabelFreeScan)}

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from companion import seeds
+from companion.events import LabelFreeScan
 from companion.isac.detection import detect
 from companion.isac.dmrs import DmrsConfig
 from companion.isac.snr import FixedSnr, snr_model
@@ -120,10 +121,10 @@ def labelfree_scan_event(builder, out, uav_pos_enu_m) -> tuple[Track, ...]:
     rec, unmatched, matched = record_tracks(out.tracks, out.truths)
     r = out.labelfree
     if r is not None:
-        builder.event("labelfree-scan", out.time_s, detections=r.n_detections, friend_gated=r.n_friend_gated,
-                      track_gated=r.n_track_gated, births=r.n_new, unused=r.n_unused,
-                      confirmed=len(out.tracks), unmatched_confirmed=unmatched,
-                      confirmed_ids=[int(tr.index) for tr in out.tracks], matched_ids=list(matched),
-                      friend_confirmed=friend_tracks(out.tracks, uav_pos_enu_m, matched_ids=matched),
-                      detect_cpu_ms=1e3 * out.detect_cpu_s, association_cpu_ms=1e3 * r.association_cpu_s)
+        builder.add(LabelFreeScan(
+            out.time_s, detections=r.n_detections, friend_gated=r.n_friend_gated, track_gated=r.n_track_gated,
+            births=r.n_new, unused=r.n_unused, confirmed=len(out.tracks), unmatched_confirmed=unmatched,
+            confirmed_ids=tuple(int(tr.index) for tr in out.tracks), matched_ids=tuple(matched),
+            friend_confirmed=friend_tracks(out.tracks, uav_pos_enu_m, matched_ids=matched),
+            detect_cpu_ms=1e3 * out.detect_cpu_s, association_cpu_ms=1e3 * r.association_cpu_s))
     return rec

@@ -44,6 +44,9 @@ DOCUMENTED_KEYS: dict[str, tuple[str, ...]] = {
     "late-cycle": ("kind", "time_s", "uav_id", "state_sense_s", "wait_mesh_s", "guidance_s", "tick_age_s"),
     "avoid-start": ("kind", "time_s", "uav_id"),
     "avoid-end": ("kind", "time_s", "uav_id"),
+    "labelfree-scan": ("kind", "time_s", "detections", "friend_gated", "track_gated", "births", "unused",
+                       "confirmed", "unmatched_confirmed", "confirmed_ids", "matched_ids", "friend_confirmed",
+                       "detect_cpu_ms", "association_cpu_ms"),
 }
 
 #: Files whose events must all be typed records.
