@@ -15,17 +15,20 @@ evaluation over seeded leader paths.
 from __future__ import annotations
 
 import csv
+import multiprocessing as mp
 import shutil
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from companion.awpf import evaluate as E
 from companion.awpf import paths as P
 from companion.awpf.env import DEFAULT_LOOKAHEAD_S, AwpfEnv
 from companion.awpf.networks import Actor
-from companion.awpf.policy import MANIFEST_PATH, load_actor_file, read_manifest
+from companion.awpf.policy import MANIFEST_PATH, load_actor_file, read_manifest, sha256_file
 from sitl.reproduce import stats
 
 #: Shipped training logs of the shipped policies and their references.
@@ -35,6 +38,8 @@ LABEL = {"awpf": "AWPF", "fwpf-d": "FWPF-d-S", "fwpf-dv": "FWPF-dv-S", "fwpf-d-f
 #: The paper's figures (Section VI-A): following error (m) and episodes to convergence.
 PAPER_ERROR_M = {"awpf": 1.7, "fwpf-d": 2.0, "fwpf-dv": 2.8, "fwpf-d-f": float("nan")}
 PAPER_CONVERGENCE = {"awpf": 160, "fwpf-d": 85, "fwpf-dv": 265, "fwpf-d-f": float("nan")}
+#: The reference variants (trained with the shipped recipe, seed 0; their actors ship beside the logs).
+REFERENCES = ("fwpf-d", "fwpf-dv", "fwpf-d-f")
 #: Evaluation path seeds: disjoint from the trainer's evaluation seed (12345) and its training seeds.
 EVAL_SEED_BASE = 5000
 
@@ -61,17 +66,37 @@ def load_training_logs(root: Path = TRAINING_DIR) -> dict[str, dict]:
 
 
 def ship_training_logs(run_root: Path, dest: Path = TRAINING_DIR) -> list[Path]:
-    """Copy ``log.csv`` / ``eval.csv`` of every ``<variant>_paper_s<seed>`` run under ``run_root`` to ``dest``."""
+    """Copy ``log.csv`` / ``eval.csv`` of every ``<variant>_paper_s<seed>`` run under ``run_root`` to
+    ``dest``, and ``actor.pt`` of the references (:data:`REFERENCES`; AWPF's actor is the shipped policy)."""
     done = []
     for d in sorted(Path(run_root).glob("*_paper_s*")):
         if not (d / "log.csv").is_file():
             continue
         (dest / d.name).mkdir(parents=True, exist_ok=True)
-        for n in ("log.csv", "eval.csv"):
+        names = ["log.csv", "eval.csv"] + (["actor.pt"] if d.name.rsplit("_paper_s", 1)[0] in REFERENCES else [])
+        for n in names:
             if (d / n).is_file():
                 shutil.copyfile(d / n, dest / d.name / n)
                 done.append(dest / d.name / n)
     return done
+
+
+def compare_to_shipped(actor_file: Path, shipped: Path | None = None) -> dict:
+    """Is a retrained actor the shipped one? ``{"file_sha256_equal", "weights_equal", "max_abs_diff",
+    "meta_diff"}``: the file digest differs whenever the metadata does (it holds the run's wall time),
+    so determinism is judged on the weights (bitwise equal tensors) and the rest of the metadata."""
+    shipped = Path(shipped) if shipped is not None else MANIFEST_PATH.parent / read_manifest()["policies"]["paper"]["file"]
+    a = torch.load(actor_file, map_location="cpu", weights_only=True)
+    b = torch.load(shipped, map_location="cpu", weights_only=True)
+    sa, sb = a["state_dict"], b["state_dict"]
+    same_keys = set(sa) == set(sb)
+    eq = same_keys and all(sa[k].shape == sb[k].shape and torch.equal(sa[k], sb[k]) for k in sa)
+    diff = max((float((sa[k].double() - sb[k].double()).abs().max()) for k in sa
+                if k in sb and sa[k].shape == sb[k].shape and sa[k].numel()), default=float("nan"))
+    ma, mb = a.get("meta", {}), b.get("meta", {})
+    meta_diff = {k: (ma.get(k), mb.get(k)) for k in set(ma) | set(mb) if k != "wall_s" and ma.get(k) != mb.get(k)}
+    return {"file_sha256_equal": sha256_file(Path(actor_file)) == sha256_file(shipped), "weights_equal": bool(eq),
+            "max_abs_diff": diff, "meta_diff": meta_diff, "shipped": str(shipped)}
 
 
 def convergence_episode(log: dict) -> float:
@@ -84,15 +109,15 @@ def convergence_episode(log: dict) -> float:
 
 
 def shipped_policy_set(run_root: Path | None = None) -> dict[str, Path]:
-    """label -> actor file: the shipped AWPF ``paper`` policy and, from ``run_root`` (trained
-    ``<variant>_paper_s0/actor.pt``), every reference that exists."""
+    """label -> actor file: the shipped AWPF ``paper`` policy and every reference
+    ``<variant>_paper_s0/actor.pt`` that exists under ``run_root`` (default: the shipped training folder)."""
     man = read_manifest()["policies"]["paper"]
     out = {"awpf": MANIFEST_PATH.parent / man["file"]}
-    if run_root is not None:
-        for v in ("fwpf-d", "fwpf-dv", "fwpf-d-f"):
-            f = Path(run_root) / f"{v}_paper_s0" / "actor.pt"
-            if f.is_file():
-                out[v] = f
+    root = Path(run_root) if run_root is not None else TRAINING_DIR
+    for v in REFERENCES:
+        f = root / f"{v}_paper_s0" / "actor.pt"
+        if f.is_file():
+            out[v] = f
     return out
 
 
@@ -138,17 +163,29 @@ class PolicyComparison:
     paired: dict = field(default_factory=dict)         #: label -> stats.PairedResult (reference - AWPF)
 
 
+def _errors_job(job):
+    lab, f, seeds, duration_s = job
+    return policy_errors(f, seeds, duration_s, joint=(lab == "fwpf-d-f"))
+
+
 def compare_policies(policies: dict, seeds=range(10), duration_s: float = 100.0,
-                     with_reach_law: bool = True) -> PolicyComparison:
+                     with_reach_law: bool = True, jobs: int = 1) -> PolicyComparison:
     """Fly every policy of ``policies`` (label -> actor file; ``"awpf"`` is the one compared) on the same
-    seeded paths; ``paired[label]`` tests ``errors[label] - errors["awpf"]`` (positive: AWPF better)."""
+    seeded paths (``jobs`` worker processes, one policy each; the result does not depend on ``jobs``);
+    ``paired[label]`` tests ``errors[label] - errors["awpf"]`` (positive: AWPF better)."""
     seeds = tuple(int(s) for s in seeds)
     cmp_ = PolicyComparison(seeds, float(duration_s))
     items = dict(policies)
     if with_reach_law:
         items["reach"] = "reach"
-    for lab, f in items.items():
-        cmp_.errors_m[lab] = policy_errors(f, seeds, duration_s, joint=(lab == "fwpf-d-f"))
+    work = [(lab, str(f), seeds, float(duration_s)) for lab, f in items.items()]
+    if jobs <= 1 or len(work) <= 1:
+        res = [_errors_job(w) for w in work]
+    else:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+            res = list(ex.map(_errors_job, work))
+    for (lab, *_), e in zip(work, res):
+        cmp_.errors_m[lab] = e
     a = cmp_.errors_m.get("awpf")
     if a is not None:
         for lab, e in cmp_.errors_m.items():

@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import multiprocessing as mp
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -45,9 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--actor", default="", help="fly this actor file instead of the shipped policy")
     ap.add_argument("--deadbeat", action="store_true", help="fly the analytic deadbeat follower (no policy)")
     ap.add_argument("--retrain", action="store_true",
-                    help="train AWPF and the three references (200 episodes each, seed 0) into OUT/awpf_runs, "
-                         "ship their logs to companion/awpf/policies/training and compare them")
-    ap.add_argument("--awpf-runs", "--awpf-dir", default="", help="trained <variant>_paper_s0/actor.pt runs to compare (reference set)")
+                    help="train AWPF and the three references (200 episodes each, seed 0, 2 at a time) into OUT/awpf_runs, "
+                         "ship their logs (and the references' actors) to companion/awpf/policies/training, "
+                         "check AWPF against the shipped policy and compare them")
+    ap.add_argument("--awpf-runs", "--awpf-dir", default="", help="folder of trained <variant>_paper_s0/actor.pt references to compare "
+                                                                        "(default: the shipped ones, companion/awpf/policies/training)")
     ap.add_argument("--seeds", type=int, default=20, help="seeds of the VFEO FF-vs-VF Monte Carlo (>= 20 for the table)")
     ap.add_argument("--avoid-seeds", type=int, default=10, help="seeds of the avoidance Monte Carlo")
     ap.add_argument("--awpf-seeds", type=int, default=10, help="evaluation paths of the AWPF comparison")
@@ -59,11 +63,26 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _retrain(run_root: Path) -> None:
-    for v in ("awpf", "fwpf-d", "fwpf-dv", "fwpf-d-f"):
-        kw = dict(RECIPES["residual"]["paper"])
-        train(DdpgConfig(variant=v, dynamics="paper", seed=0, episodes=200, out_dir=str(run_root / f"{v}_paper_s0"), **kw))
+def _train_one(job) -> str:
+    v, out_dir = job
+    kw = dict(RECIPES["residual"]["paper"])
+    train(DdpgConfig(variant=v, dynamics="paper", seed=0, episodes=200, out_dir=out_dir, progress=False, **kw))
+    return v
+
+
+def _retrain(run_root: Path, jobs: int) -> None:
+    """Train AWPF and the three references (the shipped recipe, seed 0, 200 episodes), ``jobs`` at a
+    time (each run is single-threaded and seeded, so the result does not depend on ``jobs``), ship
+    their logs and the references' actors, and say whether the AWPF run reproduced the shipped policy."""
+    work = [(v, str(run_root / f"{v}_paper_s0")) for v in ("awpf", *A.REFERENCES)]
+    with ProcessPoolExecutor(max_workers=max(1, min(jobs, 2)), mp_context=mp.get_context("spawn")) as ex:
+        for v in ex.map(_train_one, work):
+            log.info("trained %s (200 episodes) -> %s", v, run_root / f"{v}_paper_s0")
     A.ship_training_logs(run_root)
+    chk = A.compare_to_shipped(run_root / "awpf_paper_s0" / "actor.pt")
+    log.info("retrained AWPF vs the shipped policy: weights %s (max |diff| %.3g), file SHA-256 %s, metadata "
+             "differences %s", "identical" if chk["weights_equal"] else "DIFFERENT", chk["max_abs_diff"],
+             "equal" if chk["file_sha256_equal"] else "differs", chk["meta_diff"] or "none (wall_s aside)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     run_root = Path(a.awpf_runs) if a.awpf_runs else None
     if a.retrain:
         run_root = out / "awpf_runs"
-        _retrain(run_root)
+        _retrain(run_root, jobs)
     fol = scn.follower
     if a.deadbeat:
         fol = replace(fol, kind="deadbeat")
@@ -100,12 +119,16 @@ def main(argv: list[str] | None = None) -> int:
     amc = avoidance_monte_carlo(scn, range(a.avoid_seeds), jobs, progress=prog) if a.avoid_seeds > 0 else {}
     vamc = (avoidance_monte_carlo(vav, range(a.avoid_seeds), jobs, with_ff=True, progress=prog)
             if vav is not None and a.avoid_seeds > 0 else {})
-    cmp_ = A.compare_policies(A.shipped_policy_set(run_root), range(a.awpf_seeds)) if a.awpf_seeds > 0 else None
+    if prog:
+        log.info("AWPF comparison: %d policies x %d evaluation seeds (%.0f s so far)", 5, a.awpf_seeds, time.perf_counter() - t0)
+    cmp_ = A.compare_policies(A.shipped_policy_set(run_root), range(a.awpf_seeds), jobs=jobs) if a.awpf_seeds > 0 else None
     logs = A.load_training_logs()
     sizes = tuple(int(x) for x in a.sizes.split(",") if x.strip())
+    if prog and len(sizes) >= 3:
+        log.info("cost against P = %s (%.0f s so far)", a.sizes, time.perf_counter() - t0)
     curves = complexity.measure(sizes) if len(sizes) >= 3 else []
     ovh = {m: overhead.overhead_rows(sizes or (5, 10, 20, 50), m) for m in overhead.MODELS}
-    vf, ff, na = runs["VF"], runs["FF"], runs["no-avoid"]
+    vf, na = runs["VF"], runs["no-avoid"]
     infos = [FM.fig06(vf, out), FM.fig07(vf, out), FM.figv(vf, out), *FA.fig08_09(logs, out)]
     if sens is not None:
         sv, sf = runs[SENSE + "VF"], runs[SENSE + "FF"]
@@ -129,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     md = T.render(T.awpf_rows(cmp_, logs) + T.vfeo_rows(runs, mcs) + T.avoidance_rows(runs, amc, vamc)
                   + T.cost_rows(curves, ovh))
     figs_md = T.figure_table(infos)
+    stats_md = T.statistics_md(cmp_, mcs)
+    (out / "stats.md").write_text(stats_md + "\n")
     (out / "table.md").write_text(md + "\n")
     (out / "figures.md").write_text(figs_md + "\n")
     (out / "figures.json").write_text(json.dumps([f.as_dict() for f in infos], indent=1) + "\n")
@@ -138,13 +163,14 @@ def main(argv: list[str] | None = None) -> int:
             f"AWPF comparison {a.awpf_seeds} seeds, {jobs} worker processes: {wall:.0f} s wall "
             f"(this process's CPU {cpu:.0f} s; workers not counted)")
     print(md)
+    print("\n" + stats_md)
     print("\n" + figs_md)
     print(f"\n{note} -> {out}")
     if a.docs:
         cmd = command_line("scripts/skyweave reproduce", argv)
         write_bench_page(bench_page_path("reproduction"), "Paper reproduction: paper vs ours", cmd,
-                         md + "\n\nFigures:\n\n" + figs_md, plots=[f.path for f in infos], notes=note)
-        write_reproduction_page(out, md, infos, cmd, note, curves, ovh)
+                         md + "\n\nStatistics:\n\n" + stats_md + "\n\nFigures:\n\n" + figs_md, plots=[f.path for f in infos], notes=note)
+        write_reproduction_page(out, md, infos, cmd, note, curves, ovh, stats_md=stats_md)
     return 0
 
 

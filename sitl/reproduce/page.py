@@ -44,13 +44,16 @@ def _kept_text() -> str:
     return KEEP_MARKER + "\n\n" + body
 
 
-def write_reproduction_page(out: Path, table_md: str, infos, command: str, note: str, curves, overhead_rows) -> Path:
+def write_reproduction_page(out: Path, table_md: str, infos, command: str, note: str, curves, overhead_rows,
+                            stats_md: str = "") -> Path:
     FIG_DIR.mkdir(parents=True, exist_ok=True)
     for f in infos:
         shutil.copyfile(f.path, FIG_DIR / f.path.name)
     kept = _kept_text()
-    lines = [INTRO, f"```\n{command}\n```\n", f"Measured {measured_on_here()}; {note}.\n", "## Table\n", table_md, "",
-             "## Figures\n", "| Paper fig. | Ours | Caption |", "|---|---|---|"]
+    lines = [INTRO, f"```\n{command}\n```\n", f"Measured {measured_on_here()}; {note}.\n", "## Table\n", table_md, ""]
+    if stats_md:
+        lines += ["## Statistics (paired comparisons)\n", stats_md, ""]
+    lines += ["## Figures\n", "| Paper fig. | Ours | Caption |", "|---|---|---|"]
     for f in infos:
         lines.append(f"| {f.paper_fig} | ![{f.path.name}](bench/reproduction/{f.path.name}) | {f.caption} |")
     lines += ["", "## Cost against the formation size P (eq. 23-24, VFEO)\n",

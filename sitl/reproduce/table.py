@@ -14,7 +14,7 @@ from sitl.mission import metrics as M
 from sitl.reproduce import stats
 from sitl.reproduce.awpf import LABEL, PAPER_CONVERGENCE, PAPER_ERROR_M, convergence_episode
 from sitl.reproduce.figures_sensing import event_cycles
-from sitl.reproduce.runs import SENSE, VAVOID
+from sitl.reproduce.runs import SENSE
 
 REPRODUCED = "reproduced"
 BY_CONSTRUCTION = "by construction (scenario fitted)"
@@ -51,21 +51,23 @@ def awpf_rows(cmp_, logs: dict) -> list[Row]:
     n = len(cmp_.seeds)
     rows.append(Row(f"AWPF following error, {n} seeded paths x 5 UAVs, {cmp_.duration_s:.0f} s", "1.7 m",
                     _ci(a, 3), REPRODUCED if stats.mean_ci(a).hi < 1.7 else NOT_REPRODUCED,
-                    "mean e_d over the following phase (e_d < 3 m) of the shipped paper policy; paper: < 1.7 m"))
+                    "mean e_d over the following phase (e_d < 3 m) of the shipped paper policy; a seed = one seeded random "
+                    "leader path (evaluation seed; the policies are fixed, trained with seed 0); paper: < 1.7 m"))
     for v in ("fwpf-d", "fwpf-dv", "fwpf-d-f"):
         pe = PAPER_ERROR_M[v]
         if v not in cmp_.errors_m:
             rows.append(Row(f"{LABEL[v]} vs AWPF following error (paired)", f"{pe} m vs 1.7 m" if np.isfinite(pe) else "worst",
                             "no trained policy", NOT_REPRODUCED,
-                            "reference policies are not shipped; `--retrain` trains them (200 episodes each, "
-                            "7-10 min idle, far longer under load)"))
+                            "no reference actor under companion/awpf/policies/training (or --awpf-runs); "
+                            "`--retrain` trains them (200 episodes each, ~6 min idle each, 2 at a time)"))
             continue
         pr = cmp_.paired[v]
         better = pr.mean_diff.lo > 0
         rows.append(Row(f"{LABEL[v]} - AWPF following error (paired, {pr.n} seeds)",
                         f"{pe - 1.7:+.1f} m" if np.isfinite(pe) else "> 0 (worst)", pr.fmt(),
                         REPRODUCED if better and pr.p_wilcoxon < 0.05 else NOT_REPRODUCED,
-                        f"{LABEL[v]} {_ci(cmp_.errors_m[v], 3)}"))
+                        f"{LABEL[v]} {_ci(cmp_.errors_m[v], 3)}; paired over evaluation paths, one training seed "
+                        "(0) per variant: the spread over training seeds is not covered (issue 15)"))
     if "reach" in cmp_.paired:
         pr = cmp_.paired["reach"]
         rows.append(Row(f"reach law (no DDPG) - AWPF following error (paired, {pr.n} seeds)", "-", pr.fmt(),
@@ -127,7 +129,8 @@ def vfeo_rows(runs: dict, mcs: dict) -> list[Row]:
                         f"FF {mf.fmt(2, 'm')}, VF {mv.fmt(2, 'm')}; VF better in {pr.wins_b}/{pr.n}, "
                         f"sign p = {pr.p_sign:.2g}, Wilcoxon p = {pr.p_wilcoxon:.2g}",
                         REPRODUCED if sig else NOT_REPRODUCED,
-                        "direction of the effect (paired by seed and event; same noise stream until VFEO moves the UAVs)"))
+                        "direction of the effect (paired by seed and event; a seed = the scenario seed, i.e. the echo / "
+                        "detection noise stream of the mission; same stream until VFEO moves the UAVs)"))
         rows.append(Row(f"size of the VFEO effect, {snr}: median FF / median VF", "25x to 100x", f"{rat:.2f}x",
                         NOT_REPRODUCED, "see the next row: a 0.02 m fix at eps_P ~ zeta is not an expected outcome"))
         k = int(np.sum(vfe < mc.zeta_m))
@@ -248,4 +251,48 @@ def figure_table(infos) -> str:
     lines = ["| Paper fig. | File | Caption |", "|---|---|---|"]
     for f in infos:
         lines.append(f"| {f.paper_fig} | `{f.path.name}` | {f.caption} |")
+    return "\n".join(lines)
+
+
+def statistics_md(cmp_, mcs: dict) -> str:
+    """The two paired comparisons as tables: AWPF against each reference (per evaluation path) and
+    FF against VF at the VFEO fixes (per event) and over the 260-300 s window (per seed)."""
+    lines = []
+    if cmp_ is not None and "awpf" in cmp_.errors_m:
+        lines += [f"AWPF against the references: following error over {len(cmp_.seeds)} evaluation seeds (a seed = one "
+                  f"seeded random leader path, {cmp_.duration_s:.0f} s, 5 UAVs; every policy flies the same paths; "
+                  "one training seed, 0, per policy: the spread over training seeds is not covered). Paired "
+                  "difference = reference - AWPF (positive: AWPF better).\n",
+                  "| policy | mean error [95 % CI] | median [95 % CI] | diff vs AWPF [95 % CI] | AWPF better | "
+                  "Wilcoxon p | t p | sign p |", "|---|---|---|---|---|---|---|---|"]
+        for lab, e in cmp_.errors_m.items():
+            m, md = stats.mean_ci(e), stats.median_ci(e)
+            row = f"| {LABEL.get(lab, lab)} | {m.fmt(3, 'm')} | {md.fmt(3, 'm')} |"
+            pr = cmp_.paired.get(lab)
+            if pr is None:
+                row += " - | - | - | - | - |"
+            else:
+                d = pr.mean_diff
+                row += (f" {d.value:+.3f} [{d.lo:+.3f}, {d.hi:+.3f}] m | {pr.wins_b}/{pr.n} | {pr.p_wilcoxon:.2g} | "
+                        f"{pr.p_t:.2g} | {pr.p_sign:.2g} |")
+            lines.append(row)
+        lines.append("")
+    for snr, mc in mcs.items():
+        if not mc.events:
+            continue
+        vfe, ffe = np.array(mc.vf_err_m), np.array(mc.ff_err_m)
+        pe, pw = stats.paired_test(ffe, vfe), stats.paired_test(mc.ff_rms_m, mc.vf_rms_m)
+        lines += [f"VFEO, fixed (FF, VFEO off) against variable formation (VF), {snr}, {len(mc.seeds)} seeds (a seed = "
+                  "the scenario seed of paper_vfeo.toml: the mission's echo / detection noise stream; FF and VF of "
+                  "a seed share it until VFEO moves the UAVs). Paired difference = FF - VF (positive: VF better).\n",
+                  "| sample | n | FF [95 % CI] | VF [95 % CI] | FF - VF [95 % CI] | VF better | Wilcoxon p | t p | sign p |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for nm, a, b, pr, f in (("error at the fix after each VFEO cycle (median)", ffe, vfe, pe, stats.median_ci),
+                                ("RMS error of s1, 260-300 s, per seed (mean)", mc.ff_rms_m, mc.vf_rms_m, pw, stats.mean_ci)):
+            d = pr.mean_diff
+            lines.append(f"| {nm} | {pr.n} | {f(a).fmt(3, 'm')} | {f(b).fmt(3, 'm')} | {d.value:+.3f} [{d.lo:+.3f}, "
+                         f"{d.hi:+.3f}] m | {pr.wins_b}/{pr.n} | {pr.p_wilcoxon:.2g} | {pr.p_t:.2g} | {pr.p_sign:.2g} |")
+        kf, kv = int(np.sum(ffe < mc.zeta_m)), int(np.sum(vfe < mc.zeta_m))
+        lines += [f"| fraction of fixes after VFEO within zeta = {mc.zeta_m:g} m (Wilson) | {vfe.size} | "
+                  f"{stats.proportion_ci(kf, ffe.size).fmt(2)} | {stats.proportion_ci(kv, vfe.size).fmt(2)} | - | - | - | - | - |", ""]
     return "\n".join(lines)

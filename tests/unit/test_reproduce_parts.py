@@ -70,3 +70,42 @@ def test_traffic_counter_counts_encoded_bytes():
     tc.add("sent", "tick", len(data))
     d = tc.as_dict()
     assert d["sent"]["tick"] == {"messages": 2, "bytes": 2 * len(data)} and d["received"] == {}
+
+
+def test_compare_to_shipped_judges_weights_not_the_file_digest(tmp_path):
+    import torch
+
+    from companion.awpf.policy import MANIFEST_PATH, read_manifest
+    from sitl.reproduce.awpf import compare_to_shipped
+
+    shipped = MANIFEST_PATH.parent / read_manifest()["policies"]["paper"]["file"]
+    blob = torch.load(shipped, map_location="cpu", weights_only=True)
+    blob["meta"]["wall_s"] = 1.0                      # another run's wall time: another file digest
+    same = tmp_path / "same.pt"
+    torch.save(blob, same)
+    r = compare_to_shipped(same)
+    assert r["weights_equal"] and not r["file_sha256_equal"] and r["max_abs_diff"] == 0.0 and not r["meta_diff"]
+    k = next(k for k, v in blob["state_dict"].items() if v.is_floating_point() and v.numel())
+    blob["state_dict"][k] = blob["state_dict"][k] + 1e-6
+    other = tmp_path / "other.pt"
+    torch.save(blob, other)
+    r = compare_to_shipped(other)
+    assert not r["weights_equal"] and 0 < r["max_abs_diff"] < 1e-5
+
+
+def test_statistics_tables_report_both_paired_comparisons():
+    from sitl.reproduce.awpf import PolicyComparison
+    from sitl.reproduce.runs import VfeoMonteCarlo
+    from sitl.reproduce.table import statistics_md
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0.5, 1.0, 10)
+    cmp_ = PolicyComparison(tuple(range(10)), 100.0, {"awpf": a, "fwpf-d": a + 0.5})
+    cmp_.paired["fwpf-d"] = stats.paired_test(cmp_.errors_m["fwpf-d"], a)
+    mc = VfeoMonteCarlo("20 dB", tuple(range(20)), 0.5, vf_err_m=list(rng.uniform(0, 0.4, 40)),
+                        ff_err_m=list(rng.uniform(0.6, 1.0, 40)), vf_rms_m=list(rng.uniform(0, 0.4, 20)),
+                        ff_rms_m=list(rng.uniform(0.6, 1.0, 20)))
+    md = statistics_md(cmp_, {"20 dB": mc})
+    assert "| FWPF-d-S |" in md and "10/10" in md and "40/40" in md and "20/20" in md
+    assert "training seeds is not covered" in md and "scenario seed" in md
+    assert statistics_md(None, {}) == ""
