@@ -17,32 +17,46 @@ def _phase_mark(ax, rec) -> None:
         ax.axvline(rec["time_s"][k0], color="green", ls="-.", lw=0.9, label=f"chasing -> following ({rec['time_s'][k0]:.0f} s)")
 
 
-def fig06(vf, out: Path):
-    """Fig. 6: 3-D trajectories with the VFT trajectories and the leader, plus an equal-aspect top view."""
-    fig = plt.figure(figsize=(13, 5.5))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
-    ax2 = fig.add_subplot(1, 2, 2)
+def fig06(vf, out: Path, zoom_s: float = 12.0):
+    """Fig. 6: 3-D trajectories with the VFT trajectories and the leader, an equal-aspect top view, and
+    a zoom on the chase (0 to ``zoom_s``) where the VFTs and the UAVs are apart (after it they coincide
+    within the following error, well below the line width of the whole-mission views)."""
+    fig = plt.figure(figsize=(19, 5.8))
+    ax = fig.add_subplot(1, 3, 1, projection="3d")
+    ax2 = fig.add_subplot(1, 3, 2)
+    ax3 = fig.add_subplot(1, 3, 3)
     u, vt, lp = vf["uav_pos_enu_m"], vf["vft_nominal_enu_m"], vf["leader_pos_enu_m"]
+    kz = int(np.searchsorted(vf["time_s"], zoom_s)) + 1
     for i in range(u.shape[1]):
         c = COLORS[i % len(COLORS)]
         ax.plot(u[:, i, 0], u[:, i, 1], u[:, i, 2], lw=1, color=c, label=uav_label(vf, i))
         ax.plot(vt[:, i, 0], vt[:, i, 1], vt[:, i, 2], lw=0.7, ls=":", color=c)
         ax2.plot(u[:, i, 0], u[:, i, 1], lw=1, color=c, label=uav_label(vf, i))
-        ax2.plot(vt[:, i, 0], vt[:, i, 1], lw=0.7, ls=":", color=c, label="VFT of " + uav_label(vf, i))
+        ax2.plot(vt[:, i, 0], vt[:, i, 1], lw=0.7, ls=":", color=c)
+        ax3.plot(u[:kz, i, 0], u[:kz, i, 1], "-o", ms=2.5, lw=1, color=c, label=uav_label(vf, i))
+        ax3.plot(vt[:kz, i, 0], vt[:kz, i, 1], ":x", ms=3, lw=0.9, color=c, label="VFT of " + uav_label(vf, i))
     ax.plot(lp[:, 0], lp[:, 1], lp[:, 2], "k--", lw=1, label="virtual leader")
     ax2.plot(lp[:, 0], lp[:, 1], "k--", lw=1, label="virtual leader")
-    ax2.plot(u[0, :, 0], u[0, :, 1], "ko", ms=3, label="UAV starts")
+    ax2.plot([], [], "k:", lw=0.7, label="VFTs (dotted, colour of their UAV)")
+    ax3.plot(lp[:kz, 0], lp[:kz, 1], "k--", lw=1, label="virtual leader")
+    for a in (ax2, ax3):
+        a.plot(u[0, :, 0], u[0, :, 1], "ko", ms=3, label="UAV starts")
     span = np.nanmax(np.nanmax(u, axis=(0, 1)) - np.nanmin(u, axis=(0, 1)))
     ax.set_box_aspect((1, 1, 0.35))
-    ax.set_xlabel("x east (m)"); ax.set_ylabel("y north (m)"); ax.set_zlabel("z up (m)")
+    ax.set_xlabel("x east (m)"); ax.set_ylabel("y north (m)"); ax.set_zlabel("z up (m)", labelpad=2)
     ax.set_title(f"3-D (z exaggerated; horizontal span {span:.0f} m)\ndotted: VFTs (eq. 10-12)")
     ax.legend(fontsize=7, loc="upper left")
-    ax2.set_aspect("equal", adjustable="datalim")
-    ax2.set_xlabel("x east (m)"); ax2.set_ylabel("y north (m)"); ax2.set_title("top view (equal aspect)")
-    ax2.legend(fontsize=6, ncol=2)
+    for a, ttl in ((ax2, "top view (equal aspect), whole mission"),
+                   (ax3, f"top view, chase 0-{zoom_s:.0f} s (dots / crosses: 1 s cycles)")):
+        a.set_aspect("equal", adjustable="datalim")
+        a.set_xlabel("x east (m)"); a.set_ylabel("y north (m)"); a.set_title(ttl)
+    ax2.legend(fontsize=6)
+    ax3.legend(fontsize=6, ncol=2)
+    fig.subplots_adjust(wspace=0.5)
     fig.suptitle(f"Fig. 6: path following, AWPF + N-HSF ({vf.meta['scenario']}, {vf.meta['follower']})", y=1.03)
     return save(fig, out, "fig06_trajectories.png", "6",
-                "actual (solid) and VFT (dotted) trajectories and the virtual leader; 3-D and equal-aspect top view")
+                "actual (solid) and VFT (dotted) trajectories and the virtual leader; 3-D, equal-aspect top view, "
+                f"and a zoom on the chase (0-{zoom_s:.0f} s) where the VFTs and the UAVs are apart")
 
 
 def fig07(vf, out: Path):
@@ -146,7 +160,8 @@ def fig16(vf, na, out: Path, tag: str = "", name: str = "fig16_avoid_following.p
 
 
 def fig_error(vf, out: Path, name: str, paper_fig: str, win: slice, title: str, caption: str):
-    """Fig. 15 / 17: following error per UAV in a window, avoidance shaded, VFEO cycles marked."""
+    """Fig. 15 / 17: following error per UAV in a window, avoidance shaded, VFEO cycles marked (log
+    scale when the window spans more than two decades, e.g. the chase)."""
     t = vf["time_s"]
     e = np.linalg.norm(vf["uav_pos_enu_m"] - vf["vft_nominal_enu_m"], axis=2)
     fig, ax = plt.subplots(figsize=(8, 3.8))
@@ -158,7 +173,13 @@ def fig_error(vf, out: Path, name: str, paper_fig: str, win: slice, title: str, 
     vlines(ax, tv, label=f"VFEO ran ({tv.size} cycles)" if tv.size else None)
     if not tv.size:
         ax.plot([], [], " ", label="no VFEO cycle in this window")
-    _phase_mark(ax, vf) if win.start == 0 else None
+    if win.start == 0:
+        _phase_mark(ax, vf)
+    ew = e[win]
+    pos = ew[np.isfinite(ew) & (ew > 0)]
+    if pos.size and pos.max() / max(pos.min(), 1e-9) > 100:
+        ax.set_yscale("log")
+        ax.axhline(3.0, color="k", ls=":", label="3 m: following threshold")
     ax.set_xlabel("t (s)"); ax.set_ylabel("e_d to nominal VFT (m)"); ax.set_title(title)
     ax.legend(fontsize=7, ncol=3)
     return save(fig, out, name, paper_fig, caption)
