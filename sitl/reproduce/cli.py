@@ -133,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     if sens is not None:
         sv, sf = runs[SENSE + "VF"], runs[SENSE + "FF"]
         infos += [*FS.fig10_18(sv, sf, out), FS.fig11(runs, sv, sf, out, SENSE), FS.fig13(sv, sf, out)]
+        if mcs.get("20 dB") is not None and mcs["20 dB"].events:
+            infos.append(FS.fig11_mc(mcs["20 dB"], out))
     infos += [FM.fig14(vf, na, out),
               FM.fig_error(vf, out, "fig15_error_chasing.png", "15", slice(0, 21), "Fig. 15: following error, chasing phase",
                            "e_d per UAV 0-20 s, avoidance of s2 shaded"),

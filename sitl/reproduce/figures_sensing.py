@@ -58,6 +58,9 @@ def fig10_18(vf, ff, out: Path):
         for k in range(zs.start, zs.stop):
             ax.plot(*np.stack([rec["est_pos_enu_m"][k, 1, :2], rec["obstacle_pos_enu_m"][k, 1, :2]]).T,
                     color="gray", lw=0.5)
+    for k in range(zs.start, zs.stop):
+        ax.annotate(f"{vf['time_s'][k]:.0f} s", vf["obstacle_pos_enu_m"][k, 1, :2], fontsize=7,
+                    xytext=(-28, -4), textcoords="offset points")
     circle(ax, s[-1], vf.meta["zeta_m"], color="g", ls=":", lw=0.8, label="zeta around the last truth")
     ax.set_aspect("equal", adjustable="datalim"); ax.legend(fontsize=7)
     ax.set_xlabel("x east (m)"); ax.set_ylabel("y north (m)")
@@ -113,15 +116,51 @@ def fig13(vf, ff, out: Path):
         for a, b in zip(pf, pv):
             ax.annotate("", b[:2], a[:2], arrowprops=dict(arrowstyle="->", color="gray", lw=0.8))
         so = vf["obstacle_pos_enu_m"][k, 1] - lp
-        d = so[:2] / max(np.hypot(*so[:2]), 1e-9) * vf.meta["radius_m"] * 1.6
-        ax.annotate(f"to s1 ({np.linalg.norm(so):.0f} m)", d, (0, 0), arrowprops=dict(arrowstyle="->", color="k"), fontsize=7)
-        ax.plot([], [], "k-", label="direction of s1")
+        d = so[:2] / max(np.hypot(*so[:2]), 1e-9) * vf.meta["radius_m"] * 0.8
+        ax.annotate("", d, (0, 0), arrowprops=dict(arrowstyle="->", color="k", lw=1.2))
+        ax.text(d[0], d[1], f" s1, {np.linalg.norm(so):.0f} m", fontsize=7)
+        ax.plot([], [], "k-", label="direction of s1 (from the leader)")
         dm = float(np.max(np.linalg.norm(pv - pf, axis=1)))
         moved.append(dm)
-        ax.set_aspect("equal", adjustable="datalim"); ax.legend(fontsize=7)
+        ax.set_aspect("equal", adjustable="datalim")
+        if ax is axs[0][len(ks) - 1]:
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         ax.set_xlabel("x - x_l (m)"); ax.set_ylabel("y - y_l (m)")
         ax.set_title(f"{vf['time_s'][k]:.0f} s: largest VF-FF shift {dm:.1f} m")
     fig.suptitle("Fig. 13: formation at the fixes after VFEO (relative to the virtual leader)")
     return save(fig, out, "fig13_formation_vfeo.png", "13",
                 f"UAV positions FF vs VF at {', '.join(f'{x:.0f}' for x in vf['time_s'][ks])} s (largest shift "
                 f"{', '.join(f'{m:.1f}' for m in moved)} m; paper: 276 / 278 s)")
+
+
+def fig11_mc(mc, out: Path):
+    """Fig. 11 over the Monte Carlo: the error at the fix after every VFEO cycle of every seed, FF
+    against VF of the same seed and cycle (below the diagonal: VF better), and the per-seed RMS error
+    of s1 over 260-300 s."""
+    from sitl.reproduce import stats
+    fe, ve = np.array(mc.ff_err_m), np.array(mc.vf_err_m)
+    pr = stats.paired_test(fe, ve)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5))
+    ax.loglog(fe, ve, "o", ms=4, alpha=0.7, label=f"one VFEO event ({mc.events} over {len(mc.seeds)} seeds)")
+    lo = max(min(np.nanmin(fe), np.nanmin(ve)) * 0.8, 1e-4)
+    hi = max(np.nanmax(fe), np.nanmax(ve)) * 1.25
+    ax.plot([lo, hi], [lo, hi], "k-", lw=0.8, label="FF = VF")
+    ax.axhline(mc.zeta_m, color="g", ls=":", label=f"zeta = {mc.zeta_m:g} m")
+    ax.axvline(mc.zeta_m, color="g", ls=":")
+    ax.set_xlabel("FF error at the fix after VFEO (m)"); ax.set_ylabel("VF error at the same fix (m)")
+    ax.set_title(f"per event: VF better in {pr.wins_b}/{pr.n}, sign p = {pr.p_sign:.2g}")
+    ax.legend(fontsize=7)
+    fr, vr = np.array(mc.ff_rms_m), np.array(mc.vf_rms_m)
+    pw = stats.paired_test(fr, vr)
+    x = np.arange(len(mc.seeds))
+    bx.vlines(x, np.minimum(fr, vr), np.maximum(fr, vr), color="gray", lw=0.8, label="pair of one seed")
+    bx.plot(x, fr, "o", ms=5, label="FF (VFEO off)")
+    bx.plot(x, vr, "s", ms=5, label="VF (VFEO)")
+    bx.axhline(mc.zeta_m, color="g", ls=":", label="zeta")
+    bx.set_xlabel("seed"); bx.set_ylabel("RMS error of s1, 260-300 s (m)")
+    bx.set_title(f"per seed: VF better in {pw.wins_b}/{pw.n}, Wilcoxon p = {pw.p_wilcoxon:.2g}")
+    bx.legend(fontsize=7)
+    fig.suptitle(f"Fig. 11 over the Monte Carlo ({mc.snr}): FF vs VF, paired by seed (and VFEO event)")
+    return save(fig, out, "fig11_vfeo_mc.png", "11 (Monte Carlo)",
+                f"error at the fix after each VFEO cycle, FF vs VF, {mc.events} events / {len(mc.seeds)} seeds, and the "
+                "per-seed RMS error: the statistical form of the paper's two FF spikes")
