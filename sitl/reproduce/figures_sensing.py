@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.mission import metrics as M
+from sitl.reproduce import stats
 from sitl.reproduce.plotting import COLORS, circle, plt, save, uav_label, vlines
 
 
@@ -137,7 +138,6 @@ def fig11_mc(mc, out: Path):
     """Fig. 11 over the Monte Carlo: the error at the fix after every VFEO cycle of every seed, FF
     against VF of the same seed and cycle (below the diagonal: VF better), and the per-seed RMS error
     of s1 over 260-300 s."""
-    from sitl.reproduce import stats
     fe, ve = np.array(mc.ff_err_m), np.array(mc.vf_err_m)
     pr = stats.paired_test(fe, ve)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5))
