@@ -12,14 +12,20 @@ UAV to each obstacle (the referee's figure, between samples too) against the saf
 
 ``--mission jsbsim`` (default) flies each run as the multi-process lockstep JSBSim mission (the launcher);
 ``--mission inprocess`` the in-process runner (fast; the scenario's own follower dynamics).
-Prints the table; ``--docs`` rewrites docs/bench/avoidance.md.
+Prints the table; ``--docs`` rewrites docs/bench/avoidance.md. Each run's rows are kept per scenario in
+``docs/bench/avoidance/<scenario>.json`` (with the command, date and load that measured them); the page
+shows every scenario's rows found there, so ``--scenario fixedwing_wind --docs`` keeps the calm rows of an
+earlier ``--scenario fixedwing`` run (``--merge-previous``, the default with ``--docs``; ``--no-merge``: this
+run's scenario only).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import logging
+import os
 import math
 import time
 from pathlib import Path
@@ -97,6 +103,36 @@ def table(rows: list[dict], r_s_m: float) -> str:
     return "\n".join(lines)
 
 
+def rows_path(scenario_name: str) -> Path:
+    """``docs/bench/avoidance/<scenario>.json``: the last measured rows of one scenario."""
+    return bench_page_path("avoidance").with_suffix("") / f"{scenario_name}.json"
+
+
+def save_rows(scenario_name: str, rows: list[dict], command: str, r_s_m: float, notes: str) -> Path:
+    """Write one scenario's rows (with what measured them) for later pages."""
+    p = rows_path(scenario_name)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    keep = [{k: r[k] for k in ("law", "seed", "min_obstacle_distance_m", "collision", "following_error_mean_m")
+             if k in r} for r in rows]
+    p.write_text(json.dumps(dict(scenario=scenario_name, command=command, r_s_m=r_s_m, notes=notes,
+                                 measured=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                                 load="%.2f / %.2f / %.2f" % os.getloadavg(), rows=keep), indent=1) + "\n")
+    return p
+
+
+def page_sections(current: str) -> str:
+    """Every scenario's table from ``docs/bench/avoidance/*.json``, the current scenario first."""
+    d = rows_path(current).parent
+    files = sorted(d.glob("*.json"), key=lambda f: (f.stem != current, f.stem))
+    out = []
+    for f in files:
+        m = json.loads(f.read_text())
+        out.append(f"### Scenario `{m['scenario']}`\n\n{table(m['rows'], m['r_s_m'])}\n\n{m['notes']}\n\n"
+                   f"Measured {m['measured']}, load average {m['load']} at the end, by `{m['command']}`"
+                   f"{'' if m['scenario'] == current else ' (an earlier run, merged)'}.")
+    return "\n\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="fixedwing", help="scenario name or TOML path (default fixedwing)")
@@ -105,6 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mission", choices=("jsbsim", "inprocess"), default="jsbsim")
     ap.add_argument("--duration", type=float, default=None, help="fly only this many seconds")
     ap.add_argument("--out", type=Path, default=Path("out/bench_avoidance"))
+    ap.add_argument("--resume", action="store_true",
+                    help="reuse OUT/<law>-seed<N>/summary.json of an earlier complete run (status ok, collision or degraded) of this command")
+    ap.add_argument("--no-merge", action="store_true",
+                    help="--docs: show only this run's scenario (default: also the other scenarios' last rows)")
     add_docs_flag(ap)
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
@@ -114,7 +154,10 @@ def main(argv: list[str] | None = None) -> int:
     for law in a.laws:
         for seed in range(a.seeds):
             scn = with_law(scn0, law, seed)
-            if a.mission == "jsbsim":
+            done = a.out / f"{law}-seed{seed}" / "summary.json"
+            if a.mission == "jsbsim" and a.resume and done.is_file() and json.loads(done.read_text()).get("status") in ("ok", "collision", "degraded"):
+                s = json.loads(done.read_text())       # flown by an earlier invocation (another heavy-lock hold)
+            elif a.mission == "jsbsim":
                 s = fly_jsbsim(scn, a.out / f"{law}-seed{seed}", a.duration)
             else:
                 s = fly_inprocess(scn, a.duration)
@@ -126,10 +169,14 @@ def main(argv: list[str] | None = None) -> int:
     text = table(rows, scn0.r_s_m)
     print(text)
     if a.docs:
-        notes = (f"Scenario `{a.scenario}`, {a.mission} mission, seeds 0-{a.seeds - 1}"
+        notes = (f"{a.mission} mission, seeds 0-{a.seeds - 1}"
                  f"{'' if a.duration is None else f', first {a.duration:g} s'}; minimum distance of any UAV to "
                  "the obstacle centre (the referee's figure, between samples too). Laws: see "
                  "`sitl/mission/bench_avoidance.py` and [avoidance.md](../avoidance.md).")
-        write_bench_page(bench_page_path("avoidance"), "Avoidance margin over seeds",
-                         command_line("scripts/bench_avoidance.py", argv), text, notes=notes)
+        cmd = command_line("scripts/bench_avoidance.py", argv)
+        save_rows(scn0.name, rows, cmd, scn0.r_s_m, notes)
+        body = table(rows, scn0.r_s_m) + "\n\n" + notes if a.no_merge else page_sections(scn0.name)
+        write_bench_page(bench_page_path("avoidance"), "Avoidance margin over seeds", cmd, body,
+                         notes="Per-scenario rows: `docs/bench/avoidance/<scenario>.json` (the page is rebuilt "
+                               "from them; each table says which command and load measured it).")
     return 0

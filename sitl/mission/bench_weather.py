@@ -1,20 +1,23 @@
 """Weather / navigation-error benchmark (issue 15 item 4; ``scripts/bench_weather.py``).
 
-Two tables, both on the in-process runner's pure pipeline (:mod:`sitl.mission.runner`, the same
-stage functions as the processes):
+Two tables:
 
 1. following error (eq. 13, following phase, outside avoidance / VFEO) per condition x follower
-   over seeds, mean with a 95 % Student-t confidence interval. Conditions: calm, 6 m/s crosswind
-   (to the scenario's first leader leg), 1 m GPS noise (5 Hz fixes), and both. Turbulence needs
-   JSBSim's Dryden models: the runner's point mass has none, so the turbulence rows come from the
-   multi-process JSBSim mission (``--mission``, slow: the default 5-UAV mission per seed).
+   over seeds, mean with a 95 % Student-t confidence interval. ``--mission inprocess`` (default): the
+   in-process runner's pure pipeline (:mod:`sitl.mission.runner`, the same stage functions as the
+   processes; point mass, air-mass wind, no turbulence): calm, 6 m/s crosswind (to the scenario's
+   first leader leg), 1 m GPS noise (5 Hz fixes), and both. ``--mission jsbsim``: JSBSim lockstep
+   missions, where turbulence exists (JSBSim's Milspec model), adding the turbulence and the
+   all-together rows (:mod:`sitl.mission.bench_weather_jsbsim`).
 2. obstacle fix error versus navigation noise (0, 0.5, 1, 2 m, 1 sigma per horizontal axis and
    1.5 sigma vertically): Monte-Carlo single fixes (no prior) of the pipeline's sense + TWLS
    fusion, echoes from the TRUE UAV positions, reports carrying the ESTIMATED ones, on the
    scenario's formation at its first obstacle; RMSE with a 95 % CI against the CRLB (eq. 48) and
    the CRLB with the navigation term: each UAV's range variance plus its position-error variance
    projected on its line of sight, ``sigma_r^2 + a_i^T Sigma_nav a_i`` (first order; the
-   errors are independent between UAVs at one instant).
+   errors are independent between UAVs at one instant). One table per ``--fusion-models`` entry;
+   the navigation share of the error budget: ``1 - CRLB^2 / (CRLB with nav)^2`` (bound) and
+   ``1 - RMSE(0)^2 / RMSE^2`` (measured).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from companion.usage import UsageParser, add_log_level_arg, guarded, setup_loggi
 from sitl.docs_page import REGENERATE_PREFIX, command_line, measured_on_here
 from sitl.mission.cycle import sense_and_track
 from sitl.mission.metrics import summarize
+from sitl.mission.bench_weather_jsbsim import jsbsim_conditions, jsbsim_following_table
 from sitl.mission.runner import run_mission
 from sitl.scene import obstacle_truth
 
@@ -69,12 +73,17 @@ def mean_ci(x) -> tuple[float, float]:
     return float(x.mean()), float(t95(x.size) * x.std(ddof=1) / math.sqrt(x.size))
 
 
+def crosswind(scn) -> dict:
+    """6 m/s perpendicular to the leader's first leg, blowing from its left (EnvironmentSpec fields)."""
+    track_deg = math.degrees(scn.leader.track_rad)               # ENU, from east CCW
+    left_deg = (90.0 - (track_deg + 90.0)) % 360.0               # compass direction of the leg's left side
+    return dict(wind_speed_mps=6.0, wind_from_deg=left_deg)
+
+
 def conditions(scn) -> dict[str, EnvironmentSpec]:
     """The in-process conditions; the crosswind is perpendicular to the leader's first leg
     (blowing from its left)."""
-    track_deg = math.degrees(scn.leader.track_rad)               # ENU, from east CCW
-    left_deg = (90.0 - (track_deg + 90.0)) % 360.0               # compass direction of the leg's left side
-    wind = dict(wind_speed_mps=6.0, wind_from_deg=left_deg)
+    wind = crosswind(scn)
     gps = dict(gps_noise_m=1.0, gps_hz=5.0)
     return {"calm": EnvironmentSpec(), "crosswind 6 m/s": EnvironmentSpec(**wind),
             "GPS noise 1 m": EnvironmentSpec(**gps), "crosswind + GPS": EnvironmentSpec(**wind, **gps)}
@@ -122,7 +131,8 @@ def following_table(scn, seeds, duration_s: float | None, followers=FOLLOWERS, o
                     errs.append(float(got))
             if errs:
                 m, h = mean_ci(errs)
-                rows.append(dict(condition=cname, follower=fk, mean_m=m, ci95_m=h, per_seed_m=errs))
+                rows.append(dict(condition=cname, follower=fk, mean_m=m, ci95_m=h, per_seed_m=errs,
+                                 deterministic=not env.has_navigation_error))
     return rows
 
 
@@ -170,50 +180,62 @@ def fix_table(scn, sigmas=NAV_SIGMAS_M, trials: int = 200, seed: int = 0) -> lis
     return rows
 
 
-def format_tables(scn_name: str, follow: list[dict], fixes: list[dict], seeds, duration_s, load: str) -> str:
-    L = [f"Scenario `{scn_name}`, seeds {list(seeds)}, in-process runner (point mass in the envelope, "
-         f"air-mass wind), {'missions cut to ' + format(duration_s, 'g') + ' s without obstacles' if duration_s else 'full missions'}; "
-         f"load: {load}.", "",
-         "| condition | follower | following error mean (m) | 95 % CI (m) | per seed (m) |",
+def following_lines(title: str, follow: list[dict]) -> list[str]:
+    """A following-error table (markdown lines) under ``title``."""
+    L = [title, "", "| condition | follower | following error mean (m) | 95 % CI (m) | per seed (m) |",
          "|---|---|---|---|---|"]
     for r in follow:
-        ci = f"±{r['ci95_m']:.3f}" if math.isfinite(r["ci95_m"]) else ("deterministic" if len(r["per_seed_m"]) == 1 else "n/a")
+        ci = f"±{r['ci95_m']:.3f}" if math.isfinite(r["ci95_m"]) else ("deterministic" if r.get("deterministic") else "n/a")
         L.append(f"| {r['condition']} | {r['follower']} | {r['mean_m']:.3f} | {ci} | "
                  + ", ".join(f"{v:.3f}" for v in r["per_seed_m"]) + " |")
-    L += ["", "Obstacle fix error versus navigation noise (single TWLS fixes, no prior, "
-          f"{fixes[0]['trials'] if fixes else 0} trials per row):", "",
-          "| nav sigma (m, horiz.) | fixes | RMSE (m) | 95 % CI (m) | sqrt tr CRLB (m) | with nav term (m) | "
-          "nav range sigma (m) | radar range sigma (m) |", "|---|---|---|---|---|---|---|---|"]
+    return L + [""]
+
+
+def fix_lines(model: str, fixes: list[dict]) -> list[str]:
+    """The fix-error table of one fusion model; the navigation share of the error budget is
+    ``1 - CRLB^2 / (CRLB + nav)^2`` (bound) and ``1 - RMSE(0)^2 / RMSE^2`` (measured)."""
+    L = [f"Obstacle fix error versus navigation noise, `sensing.fusion_model = \"{model}\"` (single TWLS "
+         f"fixes, no prior, {fixes[0]['trials'] if fixes else 0} trials per row):", "",
+         "| nav sigma (m, horiz.) | fixes | RMSE (m) | 95 % CI (m) | sqrt tr CRLB (m) | with nav term (m) | "
+         "nav share of bound | nav share measured | nav range sigma (m) | radar range sigma (m) |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+    r0 = fixes[0]["rmse_m"] if fixes and fixes[0]["nav_sigma_m"] == 0 else float("nan")
     for r in fixes:
+        nb = 1.0 - (r["crlb_m"] / r["crlb_nav_m"]) ** 2 if r["crlb_nav_m"] > 0 else float("nan")
+        nm = 1.0 - (r0 / r["rmse_m"]) ** 2 if r["rmse_m"] > 0 and math.isfinite(r0) else float("nan")
         L.append(f"| {r['nav_sigma_m']:g} | {r['fixes']} | {r['rmse_m']:.3f} | {r['rmse_lo_m']:.3f}-{r['rmse_hi_m']:.3f} | "
-                 f"{r['crlb_m']:.3f} | {r['crlb_nav_m']:.3f} | {r['nav_range_sigma_m']:.3f} | {r['range_sigma_m']:.3f} |")
-    return "\n".join(L) + "\n"
+                 f"{r['crlb_m']:.3f} | {r['crlb_nav_m']:.3f} | {100 * nb:.1f} % | {100 * nm:.1f} % | "
+                 f"{r['nav_range_sigma_m']:.3f} | {r['range_sigma_m']:.3f} |")
+    return L + [""]
 
 
-def plot(follow: list[dict], fixes: list[dict], path: Path) -> None:
+def plot(follow: list[dict], fixes: dict[str, list[dict]], path: Path) -> None:
     import matplotlib  # noqa: PLC0415
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4))
     conds = list(dict.fromkeys(r["condition"] for r in follow))
     fol = list(dict.fromkeys(r["follower"] for r in follow))
     w = 0.8 / max(len(fol), 1)
     for j, f in enumerate(fol):
-        rs = [next(r for r in follow if r["condition"] == c and r["follower"] == f) for c in conds]
-        ax[0].bar(np.arange(len(conds)) + j * w, [r["mean_m"] for r in rs], w,
-                  yerr=[0 if not math.isfinite(r["ci95_m"]) else r["ci95_m"] for r in rs], label=f, capsize=3)
-    ax[0].set_xticks(np.arange(len(conds)) + w * (len(fol) - 1) / 2, conds, rotation=15)
+        rs = [next((r for r in follow if r["condition"] == c and r["follower"] == f), None) for c in conds]
+        ax[0].bar(np.arange(len(conds)) + j * w, [r["mean_m"] if r else 0 for r in rs], w,
+                  yerr=[0 if not r or not math.isfinite(r["ci95_m"]) else r["ci95_m"] for r in rs], label=f, capsize=3)
+    ax[0].set_xticks(np.arange(len(conds)) + w * (len(fol) - 1) / 2, conds, rotation=15, fontsize=8)
     ax[0].set_ylabel("following error (m)")
     ax[0].legend()
-    s = [r["nav_sigma_m"] for r in fixes]
-    ax[1].errorbar(s, [r["rmse_m"] for r in fixes],
-                   yerr=[[r["rmse_m"] - r["rmse_lo_m"] for r in fixes], [r["rmse_hi_m"] - r["rmse_m"] for r in fixes]],
-                   fmt="o-", label="fix RMSE (MC)", capsize=3)
-    ax[1].plot(s, [r["crlb_m"] for r in fixes], "k--", label="sqrt tr CRLB (radar only)")
-    ax[1].plot(s, [r["crlb_nav_m"] for r in fixes], "r:", label="CRLB + navigation term")
+    for model, fx in fixes.items():
+        s = [r["nav_sigma_m"] for r in fx]
+        ax[1].errorbar(s, [r["rmse_m"] for r in fx],
+                       yerr=[[r["rmse_m"] - r["rmse_lo_m"] for r in fx], [r["rmse_hi_m"] - r["rmse_m"] for r in fx]],
+                       fmt="o-", label=f"fix RMSE, {model}", capsize=3)
+        ax[1].plot(s, [r["crlb_nav_m"] for r in fx], ":", label=f"CRLB + navigation term ({model})")
+    if fixes:
+        fx = next(iter(fixes.values()))
+        ax[1].plot([r["nav_sigma_m"] for r in fx], [r["crlb_m"] for r in fx], "k--", label="sqrt tr CRLB (radar only)")
     ax[1].set_xlabel("navigation noise, 1 sigma horizontal (m)")
     ax[1].set_ylabel("obstacle position error (m)")
-    ax[1].legend()
+    ax[1].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -223,13 +245,22 @@ def build_parser() -> argparse.ArgumentParser:
     ap = UsageParser(prog="scripts/bench_weather.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="fixedwing", help="scenario NAME or TOML PATH (default %(default)s)")
     ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default %(default)s)")
+    ap.add_argument("--mission", choices=("inprocess", "jsbsim"), default="inprocess",
+                    help="following table: the in-process runner (no turbulence) or JSBSim lockstep missions "
+                         "(sitl/mission/bench_weather_jsbsim.py; default %(default)s)")
     ap.add_argument("--duration", type=float, default=80.0,
                     help="cut each following-error mission to this many s, obstacles removed (0: full; default %(default)s)")
+    ap.add_argument("--uavs", type=int, default=3, help="--mission jsbsim: fly the first N UAVs (default %(default)s)")
+    ap.add_argument("--budget", type=float, default=None,
+                    help="--mission jsbsim: start no new mission after this many wall s (the rest from a later run's cache)")
     ap.add_argument("--trials", type=int, default=200, help="Monte-Carlo fixes per navigation noise (default %(default)s)")
+    ap.add_argument("--fusion-models", default="absolute,difference",
+                    help="fix table: comma-separated sensing.fusion_model values (default %(default)s)")
     ap.add_argument("--followers", default=",".join(FOLLOWERS), help="comma-separated (default %(default)s)")
     ap.add_argument("--conditions", default="", help="comma-separated condition names to fly (default: all; "
                     "the others are taken from --cache)")
     ap.add_argument("--cache", type=Path, default=None, help="JSON cache of per-seed results (shared by parallel runs)")
+    ap.add_argument("--out", type=Path, default=Path("out/bench_weather"), help="--mission jsbsim run folders")
     ap.add_argument("--no-fixes", action="store_true", help="skip the fix-error table")
     ap.add_argument("--docs", action="store_true", help=f"write {DOCS_PAGE.relative_to(DOCS_PAGE.parents[2])} and the plot")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
@@ -248,12 +279,32 @@ def _main(argv) -> int:
     seeds = list(range(args.seeds))
     load = "load average %.1f / %.1f / %.1f" % os.getloadavg()
     only = set(c.strip() for c in args.conditions.split(",") if c.strip()) or None
-    follow = following_table(scn, seeds, args.duration or None, tuple(args.followers.split(",")), only, args.cache)
-    fkey = f"fixes|{scn.name}|{args.trials}"
-    fixes = [] if args.no_fixes else _load_cache(args.cache).get(fkey) or fix_table(scn, trials=args.trials)
-    if fixes:
-        _save_cache(args.cache, fkey, fixes)
-    text = format_tables(scn.name, follow, fixes, seeds, args.duration, load)
+    followers = tuple(args.followers.split(","))
+    if args.mission == "jsbsim":
+        follow = jsbsim_following_table(
+            scn, jsbsim_conditions(crosswind(scn)), seeds, followers, args.duration or scn.duration_s, args.uavs,
+            args.out, lambda: _load_cache(args.cache), lambda k, v: _save_cache(args.cache, k, v), mean_ci,
+            only, args.budget)
+        title = (f"Following error, scenario `{scn.name}`, JSBSim lockstep missions (multi-process, the launcher): "
+                 f"first {args.uavs} UAVs, {args.duration or scn.duration_s:g} s, obstacles removed, seeds {seeds} "
+                 "(deterministic conditions: seed 0 only); load at the start: " + load + ".")
+    else:
+        follow = following_table(scn, seeds, args.duration or None, followers, only, args.cache)
+        title = (f"Following error, scenario `{scn.name}`, seeds {seeds}, in-process runner (point mass in the "
+                 "envelope, air-mass wind, no turbulence), "
+                 f"{'missions cut to ' + format(args.duration, 'g') + ' s without obstacles' if args.duration else 'full missions'}"
+                 f"; load: {load}.")
+    fixes: dict[str, list[dict]] = {}
+    if not args.no_fixes:
+        for model in (m.strip() for m in args.fusion_models.split(",") if m.strip()):
+            sc = scn.replace(sensing=replace(scn.sensing, fusion_model=model))
+            fkey = f"fixes|{scn.name}|{model}|{args.trials}"
+            fixes[model] = _load_cache(args.cache).get(fkey) or fix_table(sc, trials=args.trials)
+            _save_cache(args.cache, fkey, fixes[model])
+    lines = following_lines(title, follow)
+    for model, fx in fixes.items():
+        lines += fix_lines(model, fx)
+    text = "\n".join(lines)
     print(text)
     if args.json is not None:
         args.json.write_text(json.dumps(dict(following=follow, fixes=fixes), indent=1))
@@ -267,4 +318,4 @@ def _main(argv) -> int:
     return 0
 
 
-__all__ = ["conditions", "fix_table", "following_table", "main", "mean_ci"]
+__all__ = ["conditions", "crosswind", "fix_table", "following_table", "main", "mean_ci"]
