@@ -100,7 +100,8 @@ class CompanionCycle:
         (``sent``)."""
         # the aircraft is a fixed wing whatever dynamics the follower was trained for: always the
         # fixed-wing velocity loop (a kinematic (v_cmd - v)/dt would saturate every setpoint)
-        accel, sp = self.actuator.update(t, me.position_enu_m, me.velocity_enu_mps, me.yaw_rad, v_cmd)
+        accel, sp = self.actuator.update(t, me.position_enu_m, me.velocity_enu_mps, me.yaw_rad, v_cmd,
+                                         me.airspeed_mps)
         if send:
             if self._repeater is not None:
                 with self._repeater.lock:

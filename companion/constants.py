@@ -48,3 +48,12 @@ PHYSICS_RATE_HZ: float = 120.0
 #: A mission process asked to stop (SIGTERM / SIGINT) while its loop is blocked: after this many
 #: wall seconds the blocking call is interrupted and the process saves its record and exits, s.
 PROCESS_STOP_GRACE_S: float = 3.0
+
+#: Companion-side wind estimate (issue 15, companion/guidance/wind.py): first-order low-pass time
+#: constant of the air-data wind triangle (s; averages out turbulence, tracks a steady wind), and the
+#: hysteresis gate on its horizontal magnitude (m/s): used from WIND_ESTIMATE_ON_MPS, dropped below
+#: WIND_ESTIMATE_OFF_MPS (calm air: the sideslip / airspeed-error residual stays below it and the
+#: companion flies exactly as without the estimate).
+WIND_ESTIMATE_TAU_S: float = 5.0
+WIND_ESTIMATE_ON_MPS: float = 1.5
+WIND_ESTIMATE_OFF_MPS: float = 1.0

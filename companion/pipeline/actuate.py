@@ -11,6 +11,7 @@ import numpy as np
 
 from companion import kinetics as K
 from companion.awpf.fixedwing import FixedWingDynamics, velocity_loop_accel
+from companion.guidance.wind import WindEstimator
 from companion.setpoint import AccelSetpointTracker, AttitudeSetpoint
 
 
@@ -35,6 +36,8 @@ class Actuator:
     def __init__(self) -> None:
         self._dyn = FixedWingDynamics()
         self.tracker = AccelSetpointTracker()
+        self.wind = WindEstimator()
+        self.wind_enu_mps = np.zeros(3)
 
     def accel(self, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray, v_cmd_enu_mps: np.ndarray) -> np.ndarray:
         """``[3]`` ENU m/s^2: the fixed-wing training dynamics' velocity saturation (speed band,
@@ -48,7 +51,14 @@ class Actuator:
         return velocity_loop_accel(v_sat, vel)[0]
 
     def update(self, time_s: float, pos_enu_m, vel_enu_mps, yaw_rad: float,
-               v_cmd_enu_mps) -> tuple[np.ndarray, AttitudeSetpoint]:
-        """``(accel [3] ENU m/s^2, setpoint)`` of one cycle."""
-        a = self.accel(pos_enu_m, vel_enu_mps, v_cmd_enu_mps)
-        return a, self.tracker.update(time_s, a, model_velocity(vel_enu_mps), yaw_rad)
+               v_cmd_enu_mps, airspeed_mps: float | None = None) -> tuple[np.ndarray, AttitudeSetpoint]:
+        """``(accel [3] ENU m/s^2, setpoint)`` of one cycle. ``vel_enu_mps`` / ``v_cmd_enu_mps``: ground
+        velocities; with ``airspeed_mps`` (VFR_HUD, true airspeed) the wind estimate
+        (:mod:`companion.guidance.wind`) turns both into air velocities, so the speed band, the velocity
+        loop and the setpoint's angle of attack and thrust work in airspeed (the acceleration is the
+        same in both frames in a steady wind). Without it, or in calm air (gated), the wind is zero."""
+        w = self.wind.update(time_s, vel_enu_mps, airspeed_mps, yaw_rad) if airspeed_mps is not None else np.zeros(3)
+        self.wind_enu_mps = w
+        v_air = np.asarray(vel_enu_mps, dtype=np.float64) - w
+        a = self.accel(pos_enu_m, v_air, np.asarray(v_cmd_enu_mps, dtype=np.float64) - w)
+        return a, self.tracker.update(time_s, a, model_velocity(v_air), yaw_rad)
