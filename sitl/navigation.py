@@ -166,6 +166,11 @@ class EstimatedFlight:
         self.model = model
         self.dt_s = inner.dt_s
         self._steps = 0
+        p = model.params
+        self._exact = p.exact
+        # between two fixes without lag the estimate is the dead-reckoned last fix: no truth needed, no
+        # random draw (nav_step gives the same numbers; this path skips its per-step overhead, issue 15 RTF)
+        self._dead_reckon = p.lag_s == 0.0 and p.hz > 0.0
         self._est = self._estimate()
 
     def __getattr__(self, name):            # sim, sim_state, seed, ... of the inner model
@@ -173,8 +178,20 @@ class EstimatedFlight:
 
     def _estimate(self):
         st = self.inner.state()
-        p, v = self.model.estimate(self._steps * self.dt_s, st.position_enu_m, st.velocity_enu_mps)
-        return dataclasses.replace(st, position_enu_m=p, velocity_enu_mps=v)
+        if self._exact:
+            return st
+        t = self._steps * self.dt_s
+        ns, par = self.model.state, self.model.params
+        if self._dead_reckon and ns.fix_pos_m is not None and t + 1e-9 < ns.next_fix_n / par.hz:
+            p, v = ns.fix_pos_m + ns.fix_vel_mps * (t - ns.fix_t_s), ns.fix_vel_mps
+        else:
+            p, v = self.model.estimate(t, st.position_enu_m, st.velocity_enu_mps)
+        # dataclasses.replace costs ~13 us per physics step; a field copy of the frozen record ~2 us
+        est = object.__new__(type(st))
+        d = est.__dict__
+        d.update(st.__dict__)
+        d["position_enu_m"], d["velocity_enu_mps"] = p, v
+        return est
 
     def step(self, target) -> None:
         self.inner.step(target)

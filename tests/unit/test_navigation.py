@@ -113,3 +113,34 @@ def test_seed_scheme_and_flight_wrapper():
         fl.step(None)
     assert fl.state().position_enu_m[0] == pytest.approx(fl.true_state().position_enu_m[0] - 12.5)
     assert fl.state().yaw_rad == 1.0                        # attitude passes through
+
+
+@pytest.mark.parametrize("params", [NavParams(noise_m=1.0, noise_alt_m=1.5, hz=5.0),
+                                    NavParams(noise_m=1.0, walk_mps=0.1, bias_m=0.5, hz=7.0, tau_s=2.0),
+                                    NavParams(noise_m=1.0, hz=5.0, lag_s=0.2), NavParams(noise_m=0.5)])
+def test_estimated_flight_dead_reckoning_path_is_bit_identical_to_nav_step(params):
+    """EstimatedFlight skips nav_step between fixes (no lag): the same numbers, draw for draw."""
+    class Inner:
+        dt_s = DT
+
+        def __init__(self):
+            self.k = 0
+
+        def state(self):
+            t = self.k * DT
+            return VehicleState(np.array([25.0 * t, 3.0 * np.sin(t), 100.0]), np.array([25.0, 3.0 * np.cos(t), 0.0]),
+                                0.1, 0.0, 1.0)
+
+        def step(self, target):
+            self.k += 1
+    inner = Inner()
+    fl = EstimatedFlight(inner, NavigationModel(params, navigation_rng(7)))
+    ref_rng = navigation_rng(7)
+    ref = nav_init(params, ref_rng)
+    for k in range(600):
+        st = inner.state()
+        p, v = nav_step(ref, k * DT, st.position_enu_m, st.velocity_enu_mps, ref_rng, params)
+        got = fl.state()
+        assert np.array_equal(got.position_enu_m, p) and np.array_equal(got.velocity_enu_mps, v), k
+        assert got.yaw_rad == 1.0 and got.roll_rad == 0.1
+        fl.step(None)
