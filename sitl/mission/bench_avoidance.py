@@ -143,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("out/bench_avoidance"))
     ap.add_argument("--resume", action="store_true",
                     help="reuse OUT/<law>-seed<N>/summary.json of an earlier complete run (status ok, collision or degraded) of this command")
+    ap.add_argument("--budget", type=float, default=None,
+                    help="start no new mission after this many wall s; then exit 3 without a table (rerun with --resume)")
     ap.add_argument("--no-merge", action="store_true",
                     help="--docs: show only this run's scenario (default: also the other scenarios' last rows)")
     add_docs_flag(ap)
@@ -157,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
             done = a.out / f"{law}-seed{seed}" / "summary.json"
             if a.mission == "jsbsim" and a.resume and done.is_file() and json.loads(done.read_text()).get("status") in ("ok", "collision", "degraded"):
                 s = json.loads(done.read_text())       # flown by an earlier invocation (another heavy-lock hold)
+            elif a.budget is not None and time.perf_counter() - t0 > a.budget:
+                log.info("budget of %.0f s spent: %s seed %d not flown; rerun with --resume", a.budget, law, seed)
+                return 3
             elif a.mission == "jsbsim":
                 s = fly_jsbsim(scn, a.out / f"{law}-seed{seed}", a.duration)
             else:
