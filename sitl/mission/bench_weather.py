@@ -191,6 +191,25 @@ def following_lines(title: str, follow: list[dict]) -> list[str]:
     return L + [""]
 
 
+def paired_lines(follow: list[dict], a: str = "policy", b: str = "deadbeat") -> list[str]:
+    """Per condition, the paired difference ``a - b`` of the following errors over the same seeds
+    (mean, 95 % Student-t half width; a condition flown with one seed per follower: that difference)."""
+    L = [f"Paired difference `{a}` - `{b}` (same seeds; > 0: `{b}` follows closer):", "",
+         "| condition | seeds | mean difference (m) | 95 % CI (m) | per seed (m) |", "|---|---|---|---|---|"]
+    conds = list(dict.fromkeys(r["condition"] for r in follow))
+    for c in conds:
+        ra = next((r for r in follow if r["condition"] == c and r["follower"] == a), None)
+        rb = next((r for r in follow if r["condition"] == c and r["follower"] == b), None)
+        if ra is None or rb is None:
+            continue
+        n = min(len(ra["per_seed_m"]), len(rb["per_seed_m"]))
+        d = [x - y for x, y in zip(ra["per_seed_m"][:n], rb["per_seed_m"][:n])]
+        m, h = mean_ci(d)
+        ci = f"±{h:.3f}" if math.isfinite(h) else ("deterministic" if ra.get("deterministic") else "n/a (1 seed)")
+        L.append(f"| {c} | {n} | {m:+.3f} | {ci} | " + ", ".join(f"{x:+.3f}" for x in d) + " |")
+    return L + [""]
+
+
 def fix_lines(model: str, fixes: list[dict]) -> list[str]:
     """The fix-error table of one fusion model; the navigation share of the error budget is
     ``1 - CRLB^2 / (CRLB + nav)^2`` (bound) and ``1 - RMSE(0)^2 / RMSE^2`` (measured)."""
@@ -204,7 +223,7 @@ def fix_lines(model: str, fixes: list[dict]) -> list[str]:
         nb = 1.0 - (r["crlb_m"] / r["crlb_nav_m"]) ** 2 if r["crlb_nav_m"] > 0 else float("nan")
         nm = 1.0 - (r0 / r["rmse_m"]) ** 2 if r["rmse_m"] > 0 and math.isfinite(r0) else float("nan")
         L.append(f"| {r['nav_sigma_m']:g} | {r['fixes']} | {r['rmse_m']:.3f} | {r['rmse_lo_m']:.3f}-{r['rmse_hi_m']:.3f} | "
-                 f"{r['crlb_m']:.3f} | {r['crlb_nav_m']:.3f} | {100 * nb:.1f} % | {100 * nm:.1f} % | "
+                 f"{r['crlb_m']:.3f} | {r['crlb_nav_m']:.3f} | {100 * nb:.2f} % | {100 * nm:.2f} % | "
                  f"{r['nav_range_sigma_m']:.3f} | {r['range_sigma_m']:.3f} |")
     return L + [""]
 
@@ -261,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "the others are taken from --cache)")
     ap.add_argument("--cache", type=Path, default=None, help="JSON cache of per-seed results (shared by parallel runs)")
     ap.add_argument("--out", type=Path, default=Path("out/bench_weather"), help="--mission jsbsim run folders")
+    ap.add_argument("--note", default="", help="a paragraph printed under the following table (e.g. the loads of "
+                    "the holds that flew the cached runs)")
     ap.add_argument("--no-fixes", action="store_true", help="skip the fix-error table")
     ap.add_argument("--docs", action="store_true", help=f"write {DOCS_PAGE.relative_to(DOCS_PAGE.parents[2])} and the plot")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
@@ -302,6 +323,10 @@ def _main(argv) -> int:
             fixes[model] = _load_cache(args.cache).get(fkey) or fix_table(sc, trials=args.trials)
             _save_cache(args.cache, fkey, fixes[model])
     lines = following_lines(title, follow)
+    if {"policy", "deadbeat"} <= set(followers):
+        lines += paired_lines(follow)
+    if args.note:
+        lines += [args.note, ""]
     for model, fx in fixes.items():
         lines += fix_lines(model, fx)
     text = "\n".join(lines)

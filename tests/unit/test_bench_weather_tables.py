@@ -55,7 +55,7 @@ def test_fix_lines_state_the_navigation_share():
           dict(nav_sigma_m=1.0, fixes=10, trials=10, rmse_m=1.0, rmse_lo_m=0.9, rmse_hi_m=1.1, crlb_m=0.1,
                crlb_nav_m=0.2, nav_range_sigma_m=1.0, range_sigma_m=0.003)]
     text = "\n".join(fix_lines("absolute", fx))
-    assert "| 1 | 10 | 1.000 | 0.900-1.100 | 0.100 | 0.200 | 75.0 % | 99.0 % |" in text
+    assert "| 1 | 10 | 1.000 | 0.900-1.100 | 0.100 | 0.200 | 75.00 % | 99.00 % |" in text
     assert "deterministic" in "\n".join(following_lines("t", [dict(condition="calm", follower="f", mean_m=1.0,
                                                                      ci95_m=float("nan"), per_seed_m=[1.0],
                                                                      deterministic=True)]))
@@ -72,3 +72,11 @@ def test_avoidance_page_keeps_the_other_scenarios_rows(tmp_path, monkeypatch):
     assert "| envelope | s1 | 5.50 |" in page and "| paper | s1 | 0.22 |" in page and "0/1 | 1/1 |" in page
     assert "(an earlier run, merged)" in page.split("### Scenario `fixedwing`")[1]
     assert json.loads((tmp_path / "fixedwing.json").read_text())["command"] == "cmd a"
+
+
+def test_paired_lines_difference_per_seed():
+    from sitl.mission.bench_weather import paired_lines
+    follow = [dict(condition="c", follower="policy", per_seed_m=[3.0, 3.2, 3.4], deterministic=False),
+              dict(condition="c", follower="deadbeat", per_seed_m=[2.9, 3.0, 3.3], deterministic=False)]
+    text = "\n".join(paired_lines(follow))
+    assert "| c | 3 | +0.133 | ±0.143 | +0.100, +0.200, +0.100 |" in text
