@@ -242,8 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--uavs", type=int, default=None, help="fly the first N UAVs of the scenario (more: copies further back)")
     ap.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     ap.add_argument("--follower", choices=("policy", "deadbeat"), default=None,
-                    help="override the scenario's path follower: the AWPF policy (fixedwing default) or the "
-                         "analytic law (u_ie(t+L) - u)/L")
+                    help="override the scenario's path follower: the AWPF policy or the analytic law "
+                         "(u_ie(t+L) - u)/L (fixedwing default)")
     ap.add_argument("--mission", default=None, help="mission name in the key expressions (default: run id)")
     ap.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
     ap.add_argument("--listen", action="append", default=[],

@@ -93,7 +93,9 @@ def test_mission_follower_uses_the_numpy_backend_by_default():
     from sitl.mission.runner import make_follower
 
     scn = load_scenario("fixedwing")
-    assert scn.follower.kind == "policy" and scn.follower.backend == "numpy"
+    # the default follower is the analytic law since issue 15 item 4; `--follower policy` flies the actor
+    assert scn.follower.kind == "deadbeat" and scn.follower.backend == "numpy"
+    scn = scn.replace(follower=dataclasses.replace(scn.follower, kind="policy"))
     f_np = make_follower(scn)
     f_t = make_follower(scn.replace(follower=dataclasses.replace(scn.follower, backend="torch")))
     rng = np.random.default_rng(5)

@@ -15,8 +15,10 @@ ROOT = Path(__file__).resolve().parents[2]
 _PROBE = """
 import sys
 import companion.companion_proc, companion.muav, companion.pipeline.followers
+import dataclasses
 from companion.scenario import load_scenario
 scn = load_scenario('fixedwing')
+scn = scn.replace(follower=dataclasses.replace(scn.follower, kind='policy'))   # the default is deadbeat (issue 15)
 companion.pipeline.followers.make_follower(scn)        # the policy follower: numpy export
 bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'gymnasium'))
 print('BAD', bad)
