@@ -282,6 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, default=Path("out/bench_weather"), help="--mission jsbsim run folders")
     ap.add_argument("--note", default="", help="a paragraph printed under the following table (e.g. the loads of "
                     "the holds that flew the cached runs)")
+    ap.add_argument("--note-file", type=Path, default=None, help="the same paragraph read from a file (what a "
+                    "--docs page names in its regenerate line: a long --note does not fit one)")
     ap.add_argument("--no-fixes", action="store_true", help="skip the fix-error table")
     ap.add_argument("--docs", action="store_true", help=f"write {DOCS_PAGE.relative_to(DOCS_PAGE.parents[2])} and the plot")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
@@ -325,8 +327,9 @@ def _main(argv) -> int:
     lines = following_lines(title, follow)
     if {"policy", "deadbeat"} <= set(followers):
         lines += paired_lines(follow)
-    if args.note:
-        lines += [args.note, ""]
+    note = args.note_file.read_text().strip() if args.note_file is not None else args.note
+    if note:
+        lines += [note, ""]
     for model, fx in fixes.items():
         lines += fix_lines(model, fx)
     text = "\n".join(lines)
