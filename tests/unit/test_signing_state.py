@@ -68,4 +68,29 @@ def test_maybe_save_is_rate_limited(tmp_path):
     assert sf.saves == 0 and not sf.path.exists()
     sf.every_s = 0.0
     sf.maybe_save(gate)
+    assert sf.flush(10.0)
     assert sf.saves == 1 and sf.load().timestamp == T0
+
+
+def test_maybe_save_writes_in_the_background_and_exit_save_is_last(tmp_path, monkeypatch):
+    """The loop thread only queues a snapshot; the fsync runs on the writer thread; the exit save
+    writes the newest state after any queued one (never an older snapshot over it)."""
+    import threading
+
+    gate = SignatureGate(generate_key(), T0)
+    sf = SigningStateFile(tmp_path / "s.state", every_s=0.0)
+    fsync_threads = []
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (fsync_threads.append(threading.current_thread().name),
+                                                 real_fsync(fd))[1])
+    sf.maybe_save(gate)
+    assert sf.flush(10.0) and fsync_threads == ["signing-state"]
+    for i in range(50):
+        gate.timestamp = T0 + i
+        sf.maybe_save(gate)
+    gate.timestamp = T0 + 1000
+    sf.save(gate)                                                    # exit save: synchronous, on this thread
+    assert fsync_threads[-1] == threading.current_thread().name
+    assert sf.load().timestamp == T0 + 1000 and not list(tmp_path.glob(".*.tmp"))
+    sf.maybe_save(gate)                                              # after the exit save: nothing queued
+    assert sf.load().timestamp == T0 + 1000
