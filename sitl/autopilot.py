@@ -79,6 +79,11 @@ RATE_LIMIT_BURST: float = 200.0
 RATE_LIMIT_MAX_SOURCES: int = 64
 #: Largest UDP datagram read.
 MAX_DATAGRAM: int = 65535
+#: Largest datagram decoded, bytes (14 max-size signed MAVLink 2 frames of 280 bytes = 3920; MAVLink
+#: senders, this SITL and the companion included, batch below a 1500-byte MTU). A bigger one is read
+#: and dropped undecoded (``rx_oversize_dropped``): decoding 60 kB of random bytes took 25-55 ms,
+#: which a 1 % share of such datagrams turned into 100-175 ms stalls of the loop (issue 13 fuzz).
+MAX_DECODE_BYTES: int = 4096
 #: Replies sent to every peer, not only to the one that asked.
 BROADCAST_REPLIES: frozenset[str] = frozenset({"STATUSTEXT", "PARAM_VALUE"})
 
@@ -170,6 +175,8 @@ class AutopilotProcess:
         #: validation accounting, scripts/fuzz_links.py: rx_dgrams == datagrams sent to us)
         self.rx_dgrams = 0
         self.rx_dgrams_no_msg = 0
+        #: datagrams over MAX_DECODE_BYTES, dropped undecoded (also in rx_dgrams_no_msg)
+        self.rx_oversize_dropped = 0
         self.wall_start = time.monotonic()
         self.last_grant_wall = self.wall_start
         self.exit_reason = "stopped"
@@ -234,7 +241,7 @@ class AutopilotProcess:
         t_end = time.monotonic() + DRAIN_BUDGET_S if limited else math.inf  # applies (deterministic)
         decoded = 0
         for i in range(MAX_DRAIN):
-            if limited and i and (i & 15) == 0 and time.monotonic() > t_end:
+            if limited and i and time.monotonic() > t_end:
                 self.drain_budget_hits += 1
                 return
             try:
@@ -245,6 +252,11 @@ class AutopilotProcess:
                 self.send_errors += 1
                 continue
             if limited and not self.rate_limiter.admit(addr, time.monotonic()):
+                continue
+            if len(data) > MAX_DECODE_BYTES:
+                self.rx_oversize_dropped += 1
+                self.rx_dgrams += 1
+                self.rx_dgrams_no_msg += 1
                 continue
             decoded += 1
             if decoded > self.max_decoded_per_drain:
@@ -398,6 +410,7 @@ class AutopilotProcess:
             "send_errors": self.send_errors,
             "rx_dgrams": self.rx_dgrams,
             "rx_dgrams_no_msg": self.rx_dgrams_no_msg,
+            "rx_oversize_dropped": self.rx_oversize_dropped,
             "realtime_lagged_steps": self.clock.lagged_steps if self.clock is not None else 0,
             "lockstep_grants": self.tracker.grants,
             "lockstep_duplicates": self.tracker.duplicates,

@@ -92,6 +92,7 @@ class LivenessProbe(threading.Thread):
         self._stop_ev = threading.Event()
 
     def stop(self) -> None:
+        """Stop after the question in flight (answered or given up: at most ``give_up_s``)."""
         self._stop_ev.set()
         self.join(self.give_up_s + 5.0)
 
@@ -126,14 +127,24 @@ class TimesyncAsker:
         self.mav.signing.sign_outgoing = True
         self.mav.signing.link_id = 1
         self.mav.signing.timestamp = signing_timestamp(time.time())
-        self.parser = mavlink.MAVLink(None)
         self.token = 1000
         self.signed_sent = 0
+        #: one question at a time: the probe thread and the post-flood question share the socket
+        #: (two readers would each swallow the other's answers)
+        self._lock = threading.Lock()
 
     def ask(self, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        if not self._lock.acquire(timeout=timeout_s):
+            return False
+        try:
+            return self._ask(end)
+        finally:
+            self._lock.release()
+
+    def _ask(self, end: float) -> bool:
         self.token += 1
         want = self.token
-        end = time.monotonic() + timeout_s
         next_send = 0.0
         while True:
             now = time.monotonic()
@@ -151,8 +162,11 @@ class TimesyncAsker:
                 data = self.sock.recv(65535)
             except (socket.timeout, BlockingIOError):
                 continue
+            # a fresh parser per datagram: the SITL routes other peers' frames to us (issue 12), the
+            # fuzz's among them; a frame with a lying length byte must not swallow the next datagram
+            # (the answer) into a long-lived parser's buffer
             try:
-                msgs = self.parser.parse_buffer(data) or []
+                msgs = mavlink.MAVLink(None).parse_buffer(data) or []
             except Exception:
                 continue
             if any(m.get_type() == "TIMESYNC" and m.tc1 != 0 and m.ts1 == want for m in msgs):
@@ -182,7 +196,7 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
                        extra_args=["--armed", "--mode", "GUIDED", "--signing-key", str(kfile)]).start()
     socks = []
     asker = probe = None
-    sent, t_send, answered_after = 0, 0.0, False
+    sent, t_send, answered_after, answered_after_s = 0, 0.0, False, None
     try:
         asker = TimesyncAsker(("127.0.0.1", proc.port), key)
         if not asker.ask(120.0):                           # up and answering before the fuzz starts
@@ -212,7 +226,9 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
         t_send = time.monotonic() - t0
         time.sleep(1.0)                                   # the last datagrams drained, probes answered
         probe.stop()
+        t_after = time.monotonic()
         answered_after = asker.ask(120.0)                 # still answering after the flood (liveness)
+        answered_after_s = time.monotonic() - t_after
     finally:
         if probe is not None and probe.is_alive():
             probe.stop()
@@ -231,6 +247,7 @@ def fuzz_sitl_live(n: int, seed: int = 0, *, model: str = "kinematic", rate_hz: 
               "signing": {k: c.get(k) for k in ("sig_ok", "sig_bad", "sig_replay", "unsig_rej", "unsig_ok")},
               "mode": st.get("mode"), "armed": st.get("armed"), "drain_budget_hits": st.get("drain_budget_hits"),
               "realtime_lagged_steps": st.get("realtime_lagged_steps"), "answered_after": answered_after,
+              "answered_after_s": answered_after_s,
               "probe_error": repr(probe.error)
               if probe is not None and probe.error else None, "send_wall_s": t_send}
     proc.cleanup()

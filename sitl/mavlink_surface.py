@@ -261,6 +261,15 @@ def _text(value) -> str:
     return str(value).split("\x00", 1)[0]
 
 
+def _next_marker(data: bytes, start: int, n: int) -> int:
+    """Index of the first MAVLink v1 / v2 start marker at or after ``start`` (``n`` if none); C-speed
+    ``find`` instead of a Python byte loop (60 kB of fuzz garbage)."""
+    a = data.find(mavlink.PROTOCOL_MARKER_V2, start)
+    b = data.find(mavlink.PROTOCOL_MARKER_V1, start)
+    a, b = (n if a < 0 else a), (n if b < 0 else b)
+    return min(a, b)
+
+
 class FrameDecoder:
     """Split one UDP datagram into MAVLink v1/v2 frames and decode them.
 
@@ -318,9 +327,7 @@ class FrameDecoder:
                 length = data[i + 1] + mavlink.HEADER_LEN_V1 + 2
             else:
                 # garbage: skip to the next possible start marker
-                j = i + 1
-                while j < n and data[j] not in (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2):
-                    j += 1
+                j = _next_marker(data, i + 1, n)
                 self.counters["bad_frames"] += 1
                 bad = True
                 i = j

@@ -16,8 +16,6 @@ pytestmark = pytest.mark.sitl
 N = 2000
 
 
-@pytest.mark.xfail(strict=False, reason="session 4, load 36-110 on 2 cores: the probe's question after the flood "
-                   "went unanswered for 120 s although the SITL stayed up (exit 0); not diagnosed before the deadline")
 def test_signed_sitl_mavlink_fuzz_with_liveness_probe():
     r = fuzz_sitl_live(N, seed=7, rate_hz=250.0, baseline_s=2.0, give_up_s=10.0)
     print(format_live_table([r]), r.detail)
