@@ -141,18 +141,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from-results", action="store_true",
                     help="fly nothing: tabulate the pairs already in OUT/results.json (a run cut short); the "
                          "page names the command without this flag")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the pairs already in OUT/results.json and fly only the missing ones up to "
+                         "--pairs (split a long benchmark over several runs); the page names the command "
+                         "without this flag")
     add_docs_flag(ap)
     a = ap.parse_args(argv)
     if a.pairs < 1:
         ap.error("--pairs: must be >= 1")
     a.out.mkdir(parents=True, exist_ok=True)
-    rows = json.loads((a.out / "results.json").read_text()) if a.from_results else []
-    for i in range(0 if a.from_results else a.pairs):
+    have = (a.from_results or a.resume) and (a.out / "results.json").exists()
+    rows = json.loads((a.out / "results.json").read_text()) if have else []
+    for i in range(a.pairs if a.from_results else len(rows), a.pairs):
         rows.append(fly_pair(i, a.out, scenario=a.scenario, duration_s=a.duration, seed=a.seed, uavs=a.uavs))
         (a.out / "results.json").write_text(json.dumps(rows, indent=1, default=float))
         print(table(rows).splitlines()[2 + i], flush=True)
-    if a.from_results:
-        argv = [x for x in (sys.argv[1:] if argv is None else argv) if x != "--from-results"]
+    if a.from_results or a.resume:
+        argv = [x for x in (sys.argv[1:] if argv is None else argv) if x not in ("--from-results", "--resume")]
     text = table(rows)
     print(text)
     if a.docs:

@@ -23,6 +23,7 @@ from types import SimpleNamespace
 from companion.recorder import DiskFull, atomic_write_text
 from companion.scenario import prepare_scenario
 from sitl.mission.mesh_record import write_run
+from sitl.mission.status import exit_code
 
 #: what a run writes into its folder (``--overwrite`` removes exactly these)
 RUN_FILE_PATTERNS: tuple[str, ...] = ("*.npz", "*.json", "*.jsonl", "*.tlog", ".*.tmp", ".reserve")
@@ -124,8 +125,10 @@ def remerge(run_dir: Path, *, plots: bool = False) -> dict:
 
 
 def merge_main(argv: list[str]) -> int:
-    """``skyweave mission merge RUN [--plots]``: exit 0 when the merged status is ``ok``, 1 otherwise,
-    2 with a one-line error when RUN is not a run folder or the disk is full."""
+    """``skyweave mission merge RUN [--plots]``: exits with the merged status's code, as ``mission run``
+    does (:func:`sitl.mission.status.exit_code`: 0 ok, 1 failed, 3 collision, 4 uav-lost, 5
+    ground-impact, 6 degraded, 130 interrupted), 2 with a one-line error when RUN is not a run folder
+    or the disk is full."""
     ap = argparse.ArgumentParser(prog="skyweave mission merge", description=merge_main.__doc__.split("\n")[0])
     ap.add_argument("run", type=Path, help="a run folder of `skyweave mission run`")
     ap.add_argument("--plots", action="store_true", help="also draw plots/*.png")
@@ -139,4 +142,4 @@ def merge_main(argv: list[str]) -> int:
         print(f"error: RUN: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({k: s.get(k) for k in ("status", "run_dir", "parts", "partial", "cycles")}, indent=1))
-    return 0 if s.get("status") == "ok" else 1
+    return exit_code(s.get("status"))

@@ -20,7 +20,9 @@ code  status
 1     failed: <reason>
 2     usage error (bad flag or scenario; nothing started)
 3     collision (a UAV within obstacle radius + half span)
-4     uav-lost (a companion or autopilot process was lost)
+4     uav-lost (a companion or autopilot process was lost, or a UAV left the formation for good:
+      its companion's authority ended ``released`` - disarmed, a pilot / GCS mode change,
+      a disengage - and was not engaged again by the end; :func:`released_uavs`)
 5     ground-impact (a UAV below GROUND_IMPACT_AGL_M)
 6     degraded (a failsafe fired although no fault was injected)
 130   interrupted (Ctrl-C / SIGTERM)
@@ -52,6 +54,21 @@ def failsafe_counts(events: list[dict]) -> dict[str, int]:
         if k in FAILSAFE_ONSET_KINDS:
             out[k] = out.get(k, 0) + 1
     return dict(sorted(out.items()))
+
+
+def released_uavs(events: list[dict]) -> dict[int, str]:
+    """``{uav id: cause}`` of the UAVs whose companion's LAST authority transition (events of kind
+    ``authority``: ``uav_id``, ``to``, ``cause``, ``time_s``) went to ``released``: the UAV left the
+    formation and was not engaged again before the end (disarmed, a pilot or GCS mode change, a
+    disengage, an engage that timed out). The MUAV flies the formation without it (issue 12), so the
+    mission did not fly as planned: :func:`final_status` counts it as lost (issue 13 item 2: "the
+    MUAV treats that UAV as lost"; a disarmed UAV gliding down without reaching the ground before
+    the end used to end ``ok``). Pure."""
+    last: dict[int, dict] = {}
+    for e in sorted((e for e in events if e.get("kind") == "authority" and "uav_id" in e),
+                    key=lambda e: e.get("time_s", 0.0)):
+        last[int(e["uav_id"])] = e
+    return {u: str(e.get("cause", "")) for u, e in sorted(last.items()) if e.get("to") == "released"}
 
 
 def final_status(launcher_status: str | None, events: list[dict], lost_uavs, faults_injected: int = 0) -> str:

@@ -24,7 +24,7 @@ from sitl import referee
 from sitl.mission.metrics import record_motion
 from sitl.mission.record import MissionRecord
 from sitl.mission.schema import RUN_FORMAT, Run, jsonable, run_from_record
-from sitl.mission.status import failsafe_counts, final_status
+from sitl.mission.status import failsafe_counts, final_status, released_uavs
 
 #: following phase: from the first cycle where every present UAV is within this of its VFT (the paper's 3 m).
 FOLLOWING_THRESHOLD_M: float = 3.0
@@ -59,7 +59,10 @@ class MissionSummary:
     following_error_p95_m: float | None
     following_error_max_all_m: float | None
     events: list                              #: vfeo / avoidance events with eps_P before and after
+    #: lost processes (launcher) and UAVs released for good (sitl.mission.status.released_uavs)
     lost_uavs: list = field(default_factory=list)
+    #: str(uav id) -> cause of the UAVs whose authority ended released (counted in lost_uavs)
+    released_uavs: dict = field(default_factory=dict)
     presence_events: list = field(default_factory=list)
     startup_s: float | None = None
     fly_wall_s: float | None = None
@@ -174,7 +177,9 @@ def summarize(run, scn=None) -> MissionSummary:
     mesh = meta.get("mesh", {})
     faults = fault_counts(meta.get("faults", []))
     fsc = failsafe_counts(run.events)
-    status = final_status(info.get("status"), [*run.events, *collisions], info.get("lost_uavs", []),
+    released = released_uavs(run.events)
+    lost = sorted({int(u) for u in info.get("lost_uavs", [])} | set(released))
+    status = final_status(info.get("status"), [*run.events, *collisions], lost,
                           faults_injected=sum(faults.values()))
     return MissionSummary(
         status=status,
@@ -188,7 +193,8 @@ def summarize(run, scn=None) -> MissionSummary:
         following_error_mean_m=float(np.mean(vals)) if vals.size else None,
         following_error_p95_m=float(np.percentile(vals, 95)) if vals.size else None,
         following_error_max_all_m=float(np.nanmax(fe)) if np.isfinite(fe).any() else None,
-        events=_plan_events(run, period), lost_uavs=info.get("lost_uavs", []),
+        events=_plan_events(run, period), lost_uavs=lost,
+        released_uavs={str(u): c for u, c in released.items()},
         presence_events=info.get("presence_events", []), startup_s=info.get("startup_s"),
         fly_wall_s=info.get("fly_wall_s"), real_time_factor=info.get("real_time_factor"),
         late_cycles=info.get("late_cycles"), wall_s=info.get("wall_s"), kill=info.get("kill"),

@@ -37,7 +37,8 @@ ATTACK_ROWS: dict[str, list[str]] = {
         f"{_AS}::test_row01_unsigned_disarm_and_rtl_mid_mission_are_refused",
         "tests/integration/test_sitl_signing.py::test_unsigned_and_wrong_key_rejected_valid_accepted"],
     "1b unsigned disarm with --no-signing": [
-        f"{_AS}::test_row01b_no_signing_disarm_is_detected_and_reported_as_ground_impact"],
+        f"{_AS}::test_row01b_no_signing_disarm_is_detected_and_reported_as_ground_impact",
+        f"{_AS}::test_row01c_no_signing_disarm_gliding_at_the_end_is_reported_uav_lost"],
     "2 Zenoh injection (loopback warning; off-loopback --secure forced)": [
         f"{_AS}::test_row02_loopback_warns_and_off_loopback_default_refuses_an_outsider",
         "tests/integration/test_mesh_security.py::test_running_secure_mission_ignores_an_insider_and_flies_as_without_security"],
@@ -232,6 +233,26 @@ def test_row01b_no_signing_disarm_is_detected_and_reported_as_ground_impact(tmp_
     log = (out / "logs" / "companion1.log").read_text()
     assert "released: disarmed" in log and "Traceback" not in log
     assert (rc, s["status"]) == (5, "ground-impact"), (rc, s["status"], err[-2000:])
+
+
+@pytest.mark.sitl
+def test_row01c_no_signing_disarm_gliding_at_the_end_is_reported_uav_lost(tmp_path):
+    """Row 1b cut short: the same unsigned forced disarm with ``--no-signing``, but a 25 s mission,
+    so UAV 1 is still gliding (about 100 m -> 80 m) when the mission ends. Before: ``ok``, exit 0
+    (nothing hit the ground). Now the UAV whose authority ended ``released`` counts as lost:
+    ``uav-lost``, exit 4, ``released_uavs`` = {"1": "disarmed"}, and UAV 2 is not lost."""
+    out = tmp_path / "run"
+    proc = _launch(out, "--no-signing", duration=25.0)
+    _wait_rows(proc, out, 10)
+    port, sysid = _sitl_port(out, 1)
+    _send_disarm_and_rtl(port, sysid)
+    rc, err = _finish(proc)
+    s = json.loads((out / "summary.json").read_text())
+    st = json.loads((out / "logs" / "sitl1.json").read_text())
+    assert st["armed"] is False, st["armed"]
+    assert not [e for e in s.get("collisions", []) if e.get("kind") == "ground-impact"]
+    assert (rc, s["status"]) == (4, "uav-lost"), (rc, s["status"], err[-2000:])
+    assert s["lost_uavs"] == [1] and s["released_uavs"] == {"1": "disarmed"}, (s["lost_uavs"], s["released_uavs"])
 
 
 # ============================================================================ row 2

@@ -185,3 +185,9 @@ def test_signing_docs_flag(pages, tmp_path, monkeypatch):
     assert "| 1 | on/off | yes (dddddddddddddddd) |" in text and "2 of 2 identical" in text
     assert _command(pages("signing")) == ".venv/bin/python scripts/bench_signing.py --pairs 2 --out " \
         f"{tmp_path / 'o'} --docs"
+    # --resume keeps the pairs flown and flies only the missing ones (a benchmark split over lock holds)
+    flown = []
+    monkeypatch.setattr(bench_signing, "fly_pair", lambda i, out, **kw: flown.append(i) or fake_pair(i, out))
+    assert bench_signing.main(["--pairs", "3", "--out", str(tmp_path / "o"), "--resume", "--docs"]) == 0
+    assert flown == [2] and "3 of 3 identical" in pages("signing").read_text()
+    assert "--resume" not in _command(pages("signing"))
