@@ -434,6 +434,8 @@ def main(argv: list[str] | None = None) -> int:
                          "liveness probe (default %(default)s)")
     ap.add_argument("--live-rate", type=float, default=250.0,
                     help="datagrams/s of the two live targets (default %(default)s)")
+    ap.add_argument("--mission-baseline", action="store_true",
+                    help="also fly the same mission with no fuzz first: the CycleProbe's control (probe alone)")
     ap.add_argument("--uavs", type=int, default=2, help="UAVs of the fuzzed mission (default %(default)s)")
     ap.add_argument("--duration", type=float, default=400.0,
                     help="simulated seconds of the fuzzed mission: it must outlast the fuzz (default %(default)s)")
@@ -466,6 +468,11 @@ def main(argv: list[str] | None = None) -> int:
         r = fuzz_sitl(a.mavlink, a.seed, model=a.model, progress=not a.quiet)
         rows.append(r)
         diag["mavlink"] = r.detail
+    if a.mission_baseline:
+        _, d0 = fuzz_mission(0, a.seed, uavs=a.uavs, duration_s=a.duration, out=a.out / "mission-baseline",
+                             progress=not a.quiet, link_frames=0)
+        diag["zenoh_baseline"] = {"cycle_probe": d0.get("cycle_probe"), "status": d0.get("status"),
+                                  "wall_s": d0.get("wall_s")}
     if a.zenoh or a.link:
         mr, d = fuzz_mission(a.zenoh, a.seed, uavs=a.uavs, duration_s=a.duration, out=a.out / "mission",
                              progress=not a.quiet, link_frames=a.link)
@@ -483,6 +490,11 @@ def main(argv: list[str] | None = None) -> int:
         f"lockstep cycle, an independent session): {cp['cycles']} cycles, median {cp['rtt_median_ms']:.1f} ms, "
         f"p99 {cp['rtt_p99_ms']:.1f} ms, max {cp['rtt_max_ms']:.1f} ms, {cp['stalls']} round trips > 100 ms; "
         f"largest gap between TICKs {cp['tick_gap_max_ms']:.1f} ms.")
+    b = (diag.get("zenoh_baseline") or {}).get("cycle_probe")
+    if probe_line and b:
+        probe_line += (f" Control, the same mission with no fuzz: {b['cycles']} cycles, median "
+                       f"{b['rtt_median_ms']:.1f} ms, p99 {b['rtt_p99_ms']:.1f} ms, max {b['rtt_max_ms']:.1f} ms, "
+                       f"{b['stalls']} round trips > 100 ms; largest gap between TICKs {b['tick_gap_max_ms']:.1f} ms.")
     print(table)
     if live_table:
         print(live_table)
