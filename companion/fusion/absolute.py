@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.fusion.gauss_newton import gauss_newton
 from companion.fusion.obstacle import POS, VEL
 
 #: Gauss-Newton iterations of :func:`absolute_wls` (stops earlier on a relative step < 1e-10).
@@ -204,41 +205,20 @@ def absolute_wls(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate
     re-evaluated at each iterate. Returns ``(state [6], cost, covariance C [2P, 2P] at the fix)``."""
     U, Ud = sensor_pos, sensor_vel
     z = np.concatenate([ranges_m, rates_mps])
-    x = np.array(initial_state, dtype=np.float64)
-    C = absolute_covariance(x[POS], x[VEL], U, Ud, range_var_m2, rate_var_m2ps2, sensor_pos_cov)
-    W = whitening(C)
-    cost = absolute_cost(x, U, Ud, z, W)
-    for _ in range(steps):
-        H = W @ absolute_jacobian(x[POS], x[VEL], U, Ud)
-        e = W @ (z - absolute_model(x[POS], x[VEL], U, Ud))
-        F = H.T @ H
-        d = np.sqrt(np.abs(np.diag(F))) + 1e-300
-        try:
-            step = np.linalg.solve(F / np.outer(d, d), (H.T @ e) / d) / d
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(step)):
-            break
-        sn = float(np.linalg.norm(step[POS]))
-        lim = max_step_fraction * float(np.linalg.norm(x[POS] - U[0]))
-        if sn > lim > 0.0:
-            step *= lim / sn
-        t = 1.0
-        accepted = False
-        for _h in range(4):
-            xn = x + t * step
-            cn = absolute_cost(xn, U, Ud, z, W)
-            if np.isfinite(cn) and cn <= cost:
-                x, cost, accepted = xn, cn, True
-                break
-            t *= 0.5
-        if not accepted or np.linalg.norm(t * step) <= 1e-10 * (1.0 + np.linalg.norm(x)):
-            break
-        if sensor_pos_cov is not None:
-            C = absolute_covariance(x[POS], x[VEL], U, Ud, range_var_m2, rate_var_m2ps2, sensor_pos_cov)
-            W = whitening(C)
-            cost = absolute_cost(x, U, Ud, z, W)
-    return x, cost, C
+    x0 = np.array(initial_state, dtype=np.float64)
+    cur = {}
+
+    def set_whitening(y):
+        cur["C"] = absolute_covariance(y[POS], y[VEL], U, Ud, range_var_m2, rate_var_m2ps2, sensor_pos_cov)
+        cur["W"] = whitening(cur["C"])
+
+    set_whitening(x0)
+    x, cost = gauss_newton(
+        x0, lambda y: cur["W"] @ (z - absolute_model(y[POS], y[VEL], U, Ud)),
+        lambda y: cur["W"] @ absolute_jacobian(y[POS], y[VEL], U, Ud), steps, U[0],
+        max_step_fraction=max_step_fraction, step_tol=1e-10,
+        refresh=None if sensor_pos_cov is None else set_whitening)
+    return x, cost, cur["C"]
 
 
 def absolute_fix_covariance(state, sensor_pos, sensor_vel, range_var_m2, rate_var_m2ps2,

@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from companion.fusion.gauss_newton import gauss_newton
 from companion.fusion.obstacle import POS, VEL
 
 #: Posterior probability of the other mirror hypothesis above which a fix is ``ambiguous``.
@@ -95,39 +96,7 @@ def covering_covariance(covariance, difference) -> np.ndarray:
 def gn_refine(state, model: Callable, jac: Callable, z, whiten, steps: int, anchor) -> tuple[np.ndarray, float]:
     """Gauss-Newton on ``|W (z - model(x))|^2`` (``W = L^-1``, ``whiten``) from ``state`` (trust region 10 % of the range to
     ``anchor``, step halving); returns ``(state [6], whitened cost)``. Unbatched."""
-    x = np.array(state, dtype=np.float64)
-
-    def cost_of(y):
-        w = whiten @ (z - model(y))
-        return float(w @ w)
-
-    cost = cost_of(x)
-    for _ in range(steps):
-        H = whiten @ jac(x)
-        e = whiten @ (z - model(x))
-        F = H.T @ H
-        d = np.sqrt(np.abs(np.diag(F))) + 1e-300
-        try:
-            step = np.linalg.solve(F / np.outer(d, d), (H.T @ e) / d) / d
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(step)):
-            break
-        sn = float(np.linalg.norm(step[POS]))
-        lim = 0.1 * float(np.linalg.norm(x[POS] - anchor))
-        if sn > lim > 0.0:
-            step *= lim / sn
-        t = 1.0
-        for _h in range(4):
-            xn = x + t * step
-            cn = cost_of(xn)
-            if np.isfinite(cn) and cn <= cost:
-                x, cost = xn, cn
-                break
-            t *= 0.5
-        else:
-            break
-    return x, cost
+    return gauss_newton(state, lambda y: whiten @ (z - model(y)), lambda y: whiten @ jac(y), steps, anchor)
 
 
 def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z, whiten,
