@@ -1,0 +1,254 @@
+"""Record-level fusion of one cycle: :func:`fuse_reports` (both models, the mirror check, the
+status), with the report-to-array helpers. The estimators live in :mod:`companion.fusion.twls_lean`
+(TWLS, eq. 40-47), :mod:`companion.fusion.ml` and :mod:`companion.fusion.models` (absolute model)."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from companion.fusion.absolute import (MIN_SENSORS_ABSOLUTE, absolute_fix_covariance, difference_fix_covariance,
+                                       sensor_cov_array)
+from companion.fusion.ml import ml_fix
+from companion.fusion.models import (ABS_INCONSISTENT_COST, FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix,
+                                     difference_polish, difference_whitening, mirror_check, plane_frame)
+from companion.fusion.obstacle import POS, VEL
+from companion.fusion.twls_common import (DUPLICATE_TOL_M, MAX_FIM_CONDITION, MAX_RANGE_M, MIN_ELEVATION_RAD,
+                                          MIN_SENSORS_ML, MIN_SENSORS_TWLS, PLANAR_TOL)
+from companion.fusion.twls_lean import crlb_single, twls_single
+from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerReport
+
+
+# ----------------------------------------------------------------------------------------
+# record-level API
+# ----------------------------------------------------------------------------------------
+def reports_to_arrays(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
+    """Reports -> ``(ids, U [P,3], Ud [P,3], range_diff [P-1], rate_diff [P-1], range_var [P],
+    rate_var [P])`` with the reference (MUAV) first (eq. 40-41)."""
+    reps = list(reports)
+    for r in reps:
+        if not isinstance(r, RangeDopplerReport):
+            raise ValueError(f"reports must be RangeDopplerReport records, got {type(r).__name__}")
+    if not reps:
+        raise ValueError("reports is empty")
+    ids = [r.uav_id for r in reps]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"duplicate uav_id in reports: {ids}")
+    ref = ids[0] if reference_id is None else int(reference_id)
+    if ref not in ids:
+        raise ValueError(f"reference_id {ref} not among the reports' uav_ids {ids}")
+    reps.sort(key=lambda r: (r.uav_id != ref))   # stable: reference first, others in given order
+    U = np.array([r.sensor_position_enu_m for r in reps])
+    Ud = np.array([r.sensor_velocity_enu_mps for r in reps])
+    rng_m = np.array([r.range_m for r in reps])
+    rate = np.array([r.range_rate_mps for r in reps])
+    rv = np.array([r.range_var_m2 for r in reps])
+    vv = np.array([r.range_rate_var_m2ps2 for r in reps])
+    return (tuple(r.uav_id for r in reps), U, Ud, rng_m[1:] - rng_m[0], rate[1:] - rate[0], rv, vv)
+
+
+def reports_to_absolute(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
+    """Reports -> ``(ids, U [P,3], Ud [P,3], ranges [P], rates [P], range_var [P], rate_var [P])``,
+    the reference (MUAV) first, absolute ranges (m) and range rates (m/s) (absolute model)."""
+    ids, U, Ud, _, _, rv, vv = reports_to_arrays(reports, reference_id)
+    by_id = {r.uav_id: r for r in reports}
+    rng_m = np.array([by_id[i].range_m for i in ids])
+    rate = np.array([by_id[i].range_rate_mps for i in ids])
+    return ids, U, Ud, rng_m, rate, rv, vv
+
+
+def _prior_arrays(prior: ObstacleEstimate | None):
+    """``(state [6], covariance [6, 6])`` of a usable prior, else ``(None, None)``."""
+    if prior is None or not np.all(np.isfinite(prior.state)):
+        return None, None
+    cov = np.asarray(prior.covariance)
+    return prior.state, (cov if np.all(np.isfinite(cov)) else None)
+
+
+def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate | None = None, *,
+                 reference_id: int | None = None, method: str = "auto",
+                 time_s: float | None = None, model: str = "difference",
+                 sensor_pos_cov=None) -> tuple[ObstacleEstimate, FusionDiagnostics]:
+    """Fuse one cycle of range/Doppler reports into an :class:`ObstacleEstimate`.
+
+    ``model``: ``"difference"`` (the paper's eq. 40-47: TWLS on the differences against the
+    reference) or ``"absolute"`` (:mod:`companion.fusion.absolute`: the ``2P`` monostatic ranges
+    and rates, Gauss-Newton ML from a closed-form start, ``P >= 3``; ``method`` must be ``"auto"``).
+    ``method`` (difference model): ``"auto"`` (TWLS for ``P >= 5``; ML from ``prior`` for ``P = 4``;
+    ``"unobservable"`` below 4 or at ``P = 4`` without a prior), ``"twls"`` (needs
+    ``P >= 5``), ``"ml"`` (needs ``P >= 4`` and ``prior``). ``prior`` should already be
+    predicted to the reports' time (:func:`companion.fusion.obstacle.predict_estimate`);
+    its mean and covariance pick the mirror hypothesis of a nearly coplanar formation
+    (:mod:`companion.fusion.mirror`: status ``"ambiguous"`` when they cannot) and it starts the
+    ML fix. ``sensor_pos_cov``: navigation error of the UAV positions, ``None`` (default: none),
+    a scalar / ``[P]`` isotropic variance (m^2) or ``[P, 3, 3]`` covariances in the reports'
+    order; it enters the weights and the returned covariance (:func:`absolute.absolute_covariance`).
+    Valid but poor geometry never raises: it is reported through ``status="degenerate"`` and
+    the diagnostics. Returned covariance: the model's CRLB at the fix (``C + d d^T`` when ambiguous).
+    """
+    if model not in FUSION_MODELS:
+        raise ValueError(f"model must be one of {'/'.join(FUSION_MODELS)}, got {model!r}")
+    if method not in ("auto", "twls", "ml"):
+        raise ValueError(f"method must be auto/twls/ml, got {method!r}")
+    if model == "absolute" and method != "auto":
+        raise ValueError(f"method {method!r} is a difference-model method; the absolute model takes 'auto'")
+    ids, U, Ud, rdf, rrf, rv, vv = reports_to_arrays(reports, reference_id)
+    p = len(ids)
+    if sensor_pos_cov is not None and np.ndim(sensor_pos_cov) > 0:
+        order = {r.uav_id: k for k, r in enumerate(reports)}
+        sensor_pos_cov = np.asarray(sensor_pos_cov, dtype=np.float64)
+        if sensor_pos_cov.shape[:1] == (p,):
+            sensor_pos_cov = sensor_pos_cov[[order[i] for i in ids]]
+    sig = sensor_cov_array(sensor_pos_cov, p)
+    t = float(reports[0].time_s if len(reports) == 1 else sorted(r.time_s for r in reports)[len(reports) // 2]) \
+        if time_s is None else float(time_s)
+    need = {"twls": MIN_SENSORS_TWLS, "ml": MIN_SENSORS_ML}.get(method, 0)
+    if p < need:
+        raise ValueError(f"method {method!r} needs at least {need} UAVs, got {p}")
+    if method == "ml" and prior is None:
+        raise ValueError("method 'ml' needs a prior (predicted obstacle state) to start from")
+    if p >= 2:
+        diff = U[:, None, :] - U[None, :, :]
+        dist = np.sqrt((diff * diff).sum(-1)) + np.eye(p) * 1e300
+        if dist.min() < DUPLICATE_TOL_M:
+            raise ValueError("duplicate UAV positions: two sensors closer than "
+                             f"{DUPLICATE_TOL_M} m make the differences degenerate")
+    use = method
+    if model == "absolute":
+        use = "absolute" if p >= MIN_SENSORS_ABSOLUTE else "none"
+    elif method == "auto":
+        if p >= MIN_SENSORS_TWLS:
+            use = "twls"
+        elif p >= MIN_SENSORS_ML and prior is not None:
+            use = "ml"
+        else:
+            use = "none"
+    if use == "none":
+        if prior is not None:
+            pos, vel, cov = prior.position_enu_m, prior.velocity_enu_mps, prior.covariance
+        else:
+            pos, vel, cov = np.zeros(3), np.zeros(3), np.where(np.eye(6, dtype=bool), np.inf, 0.0)
+        est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
+                               status="unobservable", method="none", n_sensors=p)
+        need_txt = (f"{MIN_SENSORS_ABSOLUTE} for the absolute model" if model == "absolute" else
+                    f"{MIN_SENSORS_TWLS} for TWLS, {MIN_SENSORS_ML} with a prior for ML")
+        diag = FusionDiagnostics(method="none", n_sensors=p, status="unobservable", model=model,
+                                 reason=f"{p} UAVs (need {need_txt})")
+        return est, diag
+    prior_state, prior_cov = _prior_arrays(prior)
+    flags = {}
+    chol = z = None
+    iters = 0
+    converged = True
+    if use == "absolute":
+        _, _, _, rng_m, rate, _, _ = reports_to_absolute(reports, reference_id)
+        z = np.concatenate([rng_m, rate])
+        with np.errstate(all="ignore"):
+            try:
+                fx = absolute_fix(U, Ud, rng_m, rate, rv, vv, prior_state, sig)
+            except np.linalg.LinAlgError:
+                fx = None
+        if fx is None:
+            pos, vel, frame, flat = np.full(3, np.nan), np.full(3, np.nan), np.eye(3), 0.0
+        else:
+            pos, vel, chol, frame, flat = fx["state"][POS], fx["state"][VEL], fx["whiten"], fx["frame"], fx["flatness"]
+            converged = bool(fx["cost"] <= ABS_INCONSISTENT_COST)
+        flags = dict(planar=bool(flat < PLANAR_TOL), flatness=float(flat))
+        mname = "absolute"
+    elif use == "twls":
+        prior_pos = None if prior is None else prior.position_enu_m
+        with np.errstate(all="ignore"):
+            try:
+                flags = twls_single(U, Ud, rdf, rrf, rv, vv, prior_pos)
+            except np.linalg.LinAlgError:
+                flags = dict(position=np.full(3, np.nan), velocity=np.full(3, np.nan), planar=False,
+                             stage1_condition=float("inf"))
+        pos, vel = flags.pop("position"), flags.pop("velocity")
+        mname = "twls-planar" if flags["planar"] else "twls-full"
+    else:
+        with np.errstate(all="ignore"):
+            state, iters, converged, _ = ml_fix(U, Ud, rdf, rrf, rv, vv, prior.state, validate=False)
+        pos, vel = state[POS], state[VEL]
+        mname = "ml"
+    if use != "absolute" and sig is not None and np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)):
+        with np.errstate(all="ignore"):
+            try:
+                st, _, chol = difference_polish(np.concatenate([pos, vel]), U, Ud, rdf, rrf, rv, vv, sig)
+                pos, vel = st[POS], st[VEL]
+            except np.linalg.LinAlgError:
+                chol = None
+    finite = bool(np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+                  and np.linalg.norm(pos - U[0]) < MAX_RANGE_M)
+    if not finite:            # rank loss produced no usable fix: keep the prior (or the origin)
+        pos = prior.position_enu_m if prior is not None else U[0].copy()
+        vel = prior.velocity_enu_mps if prior is not None else Ud[0].copy()
+    with np.errstate(all="ignore"):
+        try:
+            if use == "absolute" and finite:
+                cov, cond = fx["covariance"], fx["condition"]
+            elif use == "absolute":
+                cov, cond = absolute_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
+            elif sig is not None:
+                cov, cond = difference_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
+            else:
+                cov, cond = crlb_single(pos, vel, U, Ud, rv, vv)
+        except np.linalg.LinAlgError:
+            cov, cond = np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
+    elev = flags.get("elevation_rad")
+    if use == "absolute" or elev is None:
+        frame = plane_frame(U)[0] if use != "absolute" or fx is None else frame
+        rel = pos - U[0]
+        rn = float(np.linalg.norm(rel))
+        elev = float(np.arcsin(min(abs(float(frame[2] @ rel)) / rn, 1.0))) if rn > 0 else 0.0
+        flags["elevation_rad"] = elev
+    degenerate = (not finite or cond > MAX_FIM_CONDITION or not np.all(np.isfinite(cov)) or not converged
+                  or flags.get("radicand_clamped", False)
+                  or (flags.get("planar", False) and flags["elevation_rad"] < MIN_ELEVATION_RAD))
+    # mirror hypotheses of a nearly coplanar formation (both models)
+    mirror = None
+    flat = flags.get("flatness", float("nan"))
+    if finite and not degenerate and p >= 3 and np.isfinite(flat) and flat < MIRROR_CHECK_FLATNESS:
+        with np.errstate(all="ignore"):
+            try:
+                if use != "absolute":
+                    z = np.concatenate([rdf, rrf])
+                    if chol is None:
+                        chol = difference_whitening(U, Ud, rv, vv)
+                    frame = plane_frame(U)[0]
+                mirror = mirror_check("absolute" if use == "absolute" else "difference",
+                                      np.concatenate([pos, vel]), cov, U, Ud, z, chol, rv, vv, sig, frame,
+                                      prior_state, prior_cov)
+            except np.linalg.LinAlgError:
+                mirror = None
+        if mirror is not None:
+            pos, vel, cov = mirror.state[POS], mirror.state[VEL], mirror.covariance
+    reasons = []
+    if not finite:
+        reasons.append("no finite fix (rank loss); position/velocity are the prior's")
+    if cond > MAX_FIM_CONDITION:
+        reasons.append(f"FIM condition {cond:.3g} > {MAX_FIM_CONDITION:.0e}")
+    if flags.get("radicand_clamped"):
+        reasons.append("out-of-plane radicand < 0 (obstacle in the sensor plane)")
+    if flags.get("planar") and flags["elevation_rad"] < MIN_ELEVATION_RAD:
+        reasons.append("obstacle within %.1f deg of the sensor plane" % np.rad2deg(MIN_ELEVATION_RAD))
+    if not converged:
+        reasons.append("ML did not converge" if use != "absolute" else
+                       f"ML cost above {ABS_INCONSISTENT_COST:.0e} (inconsistent with the reported variances)")
+    if mirror is not None and mirror.ambiguous:
+        reasons.append("mirror image through the formation plane has posterior probability %.3g "
+                       "(covariance covers both)" % mirror.mirror_probability)
+    elif flags.get("mirror_ambiguous") and mirror is None:
+        degenerate = True
+        reasons.append("planar formation without a prior: mirror sign chosen arbitrarily")
+    status = "degenerate" if degenerate else ("ambiguous" if mirror is not None and mirror.ambiguous else "ok")
+    est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
+                           status=status, method=mname, n_sensors=p)
+    extra = {}
+    if mirror is not None:
+        extra = dict(mirror_probability=mirror.mirror_probability, mirror_state=mirror.mirror_state)
+    diag = FusionDiagnostics(method=mname, n_sensors=p, status=status, fim_condition=cond,
+                             eps_p_m=float(np.sqrt(cov[0, 0] + cov[1, 1] + cov[2, 2])),
+                             eps_v_mps=float(np.sqrt(cov[3, 3] + cov[4, 4] + cov[5, 5])),
+                             iterations=int(iters), reason="; ".join(reasons), model=model, **flags, **extra)
+    return est, diag
