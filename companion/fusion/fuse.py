@@ -16,7 +16,7 @@ from companion.fusion.models import (ABS_INCONSISTENT_COST, FUSION_MODELS, MIRRO
 from companion.fusion.obstacle import POS, VEL
 from companion.fusion.twls_common import (DUPLICATE_TOL_M, MAX_FIM_CONDITION, MAX_RANGE_M, MIN_ELEVATION_RAD,
                                           MIN_SENSORS_ML, MIN_SENSORS_TWLS, PLANAR_TOL)
-from companion.fusion.twls_lean import crlb_single, twls_single
+from companion.fusion.twls_lean import _whiten_q, crlb_single, twls_single
 from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerReport
 
 
@@ -138,7 +138,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         return est, diag
     prior_state, prior_cov = _prior_arrays(prior)
     flags = {}
-    chol = z = None
+    chol = z = tw_frame = None
     iters = 0
     converged = True
     if use == "absolute":
@@ -165,6 +165,9 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
                 flags = dict(position=np.full(3, np.nan), velocity=np.full(3, np.nan), planar=False,
                              stage1_condition=float("inf"))
         pos, vel = flags.pop("position"), flags.pop("velocity")
+        tw_frame, chol, tw_q = flags.pop("frame", None), flags.pop("whiten", None), flags.pop("q_matrix", None)
+        if chol is None and tw_q is not None and sig is None:
+            chol = _whiten_q(tw_q)
         mname = "twls-planar" if flags["planar"] else "twls-full"
     else:
         with np.errstate(all="ignore"):
@@ -192,7 +195,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
             elif sig is not None:
                 cov, cond = difference_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
             else:
-                cov, cond = crlb_single(pos, vel, U, Ud, rv, vv)
+                cov, cond = crlb_single(pos, vel, U, Ud, rv, vv, whiten=chol)
         except np.linalg.LinAlgError:
             cov, cond = np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
     elev = flags.get("elevation_rad")
@@ -215,7 +218,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
                     z = np.concatenate([rdf, rrf])
                     if chol is None:
                         chol = difference_whitening(U, Ud, rv, vv)
-                    frame = plane_frame(U)[0]
+                    frame = plane_frame(U)[0] if tw_frame is None else tw_frame
                 mirror = mirror_check("absolute" if use == "absolute" else "difference",
                                       np.concatenate([pos, vel]), cov, U, Ud, z, chol, rv, vv, sig, frame,
                                       prior_state, prior_cov)

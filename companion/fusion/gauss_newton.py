@@ -24,6 +24,8 @@ from companion.fusion.obstacle import POS
 
 #: Default trust region of :func:`gauss_newton`: position step <= this fraction of the range to the anchor.
 GN_MAX_STEP_FRACTION: float = 0.1
+#: Relative step below which the fusion's Gauss-Newton calls stop (the state then moves by < 1e-10 of its norm).
+GN_STEP_TOL: float = 1e-10
 #: Step halvings tried per iteration before the loop stops.
 GN_HALVINGS: int = 4
 

@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from companion.fusion.gauss_newton import gauss_newton
+from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
 from companion.fusion.obstacle import POS, VEL
 
 #: Posterior probability of the other mirror hypothesis above which a fix is ``ambiguous``.
@@ -103,14 +103,16 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
                    covariance_at: Callable, plane_point, plane_velocity, normal, anchor,
                    prior_state=None, prior_covariance=None,
                    ambiguous_prob: float = MIRROR_AMBIGUOUS_PROB,
-                   distinct_sigma: float = MIRROR_DISTINCT_SIGMA) -> MirrorDecision:
+                   distinct_sigma: float = MIRROR_DISTINCT_SIGMA, residual: Callable | None = None,
+                   whitened_jacobian: Callable | None = None) -> MirrorDecision:
     """Evaluate the fix ``state`` (``[6]``, covariance ``[6, 6]``, ML cost ``cost``) against its mirror
     image through the sensor plane (``plane_point``/``plane_velocity`` ``[3]``, unit ``normal``).
 
     ``model(x) -> [M]`` and ``jac(x) -> [M, 6]`` are the measurement model and Jacobian, ``z`` ``[M]``
     the measurements, ``whiten`` = ``L^-1`` with ``L L^T`` their covariance, ``covariance_at(x)`` the
-    CRLB ``[6, 6]`` at ``x``; ``prior_*`` the predicted track (``None``: no prior). See the module
-    docstring for the rule."""
+    CRLB ``[6, 6]`` at ``x``; ``prior_*`` the predicted track (``None``: no prior). ``residual`` /
+    ``whitened_jacobian``: the same model already whitened (``W (z - model(x))``, ``W jac(x)``), a
+    faster path for the refinement when the caller has it. See the module docstring for the rule."""
     x1 = np.asarray(state, dtype=np.float64)
     C1 = np.asarray(covariance, dtype=np.float64)
     x2 = reflect_state(x1, plane_point, plane_velocity, normal)
@@ -128,7 +130,10 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
     log_odds_min = 2.0 * np.log((1.0 - ambiguous_prob) / ambiguous_prob)
     if m2_0 - m1 - cost > 4.0 * log_odds_min:
         return MirrorDecision(x1, C1, False, x2, mirror_probability(0.0, m2_0 - m1 - cost), False, True)
-    x2, c2 = gn_refine(x2, model, jac, z, whiten, MIRROR_GN_STEPS, anchor)
+    if residual is not None and whitened_jacobian is not None:
+        x2, c2 = gauss_newton(x2, residual, whitened_jacobian, MIRROR_GN_STEPS, anchor, step_tol=GN_STEP_TOL)
+    else:
+        x2, c2 = gn_refine(x2, model, jac, z, whiten, MIRROR_GN_STEPS, anchor)
     C2 = covariance_at(x2) if np.all(np.isfinite(x2)) else np.full((6, 6), np.inf)
     if not (np.all(np.isfinite(C2)) and np.isfinite(c2)):
         return MirrorDecision(x1, C1, False, x2, 0.0, False, False)

@@ -12,6 +12,7 @@ import numpy as np
 
 from companion.fusion import absolute as ab
 from companion.fusion import formation_crlb as fc
+from companion.fusion.lean_model import LeanModel
 from companion.fusion.mirror import MirrorDecision, gn_refine, resolve_mirror
 from companion.fusion.obstacle import POS, VEL
 
@@ -119,30 +120,30 @@ def mirror_check(model: str, state, covariance, U, Ud, z, whiten, rv, vv, sensor
                  prior_state=None, prior_covariance=None) -> MirrorDecision:
     """:func:`resolve_mirror` for ``model`` (``z`` = the model's measurements, ``whiten`` = ``L^-1`` of
     their covariance); the plane passes through the sensors' centroid and moves with their mean
-    velocity; normal = ``frame[2]``."""
+    velocity; normal = ``frame[2]``. Evaluated with :class:`companion.fusion.lean_model.LeanModel`."""
+    lm = LeanModel(model, U, Ud, z, whiten)
+    if sensor_cov is None:
+        def cov_at(y):
+            return ab.inverse_or_inf(lm.information(y))[0]
+    elif model == "absolute":
+        def cov_at(y):
+            return ab.absolute_fix_covariance(y, U, Ud, rv, vv, sensor_cov)[0]
+    else:
+        def cov_at(y):
+            return ab.difference_fix_covariance(y, U, Ud, rv, vv, sensor_cov)[0]
     if model == "absolute":
         def h(y):
             return ab.absolute_model(y[POS], y[VEL], U, Ud)
 
         def jac(y):
             return ab.absolute_jacobian(y[POS], y[VEL], U, Ud)
-
-        def cov_at(y):
-            return ab.absolute_fix_covariance(y, U, Ud, rv, vv, sensor_cov)[0]
     else:
         def h(y):
             return fc.measurement_model(y[POS], y[VEL], U, Ud)
 
         def jac(y):
             return fc.jacobian(y[POS], y[VEL], U, Ud)
-
-        def cov_at(y):
-            if sensor_cov is None:
-                from_fim = fc.fim_unchecked(y[POS], y[VEL], U, Ud, rv, vv)
-                return ab.inverse_or_inf(from_fim)[0]
-            return ab.difference_fix_covariance(y, U, Ud, rv, vv, sensor_cov)[0]
-    w = whiten @ (z - h(state))
-    cost = float(w @ w)
-    return resolve_mirror(state, covariance, cost, model=h, jac=jac, z=z, whiten=whiten, covariance_at=cov_at,
-                          plane_point=U.mean(axis=0), plane_velocity=Ud.mean(axis=0), normal=frame[2],
-                          anchor=U[0], prior_state=prior_state, prior_covariance=prior_covariance)
+    return resolve_mirror(state, covariance, lm.cost(state), model=h, jac=jac, z=z, whiten=whiten,
+                          covariance_at=cov_at, plane_point=U.mean(axis=0), plane_velocity=Ud.mean(axis=0),
+                          normal=frame[2], anchor=U[0], prior_state=prior_state, prior_covariance=prior_covariance,
+                          residual=lm.residual, whitened_jacobian=lm.jacobian)

@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from companion.fusion import formation_crlb as fc
-from companion.fusion.mirror import gn_refine
+from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
+from companion.fusion.lean_model import LeanModel
 from companion.fusion.obstacle import POS, VEL
 from companion.fusion.twls_common import (COPLANAR_TOL_M, COPLANAR_TOL_MPS, DUAL_TOL, ILL_CONDITIONED_GN_STEPS,
                                           INCONSISTENT_COST, NEAR_PLANAR_GN_STEPS, PLANAR_TOL, REFINE_CONDITION)
@@ -151,16 +152,19 @@ def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bo
     return p_loc, q_loc, cond1, bool(clamped), bool(ambiguous), exact_out, R, Q
 
 
-def _gn_lean(pos, vel, U, Ud, rd, rr, W, steps: int):
+def _gn_lean(pos, vel, U, Ud, rd, rr, W, steps: int, lean: LeanModel | None = None):
     """Unbatched :func:`gauss_newton_polish` (same steps: scaled normal equations, trust region
-    ``GN_MAX_STEP_FRACTION``, 4 halvings) with the whitening ``W = L^-1`` of eq. (54)-(55) ``Q``."""
-    z = np.concatenate([rd, rr])
-    x, _ = gn_refine(np.concatenate([pos, vel]), lambda y: fc.measurement_model(y[POS], y[VEL], U, Ud),
-                     lambda y: fc.jacobian(y[POS], y[VEL], U, Ud), z, W, steps, U[0])
+    ``GN_MAX_STEP_FRACTION``, 4 halvings) with the whitening ``W = L^-1`` of eq. (54)-(55) ``Q``
+    (``lean``: the cycle's :class:`LeanModel`, built from ``W`` when ``None``); stops early once a
+    step is below ``GN_STEP_TOL`` of the state."""
+    lm = lean if lean is not None else LeanModel("difference", U, Ud, np.concatenate([rd, rr]), W)
+    x, _ = gauss_newton(np.concatenate([pos, vel]), lm.residual, lm.jacobian, steps, U[0], step_tol=GN_STEP_TOL)
     return x[POS], x[VEL]
 
 
-def _lean_cost(pos, vel, U, Ud, rd, rr, W) -> float:
+def _lean_cost(pos, vel, U, Ud, rd, rr, W, lean: LeanModel | None = None) -> float:
+    if lean is not None:
+        return lean.cost(np.concatenate([pos, vel]))
     w = W @ (np.concatenate([rd, rr]) - fc.measurement_model(pos, vel, U, Ud))
     return float(w @ w)
 
@@ -170,7 +174,9 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     """One-problem TWLS (same algorithm and modes as :func:`twls_arrays`; no validation).
 
     Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
-    ``velocity`` (``[3]``) and the :class:`TwlsBatch` flags as scalars. In the in-between (dual)
+    ``velocity`` (``[3]``), the :class:`TwlsBatch` flags as scalars, ``frame`` (``[3, 3]``, rows = the
+    plane axes, third = the normal), ``q_matrix`` (eq. 54-55 ``Q``) and ``whiten`` (``L^-1`` of ``Q``,
+    ``None`` when no step needed it). In the in-between (dual)
     flatness band both modes are solved and the lower ML cost (eq. 49) wins, as in
     :func:`twls_arrays` (lean: about 4x fewer numpy calls than the batched path for one problem).
     """
@@ -183,33 +189,33 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     first_planar = bool(flat < planar_tol)
     p_loc, q_loc, cond1, clamped, ambiguous, exact, R, Q = _lean_core(
         U, Ud, rd, rr, range_var, rate_var, prior_position, R, first_planar, n_reweight)
-    W = None
+    W = lm = None
     pos = U[0] + R.T @ p_loc
     vel = Ud[0] + R.T @ q_loc
     planar = first_planar
     refined = bool((planar and not exact) or cond1 > REFINE_CONDITION)
-    if refined:
+    if refined or dual or has_prior:
         W = _whiten_q(Q)
+        lm = LeanModel("difference", U, Ud, np.concatenate([rd, rr]), W)
+    if refined:
         pos, vel = _gn_lean(pos, vel, U, Ud, rd, rr, W,
-                            ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS)
+                            ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS, lm)
     if dual:
-        W = _whiten_q(Q) if W is None else W
         pl, ql, c1p, clp, amb, _, _, _ = _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R,
                                                     True, n_reweight)
-        pp, vp = _gn_lean(U[0] + R.T @ pl, Ud[0] + R.T @ ql, U, Ud, rd, rr, W, NEAR_PLANAR_GN_STEPS)
-        c_full = _lean_cost(pos, vel, U, Ud, rd, rr, W)
-        c_pl = _lean_cost(pp, vp, U, Ud, rd, rr, W)
+        pp, vp = _gn_lean(U[0] + R.T @ pl, Ud[0] + R.T @ ql, U, Ud, rd, rr, W, NEAR_PLANAR_GN_STEPS, lm)
+        c_full = _lean_cost(pos, vel, U, Ud, rd, rr, W, lm)
+        c_pl = _lean_cost(pp, vp, U, Ud, rd, rr, W, lm)
         if np.isfinite(c_pl) and (c_pl < c_full or not np.isfinite(c_full)):
             pos, vel, p_loc, q_loc = pp, vp, pl, ql
             cond1, clamped, ambiguous, planar, refined = c1p, clp, amb, True, NEAR_PLANAR_GN_STEPS > 0
     if has_prior:
-        W = _whiten_q(Q) if W is None else W
-        cost = _lean_cost(pos, vel, U, Ud, rd, rr, W)
+        cost = _lean_cost(pos, vel, U, Ud, rd, rr, W, lm)
         if not cost <= INCONSISTENT_COST:
             v0 = vel if np.all(np.isfinite(vel)) else Ud[0]
             pp, vp = _gn_lean(np.asarray(prior_position, dtype=np.float64), v0, U, Ud, rd, rr, W,
-                              ILL_CONDITIONED_GN_STEPS)
-            cp = _lean_cost(pp, vp, U, Ud, rd, rr, W)
+                              ILL_CONDITIONED_GN_STEPS, lm)
+            cp = _lean_cost(pp, vp, U, Ud, rd, rr, W, lm)
             if np.isfinite(cp) and not cp >= cost:
                 pos, vel, refined = pp, vp, True
                 p_loc = R @ (pos - U[0])
@@ -217,21 +223,27 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     elev = float(np.arcsin(min(abs(p_loc[2]) / r1n, 1.0))) if r1n > 0 else 0.0
     return dict(position=pos, velocity=vel, planar=bool(planar),
                 flatness=float(flat), mirror_ambiguous=bool(ambiguous and planar),
-                radicand_clamped=bool(clamped), elevation_rad=elev, stage1_condition=cond1, refined=refined)
+                radicand_clamped=bool(clamped), elevation_rad=elev, stage1_condition=cond1, refined=refined,
+                frame=R, whiten=W, q_matrix=Q)
 
 
 def _whiten_q(Q):
     return np.linalg.inv(np.linalg.cholesky(Q))
 
 
-def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var):
-    """Unbatched FIM -> (CRLB [6, 6] or inf diagonal, normalised condition number); lean path."""
-    D = fc.jacobian(position, velocity, sensor_pos, sensor_vel)
-    m = D.shape[0] // 2
-    Q = np.zeros((2 * m, 2 * m))
-    Q[:m, :m] = _q_dense(range_var)
-    Q[m:, m:] = _q_dense(rate_var)
-    F = D.T @ np.linalg.solve(Q, D)
+def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var, *, whiten=None):
+    """Unbatched FIM -> (CRLB [6, 6] or inf diagonal, normalised condition number); lean path.
+    ``whiten``: ``L^-1`` of eq. (54)-(55) ``Q`` when the caller has it (then ``F = (W D)^T (W D)``)."""
+    if whiten is not None:
+        lm = LeanModel("difference", sensor_pos, sensor_vel, np.zeros(whiten.shape[0]), whiten)
+        F = lm.information(np.concatenate([position, velocity]))
+    else:
+        D = fc.jacobian(position, velocity, sensor_pos, sensor_vel)
+        m = D.shape[0] // 2
+        Q = np.zeros((2 * m, 2 * m))
+        Q[:m, :m] = _q_dense(range_var)
+        Q[m:, m:] = _q_dense(rate_var)
+        F = D.T @ np.linalg.solve(Q, D)
     if not np.all(np.isfinite(F)):
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
     d = np.sqrt(np.abs(np.diag(F))) + 1e-300
@@ -241,4 +253,3 @@ def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var)
     if not np.isfinite(cond) or cond > 1e15:
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), cond
     return np.linalg.inv(Fs) / np.outer(d, d), cond
-
