@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.fusion.gauss_newton import gauss_newton
+from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
+from companion.fusion.lean_model import LeanModel
 from companion.fusion.obstacle import POS, VEL
 
 #: Gauss-Newton iterations of :func:`absolute_wls` (stops earlier on a relative step < 1e-10).
@@ -203,6 +204,15 @@ def absolute_wls(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate
     ``[P, 3, 3]`` or ``None``. Trust region: a position step of at most ``max_step_fraction`` of the
     range to ``u_1``; step halving (4x) when the cost rises. The navigation term of ``C`` is
     re-evaluated at each iterate. Returns ``(state [6], cost, covariance C [2P, 2P] at the fix)``."""
+    x, cost, C, _ = absolute_wls_lean(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate_var_m2ps2,
+                                      initial_state, sensor_pos_cov, steps=steps, max_step_fraction=max_step_fraction)
+    return x, cost, C
+
+
+def absolute_wls_lean(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate_var_m2ps2, initial_state,
+                      sensor_pos_cov=None, *, steps: int = ABSOLUTE_GN_STEPS, max_step_fraction: float = 0.1):
+    """:func:`absolute_wls` that also returns the cycle's :class:`companion.fusion.lean_model.LeanModel`
+    (whitening at the fix): ``(state, cost, C, lean)``."""
     U, Ud = sensor_pos, sensor_vel
     z = np.concatenate([ranges_m, rates_mps])
     x0 = np.array(initial_state, dtype=np.float64)
@@ -210,15 +220,13 @@ def absolute_wls(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate
 
     def set_whitening(y):
         cur["C"] = absolute_covariance(y[POS], y[VEL], U, Ud, range_var_m2, rate_var_m2ps2, sensor_pos_cov)
-        cur["W"] = whitening(cur["C"])
+        cur["lm"] = LeanModel("absolute", U, Ud, z, whitening(cur["C"]))
 
     set_whitening(x0)
-    x, cost = gauss_newton(
-        x0, lambda y: cur["W"] @ (z - absolute_model(y[POS], y[VEL], U, Ud)),
-        lambda y: cur["W"] @ absolute_jacobian(y[POS], y[VEL], U, Ud), steps, U[0],
-        max_step_fraction=max_step_fraction, step_tol=1e-10,
-        refresh=None if sensor_pos_cov is None else set_whitening)
-    return x, cost, cur["C"]
+    x, cost = gauss_newton(x0, lambda y: cur["lm"].residual(y), lambda y: cur["lm"].jacobian(y), steps, U[0],
+                           max_step_fraction=max_step_fraction, step_tol=GN_STEP_TOL,
+                           refresh=None if sensor_pos_cov is None else set_whitening)
+    return x, cost, cur["C"], cur["lm"]
 
 
 def absolute_fix_covariance(state, sensor_pos, sensor_vel, range_var_m2, rate_var_m2ps2,

@@ -5,10 +5,12 @@ Both models share the absolute terms of UAV ``i`` (ENU): ``d_i = s - u_i`` (m),
 ``a_i = d_i / r_i``, ``b_i = (w_i - rdot_i a_i) / r_i`` of eq. (52)-(53). The absolute model measures
 ``h = [r; rdot]`` (``[2P]``), the paper's difference model ``T h`` (eq. 40-41, ``T`` of
 :func:`companion.fusion.absolute.difference_matrix`, ``[2P-2]``). With ``W = L^-1`` of the
-measurement covariance ``L L^T`` the whitened residual is ``e(x) = W z - (W T) h(x)`` and the
-whitened Jacobian ``(W T) dh/dx``, so one product per evaluation serves both models.
+measurement covariance ``L L^T`` the whitened residual is ``e(x) = W (z - T h(x))`` and the whitened
+Jacobian ``(W T) dh/dx``, so one product per evaluation serves both models. (The residual is not
+formed as ``W z - (W T) h``: for the absolute model that cancels ``|W z| ~ 1e5`` down to ``|e| ~ 1``
+and the lost digits stall Gauss-Newton's line search at ~1e-6 sigma.)
 
-:class:`LeanModel` precomputes ``W T`` and ``W z`` for one fusion cycle; its methods are what
+:class:`LeanModel` precomputes ``T`` and ``W T`` for one fusion cycle; its methods are what
 :func:`companion.fusion.gauss_newton.gauss_newton`, the CRLB and the mirror check evaluate. Same
 mathematics as :func:`companion.fusion.formation_crlb.measurement_model` / ``jacobian`` and
 :func:`companion.fusion.absolute.absolute_model` / ``absolute_jacobian`` (equal to round-off), with
@@ -49,7 +51,7 @@ class LeanModel:
     covariance. ``residual(x)`` ``[M]``, ``jacobian(x)`` ``[M, 6]``, ``cost(x)`` (chi-square),
     ``information(x)`` ``H^T H`` ``[6, 6]`` (the FIM, eq. 50 form)."""
 
-    __slots__ = ("U", "Ud", "WT", "Wz", "whiten", "z")
+    __slots__ = ("U", "Ud", "T", "WT", "whiten", "z")
 
     def __init__(self, model: str, sensor_pos, sensor_vel, z, whiten):
         self.U = sensor_pos
@@ -66,12 +68,18 @@ class LeanModel:
             WT[:, 0] = -whiten[:, :m].sum(1)
             WT[:, p] = -whiten[:, m:].sum(1)
             self.WT = WT
+            T = np.zeros((2 * m, 2 * p))
+            T[:m, 0] = T[m:, p] = -1.0
+            T[np.arange(m), np.arange(1, p)] = 1.0
+            T[m + np.arange(m), p + np.arange(1, p)] = 1.0
+            self.T = T
         else:
             self.WT = whiten
-        self.Wz = whiten @ z
+            self.T = None
 
     def residual(self, x) -> np.ndarray:
-        return self.Wz - self.WT @ abs_measurements(x, self.U, self.Ud)
+        h = abs_measurements(x, self.U, self.Ud)
+        return self.whiten @ (self.z - (h if self.T is None else self.T @ h))
 
     def jacobian(self, x) -> np.ndarray:
         return self.WT @ abs_jacobian(x, self.U, self.Ud)

@@ -78,7 +78,7 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
             x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, float(R[2] @ (x0[POS] - U[0])))
     if not np.all(np.isfinite(x0)) and has_prior:
         x0 = np.asarray(prior_state, dtype=np.float64)
-    state, cost, C = ab.absolute_wls(U, Ud, r, rdot, rv, vv, x0, sensor_cov)
+    state, cost, C, lm = ab.absolute_wls_lean(U, Ud, r, rdot, rv, vv, x0, sensor_cov)
     if not cost <= ABS_RETRY_COST:
         # a poor start (e.g. an obstacle close to a nearly coplanar formation): other starts, best cost wins
         starts = [ab.absolute_start(U, Ud, r, rdot, rv, vv, R, -side, None)]
@@ -89,11 +89,17 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
         for x1 in starts:
             if not np.all(np.isfinite(x1)):
                 continue
-            st, c1, C1 = ab.absolute_wls(U, Ud, r, rdot, rv, vv, x1, sensor_cov, steps=2 * ab.ABSOLUTE_GN_STEPS)
+            st, c1, C1, lm1 = ab.absolute_wls_lean(U, Ud, r, rdot, rv, vv, x1, sensor_cov,
+                                                   steps=2 * ab.ABSOLUTE_GN_STEPS)
             if np.isfinite(c1) and c1 < cost:
-                state, cost, C = st, c1, C1
-    cov, cond = ab.absolute_fix_covariance(state, U, Ud, rv, vv, sensor_cov)
-    return dict(state=state, cost=cost, whiten=ab.whitening(C), covariance=cov, condition=cond,
+                state, cost, C, lm = st, c1, C1, lm1
+    if sensor_cov is None:
+        cov, cond = ab.inverse_or_inf(lm.information(state))
+        W = lm.whiten
+    else:
+        cov, cond = ab.absolute_fix_covariance(state, U, Ud, rv, vv, sensor_cov)
+        W = ab.whitening(C)
+    return dict(state=state, cost=cost, whiten=W, covariance=cov, condition=cond,
                 frame=R, flatness=flat)
 
 
