@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.fusion import _lapack as la
 from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
 from companion.fusion.lean_model import LeanModel
 from companion.fusion.obstacle import POS, VEL
@@ -78,7 +79,7 @@ def sensor_cov_array(sensor_pos_cov, p: int) -> np.ndarray | None:
     if sensor_pos_cov is None:
         return None
     s = np.asarray(sensor_pos_cov, dtype=np.float64)
-    if not np.all(np.isfinite(s)):
+    if not np.isfinite(s).all():
         raise ValueError("sensor_pos_cov contains NaN or inf")
     if s.ndim == 0 or s.shape == (p,):
         if np.any(s < 0.0):
@@ -138,15 +139,15 @@ def information(H: np.ndarray, C: np.ndarray) -> np.ndarray:
 def inverse_or_inf(F: np.ndarray, max_condition: float = 1e15) -> tuple[np.ndarray, float]:
     """``(F^-1, scaled condition number)``; an ``inf`` diagonal when ``F`` is singular or worse
     conditioned than ``max_condition`` (never finite garbage)."""
-    if not np.all(np.isfinite(F)) or np.any(np.diag(F) <= 0.0):
+    if not np.isfinite(F).all() or np.any(np.diag(F) <= 0.0):
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
     d = np.sqrt(np.diag(F))
-    Fs = F / np.outer(d, d)
-    ev = np.linalg.eigvalsh(Fs)
+    Fs = F / (d[:, None] * d)
+    ev = la.eigvalsh(Fs)
     cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
     if not np.isfinite(cond) or cond > max_condition:
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), cond
-    return np.linalg.inv(Fs) / np.outer(d, d), cond
+    return la.inv(Fs) / (d[:, None] * d), cond
 
 
 def whitening(C) -> np.ndarray:
@@ -154,7 +155,7 @@ def whitening(C) -> np.ndarray:
     C = np.asarray(C, dtype=np.float64)
     if not np.any(C - np.diag(np.diag(C))):
         return np.diag(1.0 / np.sqrt(np.diag(C)))
-    return np.linalg.inv(np.linalg.cholesky(C))
+    return la.inv(la.cholesky(C))
 
 
 def absolute_cost(state, sensor_pos, sensor_vel, z, whiten) -> float:
@@ -184,15 +185,27 @@ def absolute_start(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, ra
     G = np.column_stack([-2.0 * x[:, 0], -2.0 * x[:, 1], np.ones(len(r))])
     h = r * r - (x * x).sum(1) + 2.0 * x[:, 2] * pn
     wgt = 1.0 / np.sqrt(4.0 * r * r * np.asarray(range_var_m2))
-    sol = np.linalg.lstsq(G * wgt[:, None], h * wgt, rcond=None)[0]
+    sol = scaled_lstsq(G * wgt[:, None], h * wgt)
     pa, pb, rho = sol
     pn = side * np.sqrt(max(rho - pa * pa - pb * pb, 0.0))
     s = U[0] + R.T @ np.array([pa, pb, pn])
     d = s - U
     rhs = r * np.asarray(rates_mps) + (d * Ud).sum(1)
     wv = 1.0 / np.sqrt(r * r * np.asarray(rate_var_m2ps2))
-    sdot = np.linalg.lstsq(d * wv[:, None], rhs * wv, rcond=None)[0]
+    sdot = scaled_lstsq(d * wv[:, None], rhs * wv)
     return np.concatenate([s, sdot])
+
+
+def scaled_lstsq(A, b) -> np.ndarray:
+    """Least squares ``argmin |A x - b|`` (``A`` ``[M, N]`` full column rank, ``N`` <= 4) by the
+    column-scaled normal equations (one small LAPACK solve; the closed-form starts are well
+    conditioned after the scaling). NaN when singular (a start, refined by Gauss-Newton, or replaced)."""
+    d = np.sqrt((A * A).sum(0)) + 1e-300
+    As = A / d
+    try:
+        return la.solve(As.T @ As, As.T @ b) / d
+    except np.linalg.LinAlgError:
+        return np.full(A.shape[1], np.nan)
 
 
 def absolute_wls(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate_var_m2ps2, initial_state,

@@ -10,6 +10,7 @@ import numpy as np
 
 from companion.fusion.absolute import (MIN_SENSORS_ABSOLUTE, absolute_fix_covariance, difference_fix_covariance,
                                        sensor_cov_array)
+from companion.fusion.lean_model import LeanModel
 from companion.fusion.ml import ml_fix
 from companion.fusion.models import (ABS_INCONSISTENT_COST, FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix,
                                      difference_polish, difference_whitening, mirror_check, plane_frame)
@@ -23,9 +24,9 @@ from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerR
 # ----------------------------------------------------------------------------------------
 # record-level API
 # ----------------------------------------------------------------------------------------
-def reports_to_arrays(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
-    """Reports -> ``(ids, U [P,3], Ud [P,3], range_diff [P-1], rate_diff [P-1], range_var [P],
-    rate_var [P])`` with the reference (MUAV) first (eq. 40-41)."""
+def _report_arrays(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
+    """``(ids, U [P,3], Ud [P,3], ranges [P], rates [P], range_var [P], rate_var [P])``, the
+    reference (MUAV) first; validates the records."""
     reps = list(reports)
     for r in reps:
         if not isinstance(r, RangeDopplerReport):
@@ -45,25 +46,28 @@ def reports_to_arrays(reports: Sequence[RangeDopplerReport], reference_id: int |
     rate = np.array([r.range_rate_mps for r in reps])
     rv = np.array([r.range_var_m2 for r in reps])
     vv = np.array([r.range_rate_var_m2ps2 for r in reps])
-    return (tuple(r.uav_id for r in reps), U, Ud, rng_m[1:] - rng_m[0], rate[1:] - rate[0], rv, vv)
+    return tuple(r.uav_id for r in reps), U, Ud, rng_m, rate, rv, vv
+
+
+def reports_to_arrays(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
+    """Reports -> ``(ids, U [P,3], Ud [P,3], range_diff [P-1], rate_diff [P-1], range_var [P],
+    rate_var [P])`` with the reference (MUAV) first (eq. 40-41)."""
+    ids, U, Ud, rng_m, rate, rv, vv = _report_arrays(reports, reference_id)
+    return ids, U, Ud, rng_m[1:] - rng_m[0], rate[1:] - rate[0], rv, vv
 
 
 def reports_to_absolute(reports: Sequence[RangeDopplerReport], reference_id: int | None = None):
     """Reports -> ``(ids, U [P,3], Ud [P,3], ranges [P], rates [P], range_var [P], rate_var [P])``,
     the reference (MUAV) first, absolute ranges (m) and range rates (m/s) (absolute model)."""
-    ids, U, Ud, _, _, rv, vv = reports_to_arrays(reports, reference_id)
-    by_id = {r.uav_id: r for r in reports}
-    rng_m = np.array([by_id[i].range_m for i in ids])
-    rate = np.array([by_id[i].range_rate_mps for i in ids])
-    return ids, U, Ud, rng_m, rate, rv, vv
+    return _report_arrays(reports, reference_id)
 
 
 def _prior_arrays(prior: ObstacleEstimate | None):
     """``(state [6], covariance [6, 6])`` of a usable prior, else ``(None, None)``."""
-    if prior is None or not np.all(np.isfinite(prior.state)):
+    if prior is None or not np.isfinite(prior.state).all():
         return None, None
     cov = np.asarray(prior.covariance)
-    return prior.state, (cov if np.all(np.isfinite(cov)) else None)
+    return prior.state, (cov if np.isfinite(cov).all() else None)
 
 
 def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate | None = None, *,
@@ -93,7 +97,8 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         raise ValueError(f"method must be auto/twls/ml, got {method!r}")
     if model == "absolute" and method != "auto":
         raise ValueError(f"method {method!r} is a difference-model method; the absolute model takes 'auto'")
-    ids, U, Ud, rdf, rrf, rv, vv = reports_to_arrays(reports, reference_id)
+    ids, U, Ud, rng_m, rate, rv, vv = _report_arrays(reports, reference_id)
+    rdf, rrf = rng_m[1:] - rng_m[0], rate[1:] - rate[0]
     p = len(ids)
     if sensor_pos_cov is not None and np.ndim(sensor_pos_cov) > 0:
         order = {r.uav_id: k for k, r in enumerate(reports)}
@@ -138,11 +143,10 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         return est, diag
     prior_state, prior_cov = _prior_arrays(prior)
     flags = {}
-    chol = z = tw_frame = None
+    chol = z = tw_frame = lean = None
     iters = 0
     converged = True
     if use == "absolute":
-        _, _, _, rng_m, rate, _, _ = reports_to_absolute(reports, reference_id)
         z = np.concatenate([rng_m, rate])
         with np.errstate(all="ignore"):
             try:
@@ -153,6 +157,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
             pos, vel, frame, flat = np.full(3, np.nan), np.full(3, np.nan), np.eye(3), 0.0
         else:
             pos, vel, chol, frame, flat = fx["state"][POS], fx["state"][VEL], fx["whiten"], fx["frame"], fx["flatness"]
+            lean = fx.get("lean")
             converged = bool(fx["cost"] <= ABS_INCONSISTENT_COST)
         flags = dict(planar=bool(flat < PLANAR_TOL), flatness=float(flat))
         mname = "absolute"
@@ -166,22 +171,26 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
                              stage1_condition=float("inf"))
         pos, vel = flags.pop("position"), flags.pop("velocity")
         tw_frame, chol, tw_q = flags.pop("frame", None), flags.pop("whiten", None), flags.pop("q_matrix", None)
-        if chol is None and tw_q is not None and sig is None:
+        lean = flags.pop("lean", None)
+        if sig is not None:
+            chol = lean = None
+        elif chol is None and tw_q is not None:
             chol = _whiten_q(tw_q)
+            lean = LeanModel("difference", U, Ud, np.concatenate([rdf, rrf]), chol)
         mname = "twls-planar" if flags["planar"] else "twls-full"
     else:
         with np.errstate(all="ignore"):
             state, iters, converged, _ = ml_fix(U, Ud, rdf, rrf, rv, vv, prior.state, validate=False)
         pos, vel = state[POS], state[VEL]
         mname = "ml"
-    if use != "absolute" and sig is not None and np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)):
+    if use != "absolute" and sig is not None and np.isfinite(pos).all() and np.isfinite(vel).all():
         with np.errstate(all="ignore"):
             try:
                 st, _, chol = difference_polish(np.concatenate([pos, vel]), U, Ud, rdf, rrf, rv, vv, sig)
                 pos, vel = st[POS], st[VEL]
             except np.linalg.LinAlgError:
                 chol = None
-    finite = bool(np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+    finite = bool(np.isfinite(pos).all() and np.isfinite(vel).all()
                   and np.linalg.norm(pos - U[0]) < MAX_RANGE_M)
     if not finite:            # rank loss produced no usable fix: keep the prior (or the origin)
         pos = prior.position_enu_m if prior is not None else U[0].copy()
@@ -195,7 +204,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
             elif sig is not None:
                 cov, cond = difference_fix_covariance(np.concatenate([pos, vel]), U, Ud, rv, vv, sig)
             else:
-                cov, cond = crlb_single(pos, vel, U, Ud, rv, vv, whiten=chol)
+                cov, cond = crlb_single(pos, vel, U, Ud, rv, vv, whiten=chol, lean=lean)
         except np.linalg.LinAlgError:
             cov, cond = np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
     elev = flags.get("elevation_rad")
@@ -205,7 +214,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
         rn = float(np.linalg.norm(rel))
         elev = float(np.arcsin(min(abs(float(frame[2] @ rel)) / rn, 1.0))) if rn > 0 else 0.0
         flags["elevation_rad"] = elev
-    degenerate = (not finite or cond > MAX_FIM_CONDITION or not np.all(np.isfinite(cov)) or not converged
+    degenerate = (not finite or cond > MAX_FIM_CONDITION or not np.isfinite(cov).all() or not converged
                   or flags.get("radicand_clamped", False)
                   or (flags.get("planar", False) and flags["elevation_rad"] < MIN_ELEVATION_RAD))
     # mirror hypotheses of a nearly coplanar formation (both models)
@@ -221,7 +230,7 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
                     frame = plane_frame(U)[0] if tw_frame is None else tw_frame
                 mirror = mirror_check("absolute" if use == "absolute" else "difference",
                                       np.concatenate([pos, vel]), cov, U, Ud, z, chol, rv, vv, sig, frame,
-                                      prior_state, prior_cov)
+                                      prior_state, prior_cov, lean=lean)
             except np.linalg.LinAlgError:
                 mirror = None
         if mirror is not None:

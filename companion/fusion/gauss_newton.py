@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from companion.fusion import _lapack as la
 from companion.fusion.obstacle import POS
 
 #: Default trust region of :func:`gauss_newton`: position step <= this fraction of the range to the anchor.
@@ -48,10 +49,10 @@ def gauss_newton(state, residual: Callable, jacobian: Callable, steps: int, anch
         F = H.T @ H
         d = np.sqrt(np.abs(np.diag(F))) + 1e-300
         try:
-            step = np.linalg.solve(F / np.outer(d, d), (H.T @ e) / d) / d
+            step = la.solve(F / (d[:, None] * d), (H.T @ e) / d) / d
         except np.linalg.LinAlgError:
             break
-        if not np.all(np.isfinite(step)):
+        if not np.isfinite(step).all():
             break
         sn = float(np.linalg.norm(step[POS]))
         lim = max_step_fraction * float(np.linalg.norm(x[POS] - anchor))

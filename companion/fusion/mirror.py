@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from companion.fusion import _lapack as la
 from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
 from companion.fusion.obstacle import POS, VEL
 
@@ -68,11 +69,11 @@ def prior_mahalanobis(state, covariance, prior_state, prior_covariance) -> float
     if prior_state is None or prior_covariance is None:
         return 0.0
     S = np.asarray(prior_covariance, dtype=np.float64) + np.asarray(covariance, dtype=np.float64)
-    if not (np.all(np.isfinite(S)) and np.all(np.isfinite(prior_state))):
+    if not (np.isfinite(S).all() and np.isfinite(prior_state).all()):
         return 0.0
     e = np.asarray(state, dtype=np.float64) - prior_state
     try:
-        return float(e @ np.linalg.solve(S, e))
+        return float(e @ la.solve(S, e))
     except np.linalg.LinAlgError:
         return 0.0
 
@@ -90,7 +91,7 @@ def covering_covariance(covariance, difference) -> np.ndarray:
     """``C + d d^T``: a covariance around one hypothesis that contains the other (``d`` = other - this)
     within one sigma along ``d`` (Sherman-Morrison: ``d^T (C + d d^T)^-1 d < 1``)."""
     d = np.asarray(difference, dtype=np.float64)
-    return np.asarray(covariance, dtype=np.float64) + np.outer(d, d)
+    return np.asarray(covariance, dtype=np.float64) + (d[:, None] * d)
 
 
 def gn_refine(state, model: Callable, jac: Callable, z, whiten, steps: int, anchor) -> tuple[np.ndarray, float]:
@@ -121,7 +122,7 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
     # (b) the prior alone rules it out: S_2 - S_1 >= (m_2 - m_1) - c_1 since c_2 >= 0 (C_2 ~ C_1 here)
     d0 = x2 - x1
     try:
-        sep0 = float(d0 @ np.linalg.solve(C1, d0)) if np.all(np.isfinite(C1)) else 0.0
+        sep0 = float(d0 @ la.solve(C1, d0)) if np.isfinite(C1).all() else 0.0
     except np.linalg.LinAlgError:
         sep0 = 0.0
     if sep0 <= (0.5 * distinct_sigma) ** 2:
@@ -134,8 +135,8 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
         x2, c2 = gauss_newton(x2, residual, whitened_jacobian, MIRROR_GN_STEPS, anchor, step_tol=GN_STEP_TOL)
     else:
         x2, c2 = gn_refine(x2, model, jac, z, whiten, MIRROR_GN_STEPS, anchor)
-    C2 = covariance_at(x2) if np.all(np.isfinite(x2)) else np.full((6, 6), np.inf)
-    if not (np.all(np.isfinite(C2)) and np.isfinite(c2)):
+    C2 = covariance_at(x2) if np.isfinite(x2).all() else np.full((6, 6), np.inf)
+    if not (np.isfinite(C2).all() and np.isfinite(c2)):
         return MirrorDecision(x1, C1, False, x2, 0.0, False, False)
     s1 = cost + m1
     s2 = c2 + prior_mahalanobis(x2, C2, prior_state, prior_covariance)
@@ -145,7 +146,7 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
     w = mirror_probability(s1, s2)
     d = x2 - x1
     try:
-        sep2 = float(d @ np.linalg.solve(C1, d)) if np.all(np.isfinite(C1)) else 0.0
+        sep2 = float(d @ la.solve(C1, d)) if np.isfinite(C1).all() else 0.0
     except np.linalg.LinAlgError:
         sep2 = 0.0
     distinct = sep2 > distinct_sigma ** 2

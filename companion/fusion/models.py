@@ -52,12 +52,12 @@ def _full_start(U, Ud, r, rdot, rv, vv):
     G = np.column_stack([-2.0 * x, np.ones(len(r))])
     h = r * r - (x * x).sum(1)
     w = 1.0 / np.sqrt(4.0 * r * r * rv)
-    sol = np.linalg.lstsq(G * w[:, None], h * w, rcond=None)[0]
+    sol = ab.scaled_lstsq(G * w[:, None], h * w)
     s = U[0] + sol[:3]
     d = s - U
     rhs = r * rdot + (d * Ud).sum(1)
     wv = 1.0 / np.sqrt(r * r * vv)
-    sdot = np.linalg.lstsq(d * wv[:, None], rhs * wv, rcond=None)[0]
+    sdot = ab.scaled_lstsq(d * wv[:, None], rhs * wv)
     return np.concatenate([s, sdot])
 
 
@@ -65,9 +65,10 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
     """Absolute-model fix: closed-form start (planar form with the prior's mirror side, or the full
     form for flatness >= ``ABS_FULL_START_FLATNESS``), Gauss-Newton (:func:`absolute.absolute_wls`),
     CRLB at the fix. Returns ``state``, ``cost``, ``whiten`` (``L^-1`` of the measurement covariance),
-    ``covariance``, ``condition``, ``frame``, ``flatness``."""
+    ``covariance``, ``condition``, ``frame``, ``flatness``, ``lean`` (the cycle's
+    :class:`~companion.fusion.lean_model.LeanModel`, ``None`` with a navigation term)."""
     R, flat = plane_frame(U)
-    has_prior = prior_state is not None and np.all(np.isfinite(prior_state))
+    has_prior = prior_state is not None and np.isfinite(prior_state).all()
     pn = float(R[2] @ (prior_state[POS] - U[0])) if has_prior else None
     side = 1.0 if pn is None or pn >= 0.0 else -1.0
     if flat >= ABS_FULL_START_FLATNESS and len(r) >= 4:
@@ -76,7 +77,7 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
         x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, pn)
         if flat > 0.0:            # near-planar: the out-of-plane known term, one fixed-point pass
             x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, float(R[2] @ (x0[POS] - U[0])))
-    if not np.all(np.isfinite(x0)) and has_prior:
+    if not np.isfinite(x0).all() and has_prior:
         x0 = np.asarray(prior_state, dtype=np.float64)
     state, cost, C, lm = ab.absolute_wls_lean(U, Ud, r, rdot, rv, vv, x0, sensor_cov)
     if not cost <= ABS_RETRY_COST:
@@ -87,7 +88,7 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
         if has_prior:
             starts.append(np.asarray(prior_state, dtype=np.float64))
         for x1 in starts:
-            if not np.all(np.isfinite(x1)):
+            if not np.isfinite(x1).all():
                 continue
             st, c1, C1, lm1 = ab.absolute_wls_lean(U, Ud, r, rdot, rv, vv, x1, sensor_cov,
                                                    steps=2 * ab.ABSOLUTE_GN_STEPS)
@@ -100,7 +101,7 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
         cov, cond = ab.absolute_fix_covariance(state, U, Ud, rv, vv, sensor_cov)
         W = ab.whitening(C)
     return dict(state=state, cost=cost, whiten=W, covariance=cov, condition=cond,
-                frame=R, flatness=flat)
+                frame=R, flatness=flat, lean=lm if sensor_cov is None else None)
 
 
 def difference_polish(state, U, Ud, rdf, rrf, rv, vv, sensor_cov, steps: int = 3):
@@ -123,11 +124,12 @@ def difference_whitening(U, Ud, rv, vv, state=None, sensor_cov=None) -> np.ndarr
 
 
 def mirror_check(model: str, state, covariance, U, Ud, z, whiten, rv, vv, sensor_cov, frame,
-                 prior_state=None, prior_covariance=None) -> MirrorDecision:
+                 prior_state=None, prior_covariance=None, lean: LeanModel | None = None) -> MirrorDecision:
     """:func:`resolve_mirror` for ``model`` (``z`` = the model's measurements, ``whiten`` = ``L^-1`` of
     their covariance); the plane passes through the sensors' centroid and moves with their mean
-    velocity; normal = ``frame[2]``. Evaluated with :class:`companion.fusion.lean_model.LeanModel`."""
-    lm = LeanModel(model, U, Ud, z, whiten)
+    velocity; normal = ``frame[2]``. Evaluated with :class:`companion.fusion.lean_model.LeanModel`
+    (``lean``: the cycle's, with this ``z`` and ``whiten``; built here when ``None``)."""
+    lm = lean if lean is not None else LeanModel(model, U, Ud, z, whiten)
     if sensor_cov is None:
         def cov_at(y):
             return ab.inverse_or_inf(lm.information(y))[0]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.fusion import _lapack as la
 from companion.fusion import formation_crlb as fc
 from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
 from companion.fusion.lean_model import LeanModel
@@ -25,14 +26,15 @@ def _q_dense(var):
 
 
 def _wls1(G, C, h):
-    """``(G^T C^-1 G)^-1 G^T C^-1 h`` for one problem via one solve with ``C``; returns phi, N."""
-    Z = np.linalg.solve(C, np.column_stack([G, h]))
+    """``(G^T C^-1 G)^-1 G^T C^-1 h`` for one problem via one solve with ``C``; returns phi, Ns
+    (the unit-diagonal scaled normal matrix) and N (unscaled)."""
+    Z = la.solve(C, np.column_stack([G, h]))
     Gt = G.T
     N = Gt @ Z[:, :-1]
     d = np.sqrt(np.abs(np.diag(N))) + 1e-300
-    Ns = N / np.outer(d, d)
-    phi = np.linalg.solve(Ns, (Gt @ Z[:, -1]) / d) / d
-    return phi, Ns
+    Ns = N / (d[:, None] * d)
+    phi = la.solve(Ns, (Gt @ Z[:, -1]) / d) / d
+    return phi, Ns, N
 
 
 def _c1(r_i, rd_i, Q):
@@ -47,6 +49,14 @@ def _c1(r_i, rd_i, Q):
     C[m:, :m] = C[:m, m:].T
     C[m:, m:] = np.outer(bd, bd) * Qr + np.outer(b, b) * Qv
     return C
+
+
+#: Stage-2 design matrix of eq. (47) (``phi2 = [p (.) p; p (.) q]`` from ``[p; r_1; q; rdot_1]``).
+_G2 = np.zeros((8, 6))
+_G2[0:3, 0:3] = np.eye(3)
+_G2[3, 0:3] = 1.0
+_G2[4:7, 3:6] = np.eye(3)
+_G2[7, 3:6] = 1.0
 
 
 def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bool, n_reweight: int):
@@ -79,7 +89,7 @@ def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bo
         G[m:, 5] = rd
         G *= -2.0
         xn, vn = x[:, 2], v[:, 2]
-        if prior_position is None or not np.all(np.isfinite(prior_position)):
+        if prior_position is None or not np.isfinite(prior_position).all():
             sgn, ambiguous = 1.0, True
         else:
             sgn = 1.0 if float(R[2] @ (prior_position - U[0])) >= 0.0 else -1.0
@@ -90,7 +100,7 @@ def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bo
         n_iter = n_reweight + 1
         for it in range(n_iter):
             h = h0 if exact else h0 + np.concatenate([2.0 * xn * pn, 2.0 * (vn * pn + xn * qn)])
-            phi, Ns = _wls1(G, C, h)
+            phi, Ns, _ = _wls1(G, C, h)
             pa, pb, r1, qa, qb, rd1 = phi.tolist()
             rad = r1 * r1 - pa * pa - pb * pb
             clamped = rad < 0.0
@@ -111,11 +121,10 @@ def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bo
         G *= -2.0
         C = Q
         for it in range(n_reweight + 1):
-            phi, Ns = _wls1(G, C, h0)
+            phi, Ns, N = _wls1(G, C, h0)
             if it < n_reweight:
                 C = _c1(rd + phi[3], rr + phi[7], Q)
-        d = np.sqrt(np.abs(np.diag(Ns)))  # noqa: F841  (Ns is already scaled)
-        cov1 = np.linalg.inv(G.T @ np.linalg.solve(C, G))
+        cov1 = la.inv(N)          # (G^T C^-1 G)^-1 of the last stage-1 solve
         p1 = phi[0:3]
         a = p1 / np.linalg.norm(p1)
         wv = a - 1.0 / np.sqrt(3.0)
@@ -135,18 +144,13 @@ def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bo
         B2[i4, i4] = 2.0 * pr_
         B2[4 + i4, i4] = qr_
         B2[4 + i4, 4 + i4] = pr_
-        G2 = np.zeros((8, 6))
-        G2[0:3, 0:3] = np.eye(3)
-        G2[3, 0:3] = 1.0
-        G2[4:7, 3:6] = np.eye(3)
-        G2[7, 3:6] = 1.0
-        phi2, _ = _wls1(G2, B2 @ cv @ B2.T, h2)
+        phi2, _, _ = _wls1(_G2, B2 @ cv @ B2.T, h2)
         sg = np.where(ph[0:3] >= 0.0, 1.0, -1.0)
         pf = sg * np.sqrt(np.abs(phi2[0:3]))
         qf = phi2[3:6] / np.where(np.abs(pf) > 0, pf, 1.0)
         p_loc = H @ pf
         q_loc = H @ qf
-    ev = np.linalg.eigvalsh(Ns)
+    ev = la.eigvalsh(Ns)
     cond1 = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
     exact_out = bool(planar and exact)
     return p_loc, q_loc, cond1, bool(clamped), bool(ambiguous), exact_out, R, Q
@@ -175,8 +179,8 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
 
     Inputs unbatched (``[P, 3]``, ``[P-1]``, ``[P]``). Returns a dict with ``position``,
     ``velocity`` (``[3]``), the :class:`TwlsBatch` flags as scalars, ``frame`` (``[3, 3]``, rows = the
-    plane axes, third = the normal), ``q_matrix`` (eq. 54-55 ``Q``) and ``whiten`` (``L^-1`` of ``Q``,
-    ``None`` when no step needed it). In the in-between (dual)
+    plane axes, third = the normal), ``q_matrix`` (eq. 54-55 ``Q``), ``whiten`` (``L^-1`` of ``Q``) and
+    ``lean`` (the cycle's :class:`LeanModel`); the last two ``None`` when no step needed them. In the in-between (dual)
     flatness band both modes are solved and the lower ML cost (eq. 49) wins, as in
     :func:`twls_arrays` (lean: about 4x fewer numpy calls than the batched path for one problem).
     """
@@ -184,7 +188,7 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     rd, rr = range_diff, rate_diff
     _, S, R = np.linalg.svd(U[1:] - U[0])
     flat = S[2] / S[0]
-    has_prior = prior_position is not None and np.all(np.isfinite(prior_position))
+    has_prior = prior_position is not None and np.isfinite(prior_position).all()
     dual = planar_tol <= flat < dual_tol
     first_planar = bool(flat < planar_tol)
     p_loc, q_loc, cond1, clamped, ambiguous, exact, R, Q = _lean_core(
@@ -212,7 +216,7 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     if has_prior:
         cost = _lean_cost(pos, vel, U, Ud, rd, rr, W, lm)
         if not cost <= INCONSISTENT_COST:
-            v0 = vel if np.all(np.isfinite(vel)) else Ud[0]
+            v0 = vel if np.isfinite(vel).all() else Ud[0]
             pp, vp = _gn_lean(np.asarray(prior_position, dtype=np.float64), v0, U, Ud, rd, rr, W,
                               ILL_CONDITIONED_GN_STEPS, lm)
             cp = _lean_cost(pp, vp, U, Ud, rd, rr, W, lm)
@@ -224,18 +228,20 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     return dict(position=pos, velocity=vel, planar=bool(planar),
                 flatness=float(flat), mirror_ambiguous=bool(ambiguous and planar),
                 radicand_clamped=bool(clamped), elevation_rad=elev, stage1_condition=cond1, refined=refined,
-                frame=R, whiten=W, q_matrix=Q)
+                frame=R, whiten=W, q_matrix=Q, lean=lm)
 
 
 def _whiten_q(Q):
-    return np.linalg.inv(np.linalg.cholesky(Q))
+    return la.inv(la.cholesky(Q))
 
 
-def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var, *, whiten=None):
+def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var, *, whiten=None, lean=None):
     """Unbatched FIM -> (CRLB [6, 6] or inf diagonal, normalised condition number); lean path.
-    ``whiten``: ``L^-1`` of eq. (54)-(55) ``Q`` when the caller has it (then ``F = (W D)^T (W D)``)."""
-    if whiten is not None:
-        lm = LeanModel("difference", sensor_pos, sensor_vel, np.zeros(whiten.shape[0]), whiten)
+    ``whiten``: ``L^-1`` of eq. (54)-(55) ``Q`` when the caller has it (then ``F = (W D)^T (W D)``);
+    ``lean``: the cycle's difference-model :class:`LeanModel` (same whitening)."""
+    if whiten is not None or lean is not None:
+        lm = lean if lean is not None else LeanModel("difference", sensor_pos, sensor_vel,
+                                                     np.zeros(whiten.shape[0]), whiten)
         F = lm.information(np.concatenate([position, velocity]))
     else:
         D = fc.jacobian(position, velocity, sensor_pos, sensor_vel)
@@ -243,13 +249,13 @@ def crlb_single(position, velocity, sensor_pos, sensor_vel, range_var, rate_var,
         Q = np.zeros((2 * m, 2 * m))
         Q[:m, :m] = _q_dense(range_var)
         Q[m:, m:] = _q_dense(rate_var)
-        F = D.T @ np.linalg.solve(Q, D)
-    if not np.all(np.isfinite(F)):
+        F = D.T @ la.solve(Q, D)
+    if not np.isfinite(F).all():
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
     d = np.sqrt(np.abs(np.diag(F))) + 1e-300
-    Fs = F / np.outer(d, d)
-    ev = np.linalg.eigvalsh(Fs)
+    Fs = F / (d[:, None] * d)
+    ev = la.eigvalsh(Fs)
     cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
     if not np.isfinite(cond) or cond > 1e15:
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), cond
-    return np.linalg.inv(Fs) / np.outer(d, d), cond
+    return la.inv(Fs) / (d[:, None] * d), cond
