@@ -10,13 +10,15 @@ import numpy as np
 
 from companion.fusion.absolute import (MIN_SENSORS_ABSOLUTE, absolute_fix_covariance, difference_fix_covariance,
                                        sensor_cov_array)
+from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
 from companion.fusion.lean_model import LeanModel
 from companion.fusion.ml import ml_fix
 from companion.fusion.models import (ABS_INCONSISTENT_COST, FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix,
                                      difference_polish, difference_whitening, mirror_check, plane_frame)
 from companion.fusion.obstacle import POS, VEL
 from companion.fusion.twls_common import (DUPLICATE_TOL_M, MAX_FIM_CONDITION, MAX_RANGE_M, MIN_ELEVATION_RAD,
-                                          MIN_SENSORS_ML, MIN_SENSORS_TWLS, PLANAR_TOL)
+                                          MIN_SENSORS_ML, MIN_SENSORS_TWLS, ML_POLISH_SIGMA_TOL, ML_POLISH_STEPS,
+                                          PLANAR_TOL)
 from companion.fusion.twls_lean import _whiten_q, crlb_single, twls_single
 from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerReport
 
@@ -190,6 +192,15 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
                 pos, vel = st[POS], st[VEL]
             except np.linalg.LinAlgError:
                 chol = None
+    elif use == "twls" and lean is not None and np.isfinite(pos).all() and np.isfinite(vel).all():
+        # ML polish: Gauss-Newton on eq. (49) from the TWLS fix (TWLS is efficient only at small noise)
+        with np.errstate(all="ignore"):
+            try:
+                st, _ = gauss_newton(np.concatenate([pos, vel]), lean.residual, lean.jacobian, ML_POLISH_STEPS,
+                                     U[0], step_tol=GN_STEP_TOL, sigma_tol=ML_POLISH_SIGMA_TOL)
+                pos, vel = st[POS], st[VEL]
+            except np.linalg.LinAlgError:
+                pass
     finite = bool(np.isfinite(pos).all() and np.isfinite(vel).all()
                   and np.linalg.norm(pos - U[0]) < MAX_RANGE_M)
     if not finite:            # rank loss produced no usable fix: keep the prior (or the origin)

@@ -33,14 +33,16 @@ GN_HALVINGS: int = 4
 
 def gauss_newton(state, residual: Callable, jacobian: Callable, steps: int, anchor, *,
                  max_step_fraction: float = GN_MAX_STEP_FRACTION, step_tol: float | None = None,
-                 refresh: Callable | None = None) -> tuple[np.ndarray, float]:
+                 refresh: Callable | None = None, sigma_tol: float | None = None) -> tuple[np.ndarray, float]:
     """Gauss-Newton from ``state`` ``[6]``; returns ``(state [6], whitened cost)``.
 
     ``residual(x) -> e [M]`` is the whitened residual ``W (z - h(x))`` (dimensionless),
     ``jacobian(x) -> H [M, 6]`` the whitened Jacobian ``W dh/dx``; ``anchor`` ``[3]`` (m) the
     point the trust region is measured from. ``refresh(x)``: called after each accepted step when
     the whitening depends on the state (the navigation term); it must update what ``residual`` and
-    ``jacobian`` use, and the cost is then re-evaluated at ``x``. See the module docstring."""
+    ``jacobian`` use, and the cost is then re-evaluated at ``x``. ``sigma_tol``: also stop after an
+    accepted step whose Mahalanobis length under the linearised covariance ``F^-1``
+    (``sqrt(step^T F step)``, in standard deviations) is at most ``sigma_tol``. See the module docstring."""
     x = np.array(state, dtype=np.float64)
     e = residual(x)
     cost = float(e @ e)
@@ -70,6 +72,8 @@ def gauss_newton(state, residual: Callable, jacobian: Callable, steps: int, anch
         else:
             break
         if step_tol is not None and np.linalg.norm(t * step) <= step_tol * (1.0 + np.linalg.norm(x)):
+            break
+        if sigma_tol is not None and t * np.sqrt(max(float(step @ F @ step), 0.0)) <= sigma_tol:
             break
         if refresh is not None:
             refresh(x)

@@ -24,6 +24,11 @@ COPLANAR_TOL_MPS = 1e-9
 REFINE_CONDITION = 1e8
 #: Gauss-Newton steps after an ill-conditioned stage 1 (and from the prior after an inconsistent fix).
 ILL_CONDITIONED_GN_STEPS = 6
+#: Gauss-Newton steps on eq. (49) after every TWLS fix in fuse_reports (the ML polish: TWLS alone is
+#: efficient only at small noise; at 0 dB its full-mode fixes had a mean NEES of 5.2 against 3).
+ML_POLISH_STEPS = 20
+#: The ML polish stops once a step moves the fix by less than this many of its own standard deviations.
+ML_POLISH_SIGMA_TOL = 1e-3
 #: ML cost (eq. 49, chi-square with 2P-8 dof for TWLS) above which a fix counts as inconsistent.
 INCONSISTENT_COST = 1e3
 #: Gauss-Newton trust region: largest position step as a fraction of the range to the MUAV.

@@ -55,19 +55,25 @@ def test_nees_consistent_fast(flatness, snr_db, model):
     _check(_run(flatness, snr_db, model))
 
 
-#: Measured in CI (first run of this matrix): the paper's difference model is not consistent in
-#: these cases: mean position NEES 3.40-5.19 against the 95 % band 2.79-3.22 (+0.15), up to 1.6 %
-#: of fixes beyond 3 sigma, and 1-7 of 500 fixes `degenerate`; every absolute-model case passes.
-#: Kept as known defects of the difference model's covariance (issue 14), not strict: the fix shows.
-DIFFERENCE_INCONSISTENT = {(0.0, 0.0), (0.0, -10.0), (0.05, 0.0), (0.05, -10.0), (0.25, -10.0), (0.4, 0.0),
-                           (0.4, -10.0)}
+#: The paper's difference model where its estimator is not consistent (measured, seed 0, N = 500).
+#: Before issue 14's fix 7 cases failed (mean position NEES 3.40-5.19): plain TWLS (Ho & Xu) is
+#: efficient only at small noise. fuse_reports now polishes every TWLS fix by Gauss-Newton on eq. (49)
+#: (the ML fix; TWLS is its start), which makes every 0 dB case consistent in the mean (3.01-3.06
+#: position, 3.11-3.18 velocity). Left, real limits of the estimator (ML at low SNR), strict:
+#: * (0, 0): planar formation, 1.6 % of velocity NEES beyond 3 sigma against the 1.5 % allowed
+#:   (out-of-plane velocity q_n = (r_1 rdot_1 - p_a q_a - p_b q_b) / p_n is non-linear);
+#: * -10 dB, every geometry: the 1-sigma region spans 10-20 % of the range; ML error above the CRLB
+#:   (mean position NEES 3.76-4.75, 4.8-6.8 % beyond 3 sigma; a planar case has far outliers). No
+#:   per-fix statistic found separates the overconfident fixes (a 1-sigma secant-curvature check did
+#:   not: docs/fusion.md). The absolute model is consistent in all of these cases.
+DIFFERENCE_LIMITS = {(0.0, 0.0), (0.0, -10.0), (0.05, -10.0), (0.25, -10.0), (0.4, -10.0)}
 
 
 def _case(c):
     f, snr, m = c
-    if m == "difference" and (f, snr) in DIFFERENCE_INCONSISTENT:
-        return pytest.param(*c, marks=pytest.mark.xfail(strict=False, reason=(
-            "issue 14: the difference (paper) model's covariance is overconfident here (NEES 3.4-5.2 vs 3)")))
+    if m == "difference" and (f, snr) in DIFFERENCE_LIMITS:
+        return pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason=(
+            "issue 14: a real limit of the difference (paper) model's ML fix at low SNR (see DIFFERENCE_LIMITS)")))
     return pytest.param(*c)
 
 
