@@ -30,6 +30,18 @@ inequality. SLSQP with the analytic gradient of ``log tr CRLB_P`` and of the
 constraints, from a few rotated uniform starts; the best feasible result wins.
 UAV velocities at k+1 are the leader's (the VFTs move with the leader);
 per-UAV variances are held at their current values.
+
+Extensions (issue 14, deviations from the paper, defaults = the paper):
+
+* ``fusion_model = "absolute"``: the objective is the absolute (monostatic) model's bound,
+  eq. (58) with :func:`companion.fusion.formation_crlb.crlb_absolute` (the bound of the fix the
+  MUAV actually computes when ``sensing.fusion_model = "absolute"``), with its analytic gradient.
+* ``altitude_offsets_m`` ``[P]``: (57b) becomes ``z_i(k+1) = z_l(k+1) + dz_i`` and (57a) is measured
+  from the leader raised by ``dz_i``, the formation's
+  stated altitude offsets (``formation.altitude_offsets_m``). The planned VFTs carry them, so the
+  optimum must be evaluated on the same 3-D circle: without them VFEO optimised a planar circle and
+  compared its bound with the uniform formation's 3-D one (the reason every plan was rejected in
+  the JSBSim mission, docs/fusion.md).
 """
 
 from __future__ import annotations
@@ -79,6 +91,8 @@ class VfeoProblem:
     r_s_m: float = R_S_M
     v_max_mps: float = V_MAX_MPS
     dt_s: float = DT_S
+    altitude_offsets_m: np.ndarray | None = None   #: [P] (57b) offsets from the leader's altitude, m
+    fusion_model: str = "difference"               #: objective: "difference" (eq. 56) or "absolute"
 
     def __post_init__(self) -> None:
         for nm in ("obstacle_pos", "obstacle_vel", "leader_pos", "leader_vel"):
@@ -93,6 +107,12 @@ class VfeoProblem:
         if p < 4:
             raise ValueError(f"VFEO needs at least 4 UAVs (the CRLB needs 2P-2 >= 6), got {p}")
         object.__setattr__(self, "current_pos", u)
+        off = np.zeros(p) if self.altitude_offsets_m is None else np.asarray(self.altitude_offsets_m, dtype=np.float64)
+        if off.shape != (p,) or not np.all(np.isfinite(off)):
+            raise ValueError(f"altitude_offsets_m must be a finite ({p},) array, got shape {off.shape}")
+        object.__setattr__(self, "altitude_offsets_m", off)
+        if self.fusion_model not in ("difference", "absolute"):
+            raise ValueError(f"fusion_model must be 'difference' or 'absolute', got {self.fusion_model!r}")
         for nm in ("range_var", "rate_var"):
             a = np.broadcast_to(np.asarray(getattr(self, nm), dtype=np.float64), (p,)).copy()
             if not np.all(np.isfinite(a)) or np.any(a <= 0):
@@ -127,8 +147,16 @@ class VfeoProblem:
         return self.v_max_mps * self.dt_s
 
     def positions(self, angles_rad) -> np.ndarray:
-        """Points on the circle at the leader's altitude for absolute angles ``[P]``: ``[P, 3]``."""
-        return vft.vft_positions(self.leader_pos, self.radius_m, angles_rad)
+        """Points on the circle at the leader's altitude (plus ``altitude_offsets_m``) for absolute
+        angles ``[P]``: ``[P, 3]``."""
+        u = vft.vft_positions(self.leader_pos, self.radius_m, angles_rad)
+        return u + np.column_stack([np.zeros((self.n_uavs, 2)), self.altitude_offsets_m])
+
+    def centres(self) -> np.ndarray:
+        """(57a) circle centre of each UAV, ``[P, 3]``: the leader raised by its altitude offset."""
+        c = np.tile(self.leader_pos, (self.n_uavs, 1))
+        c[:, 2] += self.altitude_offsets_m
+        return c
 
     def sensor_vel(self) -> np.ndarray:
         return np.broadcast_to(self.leader_vel, (self.n_uavs, 3))
@@ -166,8 +194,8 @@ def constraint_values(problem: VfeoProblem, positions) -> dict[str, np.ndarray]:
     pr = problem
     iu, ju = np.triu_indices(pr.n_uavs, 1)
     return {
-        "57a": np.linalg.norm(pr.leader_pos - u, axis=1) - pr.radius_m,
-        "57b": pr.leader_pos[2] - u[:, 2],
+        "57a": np.linalg.norm(pr.centres() - u, axis=1) - pr.radius_m,
+        "57b": pr.leader_pos[2] + pr.altitude_offsets_m - u[:, 2],
         "57c": pr.step_m - np.linalg.norm(u - pr.current_pos, axis=1),
         "57d": np.linalg.norm(u[iu] - u[ju], axis=1) - pr.r_min_m,
         "57e": np.linalg.norm(pr.obstacle_pos - u, axis=1) - pr.r_s_m,
@@ -183,9 +211,11 @@ def max_violation(problem: VfeoProblem, positions) -> float:
 
 
 def eps_p_at(problem: VfeoProblem, positions) -> float:
-    """eq. (56) at k+1 for the UAVs at ``positions`` flying the leader's velocity (m)."""
-    c = fc.crlb(problem.obstacle_pos, problem.obstacle_vel, positions, problem.sensor_vel(),
-                problem.range_var, problem.rate_var)
+    """eq. (56) at k+1 for the UAVs at ``positions`` flying the leader's velocity (m); the bound of
+    ``problem.fusion_model`` (:func:`~companion.fusion.formation_crlb.crlb_absolute` for "absolute")."""
+    bound = fc.crlb_absolute if problem.fusion_model == "absolute" else fc.crlb
+    c = bound(problem.obstacle_pos, problem.obstacle_vel, positions, problem.sensor_vel(),
+              problem.range_var, problem.rate_var)
     return float(fc.eps_p(c))
 
 
@@ -196,21 +226,24 @@ def penalty_objective(problem: VfeoProblem, positions, mu: float):
     """Eq. (59) ``Q(u) = eps_P + mu * sum(penalties)`` and its gradient ``[P, 3]``."""
     pr = problem
     u = np.asarray(positions, dtype=np.float64)
-    tr, g_tr = fc.trace_crlb_p_and_grad(pr.obstacle_pos, pr.obstacle_vel, u, pr.sensor_vel(),
-                                        pr.range_var, pr.rate_var)
+    if pr.fusion_model == "absolute":
+        tr, g_tr = _trace_abs_and_grad(pr, u)
+    else:
+        tr, g_tr = fc.trace_crlb_p_and_grad(pr.obstacle_pos, pr.obstacle_vel, u, pr.sensor_vel(),
+                                            pr.range_var, pr.rate_var)
     if not np.isfinite(tr) or tr <= 0:
         return np.inf, np.zeros_like(u)
     eps = np.sqrt(tr)
     val = eps
     grad = g_tr / (2.0 * eps)
     # (57a) equality
-    d = u - pr.leader_pos
+    d = u - pr.centres()
     n = np.linalg.norm(d, axis=1)
     h = n - pr.radius_m
     val += mu * np.sum(h**2)
     grad += mu * 2.0 * h[:, None] * d / np.maximum(n, 1e-12)[:, None]
     # (57b) equality
-    j = pr.leader_pos[2] - u[:, 2]
+    j = pr.leader_pos[2] + pr.altitude_offsets_m - u[:, 2]
     val += mu * np.sum(j**2)
     grad[:, 2] += -mu * 2.0 * j
     # (57c) inequality
@@ -235,6 +268,24 @@ def penalty_objective(problem: VfeoProblem, positions, mu: float):
     val += mu * np.sum(viol**2)
     grad += -mu * 2.0 * viol[:, None] * d / np.maximum(n, 1e-12)[:, None]
     return float(val), grad
+
+
+def _trace_abs_and_grad(pr: VfeoProblem, u):
+    """``tr CRLB_P`` of the absolute model (m^2) and its gradient w.r.t. the positions ``[P, 3]``
+    (central differences, 1 mm; the paper solver's objective under ``fusion_model = "absolute"``)."""
+    def tr(x):
+        c = fc.crlb_absolute(pr.obstacle_pos, pr.obstacle_vel, x, pr.sensor_vel(), pr.range_var, pr.rate_var)
+        return float(c[0, 0] + c[1, 1] + c[2, 2])
+    f0 = tr(u)
+    g = np.zeros_like(u)
+    h = 1e-3
+    for i in range(u.shape[0]):
+        for k in range(3):
+            up, dn = u.copy(), u.copy()
+            up[i, k] += h
+            dn[i, k] -= h
+            g[i, k] = (tr(up) - tr(dn)) / (2.0 * h)
+    return f0, g
 
 
 def solve_paper(problem: VfeoProblem, start_positions, *, mu: float = 1e3, tol: float = 1e-6,
@@ -305,7 +356,7 @@ def _step_boxes(problem: VfeoProblem):
     d = pr.current_pos[:, :2] - pr.leader_pos[:2]
     rho = np.linalg.norm(d, axis=1)
     phi = np.arctan2(d[:, 1], d[:, 0])
-    dz = pr.current_pos[:, 2] - pr.leader_pos[2]
+    dz = pr.current_pos[:, 2] - pr.leader_pos[2] - pr.altitude_offsets_m
     L = pr.step_m
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = (pr.radius_m**2 + rho**2 + dz**2 - L**2) / (2.0 * pr.radius_m * rho)
@@ -324,7 +375,9 @@ class _FastContext:
         pr = problem
         self.pr = pr
         self.vel = np.ascontiguousarray(pr.sensor_vel())
-        self.weight = fc.q_inverse(pr.range_var, pr.rate_var)
+        self.absolute = pr.fusion_model == "absolute"
+        self.weight = (np.diag(np.concatenate([1.0 / pr.range_var, 1.0 / pr.rate_var])) if self.absolute
+                       else fc.q_inverse(pr.range_var, pr.rate_var))
         self.centre = pr.leader_pos
         self.rf = pr.radius_m
         self.s = pr.obstacle_pos
@@ -332,7 +385,8 @@ class _FastContext:
         self.rs2 = pr.r_s_m**2
         self.w = np.ascontiguousarray(pr.obstacle_vel - self.vel)
         self._u = np.empty((pr.n_uavs, 3))
-        self._u[:, 2] = pr.leader_pos[2]
+        self._u[:, 2] = pr.leader_pos[2] + pr.altitude_offsets_m
+        self.dz = pr.obstacle_pos[2] - self._u[:, 2]
 
     def positions(self, theta):
         u = self._u.copy()
@@ -342,22 +396,29 @@ class _FastContext:
 
     def objective(self, theta):
         """``log tr CRLB_P(theta)`` and its gradient ``[P]`` (lean unbatched form of
-        :func:`companion.fusion.formation_crlb.trace_crlb_p_and_grad`, same formulas)."""
+        :func:`companion.fusion.formation_crlb.trace_crlb_p_and_grad`, same formulas; the absolute
+        model's rows ``a_i``, ``b_i`` are not differenced against the reference)."""
         c, sn = np.cos(theta), np.sin(theta)
         d = np.empty((theta.size, 3))
         d[:, 0] = self.s[0] - self.centre[0] - self.rf * c
         d[:, 1] = self.s[1] - self.centre[1] - self.rf * sn
-        d[:, 2] = self.s[2] - self.centre[2]
+        d[:, 2] = self.dz
         w = self.w
         r2 = (d * d).sum(1)
         r = np.sqrt(r2)[:, None]
         dw = (d * w).sum(1)[:, None]
         a = d / r
         b = w / r - dw * d / (r * r2[:, None])
-        m = theta.size - 1
-        D = np.zeros((2 * m, 6))
-        D[:m, :3] = a[1:] - a[0]
-        D[m:, :3] = b[1:] - b[0]
+        if self.absolute:
+            m = theta.size
+            D = np.zeros((2 * m, 6))
+            D[:m, :3] = a
+            D[m:, :3] = b
+        else:
+            m = theta.size - 1
+            D = np.zeros((2 * m, 6))
+            D[:m, :3] = a[1:] - a[0]
+            D[m:, :3] = b[1:] - b[0]
         D[m:, 3:] = D[:m, :3]
         WD = self.weight @ D
         try:
@@ -371,10 +432,14 @@ class _FastContext:
         G = WD @ (CE @ CE.T)
         ga = np.empty((theta.size, 3))
         gb = np.empty((theta.size, 3))
-        ga[1:] = -2.0 * (G[:m, :3] + G[m:, 3:])
-        gb[1:] = -2.0 * G[m:, :3]
-        ga[0] = -ga[1:].sum(0)
-        gb[0] = -gb[1:].sum(0)
+        if self.absolute:
+            ga[:] = -2.0 * (G[:m, :3] + G[m:, 3:])
+            gb[:] = -2.0 * G[m:, :3]
+        else:
+            ga[1:] = -2.0 * (G[:m, :3] + G[m:, 3:])
+            gb[1:] = -2.0 * G[m:, :3]
+            ga[0] = -ga[1:].sum(0)
+            gb[0] = -gb[1:].sum(0)
         dag = (a * ga).sum(1)[:, None]
         wgb = (w * gb).sum(1)[:, None]
         dgb = (d * gb).sum(1)[:, None]
@@ -490,8 +555,8 @@ def _solve_fast(problem: VfeoProblem, start_angles, n_starts: int, max_iter: int
 def plan_formation(estimate: ObstacleEstimate, planned: FormationTargets, current_positions, *,
                    range_var, rate_var, dt_s: float = DT_S, zeta_m: float = ZETA_M,
                    method: str = "fast", orientation: str = "paper", r_min_m: float = R_MIN_M,
-                   r_s_m: float = R_S_M, v_max_mps: float = V_MAX_MPS,
-                   **solver_kw) -> tuple[FormationTargets, VfeoResult | None, float]:
+                   r_s_m: float = R_S_M, v_max_mps: float = V_MAX_MPS, altitude_offsets_m=None,
+                   fusion_model: str = "difference", **solver_kw) -> tuple[FormationTargets, VfeoResult | None, float]:
     """VFEO trigger (Section IV-B) and new VFTs.
 
     ``estimate``: fused obstacle at k; ``planned``: the VFTs planned for k+1 (leader
@@ -501,6 +566,8 @@ def plan_formation(estimate: ObstacleEstimate, planned: FormationTargets, curren
     with ``method`` (``"fast"`` or ``"paper"``). Returns ``(targets, result or None,
     predicted eps_P at the planned VFTs)``; ``targets.reason`` is ``"uniform"`` or
     ``"vfeo-<method>"`` and its ``angles_rad`` are beta_i relative to the orientation.
+    ``altitude_offsets_m`` / ``fusion_model``: see :class:`VfeoProblem` (the planned VFTs must already
+    carry the offsets; the returned targets do).
     """
     if method not in ("fast", "paper"):
         raise ValueError(f"method must be 'fast' or 'paper', got {method!r}")
@@ -515,7 +582,8 @@ def plan_formation(estimate: ObstacleEstimate, planned: FormationTargets, curren
                        leader_pos=planned.leader_position_enu_m,
                        leader_vel=planned.leader_velocity_enu_mps, current_pos=current_positions,
                        range_var=range_var, rate_var=rate_var, radius_m=planned.radius_m,
-                       r_min_m=r_min_m, r_s_m=r_s_m, v_max_mps=v_max_mps, dt_s=dt_s)
+                       r_min_m=r_min_m, r_s_m=r_s_m, v_max_mps=v_max_mps, dt_s=dt_s,
+                       altitude_offsets_m=altitude_offsets_m, fusion_model=fusion_model)
     if prob.n_uavs != len(planned.uav_ids):
         raise ValueError(f"current_positions has {prob.n_uavs} rows, planned has {len(planned.uav_ids)} UAVs")
     e_plan = eps_p_at(prob, planned.targets_enu_m)

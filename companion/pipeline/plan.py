@@ -13,6 +13,7 @@ import numpy as np
 from companion.awpf.fixedwing import FixedWingDynamics
 from companion.fusion import formation_crlb as fc
 from companion.fusion import vft
+from companion.fusion.obstacle import predict_state
 from companion.fusion.vfeo import plan_formation
 from companion.guidance.nhsf import closest_approach
 from companion.pipeline.types import MissionState, PlanResult
@@ -52,9 +53,7 @@ def plan_targets(scn: Scenario, leader_path, state: MissionState, next_time_s: f
     threat = is_threat(scn, tr.estimate, nominal)
     if not scn.vfeo.enabled or (scn.vfeo.gating == "threat" and not threat):
         o = np.concatenate([tr.estimate.position_enu_m, tr.estimate.velocity_enu_mps])
-        e = float(fc.predicted_eps_p(o, dt, nominal.targets_enu_m,
-                                     np.broadcast_to(nominal.leader_velocity_enu_mps, (len(scn.uavs), 3)),
-                                     state.range_var_m2, state.rate_var_m2ps2))
+        e = predicted_eps_p(scn, o, dt, nominal, state)
         return PlanResult(nominal, nominal, e, False, float("nan"), tr.index)
     try:
         with np.errstate(all="ignore"):
@@ -63,15 +62,35 @@ def plan_targets(scn: Scenario, leader_path, state: MissionState, next_time_s: f
                                                   dt_s=dt, zeta_m=scn.vfeo.trigger_threshold_m(scn.zeta_m),
                                                   method=scn.vfeo.method,
                                                   orientation=scn.orientation, r_min_m=scn.r_min_m,
-                                                  r_s_m=scn.r_s_m, v_max_mps=v_max_mps)
+                                                  r_s_m=scn.r_s_m, v_max_mps=v_max_mps,
+                                                  altitude_offsets_m=altitude_offsets(scn),
+                                                  fusion_model=scn.sensing.fusion_model)
     except (AttributeError, ValueError, np.linalg.LinAlgError) as exc:   # solver failure: keep the nominal VFTs
         return PlanResult(nominal, nominal, float("nan"), False, float("nan"), tr.index, error=str(exc))
-    if res is not None:
-        targets = with_altitude_offsets(scn, targets)
     e_vfeo = float("nan") if res is None else float(res.eps_p_m)
     if res is not None and scn.vfeo.reject_worse and not e_vfeo < float(e_plan):
         return PlanResult(nominal, nominal, float(e_plan), False, e_vfeo, tr.index, rejected=True)
     return PlanResult(nominal, targets, float(e_plan), res is not None, e_vfeo, tr.index)
+
+
+def altitude_offsets(scn: Scenario) -> np.ndarray | None:
+    """The formation's altitude offsets ``[P]`` (m) that VFEO's (57b) keeps, ``None`` when there are none."""
+    if not scn.altitude_offsets_m or not any(scn.altitude_offsets_m):
+        return None
+    return np.asarray(scn.altitude_offsets_m, dtype=np.float64)
+
+
+def predicted_eps_p(scn: Scenario, obstacle_state, dt_s: float, nominal: FormationTargets, state: MissionState) -> float:
+    """eps_P at the next instant for the nominal VFTs with the bound of ``sensing.fusion_model`` (m)."""
+    vel = np.broadcast_to(nominal.leader_velocity_enu_mps, (len(scn.uavs), 3))
+    if scn.sensing.fusion_model == "absolute":
+        if len(scn.uavs) < 3:
+            return float("inf")
+        o = predict_state(np.asarray(obstacle_state, dtype=np.float64), dt_s)
+        return float(fc.eps_p(fc.crlb_absolute(o[:3], o[3:], nominal.targets_enu_m, vel,
+                                               state.range_var_m2, state.rate_var_m2ps2)))
+    return float(fc.predicted_eps_p(obstacle_state, dt_s, nominal.targets_enu_m, vel,
+                                    state.range_var_m2, state.rate_var_m2ps2))
 
 
 def is_threat(scn: Scenario, estimate: ObstacleEstimate, nominal: FormationTargets) -> bool:
