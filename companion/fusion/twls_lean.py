@@ -59,23 +59,27 @@ _G2[4:7, 3:6] = np.eye(3)
 _G2[7, 3:6] = 1.0
 
 
-def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bool, n_reweight: int):
+def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bool, n_reweight: int,
+               pre: tuple | None = None):
     """One TWLS solve in one mode (no Gauss-Newton): ``(p_loc, q_loc, cond1, clamped, ambiguous,
-    exact, R, Q)`` in the plane frame ``R`` (adjusted to a proper, upward rotation)."""
-    R = R.copy()
-    X = U[1:] - U[0]
-    V = Ud[1:] - Ud[0]
-    if R[2, 2] < 0:
-        R[2] = -R[2]
-    if np.linalg.det(R) < 0:
-        R[1] = -R[1]
-    x = X @ R.T
-    v = V @ R.T
+    exact, R, Q, pre)`` in the plane frame ``R`` (adjusted to a proper, upward rotation); ``pre`` =
+    ``(R, x, v, Q, h0)``, the mode-independent terms, passed back in to solve the other mode."""
+    if pre is None:
+        R = R.copy()
+        if R[2, 2] < 0:
+            R[2] = -R[2]
+        if np.linalg.det(R) < 0:
+            R[1] = -R[1]
+        x = (U[1:] - U[0]) @ R.T
+        v = (Ud[1:] - Ud[0]) @ R.T
+        m = rd.size
+        Q = np.zeros((2 * m, 2 * m))
+        Q[:m, :m] = _q_dense(range_var)
+        Q[m:, m:] = _q_dense(rate_var)
+        h0 = np.concatenate([rd * rd - (x * x).sum(1), 2.0 * (rd * rr - (v * x).sum(1))])
+        pre = (R, x, v, Q, h0)
+    R, x, v, Q, h0 = pre
     m = rd.size
-    Q = np.zeros((2 * m, 2 * m))
-    Q[:m, :m] = _q_dense(range_var)
-    Q[m:, m:] = _q_dense(rate_var)
-    h0 = np.concatenate([rd * rd - (x * x).sum(1), 2.0 * (rd * rr - (v * x).sum(1))])
     clamped = False
     ambiguous = False
     exact = False
@@ -153,7 +157,7 @@ def _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R, planar: bo
     ev = la.eigvalsh(Ns)
     cond1 = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
     exact_out = bool(planar and exact)
-    return p_loc, q_loc, cond1, bool(clamped), bool(ambiguous), exact_out, R, Q
+    return p_loc, q_loc, cond1, bool(clamped), bool(ambiguous), exact_out, R, Q, pre
 
 
 def _gn_lean(pos, vel, U, Ud, rd, rr, W, steps: int, lean: LeanModel | None = None):
@@ -191,7 +195,7 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
     has_prior = prior_position is not None and np.isfinite(prior_position).all()
     dual = planar_tol <= flat < dual_tol
     first_planar = bool(flat < planar_tol)
-    p_loc, q_loc, cond1, clamped, ambiguous, exact, R, Q = _lean_core(
+    p_loc, q_loc, cond1, clamped, ambiguous, exact, R, Q, pre = _lean_core(
         U, Ud, rd, rr, range_var, rate_var, prior_position, R, first_planar, n_reweight)
     W = lm = None
     pos = U[0] + R.T @ p_loc
@@ -205,8 +209,8 @@ def twls_single(sensor_pos, sensor_vel, range_diff, rate_diff, range_var, rate_v
         pos, vel = _gn_lean(pos, vel, U, Ud, rd, rr, W,
                             ILL_CONDITIONED_GN_STEPS if cond1 > REFINE_CONDITION else NEAR_PLANAR_GN_STEPS, lm)
     if dual:
-        pl, ql, c1p, clp, amb, _, _, _ = _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R,
-                                                    True, n_reweight)
+        pl, ql, c1p, clp, amb, _, _, _, _ = _lean_core(U, Ud, rd, rr, range_var, rate_var, prior_position, R,
+                                                       True, n_reweight, pre)
         pp, vp = _gn_lean(U[0] + R.T @ pl, Ud[0] + R.T @ ql, U, Ud, rd, rr, W, NEAR_PLANAR_GN_STEPS, lm)
         c_full = _lean_cost(pos, vel, U, Ud, rd, rr, W, lm)
         c_pl = _lean_cost(pp, vp, U, Ud, rd, rr, W, lm)
