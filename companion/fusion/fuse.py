@@ -12,6 +12,7 @@ from companion.fusion.absolute import (MIN_SENSORS_ABSOLUTE, absolute_fix_covari
                                        sensor_cov_array)
 from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
 from companion.fusion.lean_model import LeanModel
+from companion.fusion.mirror import prior_mahalanobis
 from companion.fusion.ml import ml_fix
 from companion.fusion.models import (ABS_INCONSISTENT_COST, FUSION_MODELS, MIRROR_CHECK_FLATNESS, absolute_fix,
                                      difference_polish, difference_whitening, mirror_check, plane_frame)
@@ -21,6 +22,10 @@ from companion.fusion.twls_common import (DUPLICATE_TOL_M, MAX_FIM_CONDITION, MA
                                           PLANAR_TOL)
 from companion.fusion.twls_lean import _whiten_q, crlb_single, twls_single
 from companion.records import FusionDiagnostics, ObstacleEstimate, RangeDopplerReport
+
+#: Squared Mahalanobis distance (6 dof) between a fix and its prior (covariances added) above which the
+#: fix is 'degenerate': chi-square(6) tail probability 1e-9 (a consistent prior and fix never reach it).
+PRIOR_INCONSISTENT_CHI2 = 53.3
 
 
 # ----------------------------------------------------------------------------------------
@@ -264,6 +269,13 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
     elif flags.get("mirror_ambiguous") and mirror is None:
         degenerate = True
         reasons.append("planar formation without a prior: mirror sign chosen arbitrarily")
+    if not degenerate and prior_state is not None and prior_cov is not None:
+        # a fix the predicted track rules out beyond any chance (e.g. an ML step into the far field
+        # of a planar formation at low SNR) is not reported as 'ok'
+        m_prior = prior_mahalanobis(np.concatenate([pos, vel]), cov, prior_state, prior_cov)
+        if m_prior > PRIOR_INCONSISTENT_CHI2:
+            degenerate = True
+            reasons.append(f"fix {m_prior:.3g} (Mahalanobis^2) from the prior, above {PRIOR_INCONSISTENT_CHI2:.0f}")
     status = "degenerate" if degenerate else ("ambiguous" if mirror is not None and mirror.ambiguous else "ok")
     est = ObstacleEstimate(time_s=t, position_enu_m=pos, velocity_enu_mps=vel, covariance=cov,
                            status=status, method=mname, n_sensors=p)
