@@ -25,6 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.fusion import _lapack as la
+from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
+from companion.fusion.lean_model import LeanModel
 from companion.fusion.obstacle import POS, VEL
 
 #: Gauss-Newton iterations of :func:`absolute_wls` (stops earlier on a relative step < 1e-10).
@@ -76,7 +79,7 @@ def sensor_cov_array(sensor_pos_cov, p: int) -> np.ndarray | None:
     if sensor_pos_cov is None:
         return None
     s = np.asarray(sensor_pos_cov, dtype=np.float64)
-    if not np.all(np.isfinite(s)):
+    if not np.isfinite(s).all():
         raise ValueError("sensor_pos_cov contains NaN or inf")
     if s.ndim == 0 or s.shape == (p,):
         if np.any(s < 0.0):
@@ -136,15 +139,15 @@ def information(H: np.ndarray, C: np.ndarray) -> np.ndarray:
 def inverse_or_inf(F: np.ndarray, max_condition: float = 1e15) -> tuple[np.ndarray, float]:
     """``(F^-1, scaled condition number)``; an ``inf`` diagonal when ``F`` is singular or worse
     conditioned than ``max_condition`` (never finite garbage)."""
-    if not np.all(np.isfinite(F)) or np.any(np.diag(F) <= 0.0):
+    if not np.isfinite(F).all() or np.any(np.diag(F) <= 0.0):
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), float("inf")
     d = np.sqrt(np.diag(F))
-    Fs = F / np.outer(d, d)
-    ev = np.linalg.eigvalsh(Fs)
+    Fs = F / (d[:, None] * d)
+    ev = la.eigvalsh(Fs)
     cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
     if not np.isfinite(cond) or cond > max_condition:
         return np.where(np.eye(6, dtype=bool), np.inf, 0.0), cond
-    return np.linalg.inv(Fs) / np.outer(d, d), cond
+    return la.inv(Fs) / (d[:, None] * d), cond
 
 
 def whitening(C) -> np.ndarray:
@@ -152,7 +155,7 @@ def whitening(C) -> np.ndarray:
     C = np.asarray(C, dtype=np.float64)
     if not np.any(C - np.diag(np.diag(C))):
         return np.diag(1.0 / np.sqrt(np.diag(C)))
-    return np.linalg.inv(np.linalg.cholesky(C))
+    return la.inv(la.cholesky(C))
 
 
 def absolute_cost(state, sensor_pos, sensor_vel, z, whiten) -> float:
@@ -182,15 +185,27 @@ def absolute_start(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, ra
     G = np.column_stack([-2.0 * x[:, 0], -2.0 * x[:, 1], np.ones(len(r))])
     h = r * r - (x * x).sum(1) + 2.0 * x[:, 2] * pn
     wgt = 1.0 / np.sqrt(4.0 * r * r * np.asarray(range_var_m2))
-    sol = np.linalg.lstsq(G * wgt[:, None], h * wgt, rcond=None)[0]
+    sol = scaled_lstsq(G * wgt[:, None], h * wgt)
     pa, pb, rho = sol
     pn = side * np.sqrt(max(rho - pa * pa - pb * pb, 0.0))
     s = U[0] + R.T @ np.array([pa, pb, pn])
     d = s - U
     rhs = r * np.asarray(rates_mps) + (d * Ud).sum(1)
     wv = 1.0 / np.sqrt(r * r * np.asarray(rate_var_m2ps2))
-    sdot = np.linalg.lstsq(d * wv[:, None], rhs * wv, rcond=None)[0]
+    sdot = scaled_lstsq(d * wv[:, None], rhs * wv)
     return np.concatenate([s, sdot])
+
+
+def scaled_lstsq(A, b) -> np.ndarray:
+    """Least squares ``argmin |A x - b|`` (``A`` ``[M, N]`` full column rank, ``N`` <= 4) by the
+    column-scaled normal equations (one small LAPACK solve; the closed-form starts are well
+    conditioned after the scaling). NaN when singular (a start, refined by Gauss-Newton, or replaced)."""
+    d = np.sqrt((A * A).sum(0)) + 1e-300
+    As = A / d
+    try:
+        return la.solve(As.T @ As, As.T @ b) / d
+    except np.linalg.LinAlgError:
+        return np.full(A.shape[1], np.nan)
 
 
 def absolute_wls(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate_var_m2ps2, initial_state,
@@ -202,43 +217,29 @@ def absolute_wls(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate
     ``[P, 3, 3]`` or ``None``. Trust region: a position step of at most ``max_step_fraction`` of the
     range to ``u_1``; step halving (4x) when the cost rises. The navigation term of ``C`` is
     re-evaluated at each iterate. Returns ``(state [6], cost, covariance C [2P, 2P] at the fix)``."""
+    x, cost, C, _ = absolute_wls_lean(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate_var_m2ps2,
+                                      initial_state, sensor_pos_cov, steps=steps, max_step_fraction=max_step_fraction)
+    return x, cost, C
+
+
+def absolute_wls_lean(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate_var_m2ps2, initial_state,
+                      sensor_pos_cov=None, *, steps: int = ABSOLUTE_GN_STEPS, max_step_fraction: float = 0.1):
+    """:func:`absolute_wls` that also returns the cycle's :class:`companion.fusion.lean_model.LeanModel`
+    (whitening at the fix): ``(state, cost, C, lean)``."""
     U, Ud = sensor_pos, sensor_vel
     z = np.concatenate([ranges_m, rates_mps])
-    x = np.array(initial_state, dtype=np.float64)
-    C = absolute_covariance(x[POS], x[VEL], U, Ud, range_var_m2, rate_var_m2ps2, sensor_pos_cov)
-    W = whitening(C)
-    cost = absolute_cost(x, U, Ud, z, W)
-    for _ in range(steps):
-        H = W @ absolute_jacobian(x[POS], x[VEL], U, Ud)
-        e = W @ (z - absolute_model(x[POS], x[VEL], U, Ud))
-        F = H.T @ H
-        d = np.sqrt(np.abs(np.diag(F))) + 1e-300
-        try:
-            step = np.linalg.solve(F / np.outer(d, d), (H.T @ e) / d) / d
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(step)):
-            break
-        sn = float(np.linalg.norm(step[POS]))
-        lim = max_step_fraction * float(np.linalg.norm(x[POS] - U[0]))
-        if sn > lim > 0.0:
-            step *= lim / sn
-        t = 1.0
-        accepted = False
-        for _h in range(4):
-            xn = x + t * step
-            cn = absolute_cost(xn, U, Ud, z, W)
-            if np.isfinite(cn) and cn <= cost:
-                x, cost, accepted = xn, cn, True
-                break
-            t *= 0.5
-        if not accepted or np.linalg.norm(t * step) <= 1e-10 * (1.0 + np.linalg.norm(x)):
-            break
-        if sensor_pos_cov is not None:
-            C = absolute_covariance(x[POS], x[VEL], U, Ud, range_var_m2, rate_var_m2ps2, sensor_pos_cov)
-            W = whitening(C)
-            cost = absolute_cost(x, U, Ud, z, W)
-    return x, cost, C
+    x0 = np.array(initial_state, dtype=np.float64)
+    cur = {}
+
+    def set_whitening(y):
+        cur["C"] = absolute_covariance(y[POS], y[VEL], U, Ud, range_var_m2, rate_var_m2ps2, sensor_pos_cov)
+        cur["lm"] = LeanModel("absolute", U, Ud, z, whitening(cur["C"]))
+
+    set_whitening(x0)
+    x, cost = gauss_newton(x0, lambda y: cur["lm"].residual(y), lambda y: cur["lm"].jacobian(y), steps, U[0],
+                           max_step_fraction=max_step_fraction, step_tol=GN_STEP_TOL,
+                           refresh=None if sensor_pos_cov is None else set_whitening)
+    return x, cost, cur["C"], cur["lm"]
 
 
 def absolute_fix_covariance(state, sensor_pos, sensor_vel, range_var_m2, rate_var_m2ps2,

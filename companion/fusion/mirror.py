@@ -28,6 +28,8 @@ from typing import Callable
 
 import numpy as np
 
+from companion.fusion import _lapack as la
+from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
 from companion.fusion.obstacle import POS, VEL
 
 #: Posterior probability of the other mirror hypothesis above which a fix is ``ambiguous``.
@@ -67,11 +69,11 @@ def prior_mahalanobis(state, covariance, prior_state, prior_covariance) -> float
     if prior_state is None or prior_covariance is None:
         return 0.0
     S = np.asarray(prior_covariance, dtype=np.float64) + np.asarray(covariance, dtype=np.float64)
-    if not (np.all(np.isfinite(S)) and np.all(np.isfinite(prior_state))):
+    if not (np.isfinite(S).all() and np.isfinite(prior_state).all()):
         return 0.0
     e = np.asarray(state, dtype=np.float64) - prior_state
     try:
-        return float(e @ np.linalg.solve(S, e))
+        return float(e @ la.solve(S, e))
     except np.linalg.LinAlgError:
         return 0.0
 
@@ -89,59 +91,29 @@ def covering_covariance(covariance, difference) -> np.ndarray:
     """``C + d d^T``: a covariance around one hypothesis that contains the other (``d`` = other - this)
     within one sigma along ``d`` (Sherman-Morrison: ``d^T (C + d d^T)^-1 d < 1``)."""
     d = np.asarray(difference, dtype=np.float64)
-    return np.asarray(covariance, dtype=np.float64) + np.outer(d, d)
+    return np.asarray(covariance, dtype=np.float64) + (d[:, None] * d)
 
 
 def gn_refine(state, model: Callable, jac: Callable, z, whiten, steps: int, anchor) -> tuple[np.ndarray, float]:
     """Gauss-Newton on ``|W (z - model(x))|^2`` (``W = L^-1``, ``whiten``) from ``state`` (trust region 10 % of the range to
     ``anchor``, step halving); returns ``(state [6], whitened cost)``. Unbatched."""
-    x = np.array(state, dtype=np.float64)
-
-    def cost_of(y):
-        w = whiten @ (z - model(y))
-        return float(w @ w)
-
-    cost = cost_of(x)
-    for _ in range(steps):
-        H = whiten @ jac(x)
-        e = whiten @ (z - model(x))
-        F = H.T @ H
-        d = np.sqrt(np.abs(np.diag(F))) + 1e-300
-        try:
-            step = np.linalg.solve(F / np.outer(d, d), (H.T @ e) / d) / d
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(step)):
-            break
-        sn = float(np.linalg.norm(step[POS]))
-        lim = 0.1 * float(np.linalg.norm(x[POS] - anchor))
-        if sn > lim > 0.0:
-            step *= lim / sn
-        t = 1.0
-        for _h in range(4):
-            xn = x + t * step
-            cn = cost_of(xn)
-            if np.isfinite(cn) and cn <= cost:
-                x, cost = xn, cn
-                break
-            t *= 0.5
-        else:
-            break
-    return x, cost
+    return gauss_newton(state, lambda y: whiten @ (z - model(y)), lambda y: whiten @ jac(y), steps, anchor)
 
 
 def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z, whiten,
                    covariance_at: Callable, plane_point, plane_velocity, normal, anchor,
                    prior_state=None, prior_covariance=None,
                    ambiguous_prob: float = MIRROR_AMBIGUOUS_PROB,
-                   distinct_sigma: float = MIRROR_DISTINCT_SIGMA) -> MirrorDecision:
+                   distinct_sigma: float = MIRROR_DISTINCT_SIGMA, residual: Callable | None = None,
+                   whitened_jacobian: Callable | None = None) -> MirrorDecision:
     """Evaluate the fix ``state`` (``[6]``, covariance ``[6, 6]``, ML cost ``cost``) against its mirror
     image through the sensor plane (``plane_point``/``plane_velocity`` ``[3]``, unit ``normal``).
 
     ``model(x) -> [M]`` and ``jac(x) -> [M, 6]`` are the measurement model and Jacobian, ``z`` ``[M]``
     the measurements, ``whiten`` = ``L^-1`` with ``L L^T`` their covariance, ``covariance_at(x)`` the
-    CRLB ``[6, 6]`` at ``x``; ``prior_*`` the predicted track (``None``: no prior). See the module
-    docstring for the rule."""
+    CRLB ``[6, 6]`` at ``x``; ``prior_*`` the predicted track (``None``: no prior). ``residual`` /
+    ``whitened_jacobian``: the same model already whitened (``W (z - model(x))``, ``W jac(x)``), a
+    faster path for the refinement when the caller has it. See the module docstring for the rule."""
     x1 = np.asarray(state, dtype=np.float64)
     C1 = np.asarray(covariance, dtype=np.float64)
     x2 = reflect_state(x1, plane_point, plane_velocity, normal)
@@ -150,7 +122,7 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
     # (b) the prior alone rules it out: S_2 - S_1 >= (m_2 - m_1) - c_1 since c_2 >= 0 (C_2 ~ C_1 here)
     d0 = x2 - x1
     try:
-        sep0 = float(d0 @ np.linalg.solve(C1, d0)) if np.all(np.isfinite(C1)) else 0.0
+        sep0 = float(d0 @ la.solve(C1, d0)) if np.isfinite(C1).all() else 0.0
     except np.linalg.LinAlgError:
         sep0 = 0.0
     if sep0 <= (0.5 * distinct_sigma) ** 2:
@@ -159,9 +131,12 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
     log_odds_min = 2.0 * np.log((1.0 - ambiguous_prob) / ambiguous_prob)
     if m2_0 - m1 - cost > 4.0 * log_odds_min:
         return MirrorDecision(x1, C1, False, x2, mirror_probability(0.0, m2_0 - m1 - cost), False, True)
-    x2, c2 = gn_refine(x2, model, jac, z, whiten, MIRROR_GN_STEPS, anchor)
-    C2 = covariance_at(x2) if np.all(np.isfinite(x2)) else np.full((6, 6), np.inf)
-    if not (np.all(np.isfinite(C2)) and np.isfinite(c2)):
+    if residual is not None and whitened_jacobian is not None:
+        x2, c2 = gauss_newton(x2, residual, whitened_jacobian, MIRROR_GN_STEPS, anchor, step_tol=GN_STEP_TOL)
+    else:
+        x2, c2 = gn_refine(x2, model, jac, z, whiten, MIRROR_GN_STEPS, anchor)
+    C2 = covariance_at(x2) if np.isfinite(x2).all() else np.full((6, 6), np.inf)
+    if not (np.isfinite(C2).all() and np.isfinite(c2)):
         return MirrorDecision(x1, C1, False, x2, 0.0, False, False)
     s1 = cost + m1
     s2 = c2 + prior_mahalanobis(x2, C2, prior_state, prior_covariance)
@@ -171,7 +146,7 @@ def resolve_mirror(state, covariance, cost, *, model: Callable, jac: Callable, z
     w = mirror_probability(s1, s2)
     d = x2 - x1
     try:
-        sep2 = float(d @ np.linalg.solve(C1, d)) if np.all(np.isfinite(C1)) else 0.0
+        sep2 = float(d @ la.solve(C1, d)) if np.isfinite(C1).all() else 0.0
     except np.linalg.LinAlgError:
         sep2 = 0.0
     distinct = sep2 > distinct_sigma ** 2
