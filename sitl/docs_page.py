@@ -77,11 +77,12 @@ def _is_markdown_table(text: str) -> bool:
 
 
 def render_bench_page(title: str, command: str, table_text: str, *, plot_links: Sequence[str] = (),
-                      notes: str = "", measured_on: str) -> str:
+                      notes: str = "", measured_on: str, markdown: bool = False) -> str:
     """The markdown of one benchmark page (pure).
 
     ``table_text`` goes in verbatim: as a markdown table when every non-empty line starts with
-    ``|``, else in a fenced ``text`` block (fixed-width tables, mixed text). ``plot_links`` are
+    ``|`` or ``markdown`` is true (headings, tables and prose already in markdown), else in a
+    fenced ``text`` block (fixed-width tables, mixed text). ``plot_links`` are
     relative paths from the page to its images. Raises ``ValueError`` naming the argument when
     ``title``, ``command`` or ``measured_on`` is empty or ``table_text`` is blank.
     """
@@ -91,7 +92,7 @@ def render_bench_page(title: str, command: str, table_text: str, *, plot_links: 
     if not table_text.strip():
         raise ValueError("table_text: empty")
     body = table_text.strip("\n")
-    table = body if _is_markdown_table(body) else f"```text\n{body}\n```"
+    table = body if markdown or _is_markdown_table(body) else f"```text\n{body}\n```"
     parts = [
         f"# {title}",
         "",
@@ -111,7 +112,8 @@ def render_bench_page(title: str, command: str, table_text: str, *, plot_links: 
 
 
 def write_bench_page(path: str | Path, title: str, command: str, table_text: str,
-                     plots: Sequence[str | Path] = (), notes: str = "", measured_on: str | None = None) -> Path:
+                     plots: Sequence[str | Path] = (), notes: str = "", measured_on: str | None = None,
+                     markdown: bool = False) -> Path:
     """(Re)write the whole page ``path`` (normally :func:`bench_page_path`) and return it.
 
     ``plots``: image files the benchmark wrote (under ``out/``); each is copied into the folder
@@ -130,7 +132,7 @@ def write_bench_page(path: str | Path, title: str, command: str, table_text: str
         dst_dir.mkdir(exist_ok=True)
         shutil.copyfile(src, dst_dir / src.name)
         links.append(f"{page.stem}/{src.name}")
-    text = render_bench_page(title, command, table_text, plot_links=links, notes=notes,
+    text = render_bench_page(title, command, table_text, plot_links=links, notes=notes, markdown=markdown,
                              measured_on=measured_on if measured_on is not None else measured_on_here())
     page.write_text(text)
     log.info("wrote %s", page)

@@ -183,5 +183,6 @@ def main(argv: list[str] | None = None) -> int:
         body = table(rows, scn0.r_s_m) + "\n\n" + notes if a.no_merge else page_sections(scn0.name)
         write_bench_page(bench_page_path("avoidance"), "Avoidance margin over seeds", cmd, body,
                          notes="Per-scenario rows: `docs/bench/avoidance/<scenario>.json` (the page is rebuilt "
-                               "from them; each table says which command and load measured it).")
+                               "from them; each table says which command and load measured it).",
+                         markdown=not a.no_merge)
     return 0
