@@ -74,10 +74,14 @@ def test_a_fresh_torch_free_venv_runs_a_companion_against_a_sitl(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     t_install = time.monotonic() - t0
     clean = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
-    probe = subprocess.run([str(py), "-c", "import importlib.util as u, json, companion\n"
+    # the default follower is the analytic law (issue 15 item 4): select the shipped actor, which is
+    # what must run without torch
+    probe = subprocess.run([str(py), "-c", "import dataclasses, importlib.util as u, json, companion\n"
                             "from companion.pipeline.followers import make_follower\n"
                             "from companion.scenario import load_scenario\n"
-                            "f = make_follower(load_scenario('fixedwing'))\n"
+                            "scn = load_scenario('fixedwing')\n"
+                            "scn = scn.replace(follower=dataclasses.replace(scn.follower, kind='policy'))\n"
+                            "f = make_follower(scn)\n"
                             "print(json.dumps({'torch': u.find_spec('torch') is not None,\n"
                             "  'gymnasium': u.find_spec('gymnasium') is not None, 'file': companion.__file__,\n"
                             "  'follower': getattr(f, 'name', type(f).__name__)}))"],
@@ -95,7 +99,7 @@ def test_a_fresh_torch_free_venv_runs_a_companion_against_a_sitl(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     m = subprocess.run([sys.executable, "-m", "sitl.cli", "mission", "run", "fixedwing", "--uavs", "2",
                         "--allow-unobservable", "--duration", "6", "--model", "kinematic", "--out", str(run),
-                        "--no-plots", "--quiet", "--companion-python", str(py)],
+                        "--no-plots", "--quiet", "--companion-python", str(py), "--follower", "policy"],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=400)
     t_all = time.monotonic() - t0
     log.info("fresh venv: venv %.0f s, installs done at %.0f s, mission done at %.0f s (load %s)",
