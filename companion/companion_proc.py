@@ -59,6 +59,8 @@ from companion.companion_cycle import (  # noqa: F401  (re-exported: the process
 )
 from companion.companion_failsafes import HB_STATUS, MISSION_START_WINDOW_S, CompanionFailsafes  # noqa: F401
 from companion.companion_setup import (
+    AUTOPILOT_HEARTBEAT_WAIT_S,
+    wait_autopilot_heartbeat,
     SetpointRepeater,
     add_authority_args,
     make_authority,
@@ -186,6 +188,7 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
         else:
             for name in ("GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD"):
                 link.wait(name, 5.0)
+            wait_autopilot_heartbeat(link, AUTOPILOT_HEARTBEAT_WAIT_S)
             link.drain()
         sp_hz = 1.0 / (self.fs.setpoint_repeat_s or (PX4_SETPOINT_REPEAT_S if self.dialect.prestream_required
                                                      else scn.dt_s))

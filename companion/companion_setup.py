@@ -28,7 +28,8 @@ from companion.geodetic import GeodeticOrigin, enu_state_from_global_position_in
 from companion.streams import DEFAULT_STREAM_RATES_HZ
 
 __all__ = ["add_authority_args", "resolve_profile", "make_dialect", "make_authority", "stream_rates_hz",
-           "startup_checks", "nav_fix", "SetpointRepeater", "SITL_STREAM_RATES_HZ", "STATUSTEXT_FALLBACK"]
+           "startup_checks", "wait_autopilot_heartbeat", "AUTOPILOT_HEARTBEAT_WAIT_S", "nav_fix",
+           "SetpointRepeater", "SITL_STREAM_RATES_HZ", "STATUSTEXT_FALLBACK"]
 
 log = logging.getLogger("companion.setup")
 
@@ -98,6 +99,21 @@ def stream_rates_hz(profile: str, engage: str = "command") -> dict[str, float]:
     if profile == "sitl" and engage == "rc":
         rates["RC_CHANNELS"] = DEFAULT_STREAM_RATES_HZ["RC_CHANNELS"]
     return rates
+
+
+#: bound on the start-up wait for the autopilot's own HEARTBEAT (s): ArduPilot and PX4 send it at 1 Hz,
+#: so 3 periods; behind a router (MAVProxy) the streams can arrive before the first one does
+AUTOPILOT_HEARTBEAT_WAIT_S = 3.0
+
+
+def wait_autopilot_heartbeat(link, timeout_s: float) -> bool:
+    """Read the link until the autopilot component's HEARTBEAT has been seen (``link.autopilot_type``
+    set), at most ``timeout_s`` s. True when found; False leaves ``autopilot_found = False`` to the
+    start-up checks. Without it the checks could run between two 1 Hz HEARTBEATs, after the streams."""
+    if link.autopilot_type is not None:
+        return True
+    link.wait("HEARTBEAT", timeout_s, cond=lambda m: link.autopilot_type is not None)
+    return link.autopilot_type is not None
 
 
 def startup_checks(link, origin: GeodeticOrigin, dia: AutopilotDialect, setpoint_rate_hz: float,

@@ -254,3 +254,20 @@ def test_stop_setpoints_ends_the_lockstep_repeat(link):
     assert link._last_setpoint is not None
     link.stop_setpoints()
     assert link._last_setpoint is None
+
+
+def test_startup_waits_past_router_heartbeats_for_the_autopilots_own(link, peer):
+    """CI failure of stop 20: behind MAVProxy the streams (and the router's own GCS HEARTBEAT) came
+    before the autopilot's 1 Hz HEARTBEAT, and the start-up checks said ``autopilot_found = False``.
+    The bounded wait reads past the router's HEARTBEAT and returns once the autopilot's arrives."""
+    from companion.companion_setup import wait_autopilot_heartbeat
+    gcs = peer.enc(sysid=255, compid=190)
+    peer.send(link, gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0),
+              sysid=255, compid=190)
+    t0 = time.monotonic()
+    assert not wait_autopilot_heartbeat(link, 0.3)          # only the router's: not found, bounded
+    assert 0.25 <= time.monotonic() - t0 < 2.0
+    assert link.autopilot_type is None
+    peer.send(link, hb(peer.enc()))
+    assert wait_autopilot_heartbeat(link, 3.0)
+    assert link.autopilot_type == mavlink.MAV_TYPE_FIXED_WING and link.armed is True
