@@ -297,6 +297,12 @@ class SensingSpec:
     airframe_rcs_m2: float = 0.5
     clutter: bool = False
     clutter_cnr_db: float = 20.0
+    #: the radios' calibration (issue 14 item 4): each UAV's radar has a fixed range and range-rate
+    #: bias, drawn once per mission from N(0, sigma^2) by the world (truth: :func:`sitl.scene.radio_biases`);
+    #: the companion knows only the stated sigmas and adds sigma^2 to each report's variances
+    #: (:func:`companion.pipeline.sense.sense`), so the fix's covariance stays consistent. 0: no bias
+    range_bias_sigma_m: float = 0.0
+    rate_bias_sigma_mps: float = 0.0
 
 
 #: ``sensing.labels`` values.
@@ -591,6 +597,11 @@ def validate(s: Scenario) -> None:
     _num("sensing.airframe_rcs_m2", se.airframe_rcs_m2, lo=0.0, hi=1e3, lo_open=True)
     _bool("sensing.clutter", se.clutter)
     _num("sensing.clutter_cnr_db", se.clutter_cnr_db, lo=-60.0, hi=150.0)
+    _num("sensing.range_bias_sigma_m", se.range_bias_sigma_m, lo=0.0, hi=100.0)
+    _num("sensing.rate_bias_sigma_mps", se.rate_bias_sigma_mps, lo=0.0, hi=100.0)
+    if se.labels == "label-free" and (se.range_bias_sigma_m > 0 or se.rate_bias_sigma_mps > 0):
+        raise ValueError("sensing.range_bias_sigma_m: radio biases are modelled for labels = 'truth-index' only "
+                         "(the label-free scene echo does not apply them yet)")
     _num("avoidance.max_margin_m", s.avoidance.max_margin_m, lo=0.0)
     _num("avoidance.horizon_s", s.avoidance.horizon_s, lo=0.0, lo_open=True)
     _bool("avoidance.deconflict", s.avoidance.deconflict)

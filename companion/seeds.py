@@ -21,6 +21,7 @@ TAGS: dict[str, int] = {
     "turbulence": 0x7B2B,   # JSBSim's atmosphere/randomseed of one autopilot (sitl.weather), seed = its --seed, keys ()
     "navigation": 0x4A71,   # navigation errors of one autopilot (sitl.navigation), seed = its --seed, keys ()
     "campaign": 0xCA4E,     # random-design points of a campaign (sitl.campaign.spec), keys (); seed: its sample_seed
+    "radio-bias": 0xB1A5,   # each UAV radio's fixed range / rate bias (sitl.scene.radio_biases), keys ()
 }
 
 

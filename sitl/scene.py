@@ -44,11 +44,28 @@ def echo_rng(seed: int, cycle: int) -> np.random.Generator:
     return seeds.stream(seed, "echo", cycle)
 
 
+def radio_biases(scn) -> tuple[np.ndarray, np.ndarray]:
+    """Each UAV's fixed radar range bias (m) and range-rate bias (m/s), ``[P]`` each in
+    ``scn.uav_ids`` order, drawn once per mission from N(0, ``sensing.range_bias_sigma_m``^2) and
+    N(0, ``sensing.rate_bias_sigma_mps``^2) (stream ``("radio-bias",)`` of the scenario seed). World
+    truth: only the echo synthesis applies them; the companion knows only the sigmas. Zeros when
+    both sigmas are 0 (no draw)."""
+    se = scn.sensing
+    p = len(scn.uav_ids)
+    if se.range_bias_sigma_m == 0 and se.rate_bias_sigma_mps == 0:
+        return np.zeros(p), np.zeros(p)
+    z = seeds.stream(scn.seed, "radio-bias").standard_normal((2, p))
+    return se.range_bias_sigma_m * z[0], se.rate_bias_sigma_mps * z[1]
+
+
 def formation_echoes(scn, config: DmrsConfig, pos: np.ndarray, vel: np.ndarray,
-                     truths, rng: np.random.Generator) -> list[tuple[list[int], np.ndarray]]:
+                     truths, rng: np.random.Generator, range_bias_m=None,
+                     rate_bias_mps=None) -> list[tuple[list[int], np.ndarray]]:
     """Per UAV row of ``pos`` / ``vel`` (``[P, 3]`` ENU m, m/s): ``(labels, channels [K, M_J, N_J]
     complex64)`` of the obstacles in ``truths`` inside the unambiguous region (eq. 26/31 with the
-    scenario's SNR model). Noise is drawn obstacle by obstacle, UAV rows in order."""
+    scenario's SNR model). Noise is drawn obstacle by obstacle, UAV rows in order.
+    ``range_bias_m`` / ``rate_bias_mps`` (``[P]`` per row, None: none; :func:`radio_biases`): each
+    radio's fixed bias, added to the true range and rate its echo is synthesised at."""
     sm = snr_model(scn.sensing, config)
     out: list[tuple[list[int], list]] = [([], []) for _ in range(len(pos))]
     _, rhi = config.range_limits_m
@@ -62,7 +79,12 @@ def formation_echoes(scn, config: DmrsConfig, pos: np.ndarray, vel: np.ndarray,
         if idx.size == 0:
             continue
         snr = np.clip(sm.snr_db(np.maximum(r[idx], 1.0)), SNR_DB_LIMITS[0], SNR_DB_LIMITS[1])
-        z = synthesize_channel(r[idx], rate[idx], config, snr, rng, convention=scn.sensing.convention)
+        r_m, rate_mps = r[idx], rate[idx]
+        if range_bias_m is not None:
+            r_m = np.maximum(r_m + np.asarray(range_bias_m, dtype=np.float64)[idx], 0.0)
+        if rate_bias_mps is not None:
+            rate_mps = rate_mps + np.asarray(rate_bias_mps, dtype=np.float64)[idx]
+        z = synthesize_channel(r_m, rate_mps, config, snr, rng, convention=scn.sensing.convention)
         for n, i in enumerate(idx):
             out[i][0].append(tr.index)
             out[i][1].append(z[n])

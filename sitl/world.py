@@ -33,7 +33,7 @@ from companion.mesh.proc import MeshProcess, add_common_args
 from companion.usage import UsageParser, guarded
 from sitl.referee import (GROUND_IMPACT_AGL_M, ObstacleMotion, collision_distance_m, ground_impacts,
                           step_obstacle_distances)
-from sitl.scene import echo_rng, formation_echoes, obstacle_truth
+from sitl.scene import echo_rng, formation_echoes, obstacle_truth, radio_biases
 
 
 class World(MeshProcess):
@@ -130,8 +130,9 @@ class World(MeshProcess):
         if k % self.sense_every == 0:
             present = sorted(states)
             rows = [self.col[u] for u in present]
-            ech = formation_echoes(scn, self.config, pos[rows], vel[rows], obs, echo_rng(scn.seed, k)) \
-                if present else []
+            rb, vb = radio_biases(scn)
+            ech = formation_echoes(scn, self.config, pos[rows], vel[rows], obs, echo_rng(scn.seed, k),
+                                   rb[rows], vb[rows]) if present else []
             for u, (idx, ch) in zip(present, ech):
                 n_echo[self.col[u]] = len(idx)
                 self.node.publish(self.keys.echo(u), codec.EchoMsg(u, k, t, tuple(idx), ch))

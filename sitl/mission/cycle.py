@@ -42,7 +42,7 @@ from companion.scenario import Scenario
 from companion.pipeline.track_labelfree import (LabelFreeConfig, LabelFreeResult, TrackerMemory, coast_labelfree,
                                                 pipeline_tracks)
 from sitl.mission.labelfree import labelfree_config, sense_and_track_labelfree
-from sitl.scene import ObstacleTruth, echo_rng, formation_echoes, obstacle_truth
+from sitl.scene import ObstacleTruth, echo_rng, formation_echoes, obstacle_truth, radio_biases
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,8 @@ def sense_and_track(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, ve
     (exactly the calls of the world, companion and MUAV processes). ``variances`` is updated in place.
     ``nav``: ``(pos, vel)`` the UAVs' estimated states (issue 15): the echoes come from the truth
     ``pos, vel``, the reports carry the estimate as the sensor's position (None: exact)."""
-    ech = formation_echoes(scn, config, pos, vel, truths, echo_rng(scn.seed, k))
+    rb, vb = radio_biases(scn)
+    ech = formation_echoes(scn, config, pos, vel, truths, echo_rng(scn.seed, k), rb, vb)
     npos, nvel = (pos, vel) if nav is None else nav
     by_uav = {}
     for i, u in enumerate(scn.uav_ids):
