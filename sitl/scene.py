@@ -80,9 +80,9 @@ def formation_echoes(scn, config: DmrsConfig, pos: np.ndarray, vel: np.ndarray,
             continue
         snr = np.clip(sm.snr_db(np.maximum(r[idx], 1.0)), SNR_DB_LIMITS[0], SNR_DB_LIMITS[1])
         r_m, rate_mps = r[idx], rate[idx]
-        if range_bias_m is not None:
+        if range_bias_m is not None and np.any(range_bias_m):    # zeros (no bias): the unbiased arrays as they are
             r_m = np.maximum(r_m + np.asarray(range_bias_m, dtype=np.float64)[idx], 0.0)
-        if rate_bias_mps is not None:
+        if rate_bias_mps is not None and np.any(rate_bias_mps):
             rate_mps = rate_mps + np.asarray(rate_bias_mps, dtype=np.float64)[idx]
         z = synthesize_channel(r_m, rate_mps, config, snr, rng, convention=scn.sensing.convention)
         for n, i in enumerate(idx):
