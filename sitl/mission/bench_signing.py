@@ -9,9 +9,14 @@ and with ``--no-signing`` (``off``), alternating which goes first, same scenario
 Per pair it reports: whether the two merged records are identical (:func:`record_digest`: SHA-256
 over every array of ``mission.npz``, names and dtypes included), the mean following error of each,
 and the flying wall time of each (``summary.json`` ``fly_wall_s``, from the first TICK to the last
-DONE; the real-time factor is ``duration / fly_wall_s``). Over the pairs: the median of the on/off
-fly-wall ratios with a 95 % bootstrap CI of that median (:func:`bootstrap_median_ci`, fixed seed)
-and the geometric-mean ratio with a paired-t 95 % CI on the log ratios (:func:`paired_log_t_ci`).
+DONE; the real-time factor is ``duration / fly_wall_s``) and the CPU time of the whole mission
+(:func:`mission_cpu_s`: user + system of the launcher process, its router threads included, and of
+every child it waited for: autopilots, companions, world, MUAV). Over the pairs: the median of the
+on/off ratios (fly wall and CPU) with a 95 % bootstrap CI of that median (:func:`bootstrap_median_ci`,
+fixed seed) and the geometric-mean ratio with a paired-t 95 % CI on the log ratios
+(:func:`paired_log_t_ci`). CPU time is far less sensitive than wall time to the other sessions
+sharing the machine (it does not count the time a process waits for a core), so it is the measure
+of signing's cost on a loaded machine.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import hashlib
 import json
 import math
 import os
+import resource
 import sys
 from pathlib import Path
 
@@ -73,6 +79,19 @@ def paired_log_t_ci(ratios) -> tuple[float, float, float]:
     return math.exp(m), math.exp(m - half), math.exp(m + half)
 
 
+def cpu_times_s() -> tuple[float, float]:
+    """``(self, children)``: user + system CPU seconds of this process (all threads) and of its
+    waited-for children so far (``resource.getrusage``)."""
+    me, ch = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime, ch.ru_utime + ch.ru_stime
+
+
+def mission_cpu_s(before: tuple[float, float], after: tuple[float, float]) -> float:
+    """CPU seconds of one mission run in this process between two :func:`cpu_times_s` readings
+    (the launcher's own plus every child reaped in between) (pure)."""
+    return (after[0] - before[0]) + (after[1] - before[1])
+
+
 def fly_pair(i: int, out: Path, *, scenario: str, duration_s: float | None, seed: int, uavs: int | None) -> dict:
     """Pair ``i``: ``on`` and ``off`` runs (``on`` first when ``i`` is even). Returns the pair's row."""
     row: dict = {"pair": i}
@@ -86,13 +105,17 @@ def fly_pair(i: int, out: Path, *, scenario: str, duration_s: float | None, seed
             argv += ["--uavs", str(uavs)]
         if mode == "off":
             argv.append("--no-signing")
+        c0 = cpu_times_s()
         s = run(argv)
+        cpu = mission_cpu_s(c0, cpu_times_s())
         row[mode] = {"status": s["status"], "digest": record_digest(d), "fe_mean_m": s["following_error_mean_m"],
                      "fly_wall_s": s["fly_wall_s"], "rtf": s["real_time_factor"], "signing": s.get("signing"),
-                     "load1": os.getloadavg()[0], "run_dir": str(d)}
+                     "cpu_s": cpu, "load1": os.getloadavg()[0], "run_dir": str(d)}
     row["identical"] = row["on"]["digest"] == row["off"]["digest"]
     won, woff = row["on"]["fly_wall_s"], row["off"]["fly_wall_s"]
     row["ratio"] = won / woff if won and woff else None          # None: a run failed (reported, not used)
+    con, coff = row["on"]["cpu_s"], row["off"]["cpu_s"]
+    row["cpu_ratio"] = con / coff if con and coff and row["ratio"] is not None else None
     row["order"] = "/".join(order)
     return row
 
@@ -100,8 +123,8 @@ def fly_pair(i: int, out: Path, *, scenario: str, duration_s: float | None, seed
 def table(rows: list[dict]) -> str:
     f = lambda x, p=3: "-" if x is None else f"{x:.{p}f}"    # noqa: E731
     lines = ["| pair | order | record on = off (digest) | following error m on / off | fly wall s on / off | "
-             "RTF on / off | on/off | load (1 min) on / off |",
-             "|---:|---|---|---|---|---|---:|---|"]
+             "RTF on / off | on/off (wall) | CPU s on / off | on/off (CPU) | load (1 min) on / off |",
+             "|---:|---|---|---|---|---|---:|---|---:|---|"]
     for r in rows:
         on, off = r["on"], r["off"]
         lines.append(f"| {r['pair']} | {r['order']} | {'yes' if r['identical'] else 'NO'} ({on['digest']}"
@@ -109,23 +132,33 @@ def table(rows: list[dict]) -> str:
                      f"{f(off['fe_mean_m'])} | {f(on['fly_wall_s'], 1)} / {f(off['fly_wall_s'], 1)} | "
                      f"{f(on['rtf'], 2)} / {f(off['rtf'], 2)} | {f(r['ratio'])}"
                      f"{'' if on['status'] == off['status'] == 'ok' else ' (' + on['status'] + ' / ' + off['status'] + ')'} | "
+                     f"{f(on.get('cpu_s'), 1)} / {f(off.get('cpu_s'), 1)} | {f(r.get('cpu_ratio'))} | "
                      f"{f(on['load1'], 1)} / {f(off['load1'], 1)} |")
     ratios = [r["ratio"] for r in rows if r["ratio"] is not None]
+    cpu = [r["cpu_ratio"] for r in rows if r.get("cpu_ratio") is not None]
     if len(ratios) >= 2:
-        lo, hi = bootstrap_median_ci(ratios)
-        g, glo, ghi = paired_log_t_ci(ratios)
         lines.append(f"| all | - | {sum(r['identical'] for r in rows)} of {len(rows)} identical | - | - | - | "
-                     f"median {np.median(ratios):.3f} (95 % bootstrap CI {lo:.3f}-{hi:.3f}); geometric mean "
-                     f"{g:.3f} (paired-t 95 % CI {glo:.3f}-{ghi:.3f}) | - |")
+                     f"{ratio_stats(ratios)} | - | {ratio_stats(cpu) if len(cpu) >= 2 else '-'} | - |")
     return "\n".join(lines)
+
+
+def ratio_stats(ratios) -> str:
+    """``median m (95 % bootstrap CI lo-hi); geometric mean g (paired-t 95 % CI lo-hi)`` of >= 2 ratios."""
+    lo, hi = bootstrap_median_ci(ratios)
+    g, glo, ghi = paired_log_t_ci(ratios)
+    return (f"median {np.median(ratios):.3f} (95 % bootstrap CI {lo:.3f}-{hi:.3f}); geometric mean "
+            f"{g:.3f} (paired-t 95 % CI {glo:.3f}-{ghi:.3f})")
 
 
 NOTES = """\
 `on`: the default (MAVLink 2 signing on every companion <-> autopilot link, lockstep GRANT/DONE with
 an HMAC-SHA256 tag and sequence number); `off`: `--no-signing`. Pairs alternate which run goes first.
-"record on = off": SHA-256 of every array of the merged `mission.npz` (`record_digest`). "on/off": the
-ratio of the flying wall times (`fly_wall_s`, first TICK to last DONE; RTF = duration / fly wall). The
-machine is shared (up to 8 other sessions on 2 cores): the load column is `os.getloadavg()` after each run.
+"record on = off": SHA-256 of every array of the merged `mission.npz` (`record_digest`). "on/off (wall)": the
+ratio of the flying wall times (`fly_wall_s`, first TICK to last DONE; RTF = duration / fly wall).
+"CPU s": user + system CPU seconds of the whole mission (the launcher with its router, every
+autopilot, companion, the world and the MUAV; `getrusage` of the process and its reaped children),
+start-up and shutdown included. The machine is shared (other sessions on 2 cores): the load column is
+`os.getloadavg()` after each run; wall time includes waiting for a core, CPU time does not.
 Logic: `sitl/mission/bench_signing.py`."""
 
 
