@@ -304,7 +304,7 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
         self.record.close(self.rows, {
             "events": list(self.events), "mesh": self.mesh_counters(), "mavlink_received": self.link.received,
              "mavlink_rejected": dict(self.link.rx_rejected), "mavlink_rx_dgrams": self.link.rx_dgrams,
-             "mavlink_rx_dgrams_rejected": self.link.rx_dgrams_rejected,
+             "mavlink_rx_dgrams_rejected": self.link.rx_dgrams_rejected, "mavlink_signing": self.link.signing_stats(),
              "timing_s": self.timing, "cpu_s": time.process_time(), "cpu_loop_s": time.process_time() - getattr(self, "_cpu0", 0.0),
              "cpu_main_thread_loop_s": time.thread_time() - getattr(self, "_thr0", 0.0),
              "presence": self.presence_log, "faults": self.fault_events() + self._mav_fault_log,

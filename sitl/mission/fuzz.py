@@ -45,6 +45,13 @@ from companion.mesh.session import (
 from companion.scenario import prepare_scenario
 from sitl.fuzz import FuzzResult, fuzz_sitl, mavlink, mavlink_frames
 from sitl.fuzz_live import LiveFuzzResult, format_live_table, fuzz_lockstep_live, fuzz_sitl_live
+from sitl.mission.fuzz_liveness import (
+    format_key_table,
+    format_liveness_table,
+    mission_liveness,
+    start_probe_process,
+    valid_on_subscriptions,
+)
 from sitl.mission.fuzz_probe import CycleProbe
 from sitl.mission.launcher import build_parser, run
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
@@ -214,6 +221,16 @@ def udp_sockets_of(pid: int) -> list[tuple[str, int]]:
     return out
 
 
+def udp_counters() -> dict[str, int]:
+    """The host's UDP counters (``/proc/net/snmp``: InDatagrams, RcvbufErrors, ...; all sockets of
+    every process, so only an upper bound of a mission's own kernel drops); {} if unreadable."""
+    try:
+        lines = [ln.split() for ln in Path("/proc/net/snmp").read_text().splitlines() if ln.startswith("Udp:")]
+        return {k: int(v) for k, v in zip(lines[0][1:], lines[1][1:])}
+    except (OSError, IndexError, ValueError):
+        return {}
+
+
 def companion_mavlink_ports(mission: str) -> dict[int, int]:
     """UDP port of each running companion's MAVLink link (``udpout``: the socket bound to 0.0.0.0;
     its lockstep socket is on 127.0.0.1), found from ``/proc`` by its ``--mission`` argument."""
@@ -290,10 +307,19 @@ class CompanionLinkFuzzer(threading.Thread):
                         raise
                     time.sleep(0.1)
 
-            def on_tick(sample):
-                self.n_ticks += 1
+            keys = Keys(self.mission)
 
-            sess.declare_subscriber(Keys(self.mission).tick, on_tick)
+            def on_tick(sample):
+                # the mission's own TICKs only: the Zenoh fuzz puts invalid payloads on this key too
+                # (counting them ran the bursts ahead of the mission and overflowed the socket)
+                try:
+                    msg = codec.decode_for_key(keys, str(sample.key_expr), sample.payload.to_bytes())
+                except ValueError:
+                    return
+                if isinstance(msg, codec.TickMsg) and msg.n_steps > 0:
+                    self.n_ticks += 1
+
+            sess.declare_subscriber(keys.tick, on_tick)
             while set(self.ports) != set(self.uav_ids):
                 if time.monotonic() > end or self.abort.is_set():
                     raise TimeoutError(f"companion MAVLink ports not found: {self.ports}")
@@ -324,15 +350,22 @@ class CompanionLinkFuzzer(threading.Thread):
 
 def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60.0, out: Path | None = None,
                  progress: bool = True, scenario: str = "fixedwing",
-                 link_frames: int = 0, probe: bool = True) -> tuple[list[FuzzResult], dict]:
+                 link_frames: int = 0, probe: bool = True, clock: str = "lockstep", model: str = "jsbsim",
+                 burst: int = 500, link_span: float = 0.5) -> tuple[list[FuzzResult], dict]:
     """Fuzz a live mission's Zenoh subscriptions with ``n`` invalid payloads (module docstring);
-    returns one :class:`FuzzResult` per process and diagnostics (``cycle_probe``: the TICK -> DONE
-    round trips, :class:`sitl.mission.fuzz_probe.CycleProbe`)."""
+    returns one :class:`FuzzResult` per process and diagnostics. ``clock="lockstep"``:
+    ``cycle_probe`` = the TICK -> DONE round trips (:class:`sitl.mission.fuzz_probe.CycleProbe`);
+    ``clock="realtime"``: ``liveness`` = every process's lateness and excess silence against its
+    schedule, seen by an independent probe process (:mod:`sitl.mission.fuzz_liveness`), and the
+    receivers' ``accepted`` = received - the valid mission messages the probe saw on their
+    subscriptions. ``burst``: Zenoh payloads per mission tick (the rate is ``burst / dt``);
+    ``link_span``: the companion-link fuzz is spread over this fraction of the mission's cycles."""
 
     mission = f"fz{seed}"
     out = Path(out) if out is not None else REPO_ROOT / "out" / "fuzz" / f"mission-{time.strftime('%Y%m%dT%H%M%S')}"
     argv = [scenario, "--out", str(out), "--no-plots", "--seed", str(seed), "--uavs", str(uavs), "--duration",
-            str(duration_s), "--mission", mission, "--allow-unobservable"]   # robustness, not sensing
+            str(duration_s), "--mission", mission, "--allow-unobservable",   # robustness, not sensing
+            "--clock", clock, "--model", model]
     scn = prepare_scenario(build_parser().parse_args(argv))
     ids = list(scn.uav_ids)
     keys = Keys(mission)
@@ -341,26 +374,31 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     subs = subscriptions(keys, ids)
     expect = expected_drops(made.cases, subs)
     port = free_tcp_port()
-    fz = MeshFuzzer(router_endpoint(port), keys, ids, made.cases, progress=progress)
+    fz = MeshFuzzer(router_endpoint(port), keys, ids, made.cases, progress=progress, burst=burst)
     fz.start()
     cl = None
     if link_frames:
         lrng = seeds.stream(seed, "fuzz", 2)
         # spread over about half of the mission's cycles (the companion reads once per cycle)
-        burst = max(50, int(np.ceil(link_frames / (0.5 * max(scn.n_steps, 1)))))
+        lburst = max(50, int(np.ceil(link_frames / (link_span * max(scn.n_steps, 1)))))
         cl = CompanionLinkFuzzer(mission, router_endpoint(port), ids,
                                  {u: companion_link_frames(lrng, link_frames, 1 + i) for i, u in enumerate(ids)},
-                                 burst=burst)
+                                 burst=lburst)
         cl.start()
-    cp = CycleProbe(router_endpoint(port), keys, len(ids) + 2) if probe else None
+    realtime = clock == "realtime"
+    cp = CycleProbe(router_endpoint(port), keys, len(ids) + 2) if probe and not realtime else None
     if cp is not None:
         cp.start()
+    pp = start_probe_process(router_endpoint(port), mission, out.parent / f"{out.name}.probe.json") \
+        if probe and realtime else None
     t0 = time.perf_counter()
+    udp0 = udp_counters()
     try:
         summary = run(argv + ["--port", str(port)] + ([] if progress else ["--quiet"]))
     finally:
         if cp is not None:
             cp.stop()
+        probe_log = pp.finish() if pp is not None else None
         fz.join(10.0)           # the fence's last ticks are in by now, or never will be
         fz.abort.set()
         fz.join(60.0)
@@ -368,6 +406,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
             cl.abort.set()
             cl.join(30.0)
     wall = time.perf_counter() - t0
+    udp1 = udp_counters()
     n_cycles = int(summary.get("cycles", 0))
     sense_every = int(round(scn.sensing.period_s / scn.dt_s))
     status = summary.get("status")
@@ -376,6 +415,7 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
     records = {"world": out / "world.json", "muav": out / "muav.json"}
     records.update({f"companion{u}": out / f"uav{u}.json" for u in ids})
     rows = []
+    valid_seen = (probe_log or {}).get("valid")
     for proc in ["muav", "world"] + [f"companion{u}" for u in ids] + ["launcher"]:
         if proc == "launcher":
             mesh = meta.get("info", {}).get("launcher_mesh")
@@ -384,7 +424,9 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
             mesh = json.loads(f.read_text()).get("mesh") if f.exists() else None
         crashes = int(mesh is None) + int(status != "ok") + int(bool(lost))
         mesh = mesh or {"received": 0, "dropped": 0, "reasons": {}}
-        accepted = int(mesh["received"]) - nominal_received(proc, n_cycles, len(ids), sense_every)
+        nominal = nominal_received(proc, n_cycles, len(ids), sense_every) if valid_seen is None else \
+            valid_on_subscriptions(valid_seen, subs[proc])      # realtime: what the mission really sent
+        accepted = int(mesh["received"]) - nominal
         rows.append(FuzzResult(f"{proc} (zenoh)", expect[proc], int(mesh["dropped"]) + accepted,
                                int(mesh["dropped"]), accepted, crashes, 0,
                                {"reasons": mesh.get("reasons", {}), "received": mesh["received"]}))
@@ -394,18 +436,34 @@ def fuzz_mission(n: int, seed: int = 0, *, uavs: int = 2, duration_s: float = 60
         rec = json.loads(f.read_text()) if f.exists() else None
         ap_sent = json.loads(fs.read_text()).get("sent", 0) if fs.exists() else 0
         rej = (rec or {}).get("mavlink_rejected", {})
-        received = int((rec or {}).get("mavlink_rx_dgrams", 0)) - ap_sent
+        rx = int((rec or {}).get("mavlink_rx_dgrams", 0))
+        received = rx - ap_sent
         dropped = int((rec or {}).get("mavlink_rx_dgrams_rejected", 0))
+        # admitted datagrams beyond all the autopilot sent (in real time the autopilot's last few
+        # datagrams may go unread after the companion's stop: then received - dropped < 0)
+        accepted = max(0, (rx - dropped) - ap_sent) if realtime else received - dropped
+        sig = (rec or {}).get("mavlink_signing") or {}
         crashes = int(rec is None) + int(status != "ok") + int(bool(lost))
-        rows.append(FuzzResult(f"companion{u} MAVLink link (UDP)", cl.sent[u], received, dropped, received - dropped,
+        rows.append(FuzzResult(f"companion{u} MAVLink link (UDP)", cl.sent[u], received, dropped, accepted,
                                crashes, 0, {"rejected": rej, "mavlink_received": (rec or {}).get("mavlink_received"),
-                                            "autopilot_datagrams": ap_sent, "port": cl.ports.get(u)}))
+                                            "autopilot_datagrams": ap_sent, "port": cl.ports.get(u),
+                                            "signing": sig,
+                                            # messages admitted without a good signature (signed link: 0)
+                                            "unsigned_admitted": (int((rec or {}).get("mavlink_received", 0)) -
+                                                                  int(sig["goodsig"])) if sig else None}))
     diag = {"status": status, "lost_uavs": lost, "cycles": n_cycles, "fuzz_sent": fz.sent,
             "link_fuzzer_error": repr(cl.error) if cl is not None and cl.error else None,
             "observer_invalid": fz.observed_invalid, "fence_ok": fz.fence_ok, "ticks_after_fence": fz.ticks_after_fence,
             "fuzzer_error": repr(fz.error) if fz.error else None, "send_wall_s": fz.send_wall_s, "wall_s": wall,
             "codec_accepted_mutations": made.codec_accepted, "run_dir": str(out),
-            "cycle_probe": cp.summary() if cp is not None else None,
+            "cycle_probe": cp.summary() if cp is not None else None, "clock": clock, "model": model,
+            "liveness": mission_liveness(probe_log, keys, ids, scn.dt_s, sense_every) if probe_log else None,
+            "probe_error": pp.error if pp is not None else None,
+            "udp_rcvbuf_errors_host": udp1.get("RcvbufErrors", 0) - udp0.get("RcvbufErrors", 0),
+            "fuzz_by_key": {k: sum(1 for _, kk, _ in made.cases if kk == k) for k in sorted({kk for _, kk, _ in made.cases})},
+            "probe_invalid_by_key": (probe_log or {}).get("invalid"), "late_cycles": meta.get("info", {}).get("late_cycles"),
+            "catch_up": {p: (json.loads(f.read_text()).get("mesh", {}) or {}).get("ticks_skipped")
+                         for p, f in records.items() if f.exists()},
             "cycle_probe_error": repr(cp.error) if cp is not None and cp.error else None,
             "by_class": {c: sum(1 for k, _, _ in made.cases if k == c) for c in sorted({k for k, _, _ in made.cases})}}
     return rows, diag
@@ -439,7 +497,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uavs", type=int, default=2, help="UAVs of the fuzzed mission (default %(default)s)")
     ap.add_argument("--duration", type=float, default=400.0,
                     help="simulated seconds of the fuzzed mission: it must outlast the fuzz (default %(default)s)")
-    ap.add_argument("--model", default="jsbsim", choices=("jsbsim", "kinematic"), help="SITL flight model")
+    ap.add_argument("--model", default="jsbsim", choices=("jsbsim", "kinematic"),
+                    help="SITL flight model (the --mavlink target and the fuzzed mission's autopilots)")
+    ap.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"),
+                    help="the fuzzed mission's clock; realtime: liveness = each process's lateness and silences "
+                         "against its schedule (sitl/mission/fuzz_liveness.py)")
+    ap.add_argument("--burst", type=int, default=500,
+                    help="Zenoh payloads per mission tick (rate = burst / dt; default %(default)s)")
+    ap.add_argument("--link-span", type=float, default=0.5,
+                    help="spread the companion-link fuzz over this fraction of the mission's cycles "
+                         "(default %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "fuzz", help="output folder (default out/fuzz)")
     ap.add_argument("--quiet", action="store_true")
@@ -458,6 +525,7 @@ def main(argv: list[str] | None = None) -> int:
             diag.update(got["diag"])
             live += [LiveFuzzResult(**r) for r in got.get("live", [])]
         a.mavlink = a.zenoh = a.link = a.live_mavlink = a.lockstep = 0
+        a.mission_baseline = False
         args = list(sys.argv[1:] if argv is None else argv)
         i = args.index("--from-json")
         j = i + 1
@@ -470,12 +538,15 @@ def main(argv: list[str] | None = None) -> int:
         diag["mavlink"] = r.detail
     if a.mission_baseline:
         _, d0 = fuzz_mission(0, a.seed, uavs=a.uavs, duration_s=a.duration, out=a.out / "mission-baseline",
-                             progress=not a.quiet, link_frames=0)
+                             progress=not a.quiet, link_frames=0, clock=a.clock, model=a.model)
         diag["zenoh_baseline"] = {"cycle_probe": d0.get("cycle_probe"), "status": d0.get("status"),
-                                  "wall_s": d0.get("wall_s")}
+                                  "wall_s": d0.get("wall_s"), "liveness": d0.get("liveness"),
+                                  "late_cycles": d0.get("late_cycles"), "load": os.getloadavg()}
     if a.zenoh or a.link:
         mr, d = fuzz_mission(a.zenoh, a.seed, uavs=a.uavs, duration_s=a.duration, out=a.out / "mission",
-                             progress=not a.quiet, link_frames=a.link)
+                             progress=not a.quiet, link_frames=a.link, clock=a.clock, model=a.model,
+                             burst=a.burst, link_span=a.link_span)
+        d["load"] = os.getloadavg()
         rows += mr
         diag["zenoh"] = d
     if a.live_mavlink:
@@ -495,7 +566,30 @@ def main(argv: list[str] | None = None) -> int:
         probe_line += (f" Control, the same mission with no fuzz: {b['cycles']} cycles, median "
                        f"{b['rtt_median_ms']:.1f} ms, p99 {b['rtt_p99_ms']:.1f} ms, max {b['rtt_max_ms']:.1f} ms, "
                        f"{b['stalls']} round trips > 100 ms; largest gap between TICKs {b['tick_gap_max_ms']:.1f} ms.")
+    zd, zb = diag.get("zenoh", {}), diag.get("zenoh_baseline") or {}
+    rt_lines = []
+    if zd.get("liveness"):
+        ids = sorted(int(r.target[9:].split()[0]) for r in rows if r.target.startswith("companion") and "(zenoh)" in r.target)
+        keys = Keys(f"fz{a.seed}")
+        rt_lines = [
+            f"Realtime mission ({zd.get('model')} autopilots, {len(ids)} UAVs, dt 0.5 s, {zd.get('cycles')} cycles; "
+            f"Zenoh fuzz {zd.get('fuzz_sent')} payloads in {zd.get('send_wall_s', 0):.1f} s = "
+            f"{zd.get('fuzz_sent', 0) / max(zd.get('send_wall_s') or 1e-9, 1e-9):.0f} /s; launcher late cycles "
+            f"{zd.get('late_cycles')} (control {zb.get('late_cycles', '-')}); load after the fuzzed / control mission "
+            f"{'/'.join(f'{x:.1f}' for x in zd.get('load', ()))} / "
+            f"{'/'.join(f'{x:.1f}' for x in zb.get('load', ())) or '-'}). Liveness probe: an independent process "
+            "with its own Zenoh session (sitl/mission/fuzz_liveness.py) time-stamps every valid mission message; "
+            "lateness = arrival of a process's cycle-k output after TICK(k); excess silence = time since that "
+            "output's previous arrival minus the time between the TICKs they answer (the launcher's TICKs: minus "
+            "dt); a stall = an excess silence > 100 ms or a scheduled cycle with no output.",
+            format_liveness_table(zd["liveness"], zb.get("liveness")).strip(),
+            "Fuzz payloads per key (every key a mission process subscribes to, plus a UAV id not in the mission "
+            "and keys that match a wildcard but are not valid keys):",
+            format_key_table(zd.get("fuzz_by_key", {}), zd.get("probe_invalid_by_key"),
+                             subscriptions(keys, ids), keys.base).strip()]
     print(table)
+    for x in rt_lines:
+        print(x)
     if live_table:
         print(live_table)
     if probe_line:
@@ -519,7 +613,7 @@ def main(argv: list[str] | None = None) -> int:
                              "(signed TIMESYNC; an authenticated 1-step GRANT), re-sent every 30 ms until answered; "
                              "latency from the first send. The control column is the same probe on the same "
                              "process for 5 s before the fuzz: on a shared, loaded machine it shows how much of "
-                             "the latency is the scheduler's.", live_table.strip(), probe_line,
+                             "the latency is the scheduler's.", live_table.strip(), probe_line, *rt_lines,
                              "Measured as separate runs of the targets, tabulated with --from-json." if a.from_json
                              else "",
                              "" if ok else "**FAILED: see out/fuzz/fuzz.json**") if x))
