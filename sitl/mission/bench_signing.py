@@ -185,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     have = (a.from_results or a.resume) and (a.out / "results.json").exists()
     rows = json.loads((a.out / "results.json").read_text()) if have else []
+    if a.resume:    # a pair cut by a stop (the hold's timeout) is flown again, from the first such pair on
+        cut = next((i for i, r in enumerate(rows) if "interrupted" in (r["on"]["status"], r["off"]["status"])), None)
+        rows = rows if cut is None else rows[:cut]
     for i in range(a.pairs if a.from_results else len(rows), a.pairs):
         rows.append(fly_pair(i, a.out, scenario=a.scenario, duration_s=a.duration, seed=a.seed, uavs=a.uavs))
         (a.out / "results.json").write_text(json.dumps(rows, indent=1, default=float))
