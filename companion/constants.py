@@ -57,3 +57,11 @@ PROCESS_STOP_GRACE_S: float = 3.0
 WIND_ESTIMATE_TAU_S: float = 5.0
 WIND_ESTIMATE_ON_MPS: float = 1.5
 WIND_ESTIMATE_OFF_MPS: float = 1.0
+
+#: Largest UDP datagram the companion's autopilot link decodes, bytes (14 max-size signed MAVLink 2
+#: frames of 280 bytes = 3920; autopilots batch below a 1500-byte MTU). A bigger one is dropped
+#: undecoded and counted (``AutopilotLink.rx_rejected["oversize"]``): pymavlink took 66 ms on
+#: average (up to 0.5 s on a loaded machine) per 64 kB fuzz datagram, and a 1 % share of them at
+#: 1000 datagrams/s stalled the companion's loop for seconds (issue 13 realtime fuzz). Same
+#: bound as the SITL's (``sitl.autopilot.MAX_DECODE_BYTES``).
+MAVLINK_MAX_DECODE_BYTES: int = 4096

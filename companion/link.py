@@ -50,6 +50,7 @@ from typing import Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.constants import MAVLINK_MAX_DECODE_BYTES
 from companion.recorder import FrameLog
 from companion.signing import SignatureGate, signing_timestamp
 from companion.dialect import AutopilotDialect
@@ -127,7 +128,7 @@ class AutopilotLink(LinkHygiene):
         #: dropped input (issue 8 item 5): undecodable frames, messages not from the autopilot
         #: (``target_system``), telemetry with non-finite / absurd fields
         self.rx_rejected: dict[str, int] = {"bad_data": 0, "partial": 0, "other_sender": 0, "bad_fields": 0,
-                                             "other_component": 0}
+                                             "other_component": 0, "oversize": 0}
         #: UDP: datagrams read / of those, the ones from which no message was admitted
         self.rx_dgrams = 0
         self.rx_dgrams_rejected = 0
@@ -353,6 +354,9 @@ class AutopilotLink(LinkHygiene):
         the autopilot's real telemetry)."""
         mav = self.mav
         self.rx_dgrams += 1
+        if len(data) > MAVLINK_MAX_DECODE_BYTES:    # no autopilot sends that: dropped undecoded (issue 13)
+            self.rx_rejected["oversize"] += 1
+            return []
         try:
             msgs = mav.parse_buffer(data) or []
         except Exception:           # a malformed frame pymavlink raises on: dropped, counted

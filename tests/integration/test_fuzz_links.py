@@ -67,3 +67,27 @@ def test_zenoh_and_companion_link_fuzz_into_flying_mission_zero_crashes_every_in
         a, b = np.load(tmp_path / "nominal" / f"uav{u}.npz"), np.load(tmp_path / "mission" / f"uav{u}.npz")
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=f"uav{u} {k}")
+
+
+def test_realtime_mission_fuzz_liveness_probe_sees_every_process_and_every_input_is_counted(tmp_path):
+    """The realtime variant (issue 13's liveness measure): the independent probe process records
+    every process's periodic outputs against the TICK schedule; the receivers' counters account for
+    every fuzz payload against the valid messages the probe saw. Stall counts are load-dependent
+    figures for the benchmark page, not asserted here."""
+    rows, diag = fuzz_mission(2000, seed=12, uavs=2, duration_s=15.0, out=tmp_path / "rt", progress=False,
+                              link_frames=1000, clock="realtime", model="kinematic", burst=100)
+    assert diag["fuzzer_error"] is None and diag["link_fuzzer_error"] is None and diag["probe_error"] is None, diag
+    assert diag["status"] == "ok" and diag["fuzz_sent"] == 2000 and diag["fence_ok"], diag
+    assert sum(diag["fuzz_by_key"].values()) == 2000 and diag["probe_invalid_by_key"] == diag["fuzz_by_key"]
+    for r in rows:
+        if r.target.endswith("(zenoh)"):
+            assert r.crashes == 0 and r.dropped == r.sent > 0 and r.accepted == 0, r
+        else:
+            assert r.crashes == 0 and r.sent == 1000 and r.accepted == 0, r
+            assert r.detail["unsigned_admitted"] <= 0, r.detail       # signed link: nothing unsigned admitted
+    live = diag["liveness"]
+    assert set(live) == {"companion1", "companion2", "muav", "world", "launcher"}
+    assert live["launcher"]["tick"]["outputs"] == diag["cycles"] == 30
+    for proc, outs in live.items():
+        for label, r in outs.items():
+            assert r["scheduled"] > 0 and r["outputs"] > 0, (proc, label, r)

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from companion.constants import MAVLINK_MAX_DECODE_BYTES
 from companion.link import AutopilotLink
 from sitl.mavlink_surface import mavlink
 
@@ -59,3 +60,16 @@ def test_a_truncated_frame_does_not_swallow_the_next_datagram(link):
     mav.robust_parsing = True
     got = (mav.parse_buffer(trunc) or []) + (mav.parse_buffer(good) or [])
     assert not any(m.get_type() == "LOCAL_POSITION_NED" for m in got)
+
+
+def test_an_oversize_datagram_is_dropped_undecoded_even_if_it_holds_good_frames(link):
+    """Issue 13 (realtime fuzz): decoding 64 kB datagrams stalled the companion's loop for seconds;
+    nothing an autopilot sends is over MAVLINK_MAX_DECODE_BYTES, so such a datagram is counted, not parsed."""
+    good = _lp(1, 7.0)
+    big = good * (MAVLINK_MAX_DECODE_BYTES // len(good) + 1)        # valid frames, but too many bytes
+    assert len(big) > MAVLINK_MAX_DECODE_BYTES
+    at_limit = good * (MAVLINK_MAX_DECODE_BYTES // len(good))
+    _send_all(link, [big, at_limit])
+    n = link.drain()
+    assert n == MAVLINK_MAX_DECODE_BYTES // len(good)               # only the datagram at the bound decoded
+    assert link.rx_rejected["oversize"] == 1 and link.rx_dgrams == 2 and link.rx_dgrams_rejected == 1
