@@ -46,9 +46,8 @@ from companion.scenario import prepare_scenario
 from sitl.fuzz import FuzzResult, fuzz_sitl, mavlink, mavlink_frames
 from sitl.fuzz_live import LiveFuzzResult, format_live_table, fuzz_lockstep_live, fuzz_sitl_live
 from sitl.mission.fuzz_liveness import (
-    format_key_table,
-    format_liveness_table,
     mission_liveness,
+    realtime_page_lines,
     start_probe_process,
     valid_on_subscriptions,
 )
@@ -566,27 +565,7 @@ def main(argv: list[str] | None = None) -> int:
         probe_line += (f" Control, the same mission with no fuzz: {b['cycles']} cycles, median "
                        f"{b['rtt_median_ms']:.1f} ms, p99 {b['rtt_p99_ms']:.1f} ms, max {b['rtt_max_ms']:.1f} ms, "
                        f"{b['stalls']} round trips > 100 ms; largest gap between TICKs {b['tick_gap_max_ms']:.1f} ms.")
-    zd, zb = diag.get("zenoh", {}), diag.get("zenoh_baseline") or {}
-    rt_lines = []
-    if zd.get("liveness"):
-        ids = sorted(int(r.target[9:].split()[0]) for r in rows if r.target.startswith("companion") and "(zenoh)" in r.target)
-        keys = Keys(f"fz{a.seed}")
-        rt_lines = [
-            f"Realtime mission ({zd.get('model')} autopilots, {len(ids)} UAVs, dt 0.5 s, {zd.get('cycles')} cycles; "
-            f"Zenoh fuzz {zd.get('fuzz_sent')} payloads in {zd.get('send_wall_s', 0):.1f} s = "
-            f"{zd.get('fuzz_sent', 0) / max(zd.get('send_wall_s') or 1e-9, 1e-9):.0f} /s; launcher late cycles "
-            f"{zd.get('late_cycles')} (control {zb.get('late_cycles', '-')}); load after the fuzzed / control mission "
-            f"{'/'.join(f'{x:.1f}' for x in zd.get('load', ()))} / "
-            f"{'/'.join(f'{x:.1f}' for x in zb.get('load', ())) or '-'}). Liveness probe: an independent process "
-            "with its own Zenoh session (sitl/mission/fuzz_liveness.py) time-stamps every valid mission message; "
-            "lateness = arrival of a process's cycle-k output after TICK(k); excess silence = time since that "
-            "output's previous arrival minus the time between the TICKs they answer (the launcher's TICKs: minus "
-            "dt); a stall = an excess silence > 100 ms or a scheduled cycle with no output.",
-            format_liveness_table(zd["liveness"], zb.get("liveness")).strip(),
-            "Fuzz payloads per key (every key a mission process subscribes to, plus a UAV id not in the mission "
-            "and keys that match a wildcard but are not valid keys):",
-            format_key_table(zd.get("fuzz_by_key", {}), zd.get("probe_invalid_by_key"),
-                             subscriptions(keys, ids), keys.base).strip()]
+    rt_lines = realtime_page_lines(diag.get("zenoh", {}), diag.get("zenoh_baseline") or {}, rows, a.seed)
     print(table)
     for x in rt_lines:
         print(x)

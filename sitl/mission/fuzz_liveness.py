@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.mesh import codec
-from companion.mesh.fuzz import matches
+from companion.mesh.fuzz import matches, subscriptions
 from companion.mesh.keys import Keys
 from companion.mesh.session import open_session
 
@@ -170,6 +170,43 @@ def format_key_table(sent_by_key: dict[str, int], seen_by_key: dict[str, int] | 
         seen = "-" if seen_by_key is None else str(seen_by_key.get(key, 0))
         rows.append(f"| `{short}` | {sent_by_key[key]} | {seen} | {', '.join(who) or 'none'} |")
     return head + "\n".join(rows) + "\n"
+
+
+def realtime_page_lines(zd: dict, zb: dict, rows, seed: int) -> list[str]:
+    """The benchmark page's paragraphs and tables of a realtime fuzzed mission: ``zd`` / ``zb`` the
+    fuzzed and the control mission's diagnostics (:func:`sitl.mission.fuzz.fuzz_mission`), ``rows``
+    its :class:`sitl.fuzz.FuzzResult` rows; [] if ``zd`` has no liveness."""
+    if not zd.get("liveness"):
+        return []
+    ids = sorted(int(r.target[9:].split()[0]) for r in rows
+                 if r.target.startswith("companion") and "(zenoh)" in r.target)
+    keys = Keys(f"fz{seed}")
+    rt_lines = [
+        f"Realtime mission ({zd.get('model')} autopilots, {len(ids)} UAVs, dt 0.5 s, {zd.get('cycles')} cycles; "
+        f"Zenoh fuzz {zd.get('fuzz_sent')} payloads in {zd.get('send_wall_s', 0):.1f} s = "
+        f"{zd.get('fuzz_sent', 0) / max(zd.get('send_wall_s') or 1e-9, 1e-9):.0f} /s; launcher late cycles "
+        f"{zd.get('late_cycles')} (control {zb.get('late_cycles', '-')}); load after the fuzzed / control mission "
+        f"{'/'.join(f'{x:.1f}' for x in zd.get('load', ()))} / "
+        f"{'/'.join(f'{x:.1f}' for x in zb.get('load', ())) or '-'}). Liveness probe: an independent process "
+        "with its own Zenoh session (sitl/mission/fuzz_liveness.py) time-stamps every valid mission message; "
+        "lateness = arrival of a process's cycle-k output after TICK(k); excess silence = time since that "
+        "output's previous arrival minus the time between the TICKs they answer (the launcher's TICKs: minus "
+        "dt); a stall = an excess silence > 100 ms or a scheduled cycle with no output.",
+        format_liveness_table(zd["liveness"], zb.get("liveness")).strip(),
+        "Fuzz payloads per key (every key a mission process subscribes to, plus a UAV id not in the mission "
+        "and keys that match a wildcard but are not valid keys):",
+        format_key_table(zd.get("fuzz_by_key", {}), zd.get("probe_invalid_by_key"),
+                         subscriptions(keys, ids), keys.base).strip(),
+        "Who can reach these keys: the fuzzed mission is the default single-host mission (loopback, mesh "
+        "open, README), where any local process reaches every key: the widest surface. With `--secure` "
+        "(the default off loopback) a session without the run's client certificate and password cannot even "
+        "connect (tests/integration/test_mesh_security.py::test_sessions_without_valid_credentials_cannot_even_"
+        "connect), and an insider with UAV i's credentials may put only on `uav/i/**` (its state, report, "
+        "done): a subset of the keys above (test_acl_blocks_injection_and_impersonation_credentialed_sessions_"
+        "work, test_running_secure_mission_ignores_an_insider_and_flies_as_without_security). The companion "
+        "links are MAVLink 2 signed (the default): a fuzz frame is admitted only with a valid signature "
+        "(`unsigned_admitted` = messages admitted - good signatures, in out/fuzz/fuzz.json)."]
+    return rt_lines
 
 
 class PublicationProbe:
