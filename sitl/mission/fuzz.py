@@ -46,6 +46,7 @@ from companion.scenario import prepare_scenario
 from sitl.fuzz import FuzzResult, fuzz_sitl, mavlink, mavlink_frames
 from sitl.fuzz_live import LiveFuzzResult, format_live_table, fuzz_lockstep_live, fuzz_sitl_live
 from sitl.mission.fuzz_liveness import (
+    fuzz_marked,
     mission_liveness,
     realtime_page_lines,
     start_probe_process,
@@ -102,9 +103,11 @@ class MeshFuzzer(threading.Thread):
         self._cond = threading.Condition()
 
     def _on_sample(self, sample) -> None:
-
+        data = sample.payload.to_bytes()
         try:
-            msg = codec.decode_for_key(self.keys, str(sample.key_expr), sample.payload.to_bytes())
+            if fuzz_marked(data):           # one of ours (invalid by construction): not decoded again
+                raise ValueError("fuzz")
+            msg = codec.decode_for_key(self.keys, str(sample.key_expr), data)
         except ValueError:
             with self._cond:
                 self.observed_invalid += 1

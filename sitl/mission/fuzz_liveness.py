@@ -38,6 +38,7 @@ import json
 import logging
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -47,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.mesh import codec
-from companion.mesh.fuzz import matches, subscriptions
+from companion.mesh.fuzz import FUZZ_CYCLE, matches, subscriptions
 from companion.mesh.keys import Keys
 from companion.mesh.session import open_session
 
@@ -57,6 +58,16 @@ log = logging.getLogger(__name__)
 STALL_S: float = 0.100
 #: the probe gives up if the mission never ticks / never stops (s): no wait is unbounded.
 PROBE_MAX_S: float = 900.0
+
+
+def fuzz_marked(payload: bytes) -> bool:
+    """Does ``payload`` carry the fuzzer's header cycle :data:`companion.mesh.fuzz.FUZZ_CYCLE`
+    (magic intact)? Such a payload is one of the fuzz cases, each checked INVALID with the codec when
+    it was made, so the observers (this probe, the fuzzer's fence) count it as invalid without
+    decoding it again: a full decode of those costs 0.1-0.8 ms each, and at 1000 payloads/s the
+    observers' decoding was a large share of the CPU of the 2-core host under test (pure)."""
+    return (len(payload) >= codec.HEADER.size and payload[:4] == codec.MAGIC
+            and struct.unpack_from("<I", payload, 9)[0] == FUZZ_CYCLE)
 
 
 def output_keys(keys: Keys, uav_ids, sense_every: int) -> dict[str, list[tuple[str, str, int]]]:
@@ -225,8 +236,11 @@ class PublicationProbe:
     def _on(self, sample) -> None:
         now = time.monotonic()
         key = str(sample.key_expr)
+        data = sample.payload.to_bytes()
         try:
-            msg = codec.decode_for_key(self.keys, key, sample.payload.to_bytes())
+            if fuzz_marked(data):
+                raise ValueError("fuzz")
+            msg = codec.decode_for_key(self.keys, key, data)
         except ValueError:
             with self._lock:
                 self.invalid[key] = self.invalid.get(key, 0) + 1

@@ -8,11 +8,15 @@ import math
 
 import pytest
 
-from companion.mesh.fuzz import subscriptions
+import numpy as np
+
+from companion.mesh import codec
+from companion.mesh.fuzz import FUZZ_CYCLE, mesh_payloads, subscriptions
 from companion.mesh.keys import Keys
 from sitl.mission.bench_signing import mission_cpu_s
 from sitl.mission.fuzz_liveness import (
     STALL_S,
+    fuzz_marked,
     format_key_table,
     format_liveness_table,
     mission_liveness,
@@ -123,3 +127,15 @@ def test_valid_on_subscriptions_and_the_key_table():
 
 def test_mission_cpu_is_the_sum_of_own_and_children_deltas():
     assert mission_cpu_s((1.0, 10.0), (3.5, 40.0)) == pytest.approx(32.5)
+
+
+def test_fuzz_marked_is_only_the_fuzzers_header_cycle_and_every_marked_case_is_invalid():
+    keys = Keys("fz0")
+    st = lambda cycle: codec.encode(codec.StateMsg(1, cycle, 1.5, np.zeros(3), np.zeros(3), 0.1, 0.0, 1.0, 25.0))  # noqa: E731
+    assert fuzz_marked(st(FUZZ_CYCLE)) and not fuzz_marked(st(7)) and not fuzz_marked(b"") and not fuzz_marked(b"SWMZ")
+    made = mesh_payloads(np.random.default_rng(3), 3000, keys, [1, 2])
+    marked = [(k, key, d) for k, key, d in made.cases if fuzz_marked(d)]
+    assert len(marked) > 500                                    # the valid-header classes: the costly decodes
+    for _, key, d in marked:
+        with pytest.raises(ValueError):
+            codec.decode_for_key(keys, key, d)
