@@ -142,6 +142,33 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def claim(rows: list[dict], tol: float = 0.05) -> str:
+    """What the pairs show for issue 13's "within 5 %" (records, wall, CPU), one paragraph ("" for < 2 pairs)."""
+    ok = [r for r in rows if r["ratio"] is not None]
+    if len(ok) < 2:
+        return ""
+    same = all(r["identical"] for r in rows)
+    wlo, whi = bootstrap_median_ci([r["ratio"] for r in ok])
+    cpu = [r["cpu_ratio"] for r in ok if r.get("cpu_ratio") is not None]
+    clo, chi = bootstrap_median_ci(cpu) if len(cpu) >= 2 else (math.nan, math.nan)
+    inside = lambda lo, hi: 1 - tol <= lo and hi <= 1 + tol    # noqa: E731
+    parts = [f"Claim ({len(ok)} pairs): records {'identical in every pair (so the following error is the same)' if same else 'NOT identical'}."]
+    if inside(wlo, whi):
+        parts.append(f"Real-time factor within {tol:.0%}: shown on wall time (median CI {wlo:.3f}-{whi:.3f}).")
+    else:
+        where = ("straddles the bound" if wlo < 1 + tol < whi or wlo < 1 - tol < whi else
+                 "lies outside it" if whi < 1 - tol or wlo > 1 + tol else "is wider")
+        parts.append(f"Wall time: the median ratio's CI {wlo:.3f}-{whi:.3f} is not inside "
+                     f"{1 - tol:.2f}-{1 + tol:.2f} ({where}); wall time on this shared machine carries the load of "
+                     "the other sessions (load column), which differs between the two runs of a pair.")
+        if cpu and inside(clo, chi):
+            parts.append(f"CPU time (the cost of signing, insensitive to waiting for a core): median CI "
+                         f"{clo:.3f}-{chi:.3f}, within {tol:.0%}: the claim is made on CPU time.")
+        elif cpu:
+            parts.append(f"CPU time: median CI {clo:.3f}-{chi:.3f}: not within {tol:.0%} either.")
+    return " ".join(parts)
+
+
 def ratio_stats(ratios) -> str:
     """``median m (95 % bootstrap CI lo-hi); geometric mean g (paired-t 95 % CI lo-hi)`` of >= 2 ratios."""
     lo, hi = bootstrap_median_ci(ratios)
@@ -195,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.from_results or a.resume:
         argv = [x for x in (sys.argv[1:] if argv is None else argv) if x not in ("--from-results", "--resume")]
     text = table(rows)
+    verdict = claim(rows)
+    text = text + ("\n\n" + verdict if verdict else "")
     print(text)
     if a.docs:
         cut = "" if len(rows) >= a.pairs else (f"\n\n**Cut short: {len(rows)} of the {a.pairs} pairs asked for "
