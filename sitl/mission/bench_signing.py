@@ -161,7 +161,12 @@ def claim(rows: list[dict], tol: float = 0.05) -> str:
         parts.append(f"Wall time: the median ratio's CI {wlo:.3f}-{whi:.3f} is not inside "
                      f"{1 - tol:.2f}-{1 + tol:.2f} ({where}); wall time on this shared machine carries the load of "
                      "the other sessions (load column), which differs between the two runs of a pair.")
-        if cpu and inside(clo, chi):
+        if cpu and inside(clo, chi) and where == "lies outside it":
+            parts.append(f"CPU time (the cost of signing, insensitive to waiting for a core): median CI "
+                         f"{clo:.3f}-{chi:.3f}, within {tol:.0%}; the wall difference is more than the CPU explains "
+                         "(load, or latency on the cycle's critical path): the real-time factor within 5 % is NOT "
+                         "shown.")
+        elif cpu and inside(clo, chi):
             parts.append(f"CPU time (the cost of signing, insensitive to waiting for a core): median CI "
                          f"{clo:.3f}-{chi:.3f}, within {tol:.0%}: the claim is made on CPU time.")
         elif cpu:
