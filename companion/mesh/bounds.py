@@ -15,6 +15,7 @@ so this module does not import the codec). Structural checks that only the byte 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -67,6 +68,27 @@ def uav_id(where: str, v) -> int:
     return _int(where, v, 1, MAX_UAV_ID)
 
 
+#: ``real`` checks arrays of at most this many values in plain Python: the numpy reductions cost
+#: ~30 us each (4 per call) and a STATE has 9 such fields, so a payload took ~1 ms to validate;
+#: under a 1000 payloads/s flood that was most of the receivers' CPU (issue 13 realtime fuzz).
+SMALL_REAL_SIZE: int = 16
+
+
+def _real_small(where: str, a: np.ndarray, bound: float, positive: bool, nonneg: bool) -> np.ndarray:
+    """:func:`real`'s checks, in the same order and with the same errors, for a small array."""
+    vals = a.ravel().tolist()
+    if not all(map(math.isfinite, vals)):
+        raise CodecError(f"{where}: non-finite value")
+    mx = max(map(abs, vals)) if vals else 0.0
+    if vals and mx > bound:
+        raise CodecError(f"{where}: value {mx:.3g} beyond {bound:g}")
+    if positive and any(x <= 0 for x in vals):
+        raise CodecError(f"{where}: variance / value must be > 0")
+    if nonneg and any(x < 0 for x in vals):
+        raise CodecError(f"{where}: value must be >= 0 (range < 0)")
+    return a
+
+
 def real(where: str, values, bound: float = MAX_ABS_VALUE, shape: tuple[int, ...] | None = None,
          positive: bool = False, nonneg: bool = False) -> np.ndarray:
     """``values`` as float64, finite, ``|x| <= bound``, optionally of ``shape`` and sign."""
@@ -76,6 +98,8 @@ def real(where: str, values, bound: float = MAX_ABS_VALUE, shape: tuple[int, ...
         raise CodecError(f"{where}: not a real number array ({exc})") from exc
     if shape is not None and a.shape != shape:
         raise CodecError(f"{where}: shape {a.shape}, expected {shape}")
+    if a.size <= SMALL_REAL_SIZE:
+        return _real_small(where, a, bound, positive, nonneg)
     if not np.all(np.isfinite(a)):
         raise CodecError(f"{where}: non-finite value")
     if a.size and np.max(np.abs(a)) > bound:
