@@ -54,7 +54,7 @@ from sitl.mission.fuzz_liveness import (
 )
 from sitl.mission.fuzz_probe import CycleProbe
 from sitl.mission.launcher import build_parser, run
-from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, measured_on_here, write_bench_page
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -520,12 +520,18 @@ def main(argv: list[str] | None = None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     rows, diag = [], {}
     live = []
+    measured: list[str] = []
+    cached_notes: list[str] = []        #: the "note" of each --from-json file, on the page
     if a.from_json:
         for f in a.from_json:
             got = json.loads(Path(f).read_text())
             rows += [FuzzResult(**r) for r in got["rows"]]
             diag.update(got["diag"])
             live += [LiveFuzzResult(**r) for r in got.get("live", [])]
+            if got.get("measured_on"):
+                measured.append(f"{got['measured_on']} ({Path(f).name})")
+            if got.get("note"):
+                cached_notes.append(f"{Path(f).name}: {got['note']}")
         a.mavlink = a.zenoh = a.link = a.live_mavlink = a.lockstep = 0
         a.mission_baseline = False
         args = list(sys.argv[1:] if argv is None else argv)
@@ -582,8 +588,10 @@ def main(argv: list[str] | None = None) -> int:
                       "zenoh": {k: v for k, v in diag.get("zenoh", {}).items() if k != "by_class"},
                       "zenoh_by_class": diag.get("zenoh", {}).get("by_class")}, indent=1, default=str))
     (a.out / "fuzz_table.md").write_text(table)
+    stamp = "; ".join(measured) if measured else measured_on_here()
     (a.out / "fuzz.json").write_text(json.dumps({"rows": [r.__dict__ for r in rows], "diag": diag,
-                                                 "live": [r.__dict__ for r in live]}, indent=1, default=str))
+                                                 "live": [r.__dict__ for r in live], "measured_on": stamp},
+                                                indent=1, default=str))
     ok = all(r.crashes == 0 and r.counted == r.sent for r in rows) and diag.get("zenoh", {}).get("fence_ok", True) \
         and all(r.crashes == 0 and r.unauth_accepted == 0 for r in live)
     if a.docs:
@@ -597,8 +605,9 @@ def main(argv: list[str] | None = None) -> int:
                              "process for 5 s before the fuzz: on a shared, loaded machine it shows how much of "
                              "the latency is the scheduler's.", live_table.strip(), probe_line, *rt_lines,
                              "Measured as separate runs of the targets, tabulated with --from-json." if a.from_json
-                             else "",
-                             "" if ok else "**FAILED: see out/fuzz/fuzz.json**") if x))
+                             else "", *cached_notes,
+                             "" if ok else "**FAILED: see out/fuzz/fuzz.json**") if x),
+                         measured_on=stamp)
     return 0 if ok else 1
 
 

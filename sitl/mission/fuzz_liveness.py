@@ -217,6 +217,13 @@ def realtime_page_lines(zd: dict, zb: dict, rows, seed: int) -> list[str]:
         "work, test_running_secure_mission_ignores_an_insider_and_flies_as_without_security). The companion "
         "links are MAVLink 2 signed (the default): a fuzz frame is admitted only with a valid signature "
         "(`unsigned_admitted` = messages admitted - good signatures, in out/fuzz/fuzz.json)."]
+    links = [r for r in rows if "MAVLink link" in r.target]
+    if links:
+        rt_lines.append("Companion MAVLink links (signed, the default): " + "; ".join(
+            f"{r.target.split()[0]}: {r.sent} fuzz datagrams, {r.dropped} rejected "
+            f"({', '.join(f'{k} {v}' for k, v in (r.detail.get('rejected') or {}).items() if v)}; counts by reason), "
+            f"messages admitted without a good signature {r.detail.get('unsigned_admitted')} (<= 0: none)"
+            for r in links) + f"; host UDP receive-buffer drops during the mission {zd.get('udp_rcvbuf_errors_host', '-')}.")
     return rt_lines
 
 
