@@ -90,6 +90,14 @@ class StepClock(Protocol):
     def close(self) -> None: ...
 
 
+def _starts_signed_v2(data: bytes) -> bool:
+    """The datagram starts with a MAVLink 2 frame header whose incompat flags say signed
+    (``0xFD``, ``len``, ``incompat_flags & MAVLINK_IFLAG_SIGNED``) and is long enough for one
+    signed frame (10-byte header, 2-byte CRC, 13-byte signature)."""
+    return (len(data) >= 25 and data[0] == mavlink.PROTOCOL_MARKER_V2
+            and (data[2] & mavlink.MAVLINK_IFLAG_SIGNED) != 0)
+
+
 class AutopilotLink(LinkHygiene):
     def __init__(self, connection: str, *, target_system: int = 1, lockstep: StepClock | None = None,
                  tlog: Path | None = None, wall_clock_log: bool = False, timeout_s: float = 20.0,
@@ -128,7 +136,7 @@ class AutopilotLink(LinkHygiene):
         #: dropped input (issue 8 item 5): undecodable frames, messages not from the autopilot
         #: (``target_system``), telemetry with non-finite / absurd fields
         self.rx_rejected: dict[str, int] = {"bad_data": 0, "partial": 0, "other_sender": 0, "bad_fields": 0,
-                                             "other_component": 0, "oversize": 0}
+                                             "other_component": 0, "oversize": 0, "not_signed": 0}
         #: UDP: datagrams read / of those, the ones from which no message was admitted
         self.rx_dgrams = 0
         self.rx_dgrams_rejected = 0
@@ -356,6 +364,12 @@ class AutopilotLink(LinkHygiene):
         self.rx_dgrams += 1
         if len(data) > MAVLINK_MAX_DECODE_BYTES:    # no autopilot sends that: dropped undecoded (issue 13)
             self.rx_rejected["oversize"] += 1
+            return []
+        if self.signing_gate is not None and not _starts_signed_v2(data):
+            # a signed link admits signed MAVLink 2 frames only, and an autopilot frame-aligns its
+            # datagrams: anything else is dropped before pymavlink scans it byte by byte for a start
+            # marker (the realtime fuzz: ~58 us of the companion's loop per garbage datagram)
+            self.rx_rejected["not_signed"] += 1
             return []
         try:
             msgs = mav.parse_buffer(data) or []

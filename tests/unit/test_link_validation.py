@@ -73,3 +73,25 @@ def test_an_oversize_datagram_is_dropped_undecoded_even_if_it_holds_good_frames(
     n = link.drain()
     assert n == MAVLINK_MAX_DECODE_BYTES // len(good)               # only the datagram at the bound decoded
     assert link.rx_rejected["oversize"] == 1 and link.rx_dgrams == 2 and link.rx_dgrams_rejected == 1
+
+
+def test_a_signed_link_drops_what_is_not_a_signed_frame_before_parsing_it():
+    """Issue 13 (realtime fuzz): on a signed link, a datagram that does not start with a signed
+    MAVLink 2 header (garbage, MAVLink 1, unsigned MAVLink 2) is counted ``not_signed`` without
+    pymavlink scanning it; a correctly signed frame is still admitted."""
+    key = bytes(range(32))
+    lk = AutopilotLink("udpout:127.0.0.1:9", target_system=1, signing_key=key)
+    try:
+        lk.heartbeat()
+        g = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        g.signing.secret_key, g.signing.link_id, g.signing.sign_outgoing = key, 1, True
+        g.signing.timestamp = lk.mav.signing.timestamp + 10
+        signed = bytes(g.local_position_ned_encode(1000, 5.0, 2.0, -100.0, 25.0, 0.0, 0.0).pack(g))
+        assert signed[0] == 0xFD and signed[2] & 0x01
+        _send_all(lk, [b"\x00garbage" * 8, _lp(1, 1.0), signed[:20], signed])
+        n = lk.drain()
+        assert n == 1 and lk.last["LOCAL_POSITION_NED"].x == pytest.approx(5.0)
+        assert lk.rx_rejected["not_signed"] == 3 and lk.rx_dgrams == 4 and lk.rx_dgrams_rejected == 3
+        assert lk.rx_rejected["bad_data"] == 0          # nothing reached pymavlink's byte scan
+    finally:
+        lk.close()
