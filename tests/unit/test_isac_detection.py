@@ -182,3 +182,64 @@ def test_detection_to_estimate_record(rng):
     est = det.to_estimate()
     assert (est.range_m, est.range_rate_mps, est.snr_db, est.method) == \
         (det.range_m, det.range_rate_mps, det.snr_db, "refined")
+
+
+def _matched_sigmas(a, b, p):
+    """Per reference detection of sensor ``p``: distance (CRLB sigmas, range and rate
+    combined) to the nearest fast-path detection of that sensor."""
+    ia, ib = np.nonzero(a.sensor_index == p)[0], np.nonzero(b.sensor_index == p)[0]
+    assert len(ia) == len(ib), (p, len(ia), len(ib))
+    return np.array([np.min(np.hypot((a.range_m[ia] - b.range_m[i]) / np.sqrt(b.range_var_m2[i]),
+                                     (a.range_rate_mps[ia] - b.range_rate_mps[i])
+                                     / np.sqrt(b.range_rate_var_m2ps2[i]))) for i in ib])
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_fast_path_equals_reference_radar_equation_scene(seed):
+    # 5 sensors x (4 friends + 3 obstacles, one folded), 47-53 dB friends to -12 dB obstacles:
+    # the fast path (map-domain cancellation, residue skip, fixed-point stop) finds the same
+    # detections as the session-5 loop, every estimate within 0.01 CRLB sigma
+    e = _scene(seed)
+    a, b = detect(e.channels), detect(e.channels, method="reference")
+    assert len(a) == len(b) >= 25
+    for p in range(5):
+        assert np.max(_matched_sigmas(a, b, p)) < 0.01
+    np.testing.assert_allclose(np.sort(a.snr_db), np.sort(b.snr_db), atol=0.01)
+
+
+def test_fast_path_equals_reference_with_unresolved_friend_pairs():
+    # the bench formation (circle, +-1.5 m offsets) at 20 dB per reflector: friend pairs at
+    # equal range (0.1 m apart) merge into one detection. Resolved reflectors: within 0.05
+    # sigma of the reference; merged pairs (a model mismatch, no single-echo CRLB): within
+    # a tenth of a range bin / rate bin of the reference.
+    p = 5
+    ang = 2.0 * np.pi * np.arange(p) / p
+    pos = np.column_stack([20 * np.cos(ang), 20 * np.sin(ang), 100.0 + np.array([0, 1.5, 0, -1.5, 0])])
+    vel = np.tile([25.0, 0.0, 0.0], (p, 1))
+    op = np.array([[300.0, 40, 104], [420, -150, 95], [260, 120, 100]])
+    ov = np.array([[-3.0, 1, 0], [2, 2, -1], [0, -4, 1]])
+    for seed in (0, 1):
+        e = synthesize_scene(pos, vel, op, ov, np.random.default_rng(seed), snr_db=20.0,
+                             options=EchoOptions())
+        a, b = detect(e.channels), detect(e.channels, method="reference")
+        assert len(a) == len(b)
+        for s in range(p):
+            d = _matched_sigmas(a, b, s)
+            ib = np.nonzero(b.sensor_index == s)[0]
+            ok = e.present[s]
+            rr, vv = folded_range_m(e.range_m[s, ok]), e.range_rate_mps[s, ok]
+            for i, dist in zip(ib, d):
+                near = (_cyc(rr, b.range_m[i]) < CFG.range_bin_m) & (np.abs(vv - b.range_rate_mps[i])
+                                                                     < CFG.range_rate_bin_mps)
+                if near.sum() <= 1:
+                    assert dist < 0.05, (seed, s, b[i])
+                else:
+                    ia = np.nonzero(a.sensor_index == s)[0]
+                    j = ia[np.argmin(_cyc(a.range_m[ia], b.range_m[i]) + np.abs(a.range_rate_mps[ia] - b.range_rate_mps[i]))]
+                    assert _cyc(a.range_m[j], b.range_m[i]) < 0.1 * CFG.range_bin_m
+                    assert abs(a.range_rate_mps[j] - b.range_rate_mps[i]) < 0.1 * CFG.range_rate_bin_mps
+
+
+def test_detect_method_validates():
+    with pytest.raises(ValueError, match="method"):
+        detect(np.ones((1, 40, 128), complex), method="quick")
