@@ -223,12 +223,21 @@ def absolute_wls(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate
 
 
 def absolute_wls_lean(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2, rate_var_m2ps2, initial_state,
-                      sensor_pos_cov=None, *, steps: int = ABSOLUTE_GN_STEPS, max_step_fraction: float = 0.1):
+                      sensor_pos_cov=None, *, steps: int = ABSOLUTE_GN_STEPS, max_step_fraction: float = 0.1,
+                      sigma_tol: float | None = None):
     """:func:`absolute_wls` that also returns the cycle's :class:`companion.fusion.lean_model.LeanModel`
-    (whitening at the fix): ``(state, cost, C, lean)``."""
+    (whitening at the fix): ``(state, cost, C, lean)``. ``sigma_tol``: also stop after an accepted
+    step of at most that many standard deviations (:func:`companion.fusion.gauss_newton.gauss_newton`)."""
     U, Ud = sensor_pos, sensor_vel
     z = np.concatenate([ranges_m, rates_mps])
     x0 = np.array(initial_state, dtype=np.float64)
+    if sensor_pos_cov is None:        # C diagonal and state-independent: W = C^-1/2 directly
+        var = np.concatenate([np.asarray(range_var_m2, dtype=np.float64),
+                              np.asarray(rate_var_m2ps2, dtype=np.float64)])
+        lm = LeanModel("absolute", U, Ud, z, np.diag(1.0 / np.sqrt(var)))
+        x, cost = gauss_newton(x0, lm.residual, lm.jacobian, steps, U[0], max_step_fraction=max_step_fraction,
+                               step_tol=GN_STEP_TOL, sigma_tol=sigma_tol)
+        return x, cost, np.diag(var), lm
     cur = {}
 
     def set_whitening(y):
@@ -237,8 +246,8 @@ def absolute_wls_lean(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2,
 
     set_whitening(x0)
     x, cost = gauss_newton(x0, lambda y: cur["lm"].residual(y), lambda y: cur["lm"].jacobian(y), steps, U[0],
-                           max_step_fraction=max_step_fraction, step_tol=GN_STEP_TOL,
-                           refresh=None if sensor_pos_cov is None else set_whitening)
+                           max_step_fraction=max_step_fraction, step_tol=GN_STEP_TOL, refresh=set_whitening,
+                           sigma_tol=sigma_tol)
     return x, cost, cur["C"], cur["lm"]
 
 

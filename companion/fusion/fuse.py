@@ -98,23 +98,42 @@ def fuse_reports(reports: Sequence[RangeDopplerReport], prior: ObstacleEstimate 
     Valid but poor geometry never raises: it is reported through ``status="degenerate"`` and
     the diagnostics. Returned covariance: the model's CRLB at the fix (``C + d d^T`` when ambiguous).
     """
-    if model not in FUSION_MODELS:
-        raise ValueError(f"model must be one of {'/'.join(FUSION_MODELS)}, got {model!r}")
-    if method not in ("auto", "twls", "ml"):
-        raise ValueError(f"method must be auto/twls/ml, got {method!r}")
-    if model == "absolute" and method != "auto":
-        raise ValueError(f"method {method!r} is a difference-model method; the absolute model takes 'auto'")
+    _check_model_method(model, method)
     ids, U, Ud, rng_m, rate, rv, vv = _report_arrays(reports, reference_id)
-    rdf, rrf = rng_m[1:] - rng_m[0], rate[1:] - rate[0]
     p = len(ids)
     if sensor_pos_cov is not None and np.ndim(sensor_pos_cov) > 0:
         order = {r.uav_id: k for k, r in enumerate(reports)}
         sensor_pos_cov = np.asarray(sensor_pos_cov, dtype=np.float64)
         if sensor_pos_cov.shape[:1] == (p,):
             sensor_pos_cov = sensor_pos_cov[[order[i] for i in ids]]
-    sig = sensor_cov_array(sensor_pos_cov, p)
     t = float(reports[0].time_s if len(reports) == 1 else sorted(r.time_s for r in reports)[len(reports) // 2]) \
         if time_s is None else float(time_s)
+    return fuse_arrays(U, Ud, rng_m, rate, rv, vv, prior, time_s=t, method=method, model=model,
+                       sensor_pos_cov=sensor_pos_cov)
+
+
+def _check_model_method(model: str, method: str) -> None:
+    if model not in FUSION_MODELS:
+        raise ValueError(f"model must be one of {'/'.join(FUSION_MODELS)}, got {model!r}")
+    if method not in ("auto", "twls", "ml"):
+        raise ValueError(f"method must be auto/twls/ml, got {method!r}")
+    if model == "absolute" and method != "auto":
+        raise ValueError(f"method {method!r} is a difference-model method; the absolute model takes 'auto'")
+
+
+def fuse_arrays(U, Ud, rng_m, rate, rv, vv, prior: ObstacleEstimate | None = None, *, time_s: float,
+                method: str = "auto", model: str = "difference",
+                sensor_pos_cov=None) -> tuple[ObstacleEstimate, FusionDiagnostics]:
+    """:func:`fuse_reports` on arrays, the reference (MUAV) first: ``U``/``Ud`` ``[P, 3]`` (ENU m, m/s),
+    absolute ranges ``rng_m``, rates ``rate``, their variances ``rv``/``vv`` ``[P]``, ``time_s`` the
+    fix's time, ``sensor_pos_cov`` in this order. Same result as :func:`fuse_reports` on the same
+    records; the records' checks are the caller's (finite values, ranges >= 0, variances > 0, one row
+    per UAV): the label-free association calls it on the already validated scan arrays."""
+    _check_model_method(model, method)
+    rdf, rrf = rng_m[1:] - rng_m[0], rate[1:] - rate[0]
+    p = U.shape[0]
+    sig = sensor_cov_array(sensor_pos_cov, p)
+    t = float(time_s)
     need = {"twls": MIN_SENSORS_TWLS, "ml": MIN_SENSORS_ML}.get(method, 0)
     if p < need:
         raise ValueError(f"method {method!r} needs at least {need} UAVs, got {p}")

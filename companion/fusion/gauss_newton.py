@@ -16,6 +16,7 @@ Unbatched, pure numpy; the model enters through two callables so that the loop i
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -46,34 +47,40 @@ def gauss_newton(state, residual: Callable, jacobian: Callable, steps: int, anch
     x = np.array(state, dtype=np.float64)
     e = residual(x)
     cost = float(e @ e)
+    anchor = np.asarray(anchor, dtype=np.float64)
     for _ in range(steps):
         H = jacobian(x)
-        F = H.T @ H
-        d = np.sqrt(np.abs(np.diag(F))) + 1e-300
+        Ht = H.T
+        F = Ht @ H
+        d = np.sqrt(np.abs(F.diagonal())) + 1e-300
         try:
-            step = la.solve(F / (d[:, None] * d), (H.T @ e) / d) / d
+            step = la.solve(F / (d[:, None] * d), (Ht @ e) / d) / d
         except np.linalg.LinAlgError:
             break
-        if not np.isfinite(step).all():
+        s2 = float(step @ step)
+        if not math.isfinite(s2):           # a NaN or inf component (the sum of squares carries it)
             break
-        sn = float(np.linalg.norm(step[POS]))
-        lim = max_step_fraction * float(np.linalg.norm(x[POS] - anchor))
+        sp = step[POS]
+        sn = math.sqrt(float(sp @ sp))
+        rel = x[POS] - anchor
+        lim = max_step_fraction * math.sqrt(float(rel @ rel))
         if sn > lim > 0.0:
             step *= lim / sn
+            s2 *= (lim / sn) ** 2
         t = 1.0
         for _h in range(GN_HALVINGS):
             xn = x + t * step
             en = residual(xn)
             cn = float(en @ en)
-            if np.isfinite(cn) and cn <= cost:
+            if math.isfinite(cn) and cn <= cost:
                 x, e, cost = xn, en, cn
                 break
             t *= 0.5
         else:
             break
-        if step_tol is not None and np.linalg.norm(t * step) <= step_tol * (1.0 + np.linalg.norm(x)):
+        if step_tol is not None and t * math.sqrt(s2) <= step_tol * (1.0 + math.sqrt(float(x @ x))):
             break
-        if sigma_tol is not None and t * np.sqrt(max(float(step @ F @ step), 0.0)) <= sigma_tol:
+        if sigma_tol is not None and t * math.sqrt(max(float(step @ F @ step), 0.0)) <= sigma_tol:
             break
         if refresh is not None:
             refresh(x)

@@ -27,6 +27,9 @@ ABS_RETRY_COST: float = 50.0
 ABS_INCONSISTENT_COST: float = 1e3
 #: Flatness below which the absolute model's closed-form start treats the formation as planar.
 ABS_FULL_START_FLATNESS: float = 0.3
+#: Gauss-Newton of the absolute fix also stops after an accepted step of at most this many standard
+#: deviations (linearised covariance): quadratic convergence leaves an error far below it (issue 14 speed).
+ABS_SIGMA_TOL: float = 1e-3
 
 
 def plane_frame(sensor_pos) -> tuple[np.ndarray, float]:
@@ -63,7 +66,8 @@ def _full_start(U, Ud, r, rdot, rv, vv):
 
 def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> dict:
     """Absolute-model fix: closed-form start (planar form with the prior's mirror side, or the full
-    form for flatness >= ``ABS_FULL_START_FLATNESS``), Gauss-Newton (:func:`absolute.absolute_wls`),
+    form for flatness >= ``ABS_FULL_START_FLATNESS``), Gauss-Newton (:func:`absolute.absolute_wls`,
+    also stopped at ``ABS_SIGMA_TOL``),
     CRLB at the fix. Returns ``state``, ``cost``, ``whiten`` (``L^-1`` of the measurement covariance),
     ``covariance``, ``condition``, ``frame``, ``flatness``, ``lean`` (the cycle's
     :class:`~companion.fusion.lean_model.LeanModel`, ``None`` with a navigation term)."""
@@ -79,7 +83,7 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
             x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, float(R[2] @ (x0[POS] - U[0])))
     if not np.isfinite(x0).all() and has_prior:
         x0 = np.asarray(prior_state, dtype=np.float64)
-    state, cost, C, lm = ab.absolute_wls_lean(U, Ud, r, rdot, rv, vv, x0, sensor_cov)
+    state, cost, C, lm = ab.absolute_wls_lean(U, Ud, r, rdot, rv, vv, x0, sensor_cov, sigma_tol=ABS_SIGMA_TOL)
     if not cost <= ABS_RETRY_COST:
         # a poor start (e.g. an obstacle close to a nearly coplanar formation): other starts, best cost wins
         starts = [ab.absolute_start(U, Ud, r, rdot, rv, vv, R, -side, None)]

@@ -7,6 +7,8 @@ State ``o = [s; s_dot]`` (``[6]`` float64, m and m/s, ENU, ordering
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from companion.records import ObstacleEstimate
@@ -80,8 +82,20 @@ def predict(state, covariance, dt_s: float, accel_var_m2ps4=0.0) -> tuple[np.nda
         raise ValueError("state must be finite")
     phi = transition_matrix(dt_s)
     gam = noise_gain(dt_s)
-    sv = accel_covariance(accel_var_m2ps4)
+    if isinstance(accel_var_m2ps4, (int, float)) and not isinstance(accel_var_m2ps4, bool):
+        sv = _scalar_accel_covariance(float(accel_var_m2ps4))     # validated once per value
+    else:
+        sv = accel_covariance(accel_var_m2ps4)
     return phi @ o, phi @ c @ phi.T + gam @ sv @ gam.T
+
+
+@lru_cache(maxsize=64)
+def _scalar_accel_covariance(accel_var_m2ps4: float) -> np.ndarray:
+    """:func:`accel_covariance` of a scalar, cached (read-only): the per-track prediction's
+    validation (``allclose`` + ``eigvalsh``) cost more than the prediction itself."""
+    a = accel_covariance(accel_var_m2ps4)
+    a.flags.writeable = False
+    return a
 
 
 def predict_estimate(estimate: ObstacleEstimate, time_s: float, accel_var_m2ps4=0.0) -> ObstacleEstimate:

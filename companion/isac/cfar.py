@@ -143,3 +143,19 @@ def local_max(power: np.ndarray) -> np.ndarray:
     return m
 
 
+def local_max_at(power: np.ndarray, pi: np.ndarray, di: np.ndarray, ki: np.ndarray) -> np.ndarray:
+    """:func:`local_max` evaluated only at the cells ``(pi, di, ki)`` ``[C]`` (e.g. the CFAR
+    crossings, a few per map): ``[C] bool``, same rule (range circular, rate edges cut)."""
+    n_rate, n_range = power.shape[1], power.shape[2]
+    p0 = power[pi, di, ki]
+    ok = np.ones(pi.shape, dtype=bool)
+    for dd in (-1, 0, 1):
+        d2 = di + dd
+        inside = (d2 >= 0) & (d2 < n_rate)
+        d2c = np.clip(d2, 0, n_rate - 1)
+        for dk in (-1, 0, 1):
+            if dd == 0 and dk == 0:
+                continue
+            ok &= ~inside | (p0 >= power[pi, d2c, (ki + dk) % n_range])
+    return ok
+

@@ -64,7 +64,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
-from companion.isac.cfar import CfarConfig, cfar_threshold, local_max
+from companion.isac.cfar import CfarConfig, cfar_threshold, local_max_at
 from companion.isac.detection_records import Detection, DetectionBatch
 from companion.isac.detection_reference import detect_reference
 from companion.isac.dmrs import DmrsConfig, doppler_sign
@@ -140,10 +140,12 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
     for _ in range(cfar.max_passes):
         sub = grid[live]
         power = sub.real**2 + sub.imag**2
-        hit = (power > cfar_threshold(power, cfar)) & local_max(power) & in_region[None, :, None]
         count = np.bincount(sen, minlength=n_sensors)
+        hit = (power > cfar_threshold(power, cfar)) & in_region[None, :, None]
         hit &= (count[live] < cfar.max_detections)[:, None, None]
         li, di, ki = np.nonzero(hit)
+        peak = local_max_at(power, li, di, ki)       # the 3 x 3 local-maximum rule at the crossings only
+        li, di, ki = li[peak], di[peak], ki[peak]
         if li.size == 0:
             break
         pw = power[li, di, ki]

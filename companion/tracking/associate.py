@@ -49,7 +49,7 @@ from companion.fusion.absolute import (absolute_covariance, absolute_fix_covaria
 from companion.fusion.mirror import reflect_state
 from companion.fusion.models import plane_frame
 from companion.fusion.obstacle import POS, VEL
-from companion.fusion.twls import fuse_reports
+from companion.fusion.fuse import fuse_arrays
 from companion.records import ObstacleEstimate, RangeDopplerReport
 from companion.tracking.records import Candidate, Scan
 
@@ -117,16 +117,15 @@ def track_distances(scan: Scan, hypotheses, nav_pos_var_m2: float = 0.0) -> np.n
     out = np.full((len(hypotheses), k), np.inf)
     if k == 0:
         return out
-    z = np.stack([scan.range_m, scan.range_rate_mps], axis=1)
-    R = np.zeros((k, 2, 2))
-    R[:, 0, 0], R[:, 1, 1] = scan.range_var_m2, scan.range_rate_var_m2ps2
     for t, hyps in enumerate(hypotheses):
         for x, P in hyps:
             zp, S0 = predicted_measurements(x, P, scan.position_enu_m, scan.velocity_enu_mps, nav_pos_var_m2)
-            nu = z - zp[scan.sensor]
-            S = S0[scan.sensor] + R
-            d2 = np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
-            out[t] = np.fmin(out[t], np.where(np.isfinite(d2), d2, np.inf))
+            zs, Ss = zp[scan.sensor], S0[scan.sensor]
+            n0, n1 = scan.range_m - zs[:, 0], scan.range_rate_mps - zs[:, 1]
+            a, b, c = Ss[:, 0, 0] + scan.range_var_m2, Ss[:, 0, 1], Ss[:, 1, 1] + scan.range_rate_var_m2ps2
+            with np.errstate(all="ignore"):          # nu^T S^-1 nu, S = [[a, b], [b, c]] in closed form
+                d2 = (c * n0 * n0 - 2.0 * b * n0 * n1 + a * n1 * n1) / (a * c - b * b)
+            out[t] = np.fmin(out[t], np.where(np.isfinite(d2) & (d2 >= 0.0), d2, np.inf))
     return out
 
 
@@ -142,8 +141,11 @@ def assign_to_tracks(d2: np.ndarray, sensor: np.ndarray, gate: float = TRACK_GAT
         sub = d2[:, cols]
         if not np.any(sub <= gate):
             continue
-        cost = np.where(sub <= gate, sub, 1e9)
-        rows, cc = linear_sum_assignment(cost)
+        ok = sub <= gate
+        if np.all(ok.sum(0) <= 1) and np.all(ok.sum(1) <= 1):   # the gated pairs are a matching: it is optimal
+            rows, cc = np.nonzero(ok)
+        else:
+            rows, cc = linear_sum_assignment(np.where(ok, sub, 1e9))
         for t, c in zip(rows, cc):
             if sub[t, c] <= gate:
                 out[t].append(int(cols[c]))
@@ -179,9 +181,12 @@ def fix_cost(scan: Scan, dets, state, nav_pos_var_m2: float = 0.0) -> tuple[floa
     ``state`` for detections ``dets`` (chi-square, ``2n - 6`` dof at the ML fix)."""
     U, Ud, r, rd, rv, vv = _arrays(scan, dets)
     x = np.asarray(state, dtype=np.float64)
-    C = absolute_covariance(x[POS], x[VEL], U, Ud, rv, vv, _nav_cov(len(dets), nav_pos_var_m2))
     e = np.concatenate([r, rd]) - absolute_model(x[POS], x[VEL], U, Ud)
     n = len(dets)
+    if nav_pos_var_m2 <= 0.0:            # C = diag(range var, rate var): no solve
+        per = e[:n] * e[:n] / rv + e[n:] * e[n:] / vv
+        return float(per.sum()), per
+    C = absolute_covariance(x[POS], x[VEL], U, Ud, rv, vv, _nav_cov(n, nav_pos_var_m2))
     w = np.linalg.solve(C, e)
     per = e[:n] * w[:n] + e[n:] * w[n:]
     return float(e @ w), per
@@ -190,12 +195,18 @@ def fix_cost(scan: Scan, dets, state, nav_pos_var_m2: float = 0.0) -> tuple[floa
 def fuse_candidate(scan: Scan, dets, prior: ObstacleEstimate | None, reference_uav: int | None,
                    nav_pos_var_m2: float = 0.0) -> tuple[ObstacleEstimate, float, np.ndarray]:
     """``(fix, cost, per-detection cost)`` of one candidate: :func:`companion.fusion.twls.fuse_reports`
-    (absolute model, ``prior`` = the track's prediction or None). Raises ``ValueError`` as it does."""
-    reps = reports_of(scan, dets)
-    ids = [r.uav_id for r in reps]
+    (absolute model, ``prior`` = the track's prediction or None; through its array entry
+    :func:`companion.fusion.fuse.fuse_arrays`, same result). Raises ``ValueError`` as it does."""
+    d = np.asarray(dets, dtype=np.int64)
+    ids = scan.uav_ids[scan.sensor[d]]
+    if len(set(ids.tolist())) != ids.size:
+        raise ValueError(f"two detections of one UAV in a candidate: {ids.tolist()}")
     ref = reference_uav if reference_uav in ids else ids[0]
+    order = np.argsort(ids != ref, kind="stable")   # the reference first, the others in given order
     nav = None if nav_pos_var_m2 <= 0.0 else float(nav_pos_var_m2)
-    fix, _ = fuse_reports(reps, prior, reference_id=ref, time_s=scan.time_s, model="absolute", sensor_pos_cov=nav)
+    # the scan's arrays were validated as DetectionList records: the array entry of fuse_reports
+    fix, _ = fuse_arrays(*(a[order] for a in _arrays(scan, d)), prior, time_s=scan.time_s, model="absolute",
+                         sensor_pos_cov=nav)
     x = np.concatenate([fix.position_enu_m, fix.velocity_enu_mps])
     cost, per = fix_cost(scan, dets, x, nav_pos_var_m2)
     return fix, cost, per
