@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.isac.detection import detect
+from companion.isac.detection import DETECT_METHODS, detect
 from companion.isac.dmrs import DmrsConfig
 from companion.pipeline.track_labelfree import LabelFreeConfig, TrackerMemory, detection_lists, track_labelfree
 from companion.tracking.gospa import gospa
@@ -128,7 +128,7 @@ def detection_truth(scene: SceneEcho, scan: Scan, config: DmrsConfig) -> np.ndar
     return out
 
 
-def run_case(case: Case, config: DmrsConfig) -> CaseResult:
+def run_case(case: Case, config: DmrsConfig, detect_method: str = "fast") -> CaseResult:
     rng = np.random.default_rng(case.seed)
     pos0, vel = formation(case.n_uavs)
     op0, ov = obstacles(case.n_obstacles, rng)
@@ -144,7 +144,7 @@ def run_case(case: Case, config: DmrsConfig) -> CaseResult:
         scene = synthesize_scene(pos, vel, op, ov, np.random.default_rng([case.seed, k]), snr_db=case.snr_db,
                                  config=config, options=EchoOptions())
         c0, w0 = time.thread_time(), time.perf_counter()
-        batch = detect(scene.channels, config)
+        batch = detect(scene.channels, config, method=detect_method)
         res.detect_cpu_ms.append(1e3 * (time.thread_time() - c0))
         res.detect_wall_ms.append(1e3 * (time.perf_counter() - w0))
         lists = detection_lists(batch, range(1, case.n_uavs + 1), t, pos, vel)
@@ -302,6 +302,8 @@ def _parser() -> argparse.ArgumentParser:
                         "of CPU per scan; default 5)")
     p.add_argument("--snr-sweep", type=float, nargs="*", default=[0.0, 10.0],
                    help="extra per-RE SNRs (dB) for P=5 with 3 obstacles (Pd vs SNR; 20 dB always)")
+    p.add_argument("--detect-method", choices=DETECT_METHODS, default="fast",
+                   help="detector path (default fast; 'reference' = the session-5 loop, for comparison)")
     add_docs_flag(p)
     return p
 
@@ -322,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for c in cases:
         log.info("case %s", c)
-        results.append(run_case(c, config))
+        results.append(run_case(c, config, args.detect_method))
     load = "loadavg %.2f %.2f %.2f, %d cpus" % (os.getloadavg() + (os.cpu_count() or 0,))
     table = summary_table(results, load)
     print(table)

@@ -28,9 +28,10 @@ Chain (one vectorised pass over all UAVs per step):
    is cancelled in the map domain by its closed-form template (the map of a rank-1
    echo is the outer product of the rate DFT of ``exp(-j b_c v)`` and the zero-padded
    IFFT of ``exp(-j a_c r)``: exact, the map is linear); a candidate within half a
-   resolution cell on both axes of a detection already fitted on that sensor is the
-   fit residue of an unresolved pair and is not re-added (the duplicate rule of step 4
-   would remove it); the loop stops at its fixed point (a pass whose new candidates
+   resolution cell on both axes of a detection already fitted on that sensor and 10 dB or
+   more below it is the fit residue of an unresolved pair and is not re-added (the
+   duplicate rule of step 4 would remove it); the joint refinement runs per group of
+   sensors (at most ``REFINE_GROUP`` detections, each group to its own convergence); the loop stops at its fixed point (a pass whose new candidates
    all fail validation leaves the fit as it was, so every later pass would repeat
    it). ``method="reference"``: the session-5 loop
    (:mod:`companion.isac.detection_reference`, the map recomputed from the channel
@@ -69,7 +70,7 @@ from companion.isac.detection_records import Detection, DetectionBatch
 from companion.isac.detection_reference import detect_reference
 from companion.isac.dmrs import DmrsConfig, doppler_sign
 from companion.isac.estimators import _check_channels, _check_config, _coarse_map, _plan, _single_thread_blas
-from companion.isac.multi_fit import (_alias_plan, _alias_ratio, _echo, _finish, _joint_refine, _parabolic,
+from companion.isac.multi_fit import (_alias_plan, _alias_ratio, _echo, _finish, _joint_refine_each, _parabolic,
                                       _residual, _validated)
 from companion.isac.snr import SnrModel
 
@@ -77,6 +78,12 @@ __all__ = ["DETECT_METHODS", "Detection", "DetectionBatch", "detect"]
 
 #: ``detect(method=...)``: the fast path (default) and the session-5 reference loop.
 DETECT_METHODS: tuple[str, ...] = ("fast", "reference")
+#: Fast path: a candidate within one resolution cell of a fitted echo and this far below that echo's
+#: peak (power ratio, -10 dB) is the echo's fit residue (measured: friend pairs 0.1 m apart leave
+#: residue 20 dB or more below the merged echo), not a new target. Max total detections refined as
+#: one joint problem (sensors are independent; the cost of a sweep grows with the square of it).
+RESIDUE_LEVEL: float = 0.1
+REFINE_GROUP: int = 32
 
 
 def detect(channels, config: DmrsConfig | None = None, cfar: CfarConfig | None = None, *,
@@ -118,6 +125,28 @@ def _map_templates(plan, sen, r, v, g, n_sensors: int) -> np.ndarray:
     return out
 
 
+def _refine(z, plan, sen, r, v, g, act, cfar: CfarConfig):
+    """:func:`companion.isac.multi_fit._joint_refine_each` of the detections ``act`` ``[C] bool``, in
+    groups of whole sensors of at most ``REFINE_GROUP`` detections (a sensor with more is one group);
+    updates ``r, v, g`` in place."""
+    idx = np.nonzero(act)[0]
+    if idx.size == 0:
+        return
+    sens, counts = np.unique(sen[idx], return_counts=True)
+    groups, cur, n = [], [], 0
+    for p, c in zip(sens, counts):
+        if cur and n + c > REFINE_GROUP:
+            groups.append(cur)
+            cur, n = [], 0
+        cur.append(p)
+        n += c
+    groups.append(cur)
+    for grp in groups:
+        k = idx[np.isin(sen[idx], grp)]
+        r[k], v[k], g[k] = _joint_refine_each(z, plan, sen[k], r[k], v[k], g[k], cfar.max_sweeps,
+                                              cfar.sweep_tolerance)
+
+
 def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> DetectionBatch:
     plan = _plan(config, convention, cfar.range_oversample, cfar.rate_oversample)
     n_sensors = z.shape[0]
@@ -131,6 +160,8 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
     ap = _alias_plan(config, plan, convention)
     window = 10.0 ** (-cfar.same_pass_window_db / 10.0)
     cell_r, cell_v = 2.0 * plan.range_step_m, 2.0 * plan.rate_step_mps   # one resolution cell
+    # map peak power of a fitted echo of gain g: |g M_J N_J / n_fft|^2; residue = 10 dB below it
+    residue = RESIDUE_LEVEL * (z.shape[1] * z.shape[2] / plan.n_fft) ** 2
     period = plan.n_fft * plan.range_step_m
     passes = 0
     full = _coarse_map(z, plan)                                           # [P, D, K] complex64
@@ -161,7 +192,8 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
         if sen.size:          # fit residue of an already fitted (unresolved) echo: not a new target
             drr = np.abs(r0[:, None] - np.mod(r, period)[None, :]) % period
             drr = np.minimum(drr, period - drr)
-            near = (pi[:, None] == sen[None, :]) & (drr < cell_r) & (np.abs(v0[:, None] - v[None, :]) < cell_v)
+            near = (pi[:, None] == sen[None, :]) & (drr < cell_r) & (np.abs(v0[:, None] - v[None, :]) < cell_v) \
+                & (pw[:, None] < residue * np.abs(g[None, :]) ** 2)
             fresh = ~np.any(near, axis=1)
             pi, pw, r0, v0 = pi[fresh], pw[fresh], r0[fresh], v0[fresh]
         if pi.size == 0:
@@ -182,8 +214,7 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
         new = np.arange(sen.size) >= n_before
         # joint refinement of the sensors that got new detections (the others are unchanged)
         act = np.isin(sen, pi)
-        r[act], v[act], g[act] = _joint_refine(z, plan, sen[act], r[act], v[act], g[act],
-                                               cfar.max_sweeps, cfar.sweep_tolerance)
+        _refine(z, plan, sen, r, v, g, act, cfar)
         resid = _residual(z, plan, sen, r, v, g)
         # a Doppler-aliased echo is fitted at its true rate now, before its in-region
         # lobes can be taken for targets of their own in later passes
@@ -194,16 +225,14 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
             better = cand[switch]
             alt[better] = v[better]
             v[better] = ap.rates_mps[best[switch]]
-            r[act], v[act], g[act] = _joint_refine(z, plan, sen[act], r[act], v[act], g[act],
-                                                   cfar.max_sweeps, cfar.sweep_tolerance)
+            _refine(z, plan, sen, r, v, g, act, cfar)
             resid = _residual(z, plan, sen, r, v, g)
         keep = _validated(resid, plan, sen, r, v, g, cfar.pfa)
         fixed_point = not np.any(keep & new) and np.all(keep[~new])
         if not np.all(keep):
             sen, r, v, g, alt = sen[keep], r[keep], v[keep], g[keep], alt[keep]
             act = np.isin(sen, pi)
-            r[act], v[act], g[act] = _joint_refine(z, plan, sen[act], r[act], v[act], g[act],
-                                                   cfar.max_sweeps, cfar.sweep_tolerance)
+            _refine(z, plan, sen, r, v, g, act, cfar)
             resid = _residual(z, plan, sen, r, v, g)
         if fixed_point:
             break

@@ -181,6 +181,34 @@ def _joint_refine(z, plan, sen, r, v, g, max_sweeps: int, tol: float):
     return r, v, _gains(data, cross, same)
 
 
+def _joint_refine_each(z, plan, sen, r, v, g, max_sweeps: int, tol: float):
+    """:func:`_joint_refine` with a convergence test per sensor: a sensor whose detections all
+    moved by less than ``tol`` grid steps leaves the sweeps (its echoes do not couple to other
+    sensors', so this is each sensor's own refinement, batched); an unresolved cluster that keeps
+    moving no longer holds every other sensor for ``max_sweeps``. Returns ``(r, v, g)``."""
+    if sen.size == 0:
+        return r, v, g
+    r, v = r.copy(), v.copy()
+    g = np.zeros(sen.size, dtype=np.complex128)
+    live = np.ones(sen.size, dtype=bool)
+    for _ in range(max_sweeps):
+        k = np.nonzero(live)[0]
+        sk = sen[k]
+        data, cross, same = _sums(z, plan, sk, r[k], v[k])
+        gk = _gains(data, cross, same)
+        g[k] = gk
+        r2, v2 = _newton_step(_own_sums(data, cross, same, gk), plan, r[k], v[k])
+        moved = np.maximum(np.abs(r2 - r[k]) / plan.range_step_m, np.abs(v2 - v[k]) / plan.rate_step_mps)
+        r[k], v[k] = r2, v2
+        worst = np.zeros(int(sen.max()) + 1)
+        np.maximum.at(worst, sk, moved)
+        live[k] = worst[sk] >= tol
+        if not live.any():
+            break
+    data, cross, same = _sums(z, plan, sen, r, v)      # gains of all at the final positions
+    return r, v, _gains(data, cross, same)
+
+
 def _parabolic(mag: np.ndarray, pi, di, ki):
     """Sub-cell offsets ``(dk, dd)`` in [-0.5, 0.5] of peaks of the magnitude map ``[P, D, K]``
     (parabola through the peak and its two neighbours; range circular, rate edges 0),
