@@ -110,18 +110,23 @@ def detect(channels, config: DmrsConfig | None = None, cfar: CfarConfig | None =
         return run(z, config, cfar, convention, range_alias_snr_model)
 
 
-def _map_templates(plan, sen, r, v, g, n_sensors: int) -> np.ndarray:
-    """``[P, D, K] complex64``: the coarse map (:func:`companion.isac.estimators._coarse_map`)
-    of every fitted echo, summed per sensor (step 3: exact by linearity)."""
-    out = np.zeros((n_sensors, plan.rates_mps.size, plan.n_fft), dtype=np.complex64)
-    if sen.size == 0:
+def _residual_maps(full, plan, sen, r, v, g, live) -> np.ndarray:
+    """``[L, D, K] complex64``: the coarse maps ``full`` of the sensors ``live`` ``[L]`` minus the
+    map (:func:`companion.isac.estimators._coarse_map`) of each one's fitted echoes (step 3: the map
+    of a rank-1 echo is the outer product of its rate DFT and its zero-padded range IFFT, exact by
+    linearity)."""
+    out = full[live]
+    mine = np.isin(sen, live)
+    if not mine.any():
         return out
-    em, un = _echo(plan, r, v, g)                                           # [C, M], [C, N]
+    em, un = _echo(plan, r[mine], v[mine], g[mine])                         # [C, M], [C, N]
     rate = (plan.rate_dft64 @ em.T.astype(np.complex64))                    # [D, C]
     rng = scipy.fft.ifft(un.astype(np.complex64), n=plan.n_fft, axis=-1)   # [C, K]
-    for p in np.unique(sen):
-        idx = np.nonzero(sen == p)[0]
-        out[p] = rate[:, idx] @ rng[idx]
+    sm = sen[mine]
+    for i, p in enumerate(live):
+        idx = np.nonzero(sm == p)[0]
+        if idx.size:
+            out[i] -= rate[:, idx] @ rng[idx]
     return out
 
 
@@ -165,11 +170,10 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
     period = plan.n_fft * plan.range_step_m
     passes = 0
     full = _coarse_map(z, plan)                                           # [P, D, K] complex64
-    grid = full
     resid = z
     live = np.arange(n_sensors)         # sensors whose residual changed in the last pass
     for _ in range(cfar.max_passes):
-        sub = grid[live]
+        sub = _residual_maps(full, plan, sen, r, v, g, live)
         power = sub.real**2 + sub.imag**2
         count = np.bincount(sen, minlength=n_sensors)
         hit = (power > cfar_threshold(power, cfar)) & in_region[None, :, None]
@@ -180,7 +184,7 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
         if li.size == 0:
             break
         pw = power[li, di, ki]
-        dk, dd = _parabolic(np.sqrt(power), li, di, ki)
+        dk, dd = _parabolic(power, li, di, ki, squared=True)
         pi = live[li]
         r0 = (ki + dk) * plan.range_step_m
         v0 = plan.rates_mps[di] + dd * plan.rate_step_mps
@@ -237,5 +241,4 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
         if fixed_point:
             break
         live = np.unique(pi)
-        grid = full - _map_templates(plan, sen, r, v, g, n_sensors)
     return _finish(resid, config, plan, ap, cfar, range_model, n_sensors, passes, sen, r, v, g, alt)

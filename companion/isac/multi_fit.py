@@ -209,20 +209,26 @@ def _joint_refine_each(z, plan, sen, r, v, g, max_sweeps: int, tol: float):
     return r, v, _gains(data, cross, same)
 
 
-def _parabolic(mag: np.ndarray, pi, di, ki):
+def _parabolic(mag: np.ndarray, pi, di, ki, squared: bool = False):
     """Sub-cell offsets ``(dk, dd)`` in [-0.5, 0.5] of peaks of the magnitude map ``[P, D, K]``
     (parabola through the peak and its two neighbours; range circular, rate edges 0),
-    the refined estimator's start: Newton needs a start inside the concave core."""
+    the refined estimator's start: Newton needs a start inside the concave core. ``squared``:
+    ``mag`` is the power map (the magnitude is taken at the five cells used only)."""
     n_rate, n_range = mag.shape[1], mag.shape[2]
-    p0 = mag[pi, di, ki]
+
+    def at(d, k):
+        x = mag[pi, d, k]
+        return np.sqrt(x) if squared else x
+
+    p0 = at(di, ki)
 
     def offset(lo, hi, valid):
         den = lo - 2.0 * p0 + hi
         ok = valid & (den < 0.0)
         return np.clip(np.where(ok, 0.5 * (lo - hi) / np.where(ok, den, -1.0), 0.0), -0.5, 0.5)
 
-    dk = offset(mag[pi, di, (ki - 1) % n_range], mag[pi, di, (ki + 1) % n_range], True)
-    dd = offset(mag[pi, np.maximum(di - 1, 0), ki], mag[pi, np.minimum(di + 1, n_rate - 1), ki],
+    dk = offset(at(di, (ki - 1) % n_range), at(di, (ki + 1) % n_range), True)
+    dd = offset(at(np.maximum(di - 1, 0), ki), at(np.minimum(di + 1, n_rate - 1), ki),
                 (di > 0) & (di < n_rate - 1))
     return dk, dd
 
