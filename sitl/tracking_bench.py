@@ -298,10 +298,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=1, help="seeds per (P, obstacles) case (default 1)")
     p.add_argument("--scans", type=int, default=12, help="scans (1 s) per case (default 12)")
     p.add_argument("--scans-large", type=int, default=5,
-                   help="scans per case for P >= 20 (detection of 20 maps with 19 friends each takes ~15 s "
+                   help="scans per case for P >= 20 (detection of 20 maps with 19 friends each takes a few s "
                         "of CPU per scan; default 5)")
-    p.add_argument("--snr-sweep", type=float, nargs="*", default=[0.0, 10.0],
-                   help="extra per-RE SNRs (dB) for P=5 with 3 obstacles (Pd vs SNR; 20 dB always)")
+    p.add_argument("--snr-sweep", type=float, nargs="*", default=[-30.0, -27.0, -24.0, 0.0, 10.0],
+                   help="extra per-RE SNRs (dB) for P=5 with 3 obstacles (Pd vs SNR; 20 dB always; the default "
+                        "spans the detector's knee near -27 dB per RE)")
     p.add_argument("--detect-method", choices=DETECT_METHODS, default="fast",
                    help="detector path (default fast; 'reference' = the session-5 loop, for comparison)")
     add_docs_flag(p)
