@@ -49,13 +49,25 @@ class _Phasor:
 
 
 def _make_phasor(coef: np.ndarray) -> _Phasor:
+    """Tables of :func:`cis` for ``coef``: the step is the smallest gap divided by the least
+    ``q <= 16`` that makes every offset an integer (the DM-RS symbol gaps 3 and 5: ``q = 3``)."""
     d = np.diff(coef)
-    step = float(np.min(np.abs(d))) if d.size else 1.0
-    idx = np.rint((coef - coef[0]) / step) if step > 0 else np.zeros(coef.size)
-    ok = step > 0 and np.allclose(coef[0] + step * idx, coef, rtol=0.0, atol=1e-12 * np.max(np.abs(coef)))
-    idx = idx.astype(np.int64)
-    if not ok or np.any(idx < 0):
+    dmin = float(np.min(np.abs(d))) if d.size else 0.0
+    tol = 1e-12 * float(np.max(np.abs(coef))) if coef.size else 0.0
+    for q in range(1, 17):
+        step = dmin / q
+        if step <= 0.0:
+            break
+        idx = np.rint((coef - coef[0]) / step)
+        if np.all(idx >= 0) and np.allclose(coef[0] + step * idx, coef, rtol=0.0, atol=tol):
+            break
+    else:
+        step = 0.0
+    if step <= 0.0:
+        idx = np.zeros(coef.size, dtype=np.int64)
         return _Phasor(coef, coef, idx, idx, coef, False)
+    step = float(np.dot(idx, coef - coef[0]) / np.dot(idx, idx))      # least squares over the span
+    idx = idx.astype(np.int64)
     b = _PHASOR_BASE
     return _Phasor(coef[0] + step * np.arange(b), step * b * np.arange(idx.max() // b + 1),
                    idx % b, idx // b, coef, True)
