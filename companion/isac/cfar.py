@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from scipy import ndimage
 
 CFAR_KINDS: tuple[str, ...] = ("ca",)
 
@@ -92,6 +93,15 @@ def _box_sum(x: np.ndarray, h_rate: int, h_range: int) -> np.ndarray:
     return c[:, 2 * h_rate + 1:, :] - c[:, :d, :]
 
 
+def _box_sum_fast(x: np.ndarray, h_rate: int, h_range: int) -> np.ndarray:
+    """:func:`_box_sum` by running sums (``scipy.ndimage.uniform_filter1d``, double
+    accumulators, output in ``x``'s dtype): same boxes, same edges (rate zero-padded,
+    range circular), about 4x faster on ``[4P, D/2, K/2]`` float32."""
+    s = ndimage.uniform_filter1d(x, 2 * h_range + 1, axis=2, mode="wrap")
+    s = ndimage.uniform_filter1d(s, 2 * h_rate + 1, axis=1, mode="constant", cval=0.0)
+    return s * float((2 * h_range + 1) * (2 * h_rate + 1))
+
+
 @lru_cache(maxsize=16)
 def _cfar_factor(shape: tuple[int, int], cfg: CfarConfig) -> np.ndarray:
     """``alpha / N`` per cell of one parity sub-grid ``[D/2, K/2]`` (edges: fewer cells)."""
@@ -115,7 +125,7 @@ def cfar_threshold(power: np.ndarray, cfg: CfarConfig) -> np.ndarray:
     to, tk = go + cfg.train_rate_cells, gk + cfg.train_range_cells
     # [P, D, K] -> [P, 2, 2, D/2, K/2]: the four parity sub-grids as one batch
     sub = power.reshape(p, d // 2, 2, k // 2, 2).transpose(0, 2, 4, 1, 3).reshape(4 * p, d // 2, k // 2)
-    train = _box_sum(sub, to, tk) - _box_sum(sub, go, gk)
+    train = _box_sum_fast(sub, to, tk) - _box_sum_fast(sub, go, gk)
     thr = train * _cfar_factor((d // 2, k // 2), cfg)
     return thr.reshape(p, 2, 2, d // 2, k // 2).transpose(0, 3, 1, 4, 2).reshape(p, d, k)
 
@@ -132,4 +142,20 @@ def local_max(power: np.ndarray) -> np.ndarray:
             m &= power >= np.roll(rows, -dk, axis=2)
     return m
 
+
+def local_max_at(power: np.ndarray, pi: np.ndarray, di: np.ndarray, ki: np.ndarray) -> np.ndarray:
+    """:func:`local_max` evaluated only at the cells ``(pi, di, ki)`` ``[C]`` (e.g. the CFAR
+    crossings, a few per map): ``[C] bool``, same rule (range circular, rate edges cut)."""
+    n_rate, n_range = power.shape[1], power.shape[2]
+    p0 = power[pi, di, ki]
+    ok = np.ones(pi.shape, dtype=bool)
+    for dd in (-1, 0, 1):
+        d2 = di + dd
+        inside = (d2 >= 0) & (d2 < n_rate)
+        d2c = np.clip(d2, 0, n_rate - 1)
+        for dk in (-1, 0, 1):
+            if dd == 0 and dk == 0:
+                continue
+            ok &= ~inside | (p0 >= power[pi, d2c, (ki + dk) % n_range])
+    return ok
 
