@@ -90,6 +90,19 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float, origin_lat_deg
     return np.array([e, n, alt_m - origin_alt_m])
 
 
+def tangent_plane_factors(origin_lat_deg: float) -> tuple[float, float, float]:
+    """``(r_n, r_e, cos(lat0))`` at the origin latitude: the meridian and prime-vertical radii
+    of curvature (m) and the cosine of the origin latitude used by :func:`geodetic_to_enu`.
+
+    For hot loops (the SITL converts every 1/120 s step): with these,
+    ``e = radians(lon - lon0) * r_e * cos_lat0``, ``n = radians(lat - lat0) * r_n`` are the
+    very operations of :func:`geodetic_to_enu`, in the same order, so the result is bitwise equal.
+    """
+    lat0 = math.radians(origin_lat_deg)
+    r_n, r_e = _radii(lat0)
+    return r_n, r_e, math.cos(lat0)
+
+
 def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
     """Body FRD attitude w.r.t. NED as ZYX Euler angles -> unit quaternion ``(w, x, y, z)``.
 

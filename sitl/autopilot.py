@@ -324,10 +324,13 @@ class AutopilotProcess:
     def run_steps(self, n: int) -> None:
         t0 = time.perf_counter()
         surface, flight = self.surface, self.flight
+        state, tick, nav, step, send = flight.state, surface.tick_links, surface.nav_target, flight.step, self._send_tick
         for _ in range(n):
-            st = flight.state()
-            self._send_tick(*surface.tick_links(self.now_us, st))
-            flight.step(surface.nav_target(st))
+            st = state()
+            common, per_link = tick(self.now_us, st)
+            if common or per_link:      # most steps nothing is due: no call (issue 16, per-step cost)
+                send(common, per_link)
+            step(nav(st))
             self.step_count += 1
         self.max_steps_at_once = max(self.max_steps_at_once, n)
         if self.signing_state is not None:

@@ -186,6 +186,12 @@ class AttitudeController:
         ``ValueError`` for non-finite targets or throttle. Targets are clipped to
         +-max_roll_rad / +-max_pitch_rad. (Written for speed: it runs every physics step.)
         """
+        return SurfaceCommand(*self.update_surfaces(roll_target_rad, pitch_target_rad, throttle, state))
+
+    def update_surfaces(self, roll_target_rad: float, pitch_target_rad: float, throttle: float,
+                        state: AttitudeSource) -> tuple[float, float, float, float]:
+        """:meth:`update` as a plain ``(aileron, elevator, rudder, throttle)`` tuple, the same numbers
+        (the SITL's 120 Hz loop: building the frozen :class:`SurfaceCommand` cost ~6 us a step, issue 16)."""
         g = self.gains
         phi_t, th_t, thr = float(roll_target_rad), float(pitch_target_rad), float(throttle)
         if not math.isfinite(phi_t + th_t + thr):
@@ -259,7 +265,7 @@ class AttitudeController:
             self._i_yaw = i_y
         rudder = r_p + i_y
         rudder = -1.0 if rudder < -1.0 else 1.0 if rudder > 1.0 else rudder
-        return SurfaceCommand(aileron, elevator, rudder, thr)
+        return aileron, elevator, rudder, thr
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ The attitude-loop gains are MAVLink parameters (ArduPlane names RLL2SRV_*, PTCH2
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from companion.envelope import load_envelope
 from sitl import control
 from sitl.l1_guidance import l1_roll_target
 from sitl.jsbsim_sim import GeodeticOrigin, InitialCondition, JsbsimSim, SimState
-from sitl.mavlink_surface import NavTarget, VehicleState
+from sitl.mavlink_surface import NavTarget, VehicleState, fast_vehicle_state
 from sitl.params import ParamSpec, ParamTable
 
 #: MAVLink parameter -> AttitudeGains field.
@@ -91,8 +92,13 @@ class JsbsimFlight:
         pm = self.sim.fdm.get_property_manager()
         self._nodes = [pm.get_node(n) for n in _LEAN_PROPS]
         self._ctl_nodes = [pm.get_node(n) for n in _CONTROL_PROPS]
+        # bound getters / setters and the origin's tangent-plane factors, once (issue 16: per-step cost)
+        self._getters = tuple(n.get_double_value for n in self._nodes)
+        self._setters = tuple(n.set_double_value for n in self._ctl_nodes)
+        self._step_once = self.sim.step_once
         o = self.sim.origin
         self._origin = (o.lat_deg, o.lon_deg, o.alt_m)
+        self._r_n, self._r_e, self._cos_lat0 = frames.tangent_plane_factors(o.lat_deg)
         self._lean = self._read()
 
     def _read(self) -> VehicleState:
@@ -102,11 +108,13 @@ class JsbsimFlight:
         agree); building the full :class:`SimState` every step would cost more than
         the physics step itself. One record serves the loops and the MAVLink surface.
         """
-        (lat, lon, alt, vn, ve, vd, phi, theta, psi, p, q, r, vt, beta, thr) = \
-            [n.get_double_value() for n in self._nodes]
-        return VehicleState(frames.geodetic_to_enu(lat, lon, alt, *self._origin),
-                            np.array([ve * FT_TO_M, vn * FT_TO_M, -vd * FT_TO_M]),
-                            phi, theta, psi, p, q, r, vt * FT_TO_M, thr, beta)
+        (lat, lon, alt, vn, ve, vd, phi, theta, psi, p, q, r, vt, beta, thr) = [g() for g in self._getters]
+        lat0, lon0, alt0 = self._origin
+        # frames.geodetic_to_enu inlined, the same operations in the same order (bitwise equal, unit-tested)
+        pos = np.array([math.radians(lon - lon0) * self._r_e * self._cos_lat0, math.radians(lat - lat0) * self._r_n,
+                        alt - alt0])
+        return fast_vehicle_state(pos, np.array([ve * FT_TO_M, vn * FT_TO_M, -vd * FT_TO_M]),
+                                  phi, theta, psi, p, q, r, vt * FT_TO_M, thr, beta)
 
     def _on_param(self, name: str, value: float) -> None:
         field = GAIN_PARAMS.get(name)
@@ -120,9 +128,9 @@ class JsbsimFlight:
             self._kind = target.kind
             self._nav_count = 0
         if target.kind == "manual":
-            cmd = control.SurfaceCommand(0.0, 0.0, 0.0, target.throttle)
+            cmd = (0.0, 0.0, 0.0, target.throttle)
         elif target.kind == "attitude":
-            cmd = self.att.update(target.roll_rad, target.pitch_rad, target.throttle, st)
+            cmd = self.att.update_surfaces(target.roll_rad, target.pitch_rad, target.throttle, st)
         else:
             if self._nav_count % NAV_DECIMATION == 0:
                 v = st.velocity_enu_mps
@@ -136,15 +144,17 @@ class JsbsimFlight:
                     roll = l1_roll_target(st.position_enu_m, v, target.track_from_enu_m, target.center_enu_m)
                 self._nav_out = (roll, pitch, thr)
             self._nav_count += 1
-            cmd = self.att.update(*self._nav_out, st)
-        throttle = cmd.throttle if target.armed else 0.0
+            cmd = self.att.update_surfaces(*self._nav_out, st)
+        aileron, elevator, rudder, throttle = cmd
+        if not target.armed:
+            throttle = 0.0
         # the controller's outputs are finite and clipped to their ranges: set the nodes directly
-        a, e, r, t = self._ctl_nodes
-        a.set_double_value(cmd.aileron)
-        e.set_double_value(cmd.elevator)
-        r.set_double_value(cmd.rudder)
-        t.set_double_value(throttle)
-        self.sim.step_raw(1)
+        a, e, r, t = self._setters
+        a(aileron)
+        e(elevator)
+        r(rudder)
+        t(throttle)
+        self._step_once()
         self._lean = self._read()
 
     def sim_state(self) -> SimState:

@@ -216,6 +216,7 @@ class JsbsimSim:
                                                str(root / "systems")):
             raise ValueError(f"JSBSim could not load aircraft {aircraft!r} from {root}")
         self._fdm.set_dt(self.dt_s)
+        self._run = self._fdm.run
         self._m_per_deg_lat, self._m_per_deg_lon = frames.geodetic_scale_m_per_deg(origin.lat_deg)
         # JSBSim looks a property path up by a linear search of each level's children
         # (up to ~12 us per read); cache the nodes once
@@ -371,6 +372,11 @@ class JsbsimSim:
         for _ in range(int(n)):
             run()
         self._steps += int(n)
+
+    def step_once(self) -> None:
+        """One step of ``dt_s``, nothing else (the SITL's 120 Hz loop; :meth:`step_raw` without its loop)."""
+        self._run()
+        self._steps += 1
 
     def state(self) -> SimState:
         """Current state as a :class:`SimState` (reads cached property nodes: ~15 us)."""

@@ -200,6 +200,25 @@ class VehicleState:
         return (self.rollspeed_rps, self.pitchspeed_rps, self.yawspeed_rps)
 
 
+_new_object = object.__new__
+
+
+def fast_vehicle_state(position_enu_m: np.ndarray, velocity_enu_mps: np.ndarray, roll_rad: float,
+                       pitch_rad: float, yaw_rad: float, rollspeed_rps: float, pitchspeed_rps: float,
+                       yawspeed_rps: float, airspeed_mps: float, throttle: float, beta_rad: float) -> VehicleState:
+    """``VehicleState(...)`` with every field given, equal to it (same fields, ``==``, ``repr``), for
+    the SITL's per-step record: the frozen dataclass's ``__init__`` sets each field through
+    ``object.__setattr__`` (measured 12.9 us a record on this machine; this: 3.6 us, issue 16).
+    No validation either way (the dataclass has none)."""
+    st = _new_object(VehicleState)
+    st.__dict__.update({"position_enu_m": position_enu_m, "velocity_enu_mps": velocity_enu_mps,
+                        "roll_rad": roll_rad, "pitch_rad": pitch_rad, "yaw_rad": yaw_rad,
+                        "rollspeed_rps": rollspeed_rps, "pitchspeed_rps": pitchspeed_rps,
+                        "yawspeed_rps": yawspeed_rps, "airspeed_mps": airspeed_mps, "throttle": throttle,
+                        "beta_rad": beta_rad})
+    return st
+
+
 @dataclass(frozen=True)
 class NavTarget:
     """What the inner loops should fly this step (output of the mode machine).
@@ -488,6 +507,8 @@ class AutopilotSurface:
         self.guided_target_enu: tuple[float, float, float] | None = None
         self._outbox: list = []
         self._param_version = 0
+        self._guid_timeout_s: float | None = None   # guided_timeout_us's cache (value it was made from)
+        self._guid_timeout_us = 0
         self._geo_memo: tuple | None = None
         self._nav_key: tuple | None = None
         self._nav_cached: NavTarget | None = None
@@ -538,7 +559,11 @@ class AutopilotSurface:
 
     @property
     def guided_timeout_us(self) -> int:
-        return int(round(self.params.get("GUID_TIMEOUT") * 1e6))
+        """GUID_TIMEOUT in us (asked every physics step in GUIDED: converted once per value, issue 16)."""
+        v = self.params.get("GUID_TIMEOUT")
+        if v != self._guid_timeout_s:
+            self._guid_timeout_s, self._guid_timeout_us = v, int(round(v * 1e6))
+        return self._guid_timeout_us
 
     # ------------------------------------------------------------------ output
     def statustext(self, severity: int, text: str) -> None:
