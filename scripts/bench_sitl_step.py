@@ -40,7 +40,7 @@ def drain_peer():
     while True:
         try: d = peer.recv(65535)
         except BlockingIOError: return
-        # signature timestamps are wall-clock derived: hash the frames without them? they are from cfg ts -> deterministic
+        # signing timestamps start from the fixed SurfaceConfig value: the frames are deterministic
         h.update(d)
 t_run = 0.0
 k = 0
@@ -60,5 +60,6 @@ while k < N:
                           st.rollspeed_rps, st.pitchspeed_rps, st.yawspeed_rps, st.airspeed_mps, st.throttle))
     drain_peer()
 t0 = time.thread_time(); flight.sim.step_raw(N); t_raw = time.thread_time() - t0
-logging.info(f"steps {N}: {1e6 * t_run / N:.1f} us/step loop, raw JSBSim {1e6 * t_raw / N:.1f} us/step; sent {proc.sent}")
+logging.info(f"steps {N}: {1e6 * t_run / N:.1f} us/step loop, raw JSBSim {1e6 * t_raw / N:.1f} us/step; "
+             f"sent {proc.sent}")
 logging.info(f"state fp {hs.hexdigest()[:16]} frames fp {h.hexdigest()[:16]}")

@@ -324,7 +324,8 @@ class AutopilotProcess:
     def run_steps(self, n: int) -> None:
         t0 = time.perf_counter()
         surface, flight = self.surface, self.flight
-        state, tick, nav, step, send = flight.state, surface.tick_links, surface.nav_target, flight.step, self._send_tick
+        state, tick, nav, step = flight.state, surface.tick_links, surface.nav_target, flight.step
+        send = self._send_tick
         for _ in range(n):
             st = state()
             common, per_link = tick(self.now_us, st)

@@ -54,7 +54,9 @@ def _first_diff(a: np.ndarray, b: np.ndarray) -> str:
         if idx.size:
             i = tuple(int(v) for v in idx[0])
             d = np.abs(a[neq].astype(np.float64) - b[neq].astype(np.float64))
-            return f"{int(neq.sum())} of {a.size} elements differ, first at {i}: {a[i]!r} vs {b[i]!r}, max |diff| {float(np.nanmax(d)) if d.size else float('nan'):.3g}"
+            worst = float(np.nanmax(d)) if d.size and not np.all(np.isnan(d)) else float("nan")
+            return (f"{int(neq.sum())} of {a.size} elements differ, first at {i}: {a[i]!r} vs {b[i]!r}, "
+                    f"max |diff| {worst:.3g}")
     neq = a != b
     idx = np.argwhere(neq)
     if idx.size:
