@@ -19,8 +19,9 @@ UAV id, decimal 1..65535)::
 
     skyweave/<m>/uav/<id>/state          companion -> all      STATE    (UavState + attitude, every cycle)
     skyweave/<m>/uav/<id>/report         companion -> MUAV     REPORTS  (range/Doppler reports of one sensing cycle, 0..8)
+    skyweave/<m>/uav/<id>/detections     companion -> MUAV     DETECTIONS (issue 14, label-free: unlabelled CFAR list + own state)
     skyweave/<m>/uav/<id>/done           companion -> launcher DONE     (cycle barrier in lockstep)
-    skyweave/<m>/world/echo/<id>         world -> companion    ECHO     (DM-RS channel matrices [K, M_J, N_J] complex64)
+    skyweave/<m>/world/echo/<id>         world -> companion    ECHO     (DM-RS channel matrices [K, M_J, N_J] complex64; sub 1: one scene channel, no labels)
     skyweave/<m>/world/done              world -> launcher, companions DONE
     skyweave/<m>/muav/vfts               MUAV -> companions    VFTS     (FormationTargets + VFEO decision)
     skyweave/<m>/muav/obstacle           MUAV -> companions    OBSTACLES(tracked estimates with 6x6 covariance)

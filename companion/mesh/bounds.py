@@ -29,6 +29,9 @@ MAX_ECHO_SUBCARRIERS: int = 4096
 MAX_VFTS: int = 256
 MAX_TRACKS: int = 16
 MAX_OBSTACLE_INDEX: int = 65535
+#: Most detections in one DETECTIONS list (issue 14; ``companion.tracking.wire.MAX_DETECTIONS``,
+#: the detector's largest list ``CfarConfig.max_detections`` <= 256).
+MAX_DETECTIONS: int = 256
 #: Most physics steps one TICK may grant (sitl.clock.MAX_STEPS_PER_GRANT: a larger value made the
 #: companion's grant raise and the companion exit - found by the input-validation work, issue 8).
 MAX_TICK_STEPS: int = 1_000_000
@@ -164,21 +167,57 @@ def check_reports(m) -> None:
 
 def check_echo(m) -> None:
     uav_id("echo.uav_id", m.uav_id)
-    header("echo", 0, 0, m.uav_id, m.cycle, m.time_s)
+    header("echo", 0, int(bool(m.scene)), m.uav_id, m.cycle, m.time_s)
     ch = m.channels
     if not isinstance(ch, np.ndarray) or ch.ndim != 3:
         raise CodecError(f"echo.channels: must be a [K, M, N] array, got {getattr(ch, 'shape', type(ch))}")
     k, mm, n = ch.shape
-    if k != len(m.obstacle_indices):
+    if k != len(m.obstacle_indices) and not m.scene:
         raise CodecError(f"echo.channels: K = {k} for {len(m.obstacle_indices)} obstacle indices")
     if not (k <= MAX_ECHO_CHANNELS and 1 <= mm <= MAX_ECHO_SYMBOLS and 1 <= n <= MAX_ECHO_SUBCARRIERS):
         raise CodecError(f"echo.channels: shape ({k}, {mm}, {n}) out of bounds "
                          f"([0, {MAX_ECHO_CHANNELS}], [1, {MAX_ECHO_SYMBOLS}], [1, {MAX_ECHO_SUBCARRIERS}])")
     _indices("echo.obstacle_indices", m.obstacle_indices, MAX_ECHO_CHANNELS)
+    check_echo_scene(m)
     with np.errstate(over="ignore", invalid="ignore"):
         c64 = np.asarray(ch, dtype=np.complex64)     # what travels: a value beyond float32 is inf
     if not np.all(np.isfinite(c64.view(np.float32))):
         raise CodecError("echo.channels: non-finite channel value (as complex64)")
+
+
+def check_echo_scene(m) -> None:
+    """Issue 14: a scene echo (``m.scene``) carries one summed channel and no labels."""
+    if m.scene not in (True, False):
+        raise CodecError(f"echo.scene: {m.scene!r} is not a bool")
+    if m.scene and (len(m.obstacle_indices) != 0 or getattr(m.channels, "shape", (None,))[0] != 1):
+        raise CodecError(f"echo.channels: a scene echo is ONE channel without labels, got "
+                         f"{getattr(m.channels, 'shape', None)} with {len(m.obstacle_indices)} indices")
+
+
+def check_detections(m) -> None:
+    """Issue 14: DETECTIONS, one UAV's unlabelled list (``m.detections``, a DetectionList)."""
+    uav_id("detections.uav_id", m.uav_id)
+    header("detections", 0, 0, m.uav_id, m.cycle, m.time_s)
+    d = m.detections
+    if int(getattr(d, "uav_id", -1)) != int(m.uav_id) or isinstance(getattr(d, "uav_id", None), bool):
+        raise CodecError(f"detections.detections.uav_id: {getattr(d, 'uav_id', None)!r} is not the "
+                         f"message's uav_id {m.uav_id}")
+    real("detections.detections.time_s", d.time_s, shape=())
+    if float(d.time_s) != float(m.time_s):
+        raise CodecError(f"detections.detections.time_s: {float(d.time_s)!r} is not the message's time {m.time_s!r}")
+    real("detections.detections.sensor_position_enu_m", d.sensor_position_enu_m, shape=(3,))
+    real("detections.detections.sensor_velocity_enu_mps", d.sensor_velocity_enu_mps, shape=(3,))
+    k = np.asarray(d.range_m).size
+    if k > MAX_DETECTIONS:
+        raise CodecError(f"detections.detections: {k} detections > {MAX_DETECTIONS}")
+    real("detections.detections.range_m", d.range_m, shape=(k,), nonneg=True)
+    real("detections.detections.range_rate_mps", d.range_rate_mps, shape=(k,))
+    real("detections.detections.range_var_m2", d.range_var_m2, shape=(k,), positive=True)
+    real("detections.detections.range_rate_var_m2ps2", d.range_rate_var_m2ps2, shape=(k,), positive=True)
+    real("detections.detections.snr_db", d.snr_db, shape=(k,))
+    a = np.asarray(d.possibly_aliased)
+    if a.shape != (k,) or a.dtype != np.bool_:
+        raise CodecError(f"detections.detections.possibly_aliased: must be [{k}] bool, got {a.shape} {a.dtype}")
 
 
 def check_vfts(m) -> None:

@@ -40,9 +40,11 @@ from companion.mesh.bounds import (MAX_ABS_VALUE, MAX_ECHO_CHANNELS, MAX_ECHO_SU
                                    MAX_ECHO_SYMBOLS, MAX_OBSTACLE_INDEX, MAX_REPORTS, MAX_TICK_STEPS, MAX_TRACKS,
                                    MAX_VFTS, ROLE_CODES, CodecError)
 from companion.mesh.keys import Keys
-from companion.mesh.messages import (AUTHORITY_CODES, SLOT_AHEAD, SLOT_NOW, SLOT_PLAN, DoneMsg, EchoMsg,  # noqa: F401 (API)
-                                     Message, ObstaclesMsg, ReportsMsg, StateMsg, TickMsg, TrackMsg, VftsMsg)
+from companion.mesh.messages import (AUTHORITY_CODES, SLOT_AHEAD, SLOT_NOW, SLOT_PLAN, DetectionsMsg,  # noqa: F401
+                                     DoneMsg, EchoMsg, Message, ObstaclesMsg, ReportsMsg, StateMsg, TickMsg,
+                                     TrackMsg, VftsMsg)
 from companion.records import FormationTargets, ObstacleEstimate, RangeDopplerReport
+from companion.tracking.wire import decode_detections, encode_detections
 
 MAGIC: bytes = b"SWMZ"
 VERSION: int = 2
@@ -50,9 +52,11 @@ HEADER = struct.Struct("<4sBBBHId")
 #: Byte offsets of header fields (fuzzers and tests that forge headers).
 KIND_OFFSET, SUB_OFFSET, SENDER_OFFSET = 5, 6, 7
 
-KIND_STATE, KIND_REPORTS, KIND_ECHO, KIND_VFTS, KIND_OBSTACLES, KIND_TICK, KIND_DONE = range(1, 8)
+KIND_STATE, KIND_REPORTS, KIND_ECHO, KIND_VFTS, KIND_OBSTACLES, KIND_TICK, KIND_DONE, KIND_DETECTIONS = range(1, 9)
 KIND_NAMES = {KIND_STATE: "state", KIND_REPORTS: "report", KIND_ECHO: "echo", KIND_VFTS: "vfts",
-              KIND_OBSTACLES: "obstacle", KIND_TICK: "tick", KIND_DONE: "done"}
+              KIND_OBSTACLES: "obstacle", KIND_TICK: "tick", KIND_DONE: "done", KIND_DETECTIONS: "detections"}
+#: ECHO's header ``sub``: 1 = a scene echo (issue 14: one summed channel, no labels)
+ECHO_SUB_SCENE: int = 1
 
 _STATE = struct.Struct("<10d")                    # pos3 vel3 roll pitch yaw airspeed
 _STATE_AUTH = struct.Struct("<B")                 # authority code (issue 12), after _STATE
@@ -70,7 +74,7 @@ _ROLES = {v: k for k, v in ROLE_CODES.items()}
 # =========================================================================== validation
 _CHECKS = {StateMsg: bounds.check_state, ReportsMsg: bounds.check_reports, EchoMsg: bounds.check_echo,
            VftsMsg: bounds.check_vfts, ObstaclesMsg: bounds.check_obstacles, TickMsg: bounds.check_tick,
-           DoneMsg: bounds.check_done}
+           DoneMsg: bounds.check_done, DetectionsMsg: bounds.check_detections}
 
 
 def validate(msg: Message) -> Message:
@@ -153,9 +157,12 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, EchoMsg):
         ch = np.ascontiguousarray(msg.channels, dtype=np.complex64)
         k, m, n = ch.shape
-        idx = struct.pack(f"<{k}H", *[int(i) for i in msg.obstacle_indices])
-        return (_head(KIND_ECHO, 0, msg.uav_id, msg.cycle, msg.time_s) + _ECHO_HEAD.pack(k, m, n) + idx
+        idx = struct.pack(f"<{len(msg.obstacle_indices)}H", *[int(i) for i in msg.obstacle_indices])
+        sub = ECHO_SUB_SCENE if msg.scene else 0
+        return (_head(KIND_ECHO, sub, msg.uav_id, msg.cycle, msg.time_s) + _ECHO_HEAD.pack(k, m, n) + idx
                 + ch.astype("<c8").tobytes())
+    if isinstance(msg, DetectionsMsg):
+        return _head(KIND_DETECTIONS, 0, msg.uav_id, msg.cycle, msg.time_s) + encode_detections(msg.detections)
     if isinstance(msg, VftsMsg):
         ft = msg.targets
         p = len(ft.uav_ids)
@@ -202,6 +209,9 @@ def read_header(payload: bytes) -> Header:
     elif kind == KIND_DONE:
         if sub not in _ROLES:
             raise CodecError(f"done.role: role code {sub}")
+    elif kind == KIND_ECHO:
+        if sub not in (0, ECHO_SUB_SCENE):
+            raise CodecError(f"echo.sub: {sub} (must be 0 or {ECHO_SUB_SCENE}: scene)")
     elif sub != 0:
         raise CodecError(f"{name}.sub: {sub} (must be 0)")
     bounds.header(name, kind, sub, sender, cycle, t)
@@ -264,10 +274,18 @@ def _unpack(payload: bytes, h: Header) -> Message:
         if not (k <= MAX_ECHO_CHANNELS and 1 <= m <= MAX_ECHO_SYMBOLS and 1 <= n <= MAX_ECHO_SUBCARRIERS):
             raise CodecError(f"echo.channels: shape ({k}, {m}, {n}) out of bounds")
         o2 = o + _ECHO_HEAD.size
-        _size(payload, o2 + 2 * k + 8 * k * m * n, "echo")
-        idx = struct.unpack_from(f"<{k}H", payload, o2)
-        ch = np.frombuffer(payload, dtype="<c8", count=k * m * n, offset=o2 + 2 * k).reshape(k, m, n)
-        return EchoMsg(sender, cycle, t, tuple(idx), ch.astype(np.complex64))
+        scene = h.sub == ECHO_SUB_SCENE
+        n_idx = 0 if scene else k
+        _size(payload, o2 + 2 * n_idx + 8 * k * m * n, "echo")
+        idx = struct.unpack_from(f"<{n_idx}H", payload, o2)
+        ch = np.frombuffer(payload, dtype="<c8", count=k * m * n, offset=o2 + 2 * n_idx).reshape(k, m, n)
+        return EchoMsg(sender, cycle, t, tuple(idx), ch.astype(np.complex64), scene)
+    if kind == KIND_DETECTIONS:
+        try:
+            d = decode_detections(bytes(payload[o:]))
+        except ValueError as exc:
+            raise CodecError(f"detections: {exc}") from exc
+        return DetectionsMsg(sender, cycle, t, d)
     if kind == KIND_VFTS:
         if len(payload) < o + _VFTS_HEAD.size:
             raise CodecError("vfts: missing head")

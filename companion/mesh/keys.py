@@ -49,6 +49,10 @@ class Keys:
     def report(self, uav_id: int | str) -> str:
         return f"{self.base}/uav/{_id_or_star(uav_id)}/report"
 
+    def detections(self, uav_id: int | str) -> str:
+        """Issue 14: the companion's unlabelled detection list (DETECTIONS) to the MUAV."""
+        return f"{self.base}/uav/{_id_or_star(uav_id)}/detections"
+
     def uav_done(self, uav_id: int | str) -> str:
         return f"{self.base}/uav/{_id_or_star(uav_id)}/done"
 
@@ -92,7 +96,7 @@ class Keys:
         if parts[:2] != b:
             raise ValueError(f"key {key!r} is not under {self.base!r}")
         rest = parts[2:]
-        if len(rest) == 3 and rest[0] == "uav" and rest[2] in ("state", "report", "done"):
+        if len(rest) == 3 and rest[0] == "uav" and rest[2] in ("state", "report", "done", "detections"):
             return rest[2], _parse_id(rest[1], key)
         if len(rest) == 3 and rest[:2] == ["world", "echo"]:
             return "echo", _parse_id(rest[2], key)

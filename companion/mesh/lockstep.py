@@ -48,6 +48,8 @@ def key_of(keys: Keys, kind: str, sender: int) -> str:
         return keys.state(sender)
     if kind == "report":
         return keys.report(sender)
+    if kind == "detections":
+        return keys.detections(sender)
     if kind == "echo":
         return keys.echo(sender)
     if kind.startswith("vfts"):

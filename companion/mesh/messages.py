@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.records import FormationTargets, ObstacleEstimate, RangeDopplerReport
+from companion.tracking.records import DetectionList
 
 #: Authority states a STATE message carries (companion.authority), wire codes = index.
 AUTHORITY_CODES: tuple[str, ...] = ("engaged", "standby", "suspended", "released")
@@ -51,13 +52,30 @@ class ReportsMsg:
 @dataclass(frozen=True)
 class EchoMsg:
     """DM-RS channel matrices one UAV receives (eq. 26): ``channels [K, M_J, N_J] complex64``,
-    one per obstacle in ``obstacle_indices``."""
+    one per obstacle in ``obstacle_indices``. ``scene`` (issue 14, ``[sensing] labels =
+    "label-free"``): ONE channel ``[1, M_J, N_J]``, the sum of every reflector in view
+    (:func:`sitl.echo.synthesize_scene`), with no labels (``obstacle_indices == ()``); on the wire
+    the header's ``sub`` is 1."""
 
     uav_id: int
     cycle: int
     time_s: float
     obstacle_indices: tuple[int, ...]
     channels: np.ndarray
+    scene: bool = False
+
+
+@dataclass(frozen=True)
+class DetectionsMsg:
+    """One UAV's unlabelled detection list of one sensing cycle (issue 14, companion -> MUAV, key
+    ``uav/<id>/detections``): its CFAR detections and its own navigation state at the instant
+    (:class:`~companion.tracking.records.DetectionList`, whose ``uav_id`` is the sender's).
+    Empty lists are sent too: the sensor's state predicts its friend echo in the others' maps."""
+
+    uav_id: int
+    cycle: int
+    time_s: float
+    detections: DetectionList
 
 
 @dataclass(frozen=True)
@@ -116,4 +134,4 @@ class DoneMsg:
     sent_kinds: tuple[str, ...] = ()
 
 
-Message = StateMsg | ReportsMsg | EchoMsg | VftsMsg | ObstaclesMsg | TickMsg | DoneMsg
+Message = StateMsg | ReportsMsg | EchoMsg | VftsMsg | ObstaclesMsg | TickMsg | DoneMsg | DetectionsMsg

@@ -72,7 +72,7 @@ def kind_of(msg) -> str:
     if isinstance(msg, codec.DoneMsg):
         return f"done:{msg.role}"
     return {codec.StateMsg: "state", codec.ReportsMsg: "report", codec.EchoMsg: "echo",
-            codec.ObstaclesMsg: "obstacle", codec.TickMsg: "tick"}[type(msg)]
+            codec.ObstaclesMsg: "obstacle", codec.TickMsg: "tick", codec.DetectionsMsg: "detections"}[type(msg)]
 
 
 def sender_of(msg) -> int:

@@ -13,6 +13,7 @@ import pytest
 
 from companion.mesh import bounds, codec
 from companion.records import FormationTargets, ObstacleEstimate, RangeDopplerReport
+from companion.tracking.records import DetectionList
 
 SEED = 1107
 
@@ -45,6 +46,9 @@ SAMPLES = {
     "obstacles": codec.ObstaclesMsg(1, 10, 2.0, (_track(),)),
     "tick": codec.TickMsg(11, 1.1, 12),
     "done": codec.DoneMsg("world", 1, 11, 1.1),
+    "detections": codec.DetectionsMsg(3, 10, 1.0, DetectionList(3, 1.0, np.zeros(3), np.ones(3), [120.0, 300.0],
+                                                                [-3.0, 2.0], [1e-3, 1e-3], [2e-3, 2e-3],
+                                                                [20.0, 10.0], [False, True])),
 }
 
 # (message, field path, a value outside the bound). Paths: attribute names, "[0]" for the first item.
@@ -62,7 +66,17 @@ BAD = [
     ("reports", "reports[0].sensor_velocity_enu_mps", np.array([0, np.nan, 0])),
     ("reports", "reports[0].estimator", "a\tb"),
     ("echo", "uav_id", 0), ("echo", "cycle", -1), ("echo", "time_s", np.nan), ("echo", "obstacle_indices", (70000, 3)),
-    ("echo", "channels", np.full((2, 4, 8), 1e39, np.complex128)),
+    ("echo", "channels", np.full((2, 4, 8), 1e39, np.complex128)), ("echo", "scene", 2),
+    ("detections", "uav_id", 0), ("detections", "cycle", -1), ("detections", "time_s", np.nan),
+    ("detections", "detections.uav_id", 4), ("detections", "detections.time_s", 1e8),
+    ("detections", "detections.sensor_position_enu_m", np.array([1e8, 0, 0])),
+    ("detections", "detections.sensor_velocity_enu_mps", np.array([0, np.nan, 0])),
+    ("detections", "detections.range_m", np.array([-1.0, 3.0])),
+    ("detections", "detections.range_rate_mps", np.array([np.inf, 0.0])),
+    ("detections", "detections.range_var_m2", np.array([0.0, 1.0])),
+    ("detections", "detections.range_rate_var_m2ps2", np.array([1.0, -1.0])),
+    ("detections", "detections.snr_db", np.array([np.nan, 1.0])),
+    ("detections", "detections.possibly_aliased", np.array([0, 2])),
     ("vfts", "sender_id", 70000), ("vfts", "cycle", -1), ("vfts", "slot", 3), ("vfts", "vfeo_triggered", 2),
     ("vfts", "targets.time_s", 1e8), ("vfts", "targets.uav_ids", (1, 2, 0)),
     ("vfts", "targets.targets_enu_m", np.full((3, 3), 1e8)), ("vfts", "targets.angles_rad", np.full(3, np.nan)),
