@@ -16,6 +16,7 @@ from companion import events as ev
 from companion.companion_setup import nav_fix
 from companion.mesh import codec
 from companion.pipeline.guide import guide
+from companion.pipeline.track_labelfree import detect_list, empty_list
 from companion.pipeline.sense import sense
 from companion.pipeline.types import PlanResult, Track
 from companion.records import ObstacleEstimate, UavState
@@ -62,13 +63,29 @@ class CompanionCycle:
             pos = pos + vel * (t - fix[2])      # SIM_STATE is sent in the same tick as the position fix
         return replace(st, position_enu_m=pos, velocity_enu_mps=vel)
 
-    def sense(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None) -> codec.ReportsMsg:
-        """Stage 1 of the pipeline on this UAV's echo (:func:`companion.pipeline.sense.sense`)."""
+    def sense(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None
+              ) -> codec.ReportsMsg | codec.DetectionsMsg:
+        """Stage 1 of the pipeline on this UAV's echo (:func:`companion.pipeline.sense.sense`); with
+        ``[sensing] labels = "label-free"`` the unlabelled detection list (:meth:`sense_labelfree`)."""
+        if self.scn.sensing.labels == "label-free":
+            return self.sense_labelfree(k, t, me, echo)
         if echo is None or echo.channels.shape[0] == 0:
             return codec.ReportsMsg(self.uid, k, t)
         st = UavState(uav_id=self.uid, time_s=t, position_enu_m=me.position_enu_m, velocity_enu_mps=me.velocity_enu_mps)
         labels, reps = sense(echo.channels, echo.obstacle_indices, self.config, self.scn.sensing, st)
         return codec.ReportsMsg(self.uid, k, t, labels, reps)
+
+    def sense_labelfree(self, k: int, t: float, me: codec.StateMsg, echo: codec.EchoMsg | None
+                        ) -> codec.DetectionsMsg:
+        """Issue 14: CFAR detection on this UAV's scene channel
+        (:func:`companion.pipeline.track_labelfree.detect_list`, the in-process runner's call), tagged
+        with its own STATE(k); an empty list (still carrying the state) when no scene echo came."""
+        if echo is None or not echo.scene or echo.channels.shape[0] != 1:
+            d = empty_list(self.uid, t, me.position_enu_m, me.velocity_enu_mps)
+        else:
+            d = detect_list(echo.channels, self.config, self.scn.sensing.convention, self.uid, t,
+                            me.position_enu_m, me.velocity_enu_mps)
+        return codec.DetectionsMsg(self.uid, k, t, d)
 
     def command(self, t: float, states: dict, vfts: dict, obstacles: codec.ObstaclesMsg | None):
         """Own velocity command ``[3]`` from the whole formation's guidance (the pipeline's pure calls)."""

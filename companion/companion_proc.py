@@ -74,6 +74,7 @@ from companion.isac.dmrs import DmrsConfig
 from companion.link import AutopilotLink, StepClock
 from companion.lifecycle import hard_exit, run_guarded
 from companion.linkfaults import mavlink_channels
+from companion.mesh import codec
 from companion.mesh.proc import MeshProcess, add_common_args
 from companion.pipeline.actuate import Actuator
 from companion.pipeline.followers import make_follower
@@ -242,7 +243,9 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
                 sensing = k % self.sense_every == 0
                 if sensing:
                     echo, _ = self.wait("echo", k, lambda: me_set, left())
-                    self.node.publish(self.keys.report(self.uid), self.sense(k, t, me, echo.get(self.uid)))
+                    sensed = self.sense(k, t, me, echo.get(self.uid))
+                    self.node.publish(self.keys.detections(self.uid) if isinstance(sensed, codec.DetectionsMsg)
+                                      else self.keys.report(self.uid), sensed)
                 c1 = time.perf_counter()
                 states, _ = self.wait("state", k, self.companions, left())
                 want = lambda: {1}  # noqa: E731  (the MUAV)

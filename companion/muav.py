@@ -41,6 +41,7 @@ from companion.fusion import formation_crlb as fc
 from companion.lifecycle import hard_exit, run_guarded
 from companion.mesh import bounds, codec
 from companion.mesh.proc import MeshProcess, add_common_args
+from companion.muav_labelfree import LabelFreeMuav
 from companion.pipeline.followers import follower_lookahead_s, make_follower
 from companion.pipeline.plan import (
     formation_max_speed_mps,
@@ -75,7 +76,7 @@ def formation_changes(t: float, states: dict, old_out: set[int]) -> tuple[set[in
     return out, events
 
 
-class Muav(MeshProcess):
+class Muav(LabelFreeMuav, MeshProcess):
     REALTIME_SKIP_AHEAD = True      # issue 12: behind the wall clock, skip to the present TICK
 
     def __init__(self, args) -> None:
@@ -93,7 +94,11 @@ class Muav(MeshProcess):
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "vft_enu_m", "following_error_m", "present",
                                                        "obstacle_est_enu_m", "obstacle_eps_p_m", "n_reports",
                                                        *IDENTITY_ROWS)}
-        for key in (self.keys.state("*"), self.keys.report("*"), self.keys.tick):
+        self.init_labelfree()         # issue 14: [sensing] labels = "label-free" (companion.muav_labelfree)
+        #: the inbox kind of the companions' sensing messages: REPORTS, or DETECTIONS when label-free
+        self.sense_kind = "detections" if self.labelfree else "report"
+        for key in (self.keys.state("*"), self.keys.detections("*") if self.labelfree else self.keys.report("*"),
+                    self.keys.tick):
             self.subscribe(key)
         self.alive()
         self._last_present: tuple[int, ...] | None = None
@@ -124,8 +129,8 @@ class Muav(MeshProcess):
             # expect the reports of those whose STATE reached us (before any link impairment:
             # lockstep never waits for a packet an impaired link dropped)
             seen = self.raw_seen("state", k)
-            reports, _ = self.wait("report", k, lambda: self.companions() & seen, wait_s)
-            self._starved = len(reports) < len(self.raw_seen("report", k)) and len(reports) < 4
+            reports, _ = self.wait(self.sense_kind, k, lambda: self.companions() & seen, wait_s)
+            self._starved = len(reports) < len(self.raw_seen(self.sense_kind, k)) and len(reports) < 4
         else:
             self._starved = False
         states = self.failsafe_states(t, states)     # issue 13 item 2: in every mission
@@ -183,7 +188,18 @@ class Muav(MeshProcess):
         pos = np.array([states[u].position_enu_m for u in ids])
         vel = np.array([states[u].velocity_enu_mps for u in ids])
         # 1-2: fuse and track (the pipeline's stages, as the in-process runner)
-        n_rep = sum(len(m.reports) for m in reports.values())
+        sensing = k % self.sense_every == 0
+        if self.labelfree:          # issue 14: unlabelled detections -> the label-free tracker
+            n_rep = sum(len(m.detections) for m in reports.values())
+            tracks = self.track_labelfree(k, t, sensing, reports, sub.muav_id)
+        else:
+            n_rep = sum(len(m.reports) for m in reports.values())
+            tracks = self._track_labelled(t, reports, sub)
+        self._plan_and_publish(k, t, ids, sub, pos, vel, tracks, n_rep)
+
+    def _track_labelled(self, t: float, reports: dict, sub) -> tuple:
+        """Stages 1-2 with the echo's association labels (fuse per label, then the tracks)."""
+        scn = self.scn
         tracks_in = tuple(self.tracks[j] for j in sorted(self.tracks))
         fixes, events = {}, []
         if reports:
@@ -197,6 +213,17 @@ class Muav(MeshProcess):
         names = [o.name for o in scn.obstacles]
         self.events.extend(e.as_dict(names) for e in events + tev)
         self.tracks = {tr.index: tr for tr in tracks}
+        return tracks
+
+    def _track_name(self, index: int) -> str:
+        """An obstacle's name (labelled) or the label-free tracker's id ``T<n>``."""
+        if self.labelfree:
+            return f"T{index}"
+        names = [o.name for o in self.scn.obstacles]
+        return names[index] if 0 <= index < len(names) else str(index)
+
+    def _plan_and_publish(self, k: int, t: float, ids, sub, pos, vel, tracks, n_rep: int) -> None:
+        scn = self.scn
         # 3: VFTs and VFEO
         rv, vv = variances_for(ids, self.variances, scn.sensing.snr_db)
         now = nominal_targets(sub, self.leader_path, t)
@@ -211,10 +238,10 @@ class Muav(MeshProcess):
                 self.events.append(ev.VfeoError(t, str(self.plan.error)).as_dict())
             pl = self.plan
             if pl.rejected:      # VFEO's optimum no better than the uniform VFTs (vfeo.reject_worse)
-                self.events.append(ev.VfeoRejected(t, scn.obstacles[pl.obstacle_index].name, pl.predicted_eps_p_m,
+                self.events.append(ev.VfeoRejected(t, self._track_name(pl.obstacle_index), pl.predicted_eps_p_m,
                                                    pl.vfeo_eps_p_m).as_dict())
             if self.plan.vfeo_triggered:
-                self.events.append(ev.Vfeo(t, scn.obstacles[self.plan.obstacle_index].name,
+                self.events.append(ev.Vfeo(t, self._track_name(self.plan.obstacle_index),
                                           self.plan.predicted_eps_p_m, self.plan.vfeo_eps_p_m).as_dict())
             pl = self.plan
             self.node.publish(self.keys.vfts, codec.VftsMsg(1, k, pl.targets, pl.vfeo_triggered,
@@ -239,13 +266,15 @@ class Muav(MeshProcess):
             present[col[u]] = True
         oe = np.full((O, 3), np.nan)
         ee = np.full(O, np.nan)
-        for tr in tracks:
+        for tr in tracks if not self.labelfree else ():     # label-free: by id (LF_ROWS), credited at the merge
             oe[tr.index] = tr.estimate.position_enu_m
             ee[tr.index] = float(fc.eps_p(tr.estimate.covariance))
         for name, v in (("time_s", t), ("vft_enu_m", vft), ("following_error_m", fe), ("present", present),
                         ("obstacle_est_enu_m", oe), ("obstacle_eps_p_m", ee), ("n_reports", n_rep)):
             self.rows[name].append(v)
-        self._record_published(k, ids, ahead, sent)
+        self._record_published(k, ids, ahead, () if self.labelfree else sent)
+        if self.labelfree:
+            self.record_labelfree(sent)
 
     def _record_published(self, k: int, ids: tuple[int, ...], ahead,
                           tracks: tuple[codec.TrackMsg, ...]) -> None:

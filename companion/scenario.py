@@ -804,7 +804,7 @@ def _check_flags(args) -> None:
 
 def prepare_scenario(args) -> Scenario:
     """The scenario of a process's command line: ``args.scenario`` (name or TOML path) with the
-    ``--seed``, ``--dt``, ``--follower``, ``--duration`` and ``--uavs`` overrides applied (more UAVs
+    ``--seed``, ``--dt``, ``--follower``, ``--labels``, ``--duration`` and ``--uavs`` overrides applied (more UAVs
     than the scenario has: copies in rows further back). Every process of a mission calls this with
     the same arguments, so they all fly the same scenario. Any problem raises
     :class:`companion.usage.UsageError` naming the flag or the scenario field."""
@@ -829,6 +829,8 @@ def _apply_overrides(scn: Scenario, args) -> Scenario:
     if args.duration is not None:
         ch["duration_s"] = float(args.duration)
         ch["obstacles"] = tuple(o for o in scn.obstacles if o.appear_s < float(args.duration))
+    if getattr(args, "labels", None) is not None:      # issue 14: truth-index | label-free
+        ch["sensing"] = replace(scn.sensing, labels=str(args.labels))
     if args.uavs is not None:
         uavs, offs = list(scn.uavs[:args.uavs]), list(scn.altitude_offsets_m[:args.uavs])
         for n in range(len(uavs), args.uavs):       # more UAVs than the scenario: a grid further back

@@ -9,7 +9,10 @@ each active obstacle inside the DM-RS unambiguous region, synthesise the channel
 (eq. 26/31, :func:`sitl.scene.formation_echoes`, the same call as the in-process runner) and
 publish it as ECHO(k) on ``world/echo/<id>`` (K = 0 matrices when it sees nothing). Randomness:
 ``companion.seeds.stream(seed, "echo", k)`` per cycle, UAVs in id order: same seed, same echoes,
-whatever the arrival order. Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
+whatever the arrival order. Label-free sensing (issue 14, ``[sensing] labels = "label-free"``):
+instead, ONE scene channel per present UAV, the sum of every reflector in view (obstacles,
+the other UAVs, clutter; :func:`sitl.mission.labelfree.scene_echo`, the in-process runner's call),
+published as a scene ECHO (no labels). Then DONE(k). On the stop tick it writes ``world.npz`` (truth) and
 ``world.json`` (referee events) into ``--run-dir``.
 
 Referee (:mod:`sitl.referee`, the one referee, also used by the metrics of every record): collision
@@ -33,6 +36,8 @@ from companion.mesh.proc import MeshProcess, add_common_args
 from companion.usage import UsageParser, guarded
 from sitl.referee import (GROUND_IMPACT_AGL_M, ObstacleMotion, collision_distance_m, ground_impacts,
                           step_obstacle_distances)
+from sitl.echo import KIND_OBSTACLE
+from sitl.mission.labelfree import scene_echo
 from sitl.scene import echo_rng, formation_echoes, obstacle_truth
 
 
@@ -41,6 +46,7 @@ class World(MeshProcess):
         super().__init__("world", 1, args)
         self.config = DmrsConfig.paper_table1()
         self.sense_every = int(round(self.scn.sensing.period_s / self.scn.dt_s))
+        self.labelfree = self.scn.sensing.labels == "label-free"
         self.subscribe(self.keys.state("*"))
         self.subscribe(self.keys.tick)
         self.alive()
@@ -130,6 +136,14 @@ class World(MeshProcess):
         if k % self.sense_every == 0:
             present = sorted(states)
             rows = [self.col[u] for u in present]
+            if self.labelfree and present:          # issue 14: one unlabelled scene channel per UAV
+                scene = scene_echo(scn, self.config, k, pos[rows], vel[rows], obs)
+                seen = (scene.present & (scene.kind == KIND_OBSTACLE)).sum(axis=1)
+                for i, u in enumerate(present):
+                    n_echo[self.col[u]] = int(seen[i])
+                    self.node.publish(self.keys.echo(u), codec.EchoMsg(u, k, t, (), scene.channels[i:i + 1],
+                                                                       scene=True))
+                present = []
             ech = formation_echoes(scn, self.config, pos[rows], vel[rows], obs, echo_rng(scn.seed, k)) \
                 if present else []
             for u, (idx, ch) in zip(present, ech):

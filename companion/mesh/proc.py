@@ -54,6 +54,8 @@ def add_common_args(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ap.add_argument("--uavs", type=int, default=None, help="fly only the first N UAVs of the scenario")
     ap.add_argument("--follower", choices=("policy", "deadbeat"), default=None,
                     help="override the scenario's path follower (AWPF policy or the analytic law)")
+    ap.add_argument("--labels", choices=("truth-index", "label-free"), default=None,
+                    help="override the scenario's [sensing] labels (issue 14: label-free = unlabelled detections)")
     ap.add_argument("--run-dir", default=None, help="folder for this process's record")
     ap.add_argument("--parent-pid", type=int, default=None, help="exit when this process is gone")
     ap.add_argument("--record-chunk", type=int, default=DEFAULT_CHUNK_ROWS, metavar="N",

@@ -5,9 +5,11 @@ Selected by ``[sensing] labels = "label-free"`` (default ``"truth-index"``:
 :class:`~companion.tracking.records.DetectionList` records it receives over the mesh, and the
 in-process runner calls the very same function. One pure function per step:
 
-1. companion side, :func:`detection_lists`: a :class:`~companion.isac.detection.DetectionBatch`
-   of the UAVs' channels (one batched :func:`companion.isac.detection.detect` call) -> one
-   ``DetectionList`` per UAV with its own navigation state;
+1. companion side, :func:`detect_list`: one UAV's scene channel -> its ``DetectionList`` (one
+   :func:`companion.isac.detection.detect` call on that channel alone, tagged with the UAV's own
+   navigation state): what each companion process sends as DETECTIONS and what the in-process
+   runner computes per UAV (bit-identical; :func:`detection_lists` splits a batched call, whose
+   joint sweeps over all sensors differ in the last bits);
 2. MUAV side, :func:`reject_friends`: the formation's own echoes gated out
    (:mod:`companion.tracking.friends`, counted);
 3. :func:`associate_scan`: track prediction gate + per-sensor assignment, ghost rejection, then
@@ -29,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion.isac.detection import detect
 from companion.pipeline.types import Track
 from companion.scenario import SensingSpec
 from companion.tracking.associate import (AssociationConfig, assign_to_tracks, confirm_track_set, initiate,
@@ -64,6 +67,22 @@ class LabelFreeConfig:
                                  accel_var_m2ps4=sensing.accel_var_m2ps4), float(max_range_m))
 
 
+def labelfree_config(scn, config) -> LabelFreeConfig:
+    """The stage's settings for scenario ``scn`` (DmrsConfig ``config``: the unambiguous range), with
+    the scenario's stated GPS noise as the navigation error when it has navigation errors. The one
+    call of the in-process runner and the MUAV process."""
+    env = scn.environment
+    sp = float(getattr(env, "gps_noise_m", 0.0) or 0.0) if env.has_navigation_error else 0.0
+    return LabelFreeConfig.from_sensing(scn.sensing, config.max_range_m, nav_pos_sigma_m=sp)
+
+
+def empty_list(uav_id: int, time_s: float, position_enu_m, velocity_enu_mps) -> DetectionList:
+    """A UAV's list with no detection (it still carries the sensor's state: its friend echo)."""
+    z = np.zeros(0)
+    return DetectionList(int(uav_id), float(time_s), position_enu_m, velocity_enu_mps, z, z, z, z, z,
+                         np.zeros(0, bool))
+
+
 @dataclass(frozen=True)
 class TrackerMemory:
     """What the label-free stage carries between sensing instants."""
@@ -95,6 +114,28 @@ def detection_lists(batch, uav_ids: Sequence[int], time_s: float, position_enu_m
     its navigation state ``position_enu_m[p]`` / ``velocity_enu_mps[p]``, ENU m, m/s)."""
     pos, vel = np.asarray(position_enu_m), np.asarray(velocity_enu_mps)
     return [DetectionList.from_batch(batch, p, int(u), time_s, pos[p], vel[p]) for p, u in enumerate(uav_ids)]
+
+
+def detect_list(channel, config, convention: str, uav_id: int, time_s: float, position_enu_m,
+                velocity_enu_mps) -> DetectionList:
+    """Step 1 (one companion): the :class:`DetectionList` of one UAV's scene channel ``[1, M_J, N_J]``
+    (or ``[M_J, N_J]``; complex64 as the radio / the mesh hands it over), tagged with the UAV's own
+    navigation state (ENU m, m/s). ``config``: the DmrsConfig; ``convention``: the Doppler sign."""
+    z = np.asarray(channel)
+    z = z[None] if z.ndim == 2 else z
+    if z.shape[0] != 1:
+        raise ValueError(f"detect_list: one UAV's channel [1, M, N], got {z.shape}")
+    batch = detect(z, config, convention=convention)
+    return DetectionList.from_batch(batch, 0, int(uav_id), float(time_s), position_enu_m, velocity_enu_mps)
+
+
+def note_labelfree_variances(variances: dict, res: "LabelFreeResult") -> None:
+    """Each UAV's latest (range, range-rate) variance from the detections of this scan's fixes
+    (VFEO's per-UAV variances; ``variances`` ``{uav id: (m^2, m^2/s^2)}`` updated in place)."""
+    sc = res.scan
+    for c in res.candidates:
+        for d in c.detections:
+            variances[int(sc.uav_ids[int(sc.sensor[d])])] = (float(sc.range_var_m2[d]), float(sc.range_rate_var_m2ps2[d]))
 
 
 def reject_friends(scan: Scan, cfg: LabelFreeConfig) -> tuple[Scan, np.ndarray]:

@@ -39,8 +39,8 @@ from companion.pipeline.track import (
 from companion.pipeline.types import GuidanceResult, MissionState, PlanResult, Track
 from companion.records import FormationTargets, UavState
 from companion.scenario import Scenario
-from companion.pipeline.track_labelfree import (LabelFreeConfig, LabelFreeResult, TrackerMemory, coast_labelfree,
-                                                pipeline_tracks)
+from companion.pipeline.track_labelfree import (LabelFreeConfig, LabelFreeResult, TrackerMemory,  # noqa: F401
+                                                coast_labelfree, note_labelfree_variances, pipeline_tracks)
 from sitl.mission.labelfree import labelfree_config, sense_and_track_labelfree
 from sitl.scene import ObstacleTruth, echo_rng, formation_echoes, obstacle_truth
 
@@ -144,7 +144,7 @@ def pipeline_cycle(pl: Pipeline, k: int, state: MissionState, plan: PlanResult |
             sd, lf_res, tracks = sense_and_track_labelfree(scn, pl.config, k, t, state.position_enu_m,
                                                            state.velocity_enu_mps, truths, memory, pl.labelfree, nav)
             memory, tev, det_cpu = lf_res.memory, list(lf_res.events), sd.detect_cpu_s
-            note_labelfree_variances(variances, lf_res, scn.uav_ids)
+            note_labelfree_variances(variances, lf_res)
         else:
             memory, tev = coast_labelfree(memory, t, pl.labelfree), []
             tracks = pipeline_tracks(memory)
@@ -169,14 +169,6 @@ def pipeline_cycle(pl: Pipeline, k: int, state: MissionState, plan: PlanResult |
     g = guide(scn, state.position_enu_m, state.velocity_enu_mps, v3, plan, tracks, scn.dt_s, t)
     return CycleOutput(k, t, truths, sensing, tracks, tuple(tev), plan, planned, truth_state, np.asarray(ahead), g,
                        lf_res, det_cpu)
-
-
-def note_labelfree_variances(variances: dict, res: LabelFreeResult, uav_ids=None) -> None:
-    """Each UAV's latest (range, range-rate) variance from the detections of this scan's fixes (VFEO)."""
-    sc = res.scan
-    for c in res.candidates:
-        for d in c.detections:
-            variances[int(sc.uav_ids[int(sc.sensor[d])])] = (float(sc.range_var_m2[d]), float(sc.range_rate_var_m2ps2[d]))
 
 
 def next_targets(pl: Pipeline, k: int, plan: PlanResult | None) -> FormationTargets:

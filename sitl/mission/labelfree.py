@@ -8,8 +8,9 @@ Per sensing instant ``k`` (time ``t``):
 - world: :func:`sitl.echo.synthesize_scene` with the true states, obstacles at ``sensing.rcs_m2``
   (radar-equation SNR) or the fixed SNR, friends at ``sensing.airframe_rcs_m2``, ground clutter
   at ``sensing.clutter_cnr_db`` when ``sensing.clutter``; noise ``seeds.stream(seed, "echo", k)`` (the labelled echo's stream);
-- companion: one :func:`companion.isac.detection.detect` call on all UAVs' channels (the batched
-  form of each companion's own call), each list tagged with the UAV's estimated state;
+- companion: :func:`companion.pipeline.track_labelfree.detect_list` per UAV on its complex64
+  channel (each companion process's own call, so the multi-process mission gives the same lists),
+  each list tagged with the UAV's estimated state;
 - MUAV: :func:`companion.pipeline.track_labelfree.track_labelfree`.
 """
 
@@ -23,11 +24,11 @@ from scipy.optimize import linear_sum_assignment
 
 from companion import seeds
 from companion.events import LabelFreeScan
-from companion.isac.detection import detect
 from companion.isac.dmrs import DmrsConfig
 from companion.isac.snr import FixedSnr, snr_model
-from companion.pipeline.track_labelfree import (LabelFreeConfig, LabelFreeResult, TrackerMemory, detection_lists,
+from companion.pipeline.track_labelfree import (LabelFreeConfig, LabelFreeResult, TrackerMemory, detect_list,  # noqa: F401
                                                 pipeline_tracks, track_labelfree)
+from companion.pipeline.track_labelfree import labelfree_config as _labelfree_config
 from companion.pipeline.types import Track
 from companion.scenario import Scenario
 from sitl.echo import EchoOptions, SceneEcho, synthesize_scene
@@ -53,10 +54,12 @@ def echo_options(scn: Scenario) -> EchoOptions:
                        clutter_cnr_db=float(se.clutter_cnr_db) if se.clutter else None)
 
 
-def scene_detections(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths, nav=None,
-                     options: EchoOptions | None = None) -> SceneDetections:
-    """World echo of every reflector (true ``pos``, ``vel`` ``[P, 3]``) and each UAV's detection list
-    (tagged with ``nav`` = ``(pos, vel)`` estimated states, or the truth)."""
+def scene_echo(scn: Scenario, config: DmrsConfig, k: int, pos, vel, truths,
+               options: EchoOptions | None = None) -> SceneEcho:
+    """World side (the world process and the in-process runner): the scene echo of sensing cycle
+    ``k`` for the UAVs at the true ``pos``, ``vel`` ``[P, 3]`` (ENU m, m/s; the present ones, in id
+    order) and the active obstacles ``truths``; noise ``seeds.stream(seed, "echo", k)``. The
+    channels are complex64, what the radio and the mesh hand over (ECHO with ``scene``)."""
     sm = snr_model(scn.sensing, config)
     snr = sm.value_db if isinstance(sm, FixedSnr) else sm
     op = np.array([o.position_enu_m for o in truths]).reshape(-1, 3)
@@ -64,17 +67,26 @@ def scene_detections(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, v
     scene = synthesize_scene(pos, vel, op, ov, seeds.stream(scn.seed, "echo", k), obstacle_rcs_m2=scn.sensing.rcs_m2,
                              snr_db=snr, config=config, options=options or echo_options(scn),
                              ground_alt_m=0.0, convention=scn.sensing.convention)
-    c0, w0 = time.thread_time(), time.perf_counter()
-    batch = detect(scene.channels, config, convention=scn.sensing.convention)
-    c1, w1 = time.thread_time(), time.perf_counter()
+    return replace(scene, channels=np.ascontiguousarray(scene.channels, dtype=np.complex64))
+
+
+def scene_detections(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths, nav=None,
+                     options: EchoOptions | None = None) -> SceneDetections:
+    """World echo of every reflector (true ``pos``, ``vel`` ``[P, 3]``) and each UAV's detection list
+    (tagged with ``nav`` = ``(pos, vel)`` estimated states, or the truth): one
+    :func:`~companion.pipeline.track_labelfree.detect_list` per UAV, as each companion process."""
+    scene = scene_echo(scn, config, k, pos, vel, truths, options)
     npos, nvel = (pos, vel) if nav is None else nav
-    return SceneDetections(detection_lists(batch, scn.uav_ids, t, npos, nvel), scene, c1 - c0, w1 - w0)
+    c0, w0 = time.thread_time(), time.perf_counter()
+    lists = [detect_list(scene.channels[i:i + 1], config, scn.sensing.convention, u, t, npos[i], nvel[i])
+             for i, u in enumerate(scn.uav_ids)]
+    c1, w1 = time.thread_time(), time.perf_counter()
+    return SceneDetections(lists, scene, c1 - c0, w1 - w0)
 
 
 def labelfree_config(scn: Scenario, config: DmrsConfig) -> LabelFreeConfig:
-    env = scn.environment
-    sp = float(getattr(env, "gps_noise_m", 0.0) or 0.0) if env.has_navigation_error else 0.0
-    return LabelFreeConfig.from_sensing(scn.sensing, config.max_range_m, nav_pos_sigma_m=sp)
+    """:func:`companion.pipeline.track_labelfree.labelfree_config` (the MUAV process's call)."""
+    return _labelfree_config(scn, config)
 
 
 def sense_and_track_labelfree(scn: Scenario, config: DmrsConfig, k: int, t: float, pos, vel, truths,

@@ -244,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--follower", choices=("policy", "deadbeat"), default=None,
                     help="override the scenario's path follower: the AWPF policy or the analytic law "
                          "(u_ie(t+L) - u)/L (fixedwing default)")
+    ap.add_argument("--labels", choices=("truth-index", "label-free"), default=None,
+                    help="override the scenario's [sensing] labels: label-free = every reflector in one echo, "
+                         "CFAR detections, the MUAV's label-free tracker (issue 14, docs/tracking.md)")
     ap.add_argument("--mission", default=None, help="mission name in the key expressions (default: run id)")
     ap.add_argument("--port", type=int, default=None, help="router port (default: a free one)")
     ap.add_argument("--listen", action="append", default=[],
@@ -333,7 +336,7 @@ def run(argv: list[str] | None = None) -> dict:
     (run_dir / "logs").mkdir(exist_ok=True)
     overrides = []
     for flag, v in (("--seed", args.seed), ("--duration", args.duration), ("--uavs", args.uavs), ("--dt", args.dt),
-                    ("--follower", args.follower)):
+                    ("--follower", args.follower), ("--labels", args.labels)):
         if v is not None:
             overrides += [flag, str(v)]
     mission = args.mission or f"r{os.getpid()}"

@@ -54,6 +54,7 @@ import numpy as np
 from companion.faults import FaultEvent, FaultKind
 from companion.recorder import COMPLETE, MISSING, DiskFull, atomic_savez, atomic_write_text, load_part
 from sitl.mission.authority_record import authority_timeline, plot_authority
+from sitl.mission.labelfree_record import merge_labelfree
 from sitl.mission.schema import Run, load_run  # noqa: F401  (the one loader)
 from sitl.mission.summary import FAILSAFE_EVENT_KINDS, FOLLOWING_THRESHOLD_M, fault_counts  # noqa: F401
 from sitl.mission.summary import summarize as summarize_run
@@ -129,6 +130,7 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
     if keep.any():
         pres[rows[keep]] = muav["present"][keep]
     a["present"] = pres
+    merge_labelfree(a, muav, rows, keep, T, O)      # issue 14: label-free tracks credited (truth side)
     a["obstacle_error_m"] = np.linalg.norm(a["obstacle_est_enu_m"] - a["obstacle_pos_enu_m"], axis=2) if T else \
         np.zeros((0, O))
     a["following_error_muav_m"] = a["following_error_m"]

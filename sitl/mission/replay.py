@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.muav_labelfree import LF_ROWS, LF_SLOTS
 from companion.pipeline.followers import Follower
 from companion.pipeline.plan import nominal_targets
 from companion.pipeline.types import MissionState
@@ -38,6 +39,12 @@ class ReplayArrays:
     track_last_fix_s: np.ndarray    #: [T, O] last fix time, s
     v_cmd_enu_mps: np.ndarray       #: [T, P, 3] every UAV's velocity command (after N-HSF), ENU m/s
     avoid_active: np.ndarray        #: [T, P] bool
+    #: issue 14, label-free (else all NaN): the confirmed tracks by the tracker's id, as the MUAV
+    #: records them (``companion.muav_labelfree.LF_ROWS``; ``S`` slots in id order)
+    lf_track_id: np.ndarray | None = None            #: [T, S]
+    lf_track_state_enu: np.ndarray | None = None     #: [T, S, 6]
+    lf_track_cov: np.ndarray | None = None           #: [T, S, 6, 6]
+    lf_track_last_fix_s: np.ndarray | None = None    #: [T, S]
 
 
 def replay_states(scn: Scenario, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray, *,
@@ -60,14 +67,14 @@ def replay_states(scn: Scenario, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray,
     outs: list[CycleOutput] = []
     for k in range(pos.shape[0]):
         state = MissionState(step=k, time_s=k * scn.dt_s, position_enu_m=pos[k], velocity_enu_mps=vel[k],
-                             dyn_state=None, targets=state.targets, tracks=state.tracks,
+                             dyn_state=None, targets=state.targets, tracks=state.tracks, tracker=state.tracker,
                              range_var_m2=state.range_var_m2, rate_var_m2ps2=state.rate_var_m2ps2)
         out = pipeline_cycle(pl, k, state, plan, variances)
         outs.append(out)
         plan = out.plan
         state = MissionState(step=k + 1, time_s=(k + 1) * scn.dt_s, position_enu_m=pos[k], velocity_enu_mps=vel[k],
                              dyn_state=None, targets=next_targets(pl, k, plan), tracks=out.tracks,
-                             range_var_m2=out.state.range_var_m2, rate_var_m2ps2=out.state.rate_var_m2ps2)
+                             tracker=out.state.tracker, range_var_m2=out.state.range_var_m2, rate_var_m2ps2=out.state.rate_var_m2ps2)
     return outs
 
 
@@ -79,10 +86,21 @@ def replay_arrays(scn: Scenario, outs: list[CycleOutput]) -> ReplayArrays:
     cov = np.full((T, O, 6, 6), np.nan)
     lf = np.full((T, O), np.nan)
     trig = np.zeros(T, dtype=bool)
+    labelfree = scn.sensing.labels == "label-free"
+    S = LF_SLOTS
+    lid, lxs, lcov, llf = (np.full((T, S) + sh, np.nan) for sh in ((), (6,), (6, 6), ()))
     for k, o in enumerate(outs):
         if o.planned:
             vp[k] = o.plan.targets.targets_enu_m
             trig[k] = o.plan.vfeo_triggered
+        if labelfree:
+            for i, tr in enumerate(sorted(o.tracks, key=lambda x: x.index)[:S]):
+                lid[k, i] = tr.index
+                lxs[k, i, :3] = tr.estimate.position_enu_m
+                lxs[k, i, 3:] = tr.estimate.velocity_enu_mps
+                lcov[k, i] = tr.estimate.covariance
+                llf[k, i] = tr.last_fix_s
+            continue
         for tr in o.tracks:
             xs[k, tr.index, :3] = tr.estimate.position_enu_m
             xs[k, tr.index, 3:] = tr.estimate.velocity_enu_mps
@@ -94,7 +112,8 @@ def replay_arrays(scn: Scenario, outs: list[CycleOutput]) -> ReplayArrays:
         vft_ahead_enu_m=np.array([o.vft_ahead_enu_m for o in outs]).reshape(T, P, 3),
         vft_plan_enu_m=vp, vfeo_triggered=trig, track_state_enu=xs, track_cov=cov, track_last_fix_s=lf,
         v_cmd_enu_mps=np.array([o.guidance.v_cmd_enu_mps for o in outs]).reshape(T, P, 3),
-        avoid_active=np.array([o.guidance.avoid_active for o in outs]).reshape(T, P))
+        avoid_active=np.array([o.guidance.avoid_active for o in outs]).reshape(T, P),
+        lf_track_id=lid, lf_track_state_enu=lxs, lf_track_cov=lcov, lf_track_last_fix_s=llf)
 
 
 #: The compared fields: what the MUAV published (VFTS NOW / AHEAD / PLAN, OBSTACLES) and what each
@@ -102,6 +121,9 @@ def replay_arrays(scn: Scenario, outs: list[CycleOutput]) -> ReplayArrays:
 COMPARED_FIELDS: tuple[str, ...] = ("vft_enu_m", "vft_ahead_enu_m", "vft_plan_enu_m", "vfeo_triggered",
                                     "track_state_enu", "track_cov", "track_last_fix_s", "v_cmd_enu_mps",
                                     "avoid_active")
+#: Label-free missions (issue 14): the tracks by the tracker's id instead of by obstacle.
+LABELFREE_COMPARED_FIELDS: tuple[str, ...] = ("vft_enu_m", "vft_ahead_enu_m", "vft_plan_enu_m", "vfeo_triggered",
+                                              *LF_ROWS, "v_cmd_enu_mps", "avoid_active")
 
 
 def differences(record, replayed: ReplayArrays, fields: tuple[str, ...] = COMPARED_FIELDS) -> dict[str, list[int]]:
