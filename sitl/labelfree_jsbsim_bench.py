@@ -1,0 +1,154 @@
+"""The default JSBSim mission, multi-process, label-free against labelled (issue 14's first "must
+show"): ``skyweave mission run fixedwing --seed S --labels L`` (lockstep, JSBSim, 400 s, 20 dB,
+friends at 0.5 m^2, 1 m^2 obstacles, no clutter), one run per (seed, labels), each saved to
+``--out/<labels>_seed<S>/`` with its metrics in ``result.json``, so the runs can be flown one per
+heavy-lock hold and the page (``--docs``: docs/bench/tracking_jsbsim.md) built from every saved result.
+
+Per run: collision (the world's referee), the minimum UAV-obstacle distance, the mean obstacle
+position error in the following phase (from the first cycle at which every UAV is within the
+following threshold of its VFT; label-free tracks credited to the nearest obstacle within 10 m
+at the merge, truth side only), confirmed track ids, false confirmed tracks (ids never credited to
+an obstacle), cycles with a confirmed track on a friend, and for each false track its diagnosis
+(:func:`diagnose`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
+from sitl.mission.labelfree_record import track_counts
+from sitl.mission.mesh_record import load_run
+from sitl.mission.summary import FOLLOWING_THRESHOLD_M
+
+log = logging.getLogger(__name__)
+
+#: a false track within this distance (m) of an obstacle while an other track is credited to it is a
+#: split track of that obstacle; within RECORD_MATCH_M of a UAV (and credited to nothing) a friend
+SPLIT_M: float = 50.0
+
+
+def diagnose(a: dict, track_id: int, dt_s: float) -> dict:
+    """Where false track ``track_id`` lived: first / last time published, its closest distance to any
+    active obstacle and to any UAV (m), its range from the formation's centre (m) and the class:
+    ``friend`` (within 10 m of a UAV), ``split`` (within :data:`SPLIT_M` of an obstacle another track
+    was credited to at the same cycle), ``ghost`` (elsewhere)."""
+    ids = a["lf_track_id"]
+    ks, ss = np.nonzero(ids == track_id)
+    tp = a["lf_track_state_enu"][ks, ss, :3]
+    op, up = a["obstacle_pos_enu_m"][ks], a["uav_pos_enu_m"][ks]
+    do = np.linalg.norm(op - tp[:, None], axis=-1)
+    du = np.linalg.norm(up - tp[:, None], axis=-1)
+    d_obs = float(np.nanmin(do)) if np.isfinite(do).any() else float("inf")
+    d_uav = float(np.nanmin(du))
+    rng = float(np.nanmedian(np.linalg.norm(tp - np.nanmean(up, axis=1), axis=-1)))
+    split = False
+    for i, k in enumerate(ks):
+        if np.isfinite(do[i]).any():
+            j = int(np.nanargmin(do[i]))
+            if do[i, j] < SPLIT_M and np.any(a["lf_track_obstacle"][k] == j):
+                split = True
+    kind = "friend" if d_uav < 10.0 else "split" if split else "ghost"
+    return {"track": f"T{track_id}", "first_s": float(ks.min() * dt_s), "last_s": float(ks.max() * dt_s),
+            "cycles": int(ks.size), "min_obstacle_distance_m": d_obs, "min_uav_distance_m": d_uav,
+            "range_from_formation_m": rng, "class": kind}
+
+
+def metrics(run_dir: Path, dt_s: float) -> dict:
+    r = load_run(run_dir)
+    a = r.arrays
+    summ = json.loads((run_dir / "summary.json").read_text())
+    fe = np.nanmax(a["following_error_m"], axis=1)
+    hit = np.flatnonzero(fe < FOLLOWING_THRESHOLD_M)
+    k0 = int(hit[0]) if hit.size else None
+    err = a["obstacle_error_m"][k0:] if k0 is not None else a["obstacle_error_m"][:0]
+    out = {"status": summ["status"], "collision": bool(summ["collision"]),
+           "min_distance_m": float(min(summ["min_obstacle_distance_m"].values())),
+           "following_start_s": None if k0 is None else float(a["time_s"][k0]),
+           "err_mean_m": float(np.nanmean(err)) if np.isfinite(err).any() else float("nan"),
+           "err_samples": int(np.isfinite(err).sum()), "wall_s": summ.get("wall_s"),
+           "real_time_factor": summ.get("real_time_factor")}
+    c = track_counts(a)
+    if c:
+        out.update(c)
+        out["false_tracks"] = [diagnose(a, int(t[1:]) if isinstance(t, str) else int(t), dt_s)
+                               for t in c["false_track_ids"]]
+        ev = r.meta["events"]
+        scans = [e for e in ev if e["kind"] == "labelfree-scan"]
+        out["assoc_cpu_ms_median"] = float(np.median([e["association_cpu_ms"] for e in scans])) if scans else None
+        out["track_events"] = [e for e in ev if e["kind"].startswith("track-")]
+    return out
+
+
+def fly(seed: int, labels: str, out: Path, scenario: str, duration: float | None) -> dict:
+    from sitl.mission.launcher import run
+
+    d = out / f"{labels}_seed{seed}"
+    argv = [scenario, "--seed", str(seed), "--labels", labels, "--out", str(d), "--overwrite", "--quiet", "--no-plots"]
+    if duration is not None:
+        argv += ["--duration", str(duration)]
+    load0 = os.getloadavg()
+    t0 = time.time()
+    run(argv)
+    res = {"seed": seed, "labels": labels, "scenario": scenario, "started_utc": time.strftime("%H:%M", time.gmtime(t0)),
+           "load_before": load0, "load_after": os.getloadavg(), **metrics(d, 0.5)}
+    (d / "result.json").write_text(json.dumps(res, indent=1, default=float))
+    return res
+
+
+def table(results: list[dict]) -> str:
+    rows = ["| seed | labels | collision | min dist m | obstacle error mean m, following phase (samples) | ratio | "
+            "confirmed ids | false confirmed | friend-track cycles | false tracks (class, life s) | wall s | load |",
+            "|---:|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|"]
+    by = {(r["seed"], r["labels"]): r for r in results}
+    for (s, lab), r in sorted(by.items()):
+        base = by.get((s, "truth-index"))
+        ratio = r["err_mean_m"] / base["err_mean_m"] if base and lab == "label-free" else float("nan")
+        ft = ", ".join(f"{f['track']} {f['class']} {f['first_s']:.0f}-{f['last_s']:.0f}" for f in r.get("false_tracks", []))
+        rows.append(f"| {s} | {lab} | {'yes' if r['collision'] else 'no'} | {r['min_distance_m']:.2f} | "
+                    f"{r['err_mean_m']:.3f} ({r['err_samples']}) | {ratio:.2f} | {r.get('confirmed_track_ids', '-')} | "
+                    f"{r.get('false_confirmed_tracks', '-')} | {r.get('friend_track_cycles', '-')} | {ft or '-'} | "
+                    f"{r.get('wall_s') or float('nan'):.0f} | {r['load_before'][0]:.1f} -> {r['load_after'][0]:.1f} |")
+    lf = [r for r in results if r["labels"] == "label-free"]
+    if lf:
+        rows.append("")
+        rows.append(f"label-free, {len(lf)} seeds: collisions {sum(r['collision'] for r in lf)}, friend-track cycles "
+                    f"{sum(r.get('friend_track_cycles', 0) for r in lf)}, false confirmed tracks "
+                    f"{sum(r.get('false_confirmed_tracks', 0) for r in lf)} "
+                    f"(max {max(r.get('false_confirmed_tracks', 0) for r in lf)} per mission)")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    ap = argparse.ArgumentParser(prog="bench_tracking --mission jsbsim", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="fixedwing")
+    ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--labels", nargs="+", default=["truth-index", "label-free"], choices=["truth-index", "label-free"])
+    ap.add_argument("--duration", type=float, default=None, help="s (default: the scenario's)")
+    ap.add_argument("--out", type=Path, default=Path("out/bench_tracking_jsbsim"))
+    ap.add_argument("--table-only", action="store_true", help="fly nothing: the table of the saved results")
+    add_docs_flag(ap)
+    args = ap.parse_args(argv)
+    if not args.table_only:
+        for s in args.seeds:
+            for lab in args.labels:
+                r = fly(s, lab, args.out, args.scenario, args.duration)
+                log.info("seed %d %s: %s", s, lab, {k: v for k, v in r.items() if k not in ("track_events",)})
+    results = [json.loads(p.read_text()) for p in sorted(args.out.glob("*/result.json"))]
+    text = table(results)
+    print(text)
+    if args.docs:
+        write_bench_page(bench_page_path("tracking_jsbsim"), "Label-free tracking in the default JSBSim mission (issue 14)",
+                         command_line("scripts/bench_tracking.py --mission jsbsim", argv), text, markdown=True,
+                         notes="Multi-process lockstep missions (`skyweave mission run fixedwing --labels ...`), one "
+                               "run per heavy-lock hold; each row's start time and load are in its result.json. "
+                               "Method: [docs/tracking.md](../tracking.md).")
+    return 0
