@@ -69,6 +69,13 @@ FIELDS: tuple[Field, ...] = (
     Field("roll_sp_rad", "[T,P]", "rad", "body", "companion", "SET_ATTITUDE_TARGET roll sent", False),
     Field("pitch_sp_rad", "[T,P]", "rad", "body", "companion", "SET_ATTITUDE_TARGET pitch sent", False),
     Field("thrust_sp", "[T,P]", "0..1", "-", "companion", "SET_ATTITUDE_TARGET thrust sent", False),
+    # mesh only, label-free sensing (issue 14; sitl.mission.labelfree_record)
+    Field("lf_track_id", "[T,S]", "-", "-", "muav", "confirmed label-free track ids published (NaN: empty slot)", False),
+    Field("lf_track_state_enu", "[T,S,6]", "m, m/s", "ENU", "muav", "their states as sent", False),
+    Field("lf_track_cov", "[T,S,6,6]", "m^2 ...", "ENU", "muav", "their covariances as sent", False),
+    Field("lf_track_last_fix_s", "[T,S]", "s", "-", "muav", "their last fix times", False),
+    Field("lf_track_obstacle", "[T,S]", "-", "-", "derived", "obstacle credited (within 10 m, optimal), -1 none", False),
+    Field("lf_track_friend", "[T,S]", "-", "-", "derived", "1: an uncredited track within 10 m of a UAV", False),
     # runner only
     Field("leader_pos_enu_m", "[T,3]", "m", "ENU", "runner", "virtual leader position", False),
     Field("leader_vel_enu_mps", "[T,3]", "m/s", "ENU", "runner", "virtual leader velocity", False),
