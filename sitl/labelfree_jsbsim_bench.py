@@ -23,12 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.isac.dmrs import DmrsConfig
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 from sitl.mission.labelfree_record import track_counts
 from sitl.mission.mesh_record import load_run
 from sitl.mission.summary import FOLLOWING_THRESHOLD_M
 
 log = logging.getLogger(__name__)
+#: the DM-RS map's unambiguous range c / (4 df), m (paper Table 1)
+DMRS_MAX_RANGE_M: float = DmrsConfig.paper_table1().max_range_m
 
 #: a false track within this distance (m) of an obstacle while an other track is credited to it is a
 #: split track of that obstacle; within RECORD_MATCH_M of a UAV (and credited to nothing) a friend
@@ -38,7 +41,8 @@ SPLIT_M: float = 50.0
 def diagnose(a: dict, track_id: int, dt_s: float) -> dict:
     """Where false track ``track_id`` lived: first / last time published, its closest distance to any
     active obstacle and to any UAV (m), its range from the formation's centre (m) and the class:
-    ``friend`` (within 10 m of a UAV), ``split`` (within :data:`SPLIT_M` of an obstacle another track
+    ``friend`` (within 10 m of a UAV), ``range-alias xn`` (``n`` unambiguous ranges of 624.6 m
+    nearer than an obstacle, within 10 m), ``split`` (within :data:`SPLIT_M` of an obstacle another track
     was credited to at the same cycle), ``ghost`` (elsewhere)."""
     ids = a["lf_track_id"]
     ks, ss = np.nonzero(ids == track_id)
@@ -55,7 +59,12 @@ def diagnose(a: dict, track_id: int, dt_s: float) -> dict:
             j = int(np.nanargmin(do[i]))
             if do[i, j] < SPLIT_M and np.any(a["lf_track_obstacle"][k] == j):
                 split = True
-    kind = "friend" if d_uav < 10.0 else "split" if split else "ghost"
+    # a range alias of obstacle j: |track - obstacle| = n R (n >= 1) along the line of sight
+    fold = np.nanmin(np.abs(do[..., None] - DMRS_MAX_RANGE_M * np.arange(1, 9)), axis=(0, 1)) \
+        if np.isfinite(do).any() else np.full(8, np.inf)
+    n_fold = int(np.argmin(fold)) + 1
+    kind = "friend" if d_uav < 10.0 else f"range-alias x{n_fold}" if fold.min() < 10.0 else \
+        "split" if split else "ghost"
     return {"track": f"T{track_id}", "first_s": float(ks.min() * dt_s), "last_s": float(ks.max() * dt_s),
             "cycles": int(ks.size), "min_obstacle_distance_m": d_obs, "min_uav_distance_m": d_uav,
             "range_from_formation_m": rng, "class": kind}

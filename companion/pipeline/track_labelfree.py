@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -35,7 +35,7 @@ from companion.isac.detection import detect
 from companion.pipeline.types import Track
 from companion.scenario import SensingSpec
 from companion.tracking.associate import (AssociationConfig, assign_to_tracks, confirm_track_set, initiate,
-                                          track_distances)
+                                          range_ambiguous, track_distances)
 from companion.tracking.friends import FriendGate, friend_mask
 from companion.tracking.records import Candidate, DetectionList, Scan, TrackerEvent, TrackState
 from companion.tracking.tracks import TrackerConfig, coast_tracks, hypotheses, update_tracks
@@ -208,10 +208,26 @@ def track_labelfree(lists: Sequence[DetectionList], memory: TrackerMemory, time_
     rest, is_f = reject_friends(scan, cfg)
     tracks = coast_tracks(memory.tracks, time_s, cfg.tracker)
     updates, births, taken, unused = associate_scan(rest, tracks, cfg, muav_id)
+    updates, births = flag_range_aliases(rest, tracks, updates, births, cfg)
     new, events, nid = update_tracks(tracks, updates, births, time_s, cfg.tracker, memory.next_id)
     return LabelFreeResult(TrackerMemory(new, nid), tuple(events), len(scan), int(is_f.sum()), taken,
                            len(births), unused, tuple(updates.values()) + tuple(births), is_f,
                            time.thread_time() - c0, rest)
+
+
+def flag_range_aliases(scan: Scan, tracks: Sequence[TrackState], updates: dict[int, Candidate],
+                       births: Sequence[Candidate], cfg: LabelFreeConfig) -> tuple[dict[int, Candidate], list[Candidate]]:
+    """Step 3b: the range-alias test (:func:`companion.tracking.associate.range_ambiguous`) on the
+    candidates that can confirm a track: births and the updates of tentative tracks (a confirmed
+    track is never re-tested)."""
+    tentative = {t.track_id for t in tracks if t.status == "tentative"}
+
+    def flag(c: Candidate) -> Candidate:
+        amb = range_ambiguous(scan, list(c.detections), cfg.max_range_m, cfg.association, c.estimate)
+        return replace(c, range_ambiguous=True) if amb else c
+
+    ups = {tid: (flag(c) if tid in tentative else c) for tid, c in updates.items()}
+    return ups, [flag(c) for c in births]
 
 
 def coast_labelfree(memory: TrackerMemory, time_s: float, cfg: LabelFreeConfig) -> TrackerMemory:

@@ -29,6 +29,15 @@ P-dimensional assignment problem. Solved in two stages, each gated:
    dof) must be below the ``FIX_CHI2_PROB`` quantile, with at least ``min_detections``
    detections; a track's set that fails it loses its worst detection and is refitted once.
 
+4. **Range aliases** (:func:`range_ambiguous`): a reflector beyond the unambiguous range
+   ``R = c / (4 df)`` shows at ``r - n R`` in every map, and the folded set of a far object fits
+   an object ``n R`` nearer on the same line of sight (measured, default JSBSim mission: s1 at
+   1074 m fits at 449 m with cost 5.6, at 1751 m fits at 502 m with cost 0.4, all far below the
+   0.999 limit). A candidate is range-ambiguous when its detections with every range unfolded by
+   ``n R`` (``n = 1 .. range_folds``) also pass the fix's chi-square test; the tracker does not
+   confirm a track on an ambiguous fix (:mod:`companion.tracking.tracks`). The converse does
+   not happen at the geometries measured: an object at 150-600 m never fits ``+R`` farther.
+
 Fixes of accepted candidates come from :func:`companion.fusion.twls.fuse_reports` (absolute
 model, the track's prediction as prior: it picks the mirror hypothesis or reports
 ``ambiguous``); the fusion internals are not touched here.
@@ -77,6 +86,9 @@ class AssociationConfig:
     min_detections: int = 4
     nav_pos_var_m2: float = 0.0
     max_new: int = 8
+    #: range-alias test (module doc, step 4): unfolded hypotheses n = 1 .. range_folds tried
+    #: (8 x 624.6 m covers the scene model's 5 km of visible range); 0: no test
+    range_folds: int = 8
 
     def __post_init__(self) -> None:
         if not 3 <= int(self.min_detections) <= 64:
@@ -332,6 +344,42 @@ def initiate(scan: Scan, free: np.ndarray, cfg: AssociationConfig = AssociationC
         out.append(Candidate(tuple(sorted(dets)), fix, cost, -1, mirror_of(scan, dets, fix)))
         free[dets] = False
     return out, free
+
+
+def range_ambiguous(scan: Scan, dets, max_range_m: float, cfg: AssociationConfig = AssociationConfig(),
+                    estimate: ObstacleEstimate | None = None) -> bool:
+    """Module doc step 4: True if the detections ``dets`` with every range unfolded by ``n max_range_m``
+    (m; ``n = 1 .. cfg.range_folds``) also fit one object: Gauss-Newton from the candidate's own fix
+    ``estimate`` moved ``n max_range_m`` farther along its line of sight from the sensors' centre
+    (where the folded object is) and from the closed-form start (both mirror sides); fit if the
+    cost is ``<= chi2_{2k-6}^-1(FIX_CHI2_PROB)``. ``max_range_m`` inf: never."""
+    if not np.isfinite(max_range_m) or cfg.range_folds <= 0 or len(dets) < 4:
+        return False
+    U, Ud, r, rd, rv, vv = _arrays(scan, dets)
+    R, _ = plane_frame(U)
+    nav = _nav_cov(len(dets), cfg.nav_pos_var_m2)
+    limit = fix_chi2_limit(2 * len(dets) - 6)
+    c = U.mean(axis=0)
+    for n in range(1, int(cfg.range_folds) + 1):
+        ru = r + n * float(max_range_m)
+        starts = [absolute_start(U, Ud, ru, rd, rv, vv, R, side=side) for side in (1.0, -1.0)]
+        if estimate is not None:
+            los = np.asarray(estimate.position_enu_m) - c
+            d = float(np.linalg.norm(los))
+            if d > 0:
+                starts.insert(0, np.concatenate([c + los * (d + n * float(max_range_m)) / d,
+                                                 estimate.velocity_enu_mps]))
+        for x0 in starts:
+            if not np.all(np.isfinite(x0)):
+                continue
+            x, _, _ = absolute_wls(U, Ud, ru, rd, rv, vv, x0, nav)
+            if not np.all(np.isfinite(x)):
+                continue
+            C = absolute_covariance(x[POS], x[VEL], U, Ud, rv, vv, nav)
+            e = np.concatenate([ru, rd]) - absolute_model(x[POS], x[VEL], U, Ud)
+            if float(e @ np.linalg.solve(C, e)) <= limit:
+                return True
+    return False
 
 
 def confirm_track_set(scan: Scan, dets: list[int], prior: ObstacleEstimate, track_id: int,

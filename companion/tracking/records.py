@@ -177,3 +177,6 @@ class Candidate:
     cost: float                            #: whitened ML cost of the fix (chi-square, 2n-6 dof)
     track_id: int = -1                     #: the track whose prediction gated it (-1: new object)
     mirror_state: np.ndarray | None = field(default=None)
+    #: its ranges unfolded by n x the unambiguous range fit as well (a range alias of a farther
+    #: object, :func:`companion.tracking.associate.range_ambiguous`): no confirmation on it
+    range_ambiguous: bool = False

@@ -3,6 +3,10 @@
 - **Confirmation, M of N**: a tentative track is confirmed once it has a fix in ``m_confirm`` of
   its first ``n_confirm`` sensing updates (default 3 of 4, the birth scan included); it is deleted
   (reason ``m-of-n``) as soon as that can no longer happen.
+- **Range aliases**: a track is confirmed only on a fix that is not range-ambiguous
+  (``Candidate.range_ambiguous``, :func:`companion.tracking.associate.range_ambiguous`); with
+  enough hits it stays tentative while its fixes are ambiguous, and is deleted after
+  ``k_delete`` consecutive misses like a confirmed one.
 - **Deletion** of a confirmed track: ``k_delete`` consecutive misses (reason ``misses``; default 5,
   5 s at the 1 s sensing period, as ``sensing.track_timeout_s``) or a predicted eq. (56)
   ``eps_P`` above ``max_eps_p_m`` (reason ``uncertain``; default the scenario's
@@ -88,7 +92,10 @@ def update_tracks(tracks: Sequence[TrackState], updates: Mapping[int, Candidate]
             if not _confirmable(new.history, cfg):
                 events.append(TrackerEvent("track-deleted", time_s, tr.track_id, "m-of-n"))
                 continue
-            if sum(new.history[: cfg.n_confirm]) >= cfg.m_confirm:
+            if new.misses >= cfg.k_delete:           # held tentative (range-ambiguous fixes), then lost
+                events.append(TrackerEvent("track-deleted", time_s, tr.track_id, "misses"))
+                continue
+            if sum(new.history[: cfg.n_confirm]) >= cfg.m_confirm and c is not None and not c.range_ambiguous:
                 new = replace(new, status="confirmed")
                 events.append(TrackerEvent("track-confirmed", time_s, tr.track_id))
         elif new.misses >= cfg.k_delete:
@@ -103,7 +110,7 @@ def update_tracks(tracks: Sequence[TrackState], updates: Mapping[int, Candidate]
         tr = TrackState(nid, "tentative", c.estimate, time_s, time_s, (True,), 0, 1, c.mirror_state,
                         len(c.detections))
         events.append(TrackerEvent("track-tentative", time_s, nid))
-        if cfg.m_confirm <= 1:
+        if cfg.m_confirm <= 1 and not c.range_ambiguous:
             tr = replace(tr, status="confirmed")
             events.append(TrackerEvent("track-confirmed", time_s, nid))
         out.append(tr)
