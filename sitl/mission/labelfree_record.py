@@ -45,7 +45,7 @@ def credit(obstacle_pos_enu_m: np.ndarray, track_pos_enu_m: np.ndarray, match_m:
     return out
 
 
-def merge_labelfree(a: dict, muav: dict, rows: np.ndarray, keep: np.ndarray, T: int, O: int) -> None:
+def merge_labelfree(a: dict, muav: dict, rows: np.ndarray, keep: np.ndarray, T: int, n_obs: int) -> None:
     """Fill ``a`` (the merge's arrays, ``uav_pos_enu_m`` / ``obstacle_pos_enu_m`` already in) from the
     MUAV's label-free rows (``rows`` / ``keep``: where each MUAV row goes); no-op for a labelled run."""
     if "lf_track_id" not in muav:
@@ -59,8 +59,8 @@ def merge_labelfree(a: dict, muav: dict, rows: np.ndarray, keep: np.ndarray, T: 
         a[k] = x
     ob = np.full((T, S), np.nan)
     fr = np.full((T, S), np.nan)
-    est = np.full((T, O, 3), np.nan)
-    eps = np.full((T, O), np.nan)
+    est = np.full((T, n_obs, 3), np.nan)
+    eps = np.full((T, n_obs), np.nan)
     for k in range(T):
         ids = a["lf_track_id"][k]
         have = np.isfinite(ids)

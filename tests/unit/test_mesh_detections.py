@@ -143,3 +143,38 @@ def test_scene_echo_round_trip_and_checks():
         two = bytearray(codec.encode(codec.EchoMsg(2, 6, 3.0, (0, 1), np.concatenate([ch, ch]))))
         two[codec.SUB_OFFSET] = codec.ECHO_SUB_SCENE
         codec.decode(bytes(two))
+
+
+def _x(rng, scale=1.0):
+    u = rng.random()
+    if u < 0.02:
+        return float(rng.choice([np.nan, np.inf, -np.inf]))
+    if u < 0.06:
+        return float(rng.choice([-1, 1]) * 10 ** rng.uniform(6.9, 8))
+    return float(rng.normal() * scale)
+
+
+def test_whatever_encode_accepts_decode_accepts_for_detections():
+    rng = np.random.default_rng(1407)
+    accepted = refused = unbuildable = 0
+    for _ in range(1500):
+        k = int(rng.integers(0, 6))
+        uid = int(rng.integers(1, 6))
+        try:
+            d = DetectionList(uid if rng.random() > 0.03 else uid + 1, 2.0, [_x(rng, 100) for _ in range(3)],
+                              [_x(rng, 30) for _ in range(3)], [abs(_x(rng, 300)) for _ in range(k)],
+                              [_x(rng, 20) for _ in range(k)], [abs(_x(rng, 1e-3)) + 1e-12 for _ in range(k)],
+                              [abs(_x(rng, 1e-3)) + 1e-12 for _ in range(k)], [_x(rng, 20) for _ in range(k)],
+                              rng.random(k) < 0.5)
+        except ValueError:                 # the record's own checks (non-finite values)
+            unbuildable += 1
+            continue
+        try:
+            data = codec.encode(codec.DetectionsMsg(uid, 4, 2.0, d))
+        except codec.CodecError:
+            refused += 1
+            continue
+        back = codec.decode(data)
+        assert codec.encode(back) == data
+        accepted += 1
+    assert accepted > 400 and refused > 300 and unbuildable > 300, (accepted, refused, unbuildable)   # both sides exercised
