@@ -75,3 +75,9 @@ def test_prepare_scenario_overrides():
     assert s1.uav_ids == (1,) and s1.muav_id == 1
     with pytest.raises(ValueError, match="--uavs"):
         prepare_scenario(_args(uavs=0))
+
+
+def test_prepare_scenario_labels_override():
+    assert prepare_scenario(_args()).sensing.labels == "truth-index"         # the default is unchanged
+    s = prepare_scenario(_args(labels="label-free"))
+    assert s.sensing.labels == "label-free" and s.sensing.snr_db == prepare_scenario(_args()).sensing.snr_db
