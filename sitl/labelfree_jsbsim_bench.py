@@ -144,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="s (default: the scenario's)")
     ap.add_argument("--out", type=Path, default=Path("out/bench_tracking_jsbsim"))
     ap.add_argument("--table-only", action="store_true", help="fly nothing: the table of the saved results")
+    ap.add_argument("--before", type=Path, default=None,
+                    help="a folder of results flown before the range-alias fix (a second table, for the diagnosis)")
     add_docs_flag(ap)
     args = ap.parse_args(argv)
     if not args.table_only:
@@ -153,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
                 log.info("seed %d %s: %s", s, lab, {k: v for k, v in r.items() if k not in ("track_events",)})
     results = [json.loads(p.read_text()) for p in sorted(args.out.glob("*/result.json"))]
     text = table(results)
+    if args.before is not None:
+        before = [json.loads(p.read_text()) for p in sorted(args.before.glob("*/result.json"))]
+        if before:
+            text += "\n\nBefore the range-alias fix (same command, tree without `associate.range_ambiguous`):\n\n" + table(before)
     print(text)
     if args.docs:
         write_bench_page(bench_page_path("tracking_jsbsim"), "Label-free tracking in the default JSBSim mission (issue 14)",
