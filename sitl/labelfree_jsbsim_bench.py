@@ -112,6 +112,17 @@ def fly(seed: int, labels: str, out: Path, scenario: str, duration: float | None
     return res
 
 
+def _saved(folder: Path) -> list[dict]:
+    """Every result.json under ``folder``, its metrics recomputed from its run folder (this tree's
+    metrics and classes; the flight's own figures, wall time and load, kept)."""
+    out = []
+    for p in sorted(folder.glob("*/result.json")):
+        r = json.loads(p.read_text())
+        r.update({k: v for k, v in metrics(p.parent, 0.5).items() if k not in ("wall_s", "real_time_factor")})
+        out.append(r)
+    return out
+
+
 def table(results: list[dict]) -> str:
     rows = ["| seed | labels | collision | min dist m | obstacle error mean m, following phase (samples) | ratio | "
             "confirmed ids | false confirmed | friend-track cycles | false tracks (class, life s) | wall s | load |",
@@ -153,10 +164,10 @@ def main(argv: list[str] | None = None) -> int:
             for lab in args.labels:
                 r = fly(s, lab, args.out, args.scenario, args.duration)
                 log.info("seed %d %s: %s", s, lab, {k: v for k, v in r.items() if k not in ("track_events",)})
-    results = [json.loads(p.read_text()) for p in sorted(args.out.glob("*/result.json"))]
+    results = _saved(args.out)
     text = table(results)
     if args.before is not None:
-        before = [json.loads(p.read_text()) for p in sorted(args.before.glob("*/result.json"))]
+        before = _saved(args.before)
         if before:
             text += "\n\nBefore the range-alias fix (same command, tree without `associate.range_ambiguous`):\n\n" + table(before)
     print(text)
