@@ -123,13 +123,14 @@ def _saved(folder: Path) -> list[dict]:
     return out
 
 
-def table(results: list[dict]) -> str:
+def table(results: list[dict], baselines: list[dict] = ()) -> str:
     rows = ["| seed | labels | collision | min dist m | obstacle error mean m, following phase (samples) | ratio | "
             "confirmed ids | false confirmed | friend-track cycles | false tracks (class, life s) | wall s | load |",
             "|---:|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|"]
     by = {(r["seed"], r["labels"]): r for r in results}
+    base_by = {**{(r["seed"], r["labels"]): r for r in baselines}, **by}
     for (s, lab), r in sorted(by.items()):
-        base = by.get((s, "truth-index"))
+        base = base_by.get((s, "truth-index"))
         ratio = r["err_mean_m"] / base["err_mean_m"] if base and lab == "label-free" else float("nan")
         ft = ", ".join(f"{f['track']} {f['class']} {f['first_s']:.0f}-{f['last_s']:.0f}" for f in r.get("false_tracks", []))
         rows.append(f"| {s} | {lab} | {'yes' if r['collision'] else 'no'} | {r['min_distance_m']:.2f} | "
@@ -169,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.before is not None:
         before = _saved(args.before)
         if before:
-            text += "\n\nBefore the range-alias fix (same command, tree without `associate.range_ambiguous`):\n\n" + table(before)
+            text += "\n\nBefore the range-alias fix (same command, tree without `associate.range_ambiguous`):\n\n" + table(before, results)
     print(text)
     if args.docs:
         write_bench_page(bench_page_path("tracking_jsbsim"), "Label-free tracking in the default JSBSim mission (issue 14)",
