@@ -26,6 +26,7 @@ import numpy as np
 from companion.isac.dmrs import DmrsConfig
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 from sitl.mission.labelfree_record import track_counts
+from sitl.mission.launcher import run
 from sitl.mission.mesh_record import load_run
 from sitl.mission.summary import FOLLOWING_THRESHOLD_M
 
@@ -97,8 +98,6 @@ def metrics(run_dir: Path, dt_s: float) -> dict:
 
 
 def fly(seed: int, labels: str, out: Path, scenario: str, duration: float | None) -> dict:
-    from sitl.mission.launcher import run
-
     d = out / f"{labels}_seed{seed}"
     argv = [scenario, "--seed", str(seed), "--labels", labels, "--out", str(d), "--overwrite", "--quiet", "--no-plots"]
     if duration is not None:
