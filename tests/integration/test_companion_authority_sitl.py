@@ -205,9 +205,10 @@ def test_gcs_mode_changes_release_the_companion_and_reengage_resumes(tmp_path, c
     assert len(comp) >= len(MODES)                 # each re-engage requested GUIDED
     assert not [t for t in comp if t >= sent[-2][1] - 0.3]   # none after the disarm
     # the gimbal's heartbeats were seen and ignored
-    # (signed mission: the gimbal's unsigned HEARTBEATs, routed by the autopilot, are dropped by the
-    # companion's signature check, bad_data, before the authority would ignore them)
-    assert u1["authority"]["heartbeats_ignored"] > 0 or u1["mavlink_rejected"]["bad_data"] > 0
+    # (signed mission: the gimbal's unsigned HEARTBEATs, routed by the autopilot, are dropped before the
+    # authority would ignore them: by the signed-link pre-filter, not_signed, or the signature check, bad_data)
+    assert (u1["authority"]["heartbeats_ignored"] > 0 or u1["mavlink_rejected"]["bad_data"] > 0
+            or u1["mavlink_rejected"].get("not_signed", 0) > 0)
     # the MUAV reallocated UAV 1 out of the formation at each release and back after each engage
     # (realtime: within REALLOCATE_S of the companion's release; a realtime MUAV may miss one
     # cycle's STATE, which shows as one more engaged/released pair, so counted as "at least")

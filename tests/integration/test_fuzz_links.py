@@ -55,10 +55,10 @@ def test_zenoh_and_companion_link_fuzz_into_flying_mission_zero_crashes_every_in
         # accepted = well-formed frames that carry the autopilot's system id by chance (random sender ids)
         assert r.accepted <= 0.002 * r.sent, r
         rej = r.detail["rejected"]
-        assert rej["other_sender"] > 0, r
-        # spoofed autopilot telemetry (NaN / inf fields) is dropped: by the signature check of the default
-        # signed link (undecodable: bad_data), or by the field validation (bad_fields) of an unsigned one
-        assert rej["bad_fields"] > 0 or rej["bad_data"] > 0, r
+        # the default link is signed: what does not start with a signed MAVLink 2 header (garbage, spoofed
+        # unsigned frames from other senders or with NaN / inf fields) is dropped before parsing (not_signed);
+        # what does (mutated frames) by the signature check (undecodable: bad_data) or the sender check
+        assert rej["not_signed"] > 0.5 * r.sent, r
     # none of it changed the flight: bit-identical to the same mission without any fuzz
     s = run(["fixedwing", "--out", str(tmp_path / "nominal"), "--quiet", "--no-plots", "--seed", "11", "--uavs", "2",
              "--allow-unobservable", "--duration", "60", "--mission", "fz11"])
