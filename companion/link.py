@@ -428,8 +428,9 @@ class AutopilotLink(LinkHygiene):
         else:
             hint = ""
             sg = self.mav.signing
-            if self.signing_gate is not None and (sg.badsig_count or sg.reject_count):
-                hint = (f" ({sg.badsig_count} wrongly signed / {sg.reject_count} rejected messages received: "
+            unsigned = sg.reject_count + self.rx_rejected["not_signed"]   # the pre-filter's drops count too
+            if self.signing_gate is not None and (sg.badsig_count or unsigned):
+                hint = (f" ({sg.badsig_count} wrongly signed / {unsigned} unsigned or rejected messages received: "
                         f"does the autopilot have the same signing key?)")
             raise TimeoutError(f"autopilot {self.target_system} did not answer within {self.timeout_s} s{hint}")
         if not set_mode:

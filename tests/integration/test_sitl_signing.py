@@ -219,7 +219,8 @@ def test_companion_with_key_rejects_an_unsigned_autopilot():
                              signing_key=generate_key())
         with pytest.raises(TimeoutError, match="same signing key"):
             link.handshake()
-        assert link.signing_stats()["rejected"] > 0 and link.signing_stats()["goodsig"] == 0
+        assert link.signing_stats()["rejected"] + link.rx_rejected["not_signed"] > 0
+        assert link.signing_stats()["goodsig"] == 0
     finally:
         if link is not None:
             link.close()
