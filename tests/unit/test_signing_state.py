@@ -68,29 +68,36 @@ def test_maybe_save_is_rate_limited(tmp_path):
     assert sf.saves == 0 and not sf.path.exists()
     sf.every_s = 0.0
     sf.maybe_save(gate)
-    assert sf.flush(10.0)
     assert sf.saves == 1 and sf.load().timestamp == T0
 
 
-def test_maybe_save_writes_in_the_background_and_exit_save_is_last(tmp_path, monkeypatch):
-    """The loop thread only queues a snapshot; the fsync runs on the writer thread; the exit save
-    writes the newest state after any queued one (never an older snapshot over it)."""
-    import threading
-
+def test_running_saves_skip_fsync_exit_save_fsyncs_and_is_last(tmp_path, monkeypatch):
+    """A running save is atomic but not fsynced (the loop thread never waits on the disk); the
+    exit save fsyncs and is the last write (a later maybe_save writes nothing)."""
     gate = SignatureGate(generate_key(), T0)
     sf = SigningStateFile(tmp_path / "s.state", every_s=0.0)
-    fsync_threads = []
+    fsyncs = []
     real_fsync = os.fsync
-    monkeypatch.setattr(os, "fsync", lambda fd: (fsync_threads.append(threading.current_thread().name),
-                                                 real_fsync(fd))[1])
-    sf.maybe_save(gate)
-    assert sf.flush(10.0) and fsync_threads == ["signing-state"]
+    monkeypatch.setattr(os, "fsync", lambda fd: (fsyncs.append(fd), real_fsync(fd))[1])
     for i in range(50):
         gate.timestamp = T0 + i
         sf.maybe_save(gate)
+    assert sf.saves == 50 and fsyncs == [] and sf.load().timestamp == T0 + 49
     gate.timestamp = T0 + 1000
-    sf.save(gate)                                                    # exit save: synchronous, on this thread
-    assert fsync_threads[-1] == threading.current_thread().name
+    sf.save(gate)                                                    # exit save: file + folder fsynced
+    assert len(fsyncs) == 2
     assert sf.load().timestamp == T0 + 1000 and not list(tmp_path.glob(".*.tmp"))
-    sf.maybe_save(gate)                                              # after the exit save: nothing queued
-    assert sf.load().timestamp == T0 + 1000
+    gate.timestamp = T0 + 2000
+    sf.maybe_save(gate)                                              # after the exit save: nothing written
+    assert sf.load().timestamp == T0 + 1000 and sf.saves == 51
+
+
+def test_running_save_on_a_full_disk_is_counted_not_raised(tmp_path, monkeypatch):
+    gate = SignatureGate(generate_key(), T0)
+    sf = SigningStateFile(tmp_path / "s.state", every_s=0.0)
+
+    def full(fd, data):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(os, "write", full)
+    sf.maybe_save(gate)
+    assert sf.save_errors == 1 and sf.saves == 0 and not list(tmp_path.glob(".*.tmp"))
