@@ -164,6 +164,9 @@ class SignatureGate:
         if len(key) != KEY_LEN_BYTES:
             raise ValueError(f"signing key must be {KEY_LEN_BYTES} bytes, got {len(key)}")
         self.key = key
+        #: SHA-256 state after the key: each check copies it and hashes only the frame (the same
+        #: digest as :func:`frame_signature`, without re-hashing the key; about 2x faster per frame)
+        self._keyed = hashlib.sha256(key)
         self.timestamp = int(timestamp)
         self.stream_timestamps: dict[tuple[int, int, int], int] = {}
         #: after a restart (companion.signing_state): a new stream must be newer than this, ticks
@@ -175,11 +178,12 @@ class SignatureGate:
     def check(self, frame: bytes, src_system: int, src_component: int) -> str:
         if len(frame) < SIGNATURE_BLOCK_LEN_BYTES + 12:
             return "bad"
-        want = frame_signature(self.key, frame[:-SIGNATURE_LEN_BYTES])
-        if not hmac.compare_digest(want, bytes(frame[-SIGNATURE_LEN_BYTES:])):
+        h = self._keyed.copy()
+        h.update(memoryview(frame)[:-SIGNATURE_LEN_BYTES])
+        if not hmac.compare_digest(h.digest()[:SIGNATURE_LEN_BYTES], bytes(frame[-SIGNATURE_LEN_BYTES:])):
             return "bad"
         link_id = frame[-SIGNATURE_BLOCK_LEN_BYTES]
-        ts = int.from_bytes(bytes(frame[-12:-6]), "little")
+        ts = int.from_bytes(frame[-12:-6], "little")
         stream = (int(link_id), int(src_system), int(src_component))
         last = self.stream_timestamps.get(stream)
         if last is not None:

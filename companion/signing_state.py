@@ -35,6 +35,8 @@ SAVE_EVERY_S: float = 1.0
 #: Most streams kept in the file (newest timestamps first).
 MAX_STREAMS: int = 256
 STATE_VERSION: int = 1
+#: In-place running saves: one page, written by a single pwrite at offset 0, bytes.
+SLOT_BYTES: int = 4096
 
 
 @dataclass
@@ -76,15 +78,18 @@ class SigningStateFile:
     """Load / save one gate's signing state at ``path`` (atomic, 0600, rate-limited saves).
 
     :meth:`maybe_save` is called from the autopilot's physics / receive loop. At most every
-    ``every_s`` wall seconds it writes a snapshot synchronously: temp file + rename, **without
-    fsync** (about 0.1 ms; measured below). The rename makes the file atomic and the page cache
-    keeps it through a SIGKILL of this process, which is the failure the state guards against (an
-    autopilot restart). Only an OS crash or a power cut can lose those running saves; the exit save
-    (:meth:`save`) fsyncs the file and its folder.
+    ``every_s`` wall seconds it writes a snapshot synchronously, in place: the JSON text padded
+    with spaces to one :data:`SLOT_BYTES` page, written by a single ``pwrite`` at offset 0 of the
+    open state file (no open, rename or fsync per save). A one-page write completes or does not
+    happen when the process is killed, and the page cache keeps it through a SIGKILL, the failure
+    the state guards against (an autopilot restart). The first running save, and any snapshot
+    longer than a page, go through the atomic path instead (temp file + rename). Only an OS crash or
+    a power cut can lose running saves; the exit save (:meth:`save`) is atomic and fsyncs the file
+    and its folder.
 
-    Measured (issue 13, signing overhead): the previous design, a background writer thread with an
-    fsync per save, cost 4-5 % of each SITL's py-spy samples (the fsync, plus the GIL hand-off to
-    the woken thread) and was most of the autopilots' +8 % CPU with signing on.
+    Measured (issue 13, signing overhead; ext4, load about 19): temp + rename per save 814 us
+    median wall (p99 16 ms, 229 us CPU); the in-place page 4 us (p99 43 us, 5 us CPU). Session 7's
+    background writer with an fsync per save was 4-5 % of each SITL's py-spy samples.
     """
 
     def __init__(self, path: Path | str, every_s: float = SAVE_EVERY_S) -> None:
@@ -96,6 +101,8 @@ class SigningStateFile:
         #: running saves that failed (OSError: e.g. a full disk; the exit save retries)
         self.save_errors = 0
         self._closed = False
+        #: the open state file for in-place running saves (None until the first running save)
+        self._fd: int | None = None
 
     def load(self) -> StoredSigning:
         if not self.path.is_file():
@@ -137,19 +144,37 @@ class SigningStateFile:
         if gate is None:
             return
         self._closed = True
+        self._close_fd()
         self._write(encode_state(gate), durable=True)
         self._last_save = time.monotonic()
 
     def maybe_save(self, gate: SignatureGate | None) -> None:
-        """If the last save is more than ``every_s`` wall seconds old, write a snapshot now
-        (atomic, not fsynced); an OSError is counted in :attr:`save_errors`, never raised."""
+        """If the last save is more than ``every_s`` wall seconds old, write a snapshot now (in
+        place, one page; not fsynced); an OSError is counted in :attr:`save_errors`, never raised."""
         if gate is None or self._closed or time.monotonic() - self._last_save < self.every_s:
             return
         self._last_save = time.monotonic()
+        data = encode_state(gate).encode("utf-8")
         try:
-            self._write(encode_state(gate), durable=False)
+            if self._fd is not None and len(data) <= SLOT_BYTES:
+                os.pwrite(self._fd, data.ljust(SLOT_BYTES, b" "), 0)
+                self.saves += 1
+                return
+            self._close_fd()
+            # atomic path: a file of exactly one page (or the longer text), then keep it open
+            self._write(data.ljust(SLOT_BYTES, b" ").decode("utf-8"), durable=False)
+            if len(data) <= SLOT_BYTES:
+                self._fd = os.open(self.path, os.O_WRONLY)
         except OSError:   # a full disk must not stop the physics; the exit save retries
             self.save_errors += 1
+
+    def _close_fd(self) -> None:
+        if self._fd is not None:
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+            self._fd = None
 
 
 def _fsync_dir(folder: Path) -> None:

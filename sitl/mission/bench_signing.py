@@ -142,7 +142,8 @@ def fly_pair_concurrent(i: int, out: Path, *, scenario: str, duration_s: float |
     sum of its mission processes' own ``cpu_s`` records (:func:`process_cpu_s`: companions,
     autopilots, world, MUAV; the launcher and its router are not in it)."""
     procs, t_out = {}, {}
-    for mode in ("on", "off"):
+    first = ("on", "off") if i % 2 == 0 else ("off", "on")   # the start order alternates (an order effect
+    for mode in first:                                       # shows as two groups of ratios)
         d = out / f"pair{i}-{mode}"
         cmd = [sys.executable, "-m", "sitl.cli", "mission", "run",
                *_mission_argv(scenario, d, mode, duration_s=duration_s, seed=seed, uavs=uavs)]
@@ -155,7 +156,7 @@ def fly_pair_concurrent(i: int, out: Path, *, scenario: str, duration_s: float |
             p.kill()
             _, err = p.communicate()
         t_out[mode] = (err or b"").decode(errors="replace")[-500:]
-    row: dict = {"pair": i, "order": "concurrent"}
+    row: dict = {"pair": i, "order": f"concurrent, {first[0]} started first"}
     for mode in ("on", "off"):
         d = out / f"pair{i}-{mode}"
         try:
@@ -291,7 +292,7 @@ ratio of the flying wall times (`fly_wall_s`, first TICK to last DONE; RTF = dur
 autopilot, companion, the world and the MUAV; `getrusage` of the process and its reaped children),
 start-up and shutdown included. The machine is shared (other sessions on 2 cores): the load column is
 `os.getloadavg()` after each run; wall time includes waiting for a core, CPU time does not.
-With `--concurrent` (order "concurrent") the two missions of a pair fly AT THE SAME TIME, so whatever
+With `--concurrent` (order "concurrent, X started first"; the start order alternates) the two missions of a pair fly AT THE SAME TIME, so whatever
 else loads the machine loads both arms alike (interleaved pairs see different load, and the first run
 of a pair measured about 5 % dearer in every process, signing or not); "CPU s" is then the sum of the
 mission processes' own records (companions, autopilots, world, MUAV; not the launcher and its router).

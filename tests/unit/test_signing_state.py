@@ -101,3 +101,25 @@ def test_running_save_on_a_full_disk_is_counted_not_raised(tmp_path, monkeypatch
     monkeypatch.setattr(os, "write", full)
     sf.maybe_save(gate)
     assert sf.save_errors == 1 and sf.saves == 0 and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_running_saves_rewrite_one_page_in_place_and_long_states_go_atomic(tmp_path):
+    """After the first (atomic) running save the file is one SLOT_BYTES page rewritten in place (same
+    inode, loadable after every save); a state longer than a page takes the temp + rename path."""
+    from companion.signing_state import SLOT_BYTES
+
+    gate = SignatureGate(generate_key(), T0)
+    gate.stream_timestamps[(1, 255, 190)] = T0
+    sf = SigningStateFile(tmp_path / "s.state", every_s=0.0)
+    sf.maybe_save(gate)
+    ino = os.stat(sf.path).st_ino
+    for i in range(1, 20):
+        gate.timestamp = gate.stream_timestamps[(1, 255, 190)] = T0 + i
+        sf.maybe_save(gate)
+        assert sf.load().timestamp == T0 + i and sf.load().streams[(1, 255, 190)] == T0 + i
+    assert os.stat(sf.path).st_ino == ino and os.path.getsize(sf.path) == SLOT_BYTES
+    for k in range(300):                                             # ~300 streams: > one page
+        gate.stream_timestamps[(k % 256, 1 + k // 256, 190)] = T0 + 10**6 + k
+    sf.maybe_save(gate)
+    assert os.path.getsize(sf.path) > SLOT_BYTES and os.stat(sf.path).st_ino != ino
+    assert sf.load().timestamp == T0 + 19 and len(sf.load().streams) == 256    # MAX_STREAMS kept
