@@ -57,7 +57,9 @@ def warm_bytecode(tree: Path) -> None:
 
 def start_mission(tree: Path, mission_args: list[str], out: Path, log_file: Path) -> tuple[subprocess.Popen, Path]:
     """Start ``launcher.run(mission_args + --out out/run --overwrite)`` of ``tree``; returns the
-    process and the file its summary (JSON) will be written to."""
+    process and the file its summary (JSON) will be written to. ``out`` is resolved here: the
+    process runs in ``tree``, so a relative path would land inside the other tree."""
+    out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     warm_bytecode(tree)
     summary_file = out / "launcher_summary.json"
