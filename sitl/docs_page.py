@@ -53,7 +53,29 @@ def command_line(program: str, argv: Sequence[str] | None) -> str:
     args = list(argv) if argv is not None else sys.argv[1:]
     if DOCS_FLAG not in args:
         args.append(DOCS_FLAG)
-    return " ".join([program] + [shlex.quote(a) for a in args])
+    words = [shlex.quote(a) for a in args]
+    for i, a in enumerate(args[:-1]):
+        if a == BASELINE_FLAG:           # a machine path: the page names the checkout's commit instead
+            words[i + 1] = describe_tree(args[i + 1])
+    return " ".join([program] + words)
+
+
+#: The flag whose value is another checkout (bench_mission, profile_mission): shown as its commit.
+BASELINE_FLAG = "--baseline"
+
+
+def describe_tree(path: str | Path) -> str:
+    """``<checkout of COMMIT>`` for a git checkout (its HEAD, 7 digits), ``<another checkout>`` when
+    git cannot say: a page names what was measured, not a path on the machine that measured it."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "-C", str(path), "rev-parse", "--short=7", "HEAD"], capture_output=True,
+                             text=True, timeout=10)
+        sha = out.stdout.strip() if out.returncode == 0 else ""
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return f"<checkout of {sha}>" if sha else "<another checkout>"
 
 
 def measured_on_here(now_s: float | None = None) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from sitl.docs_page import (DOCS_BENCH_DIR, REGENERATE_PREFIX, add_docs_flag, bench_page_path, command_line,
+from sitl.docs_page import (REPO_ROOT, DOCS_BENCH_DIR, REGENERATE_PREFIX, add_docs_flag, bench_page_path, command_line,
                             measured_on_here, render_bench_page, write_bench_page)
 
 REPO = Path(__file__).resolve().parents[2]
@@ -124,6 +124,10 @@ def test_command_line_and_measured_on():
     assert command_line("scripts/skyweave bench-sensing", ["--trials", "100"]) == \
         "scripts/skyweave bench-sensing --trials 100 --docs"
     assert command_line("p", ["--docs", "--out", "a b"]) == "p --docs --out 'a b'"
+    # a --baseline checkout is named by its commit, never by a machine path
+    here = command_line("p", ["--baseline", str(REPO_ROOT), "--uavs", "5"])
+    assert here.startswith("p --baseline <checkout of ") and str(REPO_ROOT) not in here and here.endswith("--uavs 5 --docs")
+    assert command_line("p", ["--baseline", "/nonexistent/tree"]) == "p --baseline <another checkout> --docs"
     s = measured_on_here(0.0)
     assert s.startswith("1970-01-01 00:00 UTC; cpu count ") and "load average (uptime) " in s
     with pytest.raises(ValueError, match="name"):
