@@ -210,9 +210,13 @@ def claim(rows: list[dict], tol: float = 0.05) -> str:
     else:
         where = ("straddles the bound" if wlo < 1 + tol < whi or wlo < 1 - tol < whi else
                  "lies outside it" if whi < 1 - tol or wlo > 1 + tol else "is wider")
+        concurrent = all(str(r.get("order", "")).startswith("concurrent") for r in ok)
+        why = ("both arms of a pair flew at the same time on the same cores, so this is the signing's cost, "
+               "not a difference in load" if concurrent else
+               "wall time on this shared machine carries the load of the other sessions (load column), which "
+               "differs between the two runs of a pair")
         parts.append(f"Wall time: the median ratio's CI {wlo:.3f}-{whi:.3f} is not inside "
-                     f"{1 - tol:.2f}-{1 + tol:.2f} ({where}); wall time on this shared machine carries the load of "
-                     "the other sessions (load column), which differs between the two runs of a pair.")
+                     f"{1 - tol:.2f}-{1 + tol:.2f} ({where}); {why}.")
         if cpu and inside(clo, chi) and where == "lies outside it":
             parts.append(f"CPU time (the cost of signing, insensitive to waiting for a core): median CI "
                          f"{clo:.3f}-{chi:.3f}, within {tol:.0%}; the wall difference is more than the CPU explains "
