@@ -31,7 +31,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
+from sitl.docs_page import add_docs_flag, bench_page_path, command_line, describe_tree, write_bench_page
 from sitl.mission.flamegraph import flame_svg, parse_collapsed, top_self
 from sitl.mission.tree_run import start_mission, wait_mission
 from sitl.physics_bench import raw_step_cpu_rate
@@ -224,7 +224,7 @@ def render(p: dict, raw_steps_per_s: float, label: str) -> str:
     raw_cpu = n * 120.0 / raw_steps_per_s if raw_steps_per_s else float("nan")
     fl = p["flight_cpu_s"] / p["sim_s"]
     lines = [f"### {label}", "",
-             f"{p['tree']}: {n} UAVs, {p['sim_s']:.0f} s simulated, status {p['status']}; start-up "
+             f"{describe_tree(p['tree'])}: {n} UAVs, {p['sim_s']:.0f} s simulated, status {p['status']}; start-up "
              f"{p['startup_s']:.1f} s, flying {p['fly_wall_s']:.1f} s wall (under py-spy at {p['rate_hz']} Hz); "
              f"total CPU {p['total_cpu_s']:.1f} s, of which flight {p['flight_cpu_s']:.1f} s = {fl:.3f} CPU-s per "
              f"simulated s = {fl / raw_cpu:.1f}x raw JSBSim ({raw_cpu:.4f} CPU-s per simulated s for {n} UAVs)", "",
@@ -253,9 +253,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tree", type=Path, default=REPO_ROOT, help="source tree whose launcher runs (default: this one)")
     ap.add_argument("--baseline", type=Path, default=None, help="also profile this tree first (before / after)")
     ap.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "profile")
+    ap.add_argument("--report", action="store_true",
+                    help="profile nothing: rewrite the tables (and --docs page) from OUT/profile.json")
     add_docs_flag(ap)
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.report:
+        return _report(args, argv)
     mission = [args.scenario, "--uavs", str(args.uavs), "--duration", str(args.duration), "--model", args.model,
                "--allow-unobservable"]
     raw = raw_step_cpu_rate()
@@ -270,15 +274,44 @@ def main(argv: list[str] | None = None) -> int:
         results[label] = p
         parts.append(render(p, raw, f"{label}: {tree.name}"))
         plots += [args.out / label / "profile" / f"kind-{k['kind']}.svg" for k in p["kinds"]]
-    head = (f"raw JSBSim: {raw:,.0f} steps per CPU-s; load average {os.getloadavg()[0]:.1f} at the end; "
-            f"CPU-s = user + system of the process (all threads); samples = py-spy's non-idle Python samples")
-    table = head + "\n\n" + "\n\n".join(parts)
+    load = os.getloadavg()[0]
+    table = _table(raw, load, parts)
     print(table)
     (args.out / "profile.md").write_text(table + "\n")
-    (args.out / "profile.json").write_text(json.dumps({"raw_steps_per_s": raw, "runs": results}, indent=1))
+    (args.out / "profile.json").write_text(json.dumps({"raw_steps_per_s": raw, "load_at_end": load,
+                                                       "runs": results}, indent=1))
+    _write_docs(args, argv, [label for label, _ in runs], plots, table)
+    return 0
+
+
+def _table(raw: float, load: float, parts: list[str]) -> str:
+    head = (f"raw JSBSim: {raw:,.0f} steps per CPU-s; load average {load:.1f} at the end; "
+            f"CPU-s = user + system of the process (all threads); samples = py-spy's non-idle Python samples")
+    return head + "\n\n" + "\n\n".join(parts)
+
+
+def _report(args, argv) -> int:
+    """``--report``: the tables (and the page) again from ``OUT/profile.json``, nothing profiled."""
+    try:
+        d = json.loads((args.out / "profile.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"error: --report: no readable {args.out / 'profile.json'} ({exc})") from None
+    runs, parts, plots = d["runs"], [], []
+    for label, p in runs.items():
+        parts.append(render(p, d["raw_steps_per_s"], f"{label}: {Path(p['tree']).name}"))
+        plots += [args.out / label / "profile" / f"kind-{k['kind']}.svg" for k in p["kinds"]]
+    table = _table(d["raw_steps_per_s"], d.get("load_at_end", float("nan")), parts)
+    print(table)
+    (args.out / "profile.md").write_text(table + "\n")
+    _write_docs(args, [a for a in (sys.argv[1:] if argv is None else argv) if a != "--report"], list(runs), plots,
+                table)
+    return 0
+
+
+def _write_docs(args, argv, labels: list[str], plots: list[Path], table: str) -> None:
     if args.docs:
         flat = []
-        for label, _ in runs:       # docs: one flame graph per kind, named by run
+        for label in labels:        # docs: one flame graph per kind, named by run
             for src in [pl for pl in plots if pl.parent.parent.name == label]:
                 dst = args.out / "docs_plots" / f"{label}-{src.stem.removeprefix('kind-')}.svg"
                 dst.parent.mkdir(exist_ok=True)
@@ -286,4 +319,3 @@ def main(argv: list[str] | None = None) -> int:
                 flat.append(dst)
         write_bench_page(bench_page_path("profile"), "Per-process CPU profile of one lockstep mission",
                          command_line(".venv/bin/python scripts/profile_mission.py", argv), table, plots=flat)
-    return 0
