@@ -126,7 +126,9 @@ def test_command_line_and_measured_on():
     assert command_line("p", ["--docs", "--out", "a b"]) == "p --docs --out 'a b'"
     # a --baseline checkout is named by its commit, never by a machine path
     here = command_line("p", ["--baseline", str(REPO_ROOT), "--uavs", "5"])
-    assert here.startswith("p --baseline <checkout of ") and str(REPO_ROOT) not in here and here.endswith("--uavs 5 --docs")
+    named = (REPO_ROOT / ".git").exists()       # a clone names its commit; an unpacked tarball cannot
+    assert here.startswith("p --baseline <checkout of " if named else "p --baseline <another checkout>")
+    assert str(REPO_ROOT) not in here and here.endswith("--uavs 5 --docs")
     assert command_line("p", ["--baseline", "/nonexistent/tree"]) == "p --baseline <another checkout> --docs"
     s = measured_on_here(0.0)
     assert s.startswith("1970-01-01 00:00 UTC; cpu count ") and "load average (uptime) " in s
