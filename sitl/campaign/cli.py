@@ -144,23 +144,30 @@ def _raise_interrupt(signum, frame):
 def run(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level)
-    c = subset(load_spec(args.spec, duration_s=args.duration), args.points, args.seeds)
+    full = load_spec(args.spec, duration_s=args.duration)
+    sub = subset(full, args.points, args.seeds)
     require_pyarrow()
     if args.ray is not None and not execute.ray_available():
         raise UsageError("--ray", "ray is not installed: pip install 'skyweave[cluster]'")
-    out = (args.out or REPO_ROOT / "out" / "campaign" / c.name).resolve()
-    jobs = prepare_folder(c, out, args.spec.read_text(), args.nice)
+    out = (args.out or REPO_ROOT / "out" / "campaign" / full.name).resolve()
+    # campaign.json and both tables always describe the WHOLE campaign (every finished mission, any
+    # --points / --seeds subset's or earlier runs'); the subset only restricts what runs now
+    c = full
+    all_jobs = prepare_folder(c, out, args.spec.read_text(), args.nice)
+    wanted = {r.run_id for r in sub.runs}
+    jobs = [j for j in all_jobs if j.run.run_id in wanted]
     rows: dict[str, dict] = {}
     todo = []
-    for j in jobs:
+    for j in all_jobs:
         row = read_row(out, j.run, c)
-        if row is not None and not (args.retry_failed and row["status"].startswith("failed")):
+        retry = j.run.run_id in wanted and row is not None and args.retry_failed and row["status"].startswith("failed")
+        if row is not None and not retry:
             rows[j.run.run_id] = row
-        else:
+        elif j.run.run_id in wanted:
             todo.append(j)
-    skipped = len(rows)
+    skipped = len(jobs) - len(todo)
     log.info("campaign %s: %d points x %d seeds = %d missions; %d complete (skipped), %d to run, %s", c.name,
-             len(c.points), len(c.seeds), len(jobs), skipped, len(todo),
+             len(sub.points), len(sub.seeds), len(jobs), skipped, len(todo),
              f"ray {args.ray}" if args.ray else f"{args.jobs} at a time")
     if args.dry_run:
         for j in todo:
@@ -200,14 +207,14 @@ def run(argv: list[str] | None = None) -> int:
     sys.stdout.write(table + "\n")
     n_failed = sum(str(r["status"]).startswith("failed") for r in rows.values())
     log.info("campaign %s: %d/%d missions in the table (%d skipped as complete, %d failed), %.1f s wall; %s",
-             c.name, len(rows), len(jobs), skipped, n_failed, wall, out)
+             c.name, len(rows), len(all_jobs), skipped, n_failed, wall, out)
     if args.docs and not interrupted and aggs:
         m = c.mission
         span = missions_span_s(out, c)
         notes = (f"Campaign `{c.name}` ({c.design}; spec `{args.spec}`): {len(c.points)} points x {len(c.seeds)} "
-                 f"seeds = {len(jobs)} lockstep missions of the `{c.scenario}` scenario "
+                 f"seeds = {len(all_jobs)} lockstep missions of the `{c.scenario}` scenario "
                  f"(model {m.model}, duration {m.duration_s or 'the scenario'} s); {len(rows)} of them in the table"
-                 f"{' (the others not run yet: the same command resumes)' if len(rows) < len(jobs) else ''}. "
+                 f"{' (the others not run yet: the same command resumes)' if len(rows) < len(all_jobs) else ''}. "
                  f"Wall time from the first mission's start to the last one's end: {span:.0f} s "
                  f"({'ray ' + args.ray if args.ray else f'--jobs {args.jobs}'}); mean per mission "
                  f"{sum(r['wall_s'] for r in rows.values()) / len(rows):.0f} s; "

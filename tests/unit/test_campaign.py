@@ -302,6 +302,25 @@ def test_report_rewrites_tables_and_plots_from_run_folders_without_running(tmp_p
     assert "P(collision)" in capsys.readouterr().out
 
 
+def test_a_points_subset_keeps_the_whole_campaigns_tables(tmp_path):
+    """``--points`` / ``--seeds`` restrict what runs, not what the tables hold: every finished mission
+    of the campaign stays in missions.parquet (session 8: `--points 5,6,7,8` rewrote the faults
+    campaign's table with 20 of its 45 finished missions)."""
+    f = tmp_path / "s.toml"
+    f.write_text('[campaign]\nname = "t"\nscenario = "fixedwing"\ndesign = "sweeps"\nseeds = 2\n'
+                 '[mission]\nmodel = "kinematic"\nuavs = 2\nduration_s = 4.0\n'
+                 '[[param]]\npath = "links.zenoh.all.loss_prob"\nvalues = [0.0, 0.3]\nbaseline = 0.0\n')
+    out = tmp_path / "c"
+    assert cli.main(["campaign", str(f), "--out", str(out), "--points", "1", "--seeds", "1", "--dry-run"]) == 0
+    assert len(json.loads((out / "campaign.json").read_text())["runs"]) == 4      # the whole campaign
+    c = parse_spec(tomllib.loads(f.read_text()))
+    for r in c.runs:
+        _fake_run(R.run_dir(out, r), status="ok")
+    assert cli.main(["campaign", str(f), "--out", str(out), "--points", "1", "--report", "--quiet"]) == 0
+    assert sorted(m["run_id"] for m in read_parquet(out / "missions.parquet")) == sorted(r.run_id for r in c.runs)
+    assert [p["missions"] for p in read_parquet(out / "points.parquet")] == [2, 2]
+
+
 def test_subset_keeps_point_ids_and_rejects_bad_indices():
     c = parse_spec(spec(seeds=3))
     s = subset(c, "4,1", 2)
