@@ -51,7 +51,8 @@ class DiskFull(OSError):
         self.path = Path(path)
 
 
-def _fsync_dir(d: Path) -> None:
+def fsync_dir(d: Path) -> None:
+    """fsync a folder so a rename inside it is durable (best effort: not every OS allows it)."""
     try:
         fd = os.open(d, os.O_RDONLY)
     except OSError:
@@ -86,7 +87,7 @@ def atomic_write(path: str | Path, write, *, fsync: bool = True) -> Path:
         _unlink(tmp)
         raise
     if fsync:
-        _fsync_dir(p.parent)
+        fsync_dir(p.parent)
     return p
 
 

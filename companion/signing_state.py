@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from companion.recorder import fsync_dir
 from companion.signing import KEY_FILE_MODE, SignatureGate
 
 #: Most wall seconds between two saves while running (plus one at exit), s.
@@ -136,7 +137,7 @@ class SigningStateFile:
             tmp.unlink(missing_ok=True)
             raise
         if durable:
-            _fsync_dir(self.path.parent)
+            fsync_dir(self.path.parent)
         self.saves += 1
 
     def save(self, gate: SignatureGate | None) -> None:
@@ -175,17 +176,3 @@ class SigningStateFile:
             except OSError:
                 pass
             self._fd = None
-
-
-def _fsync_dir(folder: Path) -> None:
-    """fsync a folder so a rename inside it is durable (best effort: not every OS allows it)."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
