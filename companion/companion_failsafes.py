@@ -28,6 +28,7 @@ from companion.failsafe import (
     propagate_targets,
     retarget_to_leader,
 )
+from companion.guidance.air_leader import air_leader_hold
 
 #: our HEARTBEAT.system_status by authority state (what a GCS shows for the companion)
 HB_STATUS: dict[AuthorityState, int] = {
@@ -148,16 +149,35 @@ class CompanionFailsafes:
         for slot in (0, 1):
             m = self._vft[slot]
             tau = t - m.cycle * dt
-            if tau > 1e-9 and fs.vft_hold_reference == "planned":
-                tt = m.targets.time_s + tau
-                path = self._planned_leader_path()
-                m = replace(m, targets=retarget_to_leader(m.targets, tt, path.position(tt), path.velocity(tt),
+            planned = self._planned_leader_state(m.targets, m.targets.time_s + tau) \
+                if tau > 1e-9 and fs.vft_hold_reference == "planned" else None
+            if planned is not None:
+                m = replace(m, targets=retarget_to_leader(m.targets, m.targets.time_s + tau, *planned,
                                                           self.scn.orientation))
             elif tau > 1e-9:
                 m = replace(m, targets=propagate_targets(m.targets, m.targets.time_s + tau, self._turn_rate,
                                                          self.scn.orientation))
             out[slot] = m
         return out
+
+    def _planned_leader_state(self, held, time_s: float):
+        """The virtual leader's ``(position [3] m, velocity [3] m/s)`` ENU at ``time_s`` for the planned
+        hold of the VFTs ``held``. Ground path: the scenario's precomputed path. Air-mass leader
+        (``[leader] speed_reference = "air"``, issue 15): the leader state the MUAV last sent with
+        ``held`` carried on in the air mass (:func:`companion.guidance.air_leader.air_leader_hold`)
+        with this companion's own air-data wind estimate (its actuator's; no world truth). None (the
+        caller propagates the last motion instead) where ``held`` is off the leader's 0.1 s grid."""
+        leader = self.scn.leader
+        if leader.speed_reference == "air":
+            act = getattr(self, "actuator", None)
+            wind = act.wind_enu_mps if act is not None else (0.0, 0.0, 0.0)
+            try:
+                return air_leader_hold(leader, held.time_s, held.leader_position_enu_m,
+                                       held.leader_velocity_enu_mps, time_s, wind)
+            except ValueError:
+                return None
+        path = self._planned_leader_path()
+        return path.position(time_s), path.velocity(time_s)
 
     def _planned_leader_path(self):
         """The scenario's virtual-leader path (``failsafe.vft_hold_reference = "planned"``), built once."""

@@ -38,7 +38,7 @@ import numpy as np
 from companion import events as ev
 from companion.failsafe import propagate_state
 from companion.fusion import formation_crlb as fc
-from companion.guidance.air_leader import AirLeaderPath, leader_path_for
+from companion.guidance.air_leader import advance_leader, leader_path_for
 from companion.guidance.wind import FormationWind
 from companion.lifecycle import hard_exit, run_guarded
 from companion.mesh import bounds, codec
@@ -176,10 +176,9 @@ class Muav(LabelFreeMuav, MeshProcess):
     # ------------------------------------------------------------------ the cycle (pure calls)
     def step(self, k: int, t: float, states: dict, reports: dict) -> None:
         scn = self.scn
-        if isinstance(self.leader_path, AirLeaderPath):     # issue 15: the leader in the air mass
-            w = self.formation_wind.update_states(t, ((m.velocity_enu_mps, m.airspeed_mps, m.yaw_rad)
-                                                      for _, m in sorted(states.items())))
-            self.leader_path.advance(t, w)
+        # issue 15: the leader in the air mass (a no-op on a ground path)
+        advance_leader(self.leader_path, self.formation_wind, t,
+                       ((m.velocity_enu_mps, m.airspeed_mps, m.yaw_rad) for _, m in sorted(states.items())))
         # issue 12: a UAV whose companion gave up authority (released) is out of the
         # formation like a lost one: its VFT is reallocated over the others
         out, changes = formation_changes(t, states, self._out_of_formation)

@@ -59,6 +59,10 @@ class World(MeshProcess):
                                         [o.appear_s for o in obs], [o.disappear_s for o in obs])
         self.rows: dict[str, list] = {k: [] for k in ("time_s", "uav_pos_enu_m", "uav_vel_enu_mps",
                                                        "obstacle_pos_enu_m", "obstacle_dist_m", "echo_count")}
+        # issue 15: the air data of the STATEs, the air-mass leader's input (the replay's, sitl.mission.replay)
+        self.air_rows = self.scn.leader.speed_reference == "air"
+        if self.air_rows:
+            self.rows.update(uav_airspeed_mps=[], uav_yaw_rad=[])
         self.min_obstacle_m = np.full((len(self.scn.obstacles), len(ids)), np.inf)
         self.min_inter_uav_m = np.inf
         self.collision = False
@@ -153,6 +157,12 @@ class World(MeshProcess):
         for name, v in (("time_s", t), ("uav_pos_enu_m", pos), ("uav_vel_enu_mps", vel),
                         ("obstacle_pos_enu_m", opos), ("obstacle_dist_m", dist), ("echo_count", n_echo)):
             self.rows[name].append(v)
+        if self.air_rows:
+            air = np.full((2, P), np.nan)
+            for u, s in states.items():
+                air[:, self.col[u]] = (np.nan if s.airspeed_mps is None else s.airspeed_mps, s.yaw_rad)
+            self.rows["uav_airspeed_mps"].append(air[0])
+            self.rows["uav_yaw_rad"].append(air[1])
 
     def save(self) -> None:
         summary = {"collision": self.collision, "events": self.events,

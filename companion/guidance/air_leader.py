@@ -178,6 +178,49 @@ class AirLeaderPath:
                           vel_enu_mps=np.array(self._vel))
 
 
+def advance_leader(path, formation_wind, t_s: float, air_states) -> None:
+    """The one per-cycle call that moves the air-mass leader (the MUAV process, the in-process runner
+    and the replay all call it): ``formation_wind.update_states(t_s, air_states)``
+    (:class:`companion.guidance.wind.FormationWind`; ``air_states`` an iterable of
+    ``(v_ground_enu_mps [3], airspeed_mps, yaw_ned_rad)``, one per UAV of the cycle's STATEs) and
+    :meth:`AirLeaderPath.advance` to ``t_s`` with that estimate. A ground path (not an
+    :class:`AirLeaderPath`) is left alone and the estimate is not updated."""
+    if isinstance(path, AirLeaderPath):
+        path.advance(t_s, formation_wind.update_states(t_s, air_states))
+
+
+def air_leader_hold(spec, time_s: float, leader_pos_enu_m, leader_vel_enu_mps, until_s: float, wind_enu_mps,
+                    dt_s: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """The air-mass leader carried from a KNOWN state to ``until_s`` (a companion's
+    ``failsafe.vft_hold_reference = "planned"`` hold in a ``speed_reference = "air"`` mission).
+
+    The state is the last one the MUAV sent (a VFTS message's ``leader_position_enu_m`` [3] m and
+    ``leader_velocity_enu_mps`` [3] m/s, ENU, at ``time_s``, a point of the ``dt_s`` grid within 1e-6 s,
+    else ValueError): grid index ``round(time_s / dt_s)``, the ground track ``atan2(v_n, v_e)``; then
+    :func:`air_leader_step` in the constant wind ``wind_enu_mps`` (the holder's own air-data estimate,
+    never the world's) and :class:`AirLeaderPath`'s linear interpolation. Returns ``(position [3] m,
+    velocity [3] m/s)`` at ``until_s >= time_s``. Anchored on the MUAV's own state at the same grid
+    point with the MUAV's wind, it gives the MUAV's numbers (tested)."""
+    k0 = int(round(time_s / dt_s))
+    if abs(k0 * dt_s - time_s) > 1e-6 or until_s < time_s - 1e-9:
+        raise ValueError(f"air_leader_hold: time_s={time_s} must lie on the {dt_s} s grid and <= until_s={until_s}")
+    p0 = np.asarray(leader_pos_enu_m, dtype=np.float64).reshape(3)
+    v0 = np.asarray(leader_vel_enu_mps, dtype=np.float64).reshape(3)
+    w = np.asarray(wind_enu_mps, dtype=np.float64)
+    s = AirLeaderState(k0, (float(p0[0]), float(p0[1]), float(p0[2])), math.atan2(v0[1], v0[0]))
+    f = until_s / dt_s
+    i = max(int(np.floor(f + 1e-9)), k0)
+    a = f - i
+    while s.k < i:
+        s = air_leader_step(spec, s, dt_s, w)
+    p_i = np.array(s.pos_enu_m) if s.k > k0 else p0
+    v_i = air_leader_velocity(spec, s, dt_s, w) if s.k > k0 else v0
+    if a <= 1e-9:
+        return p_i, v_i
+    s1 = air_leader_step(spec, s, dt_s, w)
+    return (1 - a) * p_i + a * np.array(s1.pos_enu_m), (1 - a) * v_i + a * air_leader_velocity(spec, s1, dt_s, w)
+
+
 def leader_path_for(spec, duration_s: float, dt_s: float = 0.1):
     """The leader path object of ``spec``: the precomputed ground path (``speed_reference = "ground"``)
     or an :class:`AirLeaderPath` to :meth:`~AirLeaderPath.advance` each cycle (``"air"``)."""
@@ -186,5 +229,6 @@ def leader_path_for(spec, duration_s: float, dt_s: float = 0.1):
     return spec.path(duration_s, dt_s)
 
 
-__all__ = ["AirLeaderPath", "AirLeaderState", "air_leader_step", "air_leader_velocity", "leader_path_for",
+__all__ = ["AirLeaderPath", "AirLeaderState", "advance_leader", "air_leader_hold", "air_leader_step",
+           "air_leader_velocity", "leader_path_for",
            "wind_triangle_ground_speed_mps"]

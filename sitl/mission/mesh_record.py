@@ -112,6 +112,9 @@ def merge(run_dir: Path, scn, info: dict) -> MissionRun:
                                 "obstacle_names": np.asarray([o.name for o in scn.obstacles])}
     for k in ("uav_pos_enu_m", "uav_vel_enu_mps", "obstacle_pos_enu_m", "obstacle_dist_m"):
         a[k] = world.get(k, np.zeros((0,)))
+    for k in ("uav_airspeed_mps", "uav_yaw_rad"):     # issue 15: air-mass leader missions only
+        if k in world:
+            a[k] = world[k]
     # the MUAV keeps no row for a cycle in which no STATE reached it (a delayed or lost link):
     # its rows are placed by their time, not by their index
     rows, keep = _rows_at(a["time_s"], muav.get("time_s", np.zeros(0)))

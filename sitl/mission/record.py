@@ -148,6 +148,15 @@ class RecordBuilder:
             a["est_cov_pos_m2"][k, tr.index] = tr.estimate.covariance[:3, :3]
             a["est_fresh"][k, tr.index] = abs(tr.last_fix_s - t) < 1e-9
 
+    def air_data(self, k: int, air) -> None:
+        """Issue 15, air-mass leader only: cycle ``k``'s air data the leader was advanced with
+        (``air``: per UAV ``(v_ground [3], airspeed m/s, NED heading rad)``; the replay's input)."""
+        a, T, P = self.a, self.scn.n_steps, len(self.scn.uavs)
+        if "uav_airspeed_mps" not in a:
+            a["uav_airspeed_mps"], a["uav_yaw_rad"] = np.full((T + 1, P), np.nan), np.full((T + 1, P), np.nan)
+        a["uav_airspeed_mps"][k] = [x[1] for x in air]
+        a["uav_yaw_rad"][k] = [x[2] for x in air]
+
     def cycle(self, k, t, state, truths, sensing, tracks, plan, g, dyn) -> None:
         a = self.a
         self._state(k, t, state, truths, tracks)

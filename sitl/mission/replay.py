@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.guidance.air_leader import AirLeaderPath, advance_leader
+from companion.guidance.wind import FormationWind
 from companion.muav_labelfree import LF_ROWS, LF_SLOTS
 from companion.pipeline.followers import Follower
 from companion.pipeline.plan import nominal_targets
@@ -48,10 +50,17 @@ class ReplayArrays:
 
 
 def replay_states(scn: Scenario, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray, *,
-                  follower: Follower | None = None, leader_path=None) -> list[CycleOutput]:
+                  follower: Follower | None = None, leader_path=None, airspeed_mps: np.ndarray | None = None,
+                  yaw_rad: np.ndarray | None = None) -> list[CycleOutput]:
     """The pipeline's :class:`~sitl.mission.cycle.CycleOutput` of each cycle ``k < T`` on the
     recorded states ``pos_enu_m`` / ``vel_enu_mps`` ``[T, P, 3]`` (ENU m, m/s, scenario UAV order).
-    Every UAV must be present in every cycle (a lost UAV changes the formation: not replayed)."""
+    Every UAV must be present in every cycle (a lost UAV changes the formation: not replayed).
+
+    ``[leader] speed_reference = "air"`` (issue 15): the air-mass leader is advanced each cycle with
+    :func:`companion.guidance.air_leader.advance_leader` (the MUAV's and the runner's call) on the
+    recorded air data ``airspeed_mps`` / ``yaw_rad`` ``[T, P]`` (m/s; NED heading, rad: the record's
+    ``uav_airspeed_mps`` / ``uav_yaw_rad``) with ``vel_enu_mps``; without them it raises (a replay on
+    the calm ground path would not be the mission's)."""
     pos = np.asarray(pos_enu_m, dtype=np.float64)
     vel = np.asarray(vel_enu_mps, dtype=np.float64)
     P = len(scn.uav_ids)
@@ -60,6 +69,16 @@ def replay_states(scn: Scenario, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray,
     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
         raise ValueError("replay_states: a UAV is missing (NaN state) in some cycle; only full formations replay")
     pl = make_pipeline(scn, follower, leader_path)
+    air = None
+    if isinstance(pl.leader_path, AirLeaderPath):
+        if airspeed_mps is None or yaw_rad is None:
+            raise ValueError("replay_states: an air-mass leader (speed_reference = 'air') needs the recorded "
+                             "airspeed_mps and yaw_rad")
+        air = (np.asarray(airspeed_mps, dtype=np.float64), np.asarray(yaw_rad, dtype=np.float64))
+        if any(x.shape[:2] != pos.shape[:2] for x in air):
+            raise ValueError(f"replay_states: airspeed_mps / yaw_rad must be [{pos.shape[0]}, {P}], "
+                             f"got {air[0].shape} / {air[1].shape}")
+    fwind = FormationWind()
     state = MissionState(step=0, time_s=0.0, position_enu_m=pos[0], velocity_enu_mps=vel[0], dyn_state=None,
                          targets=nominal_targets(scn, pl.leader_path, 0.0))
     variances: dict[int, tuple[float, float]] = {}
@@ -69,6 +88,9 @@ def replay_states(scn: Scenario, pos_enu_m: np.ndarray, vel_enu_mps: np.ndarray,
         state = MissionState(step=k, time_s=k * scn.dt_s, position_enu_m=pos[k], velocity_enu_mps=vel[k],
                              dyn_state=None, targets=state.targets, tracks=state.tracks, tracker=state.tracker,
                              range_var_m2=state.range_var_m2, rate_var_m2ps2=state.rate_var_m2ps2)
+        if air is not None:
+            advance_leader(pl.leader_path, fwind, k * scn.dt_s,
+                           [(vel[k, i], air[0][k, i], air[1][k, i]) for i in range(P)])
         out = pipeline_cycle(pl, k, state, plan, variances)
         outs.append(out)
         plan = out.plan

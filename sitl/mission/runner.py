@@ -73,7 +73,7 @@ from companion.pipeline.track_labelfree import TrackerMemory, coast_labelfree, p
 from sitl.mission.labelfree import labelfree_scan_event, record_tracks
 from sitl.mission.record import RecordBuilder
 from sitl.mission.weather_dynamics import NavigationLayer, WindDynamics, air_data
-from companion.guidance.air_leader import AirLeaderPath
+from companion.guidance.air_leader import AirLeaderPath, advance_leader
 from companion.guidance.wind import FormationWind
 from sitl.scene import (  # noqa: F401
     ObstacleTruth,
@@ -183,14 +183,15 @@ def run_mission(scn: Scenario, *, follower: Follower | None = None, leader_path=
     plan = None
     prev_active = np.zeros(len(scn.uavs), dtype=bool)
     nav = NavigationLayer(scn.environment, scn.seed, scn.uav_ids) if scn.environment.has_navigation_error else None
-    air_leader = pl.leader_path if isinstance(pl.leader_path, AirLeaderPath) else None
+    air_leader = isinstance(pl.leader_path, AirLeaderPath)
     fwind = FormationWind()
     for k in steps:
         est = nav.estimate(k * scn.dt_s, state.position_enu_m, state.velocity_enu_mps) if nav is not None else None
-        if air_leader is not None:      # issue 15: the MUAV's call on the cycle's air data
+        if air_leader:      # issue 15: the MUAV's call on the cycle's air data (recorded: the replay's input)
             vg = state.velocity_enu_mps if est is None else est[1]
-            air_leader.advance(k * scn.dt_s, fwind.update_states(k * scn.dt_s, air_data(dynamics, k * scn.dt_s,
-                                                                                     state.velocity_enu_mps, vg)))
+            air = air_data(dynamics, k * scn.dt_s, state.velocity_enu_mps, vg)
+            builder.air_data(k, air)
+            advance_leader(pl.leader_path, fwind, k * scn.dt_s, air)
         out = pipeline_cycle(pl, k, state, plan, variances, nav=est)
         t, plan, g = out.time_s, out.plan, out.guidance
         for e in out.events:

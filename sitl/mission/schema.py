@@ -77,6 +77,9 @@ FIELDS: tuple[Field, ...] = (
     Field("lf_track_obstacle", "[T,S]", "-", "-", "derived", "obstacle credited (within 10 m, optimal), -1 none", False),
     Field("lf_track_friend", "[T,S]", "-", "-", "derived", "1: an uncredited track within 10 m of a UAV", False),
     # runner only
+    # issue 15, [leader] speed_reference = "air" only: the air data the air-mass leader was advanced with
+    Field("uav_airspeed_mps", "[T,P]", "m/s", "-", "runner, world", "STATE true airspeed (VFR_HUD)", False),
+    Field("uav_yaw_rad", "[T,P]", "rad", "NED", "runner, world", "STATE heading (ATTITUDE yaw)", False),
     Field("leader_pos_enu_m", "[T,3]", "m", "ENU", "runner", "virtual leader position", False),
     Field("leader_vel_enu_mps", "[T,3]", "m/s", "ENU", "runner", "virtual leader velocity", False),
     Field("vft_nominal_enu_m", "[T,P,3]", "m", "ENU", "runner", "uniform (nominal) VFTs", False),

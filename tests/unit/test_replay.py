@@ -70,3 +70,34 @@ def test_vfts_ahead_use_the_deadbeat_followers_own_horizon(dynamics, dt_s, expec
     assert follower_lookahead_s(f, scn) == f.lookahead_s == expect_s
     # the per-dynamics default the MUAV used to publish AHEAD with differs for paper at dt 0.5 s
     assert (DEFAULT_LOOKAHEAD_S[dynamics] != expect_s) == (dynamics == "paper" and dt_s != 1.0)
+
+
+def _air_scenario(duration_s=30.0):
+    """fixedwing_wind (the leader in the air mass, 6 m/s wind) without navigation errors (the replay
+    reads the recorded states, which are the truth) and without obstacles, ``duration_s`` s."""
+    import dataclasses
+
+    scn = load_scenario("fixedwing_wind")
+    env = dataclasses.replace(scn.environment, gps_noise_m=0.0, gps_hz=0.0, gps_common_fraction=0.0)
+    return scn.replace(duration_s=duration_s, obstacles=(), environment=env)
+
+
+def test_replay_of_an_air_mass_leader_mission_advances_the_leader_as_the_runner():
+    # issue 15: the replay used to fly the precomputed (calm) ground path in a speed_reference = "air"
+    # mission; with the recorded air data it advances the air-mass leader with the runner's own call
+    scn = _air_scenario()
+    assert scn.leader.speed_reference == "air"
+    rec = run_mission(scn)
+    T = scn.n_steps
+    air = rec["uav_airspeed_mps"][:T], rec["uav_yaw_rad"][:T]
+    assert np.all((air[0] > 15.0) & (air[0] < 40.0))       # m/s, airspeeds (finite)
+    ra = replay_arrays(scn, replay_states(scn, rec["uav_pos_enu_m"][:T], rec["uav_vel_enu_mps"][:T],
+                                          airspeed_mps=air[0], yaw_rad=air[1]))
+    np.testing.assert_array_equal(ra.vft_enu_m, rec["vft_assigned_enu_m"][:T])
+    np.testing.assert_array_equal(ra.v_cmd_enu_mps, rec["v_cmd_enu_mps"])
+    # the calm ground path (what the replay flew before) is metres off by the end: the check can fail
+    ground = replay_arrays(scn, replay_states(scn, rec["uav_pos_enu_m"][:T], rec["uav_vel_enu_mps"][:T],
+                                              leader_path=scn.leader.path(scn.duration_s + 5.0)))
+    assert np.max(np.linalg.norm(ground.vft_enu_m[-1] - ra.vft_enu_m[-1], axis=1)) > 1.0      # m
+    with pytest.raises(ValueError, match="air"):
+        replay_states(scn, rec["uav_pos_enu_m"][:T], rec["uav_vel_enu_mps"][:T])
