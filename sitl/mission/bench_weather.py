@@ -327,6 +327,8 @@ def _main(argv) -> int:
     lines = following_lines(title, follow)
     if {"policy", "deadbeat"} <= set(followers):
         lines += paired_lines(follow)
+    if {"pd", "deadbeat"} <= set(followers):          # session 8: the PD follower flown in JSBSim
+        lines += paired_lines(follow, "pd", "deadbeat")
     note = args.note_file.read_text().strip() if args.note_file is not None else args.note
     if note:
         lines += [note, ""]
