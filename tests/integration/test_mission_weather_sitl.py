@@ -32,3 +32,11 @@ def test_short_jsbsim_mission_in_wind(tmp_path):
     # horizontal estimate - truth: 1 m GPS noise per axis (5 Hz fixes seen at 2 Hz): sample std within 0.5..1.6 m
     sd = d[:, :2].std(axis=0)
     assert np.all((sd > 0.5) & (sd < 1.6)), sd
+    # session 8: the world records the STATEs' air data (the air-mass leader's input, for the replay),
+    # and the merged record carries it
+    air = world["uav_airspeed_mps"]
+    assert air.shape == (len(world["time_s"]), 2) and np.all((air > 15.0) & (air < 40.0)), air.min()
+    yaw = world["uav_yaw_rad"]
+    assert yaw.shape == air.shape and np.all(np.abs(yaw) <= np.pi + 1e-9)
+    merged = np.load(out / "mission.npz")
+    np.testing.assert_array_equal(merged["uav_airspeed_mps"], air)
