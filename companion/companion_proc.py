@@ -119,7 +119,7 @@ class Companion(CompanionFailsafes, CompanionCycle, MeshProcess):
         self.follower = make_follower(scn)
         self.look_s = DEFAULT_LOOKAHEAD_S[scn.follower.dynamics]
         self.sense_every = int(round(scn.sensing.period_s / scn.dt_s))
-        self.actuator = Actuator()
+        self.actuator = Actuator(self.scn.follower.velocity_loop_tau_s)
         run_dir = Path(args.run_dir) if args.run_dir else None
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)

@@ -412,6 +412,10 @@ class FollowerSpec:
     track_frame: bool = True
     track_frame_deg: float = 45.0
     speed_frame_mps: float = 0.0
+    #: the companion's velocity loop time constant (s; :mod:`companion.pipeline.actuate`, the JSBSim
+    #: missions' companions only: the in-process vehicle and the AWPF training keep
+    #: ``companion.awpf.fixedwing.VEL_LOOP_TAU_S`` = 1 s). Issue 15 session 8: ``sitl/gust_probe.py``.
+    velocity_loop_tau_s: float = 1.0
 
 
 #: default mission origin (issue 12): PX4 / ArduPilot SITL's Zurich field, 0 m AMSL (= sitl.autopilot --origin)
@@ -644,6 +648,7 @@ def validate(s: Scenario) -> None:
     _bool("follower.track_frame", fo.track_frame)
     _num("follower.track_frame_deg", fo.track_frame_deg, lo=-360.0, hi=360.0)
     _num("follower.speed_frame_mps", fo.speed_frame_mps, lo=0.0, hi=s.max_speed_mps)
+    _num("follower.velocity_loop_tau_s", fo.velocity_loop_tau_s, lo=0.05, hi=10.0)
     if fo.speed_frame_mps > 0 and fo.dynamics != "paper":
         raise ValueError("follower.speed_frame_mps: only valid with follower.dynamics 'paper' (Galilean frame)")
     if not isinstance(fo.policy_name, str) or not isinstance(fo.actor_file, str):

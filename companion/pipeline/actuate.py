@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from companion import kinetics as K
-from companion.awpf.fixedwing import FixedWingDynamics, velocity_loop_accel
+from companion.awpf.fixedwing import VEL_LOOP_TAU_S, FixedWingDynamics, velocity_loop_accel
 from companion.guidance.wind import WindEstimator
 from companion.setpoint import AccelSetpointTracker, AttitudeSetpoint
 
@@ -33,7 +33,8 @@ def model_velocity(vel_enu_mps) -> np.ndarray:
 class Actuator:
     """Velocity command -> acceleration -> attitude setpoint, for one fixed-wing UAV."""
 
-    def __init__(self) -> None:
+    def __init__(self, vel_loop_tau_s: float = VEL_LOOP_TAU_S) -> None:
+        self.vel_loop_tau_s = float(vel_loop_tau_s)     #: the velocity loop's time constant, s
         self._dyn = FixedWingDynamics()
         self.tracker = AccelSetpointTracker()
         self.wind = WindEstimator()
@@ -48,7 +49,7 @@ class Actuator:
         vel = model_velocity(vel_enu_mps)[None, :]
         self._dyn.x = np.asarray(K.state_from_velocity(pos, vel), dtype=np.float64)
         v_sat, _ = self._dyn.saturate_velocity(np.asarray(v_cmd_enu_mps, dtype=np.float64)[None, :])
-        return velocity_loop_accel(v_sat, vel)[0]
+        return velocity_loop_accel(v_sat, vel, self.vel_loop_tau_s)[0]
 
     def update(self, time_s: float, pos_enu_m, vel_enu_mps, yaw_rad: float,
                v_cmd_enu_mps, airspeed_mps: float | None = None) -> tuple[np.ndarray, AttitudeSetpoint]:
