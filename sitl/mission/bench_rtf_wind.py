@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
-from sitl.mission.bench_signing import bootstrap_median_ci, cpu_times_s, mission_cpu_s, ratio_stats
+from sitl.mission.bench_signing import bootstrap_median_ci, cpu_times_s, mission_cpu_s, process_cpu_s, ratio_stats
 from sitl.mission.launcher import run
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -87,6 +87,20 @@ def table(rows: list[dict]) -> str:
         lines.append(f"| all | - | - | - | - | - | {ratio_stats(rtf)} | - | "
                      f"{ratio_stats(cpu) if len(cpu) >= 2 else '-'} | - |")
     return "\n".join(lines)
+
+
+def process_table(rows: list[dict]) -> str:
+    """Per pair, each process role's own CPU seconds (``bench_signing.process_cpu_s``: companions,
+    autopilots, world + MUAV) wind / calm ("" when no run folder has them)."""
+    lines = ["| pair | companions CPU s wind / calm | ratio | autopilots CPU s wind / calm | ratio | "
+             "world + MUAV CPU s wind / calm | ratio |", "|---:|---|---:|---|---:|---|---:|"]
+    for r in rows:
+        w, c = process_cpu_s(r["wind"]["run_dir"]), process_cpu_s(r["calm"]["run_dir"])
+        if not all(w.values()) or not all(c.values()):
+            continue
+        lines.append(f"| {r['pair']} | " + " | ".join(f"{w[k]:.1f} / {c[k]:.1f} | {w[k] / c[k]:.3f}"
+                                                      for k in ("companions", "sitls", "control")) + " |")
+    return "\n".join(lines) if len(lines) > 2 else ""
 
 
 def claim(rows: list[dict], tol: float = 0.20) -> str:
@@ -152,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     text = table(rows)
     verdict = claim(rows)
     text += "\n\n" + verdict if verdict else ""
+    per = process_table(rows)
+    text += "\n\nPer process (each process's own CPU seconds from its record part):\n\n" + per if per else ""
     print(text)
     if a.docs:
         argv = [x for x in (sys.argv[1:] if argv is None else argv) if x not in ("--from-results", "--resume")]
