@@ -27,8 +27,9 @@ Chain (one vectorised pass over all UAVs per step):
    Fast path (``method="fast"``, default): the map is computed once; a fitted echo
    is cancelled in the map domain by its closed-form template (the map of a rank-1
    echo is the outer product of the rate DFT of ``exp(-j b_c v)`` and the zero-padded
-   IFFT of ``exp(-j a_c r)``: exact, the map is linear); the joint refinement runs per group of
-   sensors (at most ``REFINE_GROUP`` detections, each group to its own convergence); a sensor
+   IFFT of ``exp(-j a_c r)``: exact, the map is linear); the joint refinement runs on all sensors at
+   once, one padded block per sensor, each sensor to its own convergence
+   (:mod:`companion.isac.block_fit`: a batch gives each sensor the fit it gets alone); a sensor
    leaves the loop at its fixed point, the first pass that does not grow its detection count (new
    candidates all rejected: the refit starts from, and returns to, the previous fit, so every later
    pass would repeat it; or a swap, new kept and old dropped, which can cycle around an unresolved
@@ -70,22 +71,19 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
+from companion.isac.block_fit import refine_blocks
 from companion.isac.cfar import CfarConfig, cfar_threshold, local_max_at
 from companion.isac.detection_records import Detection, DetectionBatch
 from companion.isac.detection_reference import detect_reference
 from companion.isac.dmrs import DmrsConfig, doppler_sign
 from companion.isac.estimators import _check_channels, _check_config, _coarse_map, _plan, _single_thread_blas
-from companion.isac.multi_fit import (_alias_plan, _alias_ratio, _echo, _finish, _joint_refine_each, _parabolic,
-                                      _residual, _validated)
+from companion.isac.multi_fit import _alias_plan, _alias_ratio, _echo, _finish, _parabolic, _residual, _validated
 from companion.isac.snr import SnrModel
 
 __all__ = ["DETECT_METHODS", "Detection", "DetectionBatch", "detect"]
 
 #: ``detect(method=...)``: the fast path (default) and the session-5 reference loop.
 DETECT_METHODS: tuple[str, ...] = ("fast", "reference")
-#: Max total detections refined as one joint problem (sensors are independent; the cost of a sweep
-#: grows with the square of it).
-REFINE_GROUP: int = 32
 
 
 def detect(channels, config: DmrsConfig | None = None, cfar: CfarConfig | None = None, *,
@@ -133,25 +131,11 @@ def _residual_maps(full, plan, sen, r, v, g, live) -> np.ndarray:
 
 
 def _refine(z, plan, sen, r, v, g, act, cfar: CfarConfig):
-    """:func:`companion.isac.multi_fit._joint_refine_each` of the detections ``act`` ``[C] bool``, in
-    groups of whole sensors of at most ``REFINE_GROUP`` detections (a sensor with more is one group);
-    updates ``r, v, g`` in place."""
-    idx = np.nonzero(act)[0]
-    if idx.size == 0:
-        return
-    sens, counts = np.unique(sen[idx], return_counts=True)
-    groups, cur, n = [], [], 0
-    for p, c in zip(sens, counts):
-        if cur and n + c > REFINE_GROUP:
-            groups.append(cur)
-            cur, n = [], 0
-        cur.append(p)
-        n += c
-    groups.append(cur)
-    for grp in groups:
-        k = idx[np.isin(sen[idx], grp)]
-        r[k], v[k], g[k] = _joint_refine_each(z, plan, sen[k], r[k], v[k], g[k], cfar.max_sweeps,
-                                              cfar.sweep_tolerance)
+    """Joint refinement (:func:`companion.isac.block_fit.refine_blocks`, one block per sensor, each
+    sensor to its own stop) of the detections ``act`` ``[C] bool``; updates ``r, v, g`` in place."""
+    k = np.nonzero(act)[0]
+    if k.size:
+        r[k], v[k], g[k] = refine_blocks(z, plan, sen[k], r[k], v[k], cfar.max_sweeps, cfar.sweep_tolerance)
 
 
 def _still_live(cand_sensors, sen, keep, new) -> np.ndarray:
@@ -177,7 +161,6 @@ def _detect_fast(z, config, cfar: CfarConfig, convention, range_model) -> Detect
     alt = np.zeros(0)                  # in-region rate of a detection moved to its alias
     ap = _alias_plan(config, plan, convention)
     window = 10.0 ** (-cfar.same_pass_window_db / 10.0)
-    period = plan.n_fft * plan.range_step_m
     passes = 0
     full = _coarse_map(z, plan)                                           # [P, D, K] complex64
     resid = z

@@ -5,13 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from companion.isac.block_fit import refine_blocks
 from companion.isac.cfar import CfarConfig, ca_cfar_alpha, cfar_threshold
 from companion.isac.crlb import range_rate_crlb
 from companion.isac.detection import detect
 from companion.isac.dmrs import DmrsConfig
 from companion.isac.estimators import _coarse_map, _plan, estimate
+from companion.isac.multi_fit import _joint_refine_each
 from companion.isac.snr import RadarEquationSnr
 from sitl.echo import EchoOptions, channel_mean, folded_range_m, synthesize_channel, synthesize_scene
+from sitl.tracking_bench import formation, obstacles
 
 CFG = DmrsConfig.paper_table1()
 #: 5-UAV cross formation at 100 m, flying east at 25 m/s (20 m spacing)
@@ -252,7 +255,6 @@ def test_close_obstacle_pair_is_fitted_not_skipped_as_residue():
     # unfitted echo that cut every SNR of that sensor to about 10 dB (variances 10x). Now: as the
     # reference, obstacle 2 within 20 CRLB sigma (fast 7.4, reference 13: its pair partner is fitted at
     # a Doppler grating lobe in both, which biases it; before: 260 sigma) and the three distant obstacles' SNR within 0.5 dB.
-    from sitl.tracking_bench import formation, obstacles
 
     pos, vel = formation(5)
     op, ov = obstacles(5, np.random.default_rng(0))
@@ -269,3 +271,30 @@ def test_close_obstacle_pair_is_fitted_not_skipped_as_residue():
             assert z.min() < tol_sigma, (method, j, z.min())
             if j != 2:
                 assert abs(b.snr_db[i] - 20.0) < 0.5, (method, j, b.snr_db[i])
+
+
+def _bench_scene(seed: int, n_obstacles: int = 5):
+    pos, vel = formation(5)
+    op, ov = obstacles(n_obstacles, np.random.default_rng(seed))
+    return synthesize_scene(pos, vel, op, ov, np.random.default_rng([seed, 0]), snr_db=20.0, options=EchoOptions())
+
+
+def test_block_refinement_equals_per_sensor_joint_refinement():
+    # companion.isac.block_fit.refine_blocks (one padded block per sensor, batched products) is the
+    # per-sensor joint refinement of multi_fit._joint_refine_each, to rounding: a batch of sensors
+    # gives each sensor the fit it gets alone
+    e = _bench_scene(0)
+    z = e.channels.astype(np.complex128)
+    plan = _plan(CFG, "physical", 2, 2)
+    d = detect(e.channels)
+    rng = np.random.default_rng(3)
+    sen = d.sensor_index
+    r = d.range_m + rng.normal(0.0, 0.3, sen.size)          # a start off the optimum
+    v = d.range_rate_mps + rng.normal(0.0, 0.3, sen.size)
+    rb, vb, gb = refine_blocks(z, plan, sen, r, v, 30, 1e-5)
+    for p in range(5):
+        m = sen == p
+        ro, vo, go = _joint_refine_each(z, plan, sen[m], r[m], v[m], None, 30, 1e-5)
+        np.testing.assert_allclose(rb[m], ro, atol=1e-9)
+        np.testing.assert_allclose(vb[m], vo, atol=1e-9)
+        np.testing.assert_allclose(gb[m], go, rtol=1e-9, atol=1e-9)
