@@ -42,6 +42,7 @@ from companion.tracking.gospa import gospa
 from companion.tracking.records import Scan
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 from sitl.echo import KIND_FRIEND, KIND_OBSTACLE, EchoOptions, SceneEcho, synthesize_scene
+from sitl.tracking_speed import load_text, measure, speed_table, tree_label
 
 log = logging.getLogger(__name__)
 
@@ -305,6 +306,12 @@ def _parser() -> argparse.ArgumentParser:
                         "spans the detector's knee near -27 dB per RE)")
     p.add_argument("--detect-method", choices=DETECT_METHODS, default="fast",
                    help="detector path (default fast; 'reference' = the session-5 loop, for comparison)")
+    p.add_argument("--baseline", type=Path, default=None, metavar="TREE",
+                   help="source tree to time against in the speed table (e.g. a checkout of the previous code): "
+                        "each tree in its own process, alternating (sitl/tracking_speed.py)")
+    p.add_argument("--speed-rounds", type=int, default=3, help="rounds of the speed table (default 3)")
+    p.add_argument("--speed-seeds", type=int, default=2, help="seeds (x 12 scans) per tree and round (default 2)")
+    p.add_argument("--speed-only", action="store_true", help="only the speed table (no cases, plots or json)")
     add_docs_flag(p)
     return p
 
@@ -318,6 +325,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1 or args.scans < 4 or args.scans_large < 4:
         print("error: seeds: need >= 1 seed and >= 4 scans", file=sys.stderr)
         return 2
+    if args.speed_rounds < 1 or args.speed_seeds < 1:
+        print("error: speed-rounds: need >= 1 round and >= 1 seed", file=sys.stderr)
+        return 2
+    if args.baseline is not None and not (args.baseline / "companion" / "isac" / "detection.py").is_file():
+        print(f"error: baseline: {args.baseline} is not a source tree (no companion/isac/detection.py)", file=sys.stderr)
+        return 2
+    here = Path(__file__).resolve().parents[1]
+    trees = [(f"this tree ({tree_label(here)})", here)]
+    if args.baseline is not None:
+        trees.append((f"baseline ({tree_label(args.baseline.resolve())})", args.baseline.resolve()))
+    l0 = load_text()
+    speed = speed_table(measure(trees, args.speed_rounds, args.speed_seeds), l0, load_text(), args.speed_rounds,
+                        args.speed_seeds)
+    print(speed)
+    if args.speed_only:
+        return 0
     config = DmrsConfig.paper_table1()
     cases = [Case(p, n, s, args.scans if p < 20 else args.scans_large)
              for p in args.uavs for n in args.obstacles for s in range(args.seeds)]
@@ -329,6 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     load = "loadavg %.2f %.2f %.2f, %d cpus" % (os.getloadavg() + (os.cpu_count() or 0,))
     table = summary_table(results, load)
     print(table)
+    table = speed + "\n\n" + table
     args.out.mkdir(parents=True, exist_ok=True)
     pg, pt = args.out / "gospa_over_time.png", args.out / "tracks_over_time.png"
     plot(results, pg, pt)
