@@ -9,14 +9,16 @@ Newton step on its own residual, the other echoes of its sensor at their current
 differs:
 
 - **Layout.** The detections are padded into a ``[S, K]`` block (``S`` sensors, ``K`` the most
-  detections of one), so a sweep is about 25 array operations whatever the number of sensors:
+  detections of one), so a sweep is one set of array operations whatever the number of sensors:
   batched matrix products ``[S, M, N] @ [S, N, 3K]`` for the Newton sums, ``[S, K, K]`` Gram
   matrices and a batched solve for the gains. Sums over other sensors are never formed (the
   per-call version built ``[C, 3, 3, C]`` cross sums over all ``C`` detections and masked them).
   Padding slots have a unit Gram diagonal and zero data: zero gain, no coupling.
 - **Ridge per sensor.** ``1e-9 trace(G_p) / K_p`` (the per-call version took the trace over every
-  sensor of its group), so a batch of sensors gives each sensor the fit it gets alone (as one
-  companion's own ``detect`` on its channel).
+  sensor of its group), so a batch of sensors gives each sensor the model it gets alone. Each
+  sensor's products have the per-call version's shapes and order (one ``[3, M] x [M, K]`` product
+  per detection, the same ``einsum``), so one sensor alone (a companion's ``detect`` on its own
+  channel, the mission's call) gives bit-identical results to ``_joint_refine_each``.
 - **Stop rule per sensor**, as before: a sensor leaves the sweeps when none of its detections
   moved by ``tol`` grid steps.
 
@@ -63,9 +65,9 @@ def _block_sums(zs: np.ndarray, plan, r: np.ndarray, v: np.ndarray):
     zu = zu.reshape(s, m, k, 3).transpose(0, 2, 1, 3)                           # [S, K, M, 3]
     et = e.transpose(0, 1, 3, 2)                                                # [S, K, 3, M]
     data = et @ zu                                                              # [S, K, 3, 3]
-    em = et.reshape(s, 3 * k, m) @ np.conj(ev).transpose(0, 2, 1)               # [S, 3K, K]
-    un = u.transpose(0, 1, 3, 2).reshape(s, 3 * k, n) @ np.conj(ur).transpose(0, 2, 1)
-    em, un = em.reshape(s, k, 3, k), un.reshape(s, k, 3, k)
+    # one [3, M] x [M, K] product per detection (as the per-call version: the same bits)
+    em = et @ np.conj(ev).transpose(0, 2, 1)[:, None]                           # [S, K, 3, K]
+    un = u.transpose(0, 1, 3, 2) @ np.conj(ur).transpose(0, 2, 1)[:, None]      # [S, K, 3, K]
     return data, em[:, :, :, None, :] * un[:, :, None, :, :]
 
 
@@ -82,14 +84,9 @@ def _block_gains(d00: np.ndarray, gram: np.ndarray, valid: np.ndarray) -> np.nda
 
 
 def _final_gains(zs, plan, r, v, valid) -> np.ndarray:
-    """Gains ``[S, K]`` at the final positions (matched sums and Gram only)."""
-    s, k = r.shape
-    pa, pb = _phasors(plan)
-    ur = cis(r.ravel(), pa).reshape(s, k, -1)
-    ev = cis(v.ravel(), pb).reshape(s, k, -1)
-    d00 = np.einsum("skm,smk->sk", ev, zs @ ur.transpose(0, 2, 1))
-    gram = (ev @ np.conj(ev).transpose(0, 2, 1)) * (ur @ np.conj(ur).transpose(0, 2, 1))
-    return _block_gains(d00, gram, valid)
+    """Gains ``[S, K]`` at the final positions."""
+    data, cross = _block_sums(zs, plan, r, v)
+    return _block_gains(data[:, :, 0, 0], cross[:, :, 0, 0, :], valid)
 
 
 def refine_blocks(z: np.ndarray, plan, sen: np.ndarray, r: np.ndarray, v: np.ndarray, max_sweeps: int,
@@ -111,7 +108,7 @@ def refine_blocks(z: np.ndarray, plan, sen: np.ndarray, r: np.ndarray, v: np.nda
         data, cross = _block_sums(zs_all[live], plan, rb[live], vb[live])
         g = _block_gains(data[:, :, 0, 0], cross[:, :, 0, 0, :], ok)                         # [L, K]
         w = np.where(offdiag & ok[:, None, :], g[:, None, :], 0.0)              # [L, K, K]
-        own = data - (cross.reshape(cross.shape[:2] + (9, -1)) @ w[..., None]).reshape(data.shape)
+        own = data - np.einsum("skilj,skj->skil", cross, w)
         rl, vl = rb[live], vb[live]
         r2, v2 = _newton_step(own.reshape(-1, 3, 3), plan, rl.ravel(), vl.ravel())
         r2, v2 = r2.reshape(rl.shape), v2.reshape(vl.shape)

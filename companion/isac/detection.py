@@ -29,7 +29,7 @@ Chain (one vectorised pass over all UAVs per step):
    echo is the outer product of the rate DFT of ``exp(-j b_c v)`` and the zero-padded
    IFFT of ``exp(-j a_c r)``: exact, the map is linear); the joint refinement runs on all sensors at
    once, one padded block per sensor, each sensor to its own convergence
-   (:mod:`companion.isac.block_fit`: a batch gives each sensor the fit it gets alone); a sensor
+   (:mod:`companion.isac.block_fit`: each sensor gets the model it gets alone); a sensor
    leaves the loop at its fixed point, the first pass that does not grow its detection count (new
    candidates all rejected: the refit starts from, and returns to, the previous fit, so every later
    pass would repeat it; or a swap, new kept and old dropped, which can cycle around an unresolved

@@ -281,8 +281,8 @@ def _bench_scene(seed: int, n_obstacles: int = 5):
 
 def test_block_refinement_equals_per_sensor_joint_refinement():
     # companion.isac.block_fit.refine_blocks (one padded block per sensor, batched products) is the
-    # per-sensor joint refinement of multi_fit._joint_refine_each, to rounding: a batch of sensors
-    # gives each sensor the fit it gets alone
+    # per-sensor joint refinement of multi_fit._joint_refine_each: to rounding for a batch of
+    # sensors, bit for bit for one sensor alone (the mission's per-UAV call)
     e = _bench_scene(0)
     z = e.channels.astype(np.complex128)
     plan = _plan(CFG, "physical", 2, 2)
@@ -298,3 +298,5 @@ def test_block_refinement_equals_per_sensor_joint_refinement():
         np.testing.assert_allclose(rb[m], ro, atol=1e-9)
         np.testing.assert_allclose(vb[m], vo, atol=1e-9)
         np.testing.assert_allclose(gb[m], go, rtol=1e-9, atol=1e-9)
+        r1, v1, g1 = refine_blocks(z, plan, sen[m], r[m], v[m], 30, 1e-5)
+        assert np.array_equal(r1, ro) and np.array_equal(v1, vo) and np.array_equal(g1, go), p
