@@ -28,6 +28,7 @@ import sitl.tracking_bench as tb
 from companion.isac.detection import detect
 from companion.isac.dmrs import DmrsConfig
 from companion.pipeline.track_labelfree import LabelFreeConfig, TrackerMemory, detection_lists, track_labelfree
+from sitl.docs_page import describe_tree
 from sitl.echo import EchoOptions, synthesize_scene
 
 #: First scan counted as steady state (3-of-4 confirmation: every track confirmed by scan 3).
@@ -129,10 +130,6 @@ def load_text() -> str:
 
 
 def tree_label(tree: Path) -> str:
-    """``path @ short commit`` (``path`` alone if it is not a git checkout)."""
-    try:
-        rev = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True, timeout=10, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return str(tree)
-    return f"{tree} @ {rev}"
+    """The tree as a page names it: ``<checkout of COMMIT>`` (``<another checkout>`` outside git), never a
+    machine path (:func:`sitl.docs_page.describe_tree`)."""
+    return describe_tree(tree)

@@ -24,8 +24,8 @@ def test_table_has_both_targets_and_the_ratio():
     assert f"from scan {STEADY_FROM_SCAN} on" in t
 
 
-def test_tree_label_outside_git_is_the_path(tmp_path):
-    assert tree_label(tmp_path) == str(tmp_path)
+def test_tree_label_outside_git_names_no_path(tmp_path):
+    assert tree_label(tmp_path) == "<another checkout>"
 
 
 def test_bad_baseline_is_a_one_line_error(tmp_path, capsys):
