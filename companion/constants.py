@@ -49,6 +49,11 @@ PHYSICS_RATE_HZ: float = 120.0
 #: wall seconds the blocking call is interrupted and the process saves its record and exits, s.
 PROCESS_STOP_GRACE_S: float = 3.0
 
+#: Time constant of the companion's velocity loop that turns the commanded velocity into an
+#: acceleration, s (companion.awpf.fixedwing.velocity_loop_accel; the scenario's
+#: ``[follower] velocity_loop_tau_s`` default).
+VEL_LOOP_TAU_S: float = 1.0
+
 #: Companion-side wind estimate (issue 15, companion/guidance/wind.py): first-order low-pass time
 #: constant of the air-data wind triangle (s; averages out turbulence, tracks a steady wind), and the
 #: hysteresis gate on its horizontal magnitude (m/s): used from WIND_ESTIMATE_ON_MPS, dropped below

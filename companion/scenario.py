@@ -73,7 +73,7 @@ import numpy as np
 
 from companion.awpf.paths import LeaderPath, arc_displacement_m
 from companion.chi2 import chi2_ppf
-from companion.constants import PHYSICS_RATE_HZ
+from companion.constants import PHYSICS_RATE_HZ, VEL_LOOP_TAU_S
 from companion.environment import EnvironmentSpec
 from companion.fusion.models import FUSION_MODELS
 from companion.failsafe import FailsafeSpec
@@ -414,8 +414,8 @@ class FollowerSpec:
     speed_frame_mps: float = 0.0
     #: the companion's velocity loop time constant (s; :mod:`companion.pipeline.actuate`, the JSBSim
     #: missions' companions only: the in-process vehicle and the AWPF training keep
-    #: ``companion.awpf.fixedwing.VEL_LOOP_TAU_S`` = 1 s). Issue 15 session 8: ``sitl/gust_probe.py``.
-    velocity_loop_tau_s: float = 1.0
+    #: ``companion.constants.VEL_LOOP_TAU_S`` = 1 s). Issue 15 session 8: ``sitl/gust_probe.py``.
+    velocity_loop_tau_s: float = VEL_LOOP_TAU_S
 
 
 #: default mission origin (issue 12): PX4 / ArduPilot SITL's Zurich field, 0 m AMSL (= sitl.autopilot --origin)

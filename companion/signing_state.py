@@ -120,14 +120,14 @@ class SigningStateFile:
         for k, t in stored.streams.items():
             gate.stream_timestamps[k] = max(t, gate.stream_timestamps.get(k, 0))
 
-    def _write(self, text: str, *, durable: bool) -> None:
+    def _write(self, data: bytes, *, durable: bool) -> None:
         """Temp file in the same folder, then rename (never half-written); ``durable``: fsync the
         file before and the folder after the rename."""
         tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, KEY_FILE_MODE)
         try:
             try:
-                os.write(fd, text.encode("utf-8"))
+                os.write(fd, data)
                 if durable:
                     os.fsync(fd)
             finally:
@@ -146,7 +146,7 @@ class SigningStateFile:
             return
         self._closed = True
         self._close_fd()
-        self._write(encode_state(gate), durable=True)
+        self._write(encode_state(gate).encode("utf-8"), durable=True)
         self._last_save = time.monotonic()
 
     def maybe_save(self, gate: SignatureGate | None) -> None:
@@ -163,7 +163,7 @@ class SigningStateFile:
                 return
             self._close_fd()
             # atomic path: a file of exactly one page (or the longer text), then keep it open
-            self._write(data.ljust(SLOT_BYTES, b" ").decode("utf-8"), durable=False)
+            self._write(data.ljust(SLOT_BYTES, b" "), durable=False)
             if len(data) <= SLOT_BYTES:
                 self._fd = os.open(self.path, os.O_WRONLY)
         except OSError:   # a full disk must not stop the physics; the exit save retries

@@ -27,9 +27,8 @@ import numpy as np
 from companion import kinetics as K
 from companion.envelope import load_envelope
 from companion.awpf import paths as P
+from companion.constants import VEL_LOOP_TAU_S  # noqa: F401  (re-exported: the velocity loop's tau, s)
 
-#: Time constant of the velocity loop that turns the commanded velocity into acceleration, s.
-VEL_LOOP_TAU_S: float = 1.0
 #: Underspeed protection: below min airspeed + margin the climb command is capped at -gain * deficit.
 UNDERSPEED_MARGIN_MPS: float = 1.0
 UNDERSPEED_GAIN: float = 1.0

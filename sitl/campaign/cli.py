@@ -144,15 +144,14 @@ def _raise_interrupt(signum, frame):
 def run(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level)
-    full = load_spec(args.spec, duration_s=args.duration)
-    sub = subset(full, args.points, args.seeds)
+    c = load_spec(args.spec, duration_s=args.duration)      # the whole campaign
+    sub = subset(c, args.points, args.seeds)
     require_pyarrow()
     if args.ray is not None and not execute.ray_available():
         raise UsageError("--ray", "ray is not installed: pip install 'skyweave[cluster]'")
-    out = (args.out or REPO_ROOT / "out" / "campaign" / full.name).resolve()
+    out = (args.out or REPO_ROOT / "out" / "campaign" / c.name).resolve()
     # campaign.json and both tables always describe the WHOLE campaign (every finished mission, any
     # --points / --seeds subset's or earlier runs'); the subset only restricts what runs now
-    c = full
     all_jobs = prepare_folder(c, out, args.spec.read_text(), args.nice)
     wanted = {r.run_id for r in sub.runs}
     jobs = [j for j in all_jobs if j.run.run_id in wanted]
