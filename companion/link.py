@@ -123,10 +123,16 @@ class AutopilotLink(LinkHygiene):
             self.conn.setup_signing(gate.key, sign_outgoing=True, allow_unsigned_callback=_reject_unsigned,
                                     initial_timestamp=ts, link_id=int(signing_link_id))
 
+            sg = self.mav.signing
+            check = gate.check
+
             def _check(msgbuf, src_system, src_component):
-                ok = gate.check(bytes(msgbuf), src_system, src_component) == "ok"
-                self.mav.signing.timestamp = max(self.mav.signing.timestamp, gate.timestamp)
-                return ok
+                # per received frame: the gate reads the bytearray pymavlink hands us (no copy)
+                if check(msgbuf, src_system, src_component) != "ok":
+                    return False
+                if gate.timestamp > sg.timestamp:   # sign next with the newest time seen (spec)
+                    sg.timestamp = gate.timestamp
+                return True
 
             self.mav.check_signature = _check  # decode() calls self.check_signature(...)
         self.target_system = int(target_system)
