@@ -21,6 +21,7 @@ import hashlib
 import hmac
 import os
 import secrets
+from functools import partial
 from pathlib import Path
 
 #: Secret key length, bytes (MAVLink 2 SETUP_SIGNING.secret_key).
@@ -34,6 +35,8 @@ IFLAG_SIGNED: int = 0x01
 SIGNING_EPOCH_UNIX_S: int = 1_420_070_400
 #: Shortest frame :meth:`SignatureGate.check` looks at: a 12-byte MAVLink 2 header + CRC and the block.
 _MIN_SIGNED_FRAME_BYTES: int = SIGNATURE_BLOCK_LEN_BYTES + 12
+#: The 6 timestamp bytes of a signature block (pymavlink packs ``<Q`` and keeps 6).
+_TIMESTAMP_MASK: int = (1 << 48) - 1
 #: Timestamp ticks per second (unit 10 microseconds).
 SIGNING_TICKS_PER_S: int = 100_000
 #: A new stream may start at most this far behind our timestamp (spec: one minute), ticks.
@@ -201,6 +204,38 @@ class SignatureGate:
         if ts > self.timestamp:
             self.timestamp = ts
         return "ok"
+
+
+class FrameSigner:
+    """Signs outgoing MAVLink 2 frames exactly as pymavlink's ``MAVLink_message.sign_packet`` does
+    (same bytes, same ``mav.signing.timestamp`` / ``link_id`` bookkeeping), from a keyed SHA-256
+    copy instead of a fresh ``hashlib.new`` + key per frame.
+
+    :meth:`pack` puts the signer on the one message instance it packs (pymavlink's ``_pack``
+    calls ``self.sign_packet(mav)`` when ``mav.signing.sign_outgoing``): no library class is
+    patched. Used by the SITL autopilot, which signs about 40 telemetry frames per second per
+    UAV (issue 13's per-frame cost). Tested byte for byte against pymavlink's own signing.
+    """
+
+    def __init__(self, key: bytes) -> None:
+        key = bytes(key)
+        if len(key) != KEY_LEN_BYTES:
+            raise ValueError(f"signing key must be {KEY_LEN_BYTES} bytes, got {len(key)}")
+        self._keyed = hashlib.sha256(key)
+
+    def pack(self, msg, mav) -> bytes:
+        """``msg.pack(mav)``, signed by this signer when ``mav.signing.sign_outgoing`` is set."""
+        msg.sign_packet = partial(self._sign, msg)
+        return msg.pack(mav)
+
+    def _sign(self, msg, mav) -> None:
+        sg = mav.signing
+        buf = msg._msgbuf           # header + payload + CRC, a bytearray pymavlink owns
+        buf += (int(sg.link_id) | ((int(sg.timestamp) & _TIMESTAMP_MASK) << 8)).to_bytes(7, "little")
+        h = self._keyed.copy()
+        h.update(buf)
+        buf += h.digest()[:SIGNATURE_LEN_BYTES]
+        sg.timestamp += 1
 
 
 # --------------------------------------------------------------------------- CLI

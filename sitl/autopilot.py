@@ -208,10 +208,10 @@ class AutopilotProcess:
             targets = list(self.peers) + [a for a in self.outs if a not in self.peers]
         if not targets:
             return
-        mav = self.surface.mav
+        mav, pack = self.surface.mav, self.surface.pack
         bufs = []
         for m in msgs:
-            bufs.append(m.pack(mav))
+            bufs.append(pack(m, mav))
             mav.seq = (mav.seq + 1) % 256
         if self.batch and len(bufs) > 1:
             grouped, cur = [], b""

@@ -42,7 +42,7 @@ from sitl.params import STREAM_RATE_PARAMS, ParamRejected, ParamSpec, ParamTable
 from sitl import dialects, waypoints  # noqa: E402
 from sitl.link_rates import LinkRates  # noqa: E402
 from sitl.sim_state import sim_state_message  # noqa: E402
-from companion.signing import SignatureGate  # noqa: E402
+from companion.signing import FrameSigner, SignatureGate  # noqa: E402
 
 # --------------------------------------------------------------------------- modes
 #: ArduPlane custom_mode numbers (ArduPlane's Mode::Number).
@@ -480,6 +480,9 @@ class AutopilotSurface:
             self.mav.signing.sign_outgoing = True
             self.mav.signing.timestamp = int(cfg.signing_timestamp)
         self.signing_gate = gate
+        #: packs one outgoing message (signed when signing is on; :class:`companion.signing.FrameSigner`)
+        self.pack = (FrameSigner(gate.key).pack if gate is not None
+                     else lambda msg, mav: msg.pack(mav))
         self.decoder = FrameDecoder(self.counters, gate)
         self.armed = bool(cfg.armed)
         self.mode = cfg.initial_mode

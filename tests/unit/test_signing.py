@@ -220,3 +220,36 @@ def test_written_keys_are_the_mavproxy_derivation_of_their_passphrase_files(tmp_
     for p, ph in zip(paths, phrases):
         assert load_key(p) == hashlib.sha256(ph.encode("ascii")).digest()
         assert stat.S_IMODE(passphrase_path(tmp_path, paths.index(p)).stat().st_mode) == 0o600
+
+
+# ----------------------------------------------------------------- FrameSigner
+def _pymavlink_signer(key: bytes, ts: int, link_id: int) -> "mavlink.MAVLink":
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+    mav.signing.timestamp, mav.signing.link_id = ts, link_id
+    return mav
+
+
+@pytest.mark.parametrize("ts", [TS0, (1 << 48) - 2, (1 << 48) + 5])   # incl. past the 6 timestamp bytes
+def test_frame_signer_is_byte_identical_to_pymavlink(rng, ts):
+    key = bytes(rng.integers(0, 256, 32, dtype=int).tolist())
+    ref, ours = _pymavlink_signer(key, ts, 3), _pymavlink_signer(key, ts, 3)
+    signer = signing.FrameSigner(key)
+    for i in range(40):     # several message types, seq and timestamps advancing on both sides
+        make = [lambda m: m.attitude_encode(i, 0.1 * i, -0.2, 0.3, 0.0, 0.5, -0.6),
+                lambda m: m.global_position_int_encode(i, 473_977_000 + i, 85_455_000, 100_000, 100_000, 1, -2, 3, 9000),
+                lambda m: m.heartbeat_encode(1, 3, 0, 0, 4)][i % 3]
+        a, b = make(ref).pack(ref), signer.pack(make(ours), ours)
+        assert a == b
+        ref.seq = ours.seq = (ref.seq + 1) % 256
+    assert ours.signing.timestamp == ref.signing.timestamp == ts + 40
+    assert SignatureGate(key, 0).check(b, 7, 1) == "ok"      # and the gate accepts what it signs
+
+
+def test_frame_signer_unsigned_link_packs_unsigned(rng):
+    key = bytes(rng.integers(0, 256, 32, dtype=int).tolist())
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    buf = signing.FrameSigner(key).pack(mav.heartbeat_encode(1, 3, 0, 0, 4), mav)
+    assert buf == mav.heartbeat_encode(1, 3, 0, 0, 4).pack(mav) and not buf[2] & mavlink.MAVLINK_IFLAG_SIGNED
+    with pytest.raises(ValueError):
+        signing.FrameSigner(bytes(31))
