@@ -71,12 +71,12 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
-from companion.isac.block_fit import refine_blocks
 from companion.isac.cfar import CfarConfig, cfar_threshold, local_max_at
 from companion.isac.detection_records import Detection, DetectionBatch
 from companion.isac.detection_reference import detect_reference
 from companion.isac.dmrs import DmrsConfig, doppler_sign
 from companion.isac.estimators import _check_channels, _check_config, _coarse_map, _plan, _single_thread_blas
+from companion.isac.refine_jit import refine_compiled
 from companion.isac.multi_fit import _alias_plan, _alias_ratio, _echo, _finish, _parabolic, _residual, _validated
 from companion.isac.snr import SnrModel
 
@@ -131,11 +131,12 @@ def _residual_maps(full, plan, sen, r, v, g, live) -> np.ndarray:
 
 
 def _refine(z, plan, sen, r, v, g, act, cfar: CfarConfig):
-    """Joint refinement (:func:`companion.isac.block_fit.refine_blocks`, one block per sensor, each
-    sensor to its own stop) of the detections ``act`` ``[C] bool``; updates ``r, v, g`` in place."""
+    """Joint refinement (:func:`companion.isac.refine_jit.refine_compiled`, the compiled sweep of
+    :func:`companion.isac.block_fit.refine_blocks`, each sensor to its own stop) of the detections
+    ``act`` ``[C] bool``; updates ``r, v, g`` in place."""
     k = np.nonzero(act)[0]
     if k.size:
-        r[k], v[k], g[k] = refine_blocks(z, plan, sen[k], r[k], v[k], cfar.max_sweeps, cfar.sweep_tolerance)
+        r[k], v[k], g[k] = refine_compiled(z, plan, sen[k], r[k], v[k], cfar.max_sweeps, cfar.sweep_tolerance)
 
 
 def _still_live(cand_sensors, sen, keep, new) -> np.ndarray:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from companion.isac.block_fit import refine_blocks
+from companion.isac.refine_jit import refine_compiled
 from companion.isac.cfar import CfarConfig, ca_cfar_alpha, cfar_threshold
 from companion.isac.crlb import range_rate_crlb
 from companion.isac.detection import detect
@@ -300,3 +301,28 @@ def test_block_refinement_equals_per_sensor_joint_refinement():
         np.testing.assert_allclose(gb[m], go, rtol=1e-9, atol=1e-9)
         r1, v1, g1 = refine_blocks(z, plan, sen[m], r[m], v[m], 30, 1e-5)
         assert np.array_equal(r1, ro) and np.array_equal(v1, vo) and np.array_equal(g1, go), p
+
+
+def test_compiled_refinement_equals_block_refinement():
+    # companion.isac.refine_jit.refine_compiled (the numba sweep the fast detector runs) is
+    # refine_blocks' model, sweep and stop rule in another arithmetic order: equal to rounding on a
+    # start off the optimum (each sensor to its own stop; unresolved friend pairs make the gains
+    # ill-conditioned, hence 1e-7 relative on g)
+    e = _bench_scene(0)
+    z = e.channels.astype(np.complex128)
+    plan = _plan(CFG, "physical", 2, 2)
+    d = detect(e.channels)
+    rng = np.random.default_rng(3)
+    sen = d.sensor_index
+    r = d.range_m + rng.normal(0.0, 0.3, sen.size)
+    v = d.range_rate_mps + rng.normal(0.0, 0.3, sen.size)
+    r_in, v_in = r.copy(), v.copy()
+    rb, vb, gb = refine_blocks(z, plan, sen, r, v, 30, 1e-5)
+    rc, vc, gc = refine_compiled(z, plan, sen, r, v, 30, 1e-5)
+    assert np.array_equal(r, r_in) and np.array_equal(v, v_in)          # inputs untouched
+    np.testing.assert_allclose(rc, rb, atol=1e-6)
+    np.testing.assert_allclose(vc, vb, atol=1e-6)
+    np.testing.assert_allclose(gc, gb, rtol=1e-6, atol=1e-9 * np.abs(gb).max())
+    assert not np.allclose(rc, r_in, atol=1e-3)                           # it did refine
+    e0, g0, _ = refine_compiled(z, plan, sen[:0], r[:0], v[:0], 30, 1e-5)
+    assert e0.size == 0 and g0.size == 0
