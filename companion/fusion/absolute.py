@@ -27,6 +27,7 @@ import numpy as np
 
 from companion.fusion import _lapack as la
 from companion.fusion.gauss_newton import GN_STEP_TOL, gauss_newton
+from companion.fusion.gn_jit import gauss_newton_absolute
 from companion.fusion.lean_model import LeanModel
 from companion.fusion.obstacle import POS, VEL
 
@@ -234,10 +235,15 @@ def absolute_wls_lean(sensor_pos, sensor_vel, ranges_m, rates_mps, range_var_m2,
     if sensor_pos_cov is None:        # C diagonal and state-independent: W = C^-1/2 directly
         var = np.concatenate([np.asarray(range_var_m2, dtype=np.float64),
                               np.asarray(rate_var_m2ps2, dtype=np.float64)])
-        lm = LeanModel("absolute", U, Ud, z, np.diag(1.0 / np.sqrt(var)))
-        x, cost = gauss_newton(x0, lm.residual, lm.jacobian, steps, U[0], max_step_fraction=max_step_fraction,
-                               step_tol=GN_STEP_TOL, sigma_tol=sigma_tol)
-        return x, cost, np.diag(var), lm
+        wgt = 1.0 / np.sqrt(var)
+        lm = LeanModel("absolute", U, Ud, z, np.diag(wgt))
+        # the compiled loop of gauss_newton on this model (companion.fusion.gn_jit: equal to rounding)
+        x, cost = gauss_newton_absolute(x0, np.ascontiguousarray(U, dtype=np.float64),
+                                        np.ascontiguousarray(Ud, dtype=np.float64), np.asarray(z, dtype=np.float64),
+                                        wgt, int(steps), np.asarray(U[0], dtype=np.float64),
+                                        float(max_step_fraction), GN_STEP_TOL,
+                                        -1.0 if sigma_tol is None else float(sigma_tol))
+        return x, float(cost), np.diag(var), lm
     cur = {}
 
     def set_whitening(y):

@@ -37,6 +37,9 @@ def plane_frame(sensor_pos) -> tuple[np.ndarray, float]:
     ``u_i - u_1`` (third = normal, pointing up, proper rotation); flatness = smallest / largest
     singular value (0 for ``P = 3``)."""
     U = np.asarray(sensor_pos, dtype=np.float64)
+    key = (U.shape, U.tobytes())
+    if _PLANE_CACHE and _PLANE_CACHE[0] == key:     # every track of one scan has the same sensors
+        return _PLANE_CACHE[1].copy(), _PLANE_CACHE[2]
     X = U[1:] - U[0]
     _, S, R = np.linalg.svd(X, full_matrices=True)
     R = R.copy()
@@ -45,7 +48,13 @@ def plane_frame(sensor_pos) -> tuple[np.ndarray, float]:
     if np.linalg.det(R) < 0:
         R[1] = -R[1]
     s3 = S[2] if S.size > 2 else 0.0
-    return R, float(s3 / S[0]) if S[0] > 0 else 0.0
+    flat = float(s3 / S[0]) if S[0] > 0 else 0.0
+    _PLANE_CACHE[:] = [key, R.copy(), flat]
+    return R, flat
+
+
+#: plane_frame's last ``[key, R, flatness]`` (a pure function of the sensor positions; one entry).
+_PLANE_CACHE: list = []
 
 
 def _full_start(U, Ud, r, rdot, rv, vv):
@@ -64,10 +73,24 @@ def _full_start(U, Ud, r, rdot, rv, vv):
     return np.concatenate([s, sdot])
 
 
+def _closed_form_start(U, Ud, r, rdot, rv, vv, R, flat, side, pn):
+    """The closed-form start of :func:`absolute_fix`: the full form for flatness >=
+    ``ABS_FULL_START_FLATNESS`` (4+ UAVs), else the planar form on the mirror side ``side`` (normal
+    offset ``pn`` from the prior, or 0), one fixed-point pass of the out-of-plane term when near-planar."""
+    if flat >= ABS_FULL_START_FLATNESS and len(r) >= 4:
+        return _full_start(U, Ud, r, rdot, rv, vv)
+    x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, pn)
+    if flat > 0.0:            # near-planar: the out-of-plane known term, one fixed-point pass
+        x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, float(R[2] @ (x0[POS] - U[0])))
+    return x0
+
+
 def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> dict:
-    """Absolute-model fix: closed-form start (planar form with the prior's mirror side, or the full
-    form for flatness >= ``ABS_FULL_START_FLATNESS``), Gauss-Newton (:func:`absolute.absolute_wls`,
-    also stopped at ``ABS_SIGMA_TOL``),
+    """Absolute-model fix: start from the prior (the predicted track) when it is finite, else the
+    closed-form start (:func:`_closed_form_start`: planar form with the prior's mirror side, or the full
+    form for flatness >= ``ABS_FULL_START_FLATNESS``); Gauss-Newton (:func:`absolute.absolute_wls`,
+    also stopped at ``ABS_SIGMA_TOL``; compiled, :mod:`companion.fusion.gn_jit`); a final cost above
+    ``ABS_RETRY_COST`` retries from the closed forms (both mirror sides), the best cost wins;
     CRLB at the fix. Returns ``state``, ``cost``, ``whiten`` (``L^-1`` of the measurement covariance),
     ``covariance``, ``condition``, ``frame``, ``flatness``, ``lean`` (the cycle's
     :class:`~companion.fusion.lean_model.LeanModel`, ``None`` with a navigation term)."""
@@ -75,21 +98,21 @@ def absolute_fix(U, Ud, r, rdot, rv, vv, prior_state=None, sensor_cov=None) -> d
     has_prior = prior_state is not None and np.isfinite(prior_state).all()
     pn = float(R[2] @ (prior_state[POS] - U[0])) if has_prior else None
     side = 1.0 if pn is None or pn >= 0.0 else -1.0
-    if flat >= ABS_FULL_START_FLATNESS and len(r) >= 4:
-        x0 = _full_start(U, Ud, r, rdot, rv, vv)
+    warm = has_prior
+    if warm:                  # warm start: the predicted track (its basin; the closed forms are the retry)
+        x0 = np.asarray(prior_state, dtype=np.float64)
     else:
-        x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, pn)
-        if flat > 0.0:            # near-planar: the out-of-plane known term, one fixed-point pass
-            x0 = ab.absolute_start(U, Ud, r, rdot, rv, vv, R, side, float(R[2] @ (x0[POS] - U[0])))
+        x0 = _closed_form_start(U, Ud, r, rdot, rv, vv, R, flat, side, pn)
     if not np.isfinite(x0).all() and has_prior:
         x0 = np.asarray(prior_state, dtype=np.float64)
     state, cost, C, lm = ab.absolute_wls_lean(U, Ud, r, rdot, rv, vv, x0, sensor_cov, sigma_tol=ABS_SIGMA_TOL)
     if not cost <= ABS_RETRY_COST:
         # a poor start (e.g. an obstacle close to a nearly coplanar formation): other starts, best cost wins
-        starts = [ab.absolute_start(U, Ud, r, rdot, rv, vv, R, -side, None)]
+        starts = [_closed_form_start(U, Ud, r, rdot, rv, vv, R, flat, side, pn)] if warm else []
+        starts.append(ab.absolute_start(U, Ud, r, rdot, rv, vv, R, -side, None))
         if len(r) >= 4:
             starts.append(_full_start(U, Ud, r, rdot, rv, vv))
-        if has_prior:
+        if has_prior and not warm:
             starts.append(np.asarray(prior_state, dtype=np.float64))
         for x1 in starts:
             if not np.isfinite(x1).all():
