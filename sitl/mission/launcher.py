@@ -104,6 +104,26 @@ STREAMS = ["SR_LOCAL_POS=10", "SR_ATTITUDE=10", "SR_GLOBAL_POS=0", "SR_VFR_HUD=0
 EKF_ORIGIN_SPREAD_M: float = 250.0
 
 
+#: Bound on the one-off compile of the companion's numba kernels (companion.jit_warm; cold: 13-60 s).
+JIT_WARM_TIMEOUT_S: float = 300.0
+
+
+def warm_compiled(py: str) -> None:
+    """``python -m companion.jit_warm`` once, before the mission's processes start (a cold numba cache
+    would otherwise compile inside a lockstep cycle, in every companion at once); a failure is
+    logged and the mission goes on (each process then compiles on its first call)."""
+    try:
+        out = subprocess.run([py, "-m", "companion.jit_warm"], capture_output=True, text=True,
+                             timeout=JIT_WARM_TIMEOUT_S, env=dict(os.environ))
+    except (OSError, subprocess.TimeoutExpired) as e:
+        log.warning("compiled kernels not warmed (%s): the first detection / fix compiles them", e)
+        return
+    if out.returncode != 0:
+        log.warning("compiled kernels not warmed (exit %d): %s", out.returncode, out.stderr.strip()[-300:])
+    else:
+        log.debug("%s", out.stderr.strip())
+
+
 def ekf_origins(scn, spread_m: float) -> list[tuple[float, float, float]]:
     """Each UAV's EKF origin (lat deg, lon deg, alt m AMSL): on the ring of radius ``spread_m`` (m)
     about the scenario origin, at evenly spaced bearings with a seeded phase, shuffled over the
@@ -403,6 +423,8 @@ def run(argv: list[str] | None = None) -> dict:
             lockstep_key = write_lockstep_key(run_dir / "keys")
     steps_per_cycle = int(round(scn.dt_s * SITL_RATE_HZ))
 
+    if scn.sensing.labels == "label-free" or scn.sensing.fusion_model == "absolute":
+        warm_compiled(py)
     pairs = free_udp_pairs(len(scn.uavs))
     origins = ekf_origins(scn, args.ekf_origin_spread)
     geo = lambda g: ",".join(f"{v:.9f}" if j < 2 else f"{v:.3f}" for j, v in enumerate(g))  # noqa: E731
