@@ -33,8 +33,6 @@ from numba import njit
 
 #: Relative ridge on each sensor's Gram matrix (the value of :data:`companion.isac.block_fit.RIDGE_REL`).
 RIDGE_REL: float = 1e-9
-#: Diagnostics, not state: sweeps run and detection-sweeps run since import (the speed profile's counts).
-SWEEP_STATS: list[int] = [0, 0]
 
 
 @njit(cache=True)
@@ -265,9 +263,7 @@ def refine_compiled(z: np.ndarray, plan, sen: np.ndarray, r: np.ndarray, v: np.n
         idx = np.nonzero(sen == p)[0]
         rp, vp = r_out[idx], v_out[idx]
         zp = np.asarray(z[p], dtype=np.complex128)
-        g_out[idx], n = refine_sensor(np.ascontiguousarray(zp.real), np.ascontiguousarray(zp.imag), a_c, b_c, rp, vp, int(max_sweeps), tol_r, tol_v,
+        g_out[idx], _ = refine_sensor(np.ascontiguousarray(zp.real), np.ascontiguousarray(zp.imag), a_c, b_c, rp, vp, int(max_sweeps), tol_r, tol_v,
                                    float(plan.range_step_m), float(plan.rate_step_mps), RIDGE_REL)
         r_out[idx], v_out[idx] = rp, vp
-        SWEEP_STATS[0] += n
-        SWEEP_STATS[1] += n * idx.size
     return r_out, v_out, g_out
