@@ -295,7 +295,10 @@ class AvoidEnd(Event):
 class LabelFreeScan(Event):
     """One sensing instant of the label-free chain (``[sensing] labels = "label-free"``): detection
     counts (all sensors), what the friend and track gates took, births, confirmed tracks, and the
-    metrics' view (confirmed tracks matched to no obstacle / on a friend); CPU times in ms."""
+    metrics' view (confirmed tracks matched to no obstacle / on a friend); CPU times in ms.
+    ``lists``: the DETECTIONS lists the MUAV received for this scan; ``lists_lost``: those of the
+    present UAVs that a link dropped or delayed past the scan, replaced by an empty list at the UAV's
+    STATE (its friend echo still gated; -1: not counted, the in-process runner)."""
 
     kind: ClassVar[str] = "labelfree-scan"
     detections: int
@@ -310,6 +313,8 @@ class LabelFreeScan(Event):
     friend_confirmed: int
     detect_cpu_ms: float
     association_cpu_ms: float
+    lists: int = -1
+    lists_lost: int = -1
 
 
 #: every typed event kind -> its record class

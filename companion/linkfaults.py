@@ -12,6 +12,8 @@ table (``companion.faults.parse_link_impairments``) names the links:
 ``zenoh.reports``                   REPORTS of each companion to the MUAV
 ``zenoh.vfts``                      VFTS (now / ahead / plan) of the MUAV to each companion
 ``zenoh.obstacles``                 OBSTACLES of the MUAV to each companion
+``zenoh.detections``                DETECTIONS (issue 14, label-free sensing: each companion's
+                                    unlabelled CFAR list) to the MUAV
 ``zenoh.all``                       the Zenoh flows above that have no table of their own
 ``node.muav`` / ``node.uav<ID>``    every Zenoh link into or out of that node (the MUAV, the
                                     companion of UAV ``ID``), in series with the flow's
@@ -47,14 +49,16 @@ from companion.faults import Delivery, FaultEvent, LinkChannel, LinkImpairment
 
 #: SeedSequence tag of link randomness (keeps it apart from the other users of the seed).
 LINK_SEED_TAG: int = seeds.TAGS["link"]
-ZENOH_FLOWS: tuple[str, ...] = ("states", "reports", "vfts", "obstacles")
+#: the impaired Zenoh flows; a flow's seed code is its position + 1 (append only: the codes of the
+#: older flows, hence their loss patterns, stay as they were)
+ZENOH_FLOWS: tuple[str, ...] = ("states", "reports", "vfts", "obstacles", "detections")
 MAVLINK_DIRECTIONS: tuple[str, ...] = ("to_autopilot", "to_companion")
 _FLOW_CODE = {f"zenoh.{f}": i + 1 for i, f in enumerate(ZENOH_FLOWS)} | {"mavlink.to_autopilot": 11,
                                                                          "mavlink.to_companion": 12}
 _NAME_RE = [
     re.compile(r"^mavlink$"), re.compile(r"^mavlink\.(to_autopilot|to_companion)$"),
     re.compile(r"^mavlink\.uav[0-9]+$"), re.compile(r"^mavlink\.uav[0-9]+\.(to_autopilot|to_companion)$"),
-    re.compile(r"^zenoh\.(states|reports|vfts|obstacles|all)$"),
+    re.compile(r"^zenoh\.(states|reports|vfts|obstacles|detections|all)$"),
     re.compile(r"^node\.(muav|uav[0-9]+)$"),
 ]
 #: Code of the MUAV node in seeds (UAV nodes use their id).
@@ -67,7 +71,7 @@ def check_link_names(links: Mapping[str, LinkImpairment], where: str = "links") 
     if bad:
         raise ValueError(f"{where}: unknown link name(s) {bad}; allowed: mavlink, mavlink.to_autopilot, "
                          "mavlink.to_companion, mavlink.uav<ID>[.to_autopilot|.to_companion], "
-                         "zenoh.states, zenoh.reports, zenoh.vfts, zenoh.obstacles, zenoh.all, "
+                         "zenoh.states, zenoh.reports, zenoh.vfts, zenoh.obstacles, zenoh.detections, zenoh.all, "
                          "node.muav, node.uav<ID>")
     names = set(links)
     if "mavlink" in names and any(n.startswith("mavlink.") for n in names):

@@ -200,7 +200,7 @@ class Muav(LabelFreeMuav, MeshProcess):
         sensing = k % self.sense_every == 0
         if self.labelfree:          # issue 14: unlabelled detections -> the label-free tracker
             n_rep = sum(len(m.detections) for m in reports.values())
-            tracks = self.track_labelfree(k, t, sensing, reports, sub.muav_id)
+            tracks = self.track_labelfree(k, t, sensing, reports, sub.muav_id, states)
         else:
             n_rep = sum(len(m.reports) for m in reports.values())
             tracks = self._track_labelled(t, reports, sub)

@@ -15,7 +15,7 @@ import numpy as np
 from companion import events as ev
 from companion.isac.dmrs import DmrsConfig
 from companion.mesh import bounds
-from companion.pipeline.track_labelfree import (TrackerMemory, coast_labelfree, labelfree_config,
+from companion.pipeline.track_labelfree import (TrackerMemory, coast_labelfree, empty_list, labelfree_config,
                                                 note_labelfree_variances, pipeline_tracks, track_labelfree)
 
 #: Per-cycle rows of the label-free tracks the MUAV published (OBSTACLES), by slot (track id order;
@@ -23,6 +23,21 @@ from companion.pipeline.track_labelfree import (TrackerMemory, coast_labelfree, 
 LF_ROWS: tuple[str, ...] = ("lf_track_id", "lf_track_state_enu", "lf_track_cov", "lf_track_last_fix_s")
 #: Slots per cycle (the most tracks one OBSTACLES message carries).
 LF_SLOTS: int = bounds.MAX_TRACKS
+
+
+def lost_list_stand_ins(lists: dict, states: dict, time_s: float) -> dict:
+    """``{uav: DetectionList}``: an empty list at the UAV's STATE (position ENU m, velocity m/s) for
+    every UAV of ``states`` with no list in ``lists`` (its DETECTIONS lost or delayed on a link).
+
+    Why: the friend gate predicts each formation member's echo from the scan's sensor states
+    (:func:`companion.tracking.friends.friend_mask`). A UAV whose list is missing would drop out of
+    that prediction, and its airframe echo in the other maps (the strongest return there is) could
+    be associated and confirmed as an obstacle. Its delayed list is not used: its detections
+    belong to an earlier instant (the tracker fuses one instant per scan), and an empty list adds no
+    miss (the association has no per-sensor detection probability)."""
+    return {u: empty_list(u, time_s, np.asarray(s.position_enu_m, dtype=np.float64),
+                          np.asarray(s.velocity_enu_mps, dtype=np.float64))
+            for u, s in sorted(states.items()) if u not in lists}
 
 
 class LabelFreeMuav:
@@ -37,15 +52,21 @@ class LabelFreeMuav:
             for name in LF_ROWS:
                 self.rows[name] = []
 
-    def track_labelfree(self, k: int, t: float, sensing: bool, lists: dict, muav_id: int) -> tuple:
+    def track_labelfree(self, k: int, t: float, sensing: bool, lists: dict, muav_id: int,
+                        states: dict | None = None) -> tuple:
         """This cycle's confirmed tracks (plan / guide / OBSTACLES): on a sensing cycle with at least
         one DETECTIONS list the stage runs on the lists received (one per UAV, empty ones included),
-        else the tracks are predicted. Events: ``track-tentative / -confirmed / -deleted`` and one
+        else the tracks are predicted. A UAV of ``states`` (this cycle's STATEs, the lost ones
+        propagated: ``failsafe_states``) whose list a link dropped or delayed past this scan
+        (``[links] zenoh.detections``) takes part with an empty list at its STATE
+        (:func:`lost_list_stand_ins`). Events: ``track-tentative / -confirmed / -deleted`` and one
         ``labelfree-scan`` per scan (counts and CPU; its metrics fields are filled by the merge,
         which has the truth: -1 / () here)."""
         if sensing and lists:
-            res = track_labelfree([lists[u].detections for u in sorted(lists)], self.lf_memory, t, self.lf_cfg,
-                                  muav_id)
+            got = {u: m.detections for u, m in lists.items()}
+            stand_in = lost_list_stand_ins(got, states or {}, t)
+            res = track_labelfree([{**got, **stand_in}[u] for u in sorted({**got, **stand_in})], self.lf_memory,
+                                  t, self.lf_cfg, muav_id)
             self.lf_memory = res.memory
             note_labelfree_variances(self.variances, res)
             self.events.extend(e.as_dict() for e in res.events)
@@ -54,7 +75,8 @@ class LabelFreeMuav:
                 t, detections=res.n_detections, friend_gated=res.n_friend_gated, track_gated=res.n_track_gated,
                 births=res.n_new, unused=res.n_unused, confirmed=len(tracks), unmatched_confirmed=-1,
                 confirmed_ids=tuple(int(tr.index) for tr in tracks), matched_ids=(), friend_confirmed=-1,
-                detect_cpu_ms=float("nan"), association_cpu_ms=1e3 * res.association_cpu_s).as_dict())
+                detect_cpu_ms=float("nan"), association_cpu_ms=1e3 * res.association_cpu_s, lists=len(got),
+                lists_lost=len(stand_in)).as_dict())
             return tracks
         self.lf_memory = coast_labelfree(self.lf_memory, t, self.lf_cfg)
         return pipeline_tracks(self.lf_memory)

@@ -38,7 +38,7 @@ REALTIME_CATCH_UP_CYCLES: int = 2
 #: Real time: the TICK wait re-checks for a catch-up this often (wall s)
 REALTIME_TICK_SLICE_S: float = 1.0
 FLOW_OF_KIND: dict[str, str] = {"state": "states", "report": "reports", "vfts0": "vfts", "vfts1": "vfts",
-                                "vfts2": "vfts", "obstacle": "obstacles"}
+                                "vfts2": "vfts", "obstacle": "obstacles", "detections": "detections"}
 
 
 def add_common_args(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -271,6 +271,8 @@ class MeshProcess:
         if flow == "obstacles":
             return k.obstacle
         uid = int(snode[3:])
+        if flow == "detections":
+            return k.detections(uid)
         return k.state(uid) if flow == "states" else k.report(uid)
 
     def fault_events(self) -> list[dict]:
