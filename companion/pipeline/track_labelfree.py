@@ -58,11 +58,13 @@ class LabelFreeConfig:
         independent). The friend gate keeps a floor of 0.1 m / 0.05 m/s (a formation's shared states
         are never exact); the fusion takes the stated figure as it is, like the labelled pipeline
         (0: exact). Measured: 0.1 m of independent position error alone turns the absolute model's
-        ~0.5 m eps_P at 400 m into 60-180 m (the ranges' CRLB is 2.7 mm at 20 dB)."""
+        ~0.5 m eps_P at 400 m into 60-180 m (the ranges' CRLB is 2.7 mm at 20 dB). Over ground clutter
+        (``sensing.clutter``: the sensor is told it flies over clutter) detections in the ground
+        Doppler band seed no new object (:mod:`companion.tracking.clutter`)."""
         k = max(1, int(round(sensing.track_timeout_s / sensing.period_s)))
         sp, sv = max(nav_pos_sigma_m, 0.1), max(nav_vel_sigma_mps, 0.05)
         return cls(FriendGate(nav_pos_sigma_m=sp, nav_vel_sigma_mps=sv),
-                   AssociationConfig(nav_pos_var_m2=float(nav_pos_sigma_m) ** 2),
+                   AssociationConfig(nav_pos_var_m2=float(nav_pos_sigma_m) ** 2, ground_seed_gate=bool(sensing.clutter)),
                    TrackerConfig(k_delete=k, max_eps_p_m=sensing.track_max_eps_p_m,
                                  accel_var_m2ps4=sensing.accel_var_m2ps4), float(max_range_m))
 

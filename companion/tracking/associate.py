@@ -60,6 +60,7 @@ from companion.fusion.models import plane_frame
 from companion.fusion.obstacle import POS, VEL
 from companion.fusion.fuse import fuse_arrays
 from companion.records import ObstacleEstimate, RangeDopplerReport
+from companion.tracking.clutter import in_ground_band
 from companion.tracking.records import Candidate, Scan
 
 #: Track gate: chi-square 2 dof at 0.999 (one detection of one sensor against a prediction).
@@ -89,6 +90,10 @@ class AssociationConfig:
     #: range-alias test (module doc, step 4): unfolded hypotheses n = 1 .. range_folds tried
     #: (8 x 624.6 m covers the scene model's 5 km of visible range); 0: no test
     range_folds: int = 8
+    #: ground-clutter environment (:mod:`companion.tracking.clutter`): a detection in its sensor's
+    #: ground Doppler band (flat ground at ``ground_alt_m``, ENU up m) does not seed a new object
+    ground_seed_gate: bool = False
+    ground_alt_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not 3 <= int(self.min_detections) <= 64:
@@ -337,6 +342,8 @@ def initiate(scan: Scan, free: np.ndarray, cfg: AssociationConfig = AssociationC
     free = np.array(free, dtype=bool)
     out: list[Candidate] = []
     tried = np.zeros_like(free)
+    if cfg.ground_seed_gate:                # in the ground band: may join an object, never seeds one
+        tried |= in_ground_band(scan, cfg.ground_alt_m)
     while len(out) < cfg.max_new:
         pool = np.flatnonzero(free & ~tried)
         if pool.size == 0:
