@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.isac.dmrs import DmrsConfig
+from sitl.campaign.stats import mean_ci
 from sitl.docs_page import add_docs_flag, bench_page_path, command_line, write_bench_page
 from sitl.mission.labelfree_record import track_counts
 from sitl.mission.launcher import run
@@ -146,6 +147,42 @@ def table(results: list[dict], baselines: list[dict] = ()) -> str:
     return "\n".join(rows)
 
 
+def _ci(x, d: int = 3) -> str:
+    m, h, n = mean_ci(x)
+    return "-" if n == 0 else f"{m:.{d}f}" if n < 2 else f"{m:.{d}f} ({m - h:.{d}f} to {m + h:.{d}f})"
+
+
+def summary(results: list[dict], baselines: list[dict] = (), scenario: str = "fixedwing") -> str:
+    """The must-show view over the label-free seeds of ``scenario``: per seed collision, minimum
+    distance, confirmed tracks on a friend (ids classed ``friend`` and cycles), false confirmed
+    tracks, obstacle error in the following phase label-free vs labelled (``baselines`` and
+    ``results``, truth-index rows of the same seed) and their ratio; then the mean with its 95 %
+    Student-t interval over the seeds."""
+    base = {r["seed"]: r for r in [*baselines, *results] if r["labels"] == "truth-index"}
+    lf = sorted((r for r in results if r["labels"] == "label-free" and r.get("scenario", "fixedwing") == scenario),
+                key=lambda r: r["seed"])
+    if not lf:
+        return ""
+    rows = ["| seed | collision | min dist m | friend tracks (cycles) | false confirmed | obstacle error label-free m | "
+            "labelled m | ratio |", "|---:|---|---:|---|---:|---:|---:|---:|"]
+    cols: dict[str, list] = {k: [] for k in ("col", "dmin", "friend", "false", "lf", "lab", "ratio")}
+    for r in lf:
+        b = base.get(r["seed"])
+        lab = b["err_mean_m"] if b else float("nan")
+        nf = sum(1 for f in r.get("false_tracks", []) if f["class"] == "friend")
+        ratio = r["err_mean_m"] / lab if b else float("nan")
+        for k, v in zip(cols, (float(r["collision"]), r["min_distance_m"], nf, r.get("false_confirmed_tracks", 0),
+                                r["err_mean_m"], lab, ratio)):
+            cols[k].append(v)
+        rows.append(f"| {r['seed']} | {'yes' if r['collision'] else 'no'} | {r['min_distance_m']:.2f} | "
+                    f"{nf} ({r.get('friend_track_cycles', 0)}) | {r.get('false_confirmed_tracks', 0)} | "
+                    f"{r['err_mean_m']:.3f} | {lab:.3f} | {ratio:.2f} |")
+    rows.append(f"| mean (95 % t CI), {len(lf)} seeds | {int(sum(cols['col']))} of {len(lf)} | {_ci(cols['dmin'], 2)} | "
+                f"{int(sum(cols['friend']))} total | {_ci(cols['false'], 2)} (max {max(cols['false'])}) | "
+                f"{_ci(cols['lf'])} | {_ci(cols['lab'])} | {_ci(cols['ratio'], 2)} |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     ap = argparse.ArgumentParser(prog="bench_tracking --mission jsbsim", description=__doc__.splitlines()[0])
@@ -155,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="s (default: the scenario's)")
     ap.add_argument("--out", type=Path, default=Path("out/bench_tracking_jsbsim"))
     ap.add_argument("--table-only", action="store_true", help="fly nothing: the table of the saved results")
+    ap.add_argument("--clutter", type=Path, default=None,
+                    help="a folder of label-free results flown with --scenario fixedwing_clutter (the second "
+                         "must-show row: clutter CNR 20 dB, radar-equation SNR, 0.1 m^2 obstacles)")
     ap.add_argument("--before", type=Path, default=None,
                     help="a folder of results flown before the range-alias fix (a second table, for the diagnosis)")
     add_docs_flag(ap)
@@ -166,6 +206,15 @@ def main(argv: list[str] | None = None) -> int:
                 log.info("seed %d %s: %s", s, lab, {k: v for k, v in r.items() if k not in ("track_events",)})
     results = _saved(args.out)
     text = table(results)
+    if any(r["labels"] == "label-free" for r in results):
+        text += "\n\nMust-show row 1 (label-free against labelled, same seed):\n\n" + summary(results)
+    if args.clutter is not None:
+        clutter = _saved(args.clutter)
+        if clutter:
+            text += ("\n\nMust-show row 2: `fixedwing_clutter` (label-free; ground clutter CNR 20 dB; radar-equation "
+                     "SNR; obstacles 0.1 m^2, airframes 0.5 m^2). Ratio against the labelled row 1 (20 dB fixed SNR, "
+                     "no clutter) of the same seed:\n\n" + table(clutter) + "\n\n"
+                     + summary(clutter, results, scenario="fixedwing_clutter"))
     if args.before is not None:
         before = _saved(args.before)
         if before:

@@ -46,7 +46,7 @@ DOCUMENTED_KEYS: dict[str, tuple[str, ...]] = {
     "avoid-end": ("kind", "time_s", "uav_id"),
     "labelfree-scan": ("kind", "time_s", "detections", "friend_gated", "track_gated", "births", "unused",
                        "confirmed", "unmatched_confirmed", "confirmed_ids", "matched_ids", "friend_confirmed",
-                       "detect_cpu_ms", "association_cpu_ms"),
+                       "detect_cpu_ms", "association_cpu_ms", "lists", "lists_lost"),
 }
 
 #: Files whose events must all be typed records.
