@@ -64,7 +64,8 @@ class LabelFreeConfig:
         k = max(1, int(round(sensing.track_timeout_s / sensing.period_s)))
         sp, sv = max(nav_pos_sigma_m, 0.1), max(nav_vel_sigma_mps, 0.05)
         return cls(FriendGate(nav_pos_sigma_m=sp, nav_vel_sigma_mps=sv),
-                   AssociationConfig(nav_pos_var_m2=float(nav_pos_sigma_m) ** 2, ground_seed_gate=bool(sensing.clutter)),
+                   AssociationConfig(nav_pos_var_m2=float(nav_pos_sigma_m) ** 2,
+                                     ground_seed_gate=bool(getattr(sensing, "clutter", False))),
                    TrackerConfig(k_delete=k, max_eps_p_m=sensing.track_max_eps_p_m,
                                  accel_var_m2ps4=sensing.accel_var_m2ps4), float(max_range_m))
 
