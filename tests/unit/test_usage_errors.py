@@ -54,7 +54,7 @@ FAR = max(FW.uavs, key=lambda u: np.linalg.norm(np.asarray(u.start_enu_m) - LEAD
 #: (argv after `skyweave`, scenario text written to SCN or None, the exact stderr line)
 CASES = [
     (["mission", "run", "nosuchscenario"], None,
-     "error: scenario: 'nosuchscenario' not found (shipped: fixedwing, fixedwing_wind, paper, paper_vfeo, paper_vfeo_avoid, regress_7uav_receding; or a TOML file path; "
+     "error: scenario: 'nosuchscenario' not found (shipped: fixedwing, fixedwing_clutter, fixedwing_wind, paper, paper_vfeo, paper_vfeo_avoid, regress_7uav_receding; or a TOML file path; "
      "`skyweave scenarios` lists them)"),
     (["mission", "run", "--duration", "-5"], None, "error: --duration: must be a finite number > 0 s, got -5.0"),
     (["mission", "run", "--duration", "1e12"], None,
@@ -141,7 +141,7 @@ def test_bad_input_is_one_line_error_and_exit_2(argv, text, line, tmp_path, caps
 @pytest.mark.parametrize("argv, line", [
     (["-m", "sitl.cli", "mission", "run", "--uavs", "0"], "error: --uavs: must be in [1, 64] (MAX_UAVS), got 0"),
     (["-m", "companion.companion_proc", "--scenario", "nosuch", "--uav-id", "1", "--mavlink", "udpout:127.0.0.1:9"],
-     "error: scenario: 'nosuch' not found (shipped: fixedwing, fixedwing_wind, paper, paper_vfeo, paper_vfeo_avoid, regress_7uav_receding; or a TOML file path; "
+     "error: scenario: 'nosuch' not found (shipped: fixedwing, fixedwing_clutter, fixedwing_wind, paper, paper_vfeo, paper_vfeo_avoid, regress_7uav_receding; or a TOML file path; "
      "`skyweave scenarios` lists them)"),
 ])
 def test_real_subprocess_prints_one_line_and_no_traceback(argv, line, tmp_path):
