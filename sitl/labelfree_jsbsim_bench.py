@@ -224,8 +224,8 @@ def main(argv: list[str] | None = None) -> int:
         write_bench_page(bench_page_path("tracking_jsbsim"), "Label-free tracking in the default JSBSim mission (issue 14)",
                          command_line("scripts/bench_tracking.py --mission jsbsim", argv), text, markdown=True,
                          notes="Multi-process lockstep missions (`skyweave mission run fixedwing --labels ...`), one "
-                               "run per heavy-lock hold; each row's start time and load are in its result.json, its "
-                               "tree in the run folder's launch.json / the flying command (session 9: row 1 on "
+                               "run per heavy-lock hold; each row's start time and load are in its result.json (trees, "
+                               "session 9: row 1 on "
                                "8cf7d32, main's detector; row 2 on 24f68c9, the same plus the ground-band seed "
                                "gate, 280 s of the 400 s mission: s2 and s1's pass at ~230 s; 400 s takes longer "
                                "than one 10-min lock hold). Method: [docs/tracking.md](../tracking.md).")
