@@ -80,7 +80,14 @@ def metrics(run_dir: Path, dt_s: float) -> dict:
     hit = np.flatnonzero(fe < FOLLOWING_THRESHOLD_M)
     k0 = int(hit[0]) if hit.size else None
     err = a["obstacle_error_m"][k0:] if k0 is not None else a["obstacle_error_m"][:0]
+    # the same error where the obstacle is inside the DM-RS map's unambiguous range of the formation's
+    # centre (beyond it neither pipeline measures it: both coast until deletion)
+    op = a["obstacle_pos_enu_m"][k0:] if k0 is not None else a["obstacle_pos_enu_m"][:0]
+    uc = np.nanmean(a["uav_pos_enu_m"], axis=1)[k0:, None] if k0 is not None else np.zeros((0, 1, 3))
+    near = np.linalg.norm(op - uc, axis=-1) < DMRS_MAX_RANGE_M
+    err_in = np.where(near, err, np.nan)
     out = {"status": summ["status"], "collision": bool(summ["collision"]),
+           "err_in_range_mean_m": float(np.nanmean(err_in)) if np.isfinite(err_in).any() else float("nan"),
            "min_distance_m": float(min(summ["min_obstacle_distance_m"].values())),
            "following_start_s": None if k0 is None else float(a["time_s"][k0]),
            "err_mean_m": float(np.nanmean(err)) if np.isfinite(err).any() else float("nan"),
@@ -164,22 +171,23 @@ def summary(results: list[dict], baselines: list[dict] = (), scenario: str = "fi
     if not lf:
         return ""
     rows = ["| seed | collision | min dist m | friend tracks (cycles) | false confirmed | obstacle error label-free m | "
-            "labelled m | ratio |", "|---:|---|---:|---|---:|---:|---:|---:|"]
-    cols: dict[str, list] = {k: [] for k in ("col", "dmin", "friend", "false", "lf", "lab", "ratio")}
+            "labelled m | ratio | within 624.6 m: label-free / labelled m, ratio |", "|---:|---|---:|---|---:|---:|---:|---:|---|"]
+    cols: dict[str, list] = {k: [] for k in ("col", "dmin", "friend", "false", "lf", "lab", "ratio", "ratio_in")}
     for r in lf:
         b = base.get(r["seed"])
         lab = b["err_mean_m"] if b else float("nan")
         nf = sum(1 for f in r.get("false_tracks", []) if f["class"] == "friend")
         ratio = r["err_mean_m"] / lab if b else float("nan")
+        lf_in, lab_in = r.get("err_in_range_mean_m", float("nan")), b.get("err_in_range_mean_m", float("nan")) if b else float("nan")
         for k, v in zip(cols, (float(r["collision"]), r["min_distance_m"], nf, r.get("false_confirmed_tracks", 0),
-                                r["err_mean_m"], lab, ratio)):
+                                r["err_mean_m"], lab, ratio, lf_in / lab_in)):
             cols[k].append(v)
         rows.append(f"| {r['seed']} | {'yes' if r['collision'] else 'no'} | {r['min_distance_m']:.2f} | "
                     f"{nf} ({r.get('friend_track_cycles', 0)}) | {r.get('false_confirmed_tracks', 0)} | "
-                    f"{r['err_mean_m']:.3f} | {lab:.3f} | {ratio:.2f} |")
+                    f"{r['err_mean_m']:.3f} | {lab:.3f} | {ratio:.2f} | {lf_in:.3f} / {lab_in:.3f}, {lf_in / lab_in:.2f} |")
     rows.append(f"| mean (95 % t CI), {len(lf)} seeds | {int(sum(cols['col']))} of {len(lf)} | {_ci(cols['dmin'], 2)} | "
                 f"{int(sum(cols['friend']))} total | {_ci(cols['false'], 2)} (max {max(cols['false'])}) | "
-                f"{_ci(cols['lf'])} | {_ci(cols['lab'])} | {_ci(cols['ratio'], 2)} |")
+                f"{_ci(cols['lf'])} | {_ci(cols['lab'])} | {_ci(cols['ratio'], 2)} | ratio {_ci(cols['ratio_in'], 2)} |")
     return "\n".join(rows)
 
 
@@ -195,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clutter", type=Path, default=None,
                     help="a folder of label-free results flown with --scenario fixedwing_clutter (the second "
                          "must-show row: clutter CNR 20 dB, radar-equation SNR, 0.1 m^2 obstacles)")
+    ap.add_argument("--labelled-from", type=Path, default=None, metavar="DIR",
+                    help="labelled (truth-index) results flown earlier, used for the ratio of a seed this "
+                         "folder has no labelled run of (listed in their own table)")
     ap.add_argument("--before", type=Path, default=None,
                     help="a folder of results flown before the range-alias fix (a second table, for the diagnosis)")
     add_docs_flag(ap)
@@ -205,16 +216,22 @@ def main(argv: list[str] | None = None) -> int:
                 r = fly(s, lab, args.out, args.scenario, args.duration)
                 log.info("seed %d %s: %s", s, lab, {k: v for k, v in r.items() if k not in ("track_events",)})
     results = _saved(args.out)
-    text = table(results)
+    have = {r["seed"] for r in results if r["labels"] == "truth-index"}
+    earlier = [r for r in _saved(args.labelled_from) if r["labels"] == "truth-index" and r["seed"] not in have] \
+        if args.labelled_from is not None else []
+    text = table(results, earlier)
+    if earlier:
+        text += (f"\n\nLabelled runs from `{args.labelled_from}` (an earlier tree), for the seeds above without "
+                 "a labelled run of this tree:\n\n" + table(earlier))
     if any(r["labels"] == "label-free" for r in results):
-        text += "\n\nMust-show row 1 (label-free against labelled, same seed):\n\n" + summary(results)
+        text += "\n\nMust-show row 1 (label-free against labelled, same seed):\n\n" + summary(results, earlier)
     if args.clutter is not None:
         clutter = _saved(args.clutter)
         if clutter:
             text += ("\n\nMust-show row 2: `fixedwing_clutter` (label-free; ground clutter CNR 20 dB; radar-equation "
                      "SNR; obstacles 0.1 m^2, airframes 0.5 m^2). Ratio against the labelled row 1 (20 dB fixed SNR, "
                      "no clutter) of the same seed:\n\n" + table(clutter) + "\n\n"
-                     + summary(clutter, results, scenario="fixedwing_clutter"))
+                     + summary(clutter, [*earlier, *results], scenario="fixedwing_clutter"))
     if args.before is not None:
         before = _saved(args.before)
         if before:
