@@ -24,12 +24,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from companion.lazy_jit import njit_lazy
 
 from companion.fusion.gauss_newton import GN_HALVINGS
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def _residual(x, U, Ud, z, wgt, e) -> float:
     """Fills ``e`` ``[2P]`` with ``W (z - h(x))``; returns ``|e|^2``."""
     p = U.shape[0]
@@ -46,7 +46,7 @@ def _residual(x, U, Ud, z, wgt, e) -> float:
     return c
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def _jacobian(x, U, Ud, wgt, H) -> None:
     """Fills ``H`` ``[2P, 6]`` with the whitened Jacobian at ``x``."""
     p = U.shape[0]
@@ -67,7 +67,7 @@ def _jacobian(x, U, Ud, wgt, H) -> None:
         H[p + i, 3], H[p + i, 4], H[p + i, 5] = q * a0, q * a1, q * a2
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def _solve6(a, b) -> bool:
     """``b <- a^-1 b`` in place by partial-pivoting elimination; ``False`` when singular (a zero pivot)."""
     n = b.size
@@ -101,7 +101,7 @@ def _solve6(a, b) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def gauss_newton_absolute(state, U, Ud, z, wgt, steps: int, anchor, max_step_fraction: float,
                           step_tol: float, sigma_tol: float):
     """Gauss-Newton on the whitened absolute-model cost (module doc) from ``state`` ``[6]``.

@@ -29,13 +29,13 @@ updated in place; returns the gains ``g`` ``[K] complex128``.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from companion.lazy_jit import njit_lazy
 
 #: Relative ridge on each sensor's Gram matrix (the value of :data:`companion.isac.block_fit.RIDGE_REL`).
 RIDGE_REL: float = 1e-9
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def _phasors(x: np.ndarray, coef: np.ndarray) -> np.ndarray:
     """``exp(j x[k] coef[n])`` ``[K, L]``."""
     out = np.empty((x.size, coef.size), dtype=np.complex128)
@@ -45,7 +45,7 @@ def _phasors(x: np.ndarray, coef: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, fastmath=True)
+@njit_lazy(cache=True, fastmath=True)
 def _data_sums(z_re, z_im, a_c, b_c, ur, ev, full: bool) -> np.ndarray:
     """``[K, 3, 3]`` Newton sums of ``z`` (``z_re + j z_im``) at each detection (``full=False``: only
     ``[k, 0, 0]``). Real arithmetic on split parts so the inner reduction vectorises (``fastmath``:
@@ -100,7 +100,7 @@ def _data_sums(z_re, z_im, a_c, b_c, ur, ev, full: bool) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def _cross_sums(a_c, b_c, ur, ev):
     """``(em [K, 3, K], un [K, 3, K])``: ``em[k, i, j] = sum_m b_c^i ev_k conj(ev_j)``, ``un[k, l, j] =
     sum_n a_c^l ur_k conj(ur_j)``; the unit echo ``j``'s Newton sums at ``k`` are ``em[k, i, j] un[k, l, j]``."""
@@ -136,7 +136,7 @@ def _cross_sums(a_c, b_c, ur, ev):
     return em, un
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def _gains(d00, em, un, ridge_rel: float) -> np.ndarray:
     """Least-squares gains ``[K]``: ``(G + ridge I) g = d00``, ``G[k, j] = em[k, 0, j] un[k, 0, j]``."""
     k_n = d00.size
@@ -152,7 +152,7 @@ def _gains(d00, em, un, ridge_rel: float) -> np.ndarray:
     return _solve(gram, d00.copy())
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def _solve(a, b) -> np.ndarray:
     """``a^-1 b`` by Gaussian elimination with partial pivoting (LAPACK ``gesv``'s method, unblocked;
     ``a``, ``b`` overwritten; ``K <= 24`` here, so no LAPACK call and a short compile)."""
@@ -185,7 +185,7 @@ def _solve(a, b) -> np.ndarray:
     return b
 
 
-@njit(cache=True)
+@njit_lazy(cache=True)
 def refine_sensor(z_re, z_im, a_c, b_c, r, v, max_sweeps: int, tol_r: float, tol_v: float, step_r: float,
                   step_v: float, ridge_rel: float):
     """Joint refinement of one sensor's detections (module doc); ``r, v`` ``[K]`` updated in place;
