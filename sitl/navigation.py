@@ -110,15 +110,25 @@ class CommonNavError:
             raise ValueError(f"CommonNavError: fix {n} before fix {self._n}")
         while self._n < n:
             self._n += 1
-            g = seeds.stream(self.seed, "navigation-common", self._n + 1)
-            step = g.standard_normal(3)
-            noise = g.standard_normal(3)
-            vn = g.standard_normal(3)
+            step, noise, vn = common_fix_draws(self.seed, self._n)
             if self._n > 0 and p.walk_mps > 0.0:
                 self.walk_m = self.walk_m + p.walk_mps * math.sqrt(1.0 / p.hz) * step
             pos = self.bias_m + self.walk_m + noise * np.array([p.noise_m, p.noise_m, p.noise_alt_m])
             self._last = (pos, vn * p.vel_noise_mps)
         return self._last
+
+
+_COMMON_TAG: int = seeds.TAGS["navigation-common"]
+
+
+def common_fix_draws(mission_seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The three standard-normal [3] draws (walk step, position noise, velocity noise) of common fix
+    ``n``: ``seeds.stream(mission_seed, "navigation-common", n + 1)``'s first 9 normals, the same numbers
+    (unit-tested), built as ``Generator(PCG64(SeedSequence(...)))`` directly and drawn at once
+    (about half the cost of ``default_rng`` + three draws; once per fix in every autopilot, issue 15 RTF)."""
+    z = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(mission_seed), _COMMON_TAG, int(n) + 1]))
+                            ).standard_normal(9)
+    return z[0:3], z[3:6], z[6:9]
 
 
 @dataclass
@@ -246,6 +256,8 @@ class EstimatedFlight:
         # between two fixes without lag the estimate is the dead-reckoned last fix: no truth needed, no
         # random draw (nav_step gives the same numbers; this path skips its per-step overhead, issue 15 RTF)
         self._dead_reckon = p.lag_s == 0.0 and p.hz > 0.0
+        #: the last fix as floats: (fix_pos_m array, x, y, z, vx, vy, vz, time of the next fix, fix time)
+        self._fix_floats: tuple | None = None
         self._est = self._estimate()
 
     def __getattr__(self, name):            # sim, sim_state, seed, ... of the inner model
@@ -257,8 +269,17 @@ class EstimatedFlight:
             return st
         t = self._steps * self.dt_s
         ns, par = self.model.state, self.model.params
-        if self._dead_reckon and ns.fix_pos_m is not None and t + 1e-9 < ns.next_fix_n / par.hz:
-            p, v = ns.fix_pos_m + ns.fix_vel_mps * (t - ns.fix_t_s), ns.fix_vel_mps
+        ff = self._fix_floats
+        if self._dead_reckon and ns.fix_pos_m is not None and (ff is None or ff[0] is not ns.fix_pos_m):
+            # a new fix (nav_step sets fix_pos_m, fix_vel_mps and next_fix_n together): its numbers as floats
+            ff = self._fix_floats = (ns.fix_pos_m, *ns.fix_pos_m.tolist(), *ns.fix_vel_mps.tolist(),
+                                     ns.next_fix_n / par.hz, ns.fix_t_s)
+        if ff is not None and ff[0] is ns.fix_pos_m and t + 1e-9 < ff[7]:
+            # p_n + v_n (t - t_n) per component in Python floats: the same IEEE operations as the numpy
+            # expression (bitwise equal, unit-tested), 3-4x cheaper on [3] arrays (issue 15 RTF)
+            dt = t - ff[8]
+            p = np.array([ff[1] + ff[4] * dt, ff[2] + ff[5] * dt, ff[3] + ff[6] * dt])
+            v = ns.fix_vel_mps
         else:
             p, v = self.model.estimate(t, st.position_enu_m, st.velocity_enu_mps)
         # dataclasses.replace costs ~13 us per physics step; a field copy of the frozen record ~2 us
@@ -280,5 +301,5 @@ class EstimatedFlight:
         return self.inner.state()
 
 
-__all__ = ["CommonNavError", "EstimatedFlight", "NavParams", "split_params", "NavState", "NavigationModel", "nav_init", "nav_step",
+__all__ = ["CommonNavError", "EstimatedFlight", "common_fix_draws", "NavParams", "split_params", "NavState", "NavigationModel", "nav_init", "nav_step",
            "navigation_rng"]

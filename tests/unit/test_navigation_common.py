@@ -7,7 +7,9 @@ from companion import seeds
 from companion.environment import EnvironmentSpec
 from companion.pipeline.nav_cov import nav_sensor_cov_m2
 from companion.scenario import load_scenario
-from sitl.navigation import NavigationModel, NavParams, navigation_rng, split_params
+from sitl.mavlink_surface import VehicleState
+from sitl.navigation import (EstimatedFlight, NavigationModel, NavParams, common_fix_draws, nav_step, navigation_rng,
+                             split_params)
 
 GPS = dict(gps_noise_m=1.0, gps_walk_mps=0.05, gps_bias_m=0.5, gps_vel_noise_mps=0.1, gps_hz=5.0)
 
@@ -110,3 +112,45 @@ def test_fix_covariance_with_the_navigation_term_is_consistent():
     assert len(nees[True]) > 250
     assert 2.0 < np.mean(nees[True]) < 4.5
     assert np.mean(nees[False]) > 100.0
+
+
+def test_common_fix_draws_are_the_seed_streams_numbers():
+    """The fast construction of fix n's generator draws exactly seeds.stream(seed, "navigation-common", n + 1)'s
+    first three [3] normals (issue 15 RTF: no change of any record)."""
+    for seed in (0, 7, 2**31 - 2):
+        for n in (0, 1, 2, 99, 12345):
+            g = seeds.stream(seed, "navigation-common", n + 1)
+            want = (g.standard_normal(3), g.standard_normal(3), g.standard_normal(3))
+            got = common_fix_draws(seed, n)
+            assert all(np.array_equal(a, b) for a, b in zip(got, want)), (seed, n)
+
+
+def test_estimated_flight_with_the_common_error_is_bit_identical_to_nav_step():
+    """EstimatedFlight's float dead reckoning with f > 0 gives nav_step's numbers, draw for draw."""
+    dt = 1.0 / 120.0
+    params = NavParams.from_environment(EnvironmentSpec(**GPS, gps_common_fraction=0.9))
+
+    class Inner:
+        dt_s = dt
+
+        def __init__(self):
+            self.k = 0
+
+        def state(self):
+            t = self.k * dt
+            return VehicleState(np.array([25.0 * t, 3.0 * np.sin(t), 100.0 + 0.1 * t]),
+                                np.array([25.0, 3.0 * np.cos(t), 0.1]), 0.1, 0.0, 1.0)
+
+        def step(self, target):
+            self.k += 1
+    inner = Inner()
+    fl = EstimatedFlight(inner, NavigationModel(params, navigation_rng(7), 3))
+    ref_model = NavigationModel(params, navigation_rng(7), 3)
+    for k in range(900):
+        st = inner.state()
+        p, v = nav_step(ref_model.state, k * dt, st.position_enu_m, st.velocity_enu_mps, ref_model.rng,
+                        ref_model.params)
+        got = fl.state()
+        assert got.position_enu_m.tobytes() == np.asarray(p).tobytes(), k
+        assert np.array_equal(got.velocity_enu_mps, v), k
+        fl.step(None)
