@@ -18,6 +18,7 @@ JSBSim, about 3 s CPU per 200 s flight).
 from __future__ import annotations
 
 import argparse
+import bisect
 import dataclasses
 import math
 import sys
@@ -25,7 +26,8 @@ import sys
 import numpy as np
 from scipy import stats
 
-from companion.awpf.fixedwing import VEL_LOOP_TAU_S
+from companion import seeds
+from companion.constants import VEL_LOOP_TAU_S
 from companion.environment import EnvironmentSpec
 from companion.envelope import load_envelope
 from companion.pipeline.actuate import Actuator
@@ -37,10 +39,32 @@ from sitl.weather import apply_turbulence
 TURBULENCE = EnvironmentSpec(turbulence="milspec", turbulence_severity=4, turbulence_wind_20ft_mps=15.24)
 
 
+def seen_state(hist_t: list, hist_p: list, hist_v: list, t_s: float, fix_hz: float, delay_s: float,
+               noise_m: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """What the companion's telemetry says at command time ``t_s`` (s): the truth of the last fix on the
+    ``fix_hz`` grid at or before ``t_s - delay_s`` (0 Hz: no grid), dead-reckoned to ``t_s`` with that
+    fix's velocity (as the SITL autopilot's navigation model and the companion's lockstep extrapolation
+    do), plus ``noise_m`` [3] m on the position. ``hist_*``: the per-physics-step truth (time s, ENU
+    position m, ENU velocity m/s), ascending in time. Returns ``(position [3] m, velocity [3] m/s)``."""
+    t_seen = t_s - delay_s
+    t_fix = math.floor(t_seen * fix_hz + 1e-9) / fix_hz if fix_hz > 0 else t_seen
+    i = max(0, min(len(hist_t) - 1, bisect.bisect_right(hist_t, t_fix + 1e-9) - 1))
+    v = hist_v[i]
+    p = hist_p[i] + v * (t_s - hist_t[i])
+    return (p + noise_m if noise_m is not None else p), v
+
+
 def fly(seed: int, *, duration_s: float = 200.0, t_from_s: float = 30.0, dt_cmd_s: float = 0.5,
         lookahead_s: float = 2.0, vel_tau_s: float = VEL_LOOP_TAU_S, gains: AttitudeGains = AttitudeGains(),
-        env: EnvironmentSpec = TURBULENCE, airspeed_mps: float = 25.0, rate_hz: float = 120.0) -> dict:
-    """One flight (module docstring): ``{"mean_m", "rms_along_m", "rms_cross_m", "rms_up_m"}``."""
+        env: EnvironmentSpec = TURBULENCE, airspeed_mps: float = 25.0, rate_hz: float = 120.0,
+        fix_hz: float = 0.0, delay_s: float = 0.0, gps_noise_m: float = 0.0) -> dict:
+    """One flight (module docstring): ``{"mean_m", "rms_along_m", "rms_cross_m", "rms_up_m"}``.
+
+    Telemetry (issue 15, session 9): ``fix_hz`` > 0 and / or ``delay_s`` > 0 give the companion the
+    state :func:`seen_state` says (the mission's 5 Hz navigation fixes, dead-reckoned, and the
+    telemetry's staleness) instead of the truth at the command instant; ``gps_noise_m`` adds white
+    position noise per fix (1 sigma horizontally, 1.5 sigma vertically, the scenario convention),
+    drawn from ``seeds.stream(seed, "navigation")``. The error figures are of the TRUE position."""
     envl = load_envelope()
     sim = JsbsimSim(rate_hz=rate_hz)
     st = sim.reset(InitialCondition((0.0, 0.0, 100.0), 0.0, airspeed_mps))
@@ -53,14 +77,30 @@ def fly(seed: int, *, duration_s: float = 200.0, t_from_s: float = 30.0, dt_cmd_
     every = max(1, int(round(dt_cmd_s * rate_hz)))
     errs = []
     sp = None
+    seen = fix_hz > 0 or delay_s > 0 or gps_noise_m > 0
+    hist_t, hist_p, hist_v = [], [], []
+    rng = seeds.stream(int(seed), "navigation")
+    sigma = np.array([gps_noise_m, gps_noise_m, 1.5 * gps_noise_m])
+    noise, noise_fix = None, None
     for k in range(int(round(duration_s * rate_hz))):
+        if seen:
+            hist_t.append(st.time_s)
+            hist_p.append(np.asarray(st.position_enu_m, dtype=np.float64))
+            hist_v.append(np.asarray(st.velocity_enu_mps, dtype=np.float64))
         if k % every == 0:
             t = st.time_s
-            u = np.asarray(st.position_enu_m, dtype=np.float64)
+            u_true = np.asarray(st.position_enu_m, dtype=np.float64)
+            u, v = u_true, st.velocity_enu_mps
+            if seen:
+                if gps_noise_m > 0:
+                    n_fix = math.floor((t - delay_s) * fix_hz + 1e-9) if fix_hz > 0 else k
+                    if n_fix != noise_fix:
+                        noise, noise_fix = rng.standard_normal(3) * sigma, n_fix
+                u, v = seen_state(hist_t, hist_p, hist_v, t, fix_hz, delay_s, noise)
             v_cmd = (p0 + v_l * (t + lookahead_s) - u) / lookahead_s
-            _, sp = act.update(t, u, st.velocity_enu_mps, st.yaw_rad, v_cmd, st.airspeed_mps)
+            _, sp = act.update(t, u, v, st.yaw_rad, v_cmd, st.airspeed_mps)
             if t >= t_from_s:
-                errs.append(u - (p0 + v_l * t))
+                errs.append(u_true - (p0 + v_l * t))
         cmd = ctl.update(sp.roll_rad, sp.pitch_rad, sp.thrust, st)
         sim.set_controls(cmd.aileron, cmd.elevator, cmd.rudder, cmd.throttle)
         st = sim.step()
@@ -78,6 +118,13 @@ VARIANTS: dict[str, dict] = {
     "follower L 1 s": {"lookahead_s": 1.0},
     "companion at 4 Hz": {"dt_cmd_s": 0.25},
     "calm (no turbulence)": {"env": EnvironmentSpec()},
+    # session 9: the mission's telemetry (5 Hz navigation fixes dead-reckoned, 0.05 s mean staleness of
+    # the 10 Hz LOCAL_POSITION_NED / ATTITUDE stream), then with the 1 m GPS noise of fixedwing_wind
+    "5 Hz fixes + 0.05 s delay": {"fix_hz": 5.0, "delay_s": 0.05},
+    "5 Hz fixes + 0.05 s delay + tau 0.5 s": {"fix_hz": 5.0, "delay_s": 0.05, "vel_tau_s": 0.5},
+    "5 Hz fixes + 0.05 s delay + GPS 1 m": {"fix_hz": 5.0, "delay_s": 0.05, "gps_noise_m": 1.0},
+    "5 Hz fixes + 0.05 s delay + GPS 1 m + tau 0.5 s": {"fix_hz": 5.0, "delay_s": 0.05, "gps_noise_m": 1.0,
+                                                      "vel_tau_s": 0.5},
 }
 
 
@@ -85,9 +132,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl.gust_probe", description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--duration", type=float, default=200.0)
-    ap.add_argument("--variants", default="", help="comma-separated names (default: all)")
+    ap.add_argument("--variants", default="", help="names separated by ';' (or ',' when no name has one; "
+                    "default: all)")
     a = ap.parse_args(argv)
-    names = [v.strip() for v in a.variants.split(",") if v.strip()] or list(VARIANTS)
+    names = [v.strip() for v in a.variants.split(";" if ";" in a.variants else ",") if v.strip()] or list(VARIANTS)
     print("| variant | mean |u - u_ie| m (95 % CI) | per seed m | RMS along / cross / up m |")
     print("|---|---|---|---|")
     for name in names:
