@@ -103,6 +103,47 @@ def process_table(rows: list[dict]) -> str:
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
+PHASES: tuple[str, ...] = ("state_sense", "wait_mesh", "guidance", "grant")
+
+
+def phase_seconds(run_dir: str | Path) -> dict[str, float] | None:
+    """Where one run's flying wall time goes (None when its records lack it): each companion's own cycle
+    phases (``uav<i>.json`` ``timing_s``: ``state_sense`` = telemetry + STATE + ISAC sensing,
+    ``wait_mesh`` = waiting for the other UAVs' STATEs and the MUAV's VFTs / track, ``guidance`` = the
+    follower + avoidance + setpoint, ``grant`` = stepping its autopilot through the cycle, lockstep),
+    meaned over the companions, wall s; and the autopilots' mean ``physics_wall_s`` (wall s inside
+    their physics loop) and ``cpu_s`` (``logs/sitl<i>.json``)."""
+    d = Path(run_dir)
+    comps = sorted(d.glob("uav*.json"))
+    sitls = sorted((d / "logs").glob("sitl*.json"))
+    try:
+        timing = [json.loads(f.read_text())["timing_s"] for f in comps]
+        stats = [json.loads(f.read_text()) for f in sitls]
+    except (OSError, ValueError, KeyError):
+        return None
+    if not timing or not stats:
+        return None
+    out = {k: sum(t.get(k, 0.0) for t in timing) / len(timing) for k in PHASES}
+    out["ap_physics_wall"] = sum(s["physics_wall_s"] for s in stats) / len(stats)
+    out["ap_cpu"] = sum(s["cpu_s"] for s in stats) / len(stats)
+    return out
+
+
+def phase_table(rows: list[dict]) -> str:
+    """Markdown: per pair, the companions' mean cycle phases and the autopilots' physics wall and CPU,
+    wind / calm (s); "" when no pair's run folders have them."""
+    lines = ["| pair | " + " | ".join(f"{k} s wind / calm" for k in PHASES) +
+             " | autopilot physics wall s wind / calm | autopilot CPU s wind / calm |",
+             "|---:|" + "---|" * (len(PHASES) + 2)]
+    for r in rows:
+        w, c = phase_seconds(r["wind"]["run_dir"]), phase_seconds(r["calm"]["run_dir"])
+        if w is None or c is None:
+            continue
+        lines.append(f"| {r['pair']} | " + " | ".join(f"{w[k]:.1f} / {c[k]:.1f}" for k in
+                                                      (*PHASES, "ap_physics_wall", "ap_cpu")) + " |")
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
 def claim(rows: list[dict], tol: float = 0.20) -> str:
     """What the pairs show for "the real-time factor within 20 % of the calm mission" ("" for < 2 pairs)."""
     rtf = [r["rtf_ratio"] for r in rows if r["rtf_ratio"] is not None]
@@ -168,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     text += "\n\n" + verdict if verdict else ""
     per = process_table(rows)
     text += "\n\nPer process (each process's own CPU seconds from its record part):\n\n" + per if per else ""
+    ph = phase_table(rows)
+    text += ("\n\nWhere the flying wall time goes (mean over the 5 companions of each cycle phase's wall s; "
+             "mean over the 5 autopilots):\n\n" + ph) if ph else ""
     print(text)
     if a.docs:
         argv = [x for x in (sys.argv[1:] if argv is None else argv) if x not in ("--from-results", "--resume")]
@@ -178,4 +222,4 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if rows and all(r["rtf_ratio"] is not None for r in rows) else 1
 
 
-__all__ = ["claim", "fly_pair", "main", "mission_argv", "pair_ratios", "table"]
+__all__ = ["claim", "fly_pair", "main", "mission_argv", "pair_ratios", "phase_seconds", "phase_table", "table"]

@@ -51,3 +51,23 @@ def test_main_resumes_budgets_and_writes_the_page(tmp_path, monkeypatch):
     text = page.read_text()
     assert "| 2 | calm/wind | ok / ok |" in text and "Claim (3 pairs)" in text and "--resume" not in text
     assert B.main(["--pairs", "5", "--out", str(out), "--resume", "--budget", "0"]) == 0 and flown == [0, 1, 2]
+
+
+def _write_run(d, timing, physics_wall_s, cpu_s, n=2):
+    (d / "logs").mkdir(parents=True)
+    for i in range(1, n + 1):
+        (d / f"uav{i}.json").write_text(json.dumps({"timing_s": {k: v * i for k, v in timing.items()}}))
+        (d / "logs" / f"sitl{i}.json").write_text(json.dumps({"physics_wall_s": physics_wall_s * i, "cpu_s": cpu_s}))
+
+
+def test_phase_seconds_means_the_companions_and_autopilots(tmp_path):
+    _write_run(tmp_path / "w", {"state_sense": 2.0, "wait_mesh": 4.0, "guidance": 1.0, "grant": 6.0}, 5.0, 3.0)
+    got = B.phase_seconds(tmp_path / "w")
+    assert got == pytest.approx({"state_sense": 3.0, "wait_mesh": 6.0, "guidance": 1.5, "grant": 9.0,
+                                 "ap_physics_wall": 7.5, "ap_cpu": 3.0})
+    assert B.phase_seconds(tmp_path / "missing") is None
+    _write_run(tmp_path / "c", {"state_sense": 1.0, "wait_mesh": 4.0, "guidance": 1.0, "grant": 3.0}, 2.0, 2.0)
+    rows = [{"pair": 0, "wind": {"run_dir": str(tmp_path / "w")}, "calm": {"run_dir": str(tmp_path / "c")}}]
+    t = B.phase_table(rows)
+    assert "| 0 | 3.0 / 1.5 | 6.0 / 6.0 | 1.5 / 1.5 | 9.0 / 4.5 | 7.5 / 3.0 | 3.0 / 2.0 |" in t
+    assert B.phase_table([{"pair": 0, "wind": {"run_dir": "nope"}, "calm": {"run_dir": "nope"}}]) == ""
