@@ -167,7 +167,12 @@ JSBSim lockstep missions through the launcher; pairs alternate which run goes fi
 duration / fly wall (`fly_wall_s`, first TICK to last DONE); "RTF wind/calm" = calm fly wall / wind
 fly wall (< 1: the weather mission is slower). "CPU s": user + system CPU seconds of the whole
 mission (`getrusage` of the launcher and its reaped children), start-up and shutdown included. The
-machine is shared (2 cores): the load column is `os.getloadavg()` after each run.
+machine is shared (2 cores): the load column is `os.getloadavg()` after each run. "Where the flying
+wall time goes": each companion's cycle is telemetry + STATE + sensing (`state_sense`), waiting for the
+mesh (`wait_mesh`: the other STATEs, the MUAV's VFTs and track), the follower and avoidance
+(`guidance`) and stepping its own autopilot through the cycle (`grant`, lockstep); the autopilots'
+`physics_wall_s` is the wall time inside their physics loop, their CPU s their own.
+What each weather feature costs in the autopilot's flight model: `python -m sitl.weather_cost`.
 Logic: `sitl/mission/bench_rtf_wind.py` (pairing and statistics from `sitl/mission/bench_signing.py`)."""
 
 
