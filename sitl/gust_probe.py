@@ -57,14 +57,17 @@ def seen_state(hist_t: list, hist_p: list, hist_v: list, t_s: float, fix_hz: flo
 def fly(seed: int, *, duration_s: float = 200.0, t_from_s: float = 30.0, dt_cmd_s: float = 0.5,
         lookahead_s: float = 2.0, vel_tau_s: float = VEL_LOOP_TAU_S, gains: AttitudeGains = AttitudeGains(),
         env: EnvironmentSpec = TURBULENCE, airspeed_mps: float = 25.0, rate_hz: float = 120.0,
-        fix_hz: float = 0.0, delay_s: float = 0.0, gps_noise_m: float = 0.0) -> dict:
+        fix_hz: float = 0.0, delay_s: float = 0.0, gps_noise_m: float = 0.0, predict: bool = False) -> dict:
     """One flight (module docstring): ``{"mean_m", "rms_along_m", "rms_cross_m", "rms_up_m"}``.
 
     Telemetry (issue 15, session 9): ``fix_hz`` > 0 and / or ``delay_s`` > 0 give the companion the
     state :func:`seen_state` says (the mission's 5 Hz navigation fixes, dead-reckoned, and the
     telemetry's staleness) instead of the truth at the command instant; ``gps_noise_m`` adds white
     position noise per fix (1 sigma horizontally, 1.5 sigma vertically, the scenario convention),
-    drawn from ``seeds.stream(seed, "navigation")``. The error figures are of the TRUE position."""
+    drawn from ``seeds.stream(seed, "navigation")``. The error figures are of the TRUE position.
+    ``predict``: the companion compensates the fix's age ``tau = t - t_fix`` with its own last
+    commanded acceleration ``a``: ``v + a tau``, ``u + a tau^2 / 2`` (a delay-compensated loop; the
+    mission would need the fix time from the autopilot, e.g. GPS_RAW_INT's ``time_usec``)."""
     envl = load_envelope()
     sim = JsbsimSim(rate_hz=rate_hz)
     st = sim.reset(InitialCondition((0.0, 0.0, 100.0), 0.0, airspeed_mps))
@@ -82,6 +85,7 @@ def fly(seed: int, *, duration_s: float = 200.0, t_from_s: float = 30.0, dt_cmd_
     rng = seeds.stream(int(seed), "navigation")
     sigma = np.array([gps_noise_m, gps_noise_m, 1.5 * gps_noise_m])
     noise, noise_fix = None, None
+    a_prev = None
     for k in range(int(round(duration_s * rate_hz))):
         if seen:
             hist_t.append(st.time_s)
@@ -97,8 +101,12 @@ def fly(seed: int, *, duration_s: float = 200.0, t_from_s: float = 30.0, dt_cmd_
                     if n_fix != noise_fix:
                         noise, noise_fix = rng.standard_normal(3) * sigma, n_fix
                 u, v = seen_state(hist_t, hist_p, hist_v, t, fix_hz, delay_s, noise)
+                if predict and a_prev is not None:
+                    t_seen = t - delay_s
+                    age = t - (math.floor(t_seen * fix_hz + 1e-9) / fix_hz if fix_hz > 0 else t_seen)
+                    u, v = u + 0.5 * a_prev * age * age, v + a_prev * age
             v_cmd = (p0 + v_l * (t + lookahead_s) - u) / lookahead_s
-            _, sp = act.update(t, u, v, st.yaw_rad, v_cmd, st.airspeed_mps)
+            a_prev, sp = act.update(t, u, v, st.yaw_rad, v_cmd, st.airspeed_mps)
             if t >= t_from_s:
                 errs.append(u_true - (p0 + v_l * t))
         cmd = ctl.update(sp.roll_rad, sp.pitch_rad, sp.thrust, st)
@@ -125,6 +133,9 @@ VARIANTS: dict[str, dict] = {
     "5 Hz fixes + 0.05 s delay + GPS 1 m": {"fix_hz": 5.0, "delay_s": 0.05, "gps_noise_m": 1.0},
     "5 Hz fixes + 0.05 s delay + GPS 1 m + tau 0.5 s": {"fix_hz": 5.0, "delay_s": 0.05, "gps_noise_m": 1.0,
                                                       "vel_tau_s": 0.5},
+    "5 Hz fixes + 0.05 s delay + predicted": {"fix_hz": 5.0, "delay_s": 0.05, "predict": True},
+    "5 Hz fixes + 0.05 s delay + predicted + tau 0.5 s": {"fix_hz": 5.0, "delay_s": 0.05, "predict": True,
+                                                          "vel_tau_s": 0.5},
 }
 
 
