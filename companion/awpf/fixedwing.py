@@ -27,7 +27,7 @@ import numpy as np
 from companion import kinetics as K
 from companion.envelope import load_envelope
 from companion.awpf import paths as P
-from companion.constants import VEL_LOOP_TAU_S  # noqa: F401  (re-exported: the velocity loop's tau, s)
+from companion.constants import VEL_LOOP_TAU_S  # the velocity loop's default tau, s (re-exported)
 
 #: Underspeed protection: below min airspeed + margin the climb command is capped at -gain * deficit.
 UNDERSPEED_MARGIN_MPS: float = 1.0
@@ -91,6 +91,8 @@ class FixedWingDynamics:
         self.params = K.PointMassParams.from_envelope(self.env)
         self.max_speed_mps = float(self.env.max_airspeed_mps)
         self.min_speed_mps = float(self.env.min_airspeed_mps)
+        #: velocity-loop time constant, s (the disturbed training env draws it per episode)
+        self.loop_tau_s = VEL_LOOP_TAU_S
         self._reset_counters()
 
     def _reset_counters(self) -> None:
@@ -138,7 +140,7 @@ class FixedWingDynamics:
 
     def step(self, v_cmd_enu_mps: np.ndarray) -> None:
         v_sat, vclip = self.saturate_velocity(v_cmd_enu_mps)
-        accel = velocity_loop_accel(v_sat, self.vel)
+        accel = velocity_loop_accel(v_sat, self.vel, self.loop_tau_s)
         V, gam, chi = self.x[:, K.AIRSPEED_MPS], self.x[:, K.GAMMA_RAD], self.x[:, K.CHI_RAD]
         raw = K.accel_to_controls(accel, V, gam, chi, self.params)
         u = K.saturate_controls(level_priority_bank_limit(raw, V, self.env, self.params), V, self.env)

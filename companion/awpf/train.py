@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from companion.awpf.disturbed_env import DisturbedAwpfEnv
 from companion.awpf.env import make_env
 from companion.awpf.evaluate import following_phase_error
 from companion.awpf.networks import Actor, Critic
@@ -61,6 +62,11 @@ class DdpgConfig:
       leader's (eq. 14 as printed); an option, tried for ``fixedwing``, not used by the shipped policies.
     * ``shared_actor`` (default for ``fwpf-d-f``): one per-UAV actor shared over the formation, and
       ``formation_guard`` ``max``: the 300 m divergence cut per UAV.
+    * ``disturbance`` (issue 15, session 9): a preset name of :data:`companion.awpf.disturbance.PRESETS`
+      (``fixedwing_wind``) or a dict of :class:`~companion.awpf.disturbance.DisturbanceSpec` fields:
+      train (and run the greedy evaluation) in :class:`~companion.awpf.disturbed_env.DisturbedAwpfEnv`
+      (``fixedwing`` only; wind, turbulence, navigation errors, autopilot lag drawn per episode). None
+      (default): the calm environments, bit-identical to before.
     * evaluation every ``eval_every`` episodes (default 1): the noise-free return on which
       convergence is judged (``evaluate.episodes_to_convergence_eval``).
     """
@@ -76,6 +82,7 @@ class DdpgConfig:
     headings: str = "any"            #: training leader headings: any (default) | outward (first session)
     formation_guard: str = "max"     #: fwpf-d-f divergence guard: max (any UAV > 300 m) | mean
     velocity_reference: str = "leader"   #: reward e_v against: leader (eq. 14 as printed) | vft (own slot)
+    disturbance: str | dict | None = None  #: None: calm; preset name / DisturbanceSpec fields (see above)
     # --- Table 1 ---
     actor_lr: float = 1e-4
     critic_lr: float = 1e-3
@@ -120,6 +127,13 @@ RECIPES: dict[str, dict[str, dict]] = {
                       "episode_s": 20.0, "update_every": 2, "eval_every": 5, "noise_halflife_steps": 10000.0},
     },
     "plain": {"paper": {}, "fixedwing": {"update_every": 2, "noise_halflife_steps": 10000.0}},
+    # issue 15 (session 9): the disturbed fixedwing training (docs/bench/awpf_disturbed.md); the residual bound
+    # is 1 m/s, not 0.25: a 0.25 m/s residual cannot answer a 1-2 m/s gust, so learning could not matter
+    "disturbed": {"fixedwing": {"residual_mps": 1.0, "final_init": 0.003, "residual_base": "reach",
+                                "actor_delay_steps": 3000, "episode_s": 20.0, "update_every": 2, "eval_every": 5,
+                                "noise_halflife_steps": 10000.0, "disturbance": "fixedwing_wind"}},
+    "disturbed-plain": {"fixedwing": {"episode_s": 20.0, "update_every": 2, "eval_every": 5,
+                                      "noise_halflife_steps": 10000.0, "disturbance": "fixedwing_wind"}},
 }
 
 
@@ -176,6 +190,13 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     out.mkdir(parents=True, exist_ok=True)
 
     # ---- 2. environment, networks, targets, optimisers ----
+    if cfg.disturbance is not None:
+        if cfg.dynamics != "fixedwing" or cfg.variant == "fwpf-d-f":
+            raise ValueError("disturbance: only the single-UAV fixedwing variants (awpf, fwpf-d, fwpf-dv)")
+        dkw = dict(episode_s=cfg.episode_s, lookahead_s=cfg.lookahead_s, headings=cfg.headings,
+                   velocity_reference=cfg.velocity_reference)
+        env = env if env is not None else DisturbedAwpfEnv(cfg.variant, cfg.disturbance, **dkw)
+        eval_env = eval_env if eval_env is not None else DisturbedAwpfEnv(cfg.variant, cfg.disturbance, **dkw)
     env = env if env is not None else make_env(cfg.variant, cfg.dynamics, cfg.episode_s, cfg.lookahead_s,
                                                     cfg.velocity_lag_s, cfg.headings, cfg.formation_guard,
                                                     cfg.velocity_reference)
@@ -239,6 +260,8 @@ def train(cfg: DdpgConfig, env=None, eval_env=None) -> TrainResult:
     meta = {k: v for k, v in asdict(cfg).items()
             if k in ("variant", "dynamics", "seed", "episodes", "episode_s", "headings", "residual_mps",
                      "velocity_reference")}
+    if cfg.disturbance is not None:
+        meta["disturbance"] = cfg.disturbance
     meta["shared"] = shared
     meta["lookahead_s"] = float(getattr(env, "lookahead_s", 0.0))
     meta["velocity_lag_s"] = float(getattr(getattr(env, "dyn", None), "tau_s", 0.0))
