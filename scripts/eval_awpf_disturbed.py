@@ -6,7 +6,8 @@ and the untrained followers (the analytic law, the tuned PD follower, the shippe
 ``fixedwing`` actor) on the same held-out episodes (:mod:`companion.awpf.disturbed_eval`), prints the
 table, writes a plot and, with ``--docs``, the page. Results are cached per controller in ``--cache``
 (keyed by the actor file's SHA-256 and the episode seeds), so the command can run in pieces
-(``--only``) under the shared lock and then regenerate the page from the cache::
+(``--only``) under the shared lock and then regenerate the page from the cache (``--table-only``: no
+rollouts, the cached controllers only)::
 
     flock /work/heavy.lock nice -n 5 .venv/bin/python scripts/eval_awpf_disturbed.py --only analytic pd shipped
     flock /work/heavy.lock nice -n 5 .venv/bin/python scripts/eval_awpf_disturbed.py --docs
@@ -166,6 +167,7 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=len(DE.HELD_OUT_SEEDS))
     ap.add_argument("--only", nargs="+", default=None, help="evaluate only these keys (analytic, pd, shipped, "
                     "<variant>_s<seed>) and stop (no table)")
+    ap.add_argument("--table-only", action="store_true", help="no rollouts: the table of the cached results only")
     ap.add_argument("--note-file", type=Path, default=None, help="markdown appended to the page (verdict, SITL)")
     add_docs_flag(ap)
     a = ap.parse_args(argv)
@@ -180,6 +182,12 @@ def main(argv=None) -> int:
         if k not in ctl:
             print(f"error: --only: unknown controller {k!r}", file=sys.stderr)
             return 2
+    if a.table_only:
+        keys = [k for k in keys if (a.cache / f"{k}.json").is_file()
+                and json.loads((a.cache / f"{k}.json").read_text()).get("tag") == ctl[k][2]]
+        if not keys:
+            print(f"error: --table-only: no cached result in {a.cache}", file=sys.stderr)
+            return 2
     results = {k: run_cached(k, ctl[k][1], ctl[k][2], seeds, a.cache) for k in keys}
     if a.only is not None:
         return 0
@@ -188,6 +196,10 @@ def main(argv=None) -> int:
     counts = ", ".join(f"{g} {s['n_seeds']}" for g, s in summary.items() if g in LEARNED)
     head = (f"Held-out episodes: {len(seeds)} (seeds {seeds[0]}-{seeds[-1]}), {DE.EPISODE_S:.0f} s each, following-phase starts (within 15 m of the slot); "
             f"tail = mean true e_d over the last {DE.TAIL_S:.0f} s. Training seeds per learned variant: {counts}.")
+    short = [g for g in LEARNED if summary.get(g, {}).get("n_seeds", 0) < 5]
+    if short:
+        head = (f"**PARTIAL: fewer than 5 training seeds for {', '.join(short)}** (missing variants have no row; "
+                "resume with `scripts/train_awpf_disturbed.py`, then rerun this command). " + head)
     print(head)
     print(table)
     if a.docs:
