@@ -16,7 +16,8 @@ README = REPO / "README.md"
 MAX_README_LINES = 250
 #: the benchmark pages the README promises, one per benchmark that takes --docs
 BENCH_PAGES = ("sensing", "fusion", "mission", "faults", "fuzz", "reproduction", "profile", "campaign-faults",
-               "weather", "signing", "autopilots", "avoidance", "tracking", "tracking_jsbsim", "rtf_wind")
+               "weather", "signing", "autopilots", "avoidance", "tracking", "tracking_jsbsim", "rtf_wind",
+               "awpf_disturbed")
 
 _FENCE = re.compile(r"^\s*(```|~~~)")
 _CODE_SPAN = re.compile(r"`[^`\n]*`")
