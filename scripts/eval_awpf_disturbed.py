@@ -49,6 +49,7 @@ LEARNED: dict[str, str] = {
 }
 BASELINES: dict[str, str] = {
     "analytic": "analytic law (u_ie(t+2 s) - u)/2 s",
+    "analytic-L1": "analytic law, L = 1 s (headroom probe: a stiffer classical law)",
     "pd": "PD follower (kp 0.2 /s, kd 0)",
     "shipped": "shipped calm-trained fixedwing AWPF actor",
 }
@@ -63,6 +64,7 @@ def controllers(runs: Path) -> dict[str, tuple[str, object, str]]:
     """``key -> (group, controller factory, cache tag)``: learned ``<variant>_s<seed>`` and the baselines."""
     out: dict[str, tuple[str, object, str]] = {}
     out["analytic"] = ("analytic", lambda: DE.analytic_controller(), "analytic-L2")
+    out["analytic-L1"] = ("analytic-L1", lambda: DE.analytic_controller(1.0), "analytic-L1")
     out["pd"] = ("pd", lambda: DE.pd_controller(), "pd-kp0.2-kd0")
     entry = read_manifest(MANIFEST_PATH)["policies"]["fixedwing"]
     shipped = MANIFEST_PATH.parent / entry["file"] if "file" in entry else MANIFEST_PATH.parent / "awpf_fixedwing.pt"

@@ -52,10 +52,10 @@ def actor_controller(actor_fn, obs_lookahead_s: float = ENV_LOOKAHEAD_S):
 
 
 def analytic_controller(horizon_s: float = ENV_LOOKAHEAD_S):
-    """The analytic law ``(u_ie(t + L) - u)/L`` on the navigation estimate (the mission's deadbeat, L = 2 s)."""
+    """The analytic law ``(u_ie(t + L) - u)/L`` on the navigation estimate (the mission's deadbeat: L = 2 s)."""
     def c(env, obs):
-        pos, vel, now, ahead, lv = env.follower_inputs()
-        return ((ahead - pos) / horizon_s)[0]
+        pos = env.follower_inputs()[0]
+        return (env._vft(env.t_s + horizon_s) - pos[0]) / horizon_s
     c.obs_lookahead_s = ENV_LOOKAHEAD_S
     return c
 
