@@ -170,7 +170,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="+", default=None, help="evaluate only these keys (analytic, pd, shipped, "
                     "<variant>_s<seed>) and stop (no table)")
     ap.add_argument("--table-only", action="store_true", help="no rollouts: the table of the cached results only")
-    ap.add_argument("--note-file", type=Path, default=None, help="markdown appended to the page (verdict, SITL)")
+    ap.add_argument("--note-file", type=Path, nargs="+", default=[], help="markdown files appended to the page in "
+                    "this order (the model description, the SITL table of scripts/awpf_sitl_gap.py --table, the verdict)")
     add_docs_flag(ap)
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
@@ -205,7 +206,7 @@ def main(argv=None) -> int:
     print(head)
     print(table)
     if a.docs:
-        notes = a.note_file.read_text() if a.note_file else ""
+        notes = "\n\n".join(p.read_text().strip() for p in a.note_file)
         write_bench_page(bench_page_path("awpf_disturbed"), "AWPF under disturbances (issue 15 item 3)",
                          command_line("scripts/eval_awpf_disturbed.py", argv), head + "\n\n" + table, plots=[png],
                          notes=notes, measured_on=measured_on_here(), markdown=True)
