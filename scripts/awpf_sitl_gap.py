@@ -89,9 +89,21 @@ def main(argv=None) -> int:
             r = json.loads(p.read_text())
             fe, p95 = r["following_error_mean_m"], r["following_error_p95_m"]
             rtf = r["real_time_factor"]
-            lines.append(f"| {'analytic (deadbeat)' if f == 'deadbeat' else 'AWPF ' + Path(r['actor']).parent.name} "
+            label = "analytic (deadbeat)" if f == "deadbeat" else f"learned actor {Path(r['actor']).parent.name} (disturbed-trained)"
+            lines.append(f"| {label} "
                          f"| {seed} | {fe:.2f} / {p95:.2f} | {'yes' if r['collision'] else 'no'} | "
                          f"{'n/a' if rtf is None else f'{rtf:.2f}'} |")
+    pairs = []
+    for seed in a.seeds:
+        ps = [a.cache / f"{f}_s{seed}.json" for f in ("deadbeat", "awpf")]
+        if all(p.is_file() for p in ps):
+            d, l = (json.loads(p.read_text())["following_error_mean_m"] for p in ps)
+            pairs.append(l - d)
+    if pairs:
+        lines.append("")
+        lines.append(f"Learned minus analytic, following error, per flown seed: "
+                     f"{', '.join(f'{x:+.2f}' for x in pairs)} m (mean {sum(pairs) / len(pairs):+.2f} m, "
+                     f"{len(pairs)} seed(s); same mission seed, same turbulence and GPS draws).")
     text = "\n".join(lines)
     print(text)
     if a.table:
