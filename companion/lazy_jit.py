@@ -7,7 +7,7 @@ absolute-model missions ever run a compiled kernel. ``@njit_lazy(cache=True)`` m
 instead; the first call of any kernel of a module imports numba and compiles every marked kernel of
 that module (in definition order), rebinding the module's globals to the compiled dispatchers, so
 that kernels calling kernels see compiled callees (numba resolves globals when it compiles a
-caller). Callers elsewhere keep the marker object, which forwards to the dispatcher: same
+caller); a kernel imported from another module is compiled with its own module and rebound too. Callers elsewhere keep the marker object, which forwards to the dispatcher: same
 arguments, same results, one Python call more per kernel call.
 """
 
@@ -44,12 +44,22 @@ class LazyKernel:
         from numba import njit     # third party, on first use only
 
         with _LOCK:
-            module_globals = self.py_func.__globals__
-            for k in _KERNELS[self.py_func.__module__]:
-                if k.dispatcher is None:
-                    k.dispatcher = njit(**k.options)(k.py_func)
-                    module_globals[k.py_func.__name__] = k.dispatcher
+            self._compile_module(njit)
         return self.dispatcher
+
+    def _compile_module(self, njit) -> None:
+        module_globals = self.py_func.__globals__
+        # kernels imported from another module (``from companion.linalg_jit import solve_inplace``):
+        # compiled with their own module first, then rebound here under the imported name
+        for name, value in list(module_globals.items()):
+            if isinstance(value, LazyKernel) and value.py_func.__module__ != self.py_func.__module__:
+                if value.dispatcher is None:
+                    value._compile_module(njit)
+                module_globals[name] = value.dispatcher
+        for k in _KERNELS[self.py_func.__module__]:
+            if k.dispatcher is None:
+                k.dispatcher = njit(**k.options)(k.py_func)
+                module_globals[k.py_func.__name__] = k.dispatcher
 
 
 def njit_lazy(**options):

@@ -410,6 +410,9 @@ class AutopilotProcess:
             "wall_s": wall,
             "physics_wall_s": self.physics_wall_s,
             "cpu_s": time.process_time(),    # this process's user + system CPU seconds, every thread
+            # the split (issue 13: signed autopilots use 7-10 % more CPU than the signing calls explain)
+            "cpu_user_s": os.times().user,
+            "cpu_sys_s": os.times().system,
             "realtime_factor": sim_s / wall if wall > 0 else 0.0,
             "sent": self.sent,
             "send_errors": self.send_errors,

@@ -24,9 +24,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from companion.lazy_jit import njit_lazy
-
 from companion.fusion.gauss_newton import GN_HALVINGS
+from companion.lazy_jit import njit_lazy
+from companion.linalg_jit import solve_inplace
 
 
 @njit_lazy(cache=True)
@@ -68,40 +68,6 @@ def _jacobian(x, U, Ud, wgt, H) -> None:
 
 
 @njit_lazy(cache=True)
-def _solve6(a, b) -> bool:
-    """``b <- a^-1 b`` in place by partial-pivoting elimination; ``False`` when singular (a zero pivot)."""
-    n = b.size
-    for c in range(n):
-        piv = c
-        best = abs(a[c, c])
-        for i in range(c + 1, n):
-            if abs(a[i, c]) > best:
-                best = abs(a[i, c])
-                piv = i
-        if best == 0.0 or not math.isfinite(best):
-            return False
-        if piv != c:
-            for j in range(n):
-                t = a[c, j]
-                a[c, j] = a[piv, j]
-                a[piv, j] = t
-            t = b[c]
-            b[c] = b[piv]
-            b[piv] = t
-        for i in range(c + 1, n):
-            f = a[i, c] / a[c, c]
-            for j in range(c + 1, n):
-                a[i, j] -= f * a[c, j]
-            b[i] -= f * b[c]
-    for i in range(n - 1, -1, -1):
-        acc = b[i]
-        for j in range(i + 1, n):
-            acc -= a[i, j] * b[j]
-        b[i] = acc / a[i, i]
-    return True
-
-
-@njit_lazy(cache=True)
 def gauss_newton_absolute(state, U, Ud, z, wgt, steps: int, anchor, max_step_fraction: float,
                           step_tol: float, sigma_tol: float):
     """Gauss-Newton on the whitened absolute-model cost (module doc) from ``state`` ``[6]``.
@@ -132,7 +98,7 @@ def gauss_newton_absolute(state, U, Ud, z, wgt, steps: int, anchor, max_step_fra
             y[k] = g[k] / d[k]
             for j in range(6):
                 A[k, j] = F[k, j] / (d[k] * d[j])
-        if not _solve6(A, y):
+        if not solve_inplace(A, y):
             break
         step = y / d
         s2 = 0.0

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 from companion.lazy_jit import njit_lazy
+from companion.linalg_jit import solve_inplace
 
 #: Relative ridge on each sensor's Gram matrix (the value of :data:`companion.isac.block_fit.RIDGE_REL`).
 RIDGE_REL: float = 1e-9
@@ -149,40 +150,9 @@ def _gains(d00, em, un, ridge_rel: float) -> np.ndarray:
     ridge = ridge_rel * tr / k_n
     for k in range(k_n):
         gram[k, k] += ridge
-    return _solve(gram, d00.copy())
-
-
-@njit_lazy(cache=True)
-def _solve(a, b) -> np.ndarray:
-    """``a^-1 b`` by Gaussian elimination with partial pivoting (LAPACK ``gesv``'s method, unblocked;
-    ``a``, ``b`` overwritten; ``K <= 24`` here, so no LAPACK call and a short compile)."""
-    n = b.size
-    for c in range(n):
-        piv = c
-        best = abs(a[c, c])
-        for i in range(c + 1, n):
-            if abs(a[i, c]) > best:
-                best = abs(a[i, c])
-                piv = i
-        if piv != c:
-            for j in range(n):
-                t = a[c, j]
-                a[c, j] = a[piv, j]
-                a[piv, j] = t
-            t = b[c]
-            b[c] = b[piv]
-            b[piv] = t
-        for i in range(c + 1, n):
-            f = a[i, c] / a[c, c]
-            for j in range(c + 1, n):
-                a[i, j] -= f * a[c, j]
-            b[i] -= f * b[c]
-    for i in range(n - 1, -1, -1):
-        acc = b[i]
-        for j in range(i + 1, n):
-            acc -= a[i, j] * b[j]
-        b[i] = acc / a[i, i]
-    return b
+    g = d00.copy()
+    solve_inplace(gram, g)      # ridge > 0: never singular
+    return g
 
 
 @njit_lazy(cache=True)
