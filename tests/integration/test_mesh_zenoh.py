@@ -60,6 +60,20 @@ def _until_routed(publish_probe, arrived, timeout_s=10.0):
     return False
 
 
+def _settle(count, quiet_s=0.3, timeout_s=5.0):
+    """Wait until ``count()`` has not changed for ``quiet_s`` (probes still in flight under load have
+    landed) before a test takes its baselines; at most ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    last, since = count(), time.monotonic()
+    while time.monotonic() < end:
+        time.sleep(0.02)
+        now = count()
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+
+
 def _wait(cond, timeout_s=5.0):
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -80,6 +94,7 @@ def test_every_payload_round_trips_over_zenoh_and_garbage_is_counted(mesh, rng):
 
     b.subscribe(f"{K.base}/**", cb)
     assert _until_routed(lambda: a.publish(K.tick, codec.TickMsg(1, 0.0, 1)), lambda: len(got) > 0)
+    _settle(lambda: b.counter.received)     # a late probe must not land after the baselines
     with lock:
         got.clear()
     received0, dropped0 = b.counter.received, b.counter.dropped
