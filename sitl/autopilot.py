@@ -403,6 +403,7 @@ class AutopilotProcess:
     def stats(self) -> dict:
         wall = time.monotonic() - self.wall_start
         sim_s = self.now_us / 1e6
+        cpu = os.times()
         return {
             "sysid": self.surface.sysid,
             "steps": self.step_count,
@@ -411,8 +412,8 @@ class AutopilotProcess:
             "physics_wall_s": self.physics_wall_s,
             "cpu_s": time.process_time(),    # this process's user + system CPU seconds, every thread
             # the split (issue 13: signed autopilots use 7-10 % more CPU than the signing calls explain)
-            "cpu_user_s": os.times().user,
-            "cpu_sys_s": os.times().system,
+            "cpu_user_s": cpu.user,
+            "cpu_sys_s": cpu.system,
             "realtime_factor": sim_s / wall if wall > 0 else 0.0,
             "sent": self.sent,
             "send_errors": self.send_errors,
